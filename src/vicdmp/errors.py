@@ -1,0 +1,5 @@
+"""Exception types of vicdmp."""
+
+
+class InputError(ValueError):
+    """Bad input data or configuration; the message names file/row/key, expected and got."""

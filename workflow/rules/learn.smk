@@ -1,0 +1,129 @@
+# The learning pipeline: demonstrations -> aligned poses -> tangent vectors ->
+# GMM-GMR -> stiffness profiles -> extended DMP (the skill file), and its figures.
+
+
+rule ingest:
+    input:
+        demos=demo_files,
+        code=pkg("io", "quaternion", "errors", "pipeline/ingest"),
+    output:
+        f"{INTERIM}/demos.parquet",
+    params:
+        demo_dir=config["demos"]["dir"],
+        cfg=config["demos"],
+    log:
+        f"{LOGS}/ingest.log",
+    benchmark:
+        f"{LOGS}/benchmarks/ingest.tsv"
+    script:
+        "../scripts/ingest.py"
+
+
+rule align:
+    input:
+        demos=f"{INTERIM}/demos.parquet",
+        code=pkg("align", "quaternion", "pipeline/align"),
+    output:
+        f"{INTERIM}/aligned.parquet",
+    params:
+        cfg=config["align"],
+    log:
+        f"{LOGS}/align.log",
+    benchmark:
+        f"{LOGS}/benchmarks/align.tsv"
+    script:
+        "../scripts/align.py"
+
+
+rule logmap:
+    input:
+        aligned=f"{INTERIM}/aligned.parquet",
+        code=pkg("logmap", "quaternion", "pipeline/logmap"),
+    output:
+        f"{INTERIM}/tangent.parquet",
+    params:
+        cfg=config["logmap"],
+    log:
+        f"{LOGS}/logmap.log",
+    benchmark:
+        f"{LOGS}/benchmarks/logmap.tsv"
+    script:
+        "../scripts/logmap.py"
+
+
+rule gmr:
+    input:
+        tangent=f"{INTERIM}/tangent.parquet",
+        code=pkg("gmr", "quaternion", "pipeline/gmr"),
+    output:
+        f"{INTERIM}/gmr.npz",
+    params:
+        cfg=config["gmr"],
+        seed=config["seed"],
+    log:
+        f"{LOGS}/gmr.log",
+    benchmark:
+        f"{LOGS}/benchmarks/gmr.tsv"
+    script:
+        "../scripts/gmr.py"
+
+
+rule stiffness:
+    input:
+        gmr=f"{INTERIM}/gmr.npz",
+        code=pkg("stiffness", "pipeline/stiffness"),
+    output:
+        f"{INTERIM}/stiffness.parquet",
+    params:
+        cfg=config["stiffness"],
+    log:
+        f"{LOGS}/stiffness.log",
+    benchmark:
+        f"{LOGS}/benchmarks/stiffness.tsv"
+    script:
+        "../scripts/stiffness.py"
+
+
+rule dmp:
+    input:
+        gmr=f"{INTERIM}/gmr.npz",
+        stiffness=f"{INTERIM}/stiffness.parquet",
+        code=pkg("dmp", "quaternion", "pipeline/dmp"),
+    output:
+        f"{INTERIM}/skill.npz",
+    params:
+        cfg=config["dmp"],
+        stiffness_cfg=config["stiffness"],
+    log:
+        f"{LOGS}/dmp.log",
+    benchmark:
+        f"{LOGS}/benchmarks/dmp.tsv"
+    script:
+        "../scripts/dmp.py"
+
+
+rule figures_learning:
+    input:
+        tangent=f"{INTERIM}/tangent.parquet",
+        gmr=f"{INTERIM}/gmr.npz",
+        stiffness=f"{INTERIM}/stiffness.parquet",
+        code=pkg("plots", "pipeline/figures"),
+    output:
+        encoding=report(
+            f"{REPORTS}/figures/gmr_encoding.png",
+            caption="../report/gmr_encoding.rst",
+            category="1. Learning",
+            labels={"figure": "GMM-GMR encoding"},
+        ),
+        stiffness=report(
+            f"{REPORTS}/figures/stiffness.png",
+            caption="../report/stiffness.rst",
+            category="1. Learning",
+            labels={"figure": "Stiffness profiles"},
+        ),
+    params:
+        cfg=config["stiffness"],
+    log:
+        f"{LOGS}/figures_learning.log",
+    script:
+        "../scripts/figures.py"
