@@ -19,9 +19,17 @@ align:
   T: 11.0                      # s, common duration after alignment
   hold: 1.0                    # s, final pose held at the end of [0, T]
   rate: 100.0                  # Hz, uniform grid of the aligned demonstrations
-  onset_threshold: 0.05        # fraction of the peak smoothed speed that marks motion
+  onset_threshold: 0.05        # fraction of (peak - rest level) of the smoothed speeds above the rest level that marks motion
   smoothing: 0.2               # s, width of the speed smoothing window
-  overrides: {}                # per demo id: {t0: s, t1: s} replaces the detection
+  overrides: {}                # per demo id: {t0: s, t1: s} replaces the detection (raw time of the demo)
+  median_window: 0.05          # s, median filter on the velocities before the smoothing (removes spikes)
+  max_gap: 0.5                 # s, still spells shorter than this inside a motion are bridged
+  outlier_factor: 50.0         # a jump > factor x median step (and > the minimums below) marks an isolated outlier sample
+  outlier_min_jump: 0.005      # m, smallest position jump of an outlier sample
+  outlier_min_angle: 0.02      # rad, smallest rotation jump of an outlier sample
+  position_interp: linear      # linear | cubic: interpolation of positions onto the grid
+  min_speed: 0.005             # m/s, floor of the linear-speed threshold (a channel peaking below it is ignored)
+  min_angular_speed: 0.02      # rad/s, floor of the angular-speed threshold
 
 # ---------------------------------------------------------------- log map
 logmap:
@@ -31,7 +39,7 @@ logmap:
 gmr:
   n_components: 6              # H, Gaussians per mixture
   mode: joint                  # joint: one GMM on (t, x, y, z); per_dim: one 2-D GMM per output (authors' code)
-  reg_covar: 1.0e-6            # added to covariance diagonals (scikit-learn's reg_covar)
+  reg_covar: 1.0e-6            # added to covariance diagonals, in units of each column's variance (EM runs on standardised columns)
   n_init: 3                    # EM restarts, best log-likelihood kept
   max_iter: 500
   rate: 1000.0                 # Hz, time grid of the GMR reference (1 kHz as the controller)
@@ -48,8 +56,8 @@ dmp:
   alpha_x: 4.0                 # canonical system decay: x(T) = exp(-alpha_x)
   alpha: 48.0                  # transformation system gain α (β = α/4, critically damped)
   width_factor: 1.5            # basis width relative to the spacing of centres
-  regularization: 1.0e-8       # ridge term of the weight least-squares solve
-  amplitude_eps: 1.0e-3        # |g - y0| below this fraction of the demo's range: no goal scaling (pitfall 3)
+  regularization: 1.0e-8       # ridge term of the weight least-squares solve, relative to the mean diagonal of ΦᵀΦ
+  amplitude_eps: 0.1           # |g - y0| <= this fraction of the demo's range: fixed amplitude scaling, not g - y0 (pitfall 3)
 
 # ---------------------------------------------------------------- simulated robot and scene
 robot:
@@ -58,6 +66,9 @@ robot:
   damping: [1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]         # N·m·s/rad, joint friction (URDF has almost none)
   timestep: 0.001              # s, physics and control period (1 kHz)
   q_home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] # rad, IK seed and null-space posture
+  finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
+  integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
+  self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
 
 controller:
   damping: inertia             # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
@@ -65,10 +76,11 @@ controller:
   orientation_error: rotvec    # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
   nullspace: {stiffness: 10.0, damping: 2.0}   # N·m/rad, N·m·s/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
+  dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
 
 scene:
   table: {height: 0.0, size: [1.2, 1.4, 0.04], position: [0.5, 0.0]}  # m: top height, full extents, centre x, y
-  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2}           # m, m, m, kg (a 0.3 l drinking glass)
+  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
   cups:                         # m, base centre in the robot base frame
     left: [0.60, 0.26, 0.0]
     middle: [0.75, 0.26, 0.0]
@@ -76,9 +88,88 @@ scene:
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
     plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0}
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0}
+  liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
+    exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
+    gravity: 9.81               # m/s², as the MuJoCo scene
+
+# ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
+recording:
+  rate_hz: 50.0                 # Hz, viewer rate of body poses, stiffness ellipsoids, liquid and time series
+  stiffness_scale: 1.0e-4       # m per N/m, half-size of the translational stiffness ellipsoid (550 N/m -> 5.5 cm)
 
 # ---------------------------------------------------------------- where outputs go
 paths:
   interim: data/interim        # cached intermediates (the role of Snakemake's results/)
   reports: reports             # figures, tables, recordings, report.html
   logs: data/interim/logs      # one log per rule run, and benchmark tsv files
+
+# ---------------------------------------------------------------- experiments (METHOD.md §7)
+# A scenario is one (cup, bottle, stiffness mode); each runs `trials` seeded trials.
+# Stiffness modes: learned (the skill's profile), constant values per group,
+# `generalized` (the stiffness DMP run to new start/goal values), `payload`
+# (stiffness goals computed from the bottle's weight and the cup opening).
+experiments:
+  trials: 3
+  hold: 1.0                    # s simulated after the DMP's end (settling, final pour)
+  k_limits:                    # hardware bounds the generated stiffness is clamped to
+    translation: [50.0, 3000.0]  # N/m
+    rotation: [2.0, 300.0]       # N·m/rad
+  variation:                   # seeded per trial (seed, scenario, trial)
+    q_init_std: 0.01           # rad, offset of the initial joint configuration
+    mass_rel_std: 0.05         # relative spread of the bottle (liquid) mass
+    com_std: 0.005             # m, spread of the bottle's centre of mass along its axis
+    position_noise: 1.0e-4     # m, white noise on the measured TCP position
+    orientation_noise: 1.0e-3  # rad, white noise on the measured TCP orientation
+  payload:                     # mode `payload`: tolerances the stiffness must meet
+    sag_fraction: 0.25         # static sag m·g/K ≤ this fraction of the cup's inner radius
+  scenarios:
+    e1_trans200:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
+    e1_trans550:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_translearn: {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: learned, rotation: 20.0}}
+    e1_rot10:      {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 10.0}}
+    e1_rot20:      {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_rotlearn:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: 550.0, rotation: learned}}
+    e2_left:       {experiment: E2, cup: left, bottle: plastic, stiffness: {mode: learned}}
+    e2_middle:     {experiment: E2, cup: middle, bottle: plastic, stiffness: {mode: learned}}
+    e2_right:      {experiment: E2, cup: right, bottle: plastic, stiffness: {mode: learned}}
+    e3_left_water:     {experiment: E3, cup: left, bottle: glass, stiffness: {mode: learned}}
+    e3_middle_water:   {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: learned}}
+    e3_right_water:    {experiment: E3, cup: right, bottle: glass, stiffness: {mode: learned}}
+    e3_left_authors:   {experiment: E3, cup: left, bottle: glass, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_middle_authors: {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_right_authors:  {experiment: E3, cup: right, bottle: glass, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_left_payload:   {experiment: E3, cup: left, bottle: glass, stiffness: {mode: payload}}
+    e3_middle_payload: {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: payload}}
+    e3_right_payload:  {experiment: E3, cup: right, bottle: glass, stiffness: {mode: payload}}
+
+# ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
+generate:
+  n_demos: 8                   # demonstrations written to demos.dir (demo_00.parquet, ...)
+  sample_rate: 500.0           # Hz, pose samples per second
+  duration: [6.0, 9.0]         # s, range of the motion's duration (uniform draw per demo)
+  idle_start: [0.3, 1.0]       # s, range of the rest before the motion
+  idle_end: [0.5, 1.4]         # s, range of the rest after it
+  start_position: [0.43, 0.0, 0.78]                 # m, nominal start of the TCP (as on the real robot)
+  start_quat: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]  # (w, x, y, z): TCP x up, TCP z along base +x (180° from base)
+  start_std: 0.01              # m, per-axis std of the start position
+  via_std: [0.03, 0.03, 0.03]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
+  approach_offset: [0.0, -0.02, 0.03]  # m, end of the reach relative to the final pose (base frame)
+  approach_std: 0.004          # m, per-axis std of that pre-pour position
+  goal_std: 0.002              # m, per-axis std of the final position (spread at the cup)
+  reach_fraction: [0.5, 0.6]   # share of the motion's duration taken by the reach submovement
+  pour_start: [0.4, 0.5]       # share of the motion's duration at which the pouring rotation starts
+  peak_shift: [0.1, 0.35]      # κ of the time warp τ + κτ(1-τ): > 0 puts the speed peak before mid-movement
+  yaw_deg: 15.0                # deg, turn about the TCP x axis (vertical at the start) during the reach
+  pitch_deg: 50.0              # deg, the hand pitches down about base y during the reach (keeps joint 6 off its limit)
+  pitch_fraction: 0.6          # share of the reach's duration the pitch takes
+  tilt_reach_deg: 20.0         # deg of the pouring rotation already done during the reach
+  pour_angle_deg: 95.0         # deg, total rotation about the TCP z axis (bottle along +x_ee tips toward +y)
+  orientation_std_deg: {start: 1.0, mid: 5.0, goal: 1.0}   # deg, per-axis std of the orientation deviation
+  bottle: plastic              # scene.bottles entry held (its mouth offset places the final pose)
+  cup: middle                  # scene.cups entry poured into
+  mouth_clearance: 0.06        # m, mouth height above the cup rim at the final pose
+  noise_position: 1.0e-4       # m, std of white sensor noise per axis
+  noise_orientation_deg: 0.05  # deg, std of white orientation noise per axis
+  drift_position: 1.0e-4       # m/√s, Brownian drift of the position (visible while idle)
+  drift_orientation_deg: 0.02  # deg/√s, Brownian drift of the orientation
+  feasibility: {check: true, rate: 20.0, max_speed_fraction: 1.0, min_limit_margin: 0.05}  # IK check: Hz, share of joint velocity limits, rad

@@ -1,0 +1,612 @@
+"""Extended DMP: position, orientation (Ude 2014) and stiffness primitives on one phase."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+import scipy.linalg
+
+import vicdmp
+from vicdmp.errors import InputError
+from vicdmp.fileio import load_npz, save_npz
+from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp, qlog, qmul, qnormalize
+
+__all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION"]
+
+log = logging.getLogger(__name__)
+
+#: Version of the skill.npz layout written by :meth:`ExtendedDMP.save`.
+FORMAT_VERSION = 1
+
+#: Relative tolerance on the spacing of a "uniform" time grid.
+_GRID_RTOL = 1e-6
+
+
+class CanonicalSystem:
+    """Phase ``τ ẋ = −α_x x``, x(0) = 1, and the normalised Gaussian basis in phase.
+
+    The phase is evaluated in closed form, ``x(t) = exp(−α_x t / τ)``, so every
+    primitive driven by it is synchronised exactly. Centres are evenly spaced
+    in time over [0, τ]: ``c_s = exp(−α_x s / (S − 1))``, s = 0..S−1. Widths:
+    ``ψ_s(x) = exp(−h_s (x − c_s)²)``, ``h_s = 1 / (2 σ_s²)`` with
+    ``σ_s = width_factor · |c_{s+1} − c_s|`` (the last basis reuses the last
+    spacing), so neighbouring bases overlap by the same fraction everywhere.
+
+    Parameters
+    ----------
+    alpha_x : float
+        Decay; ``x(τ) = exp(−α_x)``.
+    n_basis : int
+        S, basis functions per dimension.
+    width_factor : float
+        Standard deviation of a basis in units of the local spacing of centres.
+    """
+
+    def __init__(self, alpha_x: float = 4.0, n_basis: int = 100, width_factor: float = 1.5) -> None:
+        if not alpha_x > 0:
+            raise ValueError(f"dmp.alpha_x: expected > 0, got {alpha_x}")
+        if int(n_basis) != n_basis or n_basis < 2:
+            raise ValueError(f"dmp.n_basis: expected an integer >= 2, got {n_basis}")
+        if not width_factor > 0:
+            raise ValueError(f"dmp.width_factor: expected > 0, got {width_factor}")
+        self.alpha_x = float(alpha_x)
+        self.n_basis = int(n_basis)
+        self.width_factor = float(width_factor)
+        self.centres = np.exp(-self.alpha_x * np.linspace(0.0, 1.0, self.n_basis))
+        spacing = np.abs(np.diff(self.centres))
+        sigma = self.width_factor * np.append(spacing, spacing[-1])
+        self.widths = 1.0 / (2.0 * sigma**2)
+
+    def phase(self, t: np.ndarray, tau: float) -> np.ndarray:
+        """Phase x at times ``t`` (s, from the start), shape (n,), for duration ``tau``."""
+        return np.exp(-self.alpha_x * np.asarray(t, dtype=float) / tau)
+
+    def features(self, x: np.ndarray) -> np.ndarray:
+        """Regressors of the forcing term ``ψ_s(x) / Σ ψ(x) · x``, shape (n, S).
+
+        The normalisation subtracts the largest exponent first (log-sum-exp),
+        so a phase between widely spaced centres cannot give 0/0.
+        """
+        x = np.asarray(x, dtype=float).reshape(-1, 1)
+        e = -self.widths * (x - self.centres) ** 2
+        psi = np.exp(e - e.max(axis=1, keepdims=True))
+        return psi / psi.sum(axis=1, keepdims=True) * x
+
+
+def _solve_weights(Phi: np.ndarray, F: np.ndarray, regularization: float) -> np.ndarray:
+    """Ridge least squares ``θ = (ΦᵀΦ + λ I)⁻¹ Φᵀ F``, one solve for every column of F.
+
+    λ = ``regularization`` times the mean diagonal of ΦᵀΦ, so the ridge term is
+    independent of the number of samples. Returns shape (n_dims, S).
+    """
+    gram = Phi.T @ Phi
+    lam = regularization * np.trace(gram) / gram.shape[0]
+    gram[np.diag_indices_from(gram)] += lam
+    return scipy.linalg.solve(gram, Phi.T @ F, assume_a="pos").T
+
+
+def _check_grid(t: Any, name: str = "t") -> tuple[np.ndarray, float, float]:
+    """Validate a uniform increasing time grid; return (t from 0, duration τ, step dt)."""
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) < 3:
+        raise InputError(f"{name}: expected shape (n,) with n >= 3, got {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise InputError(f"{name}: expected finite times")
+    tau = float(t[-1] - t[0])
+    dt = tau / (len(t) - 1)
+    if not dt > 0 or np.max(np.abs(np.diff(t) - dt)) > _GRID_RTOL * dt:
+        raise InputError(f"{name}: expected a uniform, increasing grid, got steps in "
+                         f"[{np.min(np.diff(t))}, {np.max(np.diff(t))}] s")
+    return t - t[0], tau, dt
+
+
+def _check_array(a: Any, n: int, d: int, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.shape != (n, d):
+        raise InputError(f"{name}: expected shape ({n}, {d}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        row = int(np.flatnonzero(~np.all(np.isfinite(a), axis=1))[0])
+        raise InputError(f"{name}: expected finite values, got NaN/inf at row {row}")
+    return a
+
+
+def _rollout_grid(tau: float, dt: float) -> np.ndarray:
+    """Grid over [0, τ] with step close to ``dt`` and the last sample exactly at τ."""
+    if not (np.isfinite(tau) and tau > 0):
+        raise ValueError(f"tau: expected a duration > 0 s, got {tau}")
+    if not (np.isfinite(dt) and 0 < dt <= tau):
+        raise ValueError(f"dt: expected 0 < dt <= tau = {tau} s, got {dt}")
+    n = int(round(tau / dt)) + 1
+    return np.linspace(0.0, tau, max(n, 2))
+
+
+class _Fitted:
+    """Shared parameters and goal-scaling rule of the primitives."""
+
+    #: Names of the fitted arrays saved by :meth:`state`.
+    _STATE = ("weights", "y0", "goal", "z0", "fixed", "fixed_scale", "demo_scale")
+
+    def __init__(self, n_dims: int, canonical: CanonicalSystem, alpha: float, beta: float | None,
+                 regularization: float, amplitude_eps: float) -> None:
+        if not alpha > 0:
+            raise ValueError(f"dmp.alpha: expected > 0, got {alpha}")
+        if not regularization >= 0:
+            raise ValueError(f"dmp.regularization: expected >= 0, got {regularization}")
+        if not amplitude_eps >= 0:
+            raise ValueError(f"dmp.amplitude_eps: expected >= 0, got {amplitude_eps}")
+        self.n_dims = int(n_dims)
+        self.canonical = canonical
+        self.alpha = float(alpha)
+        self.beta = self.alpha / 4.0 if beta is None else float(beta)
+        self.regularization = float(regularization)
+        self.amplitude_eps = float(amplitude_eps)
+        self.weights: np.ndarray | None = None
+
+    def _set_scaling(self, delta: np.ndarray, amplitude: np.ndarray) -> None:
+        """Choose per dimension between goal scaling and a fixed scale (pitfall 3).
+
+        A dimension is *fixed* when ``|g − y0| <= amplitude_eps · amplitude``
+        (amplitude: the demonstration's range in that dimension). Its forcing
+        term is then scaled by the demonstration's amplitude (1 if the
+        dimension never moves) in every rollout, whatever the new start and
+        goal: dividing the forcing target by a near-zero ``g − y0`` would blow
+        the weights up, and a new goal would multiply the shape by
+        ``(g' − y0') / (g − y0)``. Goal-scaled dimensions use ``g − y0`` as usual.
+        """
+        self.fixed = np.abs(delta) <= self.amplitude_eps * amplitude
+        self.fixed_scale = np.where(amplitude > 0, amplitude, 1.0)
+        self.demo_scale = np.where(self.fixed, self.fixed_scale, delta)
+        if np.any(self.fixed):
+            log.info("%s: dimensions %s have goal ~ start; fixed amplitude scaling",
+                     type(self).__name__, np.flatnonzero(self.fixed).tolist())
+
+    def _scale(self, delta: np.ndarray) -> np.ndarray:
+        return np.where(self.fixed, self.fixed_scale, delta)
+
+    def _check_fitted(self) -> None:
+        if self.weights is None:
+            raise RuntimeError(f"{type(self).__name__}: call fit() before rollout()")
+
+    def state(self, prefix: str) -> dict[str, np.ndarray]:
+        """Fitted arrays, keys prefixed (for one .npz)."""
+        self._check_fitted()
+        return {prefix + k: np.asarray(getattr(self, k)) for k in self._STATE}
+
+    def load_state(self, arrays: Mapping[str, np.ndarray], prefix: str) -> None:
+        for k in self._STATE:
+            setattr(self, k, np.array(arrays[prefix + k]))
+
+
+class DMP(_Fitted):
+    """Discrete DMP on R^n (positions, stiffness): a spring-damper towards g plus a learnt forcing term.
+
+    .. math:: τ ż = α(β(g − y) − z) + G f(x), \\qquad τ ẏ = z, \\qquad G = diag(g − y_0)
+
+    (Ijspeert et al. 2013; METHOD.md §5), β = α/4 (critically damped).
+
+    Parameters
+    ----------
+    n_dims : int
+    canonical : CanonicalSystem
+        Phase and basis, shared with the other primitives of a skill.
+    alpha : float
+        Gain α, 1/s in units of τ.
+    beta : float, optional
+        Default α/4.
+    regularization : float
+        Ridge term, relative to the mean diagonal of the regressors' Gram matrix.
+    amplitude_eps : float
+        Goal-scaling threshold (see ``_set_scaling``).
+    """
+
+    def fit(self, t: np.ndarray, Y: np.ndarray, Yd: np.ndarray | None = None,
+            Ydd: np.ndarray | None = None) -> "DMP":
+        """Learn the weights from a demonstration on a uniform grid.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Uniform times, s; τ = t[-1] − t[0].
+        Y : ndarray, shape (n, n_dims)
+        Yd, Ydd : ndarray, shape (n, n_dims), optional
+            Velocity and acceleration; default second-order finite differences.
+
+        Notes
+        -----
+        Forcing target, acceleration included (the paper omits it):
+        ``f = G⁻¹ (τ² ÿ − α(β(g − y) − τ ẏ))``, then one ridge solve for all dimensions.
+        """
+        t, tau, dt = _check_grid(t)
+        Y = _check_array(Y, len(t), self.n_dims, "Y")
+        n = len(t)
+        Yd = np.gradient(Y, dt, axis=0, edge_order=2) if Yd is None else _check_array(Yd, n, self.n_dims, "Yd")
+        Ydd = np.gradient(Yd, dt, axis=0, edge_order=2) if Ydd is None else _check_array(Ydd, n, self.n_dims, "Ydd")
+        self.y0, self.goal = Y[0].copy(), Y[-1].copy()
+        self.z0 = tau * Yd[0]
+        self._set_scaling(self.goal - self.y0, np.ptp(Y, axis=0))
+        F = (tau**2 * Ydd - self.alpha * (self.beta * (self.goal - Y) - tau * Yd)) / self.demo_scale
+        Phi = self.canonical.features(self.canonical.phase(t, tau))
+        self.weights = _solve_weights(Phi, F, self.regularization)
+        return self
+
+    def rollout(self, t: np.ndarray, tau: float, y0: np.ndarray | None = None,
+                goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate on the grid ``t`` (s, from 0) for duration ``tau`` (semi-implicit Euler).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Increasing times from 0.
+        tau : float
+            Temporal scaling, s.
+        y0, goal : ndarray, shape (n_dims,), optional
+            Start and goal; default the demonstration's.
+
+        Returns
+        -------
+        Y, Yd, Ydd : ndarray, shape (n, n_dims)
+            Position, velocity ``z/τ`` and acceleration ``ż/τ``.
+
+        Notes
+        -----
+        The start velocity is the demonstration's, in phase units and with
+        the goal scaling applied (``z0' = z0 G'/G``), so that for goal-scaled
+        dimensions the rollout is exactly the demonstration's rollout mapped
+        by ``g' + G'/G (y − g)``.
+        """
+        self._check_fitted()
+        y = (self.y0 if y0 is None else np.asarray(y0, float)).copy()
+        g = self.goal if goal is None else np.asarray(goal, float)
+        G = self._scale(g - y)
+        z = self.z0 * G / self.demo_scale
+        F = self.canonical.features(self.canonical.phase(t, tau)) @ self.weights.T * G
+        n = len(t)
+        dts = np.diff(t)
+        Y = np.empty((n, self.n_dims))
+        Z = np.empty((n, self.n_dims))
+        Zd = np.empty((n, self.n_dims))
+        ab, a = self.alpha * self.beta, self.alpha
+        for k in range(n):
+            zd = (ab * (g - y) - a * z + F[k]) / tau
+            Y[k], Z[k], Zd[k] = y, z, zd
+            if k < n - 1:
+                z = z + dts[k] * zd
+                y = y + dts[k] * z / tau
+        return Y, Z / tau, Zd / tau
+
+
+class QuaternionDMP(_Fitted):
+    """Orientation DMP on unit quaternions (Ude, Nemec, Petrič, Morimoto 2014).
+
+    .. math:: τ \\dot η = α(β\\, 2\\log(q_g * \\bar q) − η) + G_q f(x), \\qquad
+              τ \\dot q = \\tfrac12 η * q, \\qquad G_q = diag(2 \\log(q_g * \\bar q_0))
+
+    η = τ ω, ω the angular velocity in the base frame (rad/s). The paper
+    prints "2 log q_g − q_0" for G_q (METHOD.md §5). The orientation is
+    advanced with the exponential map, ``q_{k+1} = exp(Δt/(2τ) η) * q_k``,
+    never by adding.
+    """
+
+    def __init__(self, canonical: CanonicalSystem, alpha: float, beta: float | None,
+                 regularization: float, amplitude_eps: float) -> None:
+        super().__init__(3, canonical, alpha, beta, regularization, amplitude_eps)
+
+    def fit(self, t: np.ndarray, Q: np.ndarray) -> "QuaternionDMP":
+        """Learn the weights from orientations ``Q`` (n, 4) (w, x, y, z) on a uniform grid ``t``.
+
+        The sequence is made sign-continuous first. ω = 2 (q̇ * q̄)_xyz and ω̇
+        come from second-order finite differences. Forcing target:
+        ``f = G_q⁻¹ (τ² ω̇ − α(β 2 log(q_g * q̄) − τ ω))``.
+        """
+        t, tau, dt = _check_grid(t)
+        Q = _check_array(Q, len(t), 4, "Q")
+        norms = np.linalg.norm(Q, axis=1)
+        if np.max(np.abs(norms - 1.0)) > 1e-6:
+            row = int(np.argmax(np.abs(norms - 1.0)))
+            raise InputError(f"Q: expected unit quaternions, got norm {norms[row]} at row {row}")
+        Q = make_continuous(qnormalize(Q))
+        Qd = np.gradient(Q, dt, axis=0, edge_order=2)
+        omega = 2.0 * qmul(Qd, qconj(Q))[:, 1:]
+        omega_d = np.gradient(omega, dt, axis=0, edge_order=2)
+        self.y0, self.goal = Q[0].copy(), Q[-1].copy()
+        self.z0 = tau * omega[0]
+        R = self._goal_error(self.goal, Q)
+        self._set_scaling(R[0], np.ptp(R, axis=0))
+        F = (tau**2 * omega_d - self.alpha * (self.beta * R - tau * omega)) / self.demo_scale
+        Phi = self.canonical.features(self.canonical.phase(t, tau))
+        self.weights = _solve_weights(Phi, F, self.regularization)
+        return self
+
+    @staticmethod
+    def _goal_error(q_goal: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """Rotation vector ``2 log(q_g * q̄)`` from q to the goal, shape (..., 3)."""
+        return 2.0 * qlog(qmul(q_goal, qconj(Q)))
+
+    def rollout(self, t: np.ndarray, tau: float, q0: np.ndarray | None = None,
+                q_goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrate on the grid ``t`` (s, from 0) for duration ``tau``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+        tau : float
+        q0, q_goal : ndarray, shape (4,), optional
+            Unit quaternions (w, x, y, z); default the demonstration's. The
+            goal's sign is aligned with q0 (the attractor takes the short way).
+
+        Returns
+        -------
+        Q : ndarray, shape (n, 4)
+            Unit quaternions, sign-continuous from q0.
+        Omega, Omega_d : ndarray, shape (n, 3)
+            Angular velocity ``η/τ`` (rad/s, base frame) and acceleration.
+        """
+        self._check_fitted()
+        q = qnormalize(self.y0 if q0 is None else np.asarray(q0, float))
+        qg = align_sign(qnormalize(self.goal if q_goal is None else np.asarray(q_goal, float)), q)
+        G = self._scale(self._goal_error(qg, q))
+        eta = self.z0 * G / self.demo_scale
+        F = self.canonical.features(self.canonical.phase(t, tau)) @ self.weights.T * G
+        n = len(t)
+        dts = np.diff(t)
+        Qo = np.empty((n, 4))
+        E = np.empty((n, 3))
+        Ed = np.empty((n, 3))
+        ab, a = self.alpha * self.beta, self.alpha
+        for k in range(n):
+            etad = (ab * self._goal_error(qg, q) - a * eta + F[k]) / tau
+            Qo[k], E[k], Ed[k] = q, eta, etad
+            if k < n - 1:
+                eta = eta + dts[k] * etad
+                # Exponential-map step; the renormalisation removes the ~1e-16
+                # per-step drift of a product of unit quaternions.
+                q = qnormalize(qmul(qexp((0.5 * dts[k] / tau) * eta), q))
+        return Qo, E / tau, Ed / tau
+
+
+@dataclass
+class Rollout:
+    """A generated skill, sampled on a uniform grid.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time from the start, s.
+    P, V, A : ndarray, shape (n, 3)
+        Position (m), velocity (m/s), acceleration (m/s²), base frame.
+    Q : ndarray, shape (n, 4)
+        Orientation, unit quaternions (w, x, y, z).
+    Omega : ndarray, shape (n, 3)
+        Angular velocity, rad/s, base frame.
+    K : ndarray, shape (n, 6)
+        Stiffness (kx, ky, kz in N/m; krx, kry, krz in N·m/rad), after clamping.
+    n_clamped : int
+        Number of stiffness entries (samples × directions) clamped to the bounds.
+    """
+
+    t: np.ndarray
+    P: np.ndarray
+    V: np.ndarray
+    A: np.ndarray
+    Q: np.ndarray
+    Omega: np.ndarray
+    K: np.ndarray
+    n_clamped: int
+
+
+class ExtendedDMP:
+    """Position, orientation and stiffness DMPs driven by one canonical system.
+
+    Parameters
+    ----------
+    n_basis : int
+        Basis functions per dimension (config dmp.n_basis).
+    alpha : float
+        Transformation gain α of every primitive; β = α/4 (dmp.alpha).
+    alpha_x : float
+        Canonical decay (dmp.alpha_x).
+    width_factor : float
+        Basis width relative to the spacing of centres (dmp.width_factor).
+    regularization : float
+        Relative ridge term (dmp.regularization).
+    amplitude_eps : float
+        Goal-scaling threshold, fraction of the demonstration's range (dmp.amplitude_eps).
+
+    Attributes
+    ----------
+    position : DMP
+        On p, 3 dimensions.
+    orientation : QuaternionDMP
+    stiffness : DMP
+        On k, 6 dimensions.
+    T, dt : float
+        Duration and step of the fitted demonstration, s (after :meth:`fit`).
+    provenance : dict
+        What :meth:`load` read (empty for a fresh object).
+    """
+
+    def __init__(self, n_basis: int = 100, alpha: float = 48.0, alpha_x: float = 4.0,
+                 width_factor: float = 1.5, regularization: float = 1e-8,
+                 amplitude_eps: float = 0.1) -> None:
+        self.canonical = CanonicalSystem(alpha_x, n_basis, width_factor)
+        kw = dict(canonical=self.canonical, alpha=alpha, beta=None,
+                  regularization=regularization, amplitude_eps=amplitude_eps)
+        self.position = DMP(3, **kw)
+        self.orientation = QuaternionDMP(**kw)
+        self.stiffness = DMP(6, **kw)
+        self.params = dict(n_basis=int(n_basis), alpha=float(alpha), alpha_x=float(alpha_x),
+                           width_factor=float(width_factor), regularization=float(regularization),
+                           amplitude_eps=float(amplitude_eps))
+        self.T: float | None = None
+        self.dt: float | None = None
+        self.provenance: dict[str, Any] = {}
+
+    @classmethod
+    def from_config(cls, params: Mapping[str, Any]) -> "ExtendedDMP":
+        """Build from the ``dmp`` config section (unknown keys are ignored)."""
+        keys = ("n_basis", "alpha", "alpha_x", "width_factor", "regularization", "amplitude_eps")
+        return cls(**{k: params[k] for k in keys if k in params})
+
+    def fit(self, t: np.ndarray, P: np.ndarray, Q: np.ndarray, K: np.ndarray) -> "ExtendedDMP":
+        """Fit the three primitives to one demonstration (e.g. the GMR reference).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Uniform grid, s.
+        P : ndarray, shape (n, 3)
+            Positions, m.
+        Q : ndarray, shape (n, 4)
+            Unit quaternions (w, x, y, z).
+        K : ndarray, shape (n, 6)
+            Stiffness, N/m and N·m/rad.
+
+        Returns
+        -------
+        self
+        """
+        t_rel, tau, dt = _check_grid(t)
+        n = len(t_rel)
+        self.position.fit(t_rel, _check_array(P, n, 3, "P"))
+        self.orientation.fit(t_rel, Q)
+        K = _check_array(K, n, 6, "K")
+        if np.any(K <= 0):
+            log.warning("demonstrated stiffness has %d non-positive entries", int(np.sum(K <= 0)))
+        self.stiffness.fit(t_rel, K)
+        self.T, self.dt = tau, dt
+        return self
+
+    def rollout(self, dt: float | None = None, tau: float | None = None,
+                p0: np.ndarray | None = None, p_goal: np.ndarray | None = None,
+                q0: np.ndarray | None = None, q_goal: np.ndarray | None = None,
+                k0: np.ndarray | None = None, k_goal: np.ndarray | None = None,
+                k_bounds: tuple[Any, Any] | None = None) -> Rollout:
+        """Generate the skill; the defaults reproduce the demonstration.
+
+        Parameters
+        ----------
+        dt : float, optional
+            Step, s (default: the fitted step). The grid is ``linspace(0, τ, n)``
+            with n = round(τ/dt) + 1, so it ends exactly at τ.
+        tau : float, optional
+            Duration, s (default: the demonstration's T); stretches time.
+        p0, p_goal : ndarray, shape (3,), optional
+        q0, q_goal : ndarray, shape (4,), optional
+            Unit quaternions (w, x, y, z).
+        k0, k_goal : ndarray, shape (6,), optional
+        k_bounds : (lower, upper), optional
+            Scalars or shape (6,) each; the generated stiffness is clamped into
+            them and the clamped entries are counted (a warning is logged).
+            Default: lower bound 0 (stiffness stays non-negative), no upper.
+
+        Returns
+        -------
+        Rollout
+        """
+        if self.T is None:
+            raise RuntimeError("ExtendedDMP: call fit() or load() before rollout()")
+        dt = self.dt if dt is None else float(dt)
+        tau = self.T if tau is None else float(tau)
+        t = _rollout_grid(tau, dt)
+        p0 = None if p0 is None else _check_vector(p0, 3, "p0")
+        p_goal = None if p_goal is None else _check_vector(p_goal, 3, "p_goal")
+        q0 = None if q0 is None else _check_quat(q0, "q0")
+        q_goal = None if q_goal is None else _check_quat(q_goal, "q_goal")
+        k0 = None if k0 is None else _check_vector(k0, 6, "k0")
+        k_goal = None if k_goal is None else _check_vector(k_goal, 6, "k_goal")
+        lo, hi = _check_bounds(k_bounds)
+        P, V, A = self.position.rollout(t, tau, p0, p_goal)
+        Q, Omega, _ = self.orientation.rollout(t, tau, q0, q_goal)
+        K_raw, _, _ = self.stiffness.rollout(t, tau, k0, k_goal)
+        K = np.clip(K_raw, lo, hi)
+        n_clamped = int(np.count_nonzero(K != K_raw))
+        if n_clamped:
+            log.warning("stiffness clamped to its bounds at %d of %d entries (raw range %.3g .. %.3g)",
+                        n_clamped, K.size, K_raw.min(), K_raw.max())
+        return Rollout(t=t, P=P, V=V, A=A, Q=Q, Omega=Omega, K=K, n_clamped=n_clamped)
+
+    def save(self, path: str | os.PathLike, provenance: Mapping[str, Any] | None = None) -> None:
+        """Write the fitted skill to ONE .npz, atomically.
+
+        Contents: ``format_version``, ``vicdmp_version``, the parameters
+        (``n_basis``, ``alpha``, ``alpha_x``, ``width_factor``, ``regularization``,
+        ``amplitude_eps``), ``T``, ``dt``, per primitive (prefixes ``p_``,
+        ``q_``, ``k_``) ``weights`` (n_dims, S), ``y0`` and ``goal`` (start and
+        goal), ``z0`` (start velocity in phase units), ``fixed``,
+        ``fixed_scale``, ``demo_scale`` (goal-scaling rule), and
+        ``provenance``: a JSON string of ``provenance``.
+        """
+        if self.T is None:
+            raise RuntimeError("ExtendedDMP: nothing to save, call fit() first")
+        arrays: dict[str, Any] = {
+            "format_version": np.array(FORMAT_VERSION),
+            "vicdmp_version": np.array(vicdmp.__version__),
+            "T": np.array(self.T),
+            "dt": np.array(self.dt),
+            "provenance": np.array(json.dumps(dict(provenance or {}), sort_keys=True, default=_json_default)),
+        }
+        arrays.update({k: np.array(v) for k, v in self.params.items()})
+        arrays.update(self.position.state("p_"))
+        arrays.update(self.orientation.state("q_"))
+        arrays.update(self.stiffness.state("k_"))
+        save_npz(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ExtendedDMP":
+        """Restore a skill written by :meth:`save`; its rollouts are bit-identical."""
+        z = load_npz(path)
+        version = int(z.get("format_version", -1))
+        if version != FORMAT_VERSION:
+            raise InputError(f"{path}: expected skill format_version {FORMAT_VERSION}, got {version}")
+        obj = cls(n_basis=int(z["n_basis"]), alpha=float(z["alpha"]), alpha_x=float(z["alpha_x"]),
+                  width_factor=float(z["width_factor"]), regularization=float(z["regularization"]),
+                  amplitude_eps=float(z["amplitude_eps"]))
+        obj.position.load_state(z, "p_")
+        obj.orientation.load_state(z, "q_")
+        obj.stiffness.load_state(z, "k_")
+        obj.T, obj.dt = float(z["T"]), float(z["dt"])
+        obj.provenance = json.loads(str(z["provenance"]))
+        return obj
+
+
+def _check_vector(v: Any, d: int, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    if v.shape != (d,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{name}: expected {d} finite values, got {v.tolist()}")
+    return v
+
+
+def _check_quat(q: Any, name: str) -> np.ndarray:
+    q = _check_vector(q, 4, name)
+    if abs(np.linalg.norm(q) - 1.0) > 1e-6:
+        raise ValueError(f"{name}: expected a unit quaternion (w, x, y, z), got norm {np.linalg.norm(q)}")
+    return q
+
+
+def _check_bounds(k_bounds: Any) -> tuple[np.ndarray, np.ndarray]:
+    if k_bounds is None:
+        return np.zeros(6), np.full(6, np.inf)
+    try:
+        lo, hi = k_bounds
+    except (TypeError, ValueError):
+        raise ValueError(f"k_bounds: expected (lower, upper), got {k_bounds!r}") from None
+    lo = np.broadcast_to(np.asarray(lo, dtype=float), (6,))
+    hi = np.broadcast_to(np.asarray(hi, dtype=float), (6,))
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo >= hi):
+        raise ValueError(f"k_bounds: expected lower < upper in every direction, got {lo.tolist()}, {hi.tolist()}")
+    return lo, hi
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    if isinstance(o, os.PathLike):
+        return os.fspath(o)
+    raise TypeError(f"provenance: not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,88 @@
+"""Rule ``align``: detect motion intervals and resample demos.parquet into aligned.parquet."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any, Mapping
+
+from vicdmp.align import align_demos
+from vicdmp.errors import InputError
+from vicdmp.fileio import read_table, write_table
+from vicdmp.io import UNITS
+
+__all__ = ["run", "DEFAULTS"]
+
+log = logging.getLogger(__name__)
+
+_REQUIRED = ("T", "hold", "rate", "onset_threshold", "smoothing")
+#: Optional keys of config section ``align`` and their defaults.
+DEFAULTS: dict[str, Any] = {
+    "overrides": {},
+    "median_window": 0.05,
+    "max_gap": 0.5,
+    "outlier_factor": 50.0,
+    "outlier_min_jump": 5e-3,
+    "outlier_min_angle": 0.02,
+    "position_interp": "linear",
+    "min_speed": 5e-3,
+    "min_angular_speed": 0.02,
+}
+
+
+def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any]) -> None:
+    """Align every demonstration of ``inp`` (demos.parquet) and write ``out`` (aligned.parquet).
+
+    Parameters
+    ----------
+    inp, out : path-like
+    params : mapping
+        The config section ``align`` (T, hold, rate, onset_threshold,
+        smoothing, overrides, and the optional keys of :data:`DEFAULTS`).
+    """
+    missing = [k for k in _REQUIRED if k not in params]
+    if missing:
+        raise InputError(f"config align: missing keys {missing}")
+    p = {**DEFAULTS, **{k: v for k, v in params.items() if v is not None}}
+    df, meta_in = read_table(inp)
+    aligned, intervals = align_demos(
+        df,
+        T=float(p["T"]),
+        hold=float(p["hold"]),
+        rate=float(p["rate"]),
+        threshold=float(p["onset_threshold"]),
+        smoothing=float(p["smoothing"]),
+        overrides=p["overrides"],
+        median_window=float(p["median_window"]),
+        max_gap=float(p["max_gap"]),
+        outlier_factor=float(p["outlier_factor"]),
+        outlier_min_jump=float(p["outlier_min_jump"]),
+        outlier_min_angle=float(p["outlier_min_angle"]),
+        position_interp=str(p["position_interp"]),
+        min_speed=float(p["min_speed"]),
+        min_angular_speed=float(p["min_angular_speed"]),
+    )
+    report = []
+    for demo, iv in intervals.items():
+        line = f"{demo}: motion [{iv['t0']:.3f}, {iv['t1']:.3f}] s ({iv['source_t0']}/{iv['source_t1']})"
+        if iv["dropped"]:
+            line += f", dropped outlier rows {iv['dropped']}"
+        if iv["starts_moving"]:
+            line += ", moving at the start of the recording (a naive threshold would give onset 0)"
+        if iv["ends_moving"]:
+            line += ", still moving at the end of the recording"
+        report.append(line)
+    meta = {
+        "units": UNITS,
+        "source": os.fspath(inp),
+        "T": float(p["T"]),
+        "hold": float(p["hold"]),
+        "rate": float(p["rate"]),
+        "intervals": intervals,
+        "dropped": {d: iv["dropped"] for d, iv in intervals.items()},
+        "params": {k: p[k] for k in (*_REQUIRED, *DEFAULTS)},
+        "report": report,
+        "ingest": {k: meta_in.get(k) for k in ("source", "format")},
+    }
+    write_table(aligned, out, meta)
+    log.info("wrote %s: %d demonstrations on %d grid points", out, len(intervals), len(aligned) // max(1, len(intervals)))

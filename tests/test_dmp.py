@@ -1,0 +1,235 @@
+"""Tests of vicdmp.dmp: reproduction, generalisation, degenerate goals, clamping, save/load, the dmp rule."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vicdmp.dmp import DMP, CanonicalSystem, ExtendedDMP
+from vicdmp.errors import InputError
+from vicdmp.fileio import save_npz, write_table
+from vicdmp.pipeline.dmp import run
+from vicdmp.quaternion import qmul, qnormalize, quat_angle, quat_from_rotvec
+
+T = 11.0
+
+
+def reference(rate: float, T: float = T, hold: float = 1.0):
+    """A smooth pouring-like reference (as a GMR output): ~0.4 m, 100°, stiffness dips.
+
+    The y position and the rotational stiffness end where they start (goal == start).
+    """
+    t = np.linspace(0.0, T, int(round(T * rate)) + 1)
+    s = np.clip(t / (T - hold), 0.0, 1.0)
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5  # minimum jerk 0 -> 1, at rest at both ends
+    bump = np.sin(np.pi * mj)
+    P = np.column_stack([0.45 + 0.30 * mj, -0.20 + 0.12 * bump, 0.35 + 0.15 * bump - 0.20 * mj])
+    axis = np.column_stack([np.ones_like(t), 0.3 * bump, 0.2 * np.ones_like(t)])
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q_start = qnormalize(np.array([0.02, 0.999, 0.01, 0.03]))  # near 180° from the base frame
+    Q = qmul(quat_from_rotvec(axis * np.deg2rad(100.0) * mj[:, None]), q_start)
+    kt = 200 + 350 * np.column_stack([mj, mj**2, 0.5 + 0.5 * np.exp(-(((t - 6) / 1.5) ** 2))])
+    kr = 20 - 10 * np.column_stack([np.exp(-(((t - 5) / 1.2) ** 2)) * bump, 0.8 * bump, 0.5 * bump])
+    return t, P, Q, np.column_stack([kt, kr])
+
+
+def errors(roll, P, Q, K):
+    return (
+        1e3 * np.max(np.linalg.norm(roll.P - P, axis=1)),
+        np.rad2deg(np.max(quat_angle(roll.Q, Q))),
+        np.max(np.abs(roll.K - K) / K),
+    )
+
+
+@pytest.fixture(scope="module")
+def ref1k():
+    t, P, Q, K = reference(1000.0)
+    dmp = ExtendedDMP(n_basis=100).fit(t, P, Q, K)
+    return dmp, (t, P, Q, K), dmp.rollout()
+
+
+@pytest.fixture(scope="module")
+def ref200():
+    t, P, Q, K = reference(200.0)
+    return ExtendedDMP(n_basis=100).fit(t, P, Q, K), (t, P, Q, K)
+
+
+def test_canonical_system_and_basis():
+    cs = CanonicalSystem(alpha_x=4.0, n_basis=10, width_factor=1.5)
+    assert cs.phase(np.array([0.0, 2.0]), 2.0) == pytest.approx([1.0, np.exp(-4.0)])
+    # Centres are the phase at evenly spaced times.
+    np.testing.assert_allclose(cs.centres, cs.phase(np.linspace(0, 3.0, 10), 3.0))
+    x = cs.phase(np.linspace(0, 1, 200), 1.0)
+    Phi = cs.features(x)
+    np.testing.assert_allclose(Phi.sum(axis=1), x)  # normalised basis times x
+
+
+def test_reproduces_demonstration_1khz(ref1k):
+    dmp, (t, P, Q, K), roll = ref1k
+    np.testing.assert_allclose(roll.t, t, atol=1e-12)
+    e_p, e_q, e_k = errors(roll, P, Q, K)
+    assert e_p < 1.0 and e_q < 0.5 and e_k < 0.01
+    # Tighter than the targets: Euler at 1 kHz leaves ~0.02 mm, ~0.003°, ~0.03 %.
+    assert e_p < 0.1 and e_q < 0.02 and e_k < 0.002
+    # Velocity of the generated motion matches the demonstration's.
+    V = np.gradient(P, t, axis=0)
+    assert np.max(np.abs(roll.V - V)) < 1e-3
+    # Degenerate dimensions were detected: y position and rotational stiffness end at the start.
+    assert dmp.position.fixed.tolist() == [False, True, False]
+    assert dmp.stiffness.fixed.tolist() == [False, False, True, True, True, True]
+    assert roll.n_clamped == 0
+
+
+def test_quaternion_unit_norm(ref1k):
+    _, _, roll = ref1k
+    np.testing.assert_allclose(np.linalg.norm(roll.Q, axis=1), 1.0, atol=1e-12)
+    # Sign-continuous output.
+    assert np.all(np.sum(roll.Q[1:] * roll.Q[:-1], axis=1) > 0)
+
+
+def test_new_goals_reached_at_the_end(ref200):
+    dmp, (t, P, Q, K) = ref200
+    p_goal = P[-1] + np.array([0.05, -0.10, 0.08])
+    q_goal = qmul(quat_from_rotvec(np.deg2rad(20.0) * np.array([0.0, 0.6, 0.8])), Q[-1])
+    k_goal = K[-1] + np.array([-100.0, 50.0, -200.0, -5.0, 0.0, 3.0])
+    k0 = K[0] + np.array([50.0, 0.0, 0.0, -2.0, 0.0, 0.0])
+    roll = dmp.rollout(p_goal=p_goal, q_goal=q_goal, k0=k0, k_goal=k_goal)
+    assert np.linalg.norm(roll.P[-1] - p_goal) < 1e-3
+    assert np.rad2deg(quat_angle(roll.Q[-1], q_goal)) < 0.5
+    np.testing.assert_allclose(roll.K[-1], k_goal, rtol=0.01)
+    np.testing.assert_allclose(roll.K[0], k0, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(roll.Q, axis=1), 1.0, atol=1e-12)
+    # Goal-scaled dimensions: exactly the demonstration's rollout mapped by g' + G'/G (p - g).
+    base = dmp.rollout()
+    for j in (0, 2):
+        g, g_new, p0 = P[-1, j], p_goal[j], P[0, j]
+        mapped = g_new + (g_new - p0) / (g - p0) * (base.P[:, j] - g)
+        np.testing.assert_allclose(roll.P[:, j], mapped, atol=1e-12)
+    # The fixed-scale y dimension keeps its demonstrated shape (bump of 0.12 m), shifted towards the goal.
+    assert np.ptp(roll.P[:, 1]) < 0.12 + 0.11
+
+
+def test_goal_equal_start_does_not_blow_up():
+    t = np.linspace(0.0, 5.0, 1001)
+    s = t / 5.0
+    Y = np.column_stack([0.3 * np.sin(np.pi * s) ** 2,  # returns to its start: goal == start
+                         0.2 * s**2 * (3 - 2 * s),      # ordinary
+                         np.full_like(t, 0.7)])         # never moves
+    dmp = DMP(3, CanonicalSystem(4.0, 50, 1.5), alpha=48.0, beta=None,
+              regularization=1e-8, amplitude_eps=0.1).fit(t, Y)
+    assert dmp.fixed.tolist() == [True, False, True]
+    assert np.all(np.isfinite(dmp.weights)) and np.max(np.abs(dmp.weights)) < 1e4
+    Y_r, _, _ = dmp.rollout(t, 5.0)
+    assert np.max(np.abs(Y_r - Y)) < 1e-3 * 0.3
+    np.testing.assert_allclose(Y_r[:, 2], 0.7, atol=1e-12)  # a still dimension stays still
+    # A new goal in the degenerate dimension: shape kept (fixed scale), goal reached, no blow-up.
+    Y_g, _, _ = dmp.rollout(t, 5.0, goal=np.array([0.05, 0.2, 0.7]))
+    assert abs(Y_g[-1, 0] - 0.05) < 1e-3 and np.ptp(Y_g[:, 0]) < 0.4
+    # goal == start at rollout time in a goal-scaled dimension: G' = 0, a plain point attractor.
+    Y_s, _, _ = dmp.rollout(t, 5.0, goal=np.array([0.0, 0.0, 0.7]))
+    np.testing.assert_allclose(Y_s[:, 1], 0.0, atol=1e-12)
+
+
+def test_new_tau_stretches_time_and_keeps_path(ref200):
+    dmp, (t, P, Q, K) = ref200
+    base = dmp.rollout()
+    slow = dmp.rollout(tau=2.0 * T)
+    assert slow.t[-1] == pytest.approx(2.0 * T) and len(slow.t) == 2 * len(base.t) - 1
+    # Same path at the same phase: sample 2k of the slow rollout is sample k of the base one.
+    assert np.max(np.linalg.norm(slow.P[::2] - base.P, axis=1)) < 2e-4
+    assert np.rad2deg(np.max(quat_angle(slow.Q[::2], base.Q))) < 0.05
+    np.testing.assert_allclose(slow.K[::2], base.K, rtol=2e-3)
+    # Half the speed.
+    for field in ("V", "Omega"):
+        peak = np.max(np.linalg.norm(getattr(base, field), axis=1))
+        assert np.max(np.linalg.norm(getattr(slow, field), axis=1)) == pytest.approx(0.5 * peak, rel=0.01)
+    fine = dmp.rollout(dt=0.001, tau=3.0)
+    assert fine.t[-1] == pytest.approx(3.0) and len(fine.t) == 3001
+    np.testing.assert_allclose(np.linalg.norm(fine.Q, axis=1), 1.0, atol=1e-12)
+
+
+def test_stiffness_clamped_and_counted(ref200, caplog):
+    dmp, (t, P, Q, K) = ref200
+    lo = np.array([250.0, 250.0, 250.0, 12.0, 12.0, 12.0])
+    hi = np.array([500.0, 500.0, 500.0, 18.0, 18.0, 18.0])
+    raw = dmp.rollout().K
+    with caplog.at_level(logging.WARNING, logger="vicdmp.dmp"):
+        roll = dmp.rollout(k_bounds=(lo, hi))
+    assert np.all(roll.K >= lo) and np.all(roll.K <= hi)
+    assert roll.n_clamped == int(np.sum((raw < lo) | (raw > hi))) > 0
+    assert "clamped" in caplog.text
+    # A goal below zero: the default lower bound 0 keeps the stiffness non-negative.
+    neg = dmp.rollout(k_goal=np.array([-50.0, 550, 550, 20, 20, 20]))
+    assert np.all(neg.K >= 0) and neg.n_clamped > 0
+    with pytest.raises(ValueError, match="k_bounds"):
+        dmp.rollout(k_bounds=(hi, lo))
+    with pytest.raises(ValueError, match="k_bounds"):
+        dmp.rollout(k_bounds=5.0)
+
+
+def test_save_load_round_trip(ref200, tmp_path):
+    dmp, (t, P, Q, K) = ref200
+    prov = {"config": {"n_basis": 100}, "inputs": {"gmr": "abc"}, "note": np.float64(1.5)}
+    dmp.save(tmp_path / "skill.npz", provenance=prov)
+    assert [p.name for p in tmp_path.iterdir()] == ["skill.npz"]  # no temp file left
+    again = ExtendedDMP.load(tmp_path / "skill.npz")
+    assert again.provenance == {"config": {"n_basis": 100}, "inputs": {"gmr": "abc"}, "note": 1.5}
+    assert again.params == dmp.params and again.T == dmp.T and again.dt == dmp.dt
+    kw = dict(p_goal=P[-1] + 0.02, q0=Q[0], k_goal=K[-1] - 10.0, tau=9.0)
+    for a, b in ((dmp.rollout(), again.rollout()), (dmp.rollout(**kw), again.rollout(**kw))):
+        for field in ("t", "P", "V", "A", "Q", "Omega", "K"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+
+
+def test_validation():
+    t, P, Q, K = reference(20.0)
+    dmp = ExtendedDMP(n_basis=20)
+    with pytest.raises(RuntimeError, match="fit"):
+        dmp.rollout()
+    t_bad = t.copy()
+    t_bad[5] += 0.01
+    with pytest.raises(InputError, match="uniform"):
+        dmp.fit(t_bad, P, Q, K)
+    with pytest.raises(InputError, match=r"P: expected shape \(221, 3\)"):
+        dmp.fit(t, P[:, :2], Q, K)
+    with pytest.raises(InputError, match="unit quaternions"):
+        dmp.fit(t, P, 2 * Q, K)
+    K_nan = K.copy()
+    K_nan[7, 2] = np.nan
+    with pytest.raises(InputError, match="row 7"):
+        dmp.fit(t, P, Q, K_nan)
+    dmp.fit(t, P, Q, K)
+    with pytest.raises(ValueError, match="q_goal"):
+        dmp.rollout(q_goal=[1.0, 1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="tau"):
+        dmp.rollout(tau=-1.0)
+    with pytest.raises(ValueError, match="dmp.n_basis"):
+        ExtendedDMP(n_basis=1)
+
+
+def test_pipeline_run(tmp_path):
+    t, P, Q, K = reference(100.0)
+    save_npz(tmp_path / "gmr.npz", t=t, mu_p=P, Q=Q, Sigma_p=np.zeros((len(t), 3, 3)))
+    cols = ["kx", "ky", "kz", "krx", "kry", "krz"]
+    write_table(pd.DataFrame(np.column_stack([t, K]), columns=["t", *cols]), tmp_path / "stiffness.parquet", {})
+    params = {"n_basis": 60, "alpha_x": 4.0, "alpha": 48.0, "width_factor": 1.5,
+              "regularization": 1e-8, "amplitude_eps": 0.1}
+    run(tmp_path / "gmr.npz", tmp_path / "stiffness.parquet", tmp_path / "out" / "skill.npz", params)
+    skill = ExtendedDMP.load(tmp_path / "out" / "skill.npz")
+    prov = skill.provenance
+    assert prov["config"] == params and len(prov["config_sha256"]) == 64
+    assert set(prov["inputs"]) == {"gmr", "stiffness"} and len(prov["inputs"]["gmr"]["sha256"]) == 64
+    rep = prov["reproduction"]
+    assert rep["max_position_error_mm"] < 1.0 and rep["max_orientation_error_deg"] < 0.5
+    assert rep["max_stiffness_rel_error"] < 0.01
+    assert skill.params["n_basis"] == 60 and skill.T == pytest.approx(T)
+    # Mismatched grids are refused, naming both files.
+    write_table(pd.DataFrame(np.column_stack([t[:-1], K[:-1]]), columns=["t", *cols]), tmp_path / "short.parquet", {})
+    with pytest.raises(InputError, match="short.parquet"):
+        run(tmp_path / "gmr.npz", tmp_path / "short.parquet", tmp_path / "x.npz", params)
+    assert not (tmp_path / "x.npz").exists()
+    json.dumps(prov)  # plain JSON

@@ -1,0 +1,222 @@
+"""Tests of vicdmp.gmr: GMR moments, recovery of a known curve, encode and the gmr rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import multivariate_normal
+
+from vicdmp.errors import InputError
+from vicdmp.fileio import load_npz, write_table
+from vicdmp.gmr import encode, fit_gmm, gmr
+from vicdmp.pipeline.gmr import run
+from vicdmp.quaternion import qexp, qmul, qnormalize
+
+PARAMS = dict(n_components=5, mode="joint", reg_covar=1e-6, n_init=1, max_iter=200, rate=50.0)
+
+
+def random_mixture(rng: np.random.Generator, n_comp: int, d: int):
+    weights = rng.uniform(0.2, 1.0, n_comp)
+    weights /= weights.sum()
+    means = rng.normal(size=(n_comp, d)) * 2.0
+    A = rng.normal(size=(n_comp, d, d))
+    covariances = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(d)
+    return weights, means, covariances
+
+
+def slow_gmr(weights, means, covariances, t, in_dims):
+    """Reference GMR, one query point at a time, textbook formulas with explicit inverses."""
+    d = means.shape[1]
+    out = [i for i in range(d) if i not in in_dims]
+    mus, sigmas = [], []
+    for x in np.atleast_2d(t):
+        p = np.array([w * multivariate_normal(m[in_dims], c[np.ix_(in_dims, in_dims)]).pdf(x)
+                      for w, m, c in zip(weights, means, covariances)])
+        p /= p.sum()
+        mu = np.zeros(len(out))
+        second = np.zeros((len(out), len(out)))
+        for ph, m, c in zip(p, means, covariances):
+            inv = np.linalg.inv(c[np.ix_(in_dims, in_dims)])
+            c_yx = c[np.ix_(out, in_dims)]
+            mh = m[out] + c_yx @ inv @ (x - m[in_dims])
+            ch = c[np.ix_(out, out)] - c_yx @ inv @ c_yx.T
+            mu += ph * mh
+            second += ph * (ch + np.outer(mh, mh))
+        mus.append(mu)
+        sigmas.append(second - np.outer(mu, mu))
+    return np.array(mus), np.array(sigmas)
+
+
+def tangent_table(rng: np.random.Generator, n_demos=6, T=2.0, rate=50.0, noise=0.003):
+    """Demonstrations of a known smooth curve plus noise growing with t (as the logmap output)."""
+    t = np.linspace(0.0, T, int(round(T * rate)) + 1)
+    rows = []
+    for i in range(n_demos):
+        P = np.column_stack([0.4 + 0.2 * np.sin(t), 0.1 * t, 0.3 + 0.05 * np.cos(2 * t)])
+        U = np.column_stack([0.3 * t / T, 0.1 * np.sin(t), -0.05 * t])
+        P = P + rng.normal(size=P.shape) * noise * (1 + t[:, None])
+        U = U + rng.normal(size=U.shape) * noise
+        df = pd.DataFrame(np.column_stack([t, P, U]), columns=["t", "px", "py", "pz", "ux", "uy", "uz"])
+        df.insert(0, "demo", f"d{i}")
+        rows.append(df)
+    return pd.concat(rows, ignore_index=True)
+
+
+def true_curve(t):
+    return np.column_stack([0.4 + 0.2 * np.sin(t), 0.1 * t, 0.3 + 0.05 * np.cos(2 * t)])
+
+
+@pytest.mark.parametrize("in_dims", [(0,), (0, 2)])
+def test_vectorised_equals_slow_loop(in_dims):
+    rng = np.random.default_rng(1)
+    w, m, c = random_mixture(rng, 4, 4)
+    t = rng.normal(size=(25, len(in_dims))) * 2.0
+    mu, Sigma = gmr(w, m, c, t if len(in_dims) > 1 else t[:, 0], in_dims=in_dims)
+    mu_ref, Sigma_ref = slow_gmr(w, m, c, t, list(in_dims))
+    np.testing.assert_allclose(mu, mu_ref, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(Sigma, Sigma_ref, rtol=0, atol=1e-10)
+
+
+def test_covariance_symmetric_psd_at_every_step():
+    rng = np.random.default_rng(2)
+    w, m, c = random_mixture(rng, 6, 4)
+    # Positions far from the origin with a tiny spread: the uncentred formula would cancel.
+    m[:, 1:] += 500.0
+    D = np.diag([1.0, 1e-3, 1e-3, 1e-3])
+    c = D @ c @ D
+    t = np.linspace(-30, 30, 2001)  # far beyond the components as well (log-sum-exp)
+    mu, Sigma = gmr(w, m, c, t)
+    assert np.all(np.isfinite(mu)) and np.all(np.isfinite(Sigma))
+    np.testing.assert_array_equal(Sigma, np.swapaxes(Sigma, 1, 2))
+    assert np.min(np.linalg.eigvalsh(Sigma)) > 0.0
+
+
+def test_single_component_is_gaussian_conditional():
+    rng = np.random.default_rng(3)
+    _, m, c = random_mixture(rng, 1, 3)
+    t = np.linspace(-2, 2, 7)
+    mu, Sigma = gmr(np.ones(1), m, c, t)
+    S = c[0]
+    expected_mu = m[0, 1:] + np.outer(t - m[0, 0], S[1:, 0] / S[0, 0])
+    expected_S = S[1:, 1:] - np.outer(S[1:, 0], S[0, 1:]) / S[0, 0]
+    np.testing.assert_allclose(mu, expected_mu, atol=1e-12)
+    np.testing.assert_allclose(Sigma, np.broadcast_to(expected_S, Sigma.shape), atol=1e-12)
+
+
+def test_law_of_total_covariance_matters():
+    # Two equally likely components at the same time, y = -1 and y = +1, each with variance 0.01.
+    w = np.array([0.5, 0.5])
+    m = np.array([[0.0, -1.0], [0.0, 1.0]])
+    c = np.array([np.diag([1.0, 0.01]), np.diag([1.0, 0.01])])
+    mu, Sigma = gmr(w, m, c, np.array([0.0, 0.5]))
+    np.testing.assert_allclose(mu[:, 0], 0.0, atol=1e-15)
+    np.testing.assert_allclose(Sigma[:, 0, 0], 1.01, atol=1e-12)  # weighted mean of covariances: 0.01
+
+
+def test_matches_gmr_library():
+    gmr_lib = pytest.importorskip("gmr")
+    rng = np.random.default_rng(4)
+    w, m, c = random_mixture(rng, 3, 4)
+    lib = gmr_lib.GMM(n_components=3, priors=w, means=m, covariances=c)
+    t = np.array([-1.0, 0.0, 0.7, 2.5])
+    mu, Sigma = gmr(w, m, c, t)
+    for i, ti in enumerate(t):
+        mvn = lib.condition([0], np.array([ti])).to_mvn()
+        np.testing.assert_allclose(mu[i], mvn.mean, atol=1e-10)
+        np.testing.assert_allclose(Sigma[i], mvn.covariance, atol=1e-10)
+
+
+def test_gmr_rejects_bad_shapes():
+    w, m, c = random_mixture(np.random.default_rng(0), 2, 3)
+    with pytest.raises(ValueError, match="in_dims"):
+        gmr(w, m, c, np.zeros(3), in_dims=(0, 1, 2))
+    with pytest.raises(ValueError, match="t: expected shape"):
+        gmr(w, m, c, np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="weights/covariances"):
+        gmr(w[:1], m, c, np.zeros(3))
+
+
+def test_fit_gmm_validates():
+    with pytest.raises(InputError, match="finite"):
+        fit_gmm(np.array([[0.0, np.nan], [1.0, 2.0]]), 1, seed=0)
+    with pytest.raises(ValueError, match="n_components"):
+        fit_gmm(np.zeros((3, 2)), 5, seed=0)
+
+
+def test_encode_recovers_known_curve():
+    rng = np.random.default_rng(5)
+    df = tangent_table(rng, n_demos=8)
+    res = encode(df, np.array([1.0, 0, 0, 0]), PARAMS, seed=7)
+    t = res["t"]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(2.0) and len(t) == 101
+    # The noise std is 3 mm (1 + t), so the mean of 8 demonstrations is known to ~1-3 mm.
+    err = np.linalg.norm(res["mu_p"] - true_curve(t), axis=1)
+    assert np.max(err) < 8e-3 and np.sqrt(np.mean(err**2)) < 3e-3
+    # The spread follows the injected noise std 0.003 (1 + t) in every direction (within a factor).
+    std = np.sqrt(np.diagonal(res["Sigma_p"], axis1=1, axis2=2))
+    inner = (t > 0.2) & (t < 1.8)
+    ratio = std[inner] / (0.003 * (1 + t[inner, None]))
+    assert 0.5 < np.median(ratio) < 2.0
+    # Increasing noise -> increasing spread.
+    assert np.mean(std[t > 1.5]) > 1.5 * np.mean(std[t < 0.5])
+
+
+def test_encode_outputs_in_original_units_and_Q():
+    rng = np.random.default_rng(6)
+    df = tangent_table(rng)
+    q_ref = qnormalize(np.array([0.1, 0.9, 0.3, -0.2]))
+    res = encode(df, q_ref, PARAMS, seed=1)
+    # The stored mixtures are in the table's units: GMR on them gives the stored moments.
+    mu, Sigma = gmr(res["gmm_p_weights"], res["gmm_p_means"], res["gmm_p_covariances"], res["t"])
+    np.testing.assert_allclose(mu, res["mu_p"], atol=1e-12)
+    np.testing.assert_allclose(Sigma, res["Sigma_p"], atol=1e-15)
+    assert res["gmm_u_means"].shape == (5, 4) and res["gmm_u_covariances"].shape == (5, 4, 4)
+    np.testing.assert_allclose(res["Q"], qmul(qexp(res["mu_u"]), q_ref), atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(res["Q"], axis=1), 1.0, atol=1e-15)
+    # Deterministic for a seed.
+    again = encode(df, q_ref, PARAMS, seed=1)
+    np.testing.assert_array_equal(again["mu_u"], res["mu_u"])
+
+
+def test_encode_per_dim_mode():
+    rng = np.random.default_rng(8)
+    df = tangent_table(rng)
+    res = encode(df, np.array([1.0, 0, 0, 0]), {**PARAMS, "mode": "per_dim"}, seed=2)
+    assert res["gmm_p_weights"].shape == (3, 5)
+    assert res["gmm_p_means"].shape == (3, 5, 2)
+    assert res["gmm_u_covariances"].shape == (3, 5, 2, 2)
+    off = res["Sigma_p"] - np.einsum("nii->ni", res["Sigma_p"])[:, :, None] * np.eye(3)
+    assert np.all(off == 0.0)
+    assert np.max(np.linalg.norm(res["mu_p"] - true_curve(res["t"]), axis=1)) < 5e-3
+
+
+def test_encode_validates():
+    df = tangent_table(np.random.default_rng(0), n_demos=2)
+    with pytest.raises(ValueError, match="gmr.mode"):
+        encode(df, [1, 0, 0, 0], {**PARAMS, "mode": "both"}, seed=0)
+    with pytest.raises(InputError, match="missing columns"):
+        encode(df.drop(columns="uy"), [1, 0, 0, 0], PARAMS, seed=0)
+    with pytest.raises(InputError, match="q_ref"):
+        encode(df, [1, 1, 0, 0], PARAMS, seed=0)
+    bad = df.copy()
+    bad.loc[5, "px"] = np.nan
+    with pytest.raises(InputError, match="row 5"):
+        encode(bad, [1, 0, 0, 0], PARAMS, seed=0)
+
+
+def test_pipeline_run(tmp_path):
+    df = tangent_table(np.random.default_rng(9), n_demos=3)
+    q_ref = [0.0, 1.0, 0.0, 0.0]
+    write_table(df, tmp_path / "tangent.parquet", {"q_ref": q_ref, "chart": "mean"})
+    run(tmp_path / "tangent.parquet", tmp_path / "out" / "gmr.npz", {**PARAMS, "n_components": 3}, seed=3)
+    z = load_npz(tmp_path / "out" / "gmr.npz")
+    for key in ("t", "mu_p", "Sigma_p", "mu_u", "Sigma_u", "q_ref", "Q",
+                "gmm_p_weights", "gmm_p_means", "gmm_p_covariances",
+                "gmm_u_weights", "gmm_u_means", "gmm_u_covariances"):
+        assert key in z
+    assert z["Sigma_u"].shape == (101, 3, 3)
+    np.testing.assert_array_equal(z["q_ref"], q_ref)
+    write_table(df, tmp_path / "nometa.parquet", {"chart": "mean"})
+    with pytest.raises(InputError, match="q_ref"):
+        run(tmp_path / "nometa.parquet", tmp_path / "x.npz", PARAMS, seed=3)

@@ -1,0 +1,150 @@
+"""Properties of vicdmp.quaternion: log/exp round trips, products, slerp, conversions, mean."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy.spatial.transform import Rotation
+
+from vicdmp import quaternion as qt
+
+settings.register_profile("vicdmp", max_examples=60, deadline=None)
+settings.load_profile("vicdmp")
+
+_finite = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def unit_quats(draw):
+    v = draw(arrays(np.float64, 4, elements=_finite))
+    n = np.linalg.norm(v)
+    if n < 1e-3:
+        v, n = np.array([1.0, 0.0, 0.0, 0.0]), 1.0
+    return v / n
+
+
+@st.composite
+def tangents(draw, max_norm=np.pi - 1e-3):
+    u = draw(arrays(np.float64, 3, elements=st.floats(-4.0, 4.0, allow_nan=False)))
+    n = np.linalg.norm(u)
+    if n > max_norm:
+        u = u / n * max_norm * draw(st.floats(0.0, 1.0))
+    return u
+
+
+def _same_rotation(p, q, atol=1e-9):
+    return min(np.abs(p - q).max(), np.abs(p + q).max()) < atol
+
+
+@given(unit_quats())
+def test_exp_log_is_identity_up_to_sign(q):
+    assert _same_rotation(qt.qexp(qt.qlog(q)), q)
+
+
+@given(tangents())
+def test_log_exp_is_identity_inside_the_ball(u):
+    np.testing.assert_allclose(qt.qlog(qt.qexp(u)), u, atol=1e-9)
+
+
+def test_log_exp_small_angle_branch():
+    for eps in (0.0, 1e-12, 1e-8, 1e-6, 2e-6, 1e-4):
+        u = np.array([eps, -0.5 * eps, 0.25 * eps])
+        q = qt.qexp(u)
+        np.testing.assert_allclose(np.linalg.norm(q), 1.0, atol=1e-15)
+        np.testing.assert_allclose(qt.qlog(q), u, atol=1e-15, rtol=1e-9)
+
+
+@given(unit_quats(), unit_quats(), unit_quats())
+def test_qmul_associative_and_inverse(p, q, r):
+    np.testing.assert_allclose(qt.qmul(qt.qmul(p, q), r), qt.qmul(p, qt.qmul(q, r)), atol=1e-12)
+    np.testing.assert_allclose(qt.qmul(q, qt.qconj(q)), [1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(qt.qmul(qt.qconj(q), q), [1, 0, 0, 0], atol=1e-12)
+
+
+@given(unit_quats(), unit_quats())
+def test_qmul_matches_matrix_product(p, q):
+    np.testing.assert_allclose(
+        qt.matrix_from_quat(qt.qmul(p, q)), qt.matrix_from_quat(p) @ qt.matrix_from_quat(q), atol=1e-12
+    )
+
+
+@given(unit_quats(), unit_quats())
+def test_slerp_endpoints_and_constant_angular_speed(q0, q1):
+    s = np.linspace(0.0, 1.0, 11)
+    Q = qt.slerp(q0, q1, s)
+    np.testing.assert_allclose(Q[0], q0, atol=1e-12)
+    assert _same_rotation(Q[-1], q1)
+    np.testing.assert_allclose(np.linalg.norm(Q, axis=1), 1.0, atol=1e-12)
+    steps = qt.quat_angle(Q[1:], Q[:-1])
+    np.testing.assert_allclose(steps, qt.quat_angle(q0, q1) / 10.0, atol=1e-7)
+
+
+def test_slerp_takes_the_shorter_arc():
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    q1 = -qt.quat_from_rotvec([0.0, 0.0, 0.5])  # same rotation as +, opposite sign
+    mid = qt.slerp(q0, q1, 0.5)
+    np.testing.assert_allclose(qt.quat_angle(mid, q0), 0.25, atol=1e-12)
+
+
+def test_make_continuous_removes_sign_jumps_and_keeps_rotations():
+    rng = np.random.default_rng(0)
+    Q = qt.quat_from_rotvec(np.cumsum(rng.normal(0, 0.05, (200, 3)), axis=0))
+    flips = rng.choice([-1.0, 1.0], size=200)
+    Qc = qt.make_continuous(Q * flips[:, None])
+    assert np.all(np.sum(Qc[1:] * Qc[:-1], axis=1) >= 0)
+    assert _same_rotation(Qc[0], Q[0])
+    np.testing.assert_allclose(np.abs(np.sum(Qc * Q, axis=1)), 1.0, atol=1e-12)
+
+
+def test_align_sign():
+    rng = np.random.default_rng(1)
+    Q = qt.qnormalize(rng.normal(size=(50, 4)))
+    ref = qt.qnormalize(rng.normal(size=4))
+    A = qt.align_sign(Q, ref)
+    assert np.all(A @ ref >= 0)
+    np.testing.assert_allclose(np.abs(A), np.abs(Q))
+
+
+@given(unit_quats())
+def test_matrix_round_trip_and_scipy(q):
+    R = qt.matrix_from_quat(q)
+    np.testing.assert_allclose(R, Rotation.from_quat(qt.xyzw_from_wxyz(q)).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert _same_rotation(qt.quat_from_matrix(R), q, atol=1e-9)
+    assert qt.quat_from_matrix(R)[0] >= 0
+
+
+@given(unit_quats())
+def test_rotvec_matches_scipy(q):
+    r = qt.rotvec_from_quat(q)
+    r_scipy = Rotation.from_quat(qt.xyzw_from_wxyz(q)).as_rotvec()
+    if np.linalg.norm(r) < np.pi - 1e-6:  # at exactly pi both signs are valid
+        np.testing.assert_allclose(r, r_scipy, atol=1e-9)
+    assert _same_rotation(qt.quat_from_rotvec(r), q)
+    np.testing.assert_allclose(r, 2.0 * qt.qlog(q if q[0] >= 0 else -q), atol=1e-12)
+
+
+def test_order_conversions_are_inverse():
+    q = np.array([0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_array_equal(qt.xyzw_from_wxyz(q), [0.2, 0.3, 0.4, 0.1])
+    np.testing.assert_array_equal(qt.wxyz_from_xyzw(qt.xyzw_from_wxyz(q)), q)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_quat_mean_of_symmetric_cloud_is_its_centre(seed):
+    rng = np.random.default_rng(seed)
+    centre = qt.qnormalize(rng.normal(size=4))
+    d = rng.normal(0.0, 0.2, (100, 3))
+    U = np.concatenate([d, -d])  # symmetric about the centre in its tangent space
+    Q = qt.qmul(qt.qexp(U), centre)
+    Q *= rng.choice([-1.0, 1.0], size=(len(Q), 1))  # signs must not matter
+    m = qt.quat_mean(Q)
+    assert m[0] >= 0
+    assert abs(m @ centre) == pytest.approx(1.0, abs=1e-12)  # angle via arccos is only sqrt(eps) accurate
+
+
+def test_quat_angle_double_cover():
+    q = qt.quat_from_rotvec([0.3, 0.0, 0.0])
+    assert qt.quat_angle(q, -q) == pytest.approx(0.0, abs=1e-7)
+    assert qt.quat_angle(q, [1, 0, 0, 0]) == pytest.approx(0.3)

@@ -1,0 +1,9 @@
+"""Snakemake shim of rule align: demos.parquet -> aligned.parquet."""
+
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])  # noqa: F821
+
+from vicdmp.pipeline.align import run  # noqa: E402
+
+run(snakemake.input[0], snakemake.output[0], dict(snakemake.params.cfg))  # noqa: F821

@@ -1,0 +1,9 @@
+"""Snakemake shim of rule gmr: tangent.parquet -> gmr.npz."""
+
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])  # noqa: F821 (snakemake is injected)
+
+from vicdmp.pipeline.gmr import run  # noqa: E402
+
+run(snakemake.input[0], snakemake.output[0], dict(snakemake.params.cfg), seed=snakemake.params.seed)  # noqa: F821

@@ -1,0 +1,9 @@
+"""Snakemake shim of rule ingest: demos.dir -> data/interim/demos.parquet."""
+
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])  # noqa: F821
+
+from vicdmp.pipeline.ingest import run  # noqa: E402
+
+run(snakemake.params.demo_dir, snakemake.output[0], dict(snakemake.params.cfg))  # noqa: F821

@@ -1,0 +1,9 @@
+"""Snakemake shim of rule logmap: aligned.parquet -> tangent.parquet."""
+
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])  # noqa: F821
+
+from vicdmp.pipeline.logmap import run  # noqa: E402
+
+run(snakemake.input[0], snakemake.output[0], dict(snakemake.params.cfg))  # noqa: F821
