@@ -1,0 +1,537 @@
+"""Pour outcome of a rollout: a ballistic liquid-stream model and the success criterion.
+
+The pour model
+--------------
+The liquid leaves the bottle through its mouth while the bottle axis (``+x`` of
+the TCP frame, from the bottom to the mouth) is tilted from the upward vertical
+by more than the bottle's pour angle, ``θ > bottle.pour_angle_deg``; the tilt
+is computed from the logged TCP orientation, ``θ = arccos(a_z)`` with
+``a = R(q) e_x``. Every log row with ``θ > θ_pour`` emits one liquid parcel (so
+parcels are equal shares of the pour *time*). A parcel starts at the mouth
+position ``m`` (logged, or ``p + R(q) mouth`` from the config) with the mouth's
+velocity ``ṁ`` (central finite differences of the mouth positions over ``t``)
+plus an exit velocity ``v_e a`` along the bottle axis. The exit speed is
+Torricelli's ``v_e = sqrt(2 g h)`` with the head ``h = ℓ (cos θ_pour − cos θ)``:
+at the pour angle the free surface passes through the mouth, and tilting on
+about the liquid's centre (taken as the bottle's centre of mass, ``ℓ =
+|mouth − com|``) lowers the mouth by that much below the surface (the drop of
+the level as liquid leaves is neglected). ``scene.liquid.exit_speed`` (m/s)
+replaces the estimate by a fixed speed when it is not null. The parcel then
+falls ballistically, without drag, ``r(τ) = m + v τ − ½ g τ² e_z``, to the
+plane of the target cup's rim (cup base z + cup height); the landing time is
+the descending root ``τ* = (v_z + sqrt(v_z² + 2 g (m_z − z_rim))) / g``. A
+parcel that starts below the rim plane and never rises to it lands where it
+starts. It falls into a cup when its landing point lies inside the cup's
+opening, ``‖xy − c_xy‖ < radius − wall``.
+
+The success criterion
+---------------------
+A pour succeeds when (1) liquid left at all (the tilt exceeded the pour
+angle at least once), (2) every parcel landed inside the target cup's opening,
+and (3) the bottle never touched a cup or the table (every bottle–cup and
+bottle–table contact force in the log is zero). Nothing here is tuned: the
+opening radius, rim height, pour angle and lever come from the config geometry.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import Any, Mapping
+
+import numpy as np
+import pandas as pd
+
+from vicdmp.errors import InputError
+from vicdmp.quaternion import matrix_from_quat
+
+__all__ = [
+    "Parcels",
+    "pour_parcels",
+    "pour_outcome",
+    "stream_points",
+    "exit_speed",
+    "ballistic_landing",
+    "contact_columns",
+    "mouth_for_landing",
+    "DEFAULT_GRAVITY",
+]
+
+log = logging.getLogger(__name__)
+
+#: m/s², magnitude of gravity (MuJoCo's default ``-9.81`` along z).
+DEFAULT_GRAVITY = 9.81
+
+_POSE_COLS = ["p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"]
+_MOUTH_COLS = ["mouth_x", "mouth_y", "mouth_z"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Parcels:
+    """The liquid parcels of one rollout (one per pouring log row).
+
+    Attributes
+    ----------
+    t0 : ndarray, shape (n,)
+        Time each parcel leaves the mouth, s.
+    r0 : ndarray, shape (n, 3)
+        Start position (the mouth), base frame, m.
+    v0 : ndarray, shape (n, 3)
+        Start velocity: mouth velocity plus exit velocity along the axis, m/s.
+    v_exit : ndarray, shape (n,)
+        Exit speed relative to the bottle, m/s.
+    t_flight : ndarray, shape (n,)
+        Flight time to the target cup's rim plane, s (0 for a parcel that
+        starts below the plane and never reaches it).
+    landing : ndarray, shape (n, 3)
+        Landing point on the target cup's rim plane, m.
+    in_cup : dict[str, ndarray of bool, shape (n,)]
+        For every cup of the scene: the parcel lands inside that cup's opening
+        (each cup's own rim plane).
+    tilt : ndarray, shape (n_rows,)
+        Tilt of the bottle axis from the upward vertical for every log row, rad.
+    gravity : float
+        m/s².
+    target : str
+        Name of the target cup (the rim plane of ``landing``).
+    """
+
+    t0: np.ndarray
+    r0: np.ndarray
+    v0: np.ndarray
+    v_exit: np.ndarray
+    t_flight: np.ndarray
+    landing: np.ndarray
+    in_cup: dict[str, np.ndarray]
+    tilt: np.ndarray
+    gravity: float
+    target: str
+
+    @property
+    def n(self) -> int:
+        """Number of parcels."""
+        return int(self.t0.shape[0])
+
+    def positions_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions of the parcels in flight at each of ``times``.
+
+        Parameters
+        ----------
+        times : ndarray, shape (n_times,)
+            s.
+
+        Returns
+        -------
+        points : ndarray, shape (n_points, 3)
+            In-flight parcel positions, concatenated over the times, m.
+        lengths : ndarray of int, shape (n_times,)
+            Number of points belonging to each time (``sum == n_points``).
+        """
+        times = np.asarray(times, dtype=float)
+        chunks, lengths = [], np.zeros(times.shape[0], dtype=np.int64)
+        for i, t in enumerate(times):
+            tau = t - self.t0
+            sel = (tau >= 0.0) & (tau <= self.t_flight)
+            tau = tau[sel]
+            pts = self.r0[sel] + self.v0[sel] * tau[:, None]
+            pts[:, 2] -= 0.5 * self.gravity * tau**2
+            chunks.append(pts)
+            lengths[i] = pts.shape[0]
+        points = np.concatenate(chunks, axis=0) if chunks else np.zeros((0, 3))
+        return points, lengths
+
+
+def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float = DEFAULT_GRAVITY) -> np.ndarray:
+    """Torricelli exit speed ``sqrt(2 g ℓ (cos θ_pour − cos θ))``, zero below the pour angle.
+
+    Parameters
+    ----------
+    tilt : ndarray, shape (n,)
+        Tilt θ of the bottle axis from the upward vertical, rad.
+    pour_angle : float
+        θ_pour, rad.
+    lever : float
+        ℓ, distance from the liquid's centre to the mouth along the axis, m.
+    gravity : float
+        g, m/s².
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        m/s.
+    """
+    head = lever * (np.cos(pour_angle) - np.cos(np.asarray(tilt, dtype=float)))
+    return np.sqrt(2.0 * gravity * np.clip(head, 0.0, None))
+
+
+def ballistic_landing(r0: np.ndarray, v0: np.ndarray, z_plane: float, gravity: float = DEFAULT_GRAVITY):
+    """Closed-form drag-free flight of point parcels down to the plane ``z = z_plane``.
+
+    .. math:: \\tau^* = \\frac{v_z + \\sqrt{v_z^2 + 2 g (z_0 - z_{plane})}}{g}
+
+    the later (descending) crossing. A parcel that starts below the plane and
+    cannot rise to it (negative discriminant) gets ``τ* = 0``: it lands where it starts.
+
+    Parameters
+    ----------
+    r0 : ndarray, shape (n, 3)
+        Start positions, m.
+    v0 : ndarray, shape (n, 3)
+        Start velocities, m/s.
+    z_plane : float
+        Height of the landing plane, m.
+    gravity : float
+        m/s².
+
+    Returns
+    -------
+    t_flight : ndarray, shape (n,)
+        s.
+    landing : ndarray, shape (n, 3)
+        Landing points (z equals ``z_plane`` for parcels that reach it), m.
+    """
+    r0 = np.asarray(r0, dtype=float)
+    v0 = np.asarray(v0, dtype=float)
+    vz = v0[:, 2]
+    disc = vz**2 + 2.0 * gravity * (r0[:, 2] - z_plane)
+    reaches = disc >= 0.0
+    t_flight = np.where(reaches, (vz + np.sqrt(np.clip(disc, 0.0, None))) / gravity, 0.0)
+    # A parcel starting above the plane always reaches it; the root is >= 0 then.
+    t_flight = np.clip(t_flight, 0.0, None)
+    landing = r0 + v0 * t_flight[:, None]
+    landing[:, 2] -= 0.5 * gravity * t_flight**2
+    landing[reaches, 2] = z_plane
+    return t_flight, landing
+
+
+def contact_columns(columns) -> dict[str, list[str]]:
+    """Find the contact-force columns of a rollout log by name.
+
+    A column is a contact column when its name contains ``force`` or
+    ``contact`` or starts with ``f_``; it belongs to ``cup`` or ``table`` when its name contains that
+    word, and to ``total`` otherwise. The rollout log (:mod:`vicdmp.rollout`)
+    has ``f_contact`` (total), ``f_cup`` and ``f_table``.
+
+    Returns
+    -------
+    dict with keys ``"cup"``, ``"table"``, ``"total"``, each a list of column names.
+    """
+    out: dict[str, list[str]] = {"cup": [], "table": [], "total": []}
+    for c in columns:
+        name = str(c).lower()
+        if not ("force" in name or "contact" in name or name.startswith("f_")):
+            continue
+        if "cup" in name:
+            out["cup"].append(c)
+        elif "table" in name:
+            out["table"].append(c)
+        else:
+            out["total"].append(c)
+    return out
+
+
+def _cfg(mapping: Mapping[str, Any], key: str, where: str) -> Any:
+    if not isinstance(mapping, Mapping) or key not in mapping:
+        raise InputError(f"config {where}.{key}: expected a value, got nothing")
+    return mapping[key]
+
+
+def _positive(value: Any, where: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"config {where}: expected a positive number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0.0:
+        raise InputError(f"config {where}: expected a positive number, got {value!r}")
+    return v
+
+
+def _cup_geometry(scene_cfg: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], float, float]:
+    """Cup base centres, opening (inner) radius and height from ``scene``."""
+    cup = _cfg(scene_cfg, "cup", "scene")
+    radius = _positive(_cfg(cup, "radius", "scene.cup"), "scene.cup.radius")
+    wall = float(_cfg(cup, "wall", "scene.cup"))
+    height = _positive(_cfg(cup, "height", "scene.cup"), "scene.cup.height")
+    if not 0.0 <= wall < radius:
+        raise InputError(f"config scene.cup.wall: expected 0 <= wall < radius = {radius}, got {wall}")
+    cups_raw = _cfg(scene_cfg, "cups", "scene")
+    if not isinstance(cups_raw, Mapping) or not cups_raw:
+        raise InputError(f"config scene.cups: expected a mapping name -> [x, y, z], got {cups_raw!r}")
+    cups = {}
+    for name, pos in cups_raw.items():
+        arr = np.asarray(pos, dtype=float)
+        if arr.shape != (3,):
+            raise InputError(f"config scene.cups.{name}: expected [x, y, z], got {pos!r}")
+        cups[str(name)] = arr
+    return cups, radius - wall, height
+
+
+def _liquid(scene_cfg: Mapping[str, Any]) -> tuple[float | None, float]:
+    liquid = scene_cfg.get("liquid") or {}
+    speed = liquid.get("exit_speed")
+    if speed is not None:
+        speed = float(speed)
+        if not np.isfinite(speed) or speed < 0.0:
+            raise InputError(f"config scene.liquid.exit_speed: expected null or a speed >= 0 m/s, got {speed!r}")
+    gravity = _positive(liquid.get("gravity", DEFAULT_GRAVITY), "scene.liquid.gravity")
+    return speed, gravity
+
+
+def _log_arrays(log_df: pd.DataFrame, bottle_cfg: Mapping[str, Any]):
+    """t (n,), mouth (n, 3), bottle axis (n, 3) from the log."""
+    if not isinstance(log_df, pd.DataFrame):
+        raise InputError(f"log: expected a pandas DataFrame, got {type(log_df).__name__}")
+    missing = [c for c in ["t", *_POSE_COLS[3:]] if c not in log_df.columns]
+    if missing:
+        raise InputError(f"log: expected columns t, q_w, q_x, q_y, q_z; missing {missing}")
+    if len(log_df) < 2:
+        raise InputError(f"log: expected at least 2 rows, got {len(log_df)}")
+    t = log_df["t"].to_numpy(dtype=float)
+    if not np.all(np.diff(t) > 0.0):
+        raise InputError("log column t: expected strictly increasing times")
+    quat = log_df[_POSE_COLS[3:]].to_numpy(dtype=float)
+    quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    R = matrix_from_quat(quat)
+    axis = R[:, :, 0]
+    if all(c in log_df.columns for c in _MOUTH_COLS):
+        mouth = log_df[_MOUTH_COLS].to_numpy(dtype=float)
+    elif all(c in log_df.columns for c in _POSE_COLS[:3]):
+        offset = np.asarray(_cfg(bottle_cfg, "mouth", "bottle"), dtype=float)
+        mouth = log_df[_POSE_COLS[:3]].to_numpy(dtype=float) + R @ offset
+    else:
+        raise InputError("log: expected mouth_x/y/z or p_x/y/z columns for the bottle mouth")
+    # A diverged rollout may end in non-finite rows (and a scene without bottle
+    # logs a NaN mouth): judge the finite rows only.
+    finite = np.all(np.isfinite(mouth), axis=1) & np.all(np.isfinite(axis), axis=1)
+    if finite.sum() < 2:
+        raise InputError(f"log: expected at least 2 rows with a finite mouth position and orientation, got {int(finite.sum())}")
+    if not finite.all():
+        log.warning("pour outcome: %d of %d log rows are not finite and were skipped", int((~finite).sum()), finite.size)
+    return t[finite], mouth[finite], axis[finite]
+
+
+def pour_parcels(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str) -> Parcels:
+    """Liquid parcels of a rollout and where they land (see the module docstring).
+
+    Parameters
+    ----------
+    log_df : DataFrame
+        Rollout log with ``t`` (s), ``q_w, q_x, q_y, q_z`` (TCP orientation) and
+        ``mouth_x/y/z`` (m, base frame) or ``p_x/y/z`` (TCP position).
+    scene_cfg : mapping
+        The ``scene`` config section (``cup``, ``cups``, optional ``liquid``).
+    bottle_cfg : mapping
+        One entry of ``scene.bottles`` (``mouth``, ``com``, ``pour_angle_deg``).
+    cup_name : str
+        The target cup, a key of ``scene.cups``.
+
+    Returns
+    -------
+    Parcels
+    """
+    cups, r_open, height = _cup_geometry(scene_cfg)
+    if cup_name not in cups:
+        raise InputError(f"cup_name: expected one of {sorted(cups)}, got {cup_name!r}")
+    speed_cfg, gravity = _liquid(scene_cfg)
+    pour_angle = np.deg2rad(float(_cfg(bottle_cfg, "pour_angle_deg", "bottle")))
+    if not 0.0 < pour_angle < np.pi:
+        raise InputError(f"config bottle.pour_angle_deg: expected in (0, 180), got {np.rad2deg(pour_angle)}")
+    lever = float(np.linalg.norm(np.asarray(_cfg(bottle_cfg, "mouth", "bottle"), float)
+                                 - np.asarray(_cfg(bottle_cfg, "com", "bottle"), float)))
+
+    t, mouth, axis = _log_arrays(log_df, bottle_cfg)
+    tilt = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
+    mouth_vel = np.gradient(mouth, t, axis=0)
+    pouring = tilt > pour_angle
+    if speed_cfg is None:
+        v_exit = exit_speed(tilt[pouring], pour_angle, lever, gravity)
+    else:
+        v_exit = np.full(int(pouring.sum()), speed_cfg)
+    r0 = mouth[pouring]
+    v0 = mouth_vel[pouring] + v_exit[:, None] * axis[pouring]
+
+    target = cups[cup_name]
+    t_flight, landing = ballistic_landing(r0, v0, target[2] + height, gravity)
+    in_cup = {}
+    for name, centre in cups.items():
+        if name == cup_name:
+            xy = landing[:, :2]
+        else:
+            xy = ballistic_landing(r0, v0, centre[2] + height, gravity)[1][:, :2]
+        in_cup[name] = np.linalg.norm(xy - centre[:2], axis=1) < r_open
+    return Parcels(t0=t[pouring], r0=r0, v0=v0, v_exit=v_exit, t_flight=t_flight, landing=landing,
+                   in_cup=in_cup, tilt=tilt, gravity=gravity, target=cup_name)
+
+
+def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str,
+                 parcels: Parcels | None = None) -> dict[str, Any]:
+    """Judge a pour: did all the liquid land in ``cup_name`` without the bottle touching anything?
+
+    Parameters
+    ----------
+    log_df : DataFrame
+        Rollout log (see :func:`pour_parcels`) with contact-force columns
+        (names containing ``cup`` / ``table`` and ``force`` or an ``f_`` prefix,
+        see :func:`contact_columns`), N.
+    scene_cfg, bottle_cfg, cup_name
+        As in :func:`pour_parcels`.
+    parcels : Parcels, optional
+        Reuse parcels already computed for this log.
+
+    Returns
+    -------
+    dict
+        JSON-serialisable: ``success`` (bool), ``reason`` (str), ``target_cup``,
+        ``n_parcels``, ``n_in_target``, ``fraction_in_target``,
+        ``fraction_per_cup`` ({cup: fraction}), ``landed_cup`` (cup that got
+        most of the liquid, or None), ``first_pour_t`` / ``last_pour_t`` (s or
+        None), ``pour_duration`` (s), ``max_tilt_deg``, ``pour_angle_deg``,
+        ``exit_speed_max`` (m/s), ``min_landing_distance`` (m, landing point to
+        target centre, None without pour), ``mean_landing_offset`` ([dx, dy] m),
+        ``opening_radius`` (m), ``rim_height`` (m), ``touched_cup``,
+        ``touched_table`` (bool), ``max_contact_force``, ``max_cup_force``,
+        ``max_table_force`` (N).
+    """
+    if parcels is None:
+        parcels = pour_parcels(log_df, scene_cfg, bottle_cfg, cup_name)
+    cups, r_open, height = _cup_geometry(scene_cfg)
+    cols = contact_columns(log_df.columns)
+    if not cols["cup"] or not cols["table"]:
+        raise InputError(
+            "log: expected contact-force columns naming 'cup' and 'table' (e.g. f_bottle_cup, f_bottle_table); "
+            f"got columns {list(log_df.columns)}"
+        )
+
+    def _max(names: list[str]) -> float:
+        if not names:
+            return 0.0
+        vals = log_df[names].to_numpy(dtype=float)
+        return float(np.nanmax(np.abs(vals))) if vals.size else 0.0
+
+    f_cup, f_table = _max(cols["cup"]), _max(cols["table"])
+    f_total = max(_max(cols["total"]), f_cup, f_table)
+    touched_cup, touched_table = f_cup > 0.0, f_table > 0.0
+
+    n = parcels.n
+    pour_angle_deg = float(bottle_cfg["pour_angle_deg"])
+    max_tilt_deg = float(np.rad2deg(parcels.tilt.max()))
+    target = cups[cup_name]
+    frac = {name: (float(mask.mean()) if n else 0.0) for name, mask in parcels.in_cup.items()}
+    n_in = int(parcels.in_cup[cup_name].sum())
+    landed = max(frac, key=frac.get) if n and max(frac.values()) > 0.0 else None
+    if n:
+        d = np.linalg.norm(parcels.landing[:, :2] - target[:2], axis=1)
+        min_d = float(d.min())
+        mean_offset = (parcels.landing[:, :2] - target[:2]).mean(axis=0).tolist()
+    else:
+        min_d, mean_offset = None, None
+
+    reasons = []
+    if n == 0:
+        reasons.append(f"no pour: tilt never exceeded the pour angle {pour_angle_deg:g} deg (max {max_tilt_deg:.1f} deg)")
+    elif n_in < n:
+        reasons.append(
+            f"{n - n_in} of {n} parcels missed cup {cup_name!r} (nearest landing {1e3 * min_d:.1f} mm from its centre, "
+            f"opening radius {1e3 * r_open:.1f} mm; most liquid fell into {landed or 'no cup'})"
+        )
+    if touched_cup:
+        reasons.append(f"bottle touched a cup (max force {f_cup:.3g} N)")
+    if touched_table:
+        reasons.append(f"bottle touched the table (max force {f_table:.3g} N)")
+    success = not reasons
+    reason = f"all {n} parcels landed in cup {cup_name!r}" if success else "; ".join(reasons)
+
+    return {
+        "success": bool(success),
+        "reason": reason,
+        "target_cup": cup_name,
+        "n_parcels": n,
+        "n_in_target": n_in,
+        "fraction_in_target": float(n_in / n) if n else 0.0,
+        "fraction_per_cup": frac,
+        "landed_cup": landed,
+        "first_pour_t": float(parcels.t0[0]) if n else None,
+        "last_pour_t": float(parcels.t0[-1]) if n else None,
+        "pour_duration": float(parcels.t0[-1] - parcels.t0[0]) if n else 0.0,
+        "max_tilt_deg": max_tilt_deg,
+        "pour_angle_deg": pour_angle_deg,
+        "exit_speed_max": float(parcels.v_exit.max()) if n else 0.0,
+        "min_landing_distance": min_d,
+        "mean_landing_offset": mean_offset,
+        "opening_radius": float(r_open),
+        "rim_height": float(target[2] + height),
+        "touched_cup": bool(touched_cup),
+        "touched_table": bool(touched_table),
+        "max_contact_force": f_total,
+        "max_cup_force": f_cup,
+        "max_table_force": f_table,
+    }
+
+
+def stream_points(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str,
+                  times: np.ndarray, parcels: Parcels | None = None) -> dict[str, np.ndarray]:
+    """The liquid stream for a recording: in-flight parcels at each of ``times`` and the landings.
+
+    Parameters
+    ----------
+    log_df, scene_cfg, bottle_cfg, cup_name
+        As in :func:`pour_parcels`.
+    times : ndarray, shape (n_times,)
+        Viewer frame times, s.
+    parcels : Parcels, optional
+        Reuse parcels already computed for this log.
+
+    Returns
+    -------
+    dict with
+        ``times`` (n_times,) s; ``points`` (n_points, 3) m, in-flight parcels
+        concatenated over the times; ``lengths`` (n_times,) int, points per
+        time; ``landing`` (n_parcels, 3) m; ``landing_in_target`` (n_parcels,) bool.
+    """
+    if parcels is None:
+        parcels = pour_parcels(log_df, scene_cfg, bottle_cfg, cup_name)
+    times = np.asarray(times, dtype=float).reshape(-1)
+    points, lengths = parcels.positions_at(times)
+    return {
+        "times": times,
+        "points": points,
+        "lengths": lengths,
+        "landing": parcels.landing,
+        "landing_in_target": parcels.in_cup[cup_name],
+    }
+
+
+def mouth_for_landing(target: np.ndarray, axis: np.ndarray, height: float, scene_cfg: Mapping[str, Any],
+                      bottle_cfg: Mapping[str, Any]) -> np.ndarray:
+    """Where to hold a still mouth so that the stream lands on ``target`` (for demonstration design).
+
+    Parameters
+    ----------
+    target : ndarray, shape (3,)
+        Landing point, m (e.g. a cup's rim centre: base + [0, 0, height]).
+    axis : ndarray, shape (3,)
+        Bottle axis in the base frame (TCP ``+x``); its tilt sets the exit speed.
+    height : float
+        Height of the mouth above ``target``, m (>= 0).
+    scene_cfg, bottle_cfg
+        As in :func:`pour_parcels`.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Mouth position, m: ``target + [0, 0, height]`` moved back against the
+        horizontal distance the stream travels while it falls ``height``.
+    """
+    target = np.asarray(target, dtype=float)
+    axis = np.asarray(axis, dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    speed_cfg, gravity = _liquid(scene_cfg)
+    pour_angle = np.deg2rad(float(_cfg(bottle_cfg, "pour_angle_deg", "bottle")))
+    lever = float(np.linalg.norm(np.asarray(bottle_cfg["mouth"], float) - np.asarray(bottle_cfg["com"], float)))
+    tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+    v = speed_cfg if speed_cfg is not None else float(exit_speed(np.array([tilt]), pour_angle, lever, gravity)[0])
+    r0 = target + np.array([0.0, 0.0, float(height)])
+    _, landing = ballistic_landing(r0[None], (v * axis)[None], float(target[2]), gravity)
+    mouth = r0.copy()
+    mouth[:2] -= landing[0, :2] - target[:2]
+    return mouth

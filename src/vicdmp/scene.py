@@ -1,0 +1,370 @@
+"""Build the MuJoCo model of the pouring scene: Panda from its URDF, table, cups and a held bottle.
+
+The robot comes from the SAME URDF as :mod:`vicdmp.kinematics` (pinocchio),
+parsed with ``mujoco.MjSpec.from_string`` after rewriting its ``package://``
+mesh URIs to the installed share folder. Everything the URDF lacks, or that
+is changed on the way, is listed once in :data:`URDF_ADDITIONS`.
+
+Names in the compiled model (used by :mod:`vicdmp.rollout`, the recording and
+the pour outcome):
+
+=========================  ======================================================
+name                       element
+=========================  ======================================================
+``panda_joint1..7``        arm hinge joints (the only joints of the robot)
+``motor1..7``              torque motors, ctrlrange ± URDF effort limit, N·m
+``tcp``                    site at ``panda_hand_tcp`` (libfranka O_T_EE)
+``flange``                 site at ``panda_link8`` (the flange, libfranka O_T_F)
+``table``                  box geom, top at ``scene.table.height``
+``cup_<name>``             body of cup <name> (base centre at the configured position)
+``cup_<name>_wall<i>``     box geoms of the wall ring; ``cup_<name>_bottom`` cylinder
+``cup_<name>_rim``         site at the centre of the cup's opening (top)
+``bottle``                 body (child of the TCP, welded) and its cylinder geom
+``bottle_mouth``           site at the mouth, oriented as the TCP (x = bottle axis)
+``bottle_base``            site at the closed end of the bottle
+=========================  ======================================================
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+
+import mujoco
+import numpy as np
+
+from vicdmp.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
+
+__all__ = ["URDF_ADDITIONS", "ARM_JOINTS", "build_model", "arm_indices", "scene_ids", "srdf_disabled_pairs"]
+
+log = logging.getLogger(__name__)
+
+ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+# Finger joint -> its body; the URDF gives the right finger the mirrored axis (0, -1, 0).
+_FINGERS = {"panda_finger_joint1": "panda_leftfinger", "panda_finger_joint2": "panda_rightfinger"}
+
+#: What the model adds to, or changes in, the URDF, and why. The single place
+#: where such choices are stated; values in braces come from config.yaml.
+URDF_ADDITIONS: dict[str, str] = {
+    "visual meshes": "dropped: they are COLLADA (.dae), which MuJoCo cannot load; "
+    "the STL collision meshes are the geometry (collision and display).",
+    "finger joints": "removed, with the <mimic> equality: the fingers are welded at "
+    "{robot.finger_opening} m each, as in the pinocchio model (fingers locked), so both "
+    "models have the same 7 DoF and the same inertia.",
+    "joint armature": "{robot.armature} kg·m² per arm joint: reflected rotor inertia, "
+    "absent from the URDF; without it joint 7 (0.0067 kg·m²) is within 1.5-3x of the "
+    "explicit stability limit at 1 kHz (METHOD.md 6b). Menagerie's Panda uses 0.1.",
+    "joint damping": "{robot.damping} N·m·s/rad viscous friction replaces the URDF's 0.003.",
+    "actuators": "one torque motor per arm joint (gear 1), ctrlrange = URDF effort limit.",
+    "self-collision": "the SRDF's disabled pairs become contact excludes (pairs of links "
+    "that are adjacent or can never touch); the base link is fused into the world body, "
+    "so its pairs refer to 'world'. Welded bodies never collide in MuJoCo.",
+    "timestep, gravity, integrator": "{robot.timestep} s (1 kHz, the control rate), "
+    "gravity (0, 0, -9.81) m/s², integrator {robot.integrator} (joint damping implicit).",
+    "table": "static box, top at {scene.table.height}, the robot base stands on it.",
+    "cups": "static (or free, {scene.cup.free}) hollow cylinders: a ring of "
+    "{scene.cup.n_walls} box walls plus a bottom disc, {scene.cup} dimensions.",
+    "bottle": "body welded to the TCP frame: a cylinder along +x_ee with the configured "
+    "length/radius, mass, and COM; inertia of a solid cylinder about the COM. "
+    "Not in the controller's model. Collides with table and cups.",
+}
+
+
+# ---------------------------------------------------------------------- helpers
+def _get(cfg: Mapping, key: str, section: str):
+    try:
+        return cfg[key]
+    except (KeyError, TypeError):
+        raise ValueError(f"{section}.{key}: missing from the configuration") from None
+
+
+def _vec(value, n: int, key: str) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{key}: expected {n} finite numbers, got {value!r}")
+    return a
+
+
+def srdf_disabled_pairs(path=None) -> list[tuple[str, str]]:
+    """Link pairs of the SRDF's ``<disable_collisions>`` elements, in file order."""
+    root = ET.parse(str(path or panda_srdf_path())).getroot()
+    return [(e.get("link1"), e.get("link2")) for e in root.iter("disable_collisions")]
+
+
+def _urdf_text() -> str:
+    text = panda_urdf_path().read_text()
+    text = text.replace("package://", package_share_dir().as_posix() + "/")
+    return re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)
+
+
+def _quat_x_from_z() -> list[float]:
+    """Quaternion (w, x, y, z) that turns a geom's z axis onto +x (rotation +90° about y)."""
+    s = np.sqrt(0.5)
+    return [s, 0.0, s, 0.0]
+
+
+# ---------------------------------------------------------------------- pieces
+def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
+    armature = _vec(_get(robot_cfg, "armature", "robot"), 7, "robot.armature")
+    damping = _vec(_get(robot_cfg, "damping", "robot"), 7, "robot.damping")
+    if np.any(armature < 0) or np.any(damping < 0):
+        raise ValueError("robot.armature, robot.damping: expected values >= 0")
+    opening = float(robot_cfg.get("finger_opening", 0.0))
+    if not 0.0 <= opening <= 0.04:
+        raise ValueError(f"robot.finger_opening: expected a value in [0, 0.04] m, got {opening}")
+
+    # Fingers: weld at the opening (delete the joints and the mimic equality).
+    for eq in list(spec.equalities):
+        spec.delete(eq)
+    for jname, bname in _FINGERS.items():
+        joint = spec.joint(jname)
+        if joint is None:
+            continue
+        body = spec.body(bname)
+        axis = np.asarray(joint.axis, dtype=float)
+        body.pos = np.asarray(body.pos, dtype=float) + opening * axis
+        spec.delete(joint)
+    for name, a, c in zip(ARM_JOINTS, armature, damping):
+        joint = spec.joint(name)
+        joint.armature = float(a)
+        # MuJoCo 4: damping is (linear, higher-order terms); only the linear term is used.
+        joint.damping = [float(c), 0.0, 0.0]
+        joint.frictionloss = 0.0
+    for i, name in enumerate(ARM_JOINTS, start=1):
+        act = spec.add_actuator(name=f"motor{i}", target=name)
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_motor()
+        # effort limit read back after compile (URDF <limit effort>), see build_model
+    tcp = spec.body("panda_hand_tcp")
+    tcp.add_site(name="tcp", size=[0.005, 0.005, 0.005], rgba=[1, 0, 0, 1])
+    spec.body("panda_link8").add_site(name="flange", size=[0.004, 0.004, 0.004])
+
+
+def _self_collision(spec: mujoco.MjSpec) -> None:
+    bodies = {b.name for b in spec.bodies}
+    seen = set()
+    for l1, l2 in srdf_disabled_pairs():
+        # panda_link0 has no joint: it is fused into the world body at compile time.
+        b1 = "world" if l1 == "panda_link0" else l1
+        b2 = "world" if l2 == "panda_link0" else l2
+        if b1 not in bodies or b2 not in bodies or (b1, b2) in seen:
+            continue
+        seen.add((b1, b2))
+        spec.add_exclude(bodyname1=b1, bodyname2=b2)
+
+
+def _table(spec: mujoco.MjSpec, scene_cfg: Mapping) -> None:
+    table = _get(scene_cfg, "table", "scene")
+    size = _vec(_get(table, "size", "scene.table"), 3, "scene.table.size")
+    xy = _vec(_get(table, "position", "scene.table"), 2, "scene.table.position")
+    h = float(_get(table, "height", "scene.table"))
+    spec.worldbody.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=(size / 2).tolist(),
+        pos=[xy[0], xy[1], h - size[2] / 2],
+        rgba=[0.55, 0.4, 0.3, 1.0],
+    )
+
+
+def _cups(spec: mujoco.MjSpec, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
+    cup = _get(scene_cfg, "cup", "scene")
+    cups = _get(scene_cfg, "cups", "scene")
+    r = float(_get(cup, "radius", "scene.cup"))
+    height = float(_get(cup, "height", "scene.cup"))
+    wall = float(_get(cup, "wall", "scene.cup"))
+    mass = float(cup.get("mass", 0.2))
+    n_walls = int(cup.get("n_walls", 16))
+    free = bool(cup.get("free", False))
+    if not (0 < wall < r and height > wall and n_walls >= 6):
+        raise ValueError(f"scene.cup: expected 0 < wall < radius, height > wall, n_walls >= 6, got {dict(cup)}")
+    table_h = float(scene_cfg["table"]["height"])
+    # A regular n-gon of boxes whose inner faces are tangent to the radius r - wall.
+    r_mid = r - wall / 2
+    half_chord = r * np.tan(np.pi / n_walls)
+    wall_mass = mass * 0.8 / n_walls
+    for name in cup_names:
+        if name not in cups:
+            raise ValueError(f"cup_names: {name!r} is not in scene.cups (have {list(cups)})")
+        pos = _vec(cups[name], 3, f"scene.cups.{name}")
+        if pos[2] < table_h - 1e-9:
+            raise ValueError(f"scene.cups.{name}: base z {pos[2]} is below the table top {table_h}")
+        body = spec.worldbody.add_body(name=f"cup_{name}", pos=pos.tolist())
+        if free:
+            body.add_freejoint(name=f"cup_{name}_free")
+        rgba = [0.6, 0.8, 1.0, 0.6]
+        for i in range(n_walls):
+            a = 2 * np.pi * i / n_walls
+            body.add_geom(
+                name=f"cup_{name}_wall{i}",
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[wall / 2, half_chord, height / 2],
+                pos=[r_mid * np.cos(a), r_mid * np.sin(a), height / 2],
+                quat=[np.cos(a / 2), 0.0, 0.0, np.sin(a / 2)],
+                mass=wall_mass,
+                rgba=rgba,
+            )
+        body.add_geom(
+            name=f"cup_{name}_bottom",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[r, wall / 2, 0.0],
+            pos=[0.0, 0.0, wall / 2],
+            mass=mass * 0.2,
+            rgba=rgba,
+        )
+        body.add_site(name=f"cup_{name}_rim", pos=[0.0, 0.0, height], size=[0.004, 0.004, 0.004])
+
+
+def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
+    m = float(_get(bottle_cfg, "mass", "bottle"))
+    L = float(_get(bottle_cfg, "length", "bottle"))
+    r = float(_get(bottle_cfg, "radius", "bottle"))
+    com = _vec(_get(bottle_cfg, "com", "bottle"), 3, "bottle.com")
+    mouth = _vec(_get(bottle_cfg, "mouth", "bottle"), 3, "bottle.mouth")
+    if not (m > 0 and L > 0 and r > 0):
+        raise ValueError(f"bottle: expected mass, length, radius > 0, got {dict(bottle_cfg)}")
+    tcp = spec.body("panda_hand_tcp")
+    body = tcp.add_body(name="bottle")
+    body.fuse = 0  # keep the bottle a body of its own in the compiled model
+    body.explicitinertial = True
+    body.mass = m
+    body.ipos = com.tolist()
+    # Solid cylinder about its COM, axis along x: Ixx = m r²/2, Iyy = Izz = m(3r² + L²)/12.
+    i_ax = m * r * r / 2
+    i_tr = m * (3 * r * r + L * L) / 12
+    body.inertia = [i_ax, i_tr, i_tr]
+    centre = mouth - np.array([L / 2, 0.0, 0.0])  # the mouth is the +x end of the cylinder
+    body.add_geom(
+        name="bottle",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, L / 2, 0.0],
+        pos=centre.tolist(),
+        quat=_quat_x_from_z(),
+        mass=0.0,
+        rgba=[0.3, 0.7, 0.3, 0.7],
+    )
+    body.add_site(name="bottle_mouth", pos=mouth.tolist(), size=[0.006, 0.006, 0.006], rgba=[0, 0, 1, 1])
+    body.add_site(name="bottle_base", pos=(mouth - [L, 0.0, 0.0]).tolist(), size=[0.004, 0.004, 0.004])
+
+
+# ---------------------------------------------------------------------- public
+def build_model(
+    robot_cfg: Mapping,
+    scene_cfg: Mapping,
+    bottle_cfg: Mapping | None = None,
+    cup_names: Sequence[str] | None = None,
+) -> mujoco.MjModel:
+    """Compile the MuJoCo model of the Panda, the table, the cups and the bottle.
+
+    Parameters
+    ----------
+    robot_cfg : mapping
+        config.yaml ``robot``: armature (7,), damping (7,), timestep, and
+        optionally finger_opening (m, default 0), integrator (default
+        ``implicitfast``), self_collision (``srdf`` | ``off`` | ``all``, default srdf).
+    scene_cfg : mapping
+        config.yaml ``scene``: table, cup, cups.
+    bottle_cfg : mapping or None
+        One entry of ``scene.bottles`` (mass, length, radius, com, mouth in the
+        TCP frame); None for a scene without bottle.
+    cup_names : sequence of str, optional
+        Cups to place (keys of ``scene.cups``); default all of them.
+
+    Returns
+    -------
+    mujoco.MjModel
+    """
+    if not isinstance(robot_cfg, Mapping) or not isinstance(scene_cfg, Mapping):
+        raise ValueError("build_model: robot_cfg and scene_cfg must be mappings (config sections)")
+    spec = mujoco.MjSpec.from_string(_urdf_text())
+    spec.modelname = "vicdmp_pouring"
+    dt = float(_get(robot_cfg, "timestep", "robot"))
+    if not 0 < dt <= 0.01:
+        raise ValueError(f"robot.timestep: expected a value in (0, 0.01] s, got {dt}")
+    spec.option.timestep = dt
+    spec.option.gravity = [0.0, 0.0, -9.81]
+    integrator = str(robot_cfg.get("integrator", "implicitfast"))
+    integrators = {
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    }
+    if integrator not in integrators:
+        raise ValueError(f"robot.integrator: expected one of {list(integrators)}, got {integrator!r}")
+    spec.option.integrator = integrators[integrator]
+
+    _robot(spec, robot_cfg)
+    mode = str(robot_cfg.get("self_collision", "srdf"))
+    if mode == "srdf":
+        _self_collision(spec)
+    elif mode == "off":
+        for g in spec.geoms:
+            if g.parent.name.startswith("panda_"):
+                # robot geoms: contype 2 collides only with conaffinity-1 geoms (scene),
+                # conaffinity 1 lets scene geoms (contype 1) collide with them.
+                g.contype, g.conaffinity = 2, 1
+    elif mode != "all":
+        raise ValueError(f"robot.self_collision: expected 'srdf', 'off' or 'all', got {mode!r}")
+    _table(spec, scene_cfg)
+    _cups(spec, scene_cfg, list(scene_cfg["cups"]) if cup_names is None else list(cup_names))
+    if bottle_cfg is not None:
+        _bottle(spec, bottle_cfg)
+    spec.worldbody.add_light(name="top", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0])
+
+    model = spec.compile()
+    # Torque limits = URDF effort limits (MuJoCo parsed them into jnt_actfrcrange).
+    for i, name in enumerate(ARM_JOINTS):
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        effort = float(model.jnt_actfrcrange[jid, 1])
+        if not effort > 0:
+            effort = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)[i]  # Franka datasheet
+        model.actuator_ctrlrange[i] = (-effort, effort)
+        model.actuator_ctrllimited[i] = 1
+    log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
+    return model
+
+
+def arm_indices(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """qpos addresses, dof addresses and actuator ids of the 7 arm joints, each shape (7,)."""
+    jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in ARM_JOINTS]
+    if min(jids) < 0:
+        raise ValueError("model: not a vicdmp scene (arm joints panda_joint1..7 missing)")
+    aids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor{i}") for i in range(1, 8)]
+    return (
+        np.array([model.jnt_qposadr[j] for j in jids]),
+        np.array([model.jnt_dofadr[j] for j in jids]),
+        np.array(aids),
+    )
+
+
+def scene_ids(model: mujoco.MjModel) -> dict:
+    """Ids of the named elements the rollout needs (-1 where absent).
+
+    Returns
+    -------
+    dict
+        ``tcp_site``, ``mouth_site``, ``bottle_body``, ``bottle_geoms`` (array),
+        ``cup_geoms`` (array, all cups), ``table_geom``, ``cups`` {name: geom ids}.
+    """
+
+    def oid(kind, name):
+        return mujoco.mj_name2id(model, kind, name)
+
+    bottle_body = oid(mujoco.mjtObj.mjOBJ_BODY, "bottle")
+    geom_names = [model.geom(i).name for i in range(model.ngeom)]
+    cups: dict[str, list[int]] = {}
+    for i, n in enumerate(geom_names):
+        if n.startswith("cup_"):
+            cups.setdefault(n[4:].rsplit("_", 1)[0], []).append(i)
+    return {
+        "tcp_site": oid(mujoco.mjtObj.mjOBJ_SITE, "tcp"),
+        "mouth_site": oid(mujoco.mjtObj.mjOBJ_SITE, "bottle_mouth"),
+        "bottle_body": bottle_body,
+        "bottle_geoms": np.array([i for i in range(model.ngeom) if bottle_body >= 0 and model.geom_bodyid[i] == bottle_body], dtype=int),
+        "cup_geoms": np.array(sorted(g for ids in cups.values() for g in ids), dtype=int),
+        "table_geom": oid(mujoco.mjtObj.mjOBJ_GEOM, "table"),
+        "cups": {k: np.array(v, dtype=int) for k, v in cups.items()},
+    }

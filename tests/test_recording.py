@@ -1,0 +1,246 @@
+"""Tests of vicdmp.recording: a synthetic rollout written to .rrd and read back with RrdReader."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vicdmp.errors import InputError
+from vicdmp.outcome import pour_outcome, pour_parcels
+from vicdmp.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
+
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+SCENE = CONFIG["scene"]
+BOTTLE = SCENE["bottles"]["plastic"]
+RATE = 50.0
+
+_SMALL_XML = """
+<mujoco>
+  <worldbody>
+    <geom name="table" type="box" size="0.6 0.7 0.02" pos="0.5 0 -0.02"/>
+    <body name="link1" pos="0 0 0.3">
+      <joint name="j1" type="hinge" axis="0 0 1"/>
+      <geom name="l1" type="capsule" size="0.04 0.1" pos="0 0 0.1"/>
+      <body name="link2" pos="0 0 0.2">
+        <joint name="j2" type="hinge" axis="0 1 0"/>
+        <geom name="l2" type="cylinder" size="0.03 0.15" pos="0.15 0 0" quat="0.7071068 0 0.7071068 0"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _scene_model() -> mujoco.MjModel:
+    try:
+        from vicdmp.scene import build_model
+
+        return build_model(CONFIG["robot"], SCENE, BOTTLE)
+    except Exception:  # noqa: BLE001 - the scene module is developed in parallel; fall back to a small model
+        return mujoco.MjModel.from_xml_string(_SMALL_XML)
+
+
+def _synthetic_log(n_joints: int, n: int = 11000, dt: float = 1e-3) -> pd.DataFrame:
+    t = np.arange(n) * dt
+    df = pd.DataFrame({"t": t})
+    q_home = np.array(CONFIG["robot"]["q_home"])[:n_joints]
+    for i in range(n_joints):
+        df[f"q{i}"] = q_home[i] + 0.3 * np.sin(0.5 * t + i)
+    c = np.asarray(SCENE["cups"]["middle"], float)
+    z_rim = c[2] + SCENE["cup"]["height"]
+    # TCP path ends holding the mouth above the middle cup; the bottle points down for t in [6, 8).
+    s = np.clip(t / 5.0, 0.0, 1.0)[:, None]
+    mouth = (1 - s) * np.array([0.4, 0.0, 0.4]) + s * np.array([c[0], c[1], z_rim + 0.05])
+    down = (t >= 6.0) & (t < 8.0)
+    phi = np.where(down, np.pi / 2, -np.pi / 2)  # about +y: +x_ee -> -z (down) or +z (upright)
+    quat = np.stack([np.cos(phi / 2), 0 * t, np.sin(phi / 2), 0 * t], axis=1)
+    axis = np.stack([0 * t, 0 * t, np.where(down, -1.0, 1.0)], axis=1)
+    tcp = mouth - BOTTLE["mouth"][0] * axis
+    for i, a in enumerate("xyz"):
+        df[f"p_ref_{a}"] = tcp[:, i] + 0.002 * np.sin(t)
+        df[f"p_{a}"] = tcp[:, i]
+        df[f"mouth_{a}"] = mouth[:, i]
+    for i, a in enumerate("wxyz"):
+        df[f"q_ref_{a}"] = quat[:, i]
+        df[f"q_{a}"] = quat[:, i]
+    for j, a in enumerate(["x", "y", "z", "rx", "ry", "rz"]):
+        df[f"e_{a}"] = 0.001 * (j + 1) * np.cos(t + j)
+        df[f"k_{a}"] = (200.0 + 350.0 * t / t[-1]) if j < 3 else (10.0 + 10.0 * t / t[-1])
+    for i in range(7):
+        df[f"tau{i}"] = np.sin(t * (i + 1))
+    df["f_contact"] = 0.0
+    df["f_cup"] = 0.0
+    df["f_table"] = 0.0
+    df["tilt"] = np.where(down, np.pi, 0.0)
+    df["saturated"] = False
+    return df
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    model = _scene_model()
+    n_joints = 7 if model.njnt >= 7 else model.njnt
+    log_df = _synthetic_log(n_joints)
+    parcels = pour_parcels(log_df, SCENE, BOTTLE, "middle")
+    outcome = pour_outcome(log_df, SCENE, BOTTLE, "middle", parcels=parcels)
+    path = tmp_path_factory.mktemp("rec") / "rollout.rrd"
+    t0 = time.perf_counter()
+    record_rollout(path, log_df, model, outcome=outcome, stream=parcels, rate_hz=RATE, recording_name="synthetic")
+    elapsed = time.perf_counter() - t0
+    return {"path": path, "log": log_df, "model": model, "parcels": parcels, "outcome": outcome,
+            "elapsed": elapsed, "rb": read_back(path)}
+
+
+def test_time_series_equal_the_log_at_the_recorded_rate(recorded):
+    rb, log_df = recorded["rb"], recorded["log"]
+    t = log_df["t"].to_numpy()
+    rows = frame_indices(t, RATE)
+    assert rows.size == 551  # 0 .. 10.98 s at 50 Hz, plus the last row (10.999 s)
+    for ent in ["/plots/torque", "/plots/stiffness/translation", "/plots/error/position", "/world/stiffness"]:
+        np.testing.assert_allclose(rb[ent]["sim_time"], t[rows], atol=1e-9)
+    np.testing.assert_allclose(np.diff(rb["/plots/torque"]["sim_time"][:-1]), 1.0 / RATE, atol=1e-9)
+    assert rb["/plots/torque"]["sim_time"][-1] == pytest.approx(t[-1])
+    np.testing.assert_allclose(rb["/plots/torque"]["Scalars:scalars"], log_df[[f"tau{i}" for i in range(7)]].to_numpy()[rows])
+    np.testing.assert_allclose(rb["/plots/stiffness/translation"]["Scalars:scalars"],
+                               log_df[["k_x", "k_y", "k_z"]].to_numpy()[rows])
+    np.testing.assert_allclose(rb["/plots/stiffness/rotation"]["Scalars:scalars"],
+                               log_df[["k_rx", "k_ry", "k_rz"]].to_numpy()[rows])
+    e = log_df[["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]].to_numpy()[rows]
+    np.testing.assert_allclose(rb["/plots/error/position"]["Scalars:scalars"], np.linalg.norm(e[:, :3], axis=1))
+    np.testing.assert_allclose(rb["/plots/error/orientation"]["Scalars:scalars"], np.linalg.norm(e[:, 3:], axis=1))
+    # Stiffness ellipsoid: at the actual TCP, half-sizes proportional to k (float32 in the file).
+    np.testing.assert_allclose(rb["/world/stiffness"]["Ellipsoids3D:centers"],
+                               log_df[["p_x", "p_y", "p_z"]].to_numpy()[rows], atol=1e-6)
+    np.testing.assert_allclose(rb["/world/stiffness"]["Ellipsoids3D:half_sizes"],
+                               DEFAULT_STIFFNESS_SCALE * log_df[["k_x", "k_y", "k_z"]].to_numpy()[rows], rtol=1e-6)
+
+
+def test_entities_blueprint_and_name_exist(recorded):
+    rb, model = recorded["rb"], recorded["model"]
+    assert rb["_blueprint"] >= 1
+    assert rb["_recording"] == "vicdmp"
+    assert rb["/__properties"]["static"]["RecordingInfo:name"] == ["synthetic"]
+    assert "LineStrips3D:strips" in rb["/world/paths/reference"]["static"]
+    assert "LineStrips3D:strips" in rb["/world/paths/actual"]["static"]
+    assert "Ellipsoids3D:half_sizes" in rb["/world/stiffness"]
+    assert "Transform3D:translation" in rb["/world/tcp/actual"]
+    assert "Boxes3D:half_sizes" in rb["/world/scene/table"]["static"]
+    assert "TextDocument:text" in rb["/outcome"]["static"]
+    n_mesh = sum(1 for v in rb.values() if isinstance(v, dict) and "Mesh3D:vertex_positions" in v["static"])
+    assert n_mesh == int(np.sum(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH))
+    moving = [k for k, v in rb.items() if k.startswith("/world/bodies/") and k.count("/") == 3]
+    assert len(moving) >= 2 and all(rb[k]["sim_time"].size == 551 for k in moving)
+
+
+def test_recorded_geoms_are_where_mujoco_puts_them(recorded):
+    """Body transform (per frame) ∘ geom transform (static) == MuJoCo's geom pose at that frame."""
+    rb, model, log_df = recorded["rb"], recorded["model"], recorded["log"]
+    rows = frame_indices(log_df["t"].to_numpy(), RATE)
+    frame = 300
+    data = mujoco.MjData(model)
+    jcols = [c for c in log_df.columns if c.startswith("q") and c[1:].isdigit()]
+    scalar = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE)][: len(jcols)]
+    data.qpos[[model.jnt_qposadr[j] for j in scalar]] = log_df[jcols].to_numpy()[rows[frame]]
+    mujoco.mj_kinematics(model, data)
+    checked = 0
+    for key, ent in rb.items():
+        if not (isinstance(ent, dict) and key.startswith("/world/bodies/") and key.count("/") == 4):
+            continue
+        body = rb[key.rsplit("/", 1)[0]]
+        p_b, q_b = body["Transform3D:translation"][frame], body["Transform3D:quaternion"][frame]  # xyzw
+        p_g, q_g = ent["static"]["Transform3D:translation"][0, 0], ent["static"]["Transform3D:quaternion"][0, 0]
+        R_b = _matrix_xyzw(q_b)
+        pos = p_b + R_b @ p_g
+        R = R_b @ _matrix_xyzw(q_g)
+        name = key.rsplit("/", 1)[1]
+        g = int(name[4:]) if name.startswith("geom") and name[4:].isdigit() else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        np.testing.assert_allclose(pos, data.geom_xpos[g], atol=1e-5)
+        np.testing.assert_allclose(R, data.geom_xmat[g].reshape(3, 3), atol=1e-5)
+        checked += 1
+    assert checked >= 2
+    # Static geoms (table, cups, robot base) are placed directly in the world.
+    for key, ent in rb.items():
+        if isinstance(ent, dict) and key.startswith("/world/scene/"):
+            name = key.rsplit("/", 1)[1]
+            g = int(name[4:]) if name.startswith("geom") and name[4:].isdigit() else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+            np.testing.assert_allclose(ent["static"]["Transform3D:translation"][0, 0], data.geom_xpos[g], atol=1e-5)
+            np.testing.assert_allclose(_matrix_xyzw(ent["static"]["Transform3D:quaternion"][0, 0]),
+                                       data.geom_xmat[g].reshape(3, 3), atol=1e-5)
+            checked += 1
+    assert checked > model.ngeom // 2
+
+
+def test_liquid_stream_is_recorded_while_pouring(recorded):
+    rb, parcels, log_df = recorded["rb"], recorded["parcels"], recorded["log"]
+    assert recorded["outcome"]["success"], recorded["outcome"]["reason"]
+    t = log_df["t"].to_numpy()[frame_indices(log_df["t"].to_numpy(), RATE)]
+    _, lengths = parcels.positions_at(t)
+    stream = rb["/world/liquid/stream"]
+    np.testing.assert_allclose(stream["sim_time"], t, atol=1e-9)
+    got = [len(p) for p in stream["Points3D:positions"]]
+    assert got == lengths.tolist()
+    assert sum(got) > 0 and got[0] == 0 and got[-1] == 0
+    assert rb["/world/liquid/landing"]["static"]["Points3D:positions"].shape[1] == parcels.n
+
+
+def test_offset_mesh_is_drawn_at_its_asset_coordinates(tmp_path):
+    # MuJoCo re-centres mesh vertices and moves the offset into the geom pose:
+    # vertices + geom pose must give back the asset's coordinates in the body.
+    xml = """
+    <mujoco><asset><mesh name="m" vertex="1 2 3  1.2 2 3  1 2.1 3  1 2 3.3"/></asset>
+      <worldbody><body name="b" pos="0.1 0 0.5"><joint name="j" type="hinge" axis="0 0 1"/>
+        <geom name="g" type="mesh" mesh="m"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    log_df = pd.DataFrame({"t": [0.0, 0.02, 0.04], "q0": [0.0, 0.5 * np.pi, np.pi]})
+    rb = read_back(record_rollout(tmp_path / "mesh.rrd", log_df, model, rate_hz=RATE, blueprint=False))
+    assert rb["_blueprint"] == 0
+    geom = rb["/world/bodies/b/g"]["static"]
+    V = geom["Mesh3D:vertex_positions"][0]
+    body = rb["/world/bodies/b"]
+    asset = np.array([[1, 2, 3], [1.2, 2, 3], [1, 2.1, 3], [1, 2, 3.3]])
+    for frame, angle in enumerate([0.0, 0.5 * np.pi, np.pi]):
+        world = body["Transform3D:translation"][frame] + (_matrix_xyzw(body["Transform3D:quaternion"][frame])
+                                                        @ (geom["Transform3D:translation"][0, 0]
+                                                           + V @ _matrix_xyzw(geom["Transform3D:quaternion"][0, 0]).T).T).T
+        c, s = np.cos(angle), np.sin(angle)
+        expected = np.array([0.1, 0.0, 0.5]) + asset @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+        np.testing.assert_allclose(world, expected, atol=1e-5)
+
+
+def test_recording_costs_well_under_the_rollout(recorded):
+    # An 11 s rollout (11000 rows at 1 kHz) must record in well under its own 11 s.
+    assert recorded["elapsed"] < 1.0, f"record_rollout took {recorded['elapsed']:.2f} s"
+
+
+def test_bad_input_is_named(tmp_path):
+    model = mujoco.MjModel.from_xml_string(_SMALL_XML)
+    with pytest.raises(InputError, match="joint-position columns"):
+        record_rollout(tmp_path / "x.rrd", pd.DataFrame({"t": [0.0, 1.0]}), model)
+    with pytest.raises(InputError, match="rate_hz"):
+        record_rollout(tmp_path / "x.rrd", pd.DataFrame({"t": [0.0, 1.0], "q0": [0, 0]}), model, rate_hz=0.0)
+    with pytest.raises(InputError, match="at least 7 hinge/slide joints"):
+        record_rollout(tmp_path / "x.rrd", _synthetic_log(7, n=10), model)
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_frame_indices_pick_the_first_row_at_or_after_each_frame():
+    t = np.arange(0, 1.0005, 0.001)
+    idx = frame_indices(t, 50.0)
+    np.testing.assert_allclose(t[idx], np.arange(0, 1.0001, 0.02), atol=1e-12)
+    idx = frame_indices(np.array([0.0, 0.013, 0.05, 0.051]), 50.0)
+    assert idx.tolist() == [0, 2, 3]
+
+
+def _matrix_xyzw(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])

@@ -1,0 +1,151 @@
+"""Tests of vicdmp.scene: the scene compiles, steps cleanly, and its geometry fits the demonstrations."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+
+from vicdmp.kinematics import PandaKinematics
+from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
+from vicdmp.rollout import run_episode, set_arm_state
+from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, srdf_disabled_pairs
+
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
+PLASTIC = SCENE["bottles"]["plastic"]
+Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
+P_START = np.array([0.43, 0.0, 0.78])
+P_END = np.array([0.77, 0.13, 0.57])
+Q_END = qmul(Q_START, quat_from_rotvec(np.deg2rad(-95.0) * np.array([0.0, 0.0, 1.0])))
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return PandaKinematics.from_config(ROBOT)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return build_model(ROBOT, SCENE, PLASTIC)
+
+
+def test_model_contents(model):
+    assert model.nq == 7 and model.nv == 7 and model.nu == 7
+    assert model.opt.timestep == ROBOT["timestep"]
+    np.testing.assert_allclose(model.opt.gravity, [0, 0, -9.81])
+    np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], [87, 87, 87, 87, 12, 12, 12])
+    _, da, _ = arm_indices(model)
+    np.testing.assert_allclose(model.dof_armature[da], ROBOT["armature"])
+    np.testing.assert_allclose(model.dof_damping[da], ROBOT["damping"])
+    b = model.body("bottle").id
+    assert model.body_mass[b] == pytest.approx(PLASTIC["mass"])
+    ids = scene_ids(model)
+    assert set(ids["cups"]) == set(SCENE["cups"])
+    assert ids["mouth_site"] >= 0 and ids["tcp_site"] >= 0 and ids["table_geom"] >= 0
+    assert "armature" in " ".join(URDF_ADDITIONS)
+
+
+def test_free_cups_and_subset():
+    scene = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    m = build_model(ROBOT, scene, None, cup_names=["middle"])
+    assert m.nq == 7 + 7
+    assert list(scene_ids(m)["cups"]) == ["middle"]
+
+
+def test_bad_config_raises():
+    with pytest.raises(ValueError, match="robot.armature"):
+        build_model({**ROBOT, "armature": [0.1] * 6}, SCENE)
+    with pytest.raises(ValueError, match="cup_names"):
+        build_model(ROBOT, SCENE, None, cup_names=["top"])
+    with pytest.raises(ValueError, match="bottle.com"):
+        build_model(ROBOT, SCENE, {**PLASTIC, "com": [0, 0]})
+
+
+def test_bottle_frame(model, kin):
+    data = mujoco.MjData(model)
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    set_arm_state(model, data, q)
+    tcp, mouth = model.site("tcp").id, model.site("bottle_mouth").id
+    R = data.site_xmat[tcp].reshape(3, 3)
+    np.testing.assert_allclose(data.site_xpos[mouth], data.site_xpos[tcp] + R @ PLASTIC["mouth"], atol=1e-12)
+    b = model.body("bottle").id
+    np.testing.assert_allclose(data.xipos[b], data.site_xpos[tcp] + R @ PLASTIC["com"], atol=1e-12)
+
+
+@pytest.mark.parametrize("bottle", ["plastic", "glass"])
+def test_demo_poses_geometry(kin, bottle):
+    cfg = SCENE["bottles"][bottle]
+    m = build_model(ROBOT, SCENE, cfg)
+    data = mujoco.MjData(m)
+    ids = scene_ids(m)
+    bottle_geoms = set(ids["bottle_geoms"].tolist())
+    mouth = m.site("bottle_mouth").id
+    # Start: upright bottle touches nothing (in particular not the table).
+    set_arm_state(m, data, kin.ik(P_START, Q_START, np.array(ROBOT["q_home"])))
+    assert not any({c.geom1, c.geom2} & bottle_geoms for c in data.contact[: data.ncon])
+    assert data.ncon == 0
+    # End: nothing in contact; the plastic bottle's mouth is above the middle cup's opening
+    # (the longer glass bottle overshoots it at this pose: experiment E3 needs new goals).
+    set_arm_state(m, data, kin.ik(P_END, Q_END, np.array(ROBOT["q_home"])))
+    assert data.ncon == 0
+    if bottle == "glass":
+        return
+    cup = np.asarray(SCENE["cups"]["middle"])
+    p_mouth = data.site_xpos[mouth]
+    assert np.hypot(*(p_mouth[:2] - cup[:2])) < SCENE["cup"]["radius"]
+    assert p_mouth[2] > cup[2] + SCENE["cup"]["height"]
+
+
+def test_steps_without_warnings_holding_a_pose(model, kin):
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    n = 500
+    p0, q0 = kin.fk(q)
+    ref = {
+        "t": np.arange(n) * model.opt.timestep,
+        "P": np.tile(p0, (n, 1)),
+        "V": np.zeros((n, 3)),
+        "Q": np.tile(q0, (n, 1)),
+        "Omega": np.zeros((n, 3)),
+        "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1)),
+    }
+    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q)
+    assert status == "ok" and info["n_warnings"] == 0 and len(log) == n
+    assert np.all(np.isfinite(log[["p_x", "p_y", "p_z", "tau0", "tau6"]].to_numpy()))
+
+
+def _self_contact_pairs(m, qs):
+    """Per configuration, the set of body-name pairs of robot-robot contacts."""
+    data = mujoco.MjData(m)
+    ids = scene_ids(m)
+    scene = set(ids["cup_geoms"].tolist()) | {ids["table_geom"]}
+    out = []
+    for q in qs:
+        set_arm_state(m, data, q)
+        body = [m.body(int(b)).name for b in m.geom_bodyid]
+        out.append(
+            {
+                frozenset((body[c.geom1], body[c.geom2]))
+                for c in data.contact[: data.ncon]
+                if not ({c.geom1, c.geom2} & scene)
+            }
+        )
+    return out
+
+
+def test_srdf_exclusions_remove_the_disabled_pairs(kin):
+    disabled = {frozenset(("world" if a == "panda_link0" else a, "world" if b == "panda_link0" else b)) for a, b in srdf_disabled_pairs()}
+    assert len(disabled) > 20
+    qs = np.random.default_rng(0).uniform(kin.lower, kin.upper, size=(300, 7))
+    pairs_all = _self_contact_pairs(build_model({**ROBOT, "self_collision": "all"}, SCENE), qs)
+    pairs_srdf = _self_contact_pairs(build_model(ROBOT, SCENE), qs)
+    pairs_off = _self_contact_pairs(build_model({**ROBOT, "self_collision": "off"}, SCENE), qs)
+    n_all = sum(bool(p) for p in pairs_all)
+    n_srdf = sum(bool(p) for p in pairs_srdf)
+    assert not any(pairs_off)
+    # Default masks: about 1 in 6 random configurations self-collide (incl. SRDF-disabled pairs);
+    # with the SRDF exclusions only genuine collisions (pairs the SRDF keeps) remain.
+    assert n_all > 30 and n_srdf < 0.7 * n_all
+    assert any(p & disabled for p in pairs_all)
+    assert not any(p & disabled for p in pairs_srdf)
