@@ -120,15 +120,21 @@ experiments:
     com_std: 0.005             # m, spread of the bottle's centre of mass along its axis
     position_noise: 1.0e-4     # m, white noise on the measured TCP position
     orientation_noise: 1.0e-3  # rad, white noise on the measured TCP orientation
+  max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
+  reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
+  reference_bottle: plastic    # the bottle held in the demonstrations
+  phases:                      # s on the skill's timeline; METHOD.md §7: compliant reach ~first 4 s, stiff pour later
+    reach: [0.0, 4.0]
+    pour: [7.0, null]
   payload:                     # mode `payload`: tolerances the stiffness must meet
     sag_fraction: 0.25         # static sag m·g/K ≤ this fraction of the cup's inner radius
   scenarios:
-    e1_trans200:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
-    e1_trans550:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
-    e1_translearn: {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: learned, rotation: 20.0}}
-    e1_rot10:      {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 10.0}}
-    e1_rot20:      {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
-    e1_rotlearn:   {experiment: E1, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: 550.0, rotation: learned}}
+    e1_trans200:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
+    e1_trans550:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_translearn: {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: learned, rotation: 20.0}}
+    e1_rot10:      {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 10.0}}
+    e1_rot20:      {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_rotlearn:   {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: 550.0, rotation: learned}}
     e2_left:       {experiment: E2, cup: left, bottle: plastic, stiffness: {mode: learned}}
     e2_middle:     {experiment: E2, cup: middle, bottle: plastic, stiffness: {mode: learned}}
     e2_right:      {experiment: E2, cup: right, bottle: plastic, stiffness: {mode: learned}}

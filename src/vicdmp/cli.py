@@ -1,0 +1,75 @@
+"""Command-line interface of vicdmp (``vicdmp <command>`` or ``python -m vicdmp.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import yaml
+
+from vicdmp.pipeline import setup_logging
+
+__all__ = ["main", "build_parser"]
+
+log = logging.getLogger(__name__)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with one sub-command per task."""
+    parser = argparse.ArgumentParser(prog="vicdmp", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG level")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="command")
+
+    gen = sub.add_parser(
+        "generate-demos",
+        help="write synthetic kinesthetic pouring demonstrations (Parquet, one file per demo)",
+        description="Write synthetic kinesthetic pouring demonstrations from the config's "
+        "generate: section (checked for feasibility on the Panda).",
+    )
+    gen.add_argument("--config", required=True, type=Path, help="config.yaml")
+    gen.add_argument("--out", required=True, type=Path, help="output folder, e.g. data/demos")
+    gen.add_argument("--seed", type=int, default=None, help="root seed (default: the config's seed)")
+    gen.add_argument("--n-demos", type=int, default=None, help="number of demos (default: generate.n_demos)")
+    gen.set_defaults(func=_generate_demos)
+    return parser
+
+
+def _load_config(path: Path) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            config = yaml.safe_load(fh)
+    except OSError as exc:
+        raise SystemExit(f"--config: cannot read {path}: {exc}") from exc
+    if not isinstance(config, dict):
+        raise SystemExit(f"--config: expected a YAML mapping in {path}, got {type(config).__name__}")
+    return config
+
+
+def _generate_demos(args: argparse.Namespace) -> int:
+    from vicdmp.generate import generate_demos
+
+    config = _load_config(args.config)
+    seed = args.seed if args.seed is not None else config.get("seed")
+    if not isinstance(seed, int):
+        raise SystemExit(f"--seed: none given and the config's seed is not an integer (got {seed!r})")
+    paths = generate_demos(args.out, config, seed, n_demos=args.n_demos)
+    log.info("wrote %d demonstrations to %s (seed %d)", len(paths), args.out, seed)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``vicdmp`` console script; returns the exit code."""
+    args = build_parser().parse_args(argv)
+    setup_logging(None, logging.DEBUG if args.verbose else logging.INFO)
+    try:
+        return int(args.func(args))
+    except ValueError as exc:  # bad config or infeasible demos: a message, not a traceback
+        log.error("%s", exc)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,531 @@
+"""Synthetic kinesthetic pouring demonstrations: the project's own input data.
+
+Each demonstration is a sequence of end-effector poses of a Panda as libfranka
+would log it during kinesthetic teaching of a pour into the middle cup:
+
+- the arm rests for an idle period (0.3-1.0 s by default), moves for 6-9 s,
+  and rests again (0.5-1.4 s); while at rest the pose drifts slowly (Brownian) and every
+  sample carries white sensor noise (0.1 mm, 0.05°);
+- the motion is a superposition of two minimum-jerk submovements (Flash and
+  Hogan 1985; human reaching is well described by overlapping submovements):
+  a REACH from the start pose to a pre-pour pose near the cup, bent through a
+  random via-point (several cm spread mid-way), during which the hand turns
+  (``yaw_deg``), pitches down toward the low cup (``pitch_deg``) and starts
+  tipping (``tilt_reach_deg``), and a POUR, mostly in the second half, that
+  tips the bottle to ``pour_angle_deg`` about the TCP z axis while the
+  position settles on the final pose (a few mm spread). The speed peak comes
+  before the middle of the reach (an asymmetric, human-like bell shape);
+- orientation deviations are small at the start and at the end and larger in
+  between, so a GMM fitted to the aligned demonstrations has a low spread
+  (high stiffness) at the cup and a large one (low stiffness) while reaching.
+
+The nominal final TCP pose is computed, not typed: the bottle axis is
+``R_goal x_ee``; its mouth (``scene.bottles.<bottle>.mouth`` in the TCP frame)
+sits ``mouth_clearance`` above the rim of the cup and back from the cup's axis
+by half the distance the stream of :mod:`vicdmp.outcome`'s pour model (Torricelli
+exit speed along the bottle axis, ballistic fall) travels before it reaches
+the rim plane; the mouth is placed so that the landing points of the whole
+pour (exit speed rising from 0 at the pour angle to its final value) are
+centred on the cup's axis.
+
+Every demonstration is checked for kinematic feasibility on the Panda (IK
+along the path, warm-started, inside the joint limits, no jumps).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vicdmp import __version__
+from vicdmp.fileio import write_table
+from vicdmp.outcome import mouth_for_landing
+from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
+
+__all__ = [
+    "DEFAULTS",
+    "generate_demos",
+    "sample_demo",
+    "nominal_goal",
+    "check_feasibility",
+    "min_jerk",
+]
+
+log = logging.getLogger(__name__)
+
+#: Joint velocity limits of the Panda (datasheet), rad/s; used if the kinematics has none.
+_PANDA_VELOCITY_LIMIT = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+
+#: Defaults of the ``generate:`` config section (units as in config.yaml).
+DEFAULTS: dict[str, Any] = {
+    "n_demos": 8,
+    "sample_rate": 500.0,
+    "duration": [6.0, 9.0],
+    "idle_start": [0.3, 1.0],
+    "idle_end": [0.5, 1.4],
+    "start_position": [0.43, 0.0, 0.78],
+    "start_quat": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
+    "start_std": 0.01,
+    "via_std": [0.03, 0.03, 0.03],
+    "approach_offset": [0.0, -0.02, 0.03],
+    "approach_std": 0.004,
+    "goal_std": 0.002,
+    "reach_fraction": [0.5, 0.6],
+    "pour_start": [0.4, 0.5],
+    "peak_shift": [0.1, 0.35],
+    "yaw_deg": 15.0,
+    "pitch_deg": 50.0,
+    "pitch_fraction": 0.6,
+    "tilt_reach_deg": 20.0,
+    "pour_angle_deg": 95.0,
+    "orientation_std_deg": {"start": 1.0, "mid": 5.0, "goal": 1.0},
+    "bottle": "plastic",
+    "cup": "middle",
+    "mouth_clearance": 0.06,
+    "noise_position": 1.0e-4,
+    "noise_orientation_deg": 0.05,
+    "drift_position": 1.0e-4,
+    "drift_orientation_deg": 0.02,
+    "feasibility": {"check": True, "rate": 20.0, "max_speed_fraction": 1.0, "min_limit_margin": 0.05},
+}
+
+_COLUMNS = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"]
+_UNITS = {"t": "s", "px": "m", "py": "m", "pz": "m", "qw": "1", "qx": "1", "qy": "1", "qz": "1"}
+
+
+# ---------------------------------------------------------------------- helpers
+def min_jerk(tau: np.ndarray) -> np.ndarray:
+    """Minimum-jerk position profile ``10τ³ − 15τ⁴ + 6τ⁵`` of τ clipped to [0, 1]."""
+    tau = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
+    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
+
+
+def _submovement(t: np.ndarray, t_start: float, duration: float, peak_shift: float) -> np.ndarray:
+    """Phase in [0, 1] of one submovement with an asymmetric bell-shaped speed.
+
+    The normalised time is warped by ``w(τ) = τ + κ τ (1 − τ)`` (monotone for
+    |κ| < 1) before the minimum-jerk profile: κ > 0 moves the speed peak before
+    mid-movement, as in human reaching.
+    """
+    tau = np.clip((t - t_start) / duration, 0.0, 1.0)
+    return min_jerk(tau + peak_shift * tau * (1.0 - tau))
+
+
+def _bump(s: np.ndarray) -> np.ndarray:
+    """``16 s² (1 − s)²``: 0 with zero slope at s = 0 and 1, peak 1 at s = 0.5."""
+    return 16.0 * s**2 * (1.0 - s) ** 2
+
+
+def _quat_axis(axis: int, angle: np.ndarray) -> np.ndarray:
+    """Quaternions (..., 4) of rotations by ``angle`` (rad, shape (...)) about a unit axis 0/1/2."""
+    angle = np.asarray(angle, dtype=float)
+    q = np.zeros(angle.shape + (4,))
+    q[..., 0] = np.cos(0.5 * angle)
+    q[..., 1 + axis] = np.sin(0.5 * angle)
+    return q
+
+
+def _range(cfg: dict, key: str) -> tuple[float, float]:
+    lo, hi = (float(v) for v in cfg[key])
+    if not lo <= hi:
+        raise ValueError(f"generate.{key}: expected [low, high] with low <= high, got {cfg[key]!r}")
+    return lo, hi
+
+
+def _section(config: dict) -> dict[str, Any]:
+    """The ``generate:`` section merged over :data:`DEFAULTS`, validated."""
+    user = dict(config.get("generate") or {})
+    unknown = sorted(set(user) - set(DEFAULTS))
+    if unknown:
+        raise ValueError(f"generate: unknown keys {unknown}; expected some of {sorted(DEFAULTS)}")
+    cfg = {**DEFAULTS, **user}
+    cfg["orientation_std_deg"] = {**DEFAULTS["orientation_std_deg"], **(user.get("orientation_std_deg") or {})}
+    cfg["feasibility"] = {**DEFAULTS["feasibility"], **(user.get("feasibility") or {})}
+    if int(cfg["n_demos"]) < 1:
+        raise ValueError(f"generate.n_demos: expected an integer >= 1, got {cfg['n_demos']!r}")
+    if not float(cfg["sample_rate"]) > 0:
+        raise ValueError(f"generate.sample_rate: expected a rate > 0 Hz, got {cfg['sample_rate']!r}")
+    for key in ("duration", "idle_start", "idle_end", "reach_fraction", "pour_start", "peak_shift"):
+        _range(cfg, key)
+    if _range(cfg, "duration")[0] <= 0:
+        raise ValueError(f"generate.duration: expected durations > 0 s, got {cfg['duration']!r}")
+    lo, hi = _range(cfg, "peak_shift")
+    if not (-1.0 < lo and hi < 1.0):
+        raise ValueError(f"generate.peak_shift: expected values in (-1, 1), got {cfg['peak_shift']!r}")
+    for key in ("reach_fraction", "pour_start"):
+        lo, hi = _range(cfg, key)
+        if not (0.0 < lo and hi < 1.0):
+            raise ValueError(f"generate.{key}: expected fractions in (0, 1), got {cfg[key]!r}")
+    q0 = np.asarray(cfg["start_quat"], dtype=float)
+    if q0.shape != (4,) or abs(np.linalg.norm(q0) - 1.0) > 1e-3:
+        raise ValueError(f"generate.start_quat: expected a unit quaternion [w, x, y, z], got {cfg['start_quat']!r}")
+    return cfg
+
+
+# ---------------------------------------------------------------------- geometry
+def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal final TCP pose that pours from the bottle's mouth into the cup.
+
+    .. math:: R_g = R_y^{base}(\\beta) \\, R_0 \\, R_x(\\psi) \\, R_z(-\\theta), \\qquad
+              p_g = m^\\ast - R_g \\, m_{ee}
+
+    with β = ``pitch_deg`` (the hand points forward-down, as a person lowers
+    it toward a cup on the table), ψ = ``yaw_deg`` (about the TCP x axis, the
+    vertical at the start), θ = ``pour_angle_deg`` (about the TCP z axis; the
+    bottle, along +x_ee, tips toward +y of the base), ``m_ee`` the mouth in
+    the TCP frame and ``m*`` the mouth target:
+    :func:`vicdmp.outcome.mouth_for_landing` for the rim centre of the cup,
+    ``mouth_clearance`` above it, moved halfway back toward the axis: while
+    the tilt grows from the pour angle to the final tilt the exit speed grows
+    from 0, so the landing points of a still mouth sweep a segment from the
+    mouth's foot point to the final landing point; the segment is centred on
+    the cup's axis.
+
+    Parameters
+    ----------
+    config : dict
+        The whole configuration (sections ``generate`` and ``scene``).
+
+    Returns
+    -------
+    p_goal : ndarray, shape (3,)
+        TCP position in the base frame, m.
+    q_goal : ndarray, shape (4,)
+        TCP orientation (w, x, y, z).
+
+    Raises
+    ------
+    ValueError
+        Unknown cup or bottle, or a pour angle that does not tilt the bottle
+        beyond its ``pour_angle_deg`` (the tilt at which it starts to pour).
+    """
+    cfg = _section(config)
+    scene = config.get("scene") or {}
+    cups, bottles = scene.get("cups") or {}, scene.get("bottles") or {}
+    if cfg["cup"] not in cups:
+        raise ValueError(f"generate.cup: expected one of scene.cups {sorted(cups)}, got {cfg['cup']!r}")
+    if cfg["bottle"] not in bottles:
+        raise ValueError(f"generate.bottle: expected one of scene.bottles {sorted(bottles)}, got {cfg['bottle']!r}")
+    try:
+        cup_height = float(scene["cup"]["height"])
+    except (KeyError, TypeError) as exc:
+        raise ValueError("scene.cup.height: expected the cup height in m, got nothing") from exc
+    bottle = bottles[cfg["bottle"]]
+    cup_base = np.asarray(cups[cfg["cup"]], dtype=float)
+    mouth_ee = np.asarray(bottle["mouth"], dtype=float)
+
+    q0 = qnormalize(np.asarray(cfg["start_quat"], dtype=float))
+    q_rel = qmul(_quat_axis(0, np.radians(cfg["yaw_deg"])), _quat_axis(2, -np.radians(cfg["pour_angle_deg"])))
+    q_goal = qmul(_quat_axis(1, np.radians(cfg["pitch_deg"])), qmul(q0, q_rel))
+    R_goal = matrix_from_quat(q_goal)
+    axis = R_goal[:, 0]  # bottle axis, pointing out of the mouth
+    tilt = np.degrees(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+    onset = float(bottle.get("pour_angle_deg", 0.0))
+    if tilt <= onset:
+        raise ValueError(
+            f"generate.pour_angle_deg: the bottle axis must tilt beyond scene.bottles.{cfg['bottle']}"
+            f".pour_angle_deg = {onset}° from upright to pour, got a tilt of {tilt:.1f}°"
+        )
+
+    h = float(cfg["mouth_clearance"])
+    if not h > 0:
+        raise ValueError(f"generate.mouth_clearance: expected a height > 0 m above the rim, got {h!r}")
+    rim_centre = cup_base + np.array([0.0, 0.0, cup_height])
+    # The stream of a still mouth lands between the mouth's foot point (exit
+    # speed 0, as the tilt passes the pour angle) and the landing point at the
+    # final tilt: centre that segment on the cup's axis.
+    mouth_full = mouth_for_landing(rim_centre, axis, h, scene, bottle)
+    mouth = 0.5 * (mouth_full + rim_centre + np.array([0.0, 0.0, h]))
+    p_goal = mouth - R_goal @ mouth_ee
+    return p_goal, q_goal
+
+
+# ---------------------------------------------------------------------- one demo
+def sample_demo(cfg: dict[str, Any], p_goal: np.ndarray, q_goal: np.ndarray, rng: np.random.Generator):
+    """Draw one demonstration.
+
+    Parameters
+    ----------
+    cfg : dict
+        The validated ``generate`` section (:func:`_section`).
+    p_goal : ndarray, shape (3,)
+        Nominal final TCP position, m.
+    q_goal : ndarray, shape (4,)
+        Nominal final TCP orientation (w, x, y, z), consistent with
+        ``start_quat``, ``yaw_deg`` and ``pour_angle_deg``.
+    rng : numpy.random.Generator
+        Source of every random draw.
+
+    Returns
+    -------
+    df : pandas.DataFrame
+        Columns t (s, from 0), px, py, pz (m), qw, qx, qy, qz.
+    info : dict
+        The drawn parameters (motion onset/offset in s, durations, ...).
+    """
+    rate = float(cfg["sample_rate"])
+    duration = rng.uniform(*_range(cfg, "duration"))
+    idle0 = rng.uniform(*_range(cfg, "idle_start"))
+    idle1 = rng.uniform(*_range(cfg, "idle_end"))
+    f_reach = rng.uniform(*_range(cfg, "reach_fraction"))
+    f_pour = rng.uniform(*_range(cfg, "pour_start"))
+    kappa_reach, kappa_pour = rng.uniform(*_range(cfg, "peak_shift"), size=2)
+
+    p_start = np.asarray(cfg["start_position"], float) + rng.normal(0.0, cfg["start_std"], 3)
+    p_end = np.asarray(p_goal, float) + rng.normal(0.0, cfg["goal_std"], 3)
+    approach = np.asarray(cfg["approach_offset"], float) + rng.normal(0.0, cfg["approach_std"], 3)
+    via = rng.normal(0.0, 1.0, 3) * np.asarray(cfg["via_std"], float)
+    sd = {k: np.radians(float(v)) for k, v in cfg["orientation_std_deg"].items()}
+    rot_start, rot_mid, rot_end = (rng.normal(0.0, sd[k], 3) for k in ("start", "mid", "goal"))
+
+    n = int(round((idle0 + duration + idle1) * rate)) + 1
+    t = np.arange(n) / rate
+    tm = t - idle0  # time since motion onset
+
+    s_reach = _submovement(tm, 0.0, f_reach * duration, kappa_reach)
+    s_pour = _submovement(tm, f_pour * duration, (1.0 - f_pour) * duration, kappa_pour)
+    s_all = _submovement(tm, 0.0, duration, 0.5 * (kappa_reach + kappa_pour))
+    # The hand pitches down early in the reach (keeps joint 6 off its upper limit).
+    s_pitch = _submovement(tm, 0.0, float(cfg["pitch_fraction"]) * f_reach * duration, kappa_reach)
+
+    # Position: reach to (goal + approach offset) through a via deviation, then settle on the goal.
+    P = (
+        p_start
+        + np.outer(s_reach, p_end + approach - p_start)
+        + np.outer(_bump(s_reach), via)
+        - np.outer(s_pour, approach)
+    )
+
+    # Orientation: q0 * Rx(yaw s_r) * Rz(-(tilt_r s_r + tilt_p s_p)), nominal in the TCP frame,
+    # then a deviation in the base frame: start -> end blend plus a mid-motion bump.
+    q0 = qnormalize(np.asarray(cfg["start_quat"], float))
+    tilt_total = np.radians(cfg["pour_angle_deg"])
+    tilt_reach = np.radians(cfg["tilt_reach_deg"])
+    tilt = tilt_reach * s_reach + (tilt_total - tilt_reach) * s_pour
+    q_rel = qmul(_quat_axis(0, np.radians(cfg["yaw_deg"]) * s_reach), _quat_axis(2, -tilt))
+    Q_nominal = qmul(_quat_axis(1, np.radians(cfg["pitch_deg"]) * s_pitch), qmul(q0, q_rel))
+    deviation = (
+        np.outer(1.0 - s_all, rot_start) + np.outer(s_all, rot_end) + np.outer(_bump(s_all), rot_mid)
+    )
+    Q = qmul(quat_from_rotvec(deviation), Q_nominal)
+
+    # Sensor: slow Brownian drift (visible while idle) plus white noise.
+    dt = 1.0 / rate
+    drift_p = np.cumsum(rng.normal(0.0, cfg["drift_position"] * np.sqrt(dt), (n, 3)), axis=0)
+    drift_r = np.cumsum(rng.normal(0.0, np.radians(cfg["drift_orientation_deg"]) * np.sqrt(dt), (n, 3)), axis=0)
+    P = P + drift_p + rng.normal(0.0, cfg["noise_position"], (n, 3))
+    noise_r = drift_r + rng.normal(0.0, np.radians(cfg["noise_orientation_deg"]), (n, 3))
+    Q = make_continuous(qnormalize(qmul(qexp(0.5 * noise_r), Q)))
+
+    df = pd.DataFrame(
+        {
+            "t": t,
+            "px": P[:, 0],
+            "py": P[:, 1],
+            "pz": P[:, 2],
+            "qw": Q[:, 0],
+            "qx": Q[:, 1],
+            "qy": Q[:, 2],
+            "qz": Q[:, 3],
+        },
+        columns=_COLUMNS,
+    )
+    info = {
+        "motion_start": idle0,
+        "motion_end": idle0 + duration,
+        "motion_duration": duration,
+        "idle_start": idle0,
+        "idle_end": float(t[-1] - (idle0 + duration)),
+        "reach_fraction": f_reach,
+        "pour_start": f_pour,
+        "peak_shift": [float(kappa_reach), float(kappa_pour)],
+        "via_deviation": via,
+        "final_position": p_end,
+    }
+    return df, info
+
+
+# ---------------------------------------------------------------------- feasibility
+def check_feasibility(
+    df: pd.DataFrame,
+    kinematics,
+    q_init: np.ndarray,
+    rate: float = 20.0,
+    max_speed_fraction: float = 1.0,
+    min_limit_margin: float = 0.05,
+    name: str = "demo",
+    ik_tol: float = 1e-6,
+) -> np.ndarray:
+    """Solve IK along a demonstration, warm-started, and check limits and jumps.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Columns t, px, py, pz, qw, qx, qy, qz.
+    kinematics : vicdmp.kinematics.PandaKinematics
+        Provides ``ik(p, quat, q_init)``, ``lower``, ``upper`` and
+        ``velocity_limit`` (rad/s; Panda datasheet values if missing).
+    q_init : ndarray, shape (7,)
+        IK seed of the first pose, rad.
+    rate : float
+        Hz at which poses are checked (the last one always).
+    max_speed_fraction : float
+        Largest allowed joint speed between checked poses (finite difference),
+        as a fraction of the joint velocity limits: a jump of the IK solution to
+        another branch shows up as a speed far above the limits.
+    min_limit_margin : float
+        Smallest allowed distance of every joint to its limits, rad.
+    name : str
+        Used in error messages.
+    ik_tol : float
+        IK residual tolerance (``‖log6‖``, m and rad): 1e-6 is 1 µm / 0.06 mdeg,
+        far below the sensor noise.
+
+    Returns
+    -------
+    ndarray, shape (n_checked, 7)
+        The joint path, rad.
+
+    Raises
+    ------
+    ValueError
+        Naming the demonstration, the time and the reason (IK failure, joint
+        limit, jump).
+    """
+    t = df["t"].to_numpy()
+    P = df[["px", "py", "pz"]].to_numpy()
+    Q = df[["qw", "qx", "qy", "qz"]].to_numpy()
+    stride = max(1, int(round(1.0 / (rate * np.median(np.diff(t))))))
+    idx = np.unique(np.r_[np.arange(0, len(t), stride), len(t) - 1])
+    v_max = np.asarray(getattr(kinematics, "velocity_limit", _PANDA_VELOCITY_LIMIT), dtype=float)
+    lower = np.asarray(kinematics.lower, dtype=float) + min_limit_margin
+    upper = np.asarray(kinematics.upper, dtype=float) - min_limit_margin
+    q = np.asarray(q_init, dtype=float)
+    path = []
+    for k, i in enumerate(idx):
+        try:
+            q_new = kinematics.ik(P[i], Q[i], q, tol=ik_tol)
+        except Exception as exc:  # IKError or a solver failure: the pose is not reachable
+            raise ValueError(f"{name}: pose at t = {t[i]:.2f} s is not reachable by the Panda ({exc})") from exc
+        if np.any(q_new < lower) or np.any(q_new > upper):
+            j = int(np.argmax(np.maximum(lower - q_new, q_new - upper)))
+            raise ValueError(
+                f"{name}: joint {j + 1} at t = {t[i]:.2f} s is {q_new[j]:.3f} rad, closer than "
+                f"min_limit_margin = {min_limit_margin} rad to its limits [{kinematics.lower[j]:.3f}, "
+                f"{kinematics.upper[j]:.3f}]"
+            )
+        if k > 0:
+            speed = np.abs(q_new - q) / (t[i] - t[idx[k - 1]])
+            ratio = speed / v_max
+            j = int(np.argmax(ratio))
+            if ratio[j] > max_speed_fraction:
+                raise ValueError(
+                    f"{name}: joint {j + 1} jumps at t = {t[i]:.2f} s ({speed[j]:.2f} rad/s, more than "
+                    f"max_speed_fraction = {max_speed_fraction} of its limit {v_max[j]:.2f} rad/s)"
+                )
+        path.append(q_new)
+        q = q_new
+    return np.array(path)
+
+
+# ---------------------------------------------------------------------- all demos
+def generate_demos(
+    out_dir: str | os.PathLike, config: dict, seed: int, n_demos: int | None = None
+) -> list[Path]:
+    """Write synthetic pouring demonstrations, one Parquet file per demonstration.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder; created if missing. Files are ``demo_00.parquet``, ...; stale
+        ``demo_*.parquet`` files of an earlier, larger set are removed.
+    config : dict
+        The whole configuration: sections ``generate`` (see config.yaml; missing
+        keys take :data:`DEFAULTS`), ``scene`` (cup and bottle geometry) and
+        ``robot`` (``ee_frame``, ``q_home`` as IK seed).
+    seed : int
+        Root seed; demonstration i draws from the i-th child of
+        ``np.random.default_rng(seed)``, so it does not depend on ``n_demos``.
+    n_demos : int, optional
+        Overrides ``generate.n_demos``.
+
+    Returns
+    -------
+    list of Path
+        The files written, in order.
+
+    Raises
+    ------
+    ValueError
+        Bad configuration, or a demonstration that the Panda cannot follow.
+    """
+    cfg = _section(config)
+    n_demos = int(cfg["n_demos"] if n_demos is None else n_demos)
+    if n_demos < 1:
+        raise ValueError(f"n_demos: expected an integer >= 1, got {n_demos!r}")
+    p_goal, q_goal = nominal_goal(config)
+    log.info("nominal final TCP pose: p = %s m, q = %s", np.round(p_goal, 4), np.round(q_goal, 4))
+
+    feas = cfg["feasibility"]
+    kin = q_home = None
+    if feas["check"]:
+        from vicdmp.kinematics import PandaKinematics  # pinocchio is imported only there
+
+        robot = config.get("robot") or {}
+        kin = PandaKinematics(ee_frame=robot.get("ee_frame", "panda_hand_tcp"))
+        q_home = np.asarray(robot.get("q_home", 0.5 * (kin.lower + kin.upper)), dtype=float)
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rngs = np.random.default_rng(seed).spawn(n_demos)
+    demos = []
+    for i, rng in enumerate(rngs):
+        name = f"demo_{i:02d}"
+        df, info = sample_demo(cfg, p_goal, q_goal, rng)
+        if kin is not None:
+            path = check_feasibility(
+                df,
+                kin,
+                q_home,
+                float(feas["rate"]),
+                float(feas["max_speed_fraction"]),
+                float(feas["min_limit_margin"]),
+                name,
+            )
+            info["min_limit_margin"] = float(np.min(np.minimum(path - kin.lower, kin.upper - path)))
+        demos.append((name, df, info))
+
+    paths = []
+    for name, df, info in demos:
+        path = out_dir / f"{name}.parquet"
+        metadata = {
+            "units": _UNITS,
+            "source": f"vicdmp.generate {__version__}",
+            "format": "parquet",
+            "seed": int(seed),
+            "demo": name,
+            "generator": info,
+            "nominal_goal": {"p": p_goal, "q": q_goal},
+            "feasibility_checked": bool(kin is not None),
+        }
+        write_table(df, path, metadata)
+        paths.append(path)
+        log.info(
+            "%s: %d samples, motion %.2f-%.2f s, final p = %s",
+            name,
+            len(df),
+            info["motion_start"],
+            info["motion_end"],
+            np.round(info["final_position"], 4),
+        )
+    keep = {p.name for p in paths}
+    for stale in sorted(out_dir.glob("demo_*.parquet")):
+        if stale.name not in keep:
+            log.warning("removing stale demonstration %s", stale)
+            stale.unlink()
+    return paths

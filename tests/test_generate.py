@@ -1,0 +1,300 @@
+"""Tests of vicdmp.generate (synthetic kinesthetic pouring demonstrations) and its CLI."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vicdmp import cli
+from vicdmp.fileio import read_table
+from vicdmp.generate import DEFAULTS, check_feasibility, generate_demos, min_jerk, nominal_goal
+from vicdmp.quaternion import matrix_from_quat, qconj, qmul, quat_angle, quat_mean, rotvec_from_quat
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG_PATH = ROOT / "config.yaml"
+COLUMNS = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"]
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def config() -> dict:
+    with open(CONFIG_PATH, encoding="utf-8") as fh:
+        return yaml.safe_load(fh)
+
+
+@pytest.fixture(scope="module")
+def demos(config, tmp_path_factory):
+    """The default set (8 demos, 500 Hz, IK-checked): list of (DataFrame, metadata)."""
+    out = tmp_path_factory.mktemp("demos")
+    paths = generate_demos(out, config, config["seed"])
+    return [read_table(p) for p in paths]
+
+
+@pytest.fixture(scope="module")
+def clean_demos(config, tmp_path_factory):
+    """The default set without sensor noise and drift (same motions)."""
+    cfg = copy.deepcopy(config)
+    cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0, drift_orientation_deg=0.0)
+    cfg["generate"]["feasibility"] = {"check": False}
+    out = tmp_path_factory.mktemp("clean")
+    return [read_table(p) for p in generate_demos(out, cfg, config["seed"])]
+
+
+def _small(config, **generate):
+    cfg = copy.deepcopy(config)
+    cfg["generate"].update({"sample_rate": 100.0, "feasibility": {"check": False}, **generate})
+    return cfg
+
+
+def _at_phase(df: pd.DataFrame, meta: dict, phase: float) -> tuple[np.ndarray, np.ndarray]:
+    g = meta["generator"]
+    t = g["motion_start"] + phase * g["motion_duration"]
+    i = int(np.searchsorted(df["t"].to_numpy(), t))
+    return df[["px", "py", "pz"]].to_numpy()[i], df[["qw", "qx", "qy", "qz"]].to_numpy()[i]
+
+
+# ---------------------------------------------------------------------- format and determinism
+def test_format(demos, config):
+    assert len(demos) == config["generate"]["n_demos"] == 8
+    for df, meta in demos:
+        assert list(df.columns) == COLUMNS
+        assert all(df[c].dtype == np.float64 for c in COLUMNS)
+        t = df["t"].to_numpy()
+        assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+        np.testing.assert_allclose(np.diff(t), 1.0 / config["generate"]["sample_rate"], rtol=1e-9)
+        q = df[["qw", "qx", "qy", "qz"]].to_numpy()
+        np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+        assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)  # sign-continuous
+        assert meta["units"]["px"] == "m" and meta["source"].startswith("vicdmp.generate")
+
+
+def test_same_seed_same_bytes_different_seed_different_data(config, tmp_path):
+    cfg = _small(config, n_demos=2)
+    a = generate_demos(tmp_path / "a", cfg, 7)
+    b = generate_demos(tmp_path / "b", cfg, 7)
+    c = generate_demos(tmp_path / "c", cfg, 8)
+    for pa, pb in zip(a, b):
+        assert pa.read_bytes() == pb.read_bytes()
+    for pa, pc in zip(a, c):
+        da, dc = read_table(pa)[0], read_table(pc)[0]
+        assert len(da) != len(dc) or not np.allclose(da.to_numpy(), dc.to_numpy())
+
+
+def test_demo_does_not_depend_on_n_demos_and_stale_files_go(config, tmp_path):
+    three = generate_demos(tmp_path, _small(config, n_demos=3), 5)
+    two = generate_demos(tmp_path, _small(config, n_demos=2), 5)
+    assert sorted(p.name for p in tmp_path.glob("*.parquet")) == ["demo_00.parquet", "demo_01.parquet"]
+    assert [p.name for p in two] == [p.name for p in three[:2]]
+    other = generate_demos(tmp_path / "x", _small(config, n_demos=3), 5)
+    assert read_table(other[1])[0].equals(read_table(two[1])[0])
+
+
+def test_committed_demos_are_the_generators_output(demos):
+    committed = sorted((ROOT / "data" / "demos").glob("demo_*.parquet"))
+    if not committed:
+        pytest.skip("data/demos not generated")
+    assert len(committed) == len(demos)
+    for path, (df, _) in zip(committed, demos):
+        pd.testing.assert_frame_equal(read_table(path)[0], df)
+
+
+# ---------------------------------------------------------------------- the properties of the demonstrations
+def test_durations_and_idle_periods(demos, config):
+    gen = config["generate"]
+    durations, idle0 = [], []
+    for df, meta in demos:
+        g = meta["generator"]
+        t = df["t"].to_numpy()
+        P = df[["px", "py", "pz"]].to_numpy()
+        assert gen["duration"][0] <= g["motion_duration"] <= gen["duration"][1]
+        assert gen["idle_start"][0] <= g["idle_start"] <= gen["idle_start"][1]
+        assert gen["idle_end"][0] - 1e-9 <= g["idle_end"] <= gen["idle_end"][1] + 0.01
+        # measured: the arm rests (sub-mm) before onset and after the end, and moves in between
+        rest0 = P[t < g["motion_start"]]
+        rest1 = P[t > g["motion_end"]]
+        assert np.ptp(rest0, axis=0).max() < 1.5e-3 and np.ptp(rest1, axis=0).max() < 1.5e-3
+        assert np.linalg.norm(P[-1] - P[0]) > 0.5
+        durations.append(g["motion_duration"])
+        idle0.append(g["idle_start"])
+    assert np.ptp(durations) > 1.0 and np.ptp(idle0) > 0.2
+
+
+def test_speed_profile_is_bell_shaped(clean_demos):
+    for df, meta in clean_demos:
+        g = meta["generator"]
+        t = df["t"].to_numpy()
+        P = df[["px", "py", "pz"]].to_numpy()
+        v = np.linalg.norm(np.gradient(P, t, axis=0), axis=1)
+        phase = (t[np.argmax(v)] - g["motion_start"]) / g["motion_duration"]
+        assert 0.1 < phase < 0.4  # the reach: peak before the middle of its submovement
+        assert v[t < g["motion_start"] - 0.01].max() < 1e-9 and v[t > g["motion_end"] + 0.01].max() < 1e-9
+        reach_end = g["motion_start"] + g["reach_fraction"] * g["motion_duration"]
+        reaching = (t > g["motion_start"] + 0.3) & (t < g["motion_start"] + 0.8 * (reach_end - g["motion_start"]))
+        assert v[reaching].min() > 0.01  # one movement, no stop while reaching
+        assert 0.15 < v.max() < 0.6  # m/s, a calm human pour
+
+
+def test_large_spread_while_reaching_small_at_the_cup(demos):
+    mid = np.array([_at_phase(df, m, 0.25)[0] for df, m in demos])
+    end = np.array([df[["px", "py", "pz"]].to_numpy()[-200:].mean(axis=0) for df, _ in demos])
+    sd_mid, sd_end = mid.std(axis=0), end.std(axis=0)
+    assert np.ptp(mid, axis=0).max() > 0.04  # several cm across demos mid-reach
+    assert np.linalg.norm(sd_mid) > 0.02
+    assert sd_end.max() < 0.004 and np.linalg.norm(sd_end) < 0.005  # a few mm at the cup
+    assert np.linalg.norm(sd_mid) > 5 * np.linalg.norm(sd_end)
+
+
+def test_orientation_spread_small_at_ends_larger_between(demos):
+    def spread(phase):
+        Q = np.array([_at_phase(df, m, phase)[1] for df, m in demos])
+        return np.sqrt(np.mean(quat_angle(Q, quat_mean(Q)) ** 2))
+
+    start, middle, end = np.degrees([spread(0.0), spread(0.55), spread(1.0)])
+    assert start < 2.5 and end < 2.5
+    assert middle > 2 * max(start, end)
+
+
+def test_orientation_near_180_degrees_and_pouring_in_the_second_half(demos, config):
+    onset = config["scene"]["bottles"][config["generate"]["bottle"]]["pour_angle_deg"]
+    for df, meta in demos:
+        g = meta["generator"]
+        t = df["t"].to_numpy()
+        Q = df[["qw", "qx", "qy", "qz"]].to_numpy()
+        assert np.degrees(quat_angle(Q[0], IDENTITY)) > 175.0  # as on the real robot
+        assert np.degrees(quat_angle(Q[-1], IDENTITY)) > 150.0
+        tilt = np.degrees(np.arccos(np.clip(matrix_from_quat(Q)[:, 2, 0], -1, 1)))  # bottle axis from upright
+        assert tilt[0] < 5.0 and tilt[-1] > onset
+        first_pour = t[np.argmax(tilt > onset)]
+        assert (first_pour - g["motion_start"]) / g["motion_duration"] > 0.6
+        assert 95.0 < np.degrees(quat_angle(Q[-1], Q[0])) < 125.0  # pitch and yaw of the reach, then the pour
+
+
+def test_pouring_rotation_about_tcp_z_in_the_second_half(clean_demos, config):
+    for df, meta in clean_demos:
+        g = meta["generator"]
+        t = df["t"].to_numpy()
+        Q = df[["qw", "qx", "qy", "qz"]].to_numpy()
+        # angular increments in the TCP frame: 2 log(q_t^-1 q_t+1); z is the TCP z axis
+        omega_z = rotvec_from_quat(qmul(qconj(Q[:-1]), Q[1:]))[:, 2]
+        phase = (t[1:] - g["motion_start"]) / g["motion_duration"]
+        total = np.degrees(omega_z.sum())
+        second = np.degrees(omega_z[phase > 0.5].sum())
+        assert -110.0 < total < -85.0  # ~95° about TCP z, bottle tips toward +y
+        assert second / total > 0.6
+
+
+def test_sensor_noise_level(demos, config):
+    gen = config["generate"]
+    for df, meta in demos:
+        rest = df[df["t"] > meta["generator"]["motion_end"] + 0.05]
+        P = rest[["px", "py", "pz"]].to_numpy()
+        Q = rest[["qw", "qx", "qy", "qz"]].to_numpy()
+        # white noise: successive differences have sqrt(2) sigma (drift is negligible per step)
+        sigma_p = np.std(np.diff(P, axis=0), axis=0) / np.sqrt(2)
+        np.testing.assert_allclose(sigma_p, gen["noise_position"], rtol=0.25)
+        # successive rotation angles: norm of a 3-D N(0, 2σ²) vector, mean 2 sqrt(2/π) sqrt(2) σ
+        step = np.degrees(quat_angle(Q[1:], Q[:-1]))
+        sigma_r = np.mean(step) / (2.0 * np.sqrt(2.0 / np.pi) * np.sqrt(2.0))
+        assert 0.6 * gen["noise_orientation_deg"] < sigma_r < 1.5 * gen["noise_orientation_deg"]
+
+
+def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
+    outcome = pytest.importorskip("vicdmp.outcome")
+    scene = config["scene"]
+    bottle = scene["bottles"][config["generate"]["bottle"]]
+    for df, _ in clean_demos:
+        log = df.rename(columns={"px": "p_x", "py": "p_y", "pz": "p_z", "qw": "q_w", "qx": "q_x", "qy": "q_y", "qz": "q_z"})
+        log["f_bottle_cup"] = 0.0
+        log["f_bottle_table"] = 0.0
+        result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
+        assert result["success"], result["reason"]
+    # the mouth of the nominal final pose is a few cm above the rim
+    p, q = nominal_goal(config)
+    mouth = p + matrix_from_quat(q) @ np.asarray(bottle["mouth"])
+    rim = scene["cups"]["middle"][2] + scene["cup"]["height"]
+    assert 0.02 < mouth[2] - rim < 0.1
+    assert np.linalg.norm(mouth[:2] - np.asarray(scene["cups"]["middle"][:2])) < scene["cup"]["radius"]
+
+
+def test_bottle_clears_cups_and_table(clean_demos, config):
+    scene = config["scene"]
+    bottle = scene["bottles"][config["generate"]["bottle"]]
+    s = np.linspace(bottle["mouth"][0] - bottle["length"], bottle["mouth"][0], 21)
+    for df, _ in clean_demos:
+        P = df[["px", "py", "pz"]].to_numpy()[::10]
+        R = matrix_from_quat(df[["qw", "qx", "qy", "qz"]].to_numpy()[::10])
+        axis_points = P[:, None, :] + s[None, :, None] * R[:, None, :, 0]
+        assert (axis_points[..., 2] - bottle["radius"]).min() > scene["table"]["height"] + 0.02
+        for cup in scene["cups"].values():
+            cup = np.asarray(cup, dtype=float)
+            outside = np.linalg.norm(axis_points[..., :2] - cup[:2], axis=-1) > scene["cup"]["radius"] + bottle["radius"]
+            above = axis_points[..., 2] - bottle["radius"] > cup[2] + scene["cup"]["height"]
+            assert np.all(outside | above)
+
+
+# ---------------------------------------------------------------------- feasibility
+def test_feasible_on_the_panda_at_low_rate(demos, config):
+    kinematics = pytest.importorskip("vicdmp.kinematics")
+    kin = kinematics.PandaKinematics(ee_frame=config["robot"]["ee_frame"])
+    q_home = np.asarray(config["robot"]["q_home"])
+    for df, _ in demos[:2]:
+        path = check_feasibility(df, kin, q_home, rate=5.0, max_speed_fraction=1.0, min_limit_margin=0.05)
+        assert np.all(path > kin.lower) and np.all(path < kin.upper)
+        p, q = kin.fk(path[-1])
+        last = df.iloc[-1]
+        np.testing.assert_allclose(p, last[["px", "py", "pz"]].to_numpy(float), atol=1e-5)
+        assert quat_angle(q, last[["qw", "qx", "qy", "qz"]].to_numpy(float)) < 1e-4
+
+
+def test_infeasible_demo_raises(config, tmp_path):
+    kinematics = pytest.importorskip("vicdmp.kinematics")
+    kin = kinematics.PandaKinematics()
+    q_home = np.asarray(config["robot"]["q_home"])
+    df, _ = read_table(generate_demos(tmp_path, _small(config, n_demos=1), 1)[0])
+    far = df.copy()
+    far["px"] += 1.0  # 1 m further than the arm reaches
+    with pytest.raises(ValueError, match="not reachable by the Panda"):
+        check_feasibility(far, kin, q_home, rate=2.0, name="far")
+    with pytest.raises(ValueError, match="demo_00: .*not reachable"):
+        generate_demos(tmp_path / "g", _small(config, n_demos=1, feasibility={"check": True, "rate": 2.0},
+                                              start_position=[1.5, 0.0, 0.78]), 1)
+
+
+# ---------------------------------------------------------------------- config validation
+def test_bad_config_is_rejected(config, tmp_path):
+    with pytest.raises(ValueError, match="generate: unknown keys"):
+        generate_demos(tmp_path, _small(config, wobble=1), 0)
+    with pytest.raises(ValueError, match="generate.cup: expected one of"):
+        generate_demos(tmp_path, _small(config, cup="teapot"), 0)
+    with pytest.raises(ValueError, match="generate.duration"):
+        generate_demos(tmp_path, _small(config, duration=[9.0, 6.0]), 0)
+    with pytest.raises(ValueError, match="generate.pour_angle_deg: the bottle axis must tilt"):
+        nominal_goal(_small(config, pour_angle_deg=40.0))
+    assert set(config["generate"]) == set(DEFAULTS)
+
+
+def test_min_jerk_profile():
+    tau = np.linspace(0, 1, 101)
+    s = min_jerk(tau)
+    assert s[0] == 0 and s[-1] == 1 and np.all(np.diff(s) >= 0)
+    np.testing.assert_allclose(min_jerk(0.5), 0.5)
+
+
+# ---------------------------------------------------------------------- CLI
+def test_cli_generate_demos(tmp_path, config):
+    cfg_path = tmp_path / "config.yaml"
+    cfg_path.write_text(yaml.safe_dump(_small(config)), encoding="utf-8")
+    out = tmp_path / "demos"
+    assert cli.main(["generate-demos", "--config", str(cfg_path), "--out", str(out), "--seed", "3", "--n-demos", "2"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["demo_00.parquet", "demo_01.parquet"]
+    assert read_table(out / "demo_00.parquet")[1]["seed"] == 3
+    assert cli.main(["generate-demos", "--config", str(cfg_path), "--out", str(tmp_path / "d2"), "--n-demos", "1"]) == 0
+    assert read_table(tmp_path / "d2" / "demo_00.parquet")[1]["seed"] == config["seed"]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({**_small(config), "generate": {"cup": "teapot"}}), encoding="utf-8")
+    assert cli.main(["generate-demos", "--config", str(bad), "--out", str(tmp_path / "d3")]) == 2

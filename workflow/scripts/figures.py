@@ -1,0 +1,16 @@
+"""Snakemake shim of rule figures_learning: tangent + gmr + stiffness -> the two learning figures."""
+
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])  # noqa: F821 (snakemake is injected)
+
+from vicdmp.pipeline.figures import run  # noqa: E402
+
+run(  # noqa: F821
+    snakemake.input.tangent,  # noqa: F821
+    snakemake.input.gmr,  # noqa: F821
+    snakemake.input.stiffness,  # noqa: F821
+    snakemake.output.encoding,  # noqa: F821
+    snakemake.output.stiffness,  # noqa: F821
+    dict(snakemake.params.cfg),  # noqa: F821
+)
