@@ -14,6 +14,8 @@ report: "workflow/report/workflow.rst"
 
 include: "workflow/rules/common.smk"
 include: "workflow/rules/learn.smk"
+include: "workflow/rules/simulate.smk"
+include: "workflow/rules/experiments.smk"
 
 
 rule all:

@@ -110,6 +110,7 @@ paths:
 # (stiffness goals computed from the bottle's weight and the cup opening).
 experiments:
   trials: 3
+  selected: null               # scenario names to run (a subset for a quick look); null = all
   hold: 1.0                    # s simulated after the DMP's end (settling, final pour)
   k_limits:                    # hardware bounds the generated stiffness is clamped to
     translation: [50.0, 3000.0]  # N/m
@@ -147,6 +148,13 @@ experiments:
     e3_left_payload:   {experiment: E3, cup: left, bottle: glass, stiffness: {mode: payload}}
     e3_middle_payload: {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: payload}}
     e3_right_payload:  {experiment: E3, cup: right, bottle: glass, stiffness: {mode: payload}}
+    # Stability of each damping rule (METHOD.md §6) on the pouring rollout with both bottles.
+    damp_inertia_plastic: {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: inertia}}
+    damp_sqrt2k_plastic:  {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: sqrt2k}}
+    damp_2sqrtk_plastic:  {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: 2sqrtk}}
+    damp_inertia_glass:   {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: inertia}}
+    damp_sqrt2k_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: sqrt2k}}
+    damp_2sqrtk_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: 2sqrtk}}
 
 # ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
 generate:

@@ -26,10 +26,54 @@ def pkg(*modules):
     return files + [os.path.join(PKG, "pipeline", "__init__.py"), os.path.join(PKG, "fileio.py")]
 
 
+def _selected_scenarios():
+    names = list(config["experiments"]["scenarios"])
+    chosen = config["experiments"].get("selected")
+    if chosen is None:
+        return names
+    unknown = sorted(set(chosen) - set(names))
+    if unknown:
+        raise ValueError(f"experiments.selected: unknown scenarios {unknown} (have {names})")
+    return [n for n in names if n in chosen]
+
+
+SCENARIOS = _selected_scenarios()
+TRIALS = list(range(config["experiments"]["trials"]))
+
+#: Config sections a rollout depends on (besides its own scenario entry).
+_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
+
+
+def scenario_config(wildcards):
+    """The config a rollout of one scenario sees: editing another scenario reruns nothing here."""
+    exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
+    exp["scenarios"] = {wildcards.scenario: config["experiments"]["scenarios"][wildcards.scenario]}
+    cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
+    cfg["experiments"] = exp
+    return cfg
+
+
+def rollout_files(kind):
+    """Every rollout's output of one kind (log, outcome, recording)."""
+    pattern = {
+        "log": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",
+        "outcome": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.json",
+        "recording": f"{REPORTS}/recordings/{{scenario}}_trial{{trial}}.rrd",
+    }[kind]
+    return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
+
+
 def all_targets():
     """Every final product of the default run."""
     return [
         f"{INTERIM}/skill.npz",
         f"{REPORTS}/figures/gmr_encoding.png",
         f"{REPORTS}/figures/stiffness.png",
+        *rollout_files("recording"),
+        f"{REPORTS}/tables/rollouts.csv",
+        f"{REPORTS}/tables/summary.csv",
+        f"{REPORTS}/tables/damping.csv",
+        f"{REPORTS}/figures/e1_tracking.png",
+        f"{REPORTS}/figures/e2_generalization.png",
+        f"{REPORTS}/figures/e3_heavy_bottle.png",
     ]

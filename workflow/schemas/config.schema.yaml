@@ -42,6 +42,14 @@ properties:
             t0: {type: number, minimum: 0}
             t1: {type: number, minimum: 0}
           additionalProperties: false
+      median_window: {type: number, minimum: 0}
+      max_gap: {type: number, minimum: 0}
+      outlier_factor: {$ref: "#/definitions/positive"}
+      outlier_min_jump: {type: number, minimum: 0}
+      outlier_min_angle: {type: number, minimum: 0}
+      position_interp: {enum: [linear, cubic]}
+      min_speed: {type: number, minimum: 0}
+      min_angular_speed: {type: number, minimum: 0}
     required: [T, hold, rate, onset_threshold, smoothing, overrides]
   logmap:
     type: object
@@ -75,6 +83,161 @@ properties:
       regularization: {type: number, minimum: 0}
       amplitude_eps: {type: number, minimum: 0}
     required: [n_basis, alpha_x, alpha]
+  robot:
+    type: object
+    properties:
+      ee_frame: {type: string}
+      armature: {$ref: "#/definitions/vec7"}
+      damping: {$ref: "#/definitions/vec7"}
+      timestep: {type: number, exclusiveMinimum: 0, maximum: 0.01}
+      q_home: {$ref: "#/definitions/vec7"}
+      finger_opening: {type: number, minimum: 0, maximum: 0.04}
+      integrator: {enum: [implicitfast, euler, implicit, rk4]}
+      self_collision: {enum: [srdf, "off", all]}
+    required: [ee_frame, armature, damping, timestep, q_home]
+  controller:
+    type: object
+    properties:
+      damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+      zeta: {$ref: "#/definitions/positive"}
+      orientation_error: {enum: [rotvec, quatvec]}
+      nullspace:
+        type: object
+        properties:
+          stiffness: {type: number, minimum: 0}
+          damping: {type: number, minimum: 0}
+          posture: {$ref: "#/definitions/vec7"}
+        required: [stiffness, damping]
+      divergence:
+        type: object
+        properties:
+          max_position_error: {$ref: "#/definitions/positive"}
+          max_orientation_error: {$ref: "#/definitions/positive"}
+        required: [max_position_error, max_orientation_error]
+      dynamics_update_every: {type: integer, minimum: 1}
+    required: [damping, zeta, orientation_error, nullspace, divergence]
+  scene:
+    type: object
+    properties:
+      table:
+        type: object
+        properties:
+          height: {type: number}
+          size: {$ref: "#/definitions/vec3"}
+          position: {type: array, items: {type: number}, minItems: 2, maxItems: 2}
+        required: [height, size, position]
+      cup:
+        type: object
+        properties:
+          radius: {$ref: "#/definitions/positive"}
+          height: {$ref: "#/definitions/positive"}
+          wall: {$ref: "#/definitions/positive"}
+          mass: {$ref: "#/definitions/positive"}
+          n_walls: {type: integer, minimum: 6}
+          free: {type: boolean}
+        required: [radius, height, wall, mass]
+      cups:
+        type: object
+        minProperties: 1
+        additionalProperties: {$ref: "#/definitions/vec3"}
+      bottles:
+        type: object
+        minProperties: 1
+        additionalProperties:
+          type: object
+          properties:
+            mass: {$ref: "#/definitions/positive"}
+            length: {$ref: "#/definitions/positive"}
+            radius: {$ref: "#/definitions/positive"}
+            com: {$ref: "#/definitions/vec3"}
+            mouth: {$ref: "#/definitions/vec3"}
+            pour_angle_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
+          required: [mass, length, radius, com, mouth, pour_angle_deg]
+          additionalProperties: false
+      liquid:
+        type: object
+        properties:
+          exit_speed: {type: [number, "null"], minimum: 0}
+          gravity: {$ref: "#/definitions/positive"}
+    required: [table, cup, cups, bottles]
+  recording:
+    type: object
+    properties:
+      rate_hz: {$ref: "#/definitions/positive"}
+      stiffness_scale: {$ref: "#/definitions/positive"}
+  generate:
+    type: object
+    properties:
+      n_demos: {type: integer, minimum: 2}
+      sample_rate: {$ref: "#/definitions/positive"}
+      bottle: {type: string}
+      cup: {type: string}
+  experiments:
+    type: object
+    properties:
+      trials: {type: integer, minimum: 1}
+      selected: {type: [array, "null"], items: {type: string}}
+      hold: {type: number, minimum: 0}
+      max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
+      reference_cup: {type: string}
+      reference_bottle: {type: string}
+      phases:
+        type: object
+        additionalProperties:
+          type: array
+          items: {type: [number, "null"]}
+          minItems: 2
+          maxItems: 2
+      k_limits:
+        type: object
+        properties:
+          translation: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2}
+          rotation: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2}
+        required: [translation, rotation]
+      variation:
+        type: object
+        properties:
+          q_init_std: {type: number, minimum: 0}
+          mass_rel_std: {type: number, minimum: 0}
+          com_std: {type: number, minimum: 0}
+          position_noise: {type: number, minimum: 0}
+          orientation_noise: {type: number, minimum: 0}
+        additionalProperties: false
+      payload:
+        type: object
+        properties:
+          sag_fraction: {$ref: "#/definitions/positive"}
+        required: [sag_fraction]
+      scenarios:
+        type: object
+        additionalProperties:
+          type: object
+          properties:
+            experiment: {type: string}
+            sweep: {enum: [translation, rotation]}
+            cup: {type: string}
+            bottle: {type: string}
+            goal: {enum: [cup, learned]}
+            controller:
+              type: object
+              properties:
+                damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+                zeta: {$ref: "#/definitions/positive"}
+                orientation_error: {enum: [rotvec, quatvec]}
+              additionalProperties: false
+            stiffness:
+              type: object
+              properties:
+                mode: {enum: [learned, constant, generalized, payload]}
+                translation: {type: [number, string]}
+                rotation: {type: [number, string]}
+                start: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
+                goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
+              required: [mode]
+              additionalProperties: false
+          required: [cup, bottle, stiffness]
+          additionalProperties: false
+    required: [trials, hold, k_limits, payload, phases, scenarios]
   paths:
     type: object
     properties:
@@ -82,4 +245,4 @@ properties:
       reports: {type: string}
       logs: {type: string}
     required: [interim, reports, logs]
-required: [seed, demos, align, logmap, gmr, stiffness, dmp, paths]
+required: [seed, demos, align, logmap, gmr, stiffness, dmp, robot, controller, scene, experiments, paths]

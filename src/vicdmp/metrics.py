@@ -1,0 +1,149 @@
+"""Per-rollout metrics and the summary of outcomes beside the paper's reported ones."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vicdmp.quaternion import quat_angle
+
+__all__ = [
+    "tracking_errors",
+    "rollout_metrics",
+    "metrics_table",
+    "summary_table",
+    "damping_table",
+    "PAPER_OUTCOMES",
+    "error_timeseries",
+]
+
+#: Outcomes the paper reports (METHOD.md §7), keyed by (experiment, stiffness mode).
+#: E1 reports tracking errors of successful pours into the middle cup; E2 pours
+#: into the other cups with the generalized pose goal; E3: 1 of 9 pours with the
+#: water stiffness succeeded (middle cup only), all with the generalized one.
+PAPER_OUTCOMES: dict[tuple[str, str], str] = {
+    ("E1", "constant"): "pours succeed (tracking errors compared)",
+    ("E1", "learned"): "pours succeed; tracks like 200 N/m for ~4 s, like 550 N/m after",
+    ("E2", "learned"): "pours succeed into the left and right cups",
+    ("E3", "learned"): "1 of 9 pours succeeded (middle cup only)",
+    ("E3", "generalized"): "all pours succeeded",
+    ("E3", "payload"): "not in the paper (stiffness goals set by hand there)",
+}
+
+
+def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Time (s), position error norm (m) and orientation error angle (rad) of the TRUE pose.
+
+    Computed from the reference and actual pose columns, not from the
+    controller's (possibly noisy) error columns.
+    """
+    t = log["t"].to_numpy()
+    dp = log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[["p_x", "p_y", "p_z"]].to_numpy()
+    qr = log[["q_ref_w", "q_ref_x", "q_ref_y", "q_ref_z"]].to_numpy()
+    qa = log[["q_w", "q_x", "q_y", "q_z"]].to_numpy()
+    return t, np.linalg.norm(dp, axis=1), quat_angle(qr, qa)
+
+
+def tracking_errors(log: pd.DataFrame, phases: Mapping[str, Sequence[float | None]]) -> dict[str, float]:
+    """Mean and max position (mm) and orientation (deg) errors in each phase.
+
+    Parameters
+    ----------
+    log : DataFrame
+        A rollout log (:mod:`vicdmp.rollout` columns).
+    phases : mapping
+        Phase name -> [t_start, t_end] in s (None: open end).
+
+    Returns
+    -------
+    dict
+        ``{phase}_pos_mean_mm``, ``{phase}_pos_max_mm``, ``{phase}_ori_mean_deg``,
+        ``{phase}_ori_max_deg``; NaN for a phase the rollout did not reach.
+    """
+    t, ep, eo = error_timeseries(log)
+    out: dict[str, float] = {}
+    for name, (a, b) in phases.items():
+        sel = (t >= (a if a is not None else -np.inf)) & (t < (b if b is not None else np.inf))
+        sel &= np.isfinite(ep) & np.isfinite(eo)
+        if not sel.any():
+            vals = [np.nan] * 4
+        else:
+            vals = [1e3 * ep[sel].mean(), 1e3 * ep[sel].max(), np.degrees(eo[sel].mean()), np.degrees(eo[sel].max())]
+        for key, v in zip(("pos_mean_mm", "pos_max_mm", "ori_mean_deg", "ori_max_deg"), vals):
+            out[f"{name}_{key}"] = float(v)
+    return out
+
+
+def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence]) -> dict[str, Any]:
+    """One tidy row for a rollout: identity, outcome, tracking errors, torques and contacts."""
+    tau = log[[f"tau{i}" for i in range(7)]].to_numpy()
+    row: dict[str, Any] = {
+        "scenario": outcome["scenario"],
+        "experiment": outcome.get("experiment", ""),
+        "cup": outcome["cup"],
+        "bottle": outcome["bottle"],
+        "mode": outcome["stiffness_mode"],
+        "damping": outcome.get("damping_rule", ""),
+        "trial": int(outcome["trial"]),
+        "status": outcome["status"],
+        "success": bool(outcome["success"]) and outcome["status"] == "ok",
+        "reason": outcome["reason"],
+        "fraction_in_target": float(outcome.get("fraction_in_target", np.nan)),
+        "bottle_mass_kg": float(outcome.get("bottle_mass", np.nan)),
+    }
+    row.update(tracking_errors(log, phases))
+    row.update(
+        {
+            "peak_torque_nm": float(np.nanmax(np.abs(tau))) if np.isfinite(tau).any() else np.nan,
+            "n_saturated": int(outcome.get("n_saturated", 0)),
+            "peak_contact_n": float(outcome.get("max_contact_force", 0.0)),
+            "k_rate_max_trans": float(max(outcome["reference"]["k_rate_max"][:3])),
+            "k_rate_max_rot": float(max(outcome["reference"]["k_rate_max"][3:])),
+            "sim_time_s": float(log["t"].iloc[-1]) if len(log) else 0.0,
+            "step_cost_us": 1e6 * float(outcome.get("step_cost_s", np.nan)),
+        }
+    )
+    return row
+
+
+def metrics_table(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
+    """Rows of :func:`rollout_metrics` as a DataFrame sorted by scenario and trial."""
+    return pd.DataFrame(list(rows)).sort_values(["experiment", "scenario", "trial"]).reset_index(drop=True)
+
+
+def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Success rate per experiment × cup × bottle × mode (and damping), beside the paper's outcome."""
+    keys = ["experiment", "cup", "bottle", "mode", "damping", "scenario"]
+    g = metrics.groupby(keys, sort=True)
+    out = g.agg(
+        trials=("success", "size"),
+        successes=("success", "sum"),
+        statuses_ok=("status", lambda s: int((s == "ok").sum())),
+        reach_pos_mean_mm=("reach_pos_mean_mm", "mean"),
+        pour_pos_mean_mm=("pour_pos_mean_mm", "mean"),
+        pour_ori_mean_deg=("pour_ori_mean_deg", "mean"),
+    ).reset_index()
+    out["success_rate"] = out["successes"] / out["trials"]
+    out["paper"] = [PAPER_OUTCOMES.get((e, m), "") for e, m in zip(out["experiment"], out["mode"])]
+    return out
+
+
+def damping_table(metrics: pd.DataFrame) -> pd.DataFrame:
+    """Stability of each damping rule per bottle: rollouts, how many stayed ok, worst errors and torques."""
+    g = metrics.groupby(["damping", "bottle"], sort=True)
+    out = g.agg(
+        rollouts=("status", "size"),
+        status_ok=("status", lambda s: int((s == "ok").sum())),
+        diverged=("status", lambda s: int((s != "ok").sum())),
+        successes=("success", "sum"),
+        reach_pos_max_mm=("reach_pos_max_mm", "max"),
+        pour_pos_max_mm=("pour_pos_max_mm", "max"),
+        pour_ori_max_deg=("pour_ori_max_deg", "max"),
+        peak_torque_nm=("peak_torque_nm", "max"),
+        n_saturated=("n_saturated", "sum"),
+    ).reset_index()
+    out["stable"] = out["diverged"] == 0
+    return out

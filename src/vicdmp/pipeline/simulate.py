@@ -1,0 +1,134 @@
+"""Rule `simulate`: one rollout of a learned skill for one scenario and trial, logged and recorded."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from vicdmp.dmp import ExtendedDMP
+from vicdmp.fileio import atomic_path, write_table
+from vicdmp.kinematics import PandaKinematics
+from vicdmp.outcome import pour_outcome, pour_parcels
+from vicdmp.recording import record_rollout
+from vicdmp.rollout import run_episode
+from vicdmp.scenario import (
+    cup_goal_position,
+    k_bounds_from_config,
+    payload_stiffness,
+    resolve_scenario,
+    stiffness_targets,
+)
+from vicdmp.scene import build_model
+
+log = logging.getLogger(__name__)
+
+
+def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
+    """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario.
+
+    Returns the reference and a dict describing how it was made (goal, stiffness
+    start/goal, clamping count) for the log's metadata.
+    """
+    exp = config["experiments"]
+    scene = config["scene"]
+    dt = float(config["robot"]["timestep"])
+    q_goal = skill.orientation.goal
+    p_goal = None
+    if sc.goal == "cup":
+        ref_bottle = scene["bottles"][exp.get("reference_bottle", "plastic")]
+        p_goal = cup_goal_position(
+            q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
+        )
+    payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
+    k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
+    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp))
+    K = ro.K.copy()
+    if constant is not None:
+        mask = np.isfinite(constant)
+        K[:, mask] = constant[mask]
+    reference = {"t": ro.t, "P": ro.P, "V": ro.V, "Q": ro.Q, "Omega": ro.Omega, "K": K}
+    max_t = exp.get("max_sim_time")
+    if max_t is not None:
+        n = min(len(ro.t), int(round(float(max_t) / dt)) + 1)
+        reference = {k: v[:n] for k, v in reference.items()}
+    made = {
+        "p_goal": (skill.position.goal if p_goal is None else p_goal).tolist(),
+        "q_goal": np.asarray(q_goal).tolist(),
+        "k0": K[0].tolist(),
+        "k_goal": K[-1].tolist(),
+        "n_clamped": int(ro.n_clamped),
+        "payload_min_stiffness": payload_min.tolist(),
+        "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
+    }
+    return reference, made
+
+
+def run(
+    skill_path: str | os.PathLike,
+    config: Mapping[str, Any],
+    scenario: str,
+    trial: int,
+    out_log: str | os.PathLike,
+    out_outcome: str | os.PathLike,
+    out_recording: str | os.PathLike | None = None,
+    progress: bool = False,
+) -> dict:
+    """Roll out ``skill_path`` in ``scenario`` / ``trial``; write the log, the outcome and the recording.
+
+    The rollout never raises for a diverging episode: its status ends up in the
+    outcome (``status`` != ``ok``) so the workflow goes on.
+    """
+    sc = resolve_scenario(config, scenario, trial)
+    skill = ExtendedDMP.load(skill_path)
+    reference, made = reference_for(skill, config, sc)
+    exp = config["experiments"]
+    model = build_model(config["robot"], config["scene"], sc.bottle)
+    kin = PandaKinematics.from_config(config["robot"])
+    q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
+    q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
+    q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
+    hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
+    noise = {
+        "position": sc.position_noise,
+        "orientation": sc.orientation_noise,
+        "seed": sc.seed,
+    }
+    controller = {**config["controller"], **sc.controller}
+    log_df, status, info = run_episode(
+        model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
+        measurement_noise=noise,
+    )
+    outcome = pour_outcome(log_df, config["scene"], sc.bottle, sc.cup)
+    outcome.update(
+        scenario=scenario,
+        trial=int(trial),
+        experiment=sc.experiment,
+        cup=sc.cup,
+        bottle=sc.bottle_name,
+        bottle_mass=sc.bottle["mass"],
+        stiffness_mode=sc.stiffness["mode"],
+        damping_rule=controller["damping"],
+        status=status,
+        stop_reason=info.get("stop_reason", ""),
+        n_saturated=int(info.get("n_saturated", 0)),
+        n_warnings=int(info.get("n_warnings", 0)),
+        wall_time_s=float(info.get("wall_time_s", np.nan)),
+        step_cost_s=float(info.get("step_cost_s", np.nan)),
+        reference=made,
+    )
+    meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome,
+            "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
+    write_table(log_df, out_log, meta)
+    if out_recording is not None:
+        parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
+        record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
+                       recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
+    with atomic_path(out_outcome) as tmp:
+        tmp.write_text(json.dumps(outcome, indent=1, sort_keys=True, default=float))
+    log.info("%s trial %d: status %s, success %s (%s)", scenario, trial, status, outcome["success"], outcome["reason"])
+    return outcome

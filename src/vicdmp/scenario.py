@@ -1,0 +1,260 @@
+"""Experiment scenarios: goal pose from the cup and bottle geometry, stiffness modes, seeded trial variations.
+
+A scenario (config ``experiments.scenarios.<name>``) names a cup, a bottle and
+a stiffness mode. This module turns it, with a fitted skill, into the
+reference a rollout tracks:
+
+- **Goal pose** (``goal: cup``, the default): the skill's learned final
+  orientation ``q_g`` is kept; the bottle axis at the goal is
+  ``R(q_g) e_x``. The mouth must sit where the stream, falling from it,
+  lands on the target cup's rim centre (:func:`vicdmp.outcome.mouth_for_landing`),
+  at the same height above the rim as the learned skill holds its mouth over the
+  cup it was taught on (``experiments.reference_cup``, with the bottle
+  ``experiments.reference_bottle``). The TCP goal is then
+  ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
+  frame. ``goal: learned`` runs the skill's own goal unchanged.
+- **Stiffness modes**: ``learned`` (the stiffness DMP with its own start and
+  goal; a number for ``translation`` or ``rotation`` replaces that group by a
+  constant), ``constant`` (numbers for both groups), ``generalized`` (the
+  stiffness DMP run to the given ``start`` and ``goal``, the authors' E3 values),
+  ``payload`` (the learned profile scaled per direction so that its goal meets
+  the static-sag tolerance of :func:`payload_stiffness`).
+- **Trial variations** (``experiments.variation``) are drawn from a generator
+  seeded by (config seed, scenario name, trial): initial joint offsets, bottle
+  mass and centre of mass, measurement noise.
+"""
+
+from __future__ import annotations
+
+import copy
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vicdmp.outcome import mouth_for_landing
+from vicdmp.quaternion import matrix_from_quat
+
+__all__ = [
+    "STIFFNESS_MODES",
+    "Scenario",
+    "trial_rng",
+    "resolve_scenario",
+    "cup_goal_position",
+    "payload_stiffness",
+    "stiffness_targets",
+    "vary_bottle",
+    "k_bounds_from_config",
+]
+
+STIFFNESS_MODES = ("learned", "constant", "generalized", "payload")
+GRAVITY = 9.81  # m/s²
+
+
+@dataclass
+class Scenario:
+    """Everything a rollout of one scenario and trial needs, resolved from the config."""
+
+    name: str
+    trial: int
+    experiment: str
+    cup: str
+    bottle_name: str
+    bottle: dict  # the bottle config with this trial's mass and centre of mass
+    stiffness: dict  # the scenario's stiffness block
+    goal: str  # "cup" | "learned"
+    q_init_offset: np.ndarray  # rad, shape (7,)
+    position_noise: float  # m
+    orientation_noise: float  # rad
+    seed: int
+    controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
+
+
+def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
+    """Generator for one trial, seeded by (config seed, CRC-32 of the scenario name, trial)."""
+    return np.random.default_rng([int(seed), zlib.crc32(scenario.encode()), int(trial)])
+
+
+def _require(mapping: Mapping, key: str, where: str) -> Any:
+    if key not in mapping:
+        raise ValueError(f"{where}.{key}: missing (expected it in config.yaml)")
+    return mapping[key]
+
+
+def vary_bottle(bottle: Mapping, variation: Mapping, rng: np.random.Generator) -> dict:
+    """A copy of ``bottle`` with its mass scaled by ``1 + N(0, mass_rel_std)`` and its
+    centre of mass shifted along the bottle axis (+x_ee) by ``N(0, com_std)`` m."""
+    out = copy.deepcopy(dict(bottle))
+    scale = 1.0 + float(variation.get("mass_rel_std", 0.0)) * rng.standard_normal()
+    out["mass"] = float(bottle["mass"]) * max(scale, 0.1)
+    com = np.asarray(bottle["com"], dtype=float).copy()
+    com[0] += float(variation.get("com_std", 0.0)) * rng.standard_normal()
+    out["com"] = com.tolist()
+    return out
+
+
+def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
+    """Look up ``experiments.scenarios.<name>`` and draw the trial's variations.
+
+    Raises
+    ------
+    ValueError
+        Naming the config key when the scenario, its cup, bottle or stiffness
+        mode is unknown, or the trial is out of range.
+    """
+    exp = _require(config, "experiments", "config")
+    scenarios = _require(exp, "scenarios", "experiments")
+    if name not in scenarios:
+        raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
+    sc = scenarios[name]
+    where = f"experiments.scenarios.{name}"
+    n_trials = int(exp.get("trials", 1))
+    if not 0 <= int(trial) < n_trials:
+        raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
+    cups = config["scene"]["cups"]
+    cup = _require(sc, "cup", where)
+    if cup not in cups:
+        raise ValueError(f"{where}.cup: expected one of {sorted(cups)}, got {cup!r}")
+    bottles = config["scene"]["bottles"]
+    bottle_name = _require(sc, "bottle", where)
+    if bottle_name not in bottles:
+        raise ValueError(f"{where}.bottle: expected one of {sorted(bottles)}, got {bottle_name!r}")
+    stiff = dict(_require(sc, "stiffness", where))
+    mode = stiff.get("mode")
+    if mode not in STIFFNESS_MODES:
+        raise ValueError(f"{where}.stiffness.mode: expected one of {STIFFNESS_MODES}, got {mode!r}")
+    goal = sc.get("goal", "cup")
+    if goal not in ("cup", "learned"):
+        raise ValueError(f"{where}.goal: expected 'cup' or 'learned', got {goal!r}")
+    variation = exp.get("variation", {})
+    rng = trial_rng(config["seed"], name, trial)
+    bottle = vary_bottle(bottles[bottle_name], variation, rng)
+    q_off = float(variation.get("q_init_std", 0.0)) * rng.standard_normal(7)
+    seed = int(rng.integers(2**31 - 1))
+    return Scenario(
+        name=name,
+        trial=int(trial),
+        experiment=str(sc.get("experiment", "")),
+        cup=cup,
+        bottle_name=bottle_name,
+        bottle=bottle,
+        stiffness=stiff,
+        goal=goal,
+        q_init_offset=q_off,
+        position_noise=float(variation.get("position_noise", 0.0)),
+        orientation_noise=float(variation.get("orientation_noise", 0.0)),
+        seed=seed,
+        controller=dict(sc.get("controller", {})),
+    )
+
+
+def _rim_centre(scene_cfg: Mapping, cup: str) -> np.ndarray:
+    base = np.asarray(scene_cfg["cups"][cup], dtype=float)
+    return base + np.array([0.0, 0.0, float(scene_cfg["cup"]["height"])])
+
+
+def cup_goal_position(
+    q_goal: np.ndarray,
+    learned_goal: np.ndarray,
+    scene_cfg: Mapping,
+    bottle: Mapping,
+    cup: str,
+    reference_cup: str,
+    reference_bottle: Mapping,
+) -> np.ndarray:
+    """TCP goal position that puts the mouth of ``bottle`` where its stream lands in ``cup``.
+
+    Parameters
+    ----------
+    q_goal : ndarray, shape (4,)
+        Goal orientation (w, x, y, z), the skill's learned one.
+    learned_goal : ndarray, shape (3,)
+        The skill's learned TCP goal, m; with ``reference_bottle`` it fixes the
+        mouth's height above the rim of ``reference_cup`` that the skill was taught.
+    scene_cfg : mapping
+        config ``scene`` (cups, cup, liquid).
+    bottle, reference_bottle : mapping
+        Bottle configs (mouth offset in the TCP frame, com, pour_angle_deg).
+    cup, reference_cup : str
+        Target cup and the cup of the demonstrations.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``p_g = mouth − R(q_g) m_ee``.
+    """
+    R = matrix_from_quat(np.asarray(q_goal, dtype=float))
+    axis = R[:, 0]
+    mouth_ref = np.asarray(learned_goal, float) + R @ np.asarray(reference_bottle["mouth"], float)
+    height = float(mouth_ref[2] - _rim_centre(scene_cfg, reference_cup)[2])
+    if height <= 0.0:
+        raise ValueError(
+            f"scene.cups.{reference_cup}: the learned goal holds the mouth {height:.3f} m above the rim; "
+            "expected it above the rim (check experiments.reference_cup and the demonstrations)"
+        )
+    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height, scene_cfg, bottle)
+    return mouth - R @ np.asarray(bottle["mouth"], float)
+
+
+def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
+    """Minimum stiffness (6,) so that the unmodelled bottle's static sag stays within tolerance.
+
+    The tolerance is ``sag_fraction`` of the cup's inner radius ``r_in``:
+    translation ``k ≥ m g / (sag_fraction r_in)``; rotation, the weight's
+    moment about the TCP at worst (lever ``|com|``) over the angle that moves the
+    mouth by the same distance, ``k_rot ≥ m g |com| |mouth| / (sag_fraction r_in)``.
+    """
+    if not 0.0 < sag_fraction:
+        raise ValueError(f"experiments.payload.sag_fraction: expected > 0, got {sag_fraction}")
+    r_in = float(scene_cfg["cup"]["radius"]) - float(scene_cfg["cup"]["wall"])
+    tol = sag_fraction * r_in
+    weight = float(bottle["mass"]) * GRAVITY
+    lever = float(np.linalg.norm(bottle["com"]))
+    reach = float(np.linalg.norm(bottle["mouth"]))
+    k_t = weight / tol
+    k_r = weight * lever * reach / tol
+    return np.array([k_t, k_t, k_t, k_r, k_r, k_r])
+
+
+def k_bounds_from_config(exp_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """Hardware stiffness bounds (lower (6,), upper (6,)) from ``experiments.k_limits``."""
+    lim = exp_cfg["k_limits"]
+    lo_t, hi_t = lim["translation"]
+    lo_r, hi_r = lim["rotation"]
+    return np.array([lo_t] * 3 + [lo_r] * 3, float), np.array([hi_t] * 3 + [hi_r] * 3, float)
+
+
+def stiffness_targets(
+    stiffness: Mapping, k0_learned: np.ndarray, kg_learned: np.ndarray, payload_min: np.ndarray | None = None
+) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """Start and goal of the stiffness DMP, and constant overrides, for a stiffness block.
+
+    Returns
+    -------
+    k0, k_goal : ndarray (6,) or None
+        None keeps the skill's own value.
+    constant : ndarray (6,) of float with NaN where the DMP's profile is used, or None.
+    """
+    mode = stiffness["mode"]
+    const = np.full(6, np.nan)
+    for group, sl in (("translation", slice(0, 3)), ("rotation", slice(3, 6))):
+        value = stiffness.get(group, "learned")
+        if mode == "constant" and value == "learned":
+            raise ValueError(f"stiffness.{group}: mode constant needs a number, got 'learned'")
+        if value != "learned" and value is not None:
+            const[sl] = float(value)
+    if mode in ("learned", "constant"):
+        return None, None, (const if np.isfinite(const).any() else None)
+    if mode == "generalized":
+        k0 = np.asarray(stiffness["start"], dtype=float)
+        kg = np.asarray(stiffness["goal"], dtype=float)
+        if k0.shape != (6,) or kg.shape != (6,):
+            raise ValueError("stiffness.start/goal: expected 6 values (N/m ×3, N·m/rad ×3)")
+        return k0, kg, (const if np.isfinite(const).any() else None)
+    # payload: scale the learned start and goal by the factor its goal needs.
+    if payload_min is None:
+        raise ValueError("stiffness mode payload: payload_min is required")
+    scale = np.maximum(1.0, np.asarray(payload_min, float) / np.asarray(kg_learned, float))
+    return np.asarray(k0_learned, float) * scale, np.asarray(kg_learned, float) * scale, None

@@ -1,0 +1,65 @@
+"""Tests of vicdmp.metrics: tracking errors per phase, tidy rows, summaries."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vicdmp.metrics import damping_table, error_timeseries, metrics_table, rollout_metrics, summary_table, tracking_errors
+from vicdmp.quaternion import qmul, quat_from_rotvec
+
+
+def _log(n=1000, dt=1e-3, offset=0.002, angle=0.01):
+    t = np.arange(n) * dt
+    df = pd.DataFrame({"t": t})
+    for i, a in enumerate("xyz"):
+        df[f"p_ref_{a}"] = 0.5 + 0.1 * i + 0.0 * t
+        df[f"p_{a}"] = df[f"p_ref_{a}"] + (offset if a == "z" else 0.0) * (t >= 0.5)
+    q_ref = np.tile([0.0, 1.0, 0.0, 0.0], (n, 1))
+    rot = quat_from_rotvec(np.outer(np.where(t >= 0.5, angle, 0.0), [0, 0, 1.0]))
+    q_act = qmul(rot, q_ref)
+    for j, a in enumerate("wxyz"):
+        df[f"q_ref_{a}"] = q_ref[:, j]
+        df[f"q_{a}"] = -q_act[:, j]  # sign flip: the double cover must not matter
+    for i in range(7):
+        df[f"tau{i}"] = np.sin(t + i) * (i + 1)
+    return df
+
+
+def test_errors_from_true_pose_per_phase():
+    df = _log()
+    t, ep, eo = error_timeseries(df)
+    assert ep[:500].max() == 0.0 and ep[500:].min() == pytest.approx(0.002)
+    np.testing.assert_allclose(eo[500:], 0.01, atol=1e-7)
+    m = tracking_errors(df, {"reach": [0.0, 0.5], "pour": [0.5, None], "later": [5.0, 6.0]})
+    assert m["reach_pos_max_mm"] == 0.0
+    assert m["pour_pos_mean_mm"] == pytest.approx(2.0)
+    assert m["pour_ori_max_deg"] == pytest.approx(np.degrees(0.01), rel=1e-5)
+    assert np.isnan(m["later_pos_mean_mm"])
+
+
+def _outcome(scenario, trial, success=True, status="ok", mode="learned", damping="inertia", experiment="E1"):
+    return {"scenario": scenario, "experiment": experiment, "cup": "middle", "bottle": "plastic",
+            "stiffness_mode": mode, "damping_rule": damping, "trial": trial, "status": status, "success": success,
+            "reason": "r", "fraction_in_target": 1.0, "bottle_mass": 0.25, "n_saturated": 3,
+            "max_contact_force": 0.5, "step_cost_s": 3e-5,
+            "reference": {"k_rate_max": [100, 120, 90, 3, 4, 5]}}
+
+
+def test_rows_and_summary():
+    df = _log()
+    rows = [rollout_metrics(df, _outcome("a", i, success=i != 1), {"reach": [0, 0.5], "pour": [0.5, None]})
+            for i in range(3)]
+    rows.append(rollout_metrics(df, _outcome("b", 0, status="joint_limit", damping="sqrt2k"),
+                                {"reach": [0, 0.5], "pour": [0.5, None]}))
+    table = metrics_table(rows)
+    assert list(table["trial"][:3]) == [0, 1, 2]
+    assert table["peak_torque_nm"].iloc[0] == pytest.approx(np.abs(df[[f"tau{i}" for i in range(7)]]).to_numpy().max())
+    assert not table.loc[table.scenario == "b", "success"].item()  # a diverged rollout is never a success
+    s = summary_table(table).set_index("scenario")
+    assert s.loc["a", "successes"] == 2 and s.loc["a", "trials"] == 3
+    assert s.loc["a", "success_rate"] == pytest.approx(2 / 3)
+    assert "tracks like 200 N/m" in s.loc["a", "paper"]
+    d = damping_table(table).set_index("damping")
+    assert d.loc["inertia", "stable"] and not d.loc["sqrt2k", "stable"]

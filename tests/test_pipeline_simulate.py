@@ -1,0 +1,72 @@
+"""The `simulate` rule's script on a short episode: log, outcome and recording agree."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from vicdmp.dmp import ExtendedDMP
+from vicdmp.fileio import read_table
+from vicdmp.pipeline.simulate import run
+from vicdmp.quaternion import qexp, qmul
+from vicdmp.recording import read_back
+
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+
+
+@pytest.fixture(scope="module")
+def skill_path(tmp_path_factory) -> Path:
+    """A pouring-like skill fitted in the test: 2 s from the start pose toward the cup, tilting."""
+    t = np.arange(0, 2.0 + 1e-9, 0.01)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
+    p0 = np.array([0.43, 0.0, 0.78])
+    P = p0 + s[:, None] * np.array([0.10, 0.05, -0.10])
+    q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])
+    Q = qmul(qexp(np.outer(s, [0.0, 0.0, -0.3])), q0)
+    K = np.column_stack([200 + 350 * s] * 3 + [20 - 5 * s] * 3)
+    dmp = ExtendedDMP(n_basis=20).fit(t, P, Q, K)
+    path = tmp_path_factory.mktemp("skill") / "skill.npz"
+    dmp.save(path, {"made_by": "test"})
+    return path
+
+
+def test_simulate_writes_consistent_log_outcome_and_recording(skill_path, tmp_path):
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 1.0
+    out_log, out_outcome, out_rrd = tmp_path / "log.parquet", tmp_path / "o.json", tmp_path / "r.rrd"
+    outcome = run(skill_path, cfg, "e1_translearn", 0, out_log, out_outcome, out_rrd)
+    log, meta = read_table(out_log)
+    assert outcome["status"] == "ok" and meta["status"] == "ok"
+    assert json.loads(out_outcome.read_text())["scenario"] == "e1_translearn"
+    assert len(log) == 1001 and log["t"].iloc[-1] == pytest.approx(1.0)
+    # e1_translearn: learned translation, rotation fixed at 20 N·m/rad
+    np.testing.assert_array_equal(log[["k_rx", "k_ry", "k_rz"]].to_numpy(), 20.0)
+    assert log["k_x"].iloc[0] < log["k_x"].iloc[-1]
+    # the robot starts near its reference (the trial's joint offset, 0.01 rad std, moves the TCP by
+    # about a centimetre) and the impedance pulls it onto the path
+    err = np.linalg.norm(log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[["p_x", "p_y", "p_z"]].to_numpy(), axis=1)
+    assert err[0] < 0.03 and err.max() < 0.05
+    # the recording holds the logged values at its own rate
+    rec = read_back(out_rrd)
+    series = rec["/plots/stiffness/translation"]
+    idx = np.searchsorted(log["t"].to_numpy(), series["sim_time"] - 1e-9)
+    assert len(idx) >= 45  # 50 Hz over 1 s
+    np.testing.assert_allclose(series["Scalars:scalars"], log[["k_x", "k_y", "k_z"]].to_numpy()[idx], rtol=1e-6)
+    assert rec["_blueprint"] >= 1
+
+
+def test_measurement_noise_is_seeded_per_trial(skill_path, tmp_path):
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.2
+    a = run(skill_path, cfg, "e2_left", 1, tmp_path / "a.parquet", tmp_path / "a.json")
+    b = run(skill_path, cfg, "e2_left", 1, tmp_path / "b.parquet", tmp_path / "b.json")
+    c = run(skill_path, cfg, "e2_left", 2, tmp_path / "c.parquet", tmp_path / "c.json")
+    la, lb, lc = (read_table(tmp_path / f"{x}.parquet")[0] for x in "abc")
+    np.testing.assert_array_equal(la["e_x"].to_numpy(), lb["e_x"].to_numpy())
+    assert not np.allclose(la["e_x"].to_numpy(), lc["e_x"].to_numpy())
+    assert a["bottle_mass"] == b["bottle_mass"] != c["bottle_mass"]

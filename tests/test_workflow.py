@@ -1,0 +1,131 @@
+"""The whole Snakemake workflow on a tiny config: every rule runs, a rerun does nothing,
+editing one scenario reruns only its jobs, and the DAG resolves for the SLURM executor."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEFILE = REPO / "Snakefile"
+
+pytestmark = pytest.mark.slow
+
+
+def tiny_config() -> dict:
+    """The default config, shrunk: the project's demos on a coarse grid, three short rollouts."""
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    cfg["demos"]["dir"] = str(REPO / "data" / "demos")
+    cfg["align"]["rate"] = 20.0
+    cfg["gmr"].update(n_init=1, rate=100.0)
+    cfg["dmp"]["n_basis"] = 30
+    exp = cfg["experiments"]
+    exp["trials"] = 1
+    exp["max_sim_time"] = 0.3
+    exp["scenarios"] = {
+        "t_e1": {"experiment": "E1", "sweep": "translation", "cup": "middle", "bottle": "plastic",
+                 "stiffness": {"mode": "constant", "translation": 550.0, "rotation": 20.0}},
+        "t_e2": {"experiment": "E2", "cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}},
+        "t_e3": {"experiment": "E3", "cup": "right", "bottle": "glass", "stiffness": {"mode": "payload"}},
+    }
+    cfg["recording"]["rate_hz"] = 30.0
+    return cfg
+
+
+def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(SNAKEFILE), "--directory", str(workdir), *args]
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
+    return proc
+
+
+def planned_jobs(workdir: Path) -> dict[str, int]:
+    """Rule name -> count of jobs a dry run would execute."""
+    out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules").stdout
+    jobs: dict[str, int] = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit() and parts[0] not in ("total", "job"):
+            jobs[parts[0]] = int(parts[1])
+    return jobs
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    wd = tmp_path_factory.mktemp("workflow")
+    (wd / "config.yaml").write_text(yaml.safe_dump(tiny_config(), sort_keys=False))
+    snakemake(wd, "--cores", "2")
+    return wd
+
+
+def test_whole_workflow_produces_every_result(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    interim, reports = workdir / cfg["paths"]["interim"], workdir / cfg["paths"]["reports"]
+    for name in ("demos.parquet", "aligned.parquet", "tangent.parquet", "gmr.npz", "stiffness.parquet", "skill.npz"):
+        assert (interim / name).stat().st_size > 0, name
+    for fig in ("gmr_encoding", "stiffness", "e1_tracking", "e2_generalization", "e3_heavy_bottle"):
+        png = reports / "figures" / f"{fig}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
+    for sc in cfg["experiments"]["scenarios"]:
+        assert (reports / "recordings" / f"{sc}_trial0.rrd").stat().st_size > 0
+        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
+        assert outcome["status"] == "ok", outcome
+        assert outcome["scenario"] == sc
+    metrics = pd.read_csv(reports / "tables" / "rollouts.csv")
+    assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
+    assert (metrics["status"] == "ok").all()
+    summary = pd.read_csv(reports / "tables" / "summary.csv")
+    assert {"success_rate", "paper"} <= set(summary.columns)
+    # every rule wrote its log
+    assert (interim / "logs" / "ingest.log").read_text().strip()
+
+
+def test_second_run_does_nothing(workdir: Path):
+    assert planned_jobs(workdir) == {}
+
+
+def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["scenarios"]["t_e2"]["cup"] = "middle"
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert jobs.get("simulate") == 1, jobs
+    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "all"}, jobs
+
+
+def test_lint_is_clean(workdir: Path):
+    proc = snakemake(workdir, "--lint", check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Lints for" not in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+
+
+@pytest.mark.skipif(
+    shutil.which("sbatch") is None and not __import__("importlib").util.find_spec("snakemake_executor_plugin_slurm"),
+    reason="SLURM executor plugin not installed (pip install -e .[cluster])",
+)
+def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
+    """The shipped profile resolves the default DAG for the SLURM executor, without submitting."""
+    wd = tmp_path / "cluster"
+    wd.mkdir()
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    cfg["demos"]["dir"] = str(REPO / "data" / "demos")
+    (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
+                     "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
+    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
+    assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout

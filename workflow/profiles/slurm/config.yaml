@@ -1,0 +1,20 @@
+# Snakemake workflow profile for a SLURM cluster (snakemake-executor-plugin-slurm,
+# installed with `pip install -e .[cluster]`). Use it with
+#   snakemake --workflow-profile workflow/profiles/slurm
+# Every rollout is its own job; the learning stages are small and run as jobs too.
+executor: slurm
+jobs: 100                      # jobs in the queue at once
+latency-wait: 60               # s, shared file systems are slow to show new files
+retries: 1
+default-resources:
+  slurm_partition: ""          # set your partition, e.g. "cpu"
+  slurm_account: ""            # set your account if the cluster needs one
+  mem_mb: 2000
+  runtime: 30                  # min
+  cpus_per_task: 1
+set-resources:
+  simulate:
+    mem_mb: 1500
+    runtime: 20
+  figures_experiments:
+    mem_mb: 4000

@@ -1,0 +1,68 @@
+# The paper's experiments E1-E3 (METHOD.md §7) from the rollouts: the metrics
+# table, the success summary beside the paper's outcomes, and the figures.
+
+
+rule metrics:
+    input:
+        logs=rollout_files("log"),
+        outcomes=rollout_files("outcome"),
+        code=pkg("metrics", "quaternion", "pipeline/metrics"),
+    output:
+        parquet=f"{REPORTS}/tables/rollouts.parquet",
+        csv=report(
+            f"{REPORTS}/tables/rollouts.csv",
+            caption="../report/rollouts.rst",
+            category="3. Experiments",
+            labels={"table": "every rollout"},
+        ),
+        summary=report(
+            f"{REPORTS}/tables/summary.csv",
+            caption="../report/summary.rst",
+            category="3. Experiments",
+            labels={"table": "success summary vs paper"},
+        ),
+        damping=report(
+            f"{REPORTS}/tables/damping.csv",
+            caption="../report/damping.rst",
+            category="2. Simulation",
+            labels={"table": "damping rules"},
+        ),
+    params:
+        cfg=config["experiments"],
+    log:
+        f"{LOGS}/metrics.log",
+    script:
+        "../scripts/metrics.py"
+
+
+rule figures_experiments:
+    input:
+        metrics=f"{REPORTS}/tables/rollouts.parquet",
+        logs=rollout_files("log"),
+        skill=f"{INTERIM}/skill.npz",
+        code=pkg("plots_experiments", "metrics", "pipeline/figures_experiments"),
+    output:
+        e1=report(
+            f"{REPORTS}/figures/e1_tracking.png",
+            caption="../report/e1.rst",
+            category="3. Experiments",
+            labels={"figure": "E1 tracking errors"},
+        ),
+        e2=report(
+            f"{REPORTS}/figures/e2_generalization.png",
+            caption="../report/e2.rst",
+            category="3. Experiments",
+            labels={"figure": "E2 generalized poses"},
+        ),
+        e3=report(
+            f"{REPORTS}/figures/e3_heavy_bottle.png",
+            caption="../report/e3.rst",
+            category="3. Experiments",
+            labels={"figure": "E3 stiffness and outcomes"},
+        ),
+    params:
+        cfg=config,
+    log:
+        f"{LOGS}/figures_experiments.log",
+    script:
+        "../scripts/figures_experiments.py"

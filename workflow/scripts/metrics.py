@@ -1,0 +1,16 @@
+"""Rule metrics: tidy table of every rollout and the summary (vicdmp.pipeline.metrics)."""
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])
+
+from vicdmp.pipeline.metrics import run  # noqa: E402
+
+run(
+    snakemake.input.logs,
+    snakemake.input.outcomes,
+    snakemake.output.parquet,
+    snakemake.output.csv,
+    snakemake.output.summary,
+    snakemake.output.damping,
+    dict(snakemake.params.cfg),
+)
