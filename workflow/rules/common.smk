@@ -22,8 +22,8 @@ def demo_files(wildcards):
 
 def pkg(*modules):
     """Source files of the package modules a rule runs (Snakemake does not track imports)."""
-    files = [os.path.join(PKG, m + ".py") for m in modules]
-    return files + [os.path.join(PKG, "pipeline", "__init__.py"), os.path.join(PKG, "fileio.py")]
+    shared = ("pipeline/__init__", "fileio", "errors")
+    return [os.path.join(PKG, f"{m}.py") for m in (*modules, *shared)]
 
 
 def _selected_scenarios():

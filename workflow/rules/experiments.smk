@@ -29,6 +29,8 @@ rule metrics:
         ),
     params:
         cfg=config["experiments"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/metrics.log",
     script:
@@ -62,6 +64,8 @@ rule figures_experiments:
         ),
     params:
         cfg=config,
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_experiments.log",
     script:

@@ -5,12 +5,14 @@
 rule ingest:
     input:
         demos=demo_files,
-        code=pkg("io", "quaternion", "errors", "pipeline/ingest"),
+        code=pkg("io", "quaternion", "pipeline/ingest"),
     output:
         f"{INTERIM}/demos.parquet",
     params:
         demo_dir=config["demos"]["dir"],
         cfg=config["demos"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/ingest.log",
     benchmark:
@@ -27,6 +29,8 @@ rule align:
         f"{INTERIM}/aligned.parquet",
     params:
         cfg=config["align"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/align.log",
     benchmark:
@@ -43,6 +47,8 @@ rule logmap:
         f"{INTERIM}/tangent.parquet",
     params:
         cfg=config["logmap"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/logmap.log",
     benchmark:
@@ -60,6 +66,8 @@ rule gmr:
     params:
         cfg=config["gmr"],
         seed=config["seed"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/gmr.log",
     benchmark:
@@ -76,6 +84,8 @@ rule stiffness:
         f"{INTERIM}/stiffness.parquet",
     params:
         cfg=config["stiffness"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/stiffness.log",
     benchmark:
@@ -94,6 +104,8 @@ rule dmp:
     params:
         cfg=config["dmp"],
         stiffness_cfg=config["stiffness"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/dmp.log",
     benchmark:
@@ -123,6 +135,8 @@ rule figures_learning:
         ),
     params:
         cfg=config["stiffness"],
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_learning.log",
     script:

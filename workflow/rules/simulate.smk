@@ -23,6 +23,8 @@ rule simulate:
     resources:
         mem_mb=1500,
         runtime=20,
+    conda:
+        "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/simulate/{{scenario}}_trial{{trial}}.log",
     benchmark:
