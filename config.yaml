@@ -82,9 +82,9 @@ scene:
   table: {height: 0.0, size: [1.2, 1.4, 0.04], position: [0.5, 0.0]}  # m: top height, full extents, centre x, y
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
   cups:                         # m, base centre in the robot base frame
-    left: [0.60, 0.26, 0.0]
-    middle: [0.75, 0.26, 0.0]
-    right: [0.90, 0.26, 0.0]
+    left: [0.50, 0.26, 0.0]
+    middle: [0.62, 0.26, 0.0]
+    right: [0.74, 0.26, 0.0]
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
     plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0}
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0}
@@ -167,21 +167,23 @@ generate:
   start_quat: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]  # (w, x, y, z): TCP x up, TCP z along base +x (180° from base)
   start_std: 0.01              # m, per-axis std of the start position
   via_std: [0.03, 0.03, 0.03]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
-  approach_offset: [0.0, -0.02, 0.03]  # m, end of the reach relative to the final pose (base frame)
+  approach_offset: [0.0, -0.03, 0.05]  # m, end of the reach: the mouth relative to its pouring spot (behind and above it)
   approach_std: 0.004          # m, per-axis std of that pre-pour position
-  goal_std: 0.002              # m, per-axis std of the final position (spread at the cup)
-  reach_fraction: [0.5, 0.6]   # share of the motion's duration taken by the reach submovement
-  pour_start: [0.4, 0.5]       # share of the motion's duration at which the pouring rotation starts
+  goal_std: 0.002              # m, per-axis std of the teacher's aim point on the cup (spread at the cup)
+  reach_fraction: [0.55, 0.65] # share of the motion's duration taken by the reach submovement
+  settle_fraction: [0.72, 0.78]  # share of the motion by which the mouth has settled on its pouring spot
+  pour_start: [0.72, 0.78]     # share of the motion's duration at which the last, slow pouring rotation starts (crosses the pour angle after the settle)
   peak_shift: [0.1, 0.35]      # κ of the time warp τ + κτ(1-τ): > 0 puts the speed peak before mid-movement
   yaw_deg: 15.0                # deg, turn about the TCP x axis (vertical at the start) during the reach
-  pitch_deg: 50.0              # deg, the hand pitches down about base y during the reach (keeps joint 6 off its limit)
+  pitch_deg: 60.0              # deg, the hand pitches down about base y during the reach (keeps joint 6 off its limit, the wrist off its flip near the base)
   pitch_fraction: 0.6          # share of the reach's duration the pitch takes
   tilt_reach_deg: 20.0         # deg of the pouring rotation already done during the reach
-  pour_angle_deg: 95.0         # deg, total rotation about the TCP z axis (bottle along +x_ee tips toward +y)
+  tilt_settle_deg: 80.0        # deg of it reached when the mouth has settled on its pouring spot (just short of pouring)
+  pour_angle_deg: 110.0        # deg, total rotation about the TCP z axis (bottle along +x_ee tips toward +y); bottle axis ends ~88° from upright
   orientation_std_deg: {start: 1.0, mid: 5.0, goal: 1.0}   # deg, per-axis std of the orientation deviation
   bottle: plastic              # scene.bottles entry held (its mouth offset places the final pose)
   cup: middle                  # scene.cups entry poured into
-  mouth_clearance: 0.06        # m, mouth height above the cup rim at the final pose
+  mouth_clearance: 0.07        # m, mouth height above the cup rim while pouring (> bottle radius: the body reaches the mouth)
   noise_position: 1.0e-4       # m, std of white sensor noise per axis
   noise_orientation_deg: 0.05  # deg, std of white orientation noise per axis
   drift_position: 1.0e-4       # m/√s, Brownian drift of the position (visible while idle)

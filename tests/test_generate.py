@@ -213,12 +213,36 @@ def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
         log["f_bottle_table"] = 0.0
         result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
         assert result["success"], result["reason"]
-    # the mouth of the nominal final pose is a few cm above the rim
+    # the mouth of the nominal final pose is a few cm above the rim, where the full stream of
+    # the final tilt lands on the cup's centre (the goal vicdmp.scenario computes for a cup)
     p, q = nominal_goal(config)
-    mouth = p + matrix_from_quat(q) @ np.asarray(bottle["mouth"])
-    rim = scene["cups"]["middle"][2] + scene["cup"]["height"]
-    assert 0.02 < mouth[2] - rim < 0.1
-    assert np.linalg.norm(mouth[:2] - np.asarray(scene["cups"]["middle"][:2])) < scene["cup"]["radius"]
+    R = matrix_from_quat(q)
+    mouth = p + R @ np.asarray(bottle["mouth"])
+    centre = np.asarray(scene["cups"]["middle"], dtype=float) + np.array([0.0, 0.0, scene["cup"]["height"]])
+    assert bottle["radius"] + 0.02 < mouth[2] - centre[2] < 0.1
+    np.testing.assert_allclose(mouth, outcome.mouth_for_landing(centre, R[:, 0], mouth[2] - centre[2], scene, bottle),
+                               atol=1e-9)
+
+
+def test_mouth_settles_over_the_cup_before_the_pour(clean_demos, config):
+    """The bottle crosses its pour angle only after the mouth has arrived over the cup's centre."""
+    scene = config["scene"]
+    bottle = scene["bottles"][config["generate"]["bottle"]]
+    centre = np.asarray(scene["cups"]["middle"][:2], dtype=float)
+    r_open = scene["cup"]["radius"] - scene["cup"]["wall"]
+    for df, meta in clean_demos:
+        g = meta["generator"]
+        t = df["t"].to_numpy()
+        P = df[["px", "py", "pz"]].to_numpy()
+        R = matrix_from_quat(df[["qw", "qx", "qy", "qz"]].to_numpy())
+        mouth = P + R @ np.asarray(bottle["mouth"])
+        tilt = np.degrees(np.arccos(np.clip(R[:, 2, 0], -1, 1)))
+        k = int(np.argmax(tilt > bottle["pour_angle_deg"]))
+        phase = (t[k] - g["motion_start"]) / g["motion_duration"]
+        assert g["settle_fraction"] < phase < 0.9  # settled by ~75 % of the motion, then the pour
+        assert np.linalg.norm(np.gradient(mouth, t, axis=0)[k]) < 0.03  # m/s: the mouth (nearly) still
+        assert np.linalg.norm(mouth[k, :2] - centre) < 0.25 * r_open  # the first trickle falls onto the centre
+        assert tilt[-1] > bottle["pour_angle_deg"] + 10.0  # a full pour, not a trickle at the threshold
 
 
 def test_bottle_clears_cups_and_table(clean_demos, config):

@@ -14,6 +14,7 @@ import yaml
 from vicdmp.errors import InputError
 from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
+from vicdmp.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]
@@ -38,12 +39,7 @@ _SMALL_XML = """
 
 
 def _scene_model() -> mujoco.MjModel:
-    try:
-        from vicdmp.scene import build_model
-
-        return build_model(CONFIG["robot"], SCENE, BOTTLE)
-    except Exception:  # noqa: BLE001 - the scene module is developed in parallel; fall back to a small model
-        return mujoco.MjModel.from_xml_string(_SMALL_XML)
+    return build_model(CONFIG["robot"], SCENE, BOTTLE)
 
 
 def _synthetic_log(n_joints: int, n: int = 11000, dt: float = 1e-3) -> pd.DataFrame:

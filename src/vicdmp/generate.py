@@ -6,27 +6,28 @@ would log it during kinesthetic teaching of a pour into the middle cup:
 - the arm rests for an idle period (0.3-1.0 s by default), moves for 6-9 s,
   and rests again (0.5-1.4 s); while at rest the pose drifts slowly (Brownian) and every
   sample carries white sensor noise (0.1 mm, 0.05°);
-- the motion is a superposition of two minimum-jerk submovements (Flash and
-  Hogan 1985; human reaching is well described by overlapping submovements):
-  a REACH from the start pose to a pre-pour pose near the cup, bent through a
-  random via-point (several cm spread mid-way), during which the hand turns
-  (``yaw_deg``), pitches down toward the low cup (``pitch_deg``) and starts
-  tipping (``tilt_reach_deg``), and a POUR, mostly in the second half, that
-  tips the bottle to ``pour_angle_deg`` about the TCP z axis while the
-  position settles on the final pose (a few mm spread). The speed peak comes
-  before the middle of the reach (an asymmetric, human-like bell shape);
+- the teacher guides the bottle's MOUTH: a REACH (minimum-jerk submovement,
+  Flash and Hogan 1985, with a human-like speed peak before mid-movement)
+  carries it from the start to a point slightly behind and above the pouring
+  spot, bent through a random via-point (several cm spread mid-way), while the
+  hand turns (``yaw_deg``), pitches down toward the low cup (``pitch_deg``) and
+  starts tipping (``tilt_reach_deg``); an overlapping SETTLE submovement puts
+  the mouth on the pouring spot, ``mouth_clearance`` above the centre of the
+  cup's rim, by ``settle_fraction`` of the motion (a few mm spread);
+- only then does the POUR rotation (about the TCP z axis, to
+  ``pour_angle_deg``; the bottle pivots about its mouth, as people pour) carry
+  the bottle axis past the bottle's pour angle. At the onset the exit speed is
+  zero and the first trickle falls straight down from the mouth, onto the
+  cup's centre; as the tilt deepens the stream lengthens and the teacher draws
+  the mouth back against it, so that at the final tilt the full stream of
+  :mod:`vicdmp.outcome`'s pour model (Torricelli exit speed along the axis,
+  ballistic fall) lands on the cup's centre again
+  (:func:`vicdmp.outcome.mouth_for_landing`). That final pose is the one
+  :mod:`vicdmp.scenario` computes for a cup from the learned orientation and
+  mouth height, so the skill's own goal and the scenario goal agree;
 - orientation deviations are small at the start and at the end and larger in
   between, so a GMM fitted to the aligned demonstrations has a low spread
   (high stiffness) at the cup and a large one (low stiffness) while reaching.
-
-The nominal final TCP pose is computed, not typed: the bottle axis is
-``R_goal x_ee``; its mouth (``scene.bottles.<bottle>.mouth`` in the TCP frame)
-sits ``mouth_clearance`` above the rim of the cup and back from the cup's axis
-by half the distance the stream of :mod:`vicdmp.outcome`'s pour model (Torricelli
-exit speed along the bottle axis, ballistic fall) travels before it reaches
-the rim plane; the mouth is placed so that the landing points of the whole
-pour (exit speed rising from 0 at the pour angle to its final value) are
-centred on the cup's axis.
 
 Every demonstration is checked for kinematic feasibility on the Panda (IK
 along the path, warm-started, inside the joint limits, no jumps).
@@ -44,7 +45,7 @@ import pandas as pd
 
 from vicdmp import __version__
 from vicdmp.fileio import write_table
-from vicdmp.outcome import mouth_for_landing
+from vicdmp.outcome import DEFAULT_GRAVITY, ballistic_landing, exit_speed, mouth_for_landing
 from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "generate_demos",
     "sample_demo",
     "nominal_goal",
+    "pour_geometry",
     "check_feasibility",
     "min_jerk",
 ]
@@ -72,21 +74,23 @@ DEFAULTS: dict[str, Any] = {
     "start_quat": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
     "start_std": 0.01,
     "via_std": [0.03, 0.03, 0.03],
-    "approach_offset": [0.0, -0.02, 0.03],
+    "approach_offset": [0.0, -0.03, 0.05],
     "approach_std": 0.004,
     "goal_std": 0.002,
-    "reach_fraction": [0.5, 0.6],
-    "pour_start": [0.4, 0.5],
+    "reach_fraction": [0.55, 0.65],
+    "settle_fraction": [0.72, 0.78],
+    "pour_start": [0.55, 0.62],
     "peak_shift": [0.1, 0.35],
     "yaw_deg": 15.0,
-    "pitch_deg": 50.0,
+    "pitch_deg": 60.0,
     "pitch_fraction": 0.6,
     "tilt_reach_deg": 20.0,
-    "pour_angle_deg": 95.0,
+    "tilt_settle_deg": 80.0,
+    "pour_angle_deg": 110.0,
     "orientation_std_deg": {"start": 1.0, "mid": 5.0, "goal": 1.0},
     "bottle": "plastic",
     "cup": "middle",
-    "mouth_clearance": 0.06,
+    "mouth_clearance": 0.07,
     "noise_position": 1.0e-4,
     "noise_orientation_deg": 0.05,
     "drift_position": 1.0e-4,
@@ -150,17 +154,22 @@ def _section(config: dict) -> dict[str, Any]:
         raise ValueError(f"generate.n_demos: expected an integer >= 1, got {cfg['n_demos']!r}")
     if not float(cfg["sample_rate"]) > 0:
         raise ValueError(f"generate.sample_rate: expected a rate > 0 Hz, got {cfg['sample_rate']!r}")
-    for key in ("duration", "idle_start", "idle_end", "reach_fraction", "pour_start", "peak_shift"):
+    for key in ("duration", "idle_start", "idle_end", "reach_fraction", "settle_fraction", "pour_start", "peak_shift"):
         _range(cfg, key)
     if _range(cfg, "duration")[0] <= 0:
         raise ValueError(f"generate.duration: expected durations > 0 s, got {cfg['duration']!r}")
     lo, hi = _range(cfg, "peak_shift")
     if not (-1.0 < lo and hi < 1.0):
         raise ValueError(f"generate.peak_shift: expected values in (-1, 1), got {cfg['peak_shift']!r}")
-    for key in ("reach_fraction", "pour_start"):
+    for key in ("reach_fraction", "settle_fraction", "pour_start"):
         lo, hi = _range(cfg, key)
         if not (0.0 < lo and hi < 1.0):
             raise ValueError(f"generate.{key}: expected fractions in (0, 1), got {cfg[key]!r}")
+    if not _range(cfg, "reach_fraction")[1] < _range(cfg, "settle_fraction")[0]:
+        raise ValueError(
+            f"generate.settle_fraction: expected the settle to end after the reach (reach_fraction = "
+            f"{cfg['reach_fraction']!r}), got {cfg['settle_fraction']!r}"
+        )
     q0 = np.asarray(cfg["start_quat"], dtype=float)
     if q0.shape != (4,) or abs(np.linalg.norm(q0) - 1.0) > 1e-3:
         raise ValueError(f"generate.start_quat: expected a unit quaternion [w, x, y, z], got {cfg['start_quat']!r}")
@@ -168,23 +177,58 @@ def _section(config: dict) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- geometry
-def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
-    """Nominal final TCP pose that pours from the bottle's mouth into the cup.
+def _stream_reach(axis: np.ndarray, height: float, scene: dict, bottle: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal travel and flight time of the stream of a still mouth ``height`` above the landing plane.
+
+    The pour model of :mod:`vicdmp.outcome` (exit speed along the bottle axis,
+    Torricelli or ``scene.liquid.exit_speed``, zero below the pour angle;
+    ballistic fall).
+
+    Parameters
+    ----------
+    axis : ndarray, shape (n, 3)
+        Bottle axes (unit), base frame.
+    height : float
+        m.
+    scene, bottle : dict
+        Config ``scene`` and one of its bottles.
+
+    Returns
+    -------
+    travel : ndarray, shape (n, 2)
+        Landing point minus mouth, horizontal, m.
+    flight : ndarray, shape (n,)
+        Flight time, s.
+    """
+    liquid = scene.get("liquid") or {}
+    gravity = float(liquid.get("gravity", DEFAULT_GRAVITY))
+    pour_angle = np.radians(float(bottle["pour_angle_deg"]))
+    tilt = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
+    if liquid.get("exit_speed") is not None:
+        speed = np.where(tilt > pour_angle, float(liquid["exit_speed"]), 0.0)
+    else:
+        lever = float(np.linalg.norm(np.asarray(bottle["mouth"], float) - np.asarray(bottle["com"], float)))
+        speed = exit_speed(tilt, pour_angle, lever, gravity)
+    r0 = np.zeros((axis.shape[0], 3))
+    r0[:, 2] = height
+    flight, landing = ballistic_landing(r0, speed[:, None] * axis, 0.0, gravity)
+    return landing[:, :2], flight
+
+
+def pour_geometry(config: dict) -> dict[str, Any]:
+    """Nominal poses of the pour: the mouth on the pouring spot, and the final TCP pose.
 
     .. math:: R_g = R_y^{base}(\\beta) \\, R_0 \\, R_x(\\psi) \\, R_z(-\\theta), \\qquad
-              p_g = m^\\ast - R_g \\, m_{ee}
+              p_g = m_g - R_g \\, m_{ee}
 
     with β = ``pitch_deg`` (the hand points forward-down, as a person lowers
     it toward a cup on the table), ψ = ``yaw_deg`` (about the TCP x axis, the
     vertical at the start), θ = ``pour_angle_deg`` (about the TCP z axis; the
     bottle, along +x_ee, tips toward +y of the base), ``m_ee`` the mouth in
-    the TCP frame and ``m*`` the mouth target:
-    :func:`vicdmp.outcome.mouth_for_landing` for the rim centre of the cup,
-    ``mouth_clearance`` above it, moved halfway back toward the axis: while
-    the tilt grows from the pour angle to the final tilt the exit speed grows
-    from 0, so the landing points of a still mouth sweep a segment from the
-    mouth's foot point to the final landing point; the segment is centred on
-    the cup's axis.
+    the TCP frame. The mouth at the pour onset is ``m_0 = c + h e_z`` (c the
+    rim centre of the cup, h = ``mouth_clearance``): the first trickle (exit
+    speed 0) falls onto c. At the final tilt the mouth is
+    ``m_g = mouth_for_landing(c, R_g e_x, h)``: the full stream lands on c.
 
     Parameters
     ----------
@@ -193,16 +237,19 @@ def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    p_goal : ndarray, shape (3,)
-        TCP position in the base frame, m.
-    q_goal : ndarray, shape (4,)
-        TCP orientation (w, x, y, z).
+    dict
+        ``p_goal`` (3,) m and ``q_goal`` (4,) (w, x, y, z): final TCP pose;
+        ``mouth_onset`` (3,) and ``mouth_goal`` (3,) m: the mouth at the pour
+        onset and at the final pose; ``mouth_ee`` (3,) m; ``rim_centre`` (3,)
+        m; ``pour_angle`` (rad, the bottle's) and ``final_tilt`` (rad, of the
+        bottle axis from the upward vertical at the final pose).
 
     Raises
     ------
     ValueError
-        Unknown cup or bottle, or a pour angle that does not tilt the bottle
-        beyond its ``pour_angle_deg`` (the tilt at which it starts to pour).
+        Unknown cup or bottle, a mouth clearance that does not clear the
+        bottle's radius, or a pour angle that does not tilt the bottle beyond
+        its ``pour_angle_deg`` (the tilt at which it starts to pour).
     """
     cfg = _section(config)
     scene = config.get("scene") or {}
@@ -224,40 +271,74 @@ def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
     q_goal = qmul(_quat_axis(1, np.radians(cfg["pitch_deg"])), qmul(q0, q_rel))
     R_goal = matrix_from_quat(q_goal)
     axis = R_goal[:, 0]  # bottle axis, pointing out of the mouth
-    tilt = np.degrees(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+    tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
     onset = float(bottle.get("pour_angle_deg", 0.0))
-    if tilt <= onset:
+    if np.degrees(tilt) <= onset:
         raise ValueError(
             f"generate.pour_angle_deg: the bottle axis must tilt beyond scene.bottles.{cfg['bottle']}"
-            f".pour_angle_deg = {onset}° from upright to pour, got a tilt of {tilt:.1f}°"
+            f".pour_angle_deg = {onset}° from upright to pour, got a tilt of {np.degrees(tilt):.1f}°"
         )
 
     h = float(cfg["mouth_clearance"])
-    if not h > 0:
-        raise ValueError(f"generate.mouth_clearance: expected a height > 0 m above the rim, got {h!r}")
+    radius = float(bottle.get("radius", 0.0))
+    if not h > radius:
+        raise ValueError(
+            f"generate.mouth_clearance: expected a height above the rim > the bottle radius "
+            f"scene.bottles.{cfg['bottle']}.radius = {radius} m (the bottle body reaches the mouth), got {h!r}"
+        )
     rim_centre = cup_base + np.array([0.0, 0.0, cup_height])
-    # The stream of a still mouth lands between the mouth's foot point (exit
-    # speed 0, as the tilt passes the pour angle) and the landing point at the
-    # final tilt: centre that segment on the cup's axis.
-    mouth_full = mouth_for_landing(rim_centre, axis, h, scene, bottle)
-    mouth = 0.5 * (mouth_full + rim_centre + np.array([0.0, 0.0, h]))
-    p_goal = mouth - R_goal @ mouth_ee
-    return p_goal, q_goal
+    mouth_onset = rim_centre + np.array([0.0, 0.0, h])
+    mouth_goal = mouth_for_landing(rim_centre, axis, h, scene, bottle)
+    return {
+        "p_goal": mouth_goal - R_goal @ mouth_ee,
+        "q_goal": q_goal,
+        "mouth_onset": mouth_onset,
+        "mouth_goal": mouth_goal,
+        "mouth_ee": mouth_ee,
+        "rim_centre": rim_centre,
+        "pour_angle": float(np.radians(onset)),
+        "final_tilt": tilt,
+        "height": h,
+        "scene": scene,
+        "bottle": bottle,
+    }
+
+
+def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal final TCP pose that pours from the bottle's mouth into the cup (see :func:`pour_geometry`).
+
+    Parameters
+    ----------
+    config : dict
+        The whole configuration (sections ``generate`` and ``scene``).
+
+    Returns
+    -------
+    p_goal : ndarray, shape (3,)
+        TCP position in the base frame, m.
+    q_goal : ndarray, shape (4,)
+        TCP orientation (w, x, y, z).
+
+    Raises
+    ------
+    ValueError
+        As :func:`pour_geometry`.
+    """
+    geo = pour_geometry(config)
+    return geo["p_goal"], geo["q_goal"]
 
 
 # ---------------------------------------------------------------------- one demo
-def sample_demo(cfg: dict[str, Any], p_goal: np.ndarray, q_goal: np.ndarray, rng: np.random.Generator):
+def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Generator):
     """Draw one demonstration.
 
     Parameters
     ----------
     cfg : dict
         The validated ``generate`` section (:func:`_section`).
-    p_goal : ndarray, shape (3,)
-        Nominal final TCP position, m.
-    q_goal : ndarray, shape (4,)
-        Nominal final TCP orientation (w, x, y, z), consistent with
-        ``start_quat``, ``yaw_deg`` and ``pour_angle_deg``.
+    geometry : dict
+        :func:`pour_geometry` of the configuration (mouth at the onset and at
+        the final pose, final orientation, mouth offset, tilts).
     rng : numpy.random.Generator
         Source of every random draw.
 
@@ -273,11 +354,16 @@ def sample_demo(cfg: dict[str, Any], p_goal: np.ndarray, q_goal: np.ndarray, rng
     idle0 = rng.uniform(*_range(cfg, "idle_start"))
     idle1 = rng.uniform(*_range(cfg, "idle_end"))
     f_reach = rng.uniform(*_range(cfg, "reach_fraction"))
+    f_settle = rng.uniform(*_range(cfg, "settle_fraction"))
     f_pour = rng.uniform(*_range(cfg, "pour_start"))
     kappa_reach, kappa_pour = rng.uniform(*_range(cfg, "peak_shift"), size=2)
 
+    mouth_ee = np.asarray(geometry["mouth_ee"], float)
+    q0 = qnormalize(np.asarray(cfg["start_quat"], float))
     p_start = np.asarray(cfg["start_position"], float) + rng.normal(0.0, cfg["start_std"], 3)
-    p_end = np.asarray(p_goal, float) + rng.normal(0.0, cfg["goal_std"], 3)
+    aim = rng.normal(0.0, cfg["goal_std"], 3)  # the teacher's aim point on the cup, this demo
+    m_start = p_start + matrix_from_quat(q0) @ mouth_ee
+    m_onset = np.asarray(geometry["mouth_onset"], float) + aim
     approach = np.asarray(cfg["approach_offset"], float) + rng.normal(0.0, cfg["approach_std"], 3)
     via = rng.normal(0.0, 1.0, 3) * np.asarray(cfg["via_std"], float)
     sd = {k: np.radians(float(v)) for k, v in cfg["orientation_std_deg"].items()}
@@ -287,32 +373,68 @@ def sample_demo(cfg: dict[str, Any], p_goal: np.ndarray, q_goal: np.ndarray, rng
     t = np.arange(n) / rate
     tm = t - idle0  # time since motion onset
 
-    s_reach = _submovement(tm, 0.0, f_reach * duration, kappa_reach)
+    T_reach, T_settle = f_reach * duration, f_settle * duration
+    s_reach = _submovement(tm, 0.0, T_reach, kappa_reach)
+    # The settle overlaps the end of the reach and is done by f_settle.
+    s_settle = _submovement(tm, 0.7 * T_reach, T_settle - 0.7 * T_reach, 0.0)
+    # The bottle tips toward the pour angle while the mouth settles, and past it only after.
+    s_pretilt = _submovement(tm, 0.7 * T_reach, T_settle - 0.7 * T_reach, 0.0)
     s_pour = _submovement(tm, f_pour * duration, (1.0 - f_pour) * duration, kappa_pour)
     s_all = _submovement(tm, 0.0, duration, 0.5 * (kappa_reach + kappa_pour))
     # The hand pitches down early in the reach (keeps joint 6 off its upper limit).
-    s_pitch = _submovement(tm, 0.0, float(cfg["pitch_fraction"]) * f_reach * duration, kappa_reach)
+    s_pitch = _submovement(tm, 0.0, float(cfg["pitch_fraction"]) * T_reach, kappa_reach)
 
-    # Position: reach to (goal + approach offset) through a via deviation, then settle on the goal.
-    P = (
-        p_start
-        + np.outer(s_reach, p_end + approach - p_start)
-        + np.outer(_bump(s_reach), via)
-        - np.outer(s_pour, approach)
-    )
-
-    # Orientation: q0 * Rx(yaw s_r) * Rz(-(tilt_r s_r + tilt_p s_p)), nominal in the TCP frame,
-    # then a deviation in the base frame: start -> end blend plus a mid-motion bump.
-    q0 = qnormalize(np.asarray(cfg["start_quat"], float))
+    # Orientation: q0 * Rx(yaw s_r) * Rz(-(tilt_r s_r + tilt_s s_s + tilt_p s_p)), nominal in the
+    # TCP frame, then a deviation in the base frame: start -> end blend plus a mid-motion bump.
     tilt_total = np.radians(cfg["pour_angle_deg"])
     tilt_reach = np.radians(cfg["tilt_reach_deg"])
-    tilt = tilt_reach * s_reach + (tilt_total - tilt_reach) * s_pour
+    tilt_settle = np.radians(cfg["tilt_settle_deg"])
+    tilt = tilt_reach * s_reach + (tilt_settle - tilt_reach) * s_pretilt + (tilt_total - tilt_settle) * s_pour
     q_rel = qmul(_quat_axis(0, np.radians(cfg["yaw_deg"]) * s_reach), _quat_axis(2, -tilt))
     Q_nominal = qmul(_quat_axis(1, np.radians(cfg["pitch_deg"]) * s_pitch), qmul(q0, q_rel))
+    R_nominal = matrix_from_quat(Q_nominal)
     deviation = (
         np.outer(1.0 - s_all, rot_start) + np.outer(s_all, rot_end) + np.outer(_bump(s_all), rot_mid)
     )
     Q = qmul(quat_from_rotvec(deviation), Q_nominal)
+
+    # Mouth: reach to (onset spot + approach offset) through a via deviation and settle on the
+    # spot; the first trickle, at the pour angle, falls onto the cup's centre c.
+    M = (
+        m_start
+        + np.outer(s_reach, m_onset + approach - m_start)
+        + np.outer(_bump(s_reach), via)
+        - np.outer(s_settle, approach)
+    )
+    # Then the teacher keeps the stream on c as it lengthens: the landing point of a parcel,
+    # m + (ṁ + v_e a) τ, stays on c, i.e. τ ṁ = (c − v_e a τ) − m: the mouth follows the
+    # still-mouth aim point with a lag of one flight time τ (no jump of its velocity at the
+    # onset). It is blended onto the final aim point over the last 0.4 s of the motion, so the
+    # arm comes to rest.
+    axis = matrix_from_quat(Q)[:, :, 0]  # as the bottle is actually held
+    travel, flight = _stream_reach(axis, float(geometry["height"]), geometry["scene"], geometry["bottle"])
+    aim_xy = m_onset[:2] - travel
+    pouring = np.flatnonzero(np.any(travel != 0.0, axis=1))
+    if pouring.size:
+        dt = 1.0 / rate
+        k0 = int(pouring[0])
+        m_xy = M[k0, :2].copy()
+        for k in range(k0, n):
+            M[k, :2] = m_xy
+            m_xy = m_xy + dt / max(flight[k], dt) * (aim_xy[k] - m_xy)
+        w = min_jerk((tm - (duration - 0.4)) / 0.4)
+        M[:, :2] = (1.0 - w)[:, None] * M[:, :2] + np.outer(w, aim_xy[-1])
+    # The hand (TCP) holds the bottle: p = m - R m_ee with the hand's nominal orientation. Early
+    # in the reach the hand, not the mouth, leads (a straight hand path bent by the via point,
+    # as in the unconstrained reaching of the arm): the two are blended over the second half
+    # of the reach, from then on the mouth leads.
+    P_mouth = M - R_nominal @ mouth_ee
+    k_reach = min(n - 1, int(np.searchsorted(tm, T_reach)))
+    P_hand = p_start + np.outer(s_reach, P_mouth[k_reach] - p_start) + np.outer(_bump(s_reach), via)
+    b = min_jerk((tm - 0.5 * T_reach) / (0.5 * T_reach))
+    P = (1.0 - b)[:, None] * P_hand + b[:, None] * P_mouth
+
+    p_final = P[-1].copy()
 
     # Sensor: slow Brownian drift (visible while idle) plus white noise.
     dt = 1.0 / rate
@@ -342,10 +464,13 @@ def sample_demo(cfg: dict[str, Any], p_goal: np.ndarray, q_goal: np.ndarray, rng
         "idle_start": idle0,
         "idle_end": float(t[-1] - (idle0 + duration)),
         "reach_fraction": f_reach,
+        "settle_fraction": f_settle,
         "pour_start": f_pour,
+        "pour_onset_fraction": float(tm[pouring[0]] / duration) if pouring.size else None,
         "peak_shift": [float(kappa_reach), float(kappa_pour)],
         "via_deviation": via,
-        "final_position": p_end,
+        "final_position": p_final,
+        "final_mouth": M[-1].copy(),
     }
     return df, info
 
@@ -468,7 +593,8 @@ def generate_demos(
     n_demos = int(cfg["n_demos"] if n_demos is None else n_demos)
     if n_demos < 1:
         raise ValueError(f"n_demos: expected an integer >= 1, got {n_demos!r}")
-    p_goal, q_goal = nominal_goal(config)
+    geometry = pour_geometry(config)
+    p_goal, q_goal = geometry["p_goal"], geometry["q_goal"]
     log.info("nominal final TCP pose: p = %s m, q = %s", np.round(p_goal, 4), np.round(q_goal, 4))
 
     feas = cfg["feasibility"]
@@ -486,7 +612,7 @@ def generate_demos(
     demos = []
     for i, rng in enumerate(rngs):
         name = f"demo_{i:02d}"
-        df, info = sample_demo(cfg, p_goal, q_goal, rng)
+        df, info = sample_demo(cfg, geometry, rng)
         if kin is not None:
             path = check_feasibility(
                 df,
