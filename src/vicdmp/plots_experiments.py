@@ -63,6 +63,7 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
         Scenario name -> list of rollout logs (one per trial).
     """
     fig, axes = plt.subplots(2, 1, figsize=(8.5, 6.5), sharex=True)
+    t_end = max((float(df["t"].iloc[-1]) for runs in logs.values() for df in runs), default=1.0)
     panels = {"translation": (axes[0], 1, 1e3, "position error (mm)"),
               "rotation": (axes[1], 2, np.degrees(1.0), "orientation error (deg)")}
     for name, sc in scenarios.items():
@@ -80,7 +81,12 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
         if ax.lines:
             ax.legend(fontsize=8, loc="upper left")
         for ph, (a, b) in (phases or {}).items():
-            ax.axvspan(a, b if b is not None else ax.get_xlim()[1], alpha=0.04, color="k")
+            b = t_end if b is None else min(b, t_end)
+            if a < b:
+                ax.axvspan(a, b, alpha=0.05, color="k", lw=0)
+                ax.annotate(ph, ((a + b) / 2, 0.97), xycoords=("data", "axes fraction"), ha="center", va="top",
+                            fontsize=8, color="0.4")
+        ax.set_xlim(0.0, t_end)
     axes[1].set_xlabel("time (s)")
     fig.tight_layout()
     _save(fig, path)
@@ -122,18 +128,20 @@ def plot_e2(scene_cfg: Mapping, logs: Mapping[str, pd.DataFrame], path: str | os
     _save(fig, path)
 
 
-def plot_e3(logs: Mapping[str, pd.DataFrame], summary: pd.DataFrame, path: str | os.PathLike) -> None:
-    """Heavy bottle: stiffness profiles per mode and the success rate per cup × mode (like Fig. 9).
+def plot_e3(logs: Mapping[str, pd.DataFrame], metrics: pd.DataFrame, path: str | os.PathLike) -> None:
+    """Heavy bottle: stiffness profiles per mode and the outcome per cup × mode (like Fig. 9).
 
-    ``logs``: mode label -> one rollout log (its k_* columns); ``summary``: rows of the
-    E3 scenarios with columns cup, mode, successes, trials, paper.
+    ``logs``: stiffness mode -> one rollout log (its k_* columns); ``metrics``: the E3
+    rows of the metrics table (cup, mode, success, fraction_in_target).
     """
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
-    for label, df in logs.items():
+    modes = list(dict.fromkeys([*logs, *(metrics["mode"] if len(metrics) else [])]))
+    colour = {m: f"C{i}" for i, m in enumerate(modes)}
+    for mode, df in logs.items():
         t = df["t"].to_numpy()
-        line, = axes[0].plot(t, df["k_z"], lw=1.3, label=label)
-        axes[0].plot(t, df["k_x"], ":", lw=1.0, color=line.get_color())
-        axes[1].plot(t, df["k_rx"], lw=1.3, color=line.get_color(), label=label)
+        axes[0].plot(t, df["k_z"], lw=1.3, color=colour[mode], label=mode)
+        axes[0].plot(t, df["k_x"], ":", lw=1.0, color=colour[mode])
+        axes[1].plot(t, df["k_rx"], lw=1.3, color=colour[mode], label=mode)
     axes[0].set_title("translational stiffness (solid z, dotted x)")
     axes[0].set_ylabel("N/m")
     axes[1].set_title("rotational stiffness (x)")
@@ -143,19 +151,27 @@ def plot_e3(logs: Mapping[str, pd.DataFrame], summary: pd.DataFrame, path: str |
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     ax = axes[2]
-    if len(summary):
-        cups = list(dict.fromkeys(summary["cup"]))
-        modes = list(dict.fromkeys(summary["mode"]))
+    if len(metrics):
+        cups = list(dict.fromkeys(metrics["cup"]))
+        modes = list(dict.fromkeys(metrics["mode"]))
         w = 0.8 / max(len(modes), 1)
         for j, mode in enumerate(modes):
-            sub = summary[summary["mode"] == mode].set_index("cup")
-            rates = [float(sub.loc[c, "successes"] / sub.loc[c, "trials"]) if c in sub.index else np.nan for c in cups]
-            ax.bar(np.arange(len(cups)) + j * w, rates, w, label=mode)
+            sub = metrics[metrics["mode"] == mode].groupby("cup")
+            frac = sub["fraction_in_target"].mean()
+            wins = sub["success"].agg(["sum", "size"])
+            x = np.arange(len(cups)) + j * w
+            heights = [100.0 * float(frac.get(c, np.nan)) for c in cups]
+            ax.bar(x, heights, w, label=mode, color=colour[mode])
+            for xi, c, h in zip(x, cups, heights):
+                if c in wins.index:
+                    ax.annotate(f"{int(wins.loc[c, 'sum'])}/{int(wins.loc[c, 'size'])}", (xi, h), ha="center",
+                                va="bottom", fontsize=7)
         ax.set_xticks(np.arange(len(cups)) + w * (len(modes) - 1) / 2, cups)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate (simulated)")
-    ax.set_title("E3 outcomes; paper: water 1/9, generalized 9/9")
-    ax.legend(fontsize=8)
+        lo = np.nanmin(100.0 * metrics["fraction_in_target"].to_numpy())
+        ax.set_ylim(max(0.0, min(90.0, lo - 5.0)), 101.0)
+    ax.set_ylabel("liquid landed in the target cup (%, mean)")
+    ax.set_title("E3 outcomes (labels: successful pours / trials)\npaper: water 1/9, generalized 9/9", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
     ax.grid(alpha=0.3, axis="y")
     fig.suptitle("E3: heavy, longer glass bottle")
     fig.tight_layout()

@@ -9,8 +9,7 @@ from collections import defaultdict
 from collections.abc import Mapping, Sequence
 
 from vicdmp.fileio import read_table
-from vicdmp.metrics import summary_table
-from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3, stiffness_label
+from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +44,8 @@ def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3) -> Non
     ref_cup = config["experiments"].get("reference_cup", "middle")
     profiles = {}
     for n, s in e3.items():
-        label = stiffness_label(s["stiffness"])
-        if label not in profiles or s["cup"] == ref_cup:
-            profiles[label] = read_table(paths[n][min(paths[n])])[0]
-    summary = summary_table(metrics[metrics["experiment"] == "E3"]) if len(metrics) else metrics
-    plot_e3(profiles, summary, out_e3)
+        mode = s["stiffness"]["mode"]
+        if mode not in profiles or s["cup"] == ref_cup:
+            profiles[mode] = read_table(paths[n][min(paths[n])])[0]
+    plot_e3(profiles, metrics[metrics["experiment"] == "E3"], out_e3)
     log.info("figures: E1 %d, E2 %d, E3 %d scenarios", len(e1), len(e2), len(e3))
