@@ -13,7 +13,7 @@ from vicdmp.dmp import DMP, CanonicalSystem, ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import save_npz, write_table
 from vicdmp.pipeline.dmp import run
-from vicdmp.quaternion import qmul, qnormalize, quat_angle, quat_from_rotvec
+from vicdmp.quaternion import align_sign, qconj, qexp, qlog, qmul, qnormalize, quat_angle, quat_from_rotvec
 
 T = 11.0
 
@@ -233,3 +233,89 @@ def test_pipeline_run(tmp_path):
         run(tmp_path / "gmr.npz", tmp_path / "short.parquet", tmp_path / "x.npz", params)
     assert not (tmp_path / "x.npz").exists()
     json.dumps(prov)  # plain JSON
+
+
+# ---------------------------------------------------------------------- fast integration vs the plain loops
+def _reference_linear(dmp: DMP, t, tau, y0, goal):
+    """DMP.rollout written as the plain numpy loop (semi-implicit Euler, step by step)."""
+    y = np.array(y0, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    G = dmp._scale(g - y)
+    z = dmp.z0 * G / dmp.demo_scale
+    F = dmp.canonical.features(dmp.canonical.phase(t, tau)) @ dmp.weights.T * G
+    dts = np.diff(t)
+    Y, Z, Zd = (np.empty((len(t), dmp.n_dims)) for _ in range(3))
+    ab, a = dmp.alpha * dmp.beta, dmp.alpha
+    for k in range(len(t)):
+        zd = (ab * (g - y) - a * z + F[k]) / tau
+        Y[k], Z[k], Zd[k] = y, z, zd
+        if k < len(t) - 1:
+            z = z + dts[k] * zd
+            y = y + dts[k] * z / tau
+    return Y, Z / tau, Zd / tau
+
+
+def _reference_quaternion(qdmp, t, tau, q0, q_goal):
+    """QuaternionDMP.rollout written with the batch quaternion functions, step by step."""
+    q = qnormalize(np.asarray(q0, dtype=float))
+    qg = align_sign(qnormalize(np.asarray(q_goal, dtype=float)), q)
+    G = qdmp._scale(2.0 * qlog(qmul(qg, qconj(q))))
+    eta = qdmp.z0 * G / qdmp.demo_scale
+    F = qdmp.canonical.features(qdmp.canonical.phase(t, tau)) @ qdmp.weights.T * G
+    dts = np.diff(t)
+    Qo, E, Ed = np.empty((len(t), 4)), np.empty((len(t), 3)), np.empty((len(t), 3))
+    ab, a = qdmp.alpha * qdmp.beta, qdmp.alpha
+    for k in range(len(t)):
+        etad = (ab * 2.0 * qlog(qmul(qg, qconj(q))) - a * eta + F[k]) / tau
+        Qo[k], E[k], Ed[k] = q, eta, etad
+        if k < len(t) - 1:
+            eta = eta + dts[k] * etad
+            q = qnormalize(qmul(qexp((0.5 * dts[k] / tau) * eta), q))
+    return Qo, E / tau, Ed / tau
+
+
+def _assert_close_to_scale(a, b, rtol=1e-12, scale=None):
+    scale = max(1.0, float(np.max(np.abs(b))) if scale is None else scale)
+    assert np.max(np.abs(a - b)) <= rtol * scale, f"difference {np.max(np.abs(a - b)):.2e} (scale {scale:.3g})"
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 17, 2201])
+def test_fast_linear_rollout_equals_the_plain_loop(ref200, n):
+    dmp, (t, P, Q, K) = ref200
+    for prim, y0, g in ((dmp.position, P[0], P[-1]), (dmp.position, P[0] + 0.05, P[-1] - 0.2),
+                        (dmp.stiffness, K[0], K[-1]), (dmp.stiffness, 1.5 * K[0], 0.7 * K[-1])):
+        tau = 7.0
+        grid = np.linspace(0.0, tau, n)  # uniform: the block-vectorised recurrence
+        slow = _reference_linear(prim, grid, tau, y0, g)
+        # Grids of a few samples take steps far beyond Euler's stability limit: the states
+        # blow up, and the comparison is relative to the largest of them.
+        scale = max(float(np.max(np.abs(x))) * (1.0 if i == 0 else tau) for i, x in enumerate(slow))
+        for fast, slow_x in zip(prim.rollout(grid, tau, y0, g), slow):
+            _assert_close_to_scale(fast, slow_x, scale=scale if n < 100 else None)
+    # A non-uniform grid is integrated step by step in floats: bit-identical to the numpy loop.
+    grid = np.sort(np.random.default_rng(0).uniform(0.0, tau, 300))
+    grid[0] = 0.0
+    for fast, slow in zip(dmp.stiffness.rollout(grid, tau, K[0], K[-1]), _reference_linear(dmp.stiffness, grid, tau, K[0], K[-1])):
+        np.testing.assert_array_equal(fast, slow)
+
+
+def test_fast_quaternion_rollout_equals_the_plain_loop(ref200):
+    dmp, (t, P, Q, K) = ref200
+    q_goal = qmul(quat_from_rotvec([0.2, -0.1, 0.3]), Q[-1])
+    for grid, tau, q0, qg in ((t, dmp.T, Q[0], Q[-1]), (np.linspace(0, 6.0, 1201), 6.0, Q[10], q_goal),
+                              (np.linspace(0, 1.5, 301), 1.5, Q[0], -Q[-1])):
+        fast = dmp.orientation.rollout(grid, tau, q0, qg)
+        slow = _reference_quaternion(dmp.orientation, grid, tau, q0, qg)
+        for a, b in zip(fast, slow):
+            _assert_close_to_scale(a, b)
+
+
+def test_extended_rollout_equals_the_plain_loops_and_caches_the_basis(ref200):
+    dmp, (t, P, Q, K) = ref200
+    for kw in ({}, {"tau": 8.0, "dt": 0.002, "p_goal": P[-1] + 0.03, "k_goal": 1.2 * K[-1]}, {}):
+        roll = dmp.rollout(**kw)  # the repeated {} reuses the basis cached for its grid
+        tau = kw.get("tau", dmp.T)
+        _assert_close_to_scale(roll.P, _reference_linear(dmp.position, roll.t, tau, P[0], kw.get("p_goal", P[-1]))[0])
+        _assert_close_to_scale(roll.Q, _reference_quaternion(dmp.orientation, roll.t, tau, Q[0], Q[-1])[0])
+        K_ref = _reference_linear(dmp.stiffness, roll.t, tau, K[0], kw.get("k_goal", K[-1]))[0]
+        _assert_close_to_scale(roll.K, np.clip(K_ref, 0.0, None))

@@ -136,3 +136,19 @@ def test_ik_errors(kin):
         PandaKinematics(ee_frame="no_such_frame")
     with pytest.raises(ValueError, match="finger_opening"):
         PandaKinematics(finger_opening=0.5)
+
+
+def test_fast_path_does_not_depend_on_the_previous_call(kin):
+    """controller_terms reuses the workspace: a call after another configuration gives the same numbers."""
+    q1, q2 = _random_qs(kin, 2, seed=11)
+    v = np.linspace(1, -1, 7)
+    fresh = [np.array(a) for a in kin.controller_terms(q1, v)]
+    kin.controller_terms(q2, -v)
+    kin.mass_matrix_inverse(q2)
+    again = [np.array(a) for a in kin.controller_terms(q1, v)]
+    for a, b in zip(fresh, again):
+        np.testing.assert_array_equal(a, b)
+    Mi = kin.mass_matrix_inverse(q1)
+    np.testing.assert_array_equal(Mi, Mi.T)
+    M = kin.mass_matrix(q1)
+    np.testing.assert_allclose(Mi, np.linalg.inv(M), rtol=0, atol=1e-12 * np.abs(Mi).max())

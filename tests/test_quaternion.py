@@ -148,3 +148,37 @@ def test_quat_angle_double_cover():
     q = qt.quat_from_rotvec([0.3, 0.0, 0.0])
     assert qt.quat_angle(q, -q) == pytest.approx(0.0, abs=1e-7)
     assert qt.quat_angle(q, [1, 0, 0, 0]) == pytest.approx(0.3)
+
+
+# ---------------------------------------------------------------------- single-quaternion float helpers
+def _cases_for_single_helpers():
+    rng = np.random.default_rng(7)
+    Q = qt.qnormalize(rng.normal(size=(300, 4)))
+    Q[:5] = [[1, 0, 0, 0], [-1, 0, 0, 0], [0, 1, 0, 0], [1, 1e-8, -2e-8, 3e-9], [-1, 1e-8, 0, 0]]
+    Q[:5] = qt.qnormalize(Q[:5])
+    U = rng.normal(size=(300, 3)) * rng.choice([1e-9, 1e-3, 1.0, 3.0], size=(300, 1))
+    U[0] = 0.0
+    return Q, U
+
+
+def test_single_quaternion_helpers_equal_the_batch_functions():
+    Q, U = _cases_for_single_helpers()
+    P = np.roll(Q, 1, axis=0)
+    tol = dict(rtol=0, atol=1e-15)
+    for p, q, u in zip(P, Q, U):
+        tp, tq, tu = tuple(p.tolist()), tuple(q.tolist()), tuple(u.tolist())
+        np.testing.assert_allclose(qt.qmul1(tp, tq), qt.qmul(p, q), **tol)
+        np.testing.assert_array_equal(qt.qconj1(tq), qt.qconj(q))
+        np.testing.assert_allclose(qt.qnormalize1(tuple((2.5 * q).tolist())), qt.qnormalize(2.5 * q), **tol)
+        np.testing.assert_allclose(qt.qlog1(tq), qt.qlog(q), **tol)
+        np.testing.assert_allclose(qt.qexp1(tu), qt.qexp(u), **tol)
+        # The fused forms equal their compositions.
+        np.testing.assert_allclose(qt.qlog_mul_conj1(tp, tq), qt.qlog(qt.qmul(p, qt.qconj(q))), **tol)
+        np.testing.assert_allclose(qt.qexp_mul1(tu, tq), qt.qnormalize(qt.qmul(qt.qexp(u), q)), **tol)
+        assert all(isinstance(c, float) for c in qt.qexp_mul1(tu, tq))
+
+
+def test_single_quaternion_helpers_round_trip():
+    _, U = _cases_for_single_helpers()
+    for u in U[np.linalg.norm(U, axis=1) < np.pi]:
+        np.testing.assert_allclose(qt.qlog1(qt.qexp1(tuple(u.tolist()))), u, atol=1e-12)

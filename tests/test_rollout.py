@@ -144,3 +144,181 @@ def test_start_at_pose_and_bare_timing(kin):
     np.testing.assert_allclose(data.site("tcp").xpos, P_START, atol=1e-9)
     assert q.shape == (7,)
     assert 0 < time_bare_steps(model, 200, q) < 1e-2
+
+
+# ---------------------------------------------------------------------- fast loop vs a slow reference
+def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold_s=0.0, measurement_noise=None):
+    """The controlled rollout written plainly (the loop before its optimisation), for comparison.
+
+    Same algorithm as :func:`vicdmp.rollout.run_episode` (dynamics refreshed every
+    ``dynamics_update_every`` steps, null-space projector held in between), with the
+    public building blocks: kin.frame_placement / jacobian / nonlinear / mass_matrix,
+    control.pose_error_matrix, numpy's inv and eigh. Returns (log, status, n_saturated).
+    """
+    import math
+
+    import mujoco
+    import pandas as pd
+
+    from vicdmp.control import pose_error_matrix
+    from vicdmp.quaternion import align_sign, matrix_from_quat
+    from vicdmp.rollout import _bottle_contacts, _controller_settings, check_reference, set_arm_state
+    from vicdmp.scene import arm_indices, scene_ids
+
+    dt = model.opt.timestep
+    ref = check_reference(reference, dt)
+    cs = _controller_settings(controller_cfg)
+    n_ref = len(ref["t"])
+    n = n_ref + int(round(extra_hold_s / dt))
+    idx = np.minimum(np.arange(n), n_ref - 1)
+    P, Q, K = ref["P"][idx], ref["Q"][idx], ref["K"][idx]
+    R_ref = matrix_from_quat(Q)
+    V6 = np.concatenate([ref["V"], ref["Omega"]], axis=1)[idx]
+    V6[n_ref:] = 0.0
+    if measurement_noise:
+        rng = np.random.default_rng(measurement_noise.get("seed"))
+        noise_p = measurement_noise["position"] * rng.standard_normal((n, 3))
+        noise_R = matrix_from_quat(quat_from_rotvec(measurement_noise["orientation"] * rng.standard_normal((n, 3))))
+    data = mujoco.MjData(model)
+    qa, da, aa = arm_indices(model)
+    set_arm_state(model, data, q_init)
+    ids = scene_ids(model)
+    bottle, cups = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
+    lim = kin.effort_limit
+    q_null = np.asarray(q_init, dtype=float)
+    rows, status, n_sat = [], "ok", 0
+    f6 = np.zeros(6)
+    for i in range(n):
+        q, v = data.qpos[qa].copy(), data.qvel[da].copy()
+        p, R = kin.frame_placement(q)
+        J, nle = kin.jacobian(q), kin.nonlinear(q, v)
+        p_m, R_m = (p + noise_p[i], noise_R[i] @ R) if measurement_noise else (p, R)
+        e = pose_error_matrix(p_m, R_m, P[i], R_ref[i], cs["mode"])
+        if not (e[:3] @ e[:3] <= cs["max_p"] ** 2 and e[3:] @ e[3:] <= cs["max_o"] ** 2):
+            status = "runaway_error" if np.all(np.isfinite(e)) else "diverged_nan"
+            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+            break
+        if i % cs["every"] == 0:
+            Minv = np.linalg.inv(kin.mass_matrix(q))
+            Linv = J @ Minv @ J.T
+            Pn = np.eye(7) - J.T @ np.linalg.inv(Linv) @ J @ Minv
+            if cs["rule"] == "inertia":
+                if not np.all(K[i] >= 0):
+                    status = "diverged_nan"
+                    rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+                    break
+                S = np.diag(np.sqrt(K[i]))
+                w, U = np.linalg.eigh(S @ Linv @ S)
+                w = np.maximum(w, 1e-12 * w[-1])
+                D = 2.0 * cs["zeta"] * S @ U @ np.diag(1.0 / np.sqrt(w)) @ U.T @ S
+        if cs["rule"] != "inertia":
+            D = np.diag((np.sqrt(2.0) if cs["rule"] == "sqrt2k" else 2.0) * np.sqrt(K[i]))
+        F = K[i] * e + D @ (V6[i] - J @ v)
+        tau = J.T @ F + nle + Pn @ (cs["k_null"] * (q_null - q) - cs["d_null"] * v)
+        if not np.all(np.isfinite(tau)):
+            status = "diverged_nan"
+            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+            break
+        sat = bool(np.any(np.abs(tau) > lim))
+        n_sat += sat
+        tau = np.clip(tau, -lim, lim)
+        data.ctrl[aa] = tau
+        mujoco.mj_step(model, data)
+        fc = np.zeros(3)
+        if data.ncon:
+            got = _bottle_contacts(model, data, bottle, cups, ids["table_geom"], f6)
+            fc = fc if got is None else got
+        ms = ids["mouth_site"]
+        mouth = data.site_xpos[ms].copy() if ms >= 0 else np.full(3, np.nan)
+        tilt = math.acos(min(1.0, max(-1.0, data.site_xmat[ms, 6]))) if ms >= 0 else np.nan
+        rows.append((p, R, e, q, tau, fc, mouth, tilt, sat))
+        if np.any(data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT):
+            status = "joint_limit"
+            break
+    m = len(rows)
+    q_act = align_sign(quat_from_matrix(np.array([r[1] for r in rows])), Q[:m])
+    cols = [ref["t"][0] + dt * np.arange(m)[:, None], P[:m], Q[:m], np.array([r[0] for r in rows]), q_act,
+            np.array([r[2] for r in rows]), K[:m], np.array([r[3] for r in rows]), np.array([r[4] for r in rows]),
+            np.array([r[5] for r in rows]), np.array([r[6] for r in rows]), np.array([[r[7]] for r in rows])]
+    log = pd.DataFrame(np.concatenate(cols, axis=1), columns=LOG_COLUMNS[:-1])
+    log["saturated"] = [r[8] for r in rows]
+    return log, status, n_sat
+
+
+def _moving(n, k=(550.0, 550, 550, 200, 200, 200)):
+    """A minimum-jerk move of 7 cm and 0.3 rad with a stiffness that varies in time."""
+    t = np.arange(n) * DT
+    s = 10 * (t / t[-1]) ** 3 - 15 * (t / t[-1]) ** 4 + 6 * (t / t[-1]) ** 5
+    ds = 30 * t**2 / t[-1] ** 3 - 60 * t**3 / t[-1] ** 4 + 30 * t**4 / t[-1] ** 5
+    delta, axis = np.array([0.05, 0.04, -0.03]), np.array([1.0, 0.0, 0.0])
+    ref = hold(n, k=k)
+    ref["P"] = P_START + s[:, None] * delta
+    ref["V"] = ds[:, None] * delta
+    ref["Q"] = qmul(quat_from_rotvec((0.3 * s)[:, None] * axis), Q_START)
+    ref["Omega"] = (0.3 * ds)[:, None] * axis
+    ref["K"] = ref["K"] * (1.0 + 0.5 * np.sin(6.0 * t))[:, None]
+    return ref
+
+
+def _assert_logs_equal(log, log_ref):
+    """Every column equal to 1e-12 of its scale (NaN where the reference has NaN)."""
+    assert list(log.columns) == list(log_ref.columns) and len(log) == len(log_ref)
+    a, b = log.to_numpy(float), log_ref.to_numpy(float)
+    nan = np.isnan(b)
+    np.testing.assert_array_equal(np.isnan(a), nan)
+    a, b = np.where(nan, 0.0, a), np.where(nan, 0.0, b)
+    err = np.max(np.abs(a - b), axis=0) / np.maximum(1.0, np.max(np.abs(b), axis=0))
+    worst = int(np.argmax(err))
+    assert err[worst] < 1e-12, f"column {log.columns[worst]}: relative difference {err[worst]:.2e}"
+
+
+@pytest.mark.parametrize(
+    "rule,every,mode,noise",
+    [("inertia", 10, "rotvec", None), ("inertia", 1, "quatvec", None), ("2sqrtk", 10, "rotvec", None),
+     ("sqrt2k", 3, "quatvec", {"position": 1e-3, "orientation": 5e-3, "seed": 3})],
+)
+def test_fast_loop_equals_reference_loop(kin, q_start, rule, every, mode, noise):
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    cfg = {**CTRL, "damping": rule, "dynamics_update_every": every, "orientation_error": mode}
+    ref = _moving(400)
+    log, status, info = run_episode(model, kin, ref, cfg, q_start, extra_hold_s=0.05, measurement_noise=noise)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, cfg, q_start, 0.05, noise)
+    assert status == status_ref == "ok"
+    _assert_logs_equal(log, log_ref)
+
+
+def test_fast_loop_equals_reference_with_contact_saturation_and_stops(kin, q_start):
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    # Bottle held horizontally just above the table and pushed 6 cm into it: contact forces.
+    q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
+    p_low = np.array([0.55, 0.0, 0.06])
+    q_low = kin.ik(p_low, q_flat, q_start)
+    ref = hold(600, p=p_low - [0.0, 0.0, 0.06], quat=q_flat)
+    log, status, info = run_episode(model, kin, ref, CTRL, q_low)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_low)
+    assert status == status_ref == "ok" and log["f_table"].max() > 1.0
+    _assert_logs_equal(log, log_ref)
+    # A stiffness jump that saturates the motors.
+    ref = hold(200, p=P_START + [0.0, 0.1, 0.0], k=(5000.0,) * 3 + (300.0,) * 3)
+    log, status, info = run_episode(model, kin, ref, CTRL, q_start)
+    log_ref, status_ref, n_sat = _reference_episode(model, kin, ref, CTRL, q_start)
+    assert status == status_ref == "ok" and info["n_saturated"] == n_sat > 0
+    _assert_logs_equal(log, log_ref)
+    # Stops: a runaway reference, and a joint driven into its limit.
+    model = build_model(ROBOT, SCENE, None)
+    ref = hold(150)
+    ref["P"][100:] += [0.0, 0.0, 0.5]
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_start)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_start)
+    assert status == status_ref == "runaway_error"
+    _assert_logs_equal(log.iloc[:-1], log_ref.iloc[:-1])  # the stop row's torque is not computed
+    q_lim = q_start.copy()
+    q_lim[0] = kin.upper[0] - 0.05
+    q_goal = q_lim.copy()
+    q_goal[0] = kin.upper[0] + 0.15
+    p_goal, quat_goal = kin.fk(q_goal)
+    ref = hold(300, p=p_goal, quat=quat_goal)
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
+    assert status == status_ref == "joint_limit"
+    _assert_logs_equal(log, log_ref)

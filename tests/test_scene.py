@@ -8,7 +8,9 @@ import pytest
 import yaml
 
 from vicdmp.kinematics import PandaKinematics
-from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
+from vicdmp.generate import nominal_goal
+from vicdmp.outcome import mouth_for_landing
+from vicdmp.quaternion import quat_from_matrix
 from vicdmp.rollout import run_episode, set_arm_state
 from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, srdf_disabled_pairs
 
@@ -17,8 +19,6 @@ ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])
-P_END = np.array([0.77, 0.13, 0.57])
-Q_END = qmul(Q_START, quat_from_rotvec(np.deg2rad(-95.0) * np.array([0.0, 0.0, 1.0])))
 
 
 @pytest.fixture(scope="module")
@@ -86,16 +86,21 @@ def test_demo_poses_geometry(kin, bottle):
     set_arm_state(m, data, kin.ik(P_START, Q_START, np.array(ROBOT["q_home"])))
     assert not any({c.geom1, c.geom2} & bottle_geoms for c in data.contact[: data.ncon])
     assert data.ncon == 0
-    # End: nothing in contact; the plastic bottle's mouth is above the middle cup's opening
-    # (the longer glass bottle overshoots it at this pose: experiment E3 needs new goals).
-    set_arm_state(m, data, kin.ik(P_END, Q_END, np.array(ROBOT["q_home"])))
+    # End (the demonstrations' nominal pouring pose into the middle cup): nothing in contact,
+    # the mouth above the rim, and its full stream lands in the cup with the plastic bottle (the
+    # longer glass bottle overshoots at this pose: experiment E3 needs new goals).
+    p_end, q_end = nominal_goal(CONFIG)
+    q_seed = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    set_arm_state(m, data, kin.ik(p_end, q_end, q_seed))
     assert data.ncon == 0
-    if bottle == "glass":
-        return
     cup = np.asarray(SCENE["cups"]["middle"])
-    p_mouth = data.site_xpos[mouth]
-    assert np.hypot(*(p_mouth[:2] - cup[:2])) < SCENE["cup"]["radius"]
-    assert p_mouth[2] > cup[2] + SCENE["cup"]["height"]
+    rim = cup[2] + SCENE["cup"]["height"]
+    p_mouth = data.site_xpos[mouth].copy()
+    assert p_mouth[2] > rim
+    axis = data.site_xmat[mouth].reshape(3, 3)[:, 0]
+    aim = mouth_for_landing(cup + [0, 0, SCENE["cup"]["height"]], axis, p_mouth[2] - rim, SCENE, cfg)
+    if bottle == "plastic":  # the mouth is where its stream lands on the cup centre
+        assert np.hypot(*(aim[:2] - p_mouth[:2])) < 1e-3
 
 
 def test_steps_without_warnings_holding_a_pose(model, kin):

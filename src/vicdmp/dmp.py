@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -14,7 +15,7 @@ import scipy.linalg
 import vicdmp
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, save_npz
-from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp, qlog, qmul, qnormalize
+from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp_mul1, qlog, qlog_mul_conj1, qmul, qnormalize
 
 __all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION"]
 
@@ -25,6 +26,10 @@ FORMAT_VERSION = 1
 
 #: Relative tolerance on the spacing of a "uniform" time grid.
 _GRID_RTOL = 1e-6
+#: Rollout grids whose steps agree to this relative tolerance (linspace: ~1e-13) are
+#: integrated with the block-vectorised recurrence (the step error it neglects is
+#: ~1e-16 relative); other grids step by step.
+_UNIFORM_RTOL = 1e-9
 
 
 class CanonicalSystem:
@@ -76,6 +81,30 @@ class CanonicalSystem:
         e = -self.widths * (x - self.centres) ** 2
         psi = np.exp(e - e.max(axis=1, keepdims=True))
         return psi / psi.sum(axis=1, keepdims=True) * x
+
+
+#: Rows per block when the features of a rollout grid are evaluated (cache-sized blocks;
+#: each row is computed independently, so the result equals one call on the whole grid).
+_FEATURE_BLOCK = 256
+
+
+def _grid_features(canonical: CanonicalSystem, t: np.ndarray, tau: float) -> np.ndarray:
+    """Forcing-term regressors on a rollout grid, shape (n, S), cached for the last (t, τ).
+
+    The three primitives of an :class:`ExtendedDMP` share the canonical system and
+    the grid, so one rollout evaluates the basis once instead of three times. The
+    cache holds one grid per canonical system; the array is read-only.
+    """
+    t = np.asarray(t, dtype=float)
+    key = (float(tau), t.shape, t.tobytes())
+    cached = getattr(canonical, "_grid_cache", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    x = canonical.phase(t, tau)
+    Phi = np.concatenate([canonical.features(x[i:i + _FEATURE_BLOCK]) for i in range(0, len(x), _FEATURE_BLOCK)])
+    Phi.flags.writeable = False
+    canonical._grid_cache = (key, Phi)
+    return Phi
 
 
 def _solve_weights(Phi: np.ndarray, F: np.ndarray, regularization: float) -> np.ndarray:
@@ -258,25 +287,29 @@ class DMP(_Fitted):
         the goal scaling applied (``z0' = z0 G'/G``), so that for goal-scaled
         dimensions the rollout is exactly the demonstration's rollout mapped
         by ``g' + G'/G (y − g)``.
+
+        On a uniform grid the recurrence is evaluated block-vectorised
+        (:func:`_integrate_linear_uniform`, equal to the step-by-step loop to
+        ~1e-14 relative); other grids step by step in plain floats.
         """
         self._check_fitted()
         y = (self.y0 if y0 is None else np.asarray(y0, float)).copy()
         g = self.goal if goal is None else np.asarray(goal, float)
         G = self._scale(g - y)
         z = self.z0 * G / self.demo_scale
-        F = self.canonical.features(self.canonical.phase(t, tau)) @ self.weights.T * G
-        n = len(t)
+        F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
         dts = np.diff(t)
-        Y = np.empty((n, self.n_dims))
-        Z = np.empty((n, self.n_dims))
-        Zd = np.empty((n, self.n_dims))
-        ab, a = self.alpha * self.beta, self.alpha
-        for k in range(n):
-            zd = (ab * (g - y) - a * z + F[k]) / tau
-            Y[k], Z[k], Zd[k] = y, z, zd
-            if k < n - 1:
-                z = z + dts[k] * zd
-                y = y + dts[k] * z / tau
+        ab, a, tau = self.alpha * self.beta, self.alpha, float(tau)
+        h = float(t[-1] - t[0]) / max(len(t) - 1, 1)
+        if len(t) > 1 and np.max(np.abs(dts - h)) <= _UNIFORM_RTOL * h:
+            Y, Z, Zd = _integrate_linear_uniform(F, h, y, z, g, ab, a, tau)
+        else:
+            # Non-uniform grid: the recurrence step by step, one plain-float loop per
+            # (decoupled) dimension.
+            dts = dts.tolist()
+            cols = [_integrate_linear(F[:, d].tolist(), dts, float(y[d]), float(z[d]), float(g[d]), ab, a, tau)
+                    for d in range(self.n_dims)]
+            Y, Z, Zd = (np.array([c[j] for c in cols]).T for j in range(3))
         return Y, Z / tau, Zd / tau
 
 
@@ -351,22 +384,35 @@ class QuaternionDMP(_Fitted):
         qg = align_sign(qnormalize(self.goal if q_goal is None else np.asarray(q_goal, float)), q)
         G = self._scale(self._goal_error(qg, q))
         eta = self.z0 * G / self.demo_scale
-        F = self.canonical.features(self.canonical.phase(t, tau)) @ self.weights.T * G
-        n = len(t)
-        dts = np.diff(t)
-        Qo = np.empty((n, 4))
-        E = np.empty((n, 3))
-        Ed = np.empty((n, 3))
-        ab, a = self.alpha * self.beta, self.alpha
-        for k in range(n):
-            etad = (ab * self._goal_error(qg, q) - a * eta + F[k]) / tau
-            Qo[k], E[k], Ed[k] = q, eta, etad
-            if k < n - 1:
-                eta = eta + dts[k] * etad
+        F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
+        dts = np.diff(t).tolist()
+        ab, a, tau = self.alpha * self.beta, self.alpha, float(tau)
+        # One quaternion per step: plain floats and the single-quaternion helpers of
+        # vicdmp.quaternion (same expressions as the batch API, ~30x cheaper per call).
+        qg = tuple(qg.tolist())
+        q = tuple(q.tolist())
+        ex, ey, ez = eta.tolist()
+        Qo, E, Ed = [], [], []
+        rows = F.tolist()
+        last = len(rows) - 1
+        for k, (fx, fy, fz) in enumerate(rows):
+            ux, uy, uz = qlog_mul_conj1(qg, q)  # goal error 2 log(q_g * q̄) = 2 u
+            edx = (ab * (2.0 * ux) - a * ex + fx) / tau
+            edy = (ab * (2.0 * uy) - a * ey + fy) / tau
+            edz = (ab * (2.0 * uz) - a * ez + fz) / tau
+            Qo.append(q)
+            E.append((ex, ey, ez))
+            Ed.append((edx, edy, edz))
+            if k < last:
+                h = dts[k]
+                ex = ex + h * edx
+                ey = ey + h * edy
+                ez = ez + h * edz
                 # Exponential-map step; the renormalisation removes the ~1e-16
                 # per-step drift of a product of unit quaternions.
-                q = qnormalize(qmul(qexp((0.5 * dts[k] / tau) * eta), q))
-        return Qo, E / tau, Ed / tau
+                c = 0.5 * h / tau
+                q = qexp_mul1((c * ex, c * ey, c * ez), q)
+        return np.array(Qo), np.array(E) / tau, np.array(Ed) / tau
 
 
 @dataclass
@@ -572,6 +618,97 @@ class ExtendedDMP:
         obj.T, obj.dt = float(z["T"]), float(z["dt"])
         obj.provenance = json.loads(str(z["provenance"]))
         return obj
+
+
+def _integrate_linear(F: list, dts: list, y: float, z: float, g: float, ab: float, a: float,
+                      tau: float) -> tuple[list, list, list]:
+    """Semi-implicit Euler of one DMP dimension in plain floats (hot loop of :meth:`DMP.rollout`).
+
+    ``ż = (αβ(g − y) − α z + F_k)/τ``, then ``z ← z + Δt ż``, ``y ← y + Δt z/τ``;
+    returns the lists y_k, z_k, ż_k (k = 0..n−1, n = len(F) = len(dts) + 1).
+    """
+    Y, Z, Zd = [y], [z], []
+    add_y, add_z, add_zd = Y.append, Z.append, Zd.append
+    for h, f in zip(dts, F):
+        zd = (ab * (g - y) - a * z + f) / tau
+        add_zd(zd)
+        z = z + h * zd
+        y = y + h * z / tau
+        add_y(y)
+        add_z(z)
+    add_zd((ab * (g - y) - a * z + F[-1]) / tau)
+    return Y, Z, Zd
+
+
+def _integrate_linear_uniform(F: np.ndarray, h: float, y0: np.ndarray, z0: np.ndarray, g: np.ndarray,
+                              ab: float, a: float, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The recurrence of :func:`_integrate_linear` on a uniform grid, vectorised by blocks.
+
+    With ``x = y − g`` the step is linear and time-invariant,
+    ``s_{k+1} = A s_k + B F_k`` for ``s = (x, z)``, so the rollout is the sum of a
+    zero-input and a zero-state response (superposition). The grid is cut into
+    ``L ≈ √n`` blocks of ``L`` steps: the zero-state response of every block is
+    iterated for all blocks at once (``L`` numpy steps on (blocks, n_dims) arrays),
+    the columns of ``A^j`` come from the same recurrence started at unit states,
+    and the block start states are chained in ``n/L`` steps. Same recurrence, only
+    the order of the additions differs: equal to the step-by-step loop to ~1e-14
+    relative (tests/test_dmp.py checks 1e-12), ~10x faster for n = 11 001.
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n_dims)
+        Scaled forcing term ``G f(x_k)``.
+    h : float
+        Time step, s.
+    y0, z0, g : ndarray, shape (n_dims,)
+        Start position and (phase-unit) velocity, goal.
+    ab, a, tau : float
+        αβ, α and τ.
+
+    Returns
+    -------
+    Y, Z, Zd : ndarray, shape (n, n_dims)
+        y_k, z_k and ż_k.
+    """
+    n, d = F.shape
+    L = max(1, math.isqrt(n))
+    nb = -(-n // L)
+    Fb = np.zeros((nb * L, d))
+    Fb[:n] = F
+    Fb = Fb.reshape(nb, L, d)
+    # Zero-state response inside every block, all blocks at once.
+    PX = np.empty((L, nb, d))
+    PZ = np.empty((L, nb, d))
+    px = np.zeros((nb, d))
+    pz = np.zeros((nb, d))
+    for j in range(L):
+        PX[j] = px
+        PZ[j] = pz
+        pz = pz + h * ((-ab * px - a * pz + Fb[:, j]) / tau)
+        px = px + h * pz / tau
+    # Zero-input response: H[j] = A^j, its columns from the unit states (x, z) = (1, 0), (0, 1).
+    H = np.empty((L + 1, 2, 2))
+    for col, (x, z) in enumerate(((1.0, 0.0), (0.0, 1.0))):
+        for j in range(L + 1):
+            H[j, 0, col] = x
+            H[j, 1, col] = z
+            z = z + h * ((-ab * x - a * z) / tau)
+            x = x + h * z / tau
+    # Block start states, chained: s_{(b+1)L} = A^L s_{bL} + (zero-state response at L).
+    Sx = np.empty((nb, d))
+    Sz = np.empty((nb, d))
+    x = np.asarray(y0, dtype=float) - g
+    z = np.asarray(z0, dtype=float)
+    (a00, a01), (a10, a11) = H[L].tolist()
+    for b in range(nb):
+        Sx[b] = x
+        Sz[b] = z
+        x, z = a00 * x + a01 * z + px[b], a10 * x + a11 * z + pz[b]
+    Hj = H[:L, :, :, None, None]
+    X = (Hj[:, 0, 0] * Sx + Hj[:, 0, 1] * Sz + PX).transpose(1, 0, 2).reshape(nb * L, d)[:n]
+    Z = (Hj[:, 1, 0] * Sx + Hj[:, 1, 1] * Sz + PZ).transpose(1, 0, 2).reshape(nb * L, d)[:n]
+    Y = X + g
+    return Y, Z, (ab * (g - Y) - a * Z + F) / tau
 
 
 def _check_vector(v: Any, d: int, name: str) -> np.ndarray:

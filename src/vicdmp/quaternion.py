@@ -15,6 +15,8 @@ so that ``2 * log(q)`` is the rotation vector (axis times angle).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -35,6 +37,13 @@ __all__ = [
     "wxyz_from_xyzw",
     "quat_angle",
     "quat_mean",
+    "qmul1",
+    "qconj1",
+    "qlog1",
+    "qexp1",
+    "qnormalize1",
+    "qlog_mul_conj1",
+    "qexp_mul1",
 ]
 
 #: Below this norm of the vector part / tangent vector the small-angle branch
@@ -261,3 +270,94 @@ def quat_mean(Q: np.ndarray) -> np.ndarray:
     _, vecs = np.linalg.eigh(M)
     q = vecs[:, -1]
     return q if q[0] >= 0 else -q
+
+
+# ---------------------------------------------------------------------- one quaternion, plain floats
+# Hot loops (the DMP integration) step ONE quaternion at a time, where a numpy call
+# costs ~1 µs whatever the size. These take and return tuples of Python floats and
+# evaluate the same expressions, in the same order, as the batch functions above, so
+# they agree with them to the last bit except where numpy's SIMD atan2/pow differ from
+# libm's by an ulp (qlog1). tests/test_quaternion.py checks them against the batch API.
+def qmul1(p, q) -> tuple[float, float, float, float]:
+    """Hamilton product ``p * q`` of one pair, each 4 floats (w, x, y, z); see :func:`qmul`."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
+
+
+def qconj1(q) -> tuple[float, float, float, float]:
+    """Conjugate of one quaternion, 4 floats (w, x, y, z); see :func:`qconj`."""
+    w, x, y, z = q
+    return (w, -x, -y, -z)
+
+
+def qnormalize1(q) -> tuple[float, float, float, float]:
+    """One quaternion scaled to unit norm, 4 floats; see :func:`qnormalize`."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def qlog1(q) -> tuple[float, float, float]:
+    """Logarithm of one unit quaternion (4 floats) -> 3 floats, half the rotation vector; see :func:`qlog`."""
+    w, x, y, z = q
+    nv = math.sqrt(x * x + y * y + z * z)
+    if nv < _SMALL and w > 0.0:
+        f = 1.0 / w - nv * nv / (3.0 * w**3)  # series of atan2(|v|, w)/|v| (see qlog)
+    else:
+        f = math.atan2(nv, w) / (nv if nv != 0.0 else 1.0)
+    return (x * f, y * f, z * f)
+
+
+def qexp1(u) -> tuple[float, float, float, float]:
+    """Exponential of one tangent vector (3 floats) -> unit quaternion (4 floats); see :func:`qexp`."""
+    ux, uy, uz = u
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    # sin(x)/x with its Taylor series 1 - x^2/6 below _SMALL.
+    s = 1.0 - nu * nu / 6.0 if nu < _SMALL else math.sin(nu) / nu
+    return (math.cos(nu), ux * s, uy * s, uz * s)
+
+
+def qlog_mul_conj1(p, q) -> tuple[float, float, float]:
+    """``log(p * q̄)`` of one pair of unit quaternions (4 floats each) -> 3 floats.
+
+    Fused :func:`qlog1` ∘ :func:`qmul1` ∘ :func:`qconj1` (one call in hot loops);
+    ``2 log(p * q̄)`` is the rotation vector from q to p in base axes.
+    """
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    qx, qy, qz = -qx, -qy, -qz
+    w = pw * qw - px * qx - py * qy - pz * qz
+    x = pw * qx + px * qw + py * qz - pz * qy
+    y = pw * qy - px * qz + py * qw + pz * qx
+    z = pw * qz + px * qy - py * qx + pz * qw
+    nv = math.sqrt(x * x + y * y + z * z)
+    if nv < _SMALL and w > 0.0:
+        f = 1.0 / w - nv * nv / (3.0 * w**3)
+    else:
+        f = math.atan2(nv, w) / (nv if nv != 0.0 else 1.0)
+    return (x * f, y * f, z * f)
+
+
+def qexp_mul1(u, q) -> tuple[float, float, float, float]:
+    """``exp(u) * q`` renormalised, for one tangent vector (3 floats) and unit quaternion (4 floats).
+
+    Fused :func:`qnormalize1` ∘ :func:`qmul1` ∘ :func:`qexp1`: the exponential-map
+    step of an orientation integrator (``u = Δt ω / 2`` in base axes).
+    """
+    ux, uy, uz = u
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    s = 1.0 - nu * nu / 6.0 if nu < _SMALL else math.sin(nu) / nu
+    pw, px, py, pz = math.cos(nu), ux * s, uy * s, uz * s
+    qw, qx, qy, qz = q
+    w = pw * qw - px * qx - py * qy - pz * qz
+    x = pw * qx + px * qw + py * qz - pz * qy
+    y = pw * qy - px * qz + py * qw + pz * qx
+    z = pw * qz + px * qy - py * qx + pz * qw
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)

@@ -42,8 +42,9 @@ from collections.abc import Callable, Mapping
 import mujoco
 import numpy as np
 import pandas as pd
+import scipy.linalg.lapack
 
-from vicdmp.control import DAMPING_RULES, ORIENTATION_ERRORS, pose_error_matrix
+from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_matrix, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
 
@@ -340,7 +341,10 @@ def run_episode(
     buf_p = np.full((n, 3), np.nan)
     buf_R = np.full((n, 3, 3), np.nan)
     buf_e = np.full((n, 6), np.nan)
-    buf_x = np.full((n, 14), np.nan)  # q (7), v (7)
+    # Joint state [q (7), v (7), 1]: the constant 1 folds the null-space offset b into one
+    # product, b − G [q; v] = G1 · [q; v; 1] with G1 = [−G | b].
+    buf_x = np.full((n, 15), np.nan)
+    buf_x[:, 14] = 1.0
     buf_tau = np.full((n, 7), np.nan)
     buf_f = np.zeros((n, 3))
     buf_mouth = np.full((n, 3), np.nan)
@@ -348,16 +352,39 @@ def run_episode(
     buf_sat = np.zeros(n, dtype=bool)
     f6 = np.zeros(6)
     D = np.zeros((6, 6))
-    # Null-space torque (I - Jᵀ Λ J M⁻¹)(K_n (q_n - q) - D_n v) = b - G [q; v], refreshed with M⁻¹.
-    G = np.zeros((7, 14))
-    b_null = np.zeros(7)
+    # Null-space torque (I - Jᵀ Λ J M⁻¹)(K_n (q_n - q) - D_n v) = b - G [q; v] = G1 x, refreshed with M⁻¹.
+    G1 = np.zeros((7, 15))
+    G1_q, G1_v, G1_b = G1[:, :7], G1[:, 7:14], G1[:, 14]
+    qk_null = k_null * q_null
+    SS = np.empty((6, 6))
+    C6 = np.empty((6, 6))
     eye7 = np.eye(7)
 
+    # Hot loop (METHOD.md §6b: the Python/numpy overhead is most of a step's cost).
+    # Every numpy call on these tiny arrays costs ~0.3 µs whatever its size, so the loop
+    # uses bound ``.dot`` (cheaper than ``@``), in-place ``out=`` products, a fused
+    # null-space term, and plain-float arithmetic for the pose error and the checks.
+    # tests/test_rollout.py compares it with a straightforward reference loop.
+    P_rows = P.tolist()
+    K_rows = Kref.tolist()
+    R_refT = np.ascontiguousarray(R_ref.transpose(0, 2, 1))  # R Rdᵀ = (Rd Rᵀ)ᵀ in one product
+    rotvec = mode == "rotvec"
+    small = _SMALL_ANGLE
+    atan2, sqrt, cos, isfinite = math.atan2, math.sqrt, math.cos, math.isfinite
     qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
-    site_xpos, site_xmat = data.site_xpos, data.site_xmat
+    has_mouth = mouth_site >= 0
+    mouth_xpos, mouth_xmat = data.site_xpos[mouth_site], data.site_xmat[mouth_site]  # views into d
+    ctrl_arm = ctrl[aa] if isinstance(aa, slice) else None
     terms, minv = kin.controller_terms, kin.mass_matrix_inverse
     inv, eigh = np.linalg.inv, np.linalg.eigh
+    posv, syevd = scipy.linalg.lapack.dposv, scipy.linalg.lapack.dsyevd
+    mul, add, sub = np.multiply, np.add, np.subtract
     mj_step = mujoco.mj_step
+    jv = np.empty(6)
+    edot = np.empty(6)
+    F = np.empty(6)
+    tmp7 = np.empty(7)
+    r7 = np.empty(7)
     n_sat_steps = 0
     n_sat_joints = 0
     status, reason = "ok", ""
@@ -375,24 +402,43 @@ def run_episode(
     for i in range(n):
         x = buf_x[i]
         x[:7] = qpos[qa]
-        x[7:] = qvel[da]
+        x[7:14] = qvel[da]
         q = x[:7]
-        v = x[7:]
+        v = x[7:14]
         p, R, J, nle = terms(q, v)
         buf_p[i] = p
         buf_R[i] = R
-        e = buf_e[i]
+        # Pose error (control.pose_error_matrix, in floats): position p_d − p; rotation from
+        # w = vee(R_e − R_eᵀ)/2 = sin θ · axis, R_e = R_d Rᵀ.
         if noisy:
-            pose_error_matrix(p + noise_p[i], noise_R[i] @ R, P[i], R_ref[i], mode, out=e)
+            p = p + noise_p[i]
+            R = noise_R[i] @ R
+        px, py, pz = p.tolist()
+        pdx, pdy, pdz = P_rows[i]
+        ex = pdx - px
+        ey = pdy - py
+        ez = pdz - pz
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = R.dot(R_refT[i]).tolist()  # R_eᵀ
+        wx = 0.5 * (a12 - a21)
+        wy = 0.5 * (a20 - a02)
+        wz = 0.5 * (a01 - a10)
+        s = sqrt(wx * wx + wy * wy + wz * wz)
+        theta = atan2(s, 0.5 * (a00 + a11 + a22 - 1.0))
+        if rotvec:
+            f = 1.0 + theta * theta / 6.0 if theta < small else theta / s
         else:
-            pose_error_matrix(p, R, P[i], R_ref[i], mode, out=e)
-        ep2 = e[:3] @ e[:3]
-        eo2 = e[3:] @ e[3:]
+            f = 1.0 / (2.0 * cos(0.5 * theta))
+        erx = f * wx
+        ery = f * wy
+        erz = f * wz
+        buf_e[i] = (ex, ey, ez, erx, ery, erz)
+        ep2 = ex * ex + ey * ey + ez * ez
+        eo2 = erx * erx + ery * ery + erz * erz
         if not (ep2 <= max_p2 and eo2 <= max_o2):
-            if math.isfinite(ep2) and math.isfinite(eo2):
+            if isfinite(ep2) and isfinite(eo2):
                 status = "runaway_error"
                 reason = (
-                    f"pose error {math.sqrt(ep2):.3g} m / {math.sqrt(eo2):.3g} rad above the "
+                    f"pose error {sqrt(ep2):.3g} m / {sqrt(eo2):.3g} rad above the "
                     f"divergence thresholds at t = {t_all[i]:.3f} s"
                 )
             else:
@@ -401,55 +447,70 @@ def run_episode(
             break
         if i % every == 0:
             # Dynamics refresh (every `every` steps): M⁻¹, Λ, null-space projector, inertia damping.
-            Minv = minv(q)
-            MinvJT = Minv @ J.T
-            Linv = J @ MinvJT
-            Lam = inv(Linv)
-            Pn = eye7 - J.T @ Lam @ MinvJT.T
-            G[:, :7] = Pn * k_null
-            G[:, 7:] = Pn * d_null
-            b_null = G[:, :7] @ q_null
+            # LAPACK called directly: numpy.linalg's wrappers cost ~4-8 µs on 6×6 matrices.
+            MinvJT = minv(q).dot(J.T)
+            Linv = J.dot(MinvJT)
+            _, LamJMinv, fail = posv(Linv, MinvJT.T)  # Λ J M⁻¹ = (J M⁻¹ Jᵀ)⁻¹ (M⁻¹ Jᵀ)ᵀ
+            if fail:  # Λ⁻¹ not positive definite (singular J): the general inverse, as a reference
+                LamJMinv = inv(Linv).dot(MinvJT.T)
+            Pn = eye7 - J.T.dot(LamJMinv)
+            mul(Pn, -k_null, out=G1_q)
+            mul(Pn, -d_null, out=G1_v)
+            G1_b[:] = Pn.dot(qk_null)
             if inertia_rule:
                 # D = 2ζ S C^{-1/2} S with C = S Λ⁻¹ S, S = diag(√k): control.inertia_damping inlined.
-                s = sqrtK[i]
-                if not math.isfinite(s @ s):  # NaN or negative stiffness (sqrtK is NaN there)
+                sk = sqrtK[i]
+                if not isfinite(sk.dot(sk)):  # NaN or negative stiffness (sqrtK is NaN there)
                     status, reason = "diverged_nan", f"non-finite or negative stiffness at t = {t_all[i]:.3f} s"
                     n_done = i + 1
                     break
-                w, U = eigh(s[:, None] * Linv * s)
+                C = mul(Linv, mul.outer(sk, sk, out=SS), out=C6)
+                w, U, fail = syevd(C, compute_v=1, lower=1)
+                if fail:
+                    w, U = eigh(C)
                 # Safeguard: zero stiffness in a direction has ω = 0 and needs no damping.
                 w = np.maximum(w, 1e-12 * w[-1])
-                SU = s[:, None] * U
-                D = (SU * (zeta2 / np.sqrt(w))) @ SU.T
-        edot = V6[i] - J @ v
-        F = Kref[i] * e + (D @ edot if inertia_rule else Dvec[i] * edot)
-        tau = J.T @ F + nle + b_null - G @ x
-        r = tau * inv_lim
-        r2 = r @ r
+                SU = sk[:, None] * U
+                D = (SU * (zeta2 / np.sqrt(w))).dot(SU.T)
+        # F = K e + D (V − J v);  τ = Jᵀ F + nle + G1 x.
+        sub(V6[i], J.dot(v, out=jv), out=edot)
+        if inertia_rule:
+            D.dot(edot, out=F)
+        else:
+            mul(Dvec[i], edot, out=F)
+        kx, ky, kz, krx, kry, krz = K_rows[i]
+        F += (kx * ex, ky * ey, kz * ez, krx * erx, kry * ery, krz * erz)
+        tau = buf_tau[i]
+        add(F.dot(J), nle, out=tau)
+        tau += G1.dot(x, out=tmp7)
+        mul(tau, inv_lim, out=r7)
+        r2 = r7.dot(r7)
         if not r2 <= 1.0:  # some |tau_j| may exceed its limit (or NaN): exact check
-            if not math.isfinite(r2):
+            if not isfinite(r2):
                 status, reason = "diverged_nan", f"non-finite torque (stiffness or state) at t = {t_all[i]:.3f} s"
                 n_done = i + 1
                 break
             over = np.abs(tau) > lim
             if over.any():
-                tau = np.clip(tau, -lim, lim)
+                np.clip(tau, -lim, lim, out=tau)
                 n_sat_steps += 1
                 n_sat_joints += int(over.sum())
                 buf_sat[i] = True
-        ctrl[aa] = tau
+        if ctrl_arm is not None:
+            ctrl_arm[:] = tau
+        else:
+            ctrl[aa] = tau
         mj_step(model, data)
 
-        buf_tau[i] = tau
-        if mouth_site >= 0:
-            buf_mouth[i] = site_xpos[mouth_site]
-            buf_axz[i] = site_xmat[mouth_site, 6]
+        if has_mouth:
+            buf_mouth[i] = mouth_xpos
+            buf_axz[i] = mouth_xmat[6]
         if data.ncon:
             fc = _bottle_contacts(model, data, bottle, cups, table, f6)
             if fc is not None:
                 buf_f[i] = fc
                 max_force = max(max_force, fc[0])
-        if data.nefc:
+        if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
             if limited.any():
                 status = "joint_limit"
