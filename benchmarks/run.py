@@ -39,7 +39,7 @@ if str(ROOT) not in sys.path:
 if importlib.util.find_spec("vicdmp") is None:  # not installed: use the source tree
     sys.path.insert(0, str(ROOT / "src"))
 
-from benchmarks import learning, simulation  # noqa: E402
+from benchmarks import learning, simulation, stages  # noqa: E402
 from benchmarks.common import (  # noqa: E402
     INSTALL_HINT,
     available_peers,
@@ -55,6 +55,7 @@ from benchmarks.common import (  # noqa: E402
 )
 
 SECTIONS = {
+    "stages": ("time of each vicdmp learning stage, as the workflow's rules run them", stages),
     "quaternion": ("quaternion log/exp maps: vicdmp.quaternion vs pytransform3d.batch_rotations", learning),
     "gmm": ("GMM fit: vicdmp.gmr.fit_gmm (scikit-learn) vs gmr.GMM.from_samples", learning),
     "gmr": ("GMR: vicdmp.gmr.gmr (vectorised) vs gmr per step, same mixture", learning),

@@ -33,6 +33,8 @@ rule metrics:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/metrics.log",
+    benchmark:
+        f"{LOGS}/benchmarks/metrics.tsv"
     script:
         "../scripts/metrics.py"
 
@@ -68,5 +70,7 @@ rule figures_experiments:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_experiments.log",
+    benchmark:
+        f"{LOGS}/benchmarks/figures_experiments.tsv"
     script:
         "../scripts/figures_experiments.py"

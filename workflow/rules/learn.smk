@@ -139,5 +139,7 @@ rule figures_learning:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_learning.log",
+    benchmark:
+        f"{LOGS}/benchmarks/figures_learning.tsv"
     script:
         "../scripts/figures.py"
