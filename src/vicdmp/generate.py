@@ -45,6 +45,7 @@ import pandas as pd
 
 from vicdmp import __version__
 from vicdmp.fileio import write_table
+from vicdmp.io import UNITS, pose_table
 from vicdmp.outcome import DEFAULT_GRAVITY, ballistic_landing, exit_speed, mouth_for_landing
 from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
 
@@ -98,8 +99,6 @@ DEFAULTS: dict[str, Any] = {
     "feasibility": {"check": True, "rate": 20.0, "max_speed_fraction": 1.0, "min_limit_margin": 0.05},
 }
 
-_COLUMNS = ["t", "px", "py", "pz", "qw", "qx", "qy", "qz"]
-_UNITS = {"t": "s", "px": "m", "py": "m", "pz": "m", "qw": "1", "qx": "1", "qy": "1", "qz": "1"}
 
 
 # ---------------------------------------------------------------------- helpers
@@ -444,19 +443,7 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     noise_r = drift_r + rng.normal(0.0, np.radians(cfg["noise_orientation_deg"]), (n, 3))
     Q = make_continuous(qnormalize(qmul(qexp(0.5 * noise_r), Q)))
 
-    df = pd.DataFrame(
-        {
-            "t": t,
-            "px": P[:, 0],
-            "py": P[:, 1],
-            "pz": P[:, 2],
-            "qw": Q[:, 0],
-            "qx": Q[:, 1],
-            "qy": Q[:, 2],
-            "qz": Q[:, 3],
-        },
-        columns=_COLUMNS,
-    )
+    df = pose_table(t, P, Q)
     info = {
         "motion_start": idle0,
         "motion_end": idle0 + duration,
@@ -630,7 +617,7 @@ def generate_demos(
     for name, df, info in demos:
         path = out_dir / f"{name}.parquet"
         metadata = {
-            "units": _UNITS,
+            "units": UNITS,
             "source": f"vicdmp.generate {__version__}",
             "format": "parquet",
             "seed": int(seed),

@@ -167,21 +167,27 @@ def read_demo(
             f"{file}, {where} {i + first_row}: timestamps must be strictly increasing, "
             f"got t = {float(t[i])!r} after t = {float(t[i - 1])!r}"
         )
-    df = pd.DataFrame(
-        {
-            "demo": file.stem,
-            "t": t - t[0],
-            "px": P[:, 0],
-            "py": P[:, 1],
-            "pz": P[:, 2],
-            "qw": Q[:, 0],
-            "qx": Q[:, 1],
-            "qy": Q[:, 2],
-            "qz": Q[:, 3],
-        }
-    )
+    df = pose_table(t - t[0], P, Q, demo=file.stem)
     report.insert(0, f"{file.name}: demo {file.stem!r}, {n} samples, {t[-1] - t[0]:.3f} s")
     return df, report
+
+
+def pose_table(t: np.ndarray, P: np.ndarray, Q: np.ndarray, demo: str | None = None) -> pd.DataFrame:
+    """A demonstration as a table of :data:`POSE_COLUMNS` (with a leading ``demo`` column if given).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Time, s.
+    P : ndarray, shape (n, 3)
+        Positions, m.
+    Q : ndarray, shape (n, 4)
+        Unit quaternions (w, x, y, z).
+    """
+    data = {"t": t, "px": P[:, 0], "py": P[:, 1], "pz": P[:, 2], "qw": Q[:, 0], "qx": Q[:, 1], "qy": Q[:, 2], "qz": Q[:, 3]}
+    if demo is None:
+        return pd.DataFrame(data, columns=list(POSE_COLUMNS))
+    return pd.DataFrame({"demo": demo, **data}, columns=list(COLUMNS))
 
 
 # ------------------------------------------------------------------ parquet / csv
