@@ -221,7 +221,7 @@ def make_context(repeats: int | None, quick: bool, out: Path, aligned=None, sour
         gmr_rate=100.0 if quick else float(cfg["gmr"]["rate"]),
         n_init=1 if quick else int(cfg["gmr"]["n_init"]),
         max_iter=100 if quick else int(cfg["gmr"]["max_iter"]),
-        sim_seconds=1.0 if quick else 4.0,
+        sim_seconds=1.0 if quick else 12.0,  # the full pouring episode: 11 s skill + 1 s hold
         min_time=0.005 if quick else 0.02,
         budget_s=15.0 if quick else 50.0,
     )

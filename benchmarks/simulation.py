@@ -72,34 +72,27 @@ def _per_call(fn, n: int) -> float:
 def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float) -> list[dict]:
     """Cost of the public pieces of a controlled step at a state of the rollout, and what remains.
 
-    mj_step, pinocchio's controller terms, the pose error and M⁻¹ (refreshed
-    every ``controller.dynamics_update_every`` steps) are timed alone; the rest
-    of ``run_episode``'s loop body (Python and small numpy operations) is the
-    loop's per-step time minus their sum.
+    mj_step, pinocchio's controller terms and M⁻¹ (refreshed every
+    ``controller.dynamics_update_every`` steps) are timed alone; the rest of
+    ``run_episode``'s loop body (the compiled step ``vicdmp._kernels.step``: pose
+    error, refresh of Λ / projector / damping, torque, log row; its call overhead;
+    the Python loop) is the loop's per-step time minus their sum.
     """
-    from vicdmp.control import pose_error_matrix
-    from vicdmp.quaternion import matrix_from_quat
-
     sim = setup(ctx)
-    kin, ref = sim["kin"], sim["reference"]
+    kin = sim["kin"]
     i = len(log_df) // 2
     q = log_df[[f"q{j}" for j in range(7)]].to_numpy(float)[i]
     v = np.zeros(7)
-    p, R, _, _ = kin.controller_terms(q, v)
-    p, R = np.array(p), np.array(R)
-    p_d, R_d = ref["P"][i], matrix_from_quat(ref["Q"][i])
-    mode = ctx.cfg["controller"].get("orientation_error", "rotvec")
     every = int(ctx.cfg["controller"].get("dynamics_update_every", 1))
-    e = np.empty(6)
     n = 2000 if ctx.quick else 5000
     parts = {
         "mujoco.mj_step (the bare replay's step above)": bare_per_step,
         "kin.controller_terms (pinocchio J, pose, nle)": _per_call(lambda: kin.controller_terms(q, v), n),
-        "control.pose_error_matrix": _per_call(lambda: pose_error_matrix(p, R, p_d, R_d, mode, out=e), n),
-        f"kin.mass_matrix_inverse / {every} steps": _per_call(lambda: kin.mass_matrix_inverse(q), n) / every,
+        f"kin.mass_matrix_inverse_upper / {every} steps": _per_call(lambda: kin.mass_matrix_inverse_upper(q), n)
+        / every,
     }
     rest = loop_per_step - sum(parts.values())
-    parts["rest of run_episode's loop body (Python, small numpy ops)"] = rest
+    parts["rest of run_episode's loop body (compiled _kernels.step + Python loop)"] = rest
     rows = []
     for name, sec in parts.items():
         rows.append(make_row("simulation", f"  step budget: {name}", "per call" if "rest" not in name else "per step",

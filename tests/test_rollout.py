@@ -212,7 +212,8 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
                 w = np.maximum(w, 1e-12 * w[-1])
                 D = 2.0 * cs["zeta"] * S @ U @ np.diag(1.0 / np.sqrt(w)) @ U.T @ S
         if cs["rule"] != "inertia":
-            D = np.diag((np.sqrt(2.0) if cs["rule"] == "sqrt2k" else 2.0) * np.sqrt(K[i]))
+            with np.errstate(invalid="ignore"):  # negative stiffness: NaN damping, a diverged_nan stop
+                D = np.diag((np.sqrt(2.0) if cs["rule"] == "sqrt2k" else 2.0) * np.sqrt(K[i]))
         F = K[i] * e + D @ (V6[i] - J @ v)
         tau = J.T @ F + nle + Pn @ (cs["k_null"] * (q_null - q) - cs["d_null"] * v)
         if not np.all(np.isfinite(tau)):
@@ -321,4 +322,48 @@ def test_fast_loop_equals_reference_with_contact_saturation_and_stops(kin, q_sta
     log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
     assert status == status_ref == "joint_limit"
+    _assert_logs_equal(log, log_ref)
+
+
+@pytest.mark.parametrize(
+    "case,rule",
+    [("nan_reference", "inertia"), ("negative_stiffness", "inertia"), ("negative_stiffness", "2sqrtk"),
+     ("nan_stiffness", "sqrt2k")],
+)
+def test_fast_loop_equals_reference_at_divergence_stops(kin, q_start, case, rule):
+    """The three diverged_nan stops (pose error, stiffness at a refresh, torque): same row, same log."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    cfg = {**CTRL, "damping": rule, "dynamics_update_every": 10}
+    ref = _moving(300)
+    if case == "nan_reference":
+        ref["P"][137:] = np.nan
+    elif case == "negative_stiffness":
+        ref["K"][141:, 2] = -100.0  # the inertia rule stops at the next refresh (row 150), 2sqrtk at once
+    else:
+        ref["K"][137:, 4] = np.nan
+    log, status, info = run_episode(model, kin, ref, cfg, q_start)
+    log_ref, status_ref, n_sat = _reference_episode(model, kin, ref, cfg, q_start)
+    assert status == status_ref == "diverged_nan" and info["stop_step"] == len(log_ref) - 1
+    assert info["n_saturated"] == n_sat
+    _assert_logs_equal(log, log_ref)
+
+
+def test_callback_and_joint_limit_stops_log_the_last_state(kin, q_start):
+    """A stop after mj_step (callback, joint limit) still logs that row's bottle state, as the full run does."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    ref = _moving(300)
+    full, status, _ = run_episode(model, kin, ref, CTRL, q_start)
+    log, status_cb, info = run_episode(model, kin, ref, CTRL, q_start, callback=lambda i, t, d: i == 120)
+    assert status == status_cb == "ok" and info["stopped_by_callback"] and info["stop_step"] == 120
+    assert not np.isnan(log["mouth_x"].iloc[-1])
+    _assert_logs_equal(log, full.iloc[:121])
+    q_lim = q_start.copy()
+    q_lim[0] = kin.upper[0] - 0.05
+    q_goal = q_lim.copy()
+    q_goal[0] = kin.upper[0] + 0.15
+    p_goal, quat_goal = kin.fk(q_goal)
+    ref = hold(300, p=p_goal, quat=quat_goal)
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
+    assert status == status_ref == "joint_limit" and not np.isnan(log["mouth_z"].iloc[-1])
     _assert_logs_equal(log, log_ref)

@@ -216,6 +216,15 @@ class PandaKinematics:
         # The upper triangle mirrored with one np.where (np.triu costs ~4 µs a call).
         return np.where(self._upper, Mi, Mi.T)
 
+    def mass_matrix_inverse_upper(self, q: np.ndarray) -> np.ndarray:
+        """M(q)⁻¹, shape (7, 7), of which only the upper triangle is guaranteed (hot path, no checks).
+
+        pinocchio's ``computeMinverse`` as it comes: for a caller that reads the
+        upper triangle itself (the compiled control step), without the mirroring
+        copy of :meth:`mass_matrix_inverse`.
+        """
+        return pin.computeMinverse(self.model, self.data, q)
+
     # ------------------------------------------------------------------ inverse kinematics
     def ik(
         self,

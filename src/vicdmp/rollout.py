@@ -2,8 +2,9 @@
 
 Each control step reads the arm's joint state from MuJoCo, computes the
 payload-free kinematics, gravity and Coriolis terms with pinocchio (never
-MuJoCo's ``qfrc_bias``, which would include the bottle), the impedance torque
-(:mod:`vicdmp.control`), writes ``d.ctrl`` and calls ``mj_step``. Divergence
+MuJoCo's ``qfrc_bias``, which would include the bottle), then the impedance torque
+of :mod:`vicdmp.control` in one compiled call (:mod:`vicdmp._kernels`), which also
+writes ``d.ctrl``, and calls ``mj_step``. Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
 
@@ -42,8 +43,8 @@ from collections.abc import Callable, Mapping
 import mujoco
 import numpy as np
 import pandas as pd
-import scipy.linalg.lapack
 
+from vicdmp import _kernels as kernels
 from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_matrix, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
@@ -280,7 +281,6 @@ def run_episode(
     t_all = ref["t"][0] + dt * np.arange(n)
     P = ref["P"][idx]
     Q = ref["Q"][idx]
-    R_ref = matrix_from_quat(Q)
     V6 = np.concatenate([ref["V"], ref["Omega"]], axis=1)[idx]
     if n_hold:
         V6[n_ref:] = 0.0
@@ -288,23 +288,14 @@ def run_episode(
     with np.errstate(invalid="ignore"):
         bad_k = ~(Kref >= 0)  # negative or NaN stiffness
     sqrtK = np.sqrt(np.where(bad_k, np.nan, Kref))
-    if cs["rule"] == "sqrt2k":
-        Dvec = np.sqrt(2.0) * sqrtK
-    elif cs["rule"] == "2sqrtk":
-        Dvec = 2.0 * sqrtK
-    else:
-        Dvec = None
+    inertia_rule = cs["rule"] == "inertia"
 
     if data is None:
         data = mujoco.MjData(model)
     else:
         mujoco.mj_resetData(model, data)
     qa, da, aa = arm_indices(model)
-    # Basic slices instead of index arrays when the arm's joints are contiguous (they are
-    # in build_model's scenes): cheaper reads in the loop.
-    qa = _as_slice(qa)
-    da = _as_slice(da)
-    aa = _as_slice(aa)
+    qa, da, aa = _arm_slice(qa, "qpos addresses"), _arm_slice(da, "dof addresses"), _arm_slice(aa, "actuators")
     set_arm_state(model, data, q_init)
     ids = scene_ids(model)
     bottle = set(ids["bottle_geoms"].tolist())
@@ -312,19 +303,23 @@ def run_episode(
     table = ids["table_geom"]
     mouth_site = ids["mouth_site"]
 
-    k_null, d_null = cs["k_null"], cs["d_null"]
     q_null = q_init.copy() if cs["posture"] is None else np.asarray(cs["posture"], dtype=float)
     if q_null.shape != (7,):
         raise ValueError(f"controller.nullspace.posture: expected 7 joint angles, got {q_null.shape}")
-    inv_lim = 1.0 / kin.effort_limit
-    lim = kin.effort_limit.copy()
-    zeta2 = 2.0 * cs["zeta"]
-    mode = cs["mode"]
-    max_p2 = cs["max_p"] ** 2
-    max_o2 = cs["max_o"] ** 2
-    every = cs["every"]
-    inertia_rule = Dvec is None
 
+    # The episode table of the compiled step (inputs, then the log; layout in vicdmp._kernels).
+    tab = np.full((n, kernels.N_COLS), np.nan)
+    tab[:, kernels.C_PD : kernels.C_PD + 3] = P
+    tab[:, kernels.C_RD : kernels.C_RD + 9] = matrix_from_quat(Q).reshape(n, 9)
+    tab[:, kernels.C_V6 : kernels.C_V6 + 6] = V6
+    tab[:, kernels.C_K : kernels.C_K + 6] = Kref
+    if cs["rule"] == "sqrt2k":
+        tab[:, kernels.C_DV : kernels.C_DV + 6] = np.sqrt(2.0) * sqrtK
+    elif cs["rule"] == "2sqrtk":
+        tab[:, kernels.C_DV : kernels.C_DV + 6] = 2.0 * sqrtK
+    else:
+        tab[:, kernels.C_DV : kernels.C_DV + 6] = sqrtK
+    tab[:, kernels.C_SAT] = 0.0
     noisy = False
     if measurement_noise:
         sp = float(measurement_noise.get("position", 0.0))
@@ -334,62 +329,49 @@ def run_episode(
         if sp > 0 or so > 0:
             noisy = True
             nrng = np.random.default_rng(measurement_noise.get("seed"))
-            noise_p = sp * nrng.standard_normal((n, 3))
-            noise_R = matrix_from_quat(quat_from_rotvec(so * nrng.standard_normal((n, 3))))
-
-    # Preallocated log buffers.
-    buf_p = np.full((n, 3), np.nan)
-    buf_R = np.full((n, 3, 3), np.nan)
-    buf_e = np.full((n, 6), np.nan)
-    # Joint state [q (7), v (7), 1]: the constant 1 folds the null-space offset b into one
-    # product, b − G [q; v] = G1 · [q; v; 1] with G1 = [−G | b].
-    buf_x = np.full((n, 15), np.nan)
-    buf_x[:, 14] = 1.0
-    buf_tau = np.full((n, 7), np.nan)
-    buf_f = np.zeros((n, 3))
-    buf_mouth = np.full((n, 3), np.nan)
-    buf_axz = np.full((n,), np.nan)
-    buf_sat = np.zeros(n, dtype=bool)
-    f6 = np.zeros(6)
-    D = np.zeros((6, 6))
-    # Null-space torque (I - Jᵀ Λ J M⁻¹)(K_n (q_n - q) - D_n v) = b - G [q; v] = G1 x, refreshed with M⁻¹.
-    G1 = np.zeros((7, 15))
-    G1_q, G1_v, G1_b = G1[:, :7], G1[:, 7:14], G1[:, 14]
-    qk_null = k_null * q_null
-    SS = np.empty((6, 6))
-    C6 = np.empty((6, 6))
-    eye7 = np.eye(7)
-
-    # Hot loop (METHOD.md §6b: the Python/numpy overhead is most of a step's cost).
-    # Every numpy call on these tiny arrays costs ~0.3 µs whatever its size, so the loop
-    # uses bound ``.dot`` (cheaper than ``@``), in-place ``out=`` products, a fused
-    # null-space term, and plain-float arithmetic for the pose error and the checks.
-    # tests/test_rollout.py compares it with a straightforward reference loop.
-    P_rows = P.tolist()
-    K_rows = Kref.tolist()
-    R_refT = np.ascontiguousarray(R_ref.transpose(0, 2, 1))  # R Rdᵀ = (Rd Rᵀ)ᵀ in one product
-    rotvec = mode == "rotvec"
-    small = _SMALL_ANGLE
-    atan2, sqrt, cos, isfinite = math.atan2, math.sqrt, math.cos, math.isfinite
-    qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
+            tab[:, kernels.C_NP : kernels.C_NP + 3] = sp * nrng.standard_normal((n, 3))
+            tab[:, kernels.C_NR : kernels.C_NR + 9] = matrix_from_quat(
+                quat_from_rotvec(so * nrng.standard_normal((n, 3)))
+            ).reshape(n, 9)
+    ws = np.zeros(kernels.N_WS)
+    ws[kernels.W_QN : kernels.W_QN + 7] = q_null
+    ws[kernels.W_LIM : kernels.W_LIM + 7] = kin.effort_limit
+    ws[kernels.W_KN] = cs["k_null"]
+    ws[kernels.W_DN] = cs["d_null"]
+    ws[kernels.W_ZETA2] = 2.0 * cs["zeta"]
+    ws[kernels.W_MAXP2] = cs["max_p"] ** 2
+    ws[kernels.W_MAXO2] = cs["max_o"] ** 2
+    ws[kernels.W_SMALL] = _SMALL_ANGLE
+    iws = np.zeros(kernels.N_IWS, dtype=np.int64)
+    every = cs["every"]
+    iws[kernels.I_EVERY] = every
+    iws[kernels.I_ROTVEC] = cs["mode"] == "rotvec"
+    iws[kernels.I_INERTIA] = inertia_rule
+    iws[kernels.I_NOISY] = noisy
     has_mouth = mouth_site >= 0
-    mouth_xpos, mouth_xmat = data.site_xpos[mouth_site], data.site_xmat[mouth_site]  # views into d
-    ctrl_arm = ctrl[aa] if isinstance(aa, slice) else None
-    terms, minv = kin.controller_terms, kin.mass_matrix_inverse
-    inv, eigh = np.linalg.inv, np.linalg.eigh
-    posv, syevd = scipy.linalg.lapack.dposv, scipy.linalg.lapack.dsyevd
-    mul, add, sub = np.multiply, np.add, np.subtract
+    iws[kernels.I_MOUTH] = has_mouth
+    buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
+    f6 = np.zeros(6)
+
+    # Hot loop (METHOD.md §6b: interpreter and small-numpy overhead used to be most of a step).
+    # Python keeps the two library calls (pinocchio's terms, mj_step) and the rare branches;
+    # everything between them is one compiled call, _kernels.step. The arm's qpos / qvel /
+    # ctrl and the mouth site are passed as views into MuJoCo's arrays (read and written in
+    # place). tests/test_rollout.py compares the result with a plain reference loop.
+    q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
+    if has_mouth:
+        mouth_pos, mouth_mat = data.site_xpos[mouth_site], data.site_xmat[mouth_site]
+    else:  # no bottle: the kernel ignores them (I_MOUTH = 0)
+        mouth_pos, mouth_mat = np.zeros(3), np.zeros(9)
+    terms, minv = kin.controller_terms, kin.mass_matrix_inverse_upper
+    step = kernels.step
     mj_step = mujoco.mj_step
-    jv = np.empty(6)
-    edot = np.empty(6)
-    F = np.empty(6)
-    tmp7 = np.empty(7)
-    r7 = np.empty(7)
-    n_sat_steps = 0
-    n_sat_joints = 0
     status, reason = "ok", ""
     max_force = 0.0
     stopped_by_callback = False
+    p, R, J, nle = terms(q_arm, v_arm)
+    Minv = minv(q_arm)
+    step(-1, p, R, J, nle, Minv, q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws)  # compile / load
 
     bar = None
     if progress and sys.stderr.isatty():
@@ -399,112 +381,17 @@ def run_episode(
 
     t_start = time.perf_counter()
     n_done = n
+    stepped = True  # the last executed row went through mj_step (its mouth state is after it)
     for i in range(n):
-        x = buf_x[i]
-        x[:7] = qpos[qa]
-        x[7:14] = qvel[da]
-        q = x[:7]
-        v = x[7:14]
-        p, R, J, nle = terms(q, v)
-        buf_p[i] = p
-        buf_R[i] = R
-        # Pose error (control.pose_error_matrix, in floats): position p_d − p; rotation from
-        # w = vee(R_e − R_eᵀ)/2 = sin θ · axis, R_e = R_d Rᵀ.
-        if noisy:
-            p = p + noise_p[i]
-            R = noise_R[i] @ R
-        px, py, pz = p.tolist()
-        pdx, pdy, pdz = P_rows[i]
-        ex = pdx - px
-        ey = pdy - py
-        ez = pdz - pz
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = R.dot(R_refT[i]).tolist()  # R_eᵀ
-        wx = 0.5 * (a12 - a21)
-        wy = 0.5 * (a20 - a02)
-        wz = 0.5 * (a01 - a10)
-        s = sqrt(wx * wx + wy * wy + wz * wz)
-        theta = atan2(s, 0.5 * (a00 + a11 + a22 - 1.0))
-        if rotvec:
-            f = 1.0 + theta * theta / 6.0 if theta < small else theta / s
-        else:
-            f = 1.0 / (2.0 * cos(0.5 * theta))
-        erx = f * wx
-        ery = f * wy
-        erz = f * wz
-        buf_e[i] = (ex, ey, ez, erx, ery, erz)
-        ep2 = ex * ex + ey * ey + ez * ez
-        eo2 = erx * erx + ery * ery + erz * erz
-        if not (ep2 <= max_p2 and eo2 <= max_o2):
-            if isfinite(ep2) and isfinite(eo2):
-                status = "runaway_error"
-                reason = (
-                    f"pose error {sqrt(ep2):.3g} m / {sqrt(eo2):.3g} rad above the "
-                    f"divergence thresholds at t = {t_all[i]:.3f} s"
-                )
-            else:
-                status, reason = "diverged_nan", f"non-finite pose error (reference or state) at t = {t_all[i]:.3f} s"
-            n_done = i + 1
-            break
+        p, R, J, nle = terms(q_arm, v_arm)
         if i % every == 0:
-            # Dynamics refresh (every `every` steps): M⁻¹, Λ, null-space projector, inertia damping.
-            # LAPACK called directly: numpy.linalg's wrappers cost ~4-8 µs on 6×6 matrices.
-            MinvJT = minv(q).dot(J.T)
-            Linv = J.dot(MinvJT)
-            _, LamJMinv, fail = posv(Linv, MinvJT.T)  # Λ J M⁻¹ = (J M⁻¹ Jᵀ)⁻¹ (M⁻¹ Jᵀ)ᵀ
-            if fail:  # Λ⁻¹ not positive definite (singular J): the general inverse, as a reference
-                LamJMinv = inv(Linv).dot(MinvJT.T)
-            Pn = eye7 - J.T.dot(LamJMinv)
-            mul(Pn, -k_null, out=G1_q)
-            mul(Pn, -d_null, out=G1_v)
-            G1_b[:] = Pn.dot(qk_null)
-            if inertia_rule:
-                # D = 2ζ S C^{-1/2} S with C = S Λ⁻¹ S, S = diag(√k): control.inertia_damping inlined.
-                sk = sqrtK[i]
-                if not isfinite(sk.dot(sk)):  # NaN or negative stiffness (sqrtK is NaN there)
-                    status, reason = "diverged_nan", f"non-finite or negative stiffness at t = {t_all[i]:.3f} s"
-                    n_done = i + 1
-                    break
-                C = mul(Linv, mul.outer(sk, sk, out=SS), out=C6)
-                w, U, fail = syevd(C, compute_v=1, lower=1)
-                if fail:
-                    w, U = eigh(C)
-                # Safeguard: zero stiffness in a direction has ω = 0 and needs no damping.
-                w = np.maximum(w, 1e-12 * w[-1])
-                SU = sk[:, None] * U
-                D = (SU * (zeta2 / np.sqrt(w))).dot(SU.T)
-        # F = K e + D (V − J v);  τ = Jᵀ F + nle + G1 x.
-        sub(V6[i], J.dot(v, out=jv), out=edot)
-        if inertia_rule:
-            D.dot(edot, out=F)
-        else:
-            mul(Dvec[i], edot, out=F)
-        kx, ky, kz, krx, kry, krz = K_rows[i]
-        F += (kx * ex, ky * ey, kz * ez, krx * erx, kry * ery, krz * erz)
-        tau = buf_tau[i]
-        add(F.dot(J), nle, out=tau)
-        tau += G1.dot(x, out=tmp7)
-        mul(tau, inv_lim, out=r7)
-        r2 = r7.dot(r7)
-        if not r2 <= 1.0:  # some |tau_j| may exceed its limit (or NaN): exact check
-            if not isfinite(r2):
-                status, reason = "diverged_nan", f"non-finite torque (stiffness or state) at t = {t_all[i]:.3f} s"
-                n_done = i + 1
-                break
-            over = np.abs(tau) > lim
-            if over.any():
-                np.clip(tau, -lim, lim, out=tau)
-                n_sat_steps += 1
-                n_sat_joints += int(over.sum())
-                buf_sat[i] = True
-        if ctrl_arm is not None:
-            ctrl_arm[:] = tau
-        else:
-            ctrl[aa] = tau
+            Minv = minv(q_arm)
+        code = step(i, p, R, J, nle, Minv, q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws)
+        if code:
+            status, reason = _stop_reason(code, tab[i], t_all[i])
+            n_done, stepped = i + 1, False
+            break
         mj_step(model, data)
-
-        if has_mouth:
-            buf_mouth[i] = mouth_xpos
-            buf_axz[i] = mouth_xmat[6]
         if data.ncon:
             fc = _bottle_contacts(model, data, bottle, cups, table, f6)
             if fc is not None:
@@ -527,32 +414,37 @@ def run_episode(
     wall = time.perf_counter() - t_start
     if bar is not None:
         bar.close()
+    if stepped and has_mouth:  # the kernel logs row i's mouth at step i + 1: the last row's here
+        tab[n_done - 1, kernels.C_MOUTH : kernels.C_MOUTH + 3] = mouth_pos
+        tab[n_done - 1, kernels.C_AXZ] = mouth_mat[6]
 
     rows = slice(0, n_done)
+    out = tab[rows]
+    R_act = out[:, kernels.C_R : kernels.C_R + 9].reshape(-1, 3, 3)
     q_act = np.full((n_done, 4), np.nan)
-    good = np.all(np.isfinite(buf_R[rows]), axis=(1, 2))
+    good = np.all(np.isfinite(R_act), axis=(1, 2))
     if good.any():
-        q_act[good] = quat_from_matrix(buf_R[rows][good])
+        q_act[good] = quat_from_matrix(R_act[good])
         q_act = align_sign(q_act, Q[rows])
     cols = np.concatenate(
         [
             t_all[rows, None],
             P[rows],
             Q[rows],
-            buf_p[rows],
+            out[:, kernels.C_P : kernels.C_P + 3],
             q_act,
-            buf_e[rows],
+            out[:, kernels.C_E : kernels.C_E + 6],
             Kref[rows],
-            buf_x[rows, :7],
-            buf_tau[rows],
+            out[:, kernels.C_Q : kernels.C_Q + 7],
+            out[:, kernels.C_TAU : kernels.C_TAU + 7],
             buf_f[rows],
-            buf_mouth[rows],
-            np.arccos(np.clip(buf_axz[rows], -1.0, 1.0))[:, None],
+            out[:, kernels.C_MOUTH : kernels.C_MOUTH + 3],
+            np.arccos(np.clip(out[:, kernels.C_AXZ], -1.0, 1.0))[:, None],
         ],
         axis=1,
     )
     df = pd.DataFrame(cols, columns=LOG_COLUMNS[:-1])
-    df["saturated"] = buf_sat[rows]
+    df["saturated"] = out[:, kernels.C_SAT] != 0.0
     warn_counts = {
         name: int(data.warning.number[int(w)])
         for name, w in mujoco.mjtWarning.__members__.items()
@@ -560,8 +452,8 @@ def run_episode(
     }
     info = {
         "n_steps": n_done,
-        "n_saturated": n_sat_steps,
-        "n_saturated_joints": n_sat_joints,
+        "n_saturated": int(iws[kernels.I_NSAT]),
+        "n_saturated_joints": int(iws[kernels.I_NSATJ]),
         "n_warnings": int(sum(warn_counts.values())),
         "warnings": warn_counts,
         "stop_step": None if status == "ok" and not stopped_by_callback else n_done - 1,
@@ -576,11 +468,26 @@ def run_episode(
     return df, status, info
 
 
-def _as_slice(idx: np.ndarray):
-    """``slice(a, a + n)`` if idx is a run of consecutive integers, else idx."""
+def _stop_reason(code: int, row: np.ndarray, t: float) -> tuple[str, str]:
+    """Status and text of a stop reported by the compiled step at the row of time t."""
+    if code == kernels.RUNAWAY:
+        e = row[kernels.C_E : kernels.C_E + 6]
+        return "runaway_error", (
+            f"pose error {math.sqrt(e[:3] @ e[:3]):.3g} m / {math.sqrt(e[3:] @ e[3:]):.3g} rad above the "
+            f"divergence thresholds at t = {t:.3f} s"
+        )
+    if code == kernels.NAN_POSE:
+        return "diverged_nan", f"non-finite pose error (reference or state) at t = {t:.3f} s"
+    if code == kernels.NAN_STIFFNESS:
+        return "diverged_nan", f"non-finite or negative stiffness at t = {t:.3f} s"
+    return "diverged_nan", f"non-finite torque (stiffness or state) at t = {t:.3f} s"
+
+
+def _arm_slice(idx: np.ndarray, what: str) -> slice:
+    """``slice(a, a + 7)`` for the arm's consecutive indices (views into MuJoCo's arrays need it)."""
     if idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
         return slice(int(idx[0]), int(idx[0]) + idx.size)
-    return idx
+    raise ValueError(f"model: expected the arm's {what} to be consecutive, got {idx.tolist()}")
 
 
 def _bottle_contacts(model, data, bottle: set, cups: set, table: int, f6: np.ndarray):

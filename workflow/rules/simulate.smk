@@ -7,7 +7,7 @@ rule simulate:
     input:
         skill=f"{INTERIM}/skill.npz",
         code=pkg(
-            "scenario", "scene", "kinematics", "control", "rollout", "outcome",
+            "scenario", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
             "recording", "dmp", "quaternion", "robot_assets", "pipeline/simulate",
         ),
     output:

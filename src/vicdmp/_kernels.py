@@ -1,0 +1,388 @@
+"""Compiled (numba) body of the 1 kHz control step of :func:`vicdmp.rollout.run_episode`.
+
+One call per control step does everything between pinocchio's kinematics and
+``mj_step``: the pose error (:func:`vicdmp.control.pose_error_matrix`), the
+divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
+(``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
+inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
+feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
+saturation clip, the log row and the write of ``ctrl``. The maths is that of
+:mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
+rollout against a loop built from those functions.
+
+Why compiled: on 6×7 arrays every numpy call costs ~0.3-1 µs whatever its size,
+so the step was ~17 µs of interpreter and call overhead for < 1 µs of
+arithmetic (METHOD.md §6b). A numba call with array arguments costs ~70 ns per
+argument to dispatch, hence few arguments: one table per episode (inputs and log,
+one row per step, columns below) and two workspaces.
+
+The compiled code is cached on disk (``cache=True``) next to this file in
+``__pycache__``, or, where that is not writable, in numba's user-wide cache
+directory or ``NUMBA_CACHE_DIR``. Without any writable place it compiles in
+memory for each process (a warning says so).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+
+import numba
+import numpy as np
+from numpy.linalg import LinAlgError
+
+__all__ = ["step", "N_COLS", "N_WS", "N_IWS"]
+
+log = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------------- episode table layout
+# Inputs, filled by run_episode before the loop (one row per control step).
+C_PD = 0  # 3   desired position, m
+C_RD = 3  # 9   desired rotation matrix, row-major
+C_V6 = 12  # 6   desired twist [v; ω], base axes
+C_K = 18  # 6   stiffness
+C_DV = 24  # 6   fixed rules: diagonal damping; inertia rule: √k (NaN where k < 0 or NaN)
+C_NP = 30  # 3   measurement noise on the position (used when the noise flag is set)
+C_NR = 33  # 9   measurement noise rotation, row-major (idem)
+# Outputs, written by the kernel (NaN until written).
+C_P = 42  # 3   true TCP position
+C_R = 45  # 9   true TCP rotation, row-major
+C_E = 54  # 6   pose error the controller saw
+C_Q = 60  # 7   joint positions
+C_TAU = 67  # 7   commanded (clipped) torques
+C_MOUTH = 74  # 3   bottle mouth position (row i written at step i + 1: it is the state after mj_step i)
+C_AXZ = 77  # 1   z component of the bottle axis (site x axis)
+C_SAT = 78  # 1   1.0 where a torque was clipped
+N_COLS = 79
+N_OUT = C_P  # first output column
+
+# Float workspace: state carried between steps, then the constants of the episode.
+W_PN = 0  # 49  null-space projector (I − Jᵀ Λ J M⁻¹), row-major
+W_D = 49  # 36  inertia-rule damping matrix, row-major
+W_QN = 85  # 7   null-space posture q_n, rad
+W_LIM = 92  # 7   torque limits, N·m
+W_KN = 99  # null-space stiffness K_n
+W_DN = 100  # null-space damping D_n
+W_ZETA2 = 101  # 2ζ of the inertia rule
+W_MAXP2 = 102  # squared runaway threshold of the position error, m²
+W_MAXO2 = 103  # squared runaway threshold of the orientation error, rad²
+W_SMALL = 104  # small-angle threshold of the rotation-vector factor (control._SMALL_ANGLE)
+N_WS = 105
+
+# Integer workspace: flags, then counters.
+I_EVERY = 0  # dynamics refresh period, steps
+I_ROTVEC = 1  # 1: rotation-vector error, 0: quaternion vector part
+I_INERTIA = 2  # 1: inertia-rule damping (W_D), 0: diagonal damping (C_DV)
+I_NOISY = 3  # 1: add the measurement noise C_NP / C_NR
+I_MOUTH = 4  # 1: the scene has a bottle mouth site
+I_NSAT = 5  # counter: steps with a clipped torque
+I_NSATJ = 6  # counter: clipped joints summed over steps
+N_IWS = 7
+
+# Return codes of step().
+OK = 0
+RUNAWAY = 1
+NAN_POSE = 2
+NAN_STIFFNESS = 3
+NAN_TORQUE = 4
+
+
+def _jit(fn):
+    """``numba.njit(cache=True)``, or without the disk cache where no cache directory is writable."""
+    try:
+        return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+    except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available"
+        warnings.warn(
+            f"vicdmp._kernels: no writable numba cache directory ({exc}); compiling in memory for this "
+            "process. Set NUMBA_CACHE_DIR to a writable folder to keep the compiled kernel.",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
+
+
+@_jit
+def _lu_solve(A, Bt, X):
+    """X = A⁻¹ Bᵀ for A (6, 6), Bt (7, 6): Gaussian elimination with partial pivoting.
+
+    Raises LinAlgError if A is singular (a zero pivot), as numpy's solve does.
+    """
+    n = A.shape[0]
+    m = Bt.shape[0]
+    W = np.empty((n, n + m))  # [A | Bᵀ]
+    for r in range(n):
+        for c in range(n):
+            W[r, c] = A[r, c]
+        for k in range(m):
+            W[r, n + k] = Bt[k, r]
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(W[r, c]) > abs(W[piv, c]):
+                piv = r
+        if not W[piv, c] != 0.0:  # zero or NaN
+            raise LinAlgError("singular Cartesian inertia inverse J M^-1 J^T (singular Jacobian)")
+        if piv != c:
+            for k in range(n + m):
+                W[c, k], W[piv, k] = W[piv, k], W[c, k]
+        for r in range(c + 1, n):
+            f = W[r, c] / W[c, c]
+            for k in range(c, n + m):
+                W[r, k] -= f * W[c, k]
+    for k in range(m):
+        for r in range(n - 1, -1, -1):
+            s = W[r, n + k]
+            for c in range(r + 1, n):
+                s -= W[r, c] * X[c, k]
+            X[r, k] = s / W[r, r]
+
+
+@_jit
+def _refresh(J, Minv, q, tab_i, ws, iws):
+    """Dynamics refresh: null-space projector and, for the inertia rule, D = 2ζ S C^{-1/2} S.
+
+    Returns False if the stiffness is NaN or negative (inertia rule only).
+    """
+    # M⁻¹ Jᵀ (7×6) from the upper triangle of M⁻¹ (pinocchio's computeMinverse guarantees only that).
+    MJt = np.empty((7, 6))
+    for r in range(7):
+        for c in range(6):
+            s = 0.0
+            for m in range(7):
+                s += (Minv[r, m] if r <= m else Minv[m, r]) * J[c, m]
+            MJt[r, c] = s
+    Linv = np.empty((6, 6))  # Λ⁻¹ = J M⁻¹ Jᵀ
+    for r in range(6):
+        for c in range(6):
+            s = 0.0
+            for m in range(7):
+                s += J[r, m] * MJt[m, c]
+            Linv[r, c] = s
+    # X = Λ J M⁻¹ = (Λ⁻¹)⁻¹ (M⁻¹ Jᵀ)ᵀ by Cholesky Λ⁻¹ = L Lᵀ (lower triangle used).
+    L = np.zeros((6, 6))
+    chol_ok = True
+    for c in range(6):
+        d = Linv[c, c]
+        for m in range(c):
+            d -= L[c, m] * L[c, m]
+        if not d > 0.0:  # not positive definite (singular J) or NaN
+            chol_ok = False
+            break
+        d = math.sqrt(d)
+        L[c, c] = d
+        for r in range(c + 1, 6):
+            s = Linv[r, c]
+            for m in range(c):
+                s -= L[r, m] * L[c, m]
+            L[r, c] = s / d
+    X = np.empty((6, 7))
+    if chol_ok:
+        for k in range(7):
+            for r in range(6):  # L y = b
+                s = MJt[k, r]
+                for m in range(r):
+                    s -= L[r, m] * X[m, k]
+                X[r, k] = s / L[r, r]
+            for r in range(5, -1, -1):  # Lᵀ x = y
+                s = X[r, k]
+                for m in range(r + 1, 6):
+                    s -= L[m, r] * X[m, k]
+                X[r, k] = s / L[r, r]
+    else:  # not positive definite (singular J): the general solver, as a reference
+        _lu_solve(Linv, MJt, X)
+    for r in range(7):  # Pn = I − Jᵀ X
+        for c in range(7):
+            s = 1.0 if r == c else 0.0
+            for m in range(6):
+                s -= J[m, r] * X[m, c]
+            ws[W_PN + 7 * r + c] = s
+    if iws[I_INERTIA] == 0:
+        return True
+    sk = tab_i[C_DV : C_DV + 6]
+    ss = 0.0
+    for r in range(6):
+        ss += sk[r] * sk[r]
+    if not math.isfinite(ss):  # NaN or negative stiffness (√k is NaN there)
+        return False
+    C = np.empty((6, 6))  # C = S Λ⁻¹ S, S = diag(√k)
+    for r in range(6):
+        for c in range(6):
+            C[r, c] = Linv[r, c] * (sk[r] * sk[c])
+    w, U = np.linalg.eigh(C)
+    # Safeguard: zero stiffness in a direction has ω = 0 and needs no damping (its row of S U is 0).
+    w_min = 1e-12 * w[5]
+    g = np.empty(6)
+    for m in range(6):
+        g[m] = ws[W_ZETA2] / math.sqrt(max(w[m], w_min))
+    for r in range(6):  # D = (S U) diag(2ζ/√w) (S U)ᵀ
+        for c in range(6):
+            s = 0.0
+            for m in range(6):
+                s += (sk[r] * U[r, m]) * g[m] * (sk[c] * U[c, m])
+            ws[W_D + 6 * r + c] = s
+    return True
+
+
+@_jit
+def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
+    """One control step after pinocchio's terms: log, checks, torque, ``ctrl``; returns a code.
+
+    Parameters
+    ----------
+    i : int
+        Step index (row of ``tab``). A negative index returns at once (used to compile or
+        load the kernel before the timed loop).
+    p : ndarray, shape (3,)
+        True TCP position, m.
+    R : ndarray, shape (3, 3)
+        True TCP rotation (base from EE).
+    J : ndarray, shape (6, 7)
+        EE Jacobian, base axes, [linear; angular].
+    nle : ndarray, shape (7,)
+        Payload-free Coriolis + gravity torques, N·m.
+    Minv : ndarray, shape (7, 7)
+        M⁻¹ at q; only its upper triangle is read, and only on refresh steps.
+    q, v : ndarray, shape (7,)
+        Joint positions and velocities (views of MuJoCo's qpos / qvel), read.
+    ctrl : ndarray, shape (7,)
+        The arm's actuators (view of MuJoCo's ctrl), written with the torque.
+    mouth_pos : ndarray, shape (3,)
+        Bottle mouth site position (view of site_xpos) = the state after the previous mj_step.
+    mouth_mat : ndarray, shape (9,)
+        Its rotation (view of site_xmat).
+    tab : ndarray, shape (n, N_COLS)
+        Episode table (inputs and log; layout in the module's constants).
+    ws : ndarray, shape (N_WS,), float
+    iws : ndarray, shape (N_IWS,), int64
+
+    Returns
+    -------
+    int
+        OK (0) when ctrl was written and mj_step should follow; RUNAWAY, NAN_POSE,
+        NAN_STIFFNESS or NAN_TORQUE when the episode stops at this row.
+    """
+    if i < 0:
+        return OK
+    row = tab[i]
+    if i > 0 and iws[I_MOUTH] != 0:  # the previous row's bottle state (site_* are from mj_step i − 1)
+        prev = tab[i - 1]
+        for a in range(3):
+            prev[C_MOUTH + a] = mouth_pos[a]
+        prev[C_AXZ] = mouth_mat[6]
+    for a in range(3):
+        row[C_P + a] = p[a]
+        for b in range(3):
+            row[C_R + 3 * a + b] = R[a, b]
+    for j in range(7):
+        row[C_Q + j] = q[j]
+
+    # Pose error (control.pose_error_matrix): position p_d − p; rotation from
+    # w = vee(R_e − R_eᵀ)/2 = sin θ · axis with R_e = R_d Rᵀ.
+    px, py, pz = p[0], p[1], p[2]
+    Rm = np.empty((3, 3))
+    if iws[I_NOISY] != 0:
+        px += row[C_NP]
+        py += row[C_NP + 1]
+        pz += row[C_NP + 2]
+        for a in range(3):  # R_m = R_noise R
+            for b in range(3):
+                s = 0.0
+                for m in range(3):
+                    s += row[C_NR + 3 * a + m] * R[m, b]
+                Rm[a, b] = s
+    else:
+        for a in range(3):
+            for b in range(3):
+                Rm[a, b] = R[a, b]
+    Re = np.empty((3, 3))  # R_e = R_d R_mᵀ
+    for a in range(3):
+        for b in range(3):
+            s = 0.0
+            for m in range(3):
+                s += row[C_RD + 3 * a + m] * Rm[b, m]
+            Re[a, b] = s
+    ex = row[C_PD] - px
+    ey = row[C_PD + 1] - py
+    ez = row[C_PD + 2] - pz
+    wx = 0.5 * (Re[2, 1] - Re[1, 2])
+    wy = 0.5 * (Re[0, 2] - Re[2, 0])
+    wz = 0.5 * (Re[1, 0] - Re[0, 1])
+    sn = math.sqrt(wx * wx + wy * wy + wz * wz)
+    theta = math.atan2(sn, 0.5 * (Re[0, 0] + Re[1, 1] + Re[2, 2] - 1.0))
+    if iws[I_ROTVEC] != 0:
+        f = 1.0 + theta * theta / 6.0 if theta < ws[W_SMALL] else theta / sn
+    else:
+        f = 1.0 / (2.0 * math.cos(0.5 * theta))
+    e = np.empty(6)
+    e[0] = ex
+    e[1] = ey
+    e[2] = ez
+    e[3] = f * wx
+    e[4] = f * wy
+    e[5] = f * wz
+    for a in range(6):
+        row[C_E + a] = e[a]
+    ep2 = ex * ex + ey * ey + ez * ez
+    eo2 = e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+    if not (ep2 <= ws[W_MAXP2] and eo2 <= ws[W_MAXO2]):
+        if math.isfinite(ep2) and math.isfinite(eo2):
+            return RUNAWAY
+        return NAN_POSE
+
+    if i % iws[I_EVERY] == 0:
+        if not _refresh(J, Minv, q, row, ws, iws):
+            return NAN_STIFFNESS
+
+    # F = K e + D (V − J v)
+    edot = np.empty(6)
+    for r in range(6):
+        s = 0.0
+        for m in range(7):
+            s += J[r, m] * v[m]
+        edot[r] = row[C_V6 + r] - s
+    F = np.empty(6)
+    if iws[I_INERTIA] != 0:
+        for r in range(6):
+            s = 0.0
+            for m in range(6):
+                s += ws[W_D + 6 * r + m] * edot[m]
+            F[r] = s
+    else:
+        for r in range(6):
+            F[r] = row[C_DV + r] * edot[r]
+    for r in range(6):
+        F[r] += row[C_K + r] * e[r]
+    # τ = Jᵀ F + nle + Pn (K_n (q_n − q) − D_n v)
+    t0 = np.empty(7)
+    for j in range(7):
+        t0[j] = ws[W_KN] * (ws[W_QN + j] - q[j]) - ws[W_DN] * v[j]
+    tau = np.empty(7)
+    finite = True
+    n_over = 0
+    for j in range(7):
+        s = nle[j]
+        for m in range(6):
+            s += J[m, j] * F[m]
+        for m in range(7):
+            s += ws[W_PN + 7 * j + m] * t0[m]
+        tau[j] = s
+        if not math.isfinite(s):
+            finite = False
+        elif abs(s) > ws[W_LIM + j]:
+            n_over += 1
+    if not finite:
+        for j in range(7):
+            row[C_TAU + j] = tau[j]
+        return NAN_TORQUE
+    if n_over:
+        for j in range(7):
+            lim = ws[W_LIM + j]
+            tau[j] = min(max(tau[j], -lim), lim)
+        iws[I_NSAT] += 1
+        iws[I_NSATJ] += n_over
+        row[C_SAT] = 1.0
+    for j in range(7):
+        row[C_TAU + j] = tau[j]
+        ctrl[j] = tau[j]
+    return OK
