@@ -25,6 +25,11 @@ _SMALL_XML = """
 <mujoco>
   <worldbody>
     <geom name="table" type="box" size="0.6 0.7 0.02" pos="0.5 0 -0.02"/>
+    <body name="shelf" pos="1.0 0.2 0.1" quat="0.9238795 0.2209424 0.0915158 0.2997174">
+      <geom name="post0" type="cylinder" size="0.02 0.1" pos="0.1 0 0" quat="0.7071068 0.7071068 0 0"/>
+      <geom name="post1" type="cylinder" size="0.02 0.1" pos="-0.1 0 0"/>
+      <geom type="sphere" size="0.03" pos="0 0.1 0"/>
+    </body>
     <body name="link1" pos="0 0 0.3">
       <joint name="j1" type="hinge" axis="0 0 1"/>
       <geom name="l1" type="capsule" size="0.04 0.1" pos="0 0 0.1"/>
@@ -134,42 +139,112 @@ def test_entities_blueprint_and_name_exist(recorded):
     assert len(moving) >= 2 and all(rb[k]["sim_time"].size == 551 for k in moving)
 
 
+_PRIMITIVES = ("Boxes3D", "Cylinders3D", "Ellipsoids3D", "Capsules3D")
+
+
+def _geom_id(model: mujoco.MjModel, name: str) -> int:
+    g = int(name[4:]) if name.startswith("geom") and name[4:].isdigit() else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+    assert g >= 0, name
+    return g
+
+
+def _recorded_geom_poses(rb: dict, model: mujoco.MjModel, frame: int) -> dict[int, tuple[np.ndarray, np.ndarray, str]]:
+    """World pose (p, R) and entity of every recorded geom at ``frame``: body transform (per frame) ∘ geom pose (static).
+
+    Meshes carry their pose as the entity's Transform3D; primitives as instance
+    poses (centers / quaternions; a capsule's translation is its -z end),
+    named by their labels.
+    """
+    poses: dict[int, tuple[np.ndarray, np.ndarray, str]] = {}
+    for key, ent in rb.items():
+        if not (isinstance(ent, dict) and (key.startswith("/world/scene/") or (key.startswith("/world/bodies/") and key.count("/") == 4))):
+            continue
+        if key.startswith("/world/bodies/"):
+            body = rb[key.rsplit("/", 1)[0]]
+            p_b, R_b = body["Transform3D:translation"][frame], _matrix_xyzw(body["Transform3D:quaternion"][frame])
+        else:
+            p_b, R_b = np.zeros(3), np.eye(3)
+        static = ent["static"]
+        if "Mesh3D:vertex_positions" in static:
+            g = _geom_id(model, key.rsplit("/", 1)[1])
+            assert g not in poses, key
+            R_g = _matrix_xyzw(static["Transform3D:quaternion"][0, 0])
+            poses[g] = (p_b + R_b @ static["Transform3D:translation"][0, 0], R_b @ R_g, key)
+            continue
+        kinds = [k for k in _PRIMITIVES if f"{k}:labels" in static]
+        assert len(kinds) == 1, (key, sorted(static))
+        kind = kinds[0]
+        quats = static[f"{kind}:quaternions"][0]
+        if kind == "Capsules3D":
+            lengths = static["Capsules3D:lengths"][0]
+            centers = np.array([t + 0.5 * L * _matrix_xyzw(q)[:, 2]
+                                for t, q, L in zip(static["Capsules3D:translations"][0], quats, lengths)])
+        else:
+            centers = static[f"{kind}:centers"][0]
+        labels = static[f"{kind}:labels"]
+        assert len(labels) == len(centers) == len(quats), key
+        for label, c, q in zip(labels, centers, quats):
+            g = _geom_id(model, label)
+            assert g not in poses, (key, label)
+            poses[g] = (p_b + R_b @ c, R_b @ _matrix_xyzw(q), key)
+    return poses
+
+
+def _check_geoms_where_mujoco_puts_them(rb: dict, model: mujoco.MjModel, qpos: np.ndarray, qpos_addr, frame: int) -> int:
+    data = mujoco.MjData(model)
+    data.qpos[qpos_addr] = qpos
+    mujoco.mj_kinematics(model, data)
+    poses = _recorded_geom_poses(rb, model, frame)
+    drawn = {g for g in range(model.ngeom) if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_PLANE)}
+    assert set(poses) == drawn  # every geom exactly once
+    for g, (pos, R, key) in poses.items():
+        np.testing.assert_allclose(pos, data.geom_xpos[g], atol=1e-5, err_msg=key)
+        np.testing.assert_allclose(R, data.geom_xmat[g].reshape(3, 3), atol=1e-5, err_msg=key)
+        # Geoms below a joint move with their body; the others are placed in the world.
+        b, below_joint = int(model.geom_bodyid[g]), False
+        while b > 0:
+            below_joint |= bool(model.body_jntnum[b])
+            b = int(model.body_parentid[b])
+        assert key.startswith("/world/bodies/" if below_joint else "/world/scene/"), key
+    return len(poses)
+
+
 def test_recorded_geoms_are_where_mujoco_puts_them(recorded):
-    """Body transform (per frame) ∘ geom transform (static) == MuJoCo's geom pose at that frame."""
+    """Body transform (per frame) ∘ geom pose (static) == MuJoCo's geom pose at that frame, for every geom."""
     rb, model, log_df = recorded["rb"], recorded["model"], recorded["log"]
     rows = frame_indices(log_df["t"].to_numpy(), RATE)
-    frame = 300
-    data = mujoco.MjData(model)
     jcols = [c for c in log_df.columns if c.startswith("q") and c[1:].isdigit()]
     scalar = [j for j in range(model.njnt) if int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE)][: len(jcols)]
-    data.qpos[[model.jnt_qposadr[j] for j in scalar]] = log_df[jcols].to_numpy()[rows[frame]]
-    mujoco.mj_kinematics(model, data)
-    checked = 0
+    addr = [model.jnt_qposadr[j] for j in scalar]
+    for frame in (0, 300, rows.size - 1):
+        checked = _check_geoms_where_mujoco_puts_them(rb, model, log_df[jcols].to_numpy()[rows[frame]], addr, frame)
+    assert checked == model.ngeom
+    # The shapes: sizes of the boxes and cylinders are MuJoCo's (half sizes, half lengths).
     for key, ent in rb.items():
-        if not (isinstance(ent, dict) and key.startswith("/world/bodies/") and key.count("/") == 4):
-            continue
-        body = rb[key.rsplit("/", 1)[0]]
-        p_b, q_b = body["Transform3D:translation"][frame], body["Transform3D:quaternion"][frame]  # xyzw
-        p_g, q_g = ent["static"]["Transform3D:translation"][0, 0], ent["static"]["Transform3D:quaternion"][0, 0]
-        R_b = _matrix_xyzw(q_b)
-        pos = p_b + R_b @ p_g
-        R = R_b @ _matrix_xyzw(q_g)
-        name = key.rsplit("/", 1)[1]
-        g = int(name[4:]) if name.startswith("geom") and name[4:].isdigit() else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-        np.testing.assert_allclose(pos, data.geom_xpos[g], atol=1e-5)
-        np.testing.assert_allclose(R, data.geom_xmat[g].reshape(3, 3), atol=1e-5)
-        checked += 1
-    assert checked >= 2
-    # Static geoms (table, cups, robot base) are placed directly in the world.
-    for key, ent in rb.items():
-        if isinstance(ent, dict) and key.startswith("/world/scene/"):
-            name = key.rsplit("/", 1)[1]
-            g = int(name[4:]) if name.startswith("geom") and name[4:].isdigit() else mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
-            np.testing.assert_allclose(ent["static"]["Transform3D:translation"][0, 0], data.geom_xpos[g], atol=1e-5)
-            np.testing.assert_allclose(_matrix_xyzw(ent["static"]["Transform3D:quaternion"][0, 0]),
-                                       data.geom_xmat[g].reshape(3, 3), atol=1e-5)
-            checked += 1
-    assert checked > model.ngeom // 2
+        if isinstance(ent, dict) and "Boxes3D:labels" in ent["static"]:
+            g = [_geom_id(model, n) for n in ent["static"]["Boxes3D:labels"]]
+            np.testing.assert_allclose(ent["static"]["Boxes3D:half_sizes"][0], model.geom_size[g], rtol=1e-6, err_msg=key)
+        if isinstance(ent, dict) and "Cylinders3D:labels" in ent["static"]:
+            g = [_geom_id(model, n) for n in ent["static"]["Cylinders3D:labels"]]
+            np.testing.assert_allclose(ent["static"]["Cylinders3D:radii"][0], model.geom_size[g, 0], rtol=1e-6, err_msg=key)
+            np.testing.assert_allclose(ent["static"]["Cylinders3D:lengths"][0], 2 * model.geom_size[g, 1], rtol=1e-6, err_msg=key)
+    # Numbered families (cup_left_wall0..15) are drawn as one entity; a lone geom keeps its name.
+    assert len(rb["/world/scene/cup_middle_wall"]["static"]["Boxes3D:labels"]) == 16
+    assert rb["/world/scene/table"]["static"]["Boxes3D:labels"] == ["table"]
+
+
+def test_capsules_and_cylinders_of_a_small_arm_are_where_mujoco_puts_them(tmp_path):
+    model = mujoco.MjModel.from_xml_string(_SMALL_XML)
+    t = np.arange(0.0, 0.2001, 0.02)
+    log_df = pd.DataFrame({"t": t, "q0": 0.8 * np.sin(5 * t), "q1": 0.5 * np.cos(3 * t)})
+    rb = read_back(record_rollout(tmp_path / "small.rrd", log_df, model, rate_hz=RATE, blueprint=False))
+    assert "Capsules3D:lengths" in rb["/world/bodies/link1/l1"]["static"]
+    assert rb["/world/scene/post"]["static"]["Cylinders3D:labels"] == ["post0", "post1"]
+    sphere = int(np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_SPHERE)[0])  # unnamed, alone: geom<id>
+    np.testing.assert_allclose(rb[f"/world/scene/geom{sphere}"]["static"]["Ellipsoids3D:half_sizes"][0], [[0.03] * 3], rtol=1e-6)
+    for frame in range(t.size):
+        n = _check_geoms_where_mujoco_puts_them(rb, model, log_df[["q0", "q1"]].to_numpy()[frame], [0, 1], frame)
+    assert n == model.ngeom
 
 
 def test_liquid_stream_is_recorded_while_pouring(recorded):

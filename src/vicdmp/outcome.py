@@ -127,18 +127,38 @@ class Parcels:
         lengths : ndarray of int, shape (n_times,)
             Number of points belonging to each time (``sum == n_points``).
         """
-        times = np.asarray(times, dtype=float)
-        chunks, lengths = [], np.zeros(times.shape[0], dtype=np.int64)
-        for i, t in enumerate(times):
-            tau = t - self.t0
-            sel = (tau >= 0.0) & (tau <= self.t_flight)
-            tau = tau[sel]
-            pts = self.r0[sel] + self.v0[sel] * tau[:, None]
-            pts[:, 2] -= 0.5 * self.gravity * tau**2
-            chunks.append(pts)
-            lengths[i] = pts.shape[0]
-        points = np.concatenate(chunks, axis=0) if chunks else np.zeros((0, 3))
-        return points, lengths
+        times = np.asarray(times, dtype=float).reshape(-1)
+        n_times, t0 = times.shape[0], self.t0
+        if n_times and t0.size and np.all(np.isfinite(t0)) and np.all(np.isfinite(self.t_flight)) and np.all(t0[1:] >= t0[:-1]):
+            # Parcels leave in time order: the ones in flight at t have t0 in [t - max t_flight, t], a
+            # contiguous index range. Candidate (time, parcel) pairs, time-major and by parcel index
+            # within a time (the order of the output); _in_flight applies the exact test, so the
+            # window is widened by a margin far above round-off.
+            lo = np.searchsorted(t0, times - self.t_flight.max() - 1e-9 * (1.0 + np.abs(times)), side="left")
+            counts = np.maximum(np.searchsorted(t0, times, side="right") - lo, 0)
+            row = np.repeat(np.arange(n_times), counts)
+            col = np.arange(row.size) - np.repeat(np.cumsum(counts) - counts - lo, counts)
+            points, row = self._in_flight(times, row, col)
+            return points, np.bincount(row, minlength=n_times).astype(np.int64)
+        # General case: every (time, parcel) pair, in blocks of times (below ~1 M pairs at once).
+        block = max(1, 1_000_000 // max(t0.size, 1))
+        chunks, lengths = [np.zeros((0, 3))], np.zeros(n_times, dtype=np.int64)
+        for start in range(0, n_times, block):
+            n_block = min(block, n_times - start)
+            row, col = np.divmod(np.arange(n_block * t0.size), t0.size)
+            points, row = self._in_flight(times[start : start + n_block], row, col)
+            chunks.append(points)
+            lengths[start : start + n_block] = np.bincount(row, minlength=n_block)
+        return np.concatenate(chunks, axis=0), lengths
+
+    def _in_flight(self, times: np.ndarray, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions of the candidate pairs (``times[row]``, parcel ``col``) whose parcel is in flight, and their rows."""
+        tau = times[row] - self.t0[col]
+        sel = (tau >= 0.0) & (tau <= self.t_flight[col])
+        row, col, tau = row[sel], col[sel], tau[sel]
+        points = self.r0[col] + self.v0[col] * tau[:, None]
+        points[:, 2] -= 0.5 * self.gravity * tau**2
+        return points, row
 
 
 def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float = DEFAULT_GRAVITY) -> np.ndarray:

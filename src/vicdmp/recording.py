@@ -3,8 +3,9 @@
 Everything is computed after the rollout from its log, so recording costs
 nothing inside the 1 kHz loop: the body poses come from the logged joint
 positions through MuJoCo's forward kinematics (``mj_kinematics``) at the viewer
-rate, and every time-varying entity is sent as columns (``send_columns``), one
-call per entity, on the ``sim_time`` timeline (seconds of simulated time).
+rate, and every entity is sent as columns (``send_columns``), one call per
+entity and kind (static or on the ``sim_time`` timeline, seconds of simulated
+time), straight to the file sink as ready chunks.
 
 Entities written by :func:`record_rollout`:
 
@@ -12,12 +13,25 @@ Entities written by :func:`record_rollout`:
 entity                             content
 =================================  ============================================================
 ``/world``                         view coordinates, right-handed, z up (robot base frame, m)
-``/world/scene/<geom>``            static geoms of the world body (table, cups): Boxes3D,
-                                   Cylinders3D, Ellipsoids3D, Capsules3D or Mesh3D
+``/world/scene/<geoms>``           static geoms of the bodies that do not move (table, cups,
+                                   robot base), placed in the world
 ``/world/bodies/<body>``           Transform3D per frame (body pose, from ``xpos``/``xquat``)
-``/world/bodies/<body>/<geom>``    static pose of the geom in its body and its shape (meshes
-                                   from ``mesh_vert``/``mesh_face``, already centred by MuJoCo:
-                                   the compiled geom pose includes the mesh offset)
+``/world/bodies/<body>/<geoms>``   the geoms of a moving body, posed in the body (static)
+=================================  ============================================================
+
+Geoms are grouped to keep the number of entities (and of chunks, which is what
+a recording costs) small: a mesh geom is one entity, Mesh3D (from
+``mesh_vert``/``mesh_face``, already centred by MuJoCo: the compiled geom pose,
+its Transform3D, includes the mesh offset); the primitive geoms of one body and
+type form one entity per family of names with the trailing digits stripped
+(``cup_left_wall0..15`` -> ``cup_left_wall``; a lone geom keeps its name,
+unnamed ones form ``boxes``, ``cylinders``, ...), one Boxes3D, Cylinders3D,
+Ellipsoids3D or Capsules3D instance per geom with its pose as the instance pose
+and the geom's name (``geom<id>`` if unnamed) as its (hidden) label.
+
+=================================  ============================================================
+entity                             content
+=================================  ============================================================
 ``/world/paths/reference|actual``  the reference and actual TCP paths, LineStrips3D (static)
 ``/world/tcp/reference|actual``    TCP frames per frame (Transform3D + TransformAxes3D)
 ``/world/stiffness``               translational stiffness ellipsoid at the actual TCP per
@@ -56,6 +70,7 @@ from typing import Any, Mapping, Sequence
 import mujoco  # post-hoc forward kinematics of the logged joint positions (not the 1 kHz loop)
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
@@ -63,7 +78,7 @@ from rerun.chunk import RrdReader
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path
 from vicdmp.outcome import Parcels
-from vicdmp.quaternion import xyzw_from_wxyz
+from vicdmp.quaternion import matrix_from_quat, qmul, xyzw_from_wxyz
 
 __all__ = ["record_rollout", "read_back", "frame_indices", "TIMELINE", "DEFAULT_RATE_HZ", "DEFAULT_STIFFNESS_SCALE"]
 
@@ -106,22 +121,14 @@ def frame_indices(t: np.ndarray, rate_hz: float) -> np.ndarray:
     return idx
 
 
-def _cols(df: pd.DataFrame, names: Sequence[str]) -> np.ndarray | None:
-    if all(n in df.columns for n in names):
-        return df[list(names)].to_numpy(dtype=float)
-    return None
-
-
-def _first_cols(df: pd.DataFrame, *candidates: Sequence[str]) -> np.ndarray | None:
-    for names in candidates:
-        arr = _cols(df, names)
-        if arr is not None:
-            return arr
-    return None
-
-
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_\-]", "_", name) or "unnamed"
+
+
+def _names(model: mujoco.MjModel, adr: np.ndarray) -> list[str]:
+    """Names at the addresses ``adr`` of ``model.names`` (faster than the ``model.geom(i)`` accessors)."""
+    buf = bytes(model.names)
+    return [buf[a : buf.index(b"\0", a)].decode() for a in np.asarray(adr, dtype=int)]
 
 
 def _rgba_u8(rgba: np.ndarray) -> np.ndarray:
@@ -138,32 +145,203 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return N / np.where(norm > 0.0, norm, 1.0)
 
 
-def _geom_archetype(model: mujoco.MjModel, g: int):
-    """The rerun archetype of geom ``g`` in the geom's own frame (None for planes and unknown types)."""
-    gtype = int(model.geom_type[g])
-    size = np.asarray(model.geom_size[g], dtype=float)
-    matid = int(model.geom_matid[g])
-    rgba = model.mat_rgba[matid] if matid >= 0 else model.geom_rgba[g]
+class _Rows:
+    """A ready Arrow column (one list entry per row) with its descriptor: rerun's ``ComponentBatchLike`` for ``send_columns``."""
+
+    __slots__ = ("_descriptor", "_array")
+
+    def __init__(self, descriptor: Any, array: Any) -> None:
+        self._descriptor = descriptor
+        self._array = array
+
+    def component_descriptor(self) -> Any:
+        return self._descriptor
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def _column_arrays(columns: Any) -> list[tuple[Any, Any]]:
+    """(descriptor, list array with one row per entry) of each column of an ``Archetype.columns(...)`` result."""
+    return [(c.component_descriptor(), c.as_arrow_array()) for c in columns]
+
+
+def _rows(arrays: Sequence[tuple[Any, Any]], start: int, n: int = 1) -> list[_Rows]:
+    """Rows ``start:start + n`` of the columns ``arrays`` (zero-copy Arrow slices)."""
+    return [_Rows(d, a.slice(start, n)) for d, a in arrays]
+
+
+def _send_static(rec: rr.RecordingStream, ent: str, *archetypes: Any) -> None:
+    """Static ``archetypes`` at ``ent`` as one row sent with ``send_columns`` (no timelines = static).
+
+    Same content as ``rec.log(ent, *archetypes, static=True)``, but it goes to
+    the sink as a ready chunk instead of through the batcher, which is cheaper
+    (fewer flushes; measured ~2x for many small static entities).
+    """
+    cols = []
+    for arch in archetypes:
+        for batch in arch.as_component_batches():
+            arr = batch.as_arrow_array()
+            cols.append(_Rows(batch.component_descriptor(), pa.ListArray.from_arrays(pa.array([0, len(arr)], pa.int32()), arr)))
+    rec.send_columns(ent, indexes=[], columns=cols)
+
+
+_KINDS = {  # MuJoCo geom type -> (kind drawn, entity name of a family of unnamed geoms)
+    int(mujoco.mjtGeom.mjGEOM_BOX): ("box", "boxes"),
+    int(mujoco.mjtGeom.mjGEOM_CYLINDER): ("cylinder", "cylinders"),
+    int(mujoco.mjtGeom.mjGEOM_SPHERE): ("ellipsoid", "ellipsoids"),
+    int(mujoco.mjtGeom.mjGEOM_ELLIPSOID): ("ellipsoid", "ellipsoids"),
+    int(mujoco.mjtGeom.mjGEOM_CAPSULE): ("capsule", "capsules"),
+    int(mujoco.mjtGeom.mjGEOM_MESH): ("mesh", "mesh"),
+}
+
+
+def _geom_groups(model: mujoco.MjModel, geom_names: Sequence[str], moving: np.ndarray,
+                 body_names: Sequence[str]) -> list[tuple[str, str, np.ndarray]]:
+    """Geoms drawn together: (kind, entity path, geom ids) per group, in order of the first geom.
+
+    Groups on a moving body are children of the body's entity
+    (``/world/bodies/<body>/<name>``), the others are placed in the world
+    (``/world/scene/<name>``).
+
+    A mesh is one entity of its own (named after the geom). Primitive geoms of
+    one body and kind form one entity per family: the names left once trailing
+    digits are stripped (``cup_left_wall0..15`` -> ``cup_left_wall``); a family
+    of one keeps its full name, unnamed geoms form ``boxes``, ``cylinders``, ...
+    Planes and unknown types are left out.
+    """
+    families: dict[tuple[int, str, str], list[int]] = {}
+    for g in range(model.ngeom):
+        kind = _KINDS.get(int(model.geom_type[g]))
+        if kind is None:
+            continue
+        name = geom_names[g]
+        if kind[0] == "mesh":
+            key = (int(model.geom_bodyid[g]), "mesh", f"#{g}")
+        else:
+            key = (int(model.geom_bodyid[g]), kind[0], (name.rstrip("0123456789") or kind[1]) if name else kind[1])
+        families.setdefault(key, []).append(g)
+    groups = []
+    used: set[str] = set()
+    for (body, kind, stem), members in families.items():
+        first = geom_names[members[0]]
+        name = _safe(first or f"geom{members[0]}") if len(members) == 1 else _safe(stem)
+        parent = f"/world/bodies/{body_names[body]}" if moving[body] else "/world/scene"
+        ent = f"{parent}/{name}"
+        if ent in used:  # another group took the path (e.g. a mesh and a primitive family)
+            ent = f"{ent}_{kind}{members[0]}"
+        used.add(ent)
+        groups.append((kind, ent, np.array(members)))
+    return groups
+
+
+def _group_shapes(model: mujoco.MjModel, groups: Sequence[tuple[str, str, np.ndarray]], pos: np.ndarray,
+                  quat: np.ndarray, labels: Sequence[str]) -> list[list[tuple[Any, Any]]]:
+    """The static components of each geom group: (descriptor, one-row array) pairs per group.
+
+    Primitives carry every geom's pose (``pos`` (ngeom, 3), ``quat`` (ngeom, 4)
+    w-first, in the frame of the group's entity) as instance poses and the geom
+    names as (hidden) labels; a mesh gets the pose as the entity's Transform3D.
+    Groups of one kind share one ``Archetype.columns`` call.
+    """
+    size = np.asarray(model.geom_size, dtype=float)
+    rgba = np.asarray(model.geom_rgba, dtype=float)
+    if model.nmat:
+        matid = model.geom_matid
+        rgba = np.where(matid[:, None] >= 0, model.mat_rgba[np.maximum(matid, 0)], rgba)
     color = _rgba_u8(rgba)
-    T = mujoco.mjtGeom
-    if gtype == T.mjGEOM_MESH:
-        mid = int(model.geom_dataid[g])
-        va, vn = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
-        fa, fnum = int(model.mesh_faceadr[mid]), int(model.mesh_facenum[mid])
-        V = np.asarray(model.mesh_vert[va : va + vn], dtype=np.float32)
-        F = np.asarray(model.mesh_face[fa : fa + fnum], dtype=np.uint32)
-        return rr.Mesh3D(vertex_positions=V, triangle_indices=F, vertex_normals=_vertex_normals(V, F), albedo_factor=color)
-    if gtype == T.mjGEOM_BOX:
-        return rr.Boxes3D(half_sizes=[size], colors=[color], fill_mode="solid")
-    if gtype == T.mjGEOM_CYLINDER:  # both centred, axis along z
-        return rr.Cylinders3D(lengths=[2.0 * size[1]], radii=[size[0]], colors=[color], fill_mode="solid")
-    if gtype == T.mjGEOM_SPHERE:
-        return rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[color], fill_mode="solid")
-    if gtype == T.mjGEOM_ELLIPSOID:
-        return rr.Ellipsoids3D(half_sizes=[size], colors=[color], fill_mode="solid")
-    if gtype == T.mjGEOM_CAPSULE:  # rerun's capsule runs from 0 to length along +z; MuJoCo's is centred
-        return rr.Capsules3D(lengths=[2.0 * size[1]], radii=[size[0]], translations=[[0.0, 0.0, -size[1]]], colors=[color])
-    return None
+    xyzw = xyzw_from_wxyz(quat)
+    out: list[list[tuple[Any, Any]]] = [[] for _ in groups]
+    for kind in ("box", "cylinder", "ellipsoid", "capsule", "mesh"):
+        rows = [r for r, (k, _, _) in enumerate(groups) if k == kind]
+        if not rows:
+            continue
+        g = np.concatenate([groups[r][2] for r in rows])
+        n_inst = np.array([groups[r][2].size for r in rows])
+        common = {"colors": color[g], "labels": [labels[i] for i in g], "show_labels": [False] * len(rows)}
+        if kind == "box":
+            cols = rr.Boxes3D.columns(half_sizes=size[g], centers=pos[g], quaternions=xyzw[g], fill_mode=["solid"] * len(rows),
+                                      **common)
+        elif kind == "cylinder":  # both centred, axis along z
+            cols = rr.Cylinders3D.columns(lengths=2.0 * size[g, 1], radii=size[g, 0], centers=pos[g], quaternions=xyzw[g],
+                                          fill_mode=["solid"] * len(rows), **common)
+        elif kind == "ellipsoid":
+            half = np.where((model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE)[:, None], size[g, :1], size[g])
+            cols = rr.Ellipsoids3D.columns(half_sizes=half, centers=pos[g], quaternions=xyzw[g],
+                                           fill_mode=["solid"] * len(rows), **common)
+        elif kind == "capsule":  # rerun's capsule runs from 0 to length along its +z; MuJoCo's is centred
+            start = pos[g] - size[g, 1:2] * matrix_from_quat(quat[g])[:, :, 2]
+            cols = rr.Capsules3D.columns(lengths=2.0 * size[g, 1], radii=size[g, 0], translations=start, quaternions=xyzw[g],
+                                         **common)
+        else:
+            cols = _mesh_columns(model, g, color[g]) + list(rr.Transform3D.columns(translation=pos[g], quaternion=xyzw[g]))
+            n_inst = None
+        for col in cols:
+            # Per-instance components get one row per group; fill mode and show_labels are one per entity.
+            if n_inst is not None and not col.component_descriptor().component.endswith((":fill_mode", ":show_labels")):
+                col = col.partition(n_inst)
+            d, arr = col.component_descriptor(), col.as_arrow_array()
+            for j, r in enumerate(rows):
+                out[r].append((d, arr.slice(j, 1)))
+    return out
+
+
+def _mesh_columns(model: mujoco.MjModel, geoms: np.ndarray, colors: np.ndarray) -> list[Any]:
+    """Mesh3D columns, one row per mesh geom (its asset's ``mesh_vert`` / ``mesh_face``, area-weighted normals)."""
+    mid = model.geom_dataid[geoms]
+    va, vn = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+    fa, fn = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+    V = np.concatenate([model.mesh_vert[a : a + n] for a, n in zip(va, vn)]).astype(np.float32)
+    F = np.concatenate([model.mesh_face[a : a + n] for a, n in zip(fa, fn)]).astype(np.uint32)
+    # Normals of all meshes at once: each vertex only gathers the faces of its own mesh.
+    offset = np.repeat(np.cumsum(vn) - vn, fn)[:, None]
+    N = _vertex_normals(V, F.astype(np.int64) + offset)
+    parts = {"Mesh3D:vertex_positions": vn, "Mesh3D:vertex_normals": vn, "Mesh3D:triangle_indices": fn}
+    cols = rr.Mesh3D.columns(vertex_positions=V, triangle_indices=F, vertex_normals=N, albedo_factor=colors)
+    return [c.partition(parts[c.component_descriptor().component]) if c.component_descriptor().component in parts else c
+            for c in cols]
+
+
+class _LogColumns:
+    """The log columns a recording needs, taken from the log's numeric block without per-column copies.
+
+    ``groups`` maps a key to candidate column-name lists; the first candidate
+    whose columns are all present is used (a key without one is absent).
+    """
+
+    def __init__(self, df: pd.DataFrame, groups: Mapping[str, Sequence[Sequence[str]]]) -> None:
+        present = set(df.columns)
+        chosen: dict[str, list[str]] = {}
+        for key, candidates in groups.items():
+            for cand in candidates:
+                if cand and all(c in present for c in cand):
+                    chosen[key] = list(cand)
+                    break
+        names = list(dict.fromkeys(c for cand in chosen.values() for c in cand))
+        numeric = df.select_dtypes(include=[np.number])
+        if set(names) <= set(numeric.columns) and numeric.columns.is_unique:
+            # One float block for a log written by the rollout: a view, not a copy per column.
+            self._values = numeric.to_numpy(dtype=float)
+            where = {c: i for i, c in enumerate(numeric.columns)}
+        else:  # other dtypes (e.g. object columns of numbers): one converting copy
+            self._values = df[names].to_numpy(dtype=float)
+            where = {c: i for i, c in enumerate(names)}
+        self._index = {key: np.array([where[c] for c in cand]) for key, cand in chosen.items()}
+        self._frames: np.ndarray | None = None
+
+    def all(self, key: str) -> np.ndarray | None:
+        """Every row of group ``key``, shape (n_rows, n_cols), or None."""
+        cols = self._index.get(key)
+        return None if cols is None else self._values[:, cols]
+
+    def set_frames(self, idx: np.ndarray) -> None:
+        """Select the rows that :meth:`frames` returns."""
+        self._frames = self._values[idx]
+
+    def frames(self, key: str) -> np.ndarray | None:
+        """The frame rows (see :meth:`set_frames`) of group ``key``, shape (n_frames, n_cols), or None."""
+        cols = self._index.get(key)
+        return None if cols is None or self._frames is None else self._frames[:, cols]
 
 
 def _arm_qpos_addresses(model: mujoco.MjModel, n_joints: int) -> np.ndarray:
@@ -195,11 +373,20 @@ def _body_poses(model: mujoco.MjModel, qpos_addr: np.ndarray, Qj: np.ndarray) ->
     n = Qj.shape[0]
     xpos = np.empty((n, model.nbody, 3))
     xquat = np.empty((n, model.nbody, 4))
+    # Views fetched once (each MjData attribute access builds a new array); a slice when the
+    # joints are consecutive in qpos (the Panda's are), which is cheaper than fancy indexing.
+    qpos, data_xpos, data_xquat = data.qpos, data.xpos, data.xquat
+    a0 = int(qpos_addr[0]) if len(qpos_addr) else 0
+    target = qpos[a0 : a0 + len(qpos_addr)] if np.array_equal(qpos_addr, np.arange(a0, a0 + len(qpos_addr))) else None
+    kinematics = mujoco.mj_kinematics
     for i in range(n):
-        data.qpos[qpos_addr] = Qj[i]
-        mujoco.mj_kinematics(model, data)
-        xpos[i] = data.xpos
-        xquat[i] = data.xquat
+        if target is not None:
+            target[:] = Qj[i]
+        else:
+            qpos[qpos_addr] = Qj[i]
+        kinematics(model, data)
+        xpos[i] = data_xpos
+        xquat[i] = data_xquat
     return xpos, xquat
 
 
@@ -291,58 +478,74 @@ def record_rollout(
     if t_all.size > 1 and not np.all(np.diff(t_all) > 0):
         raise InputError("log_df column t: expected strictly increasing times")
     jcols = _joint_columns(log_df)
+    qpos_addr = _arm_qpos_addresses(model, len(jcols))
     idx = frame_indices(t_all, rate_hz) if t_all.size > 1 else np.array([0])
-    df = log_df.iloc[idx]
     t = t_all[idx]
+    n_frames = t.size
     times = [rr.TimeColumn(TIMELINE, duration=t)]
+    ccols = _contact_cols(log_df)
+    cols = _LogColumns(log_df, {
+        "joints": [jcols],
+        "p_ref": [[f"p_ref_{a}" for a in _AXES]],
+        "p": [[f"p_{a}" for a in _AXES]],
+        "q_ref": [[f"q_ref_{a}" for a in "wxyz"]],
+        "q": [[f"q_{a}" for a in "wxyz"]],
+        "e": [["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]],
+        "k": [["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]],
+        "tau": [[f"tau{i}" for i in range(len(jcols))], [f"tau_{i}" for i in range(len(jcols))]],
+        "contact": [ccols] if ccols else [],
+        "tilt": [["tilt"]],
+    })
+    cols.set_frames(idx)
 
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, send_properties=True)
-        rec.save(tmp, default_blueprint=_blueprint(bool(_contact_cols(log_df)), outcome is not None) if blueprint else None)
+        rec.save(tmp, default_blueprint=_blueprint(bool(ccols), outcome is not None) if blueprint else None)
         rec.send_recording_name(recording_name or path.stem)
-        rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        _send_static(rec, "/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
 
         # --- geometry: static shapes, moving body transforms -------------------------
-        qpos_addr = _arm_qpos_addresses(model, len(jcols))
-        xpos, xquat = _body_poses(model, qpos_addr, df[jcols].to_numpy(dtype=float))
+        xpos, xquat = _body_poses(model, qpos_addr, cols.frames("joints"))
         moving = np.ptp(xpos, axis=0).max(axis=1) + np.ptp(xquat, axis=0).max(axis=1) > 0.0
         moving[0] = False
-        for b in range(1, model.nbody):
-            if moving[b]:
-                ent = f"/world/bodies/{_safe(model.body(b).name or f'body{b}')}"
-                rec.send_columns(ent, indexes=times,
-                                 columns=rr.Transform3D.columns(translation=xpos[:, b], quaternion=xyzw_from_wxyz(xquat[:, b])))
-        for g in range(model.ngeom):
-            arch = _geom_archetype(model, g)
-            if arch is None:
-                continue
-            b = int(model.geom_bodyid[g])
-            gname = _safe(model.geom(g).name or f"geom{g}")
-            if moving[b]:
-                ent = f"/world/bodies/{_safe(model.body(b).name or f'body{b}')}/{gname}"
-                pos, quat = model.geom_pos[g], model.geom_quat[g]
-            else:  # static: place it in the world with the pose at the first frame
-                ent = f"/world/scene/{gname}"
-                pos = xpos[0, b] + _rotate(xquat[0, b], model.geom_pos[g])
-                quat = _qmul(xquat[0, b], model.geom_quat[g])
-            rec.log(ent, rr.Transform3D(translation=pos, quaternion=rr.Quaternion(xyzw=xyzw_from_wxyz(quat))), arch, static=True)
+        body_names = [_safe(name or f"body{b}") for b, name in enumerate(_names(model, model.name_bodyadr))]
+        mov = np.flatnonzero(moving)
+        if mov.size:  # one columns() call for all bodies, then one send_columns per body
+            body_cols = _column_arrays(rr.Transform3D.columns(
+                translation=xpos[:, mov].transpose(1, 0, 2).reshape(-1, 3),
+                quaternion=xyzw_from_wxyz(xquat[:, mov].transpose(1, 0, 2).reshape(-1, 4))))
+            for j, b in enumerate(mov):
+                rec.send_columns(f"/world/bodies/{body_names[b]}", indexes=times, columns=_rows(body_cols, j * n_frames, n_frames))
+        geom_names = _names(model, model.name_geomadr)
+        groups = _geom_groups(model, geom_names, moving, body_names)
+        if groups:
+            gb = model.geom_bodyid
+            on_moving = moving[gb]
+            # Geom poses in their body (moving bodies) or in the world, with the body's pose at the
+            # first frame (static bodies: world, robot base, cups).
+            pos = np.where(on_moving[:, None], model.geom_pos,
+                           xpos[0, gb] + np.einsum("nij,nj->ni", matrix_from_quat(xquat[0, gb]), model.geom_pos))
+            quat = np.where(on_moving[:, None], model.geom_quat, qmul(xquat[0, gb], model.geom_quat))
+            labels = [name or f"geom{g}" for g, name in enumerate(geom_names)]
+            for (_, ent, _), comps in zip(groups, _group_shapes(model, groups, pos, quat, labels)):
+                rec.send_columns(ent, indexes=[], columns=[_Rows(d, a) for d, a in comps])
 
         # --- TCP paths and frames, stiffness ellipsoids ------------------------------
-        P_ref = _cols(log_df, [f"p_ref_{a}" for a in _AXES])
-        P_act = _cols(log_df, [f"p_{a}" for a in _AXES])
-        for name, P, color in (("reference", P_ref, (80, 160, 255)), ("actual", P_act, (255, 140, 0))):
+        P_act = cols.all("p")
+        for name, key, color in (("reference", "p_ref", (80, 160, 255)), ("actual", "p", (255, 140, 0))):
+            P = cols.all(key)
             if P is None:
                 continue
-            rec.log(f"/world/paths/{name}", rr.LineStrips3D([P], colors=[color], radii=[0.0015]), static=True)
-            Q = _cols(df, [f"q_ref_{a}" if name == "reference" else f"q_{a}" for a in "wxyz"])
+            _send_static(rec, f"/world/paths/{name}", rr.LineStrips3D([P], colors=[color], radii=[0.0015]))
+            Q = cols.frames("q_ref" if name == "reference" else "q")
             if Q is not None:
-                rec.log(f"/world/tcp/{name}", rr.TransformAxes3D(axis_length=0.05), static=True)
+                _send_static(rec, f"/world/tcp/{name}", rr.TransformAxes3D(axis_length=0.05))
                 rec.send_columns(f"/world/tcp/{name}", indexes=times,
                                  columns=rr.Transform3D.columns(translation=P[idx], quaternion=xyzw_from_wxyz(Q)))
-        K = _cols(df, ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"])
+        K = cols.frames("k")
         if K is not None and P_act is not None:
-            rec.log("/world/stiffness", rr.Ellipsoids3D(half_sizes=[[0.01] * 3], colors=[(200, 60, 200, 90)], fill_mode="solid"),
-                    static=True)
+            _send_static(rec, "/world/stiffness",
+                         rr.Ellipsoids3D(half_sizes=[[0.01] * 3], colors=[(200, 60, 200, 90)], fill_mode="solid"))
             rec.send_columns("/world/stiffness", indexes=times,
                              columns=rr.Ellipsoids3D.columns(centers=P_act[idx], half_sizes=stiffness_scale * K[:, :3]))
 
@@ -354,38 +557,39 @@ def record_rollout(
         if stream is not None:
             lengths = np.asarray(stream["lengths"], dtype=np.int64)
             s_times = [rr.TimeColumn(TIMELINE, duration=np.asarray(stream["times"], dtype=float))]
-            rec.log("/world/liquid/stream", rr.Points3D(np.zeros((0, 3)), colors=[(30, 120, 255)], radii=[0.003]), static=True)
+            _send_static(rec, "/world/liquid/stream", rr.Points3D(np.zeros((0, 3)), colors=[(30, 120, 255)], radii=[0.003]))
             rec.send_columns("/world/liquid/stream", indexes=s_times,
                              columns=rr.Points3D.columns(positions=np.asarray(stream["points"], float)).partition(lengths))
             landing = np.asarray(stream.get("landing", np.zeros((0, 3))), float)
             if landing.size:
                 inside = np.asarray(stream.get("landing_in_target", np.ones(len(landing), bool)), bool)
                 colors = np.where(inside[:, None], [[40, 200, 40]], [[230, 40, 40]]).astype(np.uint8)
-                rec.log("/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[0.002]), static=True)
+                _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[0.002]))
 
         # --- time series ----------------------------------------------------------------
         def series(ent: str, values: np.ndarray, names: Sequence[str]) -> None:
-            values = np.asarray(values, dtype=float).reshape(len(t), -1)
-            rec.log(ent, rr.SeriesLines(names=list(names)), static=True)
+            values = np.asarray(values, dtype=float).reshape(n_frames, -1)
+            _send_static(rec, ent, rr.SeriesLines(names=list(names)))
             rec.send_columns(ent, indexes=times, columns=rr.Scalars.columns(scalars=values))
 
-        E = _cols(df, ["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"])
+        E = cols.frames("e")
         if E is not None:
             series("/plots/error/position", np.linalg.norm(E[:, :3], axis=1), ["|e_p| (m)"])
             series("/plots/error/orientation", np.linalg.norm(E[:, 3:], axis=1), ["|e_r| (rad)"])
         if K is not None:
             series("/plots/stiffness/translation", K[:, :3], ["k_x", "k_y", "k_z"])
             series("/plots/stiffness/rotation", K[:, 3:], ["k_rx", "k_ry", "k_rz"])
-        tau = _first_cols(df, [f"tau{i}" for i in range(len(jcols))], [f"tau_{i}" for i in range(len(jcols))])
+        tau = cols.frames("tau")
         if tau is not None:
             series("/plots/torque", tau, [f"tau{i}" for i in range(tau.shape[1])])
-        ccols = _contact_cols(log_df)
-        if ccols:
-            series("/plots/contact", df[ccols].to_numpy(dtype=float), ccols)
-        if "tilt" in df.columns:
-            series("/plots/tilt", np.rad2deg(df["tilt"].to_numpy(dtype=float)), ["tilt (deg)"])
+        F_contact = cols.frames("contact")
+        if F_contact is not None:
+            series("/plots/contact", F_contact, ccols)
+        tilt = cols.frames("tilt")
+        if tilt is not None:
+            series("/plots/tilt", np.rad2deg(tilt[:, 0]), ["tilt (deg)"])
         if outcome is not None:
-            rec.log("/outcome", rr.TextDocument(_outcome_markdown(outcome), media_type=rr.MediaType.MARKDOWN), static=True)
+            _send_static(rec, "/outcome", rr.TextDocument(_outcome_markdown(outcome), media_type=rr.MediaType.MARKDOWN))
 
         rec.flush()
         rec.disconnect()
@@ -397,22 +601,8 @@ def _contact_cols(df: pd.DataFrame) -> list[str]:
     return [c for c in df.columns if str(c).startswith("f_") or "force" in str(c).lower()]
 
 
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    res = np.empty(4)
-    mujoco.mju_mulQuat(res, np.asarray(p, float), np.asarray(q, float))
-    return res
-
-
-def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    res = np.empty(3)
-    mujoco.mju_rotVecQuat(res, np.asarray(v, float), np.asarray(q, float))
-    return res
-
-
 def _column_to_numpy(arr) -> Any:
     """An Arrow column as numpy: lists of equal length become an extra axis, ragged ones a list."""
-    import pyarrow as pa
-
     typ = arr.type
     if pa.types.is_fixed_size_list(typ):
         inner = _column_to_numpy(arr.flatten())
