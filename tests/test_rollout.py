@@ -367,3 +367,22 @@ def test_callback_and_joint_limit_stops_log_the_last_state(kin, q_start):
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
     assert status == status_ref == "joint_limit" and not np.isnan(log["mouth_z"].iloc[-1])
     _assert_logs_equal(log, log_ref)
+
+
+def test_compiled_quaternion_conversion_matches_scipy():
+    """The log's actual orientations: the compiled conversion equals scipy's, NaN rows stay NaN."""
+    from vicdmp import _kernels
+    from vicdmp.quaternion import matrix_from_quat, qnormalize, quat_from_matrix
+
+    rng = np.random.default_rng(3)
+    Q = qnormalize(rng.normal(size=(2000, 4)))
+    Q[:4] = np.eye(4)  # each branch of Shepperd's method, incl. 180° rotations
+    R = matrix_from_quat(Q).reshape(-1, 9)
+    rows = np.concatenate([np.zeros((len(R), 2)), R], axis=1)
+    rows[5, 4] = np.nan
+    out = np.empty((len(R), 4))
+    _kernels.quat_from_rows(rows, 2, out)
+    ok = np.ones(len(R), bool)
+    ok[5] = False
+    np.testing.assert_allclose(out[ok], quat_from_matrix(R[ok].reshape(-1, 3, 3)), atol=1e-15)
+    assert np.isnan(out[5]).all()

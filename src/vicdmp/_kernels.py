@@ -32,7 +32,7 @@ import numba
 import numpy as np
 from numpy.linalg import LinAlgError
 
-__all__ = ["step", "N_COLS", "N_WS", "N_IWS"]
+__all__ = ["step", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
 
 log = logging.getLogger(__name__)
 
@@ -386,3 +386,41 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         row[C_TAU + j] = tau[j]
         ctrl[j] = tau[j]
     return OK
+
+
+@numba.njit(cache=True)
+def quat_from_rows(rows: np.ndarray, c0: int, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Unit quaternions (w, x, y, z), w >= 0, of the row-major rotation matrices in ``rows[:, c0:c0+9]``.
+
+    Shepperd's method (the branch on the largest of w², x², y², z², as scipy's
+    ``Rotation.from_matrix``); rows with a non-finite matrix give NaN. Runs after
+    the episode on the logged TCP rotations (scipy's conversion costs ~0.5 µs a row).
+    """
+    for i in range(rows.shape[0]):
+        m00, m01, m02 = rows[i, c0], rows[i, c0 + 1], rows[i, c0 + 2]
+        m10, m11, m12 = rows[i, c0 + 3], rows[i, c0 + 4], rows[i, c0 + 5]
+        m20, m21, m22 = rows[i, c0 + 6], rows[i, c0 + 7], rows[i, c0 + 8]
+        tr = m00 + m11 + m22
+        if not math.isfinite(tr + m01 + m02 + m10 + m12 + m20 + m21):
+            out[i, 0] = out[i, 1] = out[i, 2] = out[i, 3] = np.nan
+            continue
+        if tr >= m00 and tr >= m11 and tr >= m22:
+            w = 0.5 * math.sqrt(1.0 + tr)
+            f = 0.25 / w
+            x, y, z = (m21 - m12) * f, (m02 - m20) * f, (m10 - m01) * f
+        elif m00 >= m11 and m00 >= m22:
+            x = 0.5 * math.sqrt(1.0 + m00 - m11 - m22)
+            f = 0.25 / x
+            w, y, z = (m21 - m12) * f, (m01 + m10) * f, (m02 + m20) * f
+        elif m11 >= m22:
+            y = 0.5 * math.sqrt(1.0 - m00 + m11 - m22)
+            f = 0.25 / y
+            w, x, z = (m02 - m20) * f, (m01 + m10) * f, (m12 + m21) * f
+        else:
+            z = 0.5 * math.sqrt(1.0 - m00 - m11 + m22)
+            f = 0.25 / z
+            w, x, y = (m10 - m01) * f, (m02 + m20) * f, (m12 + m21) * f
+        s = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        if w < 0.0:
+            s = -s
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = w * s, x * s, y * s, z * s

@@ -46,7 +46,7 @@ import pandas as pd
 
 from vicdmp import _kernels as kernels
 from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
-from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_matrix, quat_from_rotvec
+from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
 
 __all__ = [
@@ -420,12 +420,9 @@ def run_episode(
 
     rows = slice(0, n_done)
     out = tab[rows]
-    R_act = out[:, kernels.C_R : kernels.C_R + 9].reshape(-1, 3, 3)
-    q_act = np.full((n_done, 4), np.nan)
-    good = np.all(np.isfinite(R_act), axis=(1, 2))
-    if good.any():
-        q_act[good] = quat_from_matrix(R_act[good])
-        q_act = align_sign(q_act, Q[rows])
+    q_act = np.empty((n_done, 4))
+    kernels.quat_from_rows(out, kernels.C_R, q_act)
+    q_act = align_sign(q_act, Q[rows])
     cols = np.concatenate(
         [
             t_all[rows, None],
@@ -443,7 +440,7 @@ def run_episode(
         ],
         axis=1,
     )
-    df = pd.DataFrame(cols, columns=LOG_COLUMNS[:-1])
+    df = pd.DataFrame(cols, columns=LOG_COLUMNS[:-1], copy=False)  # cols is fresh: no second copy
     df["saturated"] = out[:, kernels.C_SAT] != 0.0
     warn_counts = {
         name: int(data.warning.number[int(w)])
