@@ -70,3 +70,20 @@ def test_measurement_noise_is_seeded_per_trial(skill_path, tmp_path):
     np.testing.assert_array_equal(la["e_x"].to_numpy(), lb["e_x"].to_numpy())
     assert not np.allclose(la["e_x"].to_numpy(), lc["e_x"].to_numpy())
     assert a["bottle_mass"] == b["bottle_mass"] != c["bottle_mass"]
+
+
+def test_cli_simulate_by_hand(skill_path, tmp_path):
+    """`vicdmp simulate` runs one rollout as the rule does; exit code 0 for status ok."""
+    from vicdmp import cli
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.2
+    cfg_path = tmp_path / "config.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    code = cli.main(["simulate", "--config", str(cfg_path), "--skill", str(skill_path), "--scenario", "e2_middle",
+                     "--trial", "1", "--out", str(tmp_path), "--no-recording"])
+    assert code == 0
+    outcome = json.loads((tmp_path / "e2_middle_trial1.json").read_text())
+    assert outcome["trial"] == 1 and outcome["status"] == "ok"
+    assert len(read_table(tmp_path / "e2_middle_trial1.parquet")[0]) == 201
+    assert not (tmp_path / "e2_middle_trial1.rrd").exists()

@@ -34,6 +34,20 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--seed", type=int, default=None, help="root seed (default: the config's seed)")
     gen.add_argument("--n-demos", type=int, default=None, help="number of demos (default: generate.n_demos)")
     gen.set_defaults(func=_generate_demos)
+
+    sim = sub.add_parser(
+        "simulate",
+        help="roll out a skill in one scenario and trial by hand (with a progress bar)",
+        description="Run one rollout as the workflow's simulate rule does, with a progress bar "
+        "on a terminal: writes <out>/<scenario>_trial<N>.parquet, .json and .rrd.",
+    )
+    sim.add_argument("--config", required=True, type=Path, help="config.yaml")
+    sim.add_argument("--skill", required=True, type=Path, help="skill file, e.g. data/interim/skill.npz")
+    sim.add_argument("--scenario", required=True, help="a key of experiments.scenarios")
+    sim.add_argument("--trial", type=int, default=0, help="trial index (default 0)")
+    sim.add_argument("--out", type=Path, default=Path("."), help="output folder (default: here)")
+    sim.add_argument("--no-recording", action="store_true", help="skip the .rrd recording")
+    sim.set_defaults(func=_simulate)
     return parser
 
 
@@ -58,6 +72,18 @@ def _generate_demos(args: argparse.Namespace) -> int:
     paths = generate_demos(args.out, config, seed, n_demos=args.n_demos)
     log.info("wrote %d demonstrations to %s (seed %d)", len(paths), args.out, seed)
     return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from vicdmp.pipeline.simulate import run
+
+    config = _load_config(args.config)
+    stem = args.out / f"{args.scenario}_trial{args.trial}"
+    outcome = run(args.skill, config, args.scenario, args.trial, stem.with_suffix(".parquet"),
+                  stem.with_suffix(".json"), None if args.no_recording else stem.with_suffix(".rrd"), progress=True)
+    log.info("%s trial %d: status %s, pour %s (%s)", args.scenario, args.trial, outcome["status"],
+             "succeeded" if outcome["success"] else "failed", outcome["reason"])
+    return 0 if outcome["status"] == "ok" else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:
