@@ -139,6 +139,9 @@ experiments:
     e2_left:       {experiment: E2, cup: left, bottle: plastic, stiffness: {mode: learned}}
     e2_middle:     {experiment: E2, cup: middle, bottle: plastic, stiffness: {mode: learned}}
     e2_right:      {experiment: E2, cup: right, bottle: plastic, stiffness: {mode: learned}}
+    # The same with the DMP's forcing terms not rescaled by the new goal (goal_scaling: none).
+    e2_left_shape:  {experiment: E2, cup: left, bottle: plastic, goal_scaling: none, stiffness: {mode: learned}}
+    e2_right_shape: {experiment: E2, cup: right, bottle: plastic, goal_scaling: none, stiffness: {mode: learned}}
     e3_left_water:     {experiment: E3, cup: left, bottle: glass, stiffness: {mode: learned}}
     e3_middle_water:   {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: learned}}
     e3_right_water:    {experiment: E3, cup: right, bottle: glass, stiffness: {mode: learned}}

@@ -319,3 +319,32 @@ def test_extended_rollout_equals_the_plain_loops_and_caches_the_basis(ref200):
         _assert_close_to_scale(roll.Q, _reference_quaternion(dmp.orientation, roll.t, tau, Q[0], Q[-1])[0])
         K_ref = _reference_linear(dmp.stiffness, roll.t, tau, K[0], kw.get("k_goal", K[-1]))[0]
         _assert_close_to_scale(roll.K, np.clip(K_ref, 0.0, None))
+
+
+def test_goal_scaling_none_keeps_the_learned_shape(ref200):
+    """goal_scaling='none': a new goal only moves the attractor; the forcing term is the demo's.
+
+    The transformation system is linear in (goal, forcing), so the change a new goal makes
+    equals the change it makes to the same system without forcing (weights zeroed).
+    """
+    import copy
+
+    dmp, (t, P, Q, K) = ref200
+    p_goal = dmp.position.goal + np.array([0.12, -0.05, 0.03])
+    k_goal = dmp.stiffness.goal + np.array([300.0, 0, -50, 10, 0, 0])
+    base = dmp.rollout()
+    moved = dmp.rollout(p_goal=p_goal, k_goal=k_goal, goal_scaling="none")
+    free = copy.deepcopy(dmp)
+    free.position.weights[:] = 0.0
+    free.stiffness.weights[:] = 0.0
+    free_base = free.rollout(goal_scaling="none")
+    free_moved = free.rollout(p_goal=p_goal, k_goal=k_goal, goal_scaling="none")
+    np.testing.assert_allclose(moved.P - base.P, free_moved.P - free_base.P, atol=1e-10)
+    np.testing.assert_allclose(moved.K - base.K, free_moved.K - free_base.K, atol=1e-7)
+    np.testing.assert_allclose(moved.P[-1], p_goal, atol=2e-3)  # converging to the new goal
+    # with the demonstration's goals both scalings are the same rollout
+    same = dmp.rollout(goal_scaling="none")
+    np.testing.assert_array_equal(same.P, base.P)
+    np.testing.assert_array_equal(same.Q, base.Q)
+    with pytest.raises(ValueError, match="goal_scaling"):
+        dmp.rollout(goal_scaling="stretch")

@@ -17,9 +17,12 @@ from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, save_npz
 from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp_mul1, qlog, qlog_mul_conj1, qmul, qnormalize
 
-__all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION"]
+__all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION", "GOAL_SCALINGS"]
 
 log = logging.getLogger(__name__)
+
+#: Forcing-term scalings a rollout can use toward new goals (see ExtendedDMP.rollout).
+GOAL_SCALINGS = ("goal", "none")
 
 #: Version of the skill.npz layout written by :meth:`ExtendedDMP.save`.
 FORMAT_VERSION = 1
@@ -194,7 +197,17 @@ class _Fitted:
             log.info("%s: dimensions %s have goal ~ start; fixed amplitude scaling",
                      type(self).__name__, np.flatnonzero(self.fixed).tolist())
 
-    def _scale(self, delta: np.ndarray) -> np.ndarray:
+    def _scale(self, delta: np.ndarray, scaling: str = "goal") -> np.ndarray:
+        """Forcing-term scale G of a rollout toward a goal at ``delta = g − y0``.
+
+        ``goal`` (METHOD.md §5): ``G = g − y0`` per dimension, the fixed
+        amplitude where the demonstration's goal equals its start (pitfall 3).
+        ``none``: the demonstration's own scale whatever the new goal, so the
+        learned shape is kept and the new goal only moves the attractor (the
+        forcing term is not stretched, mirrored or amplified by a new goal).
+        """
+        if scaling == "none":
+            return self.demo_scale
         return np.where(self.fixed, self.fixed_scale, delta)
 
     def _check_fitted(self) -> None:
@@ -264,7 +277,7 @@ class DMP(_Fitted):
         return self
 
     def rollout(self, t: np.ndarray, tau: float, y0: np.ndarray | None = None,
-                goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                goal: np.ndarray | None = None, scaling: str = "goal") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Integrate on the grid ``t`` (s, from 0) for duration ``tau`` (semi-implicit Euler).
 
         Parameters
@@ -275,6 +288,8 @@ class DMP(_Fitted):
             Temporal scaling, s.
         y0, goal : ndarray, shape (n_dims,), optional
             Start and goal; default the demonstration's.
+        scaling : {"goal", "none"}
+            Forcing-term scaling toward a new goal (see :meth:`_scale`).
 
         Returns
         -------
@@ -295,7 +310,7 @@ class DMP(_Fitted):
         self._check_fitted()
         y = (self.y0 if y0 is None else np.asarray(y0, float)).copy()
         g = self.goal if goal is None else np.asarray(goal, float)
-        G = self._scale(g - y)
+        G = self._scale(g - y, scaling)
         z = self.z0 * G / self.demo_scale
         F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
         dts = np.diff(t)
@@ -361,7 +376,7 @@ class QuaternionDMP(_Fitted):
         return 2.0 * qlog(qmul(q_goal, qconj(Q)))
 
     def rollout(self, t: np.ndarray, tau: float, q0: np.ndarray | None = None,
-                q_goal: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                q_goal: np.ndarray | None = None, scaling: str = "goal") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Integrate on the grid ``t`` (s, from 0) for duration ``tau``.
 
         Parameters
@@ -371,6 +386,8 @@ class QuaternionDMP(_Fitted):
         q0, q_goal : ndarray, shape (4,), optional
             Unit quaternions (w, x, y, z); default the demonstration's. The
             goal's sign is aligned with q0 (the attractor takes the short way).
+        scaling : {"goal", "none"}
+            Forcing-term scaling toward a new goal (see :meth:`DMP._scale`).
 
         Returns
         -------
@@ -382,7 +399,7 @@ class QuaternionDMP(_Fitted):
         self._check_fitted()
         q = qnormalize(self.y0 if q0 is None else np.asarray(q0, float))
         qg = align_sign(qnormalize(self.goal if q_goal is None else np.asarray(q_goal, float)), q)
-        G = self._scale(self._goal_error(qg, q))
+        G = self._scale(self._goal_error(qg, q), scaling)
         eta = self.z0 * G / self.demo_scale
         F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
         dts = np.diff(t).tolist()
@@ -531,7 +548,7 @@ class ExtendedDMP:
                 p0: np.ndarray | None = None, p_goal: np.ndarray | None = None,
                 q0: np.ndarray | None = None, q_goal: np.ndarray | None = None,
                 k0: np.ndarray | None = None, k_goal: np.ndarray | None = None,
-                k_bounds: tuple[Any, Any] | None = None) -> Rollout:
+                k_bounds: tuple[Any, Any] | None = None, goal_scaling: str = "goal") -> Rollout:
         """Generate the skill; the defaults reproduce the demonstration.
 
         Parameters
@@ -549,11 +566,19 @@ class ExtendedDMP:
             Scalars or shape (6,) each; the generated stiffness is clamped into
             them and the clamped entries are counted (a warning is logged).
             Default: lower bound 0 (stiffness stays non-negative), no upper.
+        goal_scaling : {"goal", "none"}
+            How the forcing terms follow new goals: ``goal`` scales them by
+            ``g − y0`` per dimension (METHOD.md §5, the paper's DMP), ``none``
+            keeps the demonstration's scale (the learned shape is kept; no
+            stretching, mirroring or amplification when a goal moves across or
+            near the start). Same for position, orientation and stiffness.
 
         Returns
         -------
         Rollout
         """
+        if goal_scaling not in GOAL_SCALINGS:
+            raise ValueError(f"goal_scaling: expected one of {GOAL_SCALINGS}, got {goal_scaling!r}")
         if self.T is None:
             raise RuntimeError("ExtendedDMP: call fit() or load() before rollout()")
         dt = self.dt if dt is None else float(dt)
@@ -566,9 +591,9 @@ class ExtendedDMP:
         k0 = None if k0 is None else _check_vector(k0, 6, "k0")
         k_goal = None if k_goal is None else _check_vector(k_goal, 6, "k_goal")
         lo, hi = _check_bounds(k_bounds)
-        P, V, A = self.position.rollout(t, tau, p0, p_goal)
-        Q, Omega, _ = self.orientation.rollout(t, tau, q0, q_goal)
-        K_raw, _, _ = self.stiffness.rollout(t, tau, k0, k_goal)
+        P, V, A = self.position.rollout(t, tau, p0, p_goal, goal_scaling)
+        Q, Omega, _ = self.orientation.rollout(t, tau, q0, q_goal, goal_scaling)
+        K_raw, _, _ = self.stiffness.rollout(t, tau, k0, k_goal, goal_scaling)
         K = np.clip(K_raw, lo, hi)
         n_clamped = int(np.count_nonzero(K != K_raw))
         if n_clamped:

@@ -87,6 +87,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "bottle": outcome["bottle"],
         "mode": outcome["stiffness_mode"],
         "damping": outcome.get("damping_rule", ""),
+        "goal_scaling": outcome.get("reference", {}).get("goal_scaling", "goal"),
         "trial": int(outcome["trial"]),
         "status": outcome["status"],
         "success": bool(outcome["success"]) and outcome["status"] == "ok",
@@ -116,7 +117,7 @@ def metrics_table(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
 
 def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
     """Success rate per experiment × cup × bottle × mode (and damping), beside the paper's outcome."""
-    keys = ["experiment", "cup", "bottle", "mode", "damping", "scenario"]
+    keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "scenario"]
     g = metrics.groupby(keys, sort=True)
     out = g.agg(
         trials=("success", "size"),
@@ -127,7 +128,10 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
         pour_ori_mean_deg=("pour_ori_mean_deg", "mean"),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
-    out["paper"] = [PAPER_OUTCOMES.get((e, m), "") for e, m in zip(out["experiment"], out["mode"])]
+    out["paper"] = [
+        PAPER_OUTCOMES.get((e, m), "") if gs == "goal" else "not in the paper (DMP forcing terms not rescaled)"
+        for e, m, gs in zip(out["experiment"], out["mode"], out["goal_scaling"])
+    ]
     return out
 
 

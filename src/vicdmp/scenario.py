@@ -13,6 +13,9 @@ reference a rollout tracks:
   ``experiments.reference_bottle``). The TCP goal is then
   ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
   frame. ``goal: learned`` runs the skill's own goal unchanged.
+  ``goal_scaling`` picks how the DMP's forcing terms follow the new goals:
+  ``goal`` (default, METHOD.md §5) scales them by ``g − y0`` per dimension,
+  ``none`` keeps the demonstration's scale (:meth:`vicdmp.dmp.ExtendedDMP.rollout`).
 - **Stiffness modes**: ``learned`` (the stiffness DMP with its own start and
   goal; a number for ``translation`` or ``rotation`` replaces that group by a
   constant), ``constant`` (numbers for both groups), ``generalized`` (the
@@ -65,6 +68,7 @@ class Scenario:
     bottle: dict  # the bottle config with this trial's mass and centre of mass
     stiffness: dict  # the scenario's stiffness block
     goal: str  # "cup" | "learned"
+    goal_scaling: str  # DMP forcing-term scaling toward the new goals: "goal" | "none"
     q_init_offset: np.ndarray  # rad, shape (7,)
     position_noise: float  # m
     orientation_noise: float  # rad
@@ -128,6 +132,9 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     goal = sc.get("goal", "cup")
     if goal not in ("cup", "learned"):
         raise ValueError(f"{where}.goal: expected 'cup' or 'learned', got {goal!r}")
+    goal_scaling = sc.get("goal_scaling", "goal")
+    if goal_scaling not in ("goal", "none"):
+        raise ValueError(f"{where}.goal_scaling: expected 'goal' or 'none', got {goal_scaling!r}")
     variation = exp.get("variation", {})
     rng = trial_rng(config["seed"], name, trial)
     bottle = vary_bottle(bottles[bottle_name], variation, rng)
@@ -142,6 +149,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         bottle=bottle,
         stiffness=stiff,
         goal=goal,
+        goal_scaling=goal_scaling,
         q_init_offset=q_off,
         position_noise=float(variation.get("position_noise", 0.0)),
         orientation_noise=float(variation.get("orientation_noise", 0.0)),

@@ -218,6 +218,7 @@ properties:
             cup: {type: string}
             bottle: {type: string}
             goal: {enum: [cup, learned]}
+            goal_scaling: {enum: [goal, none]}
             controller:
               type: object
               properties:

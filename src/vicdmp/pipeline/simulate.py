@@ -46,7 +46,8 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         )
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
-    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp))
+    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
+                       goal_scaling=sc.goal_scaling)
     K = ro.K.copy()
     if constant is not None:
         mask = np.isfinite(constant)
@@ -62,6 +63,7 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         "k0": K[0].tolist(),
         "k_goal": K[-1].tolist(),
         "n_clamped": int(ro.n_clamped),
+        "goal_scaling": sc.goal_scaling,
         "payload_min_stiffness": payload_min.tolist(),
         "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
     }
