@@ -168,22 +168,25 @@ generate:
   idle_end: [0.5, 1.4]         # s, range of the rest after it
   start_position: [0.43, 0.0, 0.78]                 # m, nominal start of the TCP (as on the real robot)
   start_quat: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]  # (w, x, y, z): TCP x up, TCP z along base +x (180° from base)
-  start_std: 0.01              # m, per-axis std of the start position
-  via_std: [0.03, 0.03, 0.03]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
-  approach_offset: [0.0, -0.03, 0.05]  # m, end of the reach: the mouth relative to its pouring spot (behind and above it)
-  approach_std: 0.004          # m, per-axis std of that pre-pour position
+  start_std: [0.05, 0.04, 0.03]  # m, per-axis std of the start position (the teacher picks the bottle up anywhere)
+  via_std: [0.04, 0.04, 0.03]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
+  approach_offset: [0.0, -0.03, 0.14]  # m, end of the reach: the mouth relative to its pouring spot (behind and above it)
+  approach_std: 0.005           # m, per-axis std (one, or one per axis) of the reach's own endpoint error
   goal_std: 0.002              # m, per-axis std of the teacher's aim point on the cup (spread at the cup)
-  reach_fraction: [0.55, 0.65] # share of the motion's duration taken by the reach submovement
-  settle_fraction: [0.72, 0.78]  # share of the motion by which the mouth has settled on its pouring spot
-  pour_start: [0.72, 0.78]     # share of the motion's duration at which the last, slow pouring rotation starts (crosses the pour angle after the settle)
-  peak_shift: [0.1, 0.35]      # κ of the time warp τ + κτ(1-τ): > 0 puts the speed peak before mid-movement
+  reach_carry: 1.0             # share of the start offset the open-loop reach carries to its end (the settle over the cup removes it)
+  reach_fraction: [0.50, 0.54] # share of the motion's duration taken by the reach submovement
+  settle_fraction: [0.64, 0.67]  # share of the motion by which the mouth has settled on its pouring spot
+  pour_start: [0.62, 0.63]     # share of the motion at which the last, slow pouring rotation starts (just before the settle ends: no still spell; crosses the pour angle after it)
+  peak_shift: [0.1, 0.35]      # κ of the reach's time warp τ + κτ(1-τ): > 0 puts the speed peak before mid-movement
+  pour_peak_shift: 0.2         # κ of the pouring rotation, the same in every demonstration (a consistent pour)
   yaw_deg: 15.0                # deg, turn about the TCP x axis (vertical at the start) during the reach
   pitch_deg: 60.0              # deg, the hand pitches down about base y during the reach (keeps joint 6 off its limit, the wrist off its flip near the base)
   pitch_fraction: 0.6          # share of the reach's duration the pitch takes
   tilt_reach_deg: 20.0         # deg of the pouring rotation already done during the reach
-  tilt_settle_deg: 80.0        # deg of it reached when the mouth has settled on its pouring spot (just short of pouring)
+  tilt_settle_deg: 82.0        # deg of it reached when the mouth has settled on its pouring spot (just short of pouring)
   pour_angle_deg: 110.0        # deg, total rotation about the TCP z axis (bottle along +x_ee tips toward +y); bottle axis ends ~88° from upright
-  orientation_std_deg: {start: 1.0, mid: 5.0, goal: 1.0}   # deg, per-axis std of the orientation deviation
+  orientation_std_deg: {start: 1.0, mid: 5.0, goal: 0.5}   # deg, per-axis std of the orientation deviation
+  orientation_window: [0.05, 0.62]  # share of the motion over which the deviation goes from its start to its goal value (mid bump between); fixed during the pour
   bottle: plastic              # scene.bottles entry held (its mouth offset places the final pose)
   cup: middle                  # scene.cups entry poured into
   mouth_clearance: 0.07        # m, mouth height above the cup rim while pouring (> bottle radius: the body reaches the mouth)

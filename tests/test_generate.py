@@ -12,8 +12,12 @@ import yaml
 
 from vicdmp import cli
 from vicdmp.fileio import read_table
+from vicdmp.align import align_demos, detect_motion
 from vicdmp.generate import DEFAULTS, check_feasibility, generate_demos, min_jerk, nominal_goal
 from vicdmp.quaternion import matrix_from_quat, qconj, qmul, quat_angle, quat_mean, rotvec_from_quat
+from vicdmp.gmr import encode
+from vicdmp.logmap import tangent_table
+from vicdmp.stiffness import stiffness_profiles
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG_PATH = ROOT / "config.yaml"
@@ -154,7 +158,8 @@ def test_orientation_spread_small_at_ends_larger_between(demos):
         Q = np.array([_at_phase(df, m, phase)[1] for df, m in demos])
         return np.sqrt(np.mean(quat_angle(Q, quat_mean(Q)) ** 2))
 
-    start, middle, end = np.degrees([spread(0.0), spread(0.55), spread(1.0)])
+    # the deviation lives in generate.orientation_window (it peaks near a third of the motion)
+    start, middle, end = np.degrees([spread(0.0), spread(0.35), spread(1.0)])
     assert start < 2.5 and end < 2.5
     assert middle > 2 * max(start, end)
 
@@ -261,6 +266,54 @@ def test_bottle_clears_cups_and_table(clean_demos, config):
             assert np.all(outside | above)
 
 
+def test_aligner_finds_the_whole_motion(demos, config):
+    """No still spell inside the motion: the detected interval is the generated one, up to the slow edges."""
+    a = config["align"]
+    for df, meta in demos:
+        g = meta["generator"]
+        t0, t1 = detect_motion(df["t"].to_numpy(), df[["px", "py", "pz"]].to_numpy(), df[["qw", "qx", "qy", "qz"]].to_numpy(),
+                               a["onset_threshold"], a["smoothing"], a["median_window"], a["max_gap"],
+                               a["min_speed"], a["min_angular_speed"])
+        assert abs(t0 - g["motion_start"]) < 0.05 * g["motion_duration"]
+        assert abs(t1 - g["motion_end"]) < 0.08 * g["motion_duration"]
+
+
+def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(config):
+    """METHOD.md §4: translational stiffness low while reaching (first ~4 s), near k_max while pouring;
+    rotational stiffness high at the start, dipping in the middle, high again at the end."""
+    paths = sorted((ROOT / "data" / "demos").glob("demo_*.parquet"))
+    if not paths:
+        pytest.skip("data/demos not generated")
+    frames = []
+    for path in paths:
+        df, _ = read_table(path)
+        df.insert(0, "demo", path.stem)
+        frames.append(df)
+    a, s = config["align"], config["stiffness"]
+    aligned, _ = align_demos(pd.concat(frames, ignore_index=True), T=a["T"], hold=a["hold"], rate=25.0,
+                             threshold=a["onset_threshold"], smoothing=a["smoothing"], median_window=a["median_window"],
+                             max_gap=a["max_gap"], min_speed=a["min_speed"], min_angular_speed=a["min_angular_speed"])
+    tangent, q_ref = tangent_table(aligned, config["logmap"]["chart"])
+    result = encode(tangent, q_ref, {**config["gmr"], "rate": 50.0}, seed=config["seed"])
+    k = stiffness_profiles(result, s["translation"], s["rotation"], s["variant"])
+    t = k["t"].to_numpy()
+    lo, hi = s["translation"]["kmin"], s["translation"]["kmax"]
+    reach, pour = t <= 4.0, t >= 7.0
+    for c in ("kx", "ky", "kz"):
+        kc = k[c].to_numpy()
+        assert kc[reach].max() < lo + 0.35 * (hi - lo), c  # compliant while reaching, the start included
+        assert kc[reach].mean() < lo + 0.15 * (hi - lo), c
+        assert kc[pour].min() > lo + 0.6 * (hi - lo), c  # stiff while pouring, to the end
+        assert kc[pour].mean() > lo + 0.8 * (hi - lo), c
+        assert kc[-1] > lo + 0.85 * (hi - lo), c
+    lo, hi = s["rotation"]["kmin"], s["rotation"]["kmax"]
+    for c in ("krx", "kry", "krz"):
+        kc = k[c].to_numpy()
+        assert kc[0] > lo + 0.5 * (hi - lo), c  # high at the start
+        assert kc[(t >= 3.0) & (t <= 6.0)].min() < lo + 0.2 * (hi - lo), c  # the dip in the middle
+        assert kc[t >= 8.0].mean() > lo + 0.6 * (hi - lo), c  # high again to the end
+
+
 # ---------------------------------------------------------------------- feasibility
 def test_feasible_on_the_panda_at_low_rate(demos, config):
     kinematics = pytest.importorskip("vicdmp.kinematics")
@@ -297,6 +350,14 @@ def test_bad_config_is_rejected(config, tmp_path):
         generate_demos(tmp_path, _small(config, cup="teapot"), 0)
     with pytest.raises(ValueError, match="generate.duration"):
         generate_demos(tmp_path, _small(config, duration=[9.0, 6.0]), 0)
+    with pytest.raises(ValueError, match="generate.pour_peak_shift"):
+        generate_demos(tmp_path, _small(config, pour_peak_shift=1.5), 0)
+    with pytest.raises(ValueError, match="generate.reach_carry"):
+        generate_demos(tmp_path, _small(config, reach_carry=-0.1), 0)
+    with pytest.raises(ValueError, match="generate.approach_std"):
+        generate_demos(tmp_path, _small(config, approach_std=[0.01, 0.01]), 0)
+    with pytest.raises(ValueError, match="generate.orientation_window"):
+        generate_demos(tmp_path, _small(config, orientation_window=[0.5, 1.2]), 0)
     with pytest.raises(ValueError, match="generate.pour_angle_deg: the bottle axis must tilt"):
         nominal_goal(_small(config, pour_angle_deg=40.0))
     assert set(config["generate"]) == set(DEFAULTS)

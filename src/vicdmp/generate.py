@@ -25,9 +25,18 @@ would log it during kinesthetic teaching of a pour into the middle cup:
   (:func:`vicdmp.outcome.mouth_for_landing`). That final pose is the one
   :mod:`vicdmp.scenario` computes for a cup from the learned orientation and
   mouth height, so the skill's own goal and the scenario goal agree;
+- the teacher picks the bottle up anywhere (``start_std``, several cm) and the
+  reach is open-loop: it carries that offset (``reach_carry``) to its end, bent
+  by the via-point, so the spread across demonstrations stays large until the
+  corrective SETTLE over the cup removes it; the phases are narrow shares of
+  the motion and the pour rotation starts just before the settle ends (no
+  still spell for the aligner to split at) with the same profile in every
+  demonstration (``pour_peak_shift``), so after time alignment the pours
+  coincide up to a few mm;
 - orientation deviations are small at the start and at the end and larger in
-  between, so a GMM fitted to the aligned demonstrations has a low spread
-  (high stiffness) at the cup and a large one (low stiffness) while reaching.
+  between (``orientation_window``, fixed during the pour), so a GMM fitted to
+  the aligned demonstrations has a low spread (high stiffness) at the cup and
+  a large one (low stiffness) while reaching.
 
 Every demonstration is checked for kinematic feasibility on the Panda (IK
 along the path, warm-started, inside the joint limits, no jumps).
@@ -73,22 +82,25 @@ DEFAULTS: dict[str, Any] = {
     "idle_end": [0.5, 1.4],
     "start_position": [0.43, 0.0, 0.78],
     "start_quat": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
-    "start_std": 0.01,
-    "via_std": [0.03, 0.03, 0.03],
-    "approach_offset": [0.0, -0.03, 0.05],
-    "approach_std": 0.004,
+    "start_std": [0.05, 0.04, 0.03],
+    "via_std": [0.04, 0.04, 0.03],
+    "approach_offset": [0.0, -0.03, 0.14],
+    "approach_std": 0.005,
     "goal_std": 0.002,
-    "reach_fraction": [0.55, 0.65],
-    "settle_fraction": [0.72, 0.78],
-    "pour_start": [0.55, 0.62],
+    "reach_fraction": [0.50, 0.54],
+    "settle_fraction": [0.64, 0.67],
+    "pour_start": [0.62, 0.63],
     "peak_shift": [0.1, 0.35],
+    "pour_peak_shift": 0.2,
+    "reach_carry": 1.0,
+    "orientation_window": [0.05, 0.62],
     "yaw_deg": 15.0,
     "pitch_deg": 60.0,
     "pitch_fraction": 0.6,
     "tilt_reach_deg": 20.0,
-    "tilt_settle_deg": 80.0,
+    "tilt_settle_deg": 82.0,
     "pour_angle_deg": 110.0,
-    "orientation_std_deg": {"start": 1.0, "mid": 5.0, "goal": 1.0},
+    "orientation_std_deg": {"start": 1.0, "mid": 5.0, "goal": 0.5},
     "bottle": "plastic",
     "cup": "middle",
     "mouth_clearance": 0.07,
@@ -153,14 +165,24 @@ def _section(config: dict) -> dict[str, Any]:
         raise ValueError(f"generate.n_demos: expected an integer >= 1, got {cfg['n_demos']!r}")
     if not float(cfg["sample_rate"]) > 0:
         raise ValueError(f"generate.sample_rate: expected a rate > 0 Hz, got {cfg['sample_rate']!r}")
-    for key in ("duration", "idle_start", "idle_end", "reach_fraction", "settle_fraction", "pour_start", "peak_shift"):
+    for key in ("duration", "idle_start", "idle_end", "reach_fraction", "settle_fraction", "pour_start", "peak_shift",
+                "orientation_window"):
         _range(cfg, key)
     if _range(cfg, "duration")[0] <= 0:
         raise ValueError(f"generate.duration: expected durations > 0 s, got {cfg['duration']!r}")
     lo, hi = _range(cfg, "peak_shift")
     if not (-1.0 < lo and hi < 1.0):
         raise ValueError(f"generate.peak_shift: expected values in (-1, 1), got {cfg['peak_shift']!r}")
-    for key in ("reach_fraction", "settle_fraction", "pour_start"):
+    kappa = float(cfg["pour_peak_shift"])
+    if not -1.0 < kappa < 1.0:
+        raise ValueError(f"generate.pour_peak_shift: expected a value in (-1, 1), got {cfg['pour_peak_shift']!r}")
+    if not 0.0 <= float(cfg["reach_carry"]) <= 1.0:
+        raise ValueError(f"generate.reach_carry: expected a share in [0, 1], got {cfg['reach_carry']!r}")
+    for key in ("start_std", "via_std", "approach_std", "goal_std"):
+        std = np.asarray(cfg[key], dtype=float)
+        if std.shape not in ((), (3,)) or not np.all(std >= 0):
+            raise ValueError(f"generate.{key}: expected a std >= 0 in m (one, or one per axis), got {cfg[key]!r}")
+    for key in ("reach_fraction", "settle_fraction", "pour_start", "orientation_window"):
         lo, hi = _range(cfg, key)
         if not (0.0 < lo and hi < 1.0):
             raise ValueError(f"generate.{key}: expected fractions in (0, 1), got {cfg[key]!r}")
@@ -355,7 +377,8 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     f_reach = rng.uniform(*_range(cfg, "reach_fraction"))
     f_settle = rng.uniform(*_range(cfg, "settle_fraction"))
     f_pour = rng.uniform(*_range(cfg, "pour_start"))
-    kappa_reach, kappa_pour = rng.uniform(*_range(cfg, "peak_shift"), size=2)
+    kappa_reach = rng.uniform(*_range(cfg, "peak_shift"))
+    kappa_pour = float(cfg["pour_peak_shift"])
 
     mouth_ee = np.asarray(geometry["mouth_ee"], float)
     q0 = qnormalize(np.asarray(cfg["start_quat"], float))
@@ -363,7 +386,13 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     aim = rng.normal(0.0, cfg["goal_std"], 3)  # the teacher's aim point on the cup, this demo
     m_start = p_start + matrix_from_quat(q0) @ mouth_ee
     m_onset = np.asarray(geometry["mouth_onset"], float) + aim
-    approach = np.asarray(cfg["approach_offset"], float) + rng.normal(0.0, cfg["approach_std"], 3)
+    # The reach is open-loop: it carries (reach_carry of) the offset of the start to its end,
+    # plus an endpoint error; the corrective settle over the cup removes both.
+    approach = (
+        np.asarray(cfg["approach_offset"], float)
+        + float(cfg["reach_carry"]) * (p_start - np.asarray(cfg["start_position"], float))
+        + rng.normal(0.0, 1.0, 3) * np.asarray(cfg["approach_std"], float)
+    )
     via = rng.normal(0.0, 1.0, 3) * np.asarray(cfg["via_std"], float)
     sd = {k: np.radians(float(v)) for k, v in cfg["orientation_std_deg"].items()}
     rot_start, rot_mid, rot_end = (rng.normal(0.0, sd[k], 3) for k in ("start", "mid", "goal"))
@@ -377,9 +406,12 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     # The settle overlaps the end of the reach and is done by f_settle.
     s_settle = _submovement(tm, 0.7 * T_reach, T_settle - 0.7 * T_reach, 0.0)
     # The bottle tips toward the pour angle while the mouth settles, and past it only after.
-    s_pretilt = _submovement(tm, 0.7 * T_reach, T_settle - 0.7 * T_reach, 0.0)
+    s_pretilt = _submovement(tm, 0.8 * T_reach, T_settle - 0.8 * T_reach, 0.0)
     s_pour = _submovement(tm, f_pour * duration, (1.0 - f_pour) * duration, kappa_pour)
-    s_all = _submovement(tm, 0.0, duration, 0.5 * (kappa_reach + kappa_pour))
+    # The orientation deviation (start -> goal blend plus a mid bump) lives in a window of the
+    # motion that ends before the pour: during the pour the wrist is as in every demonstration.
+    w0, w1 = _range(cfg, "orientation_window")
+    s_all = _submovement(tm, w0 * duration, (w1 - w0) * duration, 0.0)
     # The hand pitches down early in the reach (keeps joint 6 off its upper limit).
     s_pitch = _submovement(tm, 0.0, float(cfg["pitch_fraction"]) * T_reach, kappa_reach)
 
