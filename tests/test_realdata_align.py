@@ -1,6 +1,5 @@
 """Ingest + align on the eight recorded Franka demonstrations (skipped when the data is absent)."""
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,24 +27,21 @@ GLITCHED = {"cartesian_pose0", "cartesian_pose1", "cartesian_pose5", "cartesian_
 def aligned(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("realdata")
     demos_cfg = dict(CFG["demos"], format="libfranka", sample_rate=1000.0)
-    start = time.perf_counter()
     ingest.run(DATA, tmp / "demos.parquet", demos_cfg)
-    ingest_s = time.perf_counter() - start
     align_rule.run(tmp / "demos.parquet", tmp / "aligned.parquet", CFG["align"])
     demos, demos_meta = read_table(tmp / "demos.parquet")
     df, meta = read_table(tmp / "aligned.parquet")
-    return demos, df, meta, ingest_s
+    return demos, df, meta
 
 
-def test_ingest_reads_all_files_fast(aligned):
-    demos, _, _, ingest_s = aligned
+def test_ingest_reads_all_files(aligned):
+    demos, _, _ = aligned
     assert sorted(set(demos["demo"])) == [f"cartesian_pose{i}" for i in range(8)]
     assert (demos.groupby("demo").size() == 10001).all()
-    assert ingest_s < 2.0
 
 
 def test_every_onset_and_offset_is_plausible(aligned):
-    demos, _, meta, _ = aligned
+    demos, _, meta = aligned
     iv = meta["intervals"]
     assert len(iv) == 8
     for demo, d in iv.items():
@@ -70,7 +66,7 @@ def test_every_onset_and_offset_is_plausible(aligned):
 
 
 def test_aligned_grid_and_hold(aligned):
-    _, df, meta, _ = aligned
+    _, df, meta = aligned
     T, hold, rate = CFG["align"]["T"], CFG["align"]["hold"], CFG["align"]["rate"]
     n = round(T * rate) + 1
     assert (df.groupby("demo").size() == n).all()

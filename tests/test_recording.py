@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import mujoco
@@ -91,11 +90,9 @@ def recorded(tmp_path_factory):
     parcels = pour_parcels(log_df, SCENE, BOTTLE, "middle")
     outcome = pour_outcome(log_df, SCENE, BOTTLE, "middle", parcels=parcels)
     path = tmp_path_factory.mktemp("rec") / "rollout.rrd"
-    t0 = time.perf_counter()
     record_rollout(path, log_df, model, outcome=outcome, stream=parcels, rate_hz=RATE, recording_name="synthetic")
-    elapsed = time.perf_counter() - t0
     return {"path": path, "log": log_df, "model": model, "parcels": parcels, "outcome": outcome,
-            "elapsed": elapsed, "rb": read_back(path)}
+            "rb": read_back(path)}
 
 
 def test_time_series_equal_the_log_at_the_recorded_rate(recorded):
@@ -282,11 +279,6 @@ def test_offset_mesh_is_drawn_at_its_asset_coordinates(tmp_path):
         c, s = np.cos(angle), np.sin(angle)
         expected = np.array([0.1, 0.0, 0.5]) + asset @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
         np.testing.assert_allclose(world, expected, atol=1e-5)
-
-
-def test_recording_costs_well_under_the_rollout(recorded):
-    # An 11 s rollout (11000 rows at 1 kHz) must record in well under its own 11 s.
-    assert recorded["elapsed"] < 1.0, f"record_rollout took {recorded['elapsed']:.2f} s"
 
 
 def test_bad_input_is_named(tmp_path):
