@@ -63,3 +63,33 @@ def test_rows_and_summary():
     assert "tracks like 200 N/m" in s.loc["a", "paper"]
     d = damping_table(table).set_index("damping")
     assert d.loc["inertia", "stable"] and not d.loc["sqrt2k", "stable"]
+
+
+def _still_log(K_of_t, e=0.01, n=1001, dt=1e-3, qdot=0.0):
+    t = np.arange(n) * dt
+    df = pd.DataFrame({"t": t})
+    for a in ("x", "y", "z", "rx", "ry", "rz"):
+        df[f"e_{a}"] = e if a == "z" else 0.0
+        df[f"k_{a}"] = K_of_t(t)
+    for i in range(7):
+        df[f"q{i}"] = qdot * t
+    return df
+
+
+def test_passivity_energy_of_a_stiffness_change():
+    from vicdmp.metrics import passivity
+
+    damping = [1.0] * 7
+    # constant stiffness, no motion: nothing injected, nothing needed
+    p = passivity(_still_log(lambda t: 500.0 + 0 * t), damping)
+    assert p["energy_injected_j"] == 0.0 and p["tank_needed_j"] == 0.0
+    # stiffness raised 200 -> 550 N/m at a 1 cm error, arm still: ½ e² ΔK enters, nothing dissipates
+    p = passivity(_still_log(lambda t: 200.0 + 350.0 * t), damping)
+    assert p["energy_injected_j"] == pytest.approx(0.5 * 0.01**2 * 350.0, rel=1e-9)
+    assert p["tank_needed_j"] == pytest.approx(p["energy_injected_j"], rel=1e-9)
+    # lowering the stiffness injects nothing (the spring gives energy back)
+    assert passivity(_still_log(lambda t: 550.0 - 350.0 * t), damping)["energy_injected_j"] == 0.0
+    # joint friction at 0.1 rad/s on 7 joints dissipates 7 * 1 * 0.01 W * 1 s and covers it
+    p = passivity(_still_log(lambda t: 200.0 + 350.0 * t, qdot=0.1), damping)
+    assert p["energy_dissipated_joint_j"] == pytest.approx(0.07, rel=1e-6)
+    assert p["tank_needed_j"] == 0.0

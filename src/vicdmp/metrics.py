@@ -11,6 +11,7 @@ import pandas as pd
 from vicdmp.quaternion import quat_angle
 
 __all__ = [
+    "passivity",
     "tracking_errors",
     "rollout_metrics",
     "metrics_table",
@@ -77,8 +78,56 @@ def tracking_errors(log: pd.DataFrame, phases: Mapping[str, Sequence[float | Non
     return out
 
 
-def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence]) -> dict[str, Any]:
-    """One tidy row for a rollout: identity, outcome, tracking errors, torques and contacts."""
+def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, float]:
+    """Energy a changing stiffness injects, against the energy the joints' friction dissipates.
+
+    With a time-varying stiffness the spring's energy ``V = ½ eᵀ K e`` changes by
+    ``½ eᵀ K̇ e`` without any motion: raising K while the error is nonzero injects
+    energy (METHOD.md §6). Energy-tank arguments (Ferraguti et al. 2013) keep the
+    loop passive while the injected energy stays below what the loop has
+    dissipated. Here only the joints' viscous friction ``Σ d_j q̇_j²`` is counted
+    as dissipation (the controller's damping dissipates more), so the initial
+    tank energy the rollout needed, ``tank_needed_j = max_t (injected − dissipated)``,
+    is an upper bound: a rollout with ``tank_needed_j`` = 0 was passive.
+
+    Parameters
+    ----------
+    log : DataFrame
+        Rollout log (``t``, ``e_*``, ``k_*``, ``q0..q6``).
+    joint_damping : sequence of 7 floats
+        config ``robot.damping``, N·m·s/rad.
+
+    Returns
+    -------
+    dict
+        ``energy_injected_j`` (positive part of ∫ ½ eᵀ K̇ e dt), ``energy_dissipated_joint_j``,
+        ``power_injected_max_w``, ``tank_needed_j`` (see above), J and W.
+    """
+    t = log["t"].to_numpy()
+    if len(t) < 3:
+        return {"energy_injected_j": 0.0, "energy_dissipated_joint_j": 0.0, "power_injected_max_w": 0.0,
+                "tank_needed_j": 0.0}
+    dt = np.diff(t)
+    E = log[["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]].to_numpy()
+    K = log[["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]].to_numpy()
+    Em = 0.5 * (E[1:] + E[:-1])
+    p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
+    q = log[[f"q{i}" for i in range(7)]].to_numpy()
+    qd = np.diff(q, axis=0) / dt[:, None]
+    p_diss = qd**2 @ np.asarray(joint_damping, float)
+    injected = np.cumsum(np.maximum(p_in, 0.0) * dt)
+    dissipated = np.cumsum(p_diss * dt)
+    return {
+        "energy_injected_j": float(injected[-1]),
+        "energy_dissipated_joint_j": float(dissipated[-1]),
+        "power_injected_max_w": float(np.max(p_in, initial=0.0)),
+        "tank_needed_j": float(max(0.0, np.max(injected - dissipated))),
+    }
+
+
+def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence],
+                    joint_damping: Sequence[float] | None = None) -> dict[str, Any]:
+    """One tidy row for a rollout: identity, outcome, tracking errors, torques, contacts, passivity."""
     tau = log[[f"tau{i}" for i in range(7)]].to_numpy()
     row: dict[str, Any] = {
         "scenario": outcome["scenario"],
@@ -107,6 +156,8 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
             "step_cost_us": 1e6 * float(outcome.get("step_cost_s", np.nan)),
         }
     )
+    if joint_damping is not None:
+        row.update(passivity(log, joint_damping))
     return row
 
 
@@ -126,6 +177,7 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
         reach_pos_mean_mm=("reach_pos_mean_mm", "mean"),
         pour_pos_mean_mm=("pour_pos_mean_mm", "mean"),
         pour_ori_mean_deg=("pour_ori_mean_deg", "mean"),
+        **({"tank_needed_j": ("tank_needed_j", "max")} if "tank_needed_j" in metrics else {}),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
     out["paper"] = [

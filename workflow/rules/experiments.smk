@@ -28,7 +28,7 @@ rule metrics:
             labels={"table": "damping rules"},
         ),
     params:
-        cfg=config["experiments"],
+        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
     conda:
         "../envs/vicdmp.yaml"
     log:
