@@ -74,7 +74,7 @@ controller:
   damping: inertia             # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
   zeta: 1.0                    # damping ratio of the inertia rule
   orientation_error: rotvec    # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
-  nullspace: {stiffness: 10.0, damping: 2.0}   # N·m/rad, N·m·s/rad
+  nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.15, limit_stiffness: 20.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
 
@@ -151,6 +151,16 @@ experiments:
     e3_left_payload:   {experiment: E3, cup: left, bottle: glass, stiffness: {mode: payload}}
     e3_middle_payload: {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: payload}}
     e3_right_payload:  {experiment: E3, cup: right, bottle: glass, stiffness: {mode: payload}}
+    # E3 again with the DMP's forcing terms not rescaled by the new goals (goal_scaling: none).
+    e3_left_water_shape:     {experiment: E3, cup: left, bottle: glass, goal_scaling: none, stiffness: {mode: learned}}
+    e3_middle_water_shape:   {experiment: E3, cup: middle, bottle: glass, goal_scaling: none, stiffness: {mode: learned}}
+    e3_right_water_shape:    {experiment: E3, cup: right, bottle: glass, goal_scaling: none, stiffness: {mode: learned}}
+    e3_left_authors_shape:   {experiment: E3, cup: left, bottle: glass, goal_scaling: none, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_middle_authors_shape: {experiment: E3, cup: middle, bottle: glass, goal_scaling: none, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_right_authors_shape:  {experiment: E3, cup: right, bottle: glass, goal_scaling: none, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_left_payload_shape:   {experiment: E3, cup: left, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
+    e3_middle_payload_shape: {experiment: E3, cup: middle, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
+    e3_right_payload_shape:  {experiment: E3, cup: right, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
     # Stability of each damping rule (METHOD.md §6) on the pouring rollout with both bottles.
     damp_inertia_plastic: {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: inertia}}
     damp_sqrt2k_plastic:  {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: sqrt2k}}

@@ -146,3 +146,13 @@ def test_vic_torque_saturation_counted():
     tau, n_sat = vic_torque(J, M, z6, z6, K6, np.eye(6), tau_ff, z7, z7, z7, 0.0, 0.0, lim)
     assert n_sat == 3
     np.testing.assert_allclose(tau, [87.0, 0, 0, -87.0, 12.0, 0, 0])
+
+
+def test_limit_avoidance_pushes_out_of_the_band_only():
+    from vicdmp.control import limit_avoidance
+
+    lo, hi = np.full(7, -1.0), np.full(7, 2.0)
+    q = np.array([-0.95, -0.5, 0.0, 1.9, 1.95, 2.0, 1.0])
+    tau = limit_avoidance(q, lo, hi, margin=0.1, stiffness=20.0)
+    np.testing.assert_allclose(tau, [20 * 0.05, 0, 0, 0.0, -20 * 0.05, -20 * 0.1, 0], atol=1e-12)
+    np.testing.assert_array_equal(limit_avoidance(q, lo, hi, margin=0.0, stiffness=20.0), np.zeros(7))

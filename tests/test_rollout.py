@@ -160,7 +160,7 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
     import mujoco
     import pandas as pd
 
-    from vicdmp.control import pose_error_matrix
+    from vicdmp.control import limit_avoidance, pose_error_matrix
     from vicdmp.quaternion import align_sign, matrix_from_quat
     from vicdmp.rollout import _bottle_contacts, _controller_settings, check_reference, set_arm_state
     from vicdmp.scene import arm_indices, scene_ids
@@ -215,7 +215,8 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
             with np.errstate(invalid="ignore"):  # negative stiffness: NaN damping, a diverged_nan stop
                 D = np.diag((np.sqrt(2.0) if cs["rule"] == "sqrt2k" else 2.0) * np.sqrt(K[i]))
         F = K[i] * e + D @ (V6[i] - J @ v)
-        tau = J.T @ F + nle + Pn @ (cs["k_null"] * (q_null - q) - cs["d_null"] * v)
+        tau_lim = limit_avoidance(q, kin.lower, kin.upper, cs["limit_margin"], cs["limit_stiffness"])
+        tau = J.T @ F + nle + Pn @ (cs["k_null"] * (q_null - q) - cs["d_null"] * v + tau_lim)
         if not np.all(np.isfinite(tau)):
             status = "diverged_nan"
             rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))

@@ -68,7 +68,10 @@ W_ZETA2 = 101  # 2ζ of the inertia rule
 W_MAXP2 = 102  # squared runaway threshold of the position error, m²
 W_MAXO2 = 103  # squared runaway threshold of the orientation error, rad²
 W_SMALL = 104  # small-angle threshold of the rotation-vector factor (control._SMALL_ANGLE)
-N_WS = 105
+W_QLO = 105  # 7   joint lower limits + avoidance margin, rad (control.limit_avoidance)
+W_QHI = 112  # 7   joint upper limits − avoidance margin, rad
+W_KLIM = 119  # joint-limit avoidance stiffness, N·m/rad (0: off)
+N_WS = 120
 
 # Integer workspace: flags, then counters.
 I_EVERY = 0  # dynamics refresh period, steps
@@ -353,10 +356,12 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
             F[r] = row[C_DV + r] * edot[r]
     for r in range(6):
         F[r] += row[C_K + r] * e[r]
-    # τ = Jᵀ F + nle + Pn (K_n (q_n − q) − D_n v)
+    # τ = Jᵀ F + nle + Pn (K_n (q_n − q) − D_n v + τ_lim), τ_lim of control.limit_avoidance
     t0 = np.empty(7)
+    klim = ws[W_KLIM]
     for j in range(7):
         t0[j] = ws[W_KN] * (ws[W_QN + j] - q[j]) - ws[W_DN] * v[j]
+        t0[j] += klim * (max(0.0, ws[W_QLO + j] - q[j]) - max(0.0, q[j] - ws[W_QHI + j]))
     tau = np.empty(7)
     finite = True
     n_over = 0

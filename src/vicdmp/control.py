@@ -22,6 +22,7 @@ import numpy as np
 from vicdmp.quaternion import qconj, qmul
 
 __all__ = [
+    "limit_avoidance",
     "ORIENTATION_ERRORS",
     "DAMPING_RULES",
     "pose_error",
@@ -238,6 +239,28 @@ def inertia_damping(S: np.ndarray, Lambda_inv: np.ndarray, zeta: float) -> np.nd
     return (2.0 * zeta) * ((SU / np.sqrt(w)) @ SU.T)
 
 
+def limit_avoidance(q, lower, upper, margin: float, stiffness: float) -> np.ndarray:
+    r"""Joint-limit avoidance torque: a spring pushing each joint out of a band near its limits.
+
+    .. math:: τ_j = k \left(\max(0, q^{lo}_j + m − q_j) − \max(0, q_j − q^{hi}_j + m)\right)
+
+    Added to the null-space torque (so it does not disturb the Cartesian task):
+    the posture term alone lets a redundant arm drift along its self-motion into a
+    limit when the task pushes it there.
+
+    Parameters
+    ----------
+    q, lower, upper : ndarray, shape (7,)
+        Joint positions and limits, rad.
+    margin : float
+        Width m of the band inside each limit, rad (0 disables the term).
+    stiffness : float
+        k, N·m/rad.
+    """
+    q = np.asarray(q, dtype=float)
+    return stiffness * (np.maximum(0.0, np.asarray(lower) + margin - q) - np.maximum(0.0, q - np.asarray(upper) + margin))
+
+
 def vic_torque(
     J,
     M,
@@ -255,6 +278,7 @@ def vic_torque(
     *,
     MinvJT=None,
     Lambda=None,
+    tau_limit=None,
 ):
     """Joint torques of the Cartesian variable impedance law, clipped to the effort limits.
 
@@ -285,6 +309,9 @@ def vic_torque(
     Lambda : ndarray, shape (6, 6), optional
         ``(J M⁻¹ Jᵀ)⁻¹`` if already computed.
 
+    tau_limit : ndarray, shape (7,), optional
+        Joint-limit avoidance torque (:func:`limit_avoidance`), added to the
+        null-space torque before the projection.
     Returns
     -------
     tau : ndarray, shape (7,)
@@ -300,6 +327,8 @@ def vic_torque(
     K = np.asarray(K, dtype=float)
     F = (K * e if K.ndim == 1 else K @ e) + D @ edot
     tau0 = k_null * (q_null - q) - d_null * v
+    if tau_limit is not None:
+        tau0 = tau0 + tau_limit
     if MinvJT is None:
         MinvJT = np.linalg.solve(M, J.T)
     if Lambda is None:

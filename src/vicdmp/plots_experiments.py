@@ -134,7 +134,7 @@ def plot_e3(logs: Mapping[str, pd.DataFrame], metrics: pd.DataFrame, path: str |
     ``logs``: stiffness mode -> one rollout log (its k_* columns); ``metrics``: the E3
     rows of the metrics table (cup, mode, success, fraction_in_target).
     """
-    fig, axes = plt.subplots(1, 3, figsize=(13, 4.2))
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.6))
     modes = list(dict.fromkeys([*logs, *(metrics["mode"] if len(metrics) else [])]))
     colour = {m: f"C{i}" for i, m in enumerate(modes)}
     for mode, df in logs.items():
@@ -171,7 +171,7 @@ def plot_e3(logs: Mapping[str, pd.DataFrame], metrics: pd.DataFrame, path: str |
         ax.set_ylim(max(0.0, min(90.0, lo - 5.0)), 101.0)
     ax.set_ylabel("liquid landed in the target cup (%, mean)")
     ax.set_title("E3 outcomes (labels: successful pours / trials)\npaper: water 1/9, generalized 9/9", fontsize=10)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=7, loc="lower right")
     ax.grid(alpha=0.3, axis="y")
     fig.suptitle("E3: heavy, longer glass bottle")
     fig.tight_layout()

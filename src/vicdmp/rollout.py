@@ -200,6 +200,8 @@ def _controller_settings(cfg: Mapping) -> dict:
         "mode": mode,
         "k_null": float(ns["stiffness"]),
         "d_null": float(ns["damping"]),
+        "limit_margin": float(ns.get("limit_margin", 0.0)),
+        "limit_stiffness": float(ns.get("limit_stiffness", 0.0)),
         "posture": ns.get("posture"),
         "max_p": float(dv["max_position_error"]),
         "max_o": float(dv["max_orientation_error"]),
@@ -342,6 +344,9 @@ def run_episode(
     ws[kernels.W_MAXP2] = cs["max_p"] ** 2
     ws[kernels.W_MAXO2] = cs["max_o"] ** 2
     ws[kernels.W_SMALL] = _SMALL_ANGLE
+    ws[kernels.W_QLO : kernels.W_QLO + 7] = kin.lower + cs["limit_margin"]
+    ws[kernels.W_QHI : kernels.W_QHI + 7] = kin.upper - cs["limit_margin"]
+    ws[kernels.W_KLIM] = cs["limit_stiffness"]
     iws = np.zeros(kernels.N_IWS, dtype=np.int64)
     every = cs["every"]
     iws[kernels.I_EVERY] = every

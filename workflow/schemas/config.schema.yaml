@@ -107,6 +107,8 @@ properties:
           stiffness: {type: number, minimum: 0}
           damping: {type: number, minimum: 0}
           posture: {$ref: "#/definitions/vec7"}
+          limit_margin: {type: number, minimum: 0}
+          limit_stiffness: {type: number, minimum: 0}
         required: [stiffness, damping]
       divergence:
         type: object
