@@ -74,7 +74,7 @@ controller:
   damping: inertia             # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
   zeta: 1.0                    # damping ratio of the inertia rule
   orientation_error: rotvec    # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
-  nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.15, limit_stiffness: 20.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
+  nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.3, limit_stiffness: 100.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
 
