@@ -149,37 +149,35 @@ def load_config() -> dict:
         return yaml.safe_load(fh)
 
 
-def load_aligned(cfg: Mapping) -> tuple[Any, str]:
-    """Ingest and align the demonstrations with vicdmp; returns (aligned DataFrame, source note).
+def demo_source(cfg: Mapping) -> tuple[Path, str, float, str | None, str]:
+    """(folder, format, sample rate, pattern, note) of the benchmarks' demonstrations.
 
     The real recordings (libfranka ``O_T_EE`` text logs at 1 kHz) in
     ``../shared/demos/franka-pouring``; the project's ``data/demos`` if they are absent.
     """
-    from vicdmp.align import align_demos
-    from vicdmp.io import read_demos
-    from vicdmp.pipeline.align import DEFAULTS
-
     d = cfg["demos"]
     if SHARED_DEMOS.is_dir() and any(SHARED_DEMOS.glob("*.txt")):
-        path, fmt, rate, pattern = SHARED_DEMOS, "libfranka", 1000.0, None
-        note = f"real recordings {SHARED_DEMOS} (libfranka O_T_EE, 1000 Hz)"
-    else:
-        path, fmt, rate, pattern = PROJECT_DEMOS, d["format"], float(d["sample_rate"]), d.get("pattern")
-        note = (f"{SHARED_DEMOS} NOT FOUND: falling back to the project's own {PROJECT_DEMOS} "
-                f"({fmt}); numbers are not comparable with runs on the real recordings")
+        return SHARED_DEMOS, "libfranka", 1000.0, None, f"real recordings {SHARED_DEMOS} (libfranka O_T_EE, 1000 Hz)"
+    note = (f"{SHARED_DEMOS} NOT FOUND: falling back to the project's own {PROJECT_DEMOS} "
+            f"({d['format']}); numbers are not comparable with runs on the real recordings")
+    return PROJECT_DEMOS, d["format"], float(d["sample_rate"]), d.get("pattern"), note
+
+
+def load_aligned(cfg: Mapping) -> tuple[Any, str]:
+    """Ingest and align the demonstrations (:func:`demo_source`) with vicdmp; returns (aligned DataFrame, note)."""
+    from vicdmp.align import align_demos
+    from vicdmp.io import read_demos
+    from vicdmp.pipeline.align import align_kwargs
+
+    d = cfg["demos"]
+    path, fmt, rate, pattern, note = demo_source(cfg)
     df, _ = read_demos(path, fmt, rate, int(d["min_samples"]), float(d["quat_norm_tol"]),
                        float(d["rot_orth_tol"]), pattern=pattern)
-    a = {**DEFAULTS, **{k: v for k, v in cfg["align"].items() if v is not None}}
-    aligned, _ = align_demos(
-        df, T=float(a["T"]), hold=float(a["hold"]), rate=float(a["rate"]),
-        threshold=float(a["onset_threshold"]), smoothing=float(a["smoothing"]), overrides=a["overrides"],
-        median_window=float(a["median_window"]), max_gap=float(a["max_gap"]),
-        outlier_factor=float(a["outlier_factor"]), outlier_min_jump=float(a["outlier_min_jump"]),
-        outlier_min_angle=float(a["outlier_min_angle"]), position_interp=str(a["position_interp"]),
-        min_speed=float(a["min_speed"]), min_angular_speed=float(a["min_angular_speed"]),
-    )
+    kw = align_kwargs(cfg["align"])
+    aligned, _ = align_demos(df, **kw)
     n_demos = aligned["demo"].nunique()
-    note += f"; {n_demos} demos, {len(df)} raw samples, aligned to T = {a['T']} s at {a['rate']} Hz ({len(aligned)} samples)"
+    note += (f"; {n_demos} demos, {len(df)} raw samples, aligned to T = {kw['T']} s at {kw['rate']} Hz "
+             f"({len(aligned)} samples)")
     return aligned, note
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from benchmarks.common import PROJECT_DEMOS, SHARED_DEMOS, Context, make_row, paired
+from benchmarks.common import Context, demo_source, make_row, paired
 
 
 def stage_stages(ctx: Context) -> list[dict]:
@@ -19,24 +19,13 @@ def stage_stages(ctx: Context) -> list[dict]:
     from vicdmp.gmr import encode
     from vicdmp.io import read_demos
     from vicdmp.logmap import tangent_table
-    from vicdmp.pipeline.align import DEFAULTS
+    from vicdmp.pipeline.align import align_kwargs
     from vicdmp.stiffness import stiffness_profiles
 
     cfg = ctx.cfg
     d = cfg["demos"]
-    if SHARED_DEMOS.is_dir() and any(SHARED_DEMOS.glob("*.txt")):
-        path, fmt, rate, pattern = SHARED_DEMOS, "libfranka", 1000.0, None
-    else:
-        path, fmt, rate, pattern = PROJECT_DEMOS, d["format"], float(d["sample_rate"]), d.get("pattern")
-    a = {**DEFAULTS, **{k: v for k, v in cfg["align"].items() if v is not None}}
-    align_kw = dict(
-        T=float(a["T"]), hold=float(a["hold"]), rate=float(a["rate"]), threshold=float(a["onset_threshold"]),
-        smoothing=float(a["smoothing"]), overrides=a["overrides"], median_window=float(a["median_window"]),
-        max_gap=float(a["max_gap"]), outlier_factor=float(a["outlier_factor"]),
-        outlier_min_jump=float(a["outlier_min_jump"]), outlier_min_angle=float(a["outlier_min_angle"]),
-        position_interp=str(a["position_interp"]), min_speed=float(a["min_speed"]),
-        min_angular_speed=float(a["min_angular_speed"]),
-    )
+    path, fmt, rate, pattern, _ = demo_source(cfg)
+    align_kw = align_kwargs(cfg["align"])
     st = cfg["stiffness"]
     out = Path(tempfile.mkdtemp(prefix="vicdmp-stages-")) / "skill.npz"
     state: dict = {}
@@ -67,7 +56,7 @@ def stage_stages(ctx: Context) -> list[dict]:
     total = 0.0
     for name, fn, size in (
         ("ingest (read + validate)", ingest, f"{fmt} files in {path.name}"),
-        ("align (onsets, resample)", align, f"T = {a['T']} s at {a['rate']} Hz"),
+        ("align (onsets, resample)", align, f"T = {align_kw['T']} s at {align_kw['rate']} Hz"),
         ("logmap (chart, tangent vectors)", logmap, f"chart {cfg['logmap']['chart']}"),
         ("gmr (2 GMM fits + GMR on the grid)", gmr, f"H = {cfg['gmr']['n_components']}, {ctx.gmr_rate:g} Hz grid"),
         ("stiffness (indicator per direction)", stiffness, f"variant {st['variant']}"),

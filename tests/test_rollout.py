@@ -314,16 +314,21 @@ def test_fast_loop_equals_reference_with_contact_saturation_and_stops(kin, q_sta
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_start)
     assert status == status_ref == "runaway_error"
     _assert_logs_equal(log.iloc[:-1], log_ref.iloc[:-1])  # the stop row's torque is not computed
+    ref, q_lim = _toward_joint_limit(kin, q_start)
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
+    assert status == status_ref == "joint_limit"
+    _assert_logs_equal(log, log_ref)
+
+
+def _toward_joint_limit(kin, q_start):
+    """A hold reference whose pose lies beyond joint 1's upper limit, and a start 0.05 rad inside it."""
     q_lim = q_start.copy()
     q_lim[0] = kin.upper[0] - 0.05
     q_goal = q_lim.copy()
     q_goal[0] = kin.upper[0] + 0.15
     p_goal, quat_goal = kin.fk(q_goal)
-    ref = hold(300, p=p_goal, quat=quat_goal)
-    log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
-    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
-    assert status == status_ref == "joint_limit"
-    _assert_logs_equal(log, log_ref)
+    return hold(300, p=p_goal, quat=quat_goal), q_lim
 
 
 @pytest.mark.parametrize(
@@ -358,12 +363,7 @@ def test_callback_and_joint_limit_stops_log_the_last_state(kin, q_start):
     assert status == status_cb == "ok" and info["stopped_by_callback"] and info["stop_step"] == 120
     assert not np.isnan(log["mouth_x"].iloc[-1])
     _assert_logs_equal(log, full.iloc[:121])
-    q_lim = q_start.copy()
-    q_lim[0] = kin.upper[0] - 0.05
-    q_goal = q_lim.copy()
-    q_goal[0] = kin.upper[0] + 0.15
-    p_goal, quat_goal = kin.fk(q_goal)
-    ref = hold(300, p=p_goal, quat=quat_goal)
+    ref, q_lim = _toward_joint_limit(kin, q_start)
     log, status, _ = run_episode(model, kin, ref, CTRL, q_lim)
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
     assert status == status_ref == "joint_limit" and not np.isnan(log["mouth_z"].iloc[-1])

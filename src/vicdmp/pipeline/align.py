@@ -11,7 +11,7 @@ from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
 from vicdmp.io import UNITS
 
-__all__ = ["run", "DEFAULTS"]
+__all__ = ["run", "align_kwargs", "DEFAULTS"]
 
 log = logging.getLogger(__name__)
 
@@ -30,23 +30,20 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any]) -> None:
-    """Align every demonstration of ``inp`` (demos.parquet) and write ``out`` (aligned.parquet).
-
-    Parameters
-    ----------
-    inp, out : path-like
-    params : mapping
-        The config section ``align`` (T, hold, rate, onset_threshold,
-        smoothing, overrides, and the optional keys of :data:`DEFAULTS`).
-    """
+def _with_defaults(params: Mapping[str, Any]) -> dict[str, Any]:
     missing = [k for k in _REQUIRED if k not in params]
     if missing:
         raise InputError(f"config align: missing keys {missing}")
-    p = {**DEFAULTS, **{k: v for k, v in params.items() if v is not None}}
-    df, meta_in = read_table(inp)
-    aligned, intervals = align_demos(
-        df,
+    return {**DEFAULTS, **{k: v for k, v in params.items() if v is not None}}
+
+
+def align_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Keyword arguments of :func:`vicdmp.align.align_demos` from the config section ``align``.
+
+    Raises :class:`InputError` naming the missing keys; optional keys take :data:`DEFAULTS`.
+    """
+    p = _with_defaults(params)
+    return dict(
         T=float(p["T"]),
         hold=float(p["hold"]),
         rate=float(p["rate"]),
@@ -62,6 +59,21 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
         min_speed=float(p["min_speed"]),
         min_angular_speed=float(p["min_angular_speed"]),
     )
+
+
+def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any]) -> None:
+    """Align every demonstration of ``inp`` (demos.parquet) and write ``out`` (aligned.parquet).
+
+    Parameters
+    ----------
+    inp, out : path-like
+    params : mapping
+        The config section ``align`` (T, hold, rate, onset_threshold,
+        smoothing, overrides, and the optional keys of :data:`DEFAULTS`).
+    """
+    p = _with_defaults(params)
+    df, meta_in = read_table(inp)
+    aligned, intervals = align_demos(df, **align_kwargs(params))
     report = []
     for demo, iv in intervals.items():
         line = f"{demo}: motion [{iv['t0']:.3f}, {iv['t1']:.3f}] s ({iv['source_t0']}/{iv['source_t1']})"
