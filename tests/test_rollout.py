@@ -196,7 +196,7 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
         e = pose_error_matrix(p_m, R_m, P[i], R_ref[i], cs["mode"])
         if not (e[:3] @ e[:3] <= cs["max_p"] ** 2 and e[3:] @ e[3:] <= cs["max_o"] ** 2):
             status = "runaway_error" if np.all(np.isfinite(e)) else "diverged_nan"
-            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False, np.nan, np.nan))
             break
         if i % cs["every"] == 0:
             Minv = np.linalg.inv(kin.mass_matrix(q))
@@ -205,7 +205,7 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
             if cs["rule"] == "inertia":
                 if not np.all(K[i] >= 0):
                     status = "diverged_nan"
-                    rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+                    rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False, np.nan, np.nan))
                     break
                 S = np.diag(np.sqrt(K[i]))
                 w, U = np.linalg.eigh(S @ Linv @ S)
@@ -214,12 +214,15 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
         if cs["rule"] != "inertia":
             with np.errstate(invalid="ignore"):  # negative stiffness: NaN damping, a diverged_nan stop
                 D = np.diag((np.sqrt(2.0) if cs["rule"] == "sqrt2k" else 2.0) * np.sqrt(K[i]))
-        F = K[i] * e + D @ (V6[i] - J @ v)
+        edot = V6[i] - J @ v
+        F = K[i] * e + D @ edot
+        e_inj = 0.5 * np.sum(e * e * (K[i] - K[max(i - 1, 0)]))  # ½ eᵀ ΔK e
+        e_diss = float(edot @ D @ edot) * dt
         tau_lim = limit_avoidance(q, kin.lower, kin.upper, cs["limit_margin"], cs["limit_stiffness"])
         tau = J.T @ F + nle + Pn @ (cs["k_null"] * (q_null - q) - cs["d_null"] * v + tau_lim)
         if not np.all(np.isfinite(tau)):
             status = "diverged_nan"
-            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False))
+            rows.append((p, R, e, q, np.full(7, np.nan), np.zeros(3), np.full(3, np.nan), np.nan, False, np.nan, np.nan))
             break
         sat = bool(np.any(np.abs(tau) > lim))
         n_sat += sat
@@ -233,7 +236,7 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
         ms = ids["mouth_site"]
         mouth = data.site_xpos[ms].copy() if ms >= 0 else np.full(3, np.nan)
         tilt = math.acos(min(1.0, max(-1.0, data.site_xmat[ms, 6]))) if ms >= 0 else np.nan
-        rows.append((p, R, e, q, tau, fc, mouth, tilt, sat))
+        rows.append((p, R, e, q, tau, fc, mouth, tilt, sat, e_inj, e_diss))
         if np.any(data.efc_type[: data.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT):
             status = "joint_limit"
             break
@@ -242,8 +245,11 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
     cols = [ref["t"][0] + dt * np.arange(m)[:, None], P[:m], Q[:m], np.array([r[0] for r in rows]), q_act,
             np.array([r[2] for r in rows]), K[:m], np.array([r[3] for r in rows]), np.array([r[4] for r in rows]),
             np.array([r[5] for r in rows]), np.array([r[6] for r in rows]), np.array([[r[7]] for r in rows])]
-    log = pd.DataFrame(np.concatenate(cols, axis=1), columns=LOG_COLUMNS[:-1])
+    log = pd.DataFrame(np.concatenate(cols, axis=1), columns=LOG_COLUMNS[: LOG_COLUMNS.index("saturated")])
     log["saturated"] = [r[8] for r in rows]
+    log["e_inj"] = [r[9] for r in rows]
+    log["e_diss"] = [r[10] for r in rows]
+    log["tank"] = np.nan  # no energy tank
     return log, status, n_sat
 
 

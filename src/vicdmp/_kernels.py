@@ -6,7 +6,8 @@ divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
 inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
 feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
-saturation clip, the log row and the write of ``ctrl``. The maths is that of
+saturation clip, the log row and the write of ``ctrl``, and the energy
+bookkeeping of the stiffness change and the damping with the optional energy tank. The maths is that of
 :mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
 rollout against a loop built from those functions.
 
@@ -54,7 +55,10 @@ C_TAU = 67  # 7   commanded (clipped) torques
 C_MOUTH = 74  # 3   bottle mouth position (row i written at step i + 1: it is the state after mj_step i)
 C_AXZ = 77  # 1   z component of the bottle axis (site x axis)
 C_SAT = 78  # 1   1.0 where a torque was clipped
-N_COLS = 79
+C_EINJ = 79  # 1   energy the stiffness change injected into the controller's spring, ½ eᵀ (K_i − K_{i−1}) e, J
+C_EDIS = 80  # 1   energy the controller's damping dissipated over the step, ėᵀ D ė dt, J
+C_TANK = 81  # 1   energy tank level after the step, J (NaN without the tank)
+N_COLS = 82
 N_OUT = C_P  # first output column
 
 # Float workspace: state carried between steps, then the constants of the episode.
@@ -71,7 +75,12 @@ W_SMALL = 104  # small-angle threshold of the rotation-vector factor (control._S
 W_QLO = 105  # 7   joint lower limits + avoidance margin, rad (control.limit_avoidance)
 W_QHI = 112  # 7   joint upper limits − avoidance margin, rad
 W_KLIM = 119  # joint-limit avoidance stiffness, N·m/rad (0: off)
-N_WS = 120
+W_KPREV = 120  # 6   stiffness used at the previous step (the step's K̇ e energy is taken against it)
+W_TANK = 126  # energy tank level, J
+W_TMAX = 127  # tank level above which dissipated energy is not stored, J
+W_TMIN = 128  # tank level a stiffness increase may not take the tank below, J
+W_DT = 129  # control period, s
+N_WS = 130
 
 # Integer workspace: flags, then counters.
 I_EVERY = 0  # dynamics refresh period, steps
@@ -81,7 +90,9 @@ I_NOISY = 3  # 1: add the measurement noise C_NP / C_NR
 I_MOUTH = 4  # 1: the scene has a bottle mouth site
 I_NSAT = 5  # counter: steps with a clipped torque
 I_NSATJ = 6  # counter: clipped joints summed over steps
-N_IWS = 7
+I_TANK = 7  # 1: energy tank on (stiffness increases it cannot pay are refused)
+I_NREFUSED = 8  # counter: steps whose stiffness increase the tank refused
+N_IWS = 9
 
 # Return codes of step().
 OK = 0
@@ -337,6 +348,22 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         if not _refresh(J, Minv, q, row, ws, iws):
             return NAN_STIFFNESS
 
+    # Energy the stiffness change injects, ½ eᵀ (K_i − K_{i−1}) e, and the energy tank
+    # (Ferraguti, Secchi & Fantuzzi, ICRA 2013): an increase the tank cannot pay without
+    # falling below W_TMIN is refused, the stiffness keeps its previous value in the
+    # directions that rose (decreases go through). C_K is overwritten with the stiffness used.
+    dv = 0.0
+    for a in range(6):
+        dv += 0.5 * e[a] * e[a] * (row[C_K + a] - ws[W_KPREV + a])
+    tank = iws[I_TANK] != 0
+    if tank and dv > 0.0 and ws[W_TANK] - dv < ws[W_TMIN]:
+        dv = 0.0
+        for a in range(6):
+            if row[C_K + a] > ws[W_KPREV + a]:
+                row[C_K + a] = ws[W_KPREV + a]
+            dv += 0.5 * e[a] * e[a] * (row[C_K + a] - ws[W_KPREV + a])
+        iws[I_NREFUSED] += 1
+
     # F = K e + D (V − J v)
     edot = np.empty(6)
     for r in range(6):
@@ -354,6 +381,9 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     else:
         for r in range(6):
             F[r] = row[C_DV + r] * edot[r]
+    pdis = 0.0  # ėᵀ D ė, W
+    for r in range(6):
+        pdis += edot[r] * F[r]
     for r in range(6):
         F[r] += row[C_K + r] * e[r]
     # τ = Jᵀ F + nle + Pn (K_n (q_n − q) − D_n v + τ_lim), τ_lim of control.limit_avoidance
@@ -390,6 +420,17 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     for j in range(7):
         row[C_TAU + j] = tau[j]
         ctrl[j] = tau[j]
+    edis = pdis * ws[W_DT]
+    row[C_EINJ] = dv
+    row[C_EDIS] = edis
+    if tank:  # level' = σ ėᵀDė − max(K̇ e energy, 0), σ = 0 above W_TMAX (no storage)
+        if ws[W_TANK] < ws[W_TMAX]:
+            ws[W_TANK] += edis
+        if dv > 0.0:
+            ws[W_TANK] -= dv
+        row[C_TANK] = ws[W_TANK]
+    for a in range(6):
+        ws[W_KPREV + a] = row[C_K + a]
     return OK
 
 

@@ -21,7 +21,7 @@ column                                 meaning
 ``q_w, q_x, q_y, q_z``                 actual TCP orientation, sign aligned with q_ref
 ``e_x, e_y, e_z``                      position error p_ref − p, m
 ``e_rx, e_ry, e_rz``                   orientation error (controller.orientation_error), rad
-``k_x, k_y, k_z, k_rx, k_ry, k_rz``    stiffness used, N/m and N·m/rad
+``k_x, k_y, k_z, k_rx, k_ry, k_rz``    stiffness used, N/m and N·m/rad (the energy tank may hold it below the reference's)
 ``q0 .. q6``                           joint positions, rad
 ``tau0 .. tau6``                       commanded (clipped) joint torques, N·m
 ``f_contact``                          ‖net contact force on the bottle‖, N
@@ -29,6 +29,10 @@ column                                 meaning
 ``mouth_x, mouth_y, mouth_z``          bottle mouth position, m (NaN without bottle)
 ``tilt``                               angle of the bottle axis (+x_ee) from vertical +z, rad
 ``saturated``                          True where at least one torque was clipped
+``e_inj``                              energy the stiffness change injected, ½ eᵀ (K_i − K_{i−1}) e, J
+``e_diss``                             energy the controller's damping dissipated over the step, ėᵀ D ė dt, J
+``tank``                               energy tank level after the step, J (NaN without the tank)
+``f_ext_x, f_ext_y, f_ext_z``          only with a perturbation: external force on the robot, N (base frame)
 =====================================  =============================================
 """
 
@@ -74,7 +78,9 @@ LOG_COLUMNS = (
     + [f"q{i}" for i in range(7)]
     + [f"tau{i}" for i in range(7)]
     + ["f_contact", "f_cup", "f_table", "mouth_x", "mouth_y", "mouth_z", "tilt", "saturated"]
+    + ["e_inj", "e_diss", "tank"]
 )
+_N_FLOAT = LOG_COLUMNS.index("saturated")  # columns before the boolean one
 
 _LIMIT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
 
@@ -194,7 +200,19 @@ def _controller_settings(cfg: Mapping) -> dict:
     every = int(get("dynamics_update_every", 1))
     if every < 1:
         raise ValueError(f"controller.dynamics_update_every: expected an integer >= 1, got {every}")
+    tank = get("tank", {"enabled": False})
+    if tank.get("enabled", False):
+        missing = [k for k in ("initial", "max", "min") if k not in tank]
+        if missing:
+            raise ValueError(f"controller.tank: missing {missing} (J) with enabled: true")
+        level = (float(tank["initial"]), float(tank["max"]), float(tank["min"]))
+        if not 0.0 <= level[2] <= level[0] <= level[1]:
+            raise ValueError(f"controller.tank: expected 0 <= min <= initial <= max (J), got "
+                             f"min {level[2]}, initial {level[0]}, max {level[1]}")
+    else:
+        level = None
     return {
+        "tank": level,
         "rule": rule,
         "zeta": float(get("zeta", 1.0)),
         "mode": mode,
@@ -221,6 +239,7 @@ def run_episode(
     callback: Callable | None = None,
     data: mujoco.MjData | None = None,
     measurement_noise: Mapping | None = None,
+    perturbation=None,
 ) -> tuple[pd.DataFrame, str, dict]:
     """Track a Cartesian reference with the variable impedance controller.
 
@@ -254,6 +273,9 @@ def run_episode(
         noise on the TCP pose the controller measures, and the ``seed`` of its
         generator. The log keeps the true pose (``p_*``, ``q_*``); its ``e_*``
         columns are the errors the controller saw.
+    perturbation : vicdmp.perturbation.Perturbation, optional
+        External push or moving body: ``before(i, data)`` before every ``mj_step``,
+        ``after(i, data)`` after it; its ``log_columns(n)`` are appended to the log.
 
     Returns
     -------
@@ -265,7 +287,9 @@ def run_episode(
         ``n_steps``, ``n_saturated`` (steps with a clipped torque),
         ``n_saturated_joints`` (sum of clipped joints over steps), ``n_warnings``
         (MuJoCo warnings), ``warnings`` {name: count}, ``stop_step``,
-        ``stop_reason`` (text), ``wall_time_s``, ``step_cost_s``, ``max_contact_force``.
+        ``stop_reason`` (text), ``wall_time_s``, ``step_cost_s``, ``max_contact_force``,
+        ``n_tank_refused`` (steps whose stiffness increase the energy tank refused),
+        ``tank_final_j`` (NaN without the tank).
     """
     dt = float(model.opt.timestep)
     ref = check_reference(reference, dt)
@@ -347,12 +371,17 @@ def run_episode(
     ws[kernels.W_QLO : kernels.W_QLO + 7] = kin.lower + cs["limit_margin"]
     ws[kernels.W_QHI : kernels.W_QHI + 7] = kin.upper - cs["limit_margin"]
     ws[kernels.W_KLIM] = cs["limit_stiffness"]
+    ws[kernels.W_KPREV : kernels.W_KPREV + 6] = Kref[0]
+    ws[kernels.W_DT] = dt
     iws = np.zeros(kernels.N_IWS, dtype=np.int64)
     every = cs["every"]
     iws[kernels.I_EVERY] = every
     iws[kernels.I_ROTVEC] = cs["mode"] == "rotvec"
     iws[kernels.I_INERTIA] = inertia_rule
     iws[kernels.I_NOISY] = noisy
+    if cs["tank"] is not None:
+        iws[kernels.I_TANK] = 1
+        ws[kernels.W_TANK], ws[kernels.W_TMAX], ws[kernels.W_TMIN] = cs["tank"]
     has_mouth = mouth_site >= 0
     iws[kernels.I_MOUTH] = has_mouth
     buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
@@ -396,7 +425,11 @@ def run_episode(
             status, reason = _stop_reason(code, tab[i], t_all[i])
             n_done, stepped = i + 1, False
             break
+        if perturbation is not None:
+            perturbation.before(i, data)
         mj_step(model, data)
+        if perturbation is not None:
+            perturbation.after(i, data)
         if data.ncon:
             fc = _bottle_contacts(model, data, bottle, cups, table, f6)
             if fc is not None:
@@ -436,7 +469,7 @@ def run_episode(
             out[:, kernels.C_P : kernels.C_P + 3],
             q_act,
             out[:, kernels.C_E : kernels.C_E + 6],
-            Kref[rows],
+            out[:, kernels.C_K : kernels.C_K + 6],
             out[:, kernels.C_Q : kernels.C_Q + 7],
             out[:, kernels.C_TAU : kernels.C_TAU + 7],
             buf_f[rows],
@@ -445,8 +478,14 @@ def run_episode(
         ],
         axis=1,
     )
-    df = pd.DataFrame(cols, columns=LOG_COLUMNS[:-1], copy=False)  # cols is fresh: no second copy
+    df = pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False)  # cols is fresh: no second copy
     df["saturated"] = out[:, kernels.C_SAT] != 0.0
+    df["e_inj"] = out[:, kernels.C_EINJ]
+    df["e_diss"] = out[:, kernels.C_EDIS]
+    df["tank"] = out[:, kernels.C_TANK]
+    if perturbation is not None:
+        for name, values in perturbation.log_columns(n_done).items():
+            df[name] = values
     warn_counts = {
         name: int(data.warning.number[int(w)])
         for name, w in mujoco.mjtWarning.__members__.items()
@@ -464,6 +503,8 @@ def run_episode(
         "wall_time_s": wall,
         "step_cost_s": wall / max(n_done, 1),
         "max_contact_force": max_force,
+        "n_tank_refused": int(iws[kernels.I_NREFUSED]),
+        "tank_final_j": float(ws[kernels.W_TANK]) if cs["tank"] is not None else float("nan"),
     }
     if status != "ok":
         log.warning("run_episode: %s (%s) after %d of %d steps", status, reason, n_done, n)
