@@ -85,10 +85,13 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
     ``½ eᵀ K̇ e`` without any motion: raising K while the error is nonzero injects
     energy (METHOD.md §6). Energy-tank arguments (Ferraguti et al. 2013) keep the
     loop passive while the injected energy stays below what the loop has
-    dissipated. Here only the joints' viscous friction ``Σ d_j q̇_j²`` is counted
-    as dissipation (the controller's damping dissipates more), so the initial
-    tank energy the rollout needed, ``tank_needed_j = max_t (injected − dissipated)``,
-    is an upper bound: a rollout with ``tank_needed_j`` = 0 was passive.
+    dissipated. Counted as dissipation are the joints' viscous friction
+    ``Σ d_j q̇_j²`` and, where the log has it (column ``e_diss``), the controller's
+    damping ``ėᵀ D ė``; the initial tank energy the rollout needed is
+    ``tank_needed_j = max_t (injected − dissipated)`` (0: passive), and
+    ``tank_needed_joint_j`` the same with the joints' friction alone (an upper bound).
+    The injected energy is the log's ``e_inj`` (the controller's own ½ eᵀ ΔK e per
+    step) where present, else ½ eᵀ K̇ e from the logged e and K.
 
     Parameters
     ----------
@@ -101,27 +104,37 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
     -------
     dict
         ``energy_injected_j`` (positive part of ∫ ½ eᵀ K̇ e dt), ``energy_dissipated_joint_j``,
-        ``power_injected_max_w``, ``tank_needed_j`` (see above), J and W.
+        ``energy_dissipated_controller_j`` (NaN without ``e_diss``), ``power_injected_max_w``,
+        ``tank_needed_j``, ``tank_needed_joint_j`` (see above), J and W.
     """
     t = log["t"].to_numpy()
     if len(t) < 3:
-        return {"energy_injected_j": 0.0, "energy_dissipated_joint_j": 0.0, "power_injected_max_w": 0.0,
-                "tank_needed_j": 0.0}
+        return {"energy_injected_j": 0.0, "energy_dissipated_joint_j": 0.0,
+                "energy_dissipated_controller_j": 0.0, "power_injected_max_w": 0.0,
+                "tank_needed_j": 0.0, "tank_needed_joint_j": 0.0}
     dt = np.diff(t)
     E = log[["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]].to_numpy()
     K = log[["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]].to_numpy()
     Em = 0.5 * (E[1:] + E[:-1])
     p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
+    if "e_inj" in log:  # the controller's own bookkeeping: row i+1 holds ½ eᵀ (K_{i+1} − K_i) e
+        p_in = np.nan_to_num(log["e_inj"].to_numpy()[1:]) / dt
     q = log[[f"q{i}" for i in range(7)]].to_numpy()
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
     injected = np.cumsum(np.maximum(p_in, 0.0) * dt)
     dissipated = np.cumsum(p_diss * dt)
+    if "e_diss" in log:  # row i: over [t_i, t_i + dt); the interval (i, i+1) of the others
+        ctrl = np.cumsum(np.nan_to_num(log["e_diss"].to_numpy()[:-1]))
+    else:
+        ctrl = np.full_like(dissipated, np.nan)
     return {
         "energy_injected_j": float(injected[-1]),
         "energy_dissipated_joint_j": float(dissipated[-1]),
+        "energy_dissipated_controller_j": float(ctrl[-1]),
         "power_injected_max_w": float(np.max(p_in, initial=0.0)),
-        "tank_needed_j": float(max(0.0, np.max(injected - dissipated))),
+        "tank_needed_j": float(max(0.0, np.max(injected - dissipated - np.nan_to_num(ctrl)))),
+        "tank_needed_joint_j": float(max(0.0, np.max(injected - dissipated))),
     }
 
 

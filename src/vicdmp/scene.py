@@ -255,6 +255,7 @@ def build_model(
     scene_cfg: Mapping,
     bottle_cfg: Mapping | None = None,
     cup_names: Sequence[str] | None = None,
+    obstacle: Mapping | None = None,
 ) -> mujoco.MjModel:
     """Compile the MuJoCo model of the Panda, the table, the cups and the bottle.
 
@@ -271,6 +272,9 @@ def build_model(
         TCP frame); None for a scene without bottle.
     cup_names : sequence of str, optional
         Cups to place (keys of ``scene.cups``); default all of them.
+    obstacle : mapping, optional
+        A ``kind: body`` perturbation: its capsule is added as a mocap body
+        (:func:`vicdmp.perturbation.add_obstacle`).
 
     Returns
     -------
@@ -312,6 +316,10 @@ def build_model(
     _cups(spec, scene_cfg, list(scene_cfg["cups"]) if cup_names is None else list(cup_names))
     if bottle_cfg is not None:
         _bottle(spec, bottle_cfg)
+    if obstacle is not None:
+        from vicdmp.perturbation import add_obstacle
+
+        add_obstacle(spec, obstacle)
     spec.worldbody.add_light(name="top", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0])
 
     model = spec.compile()

@@ -1,0 +1,209 @@
+"""External perturbations of a rollout: a force pulse on a body, a forearm-sized capsule sweeping through the path.
+
+A scenario's ``perturbation`` block (config.yaml, schema ``perturbation``):
+
+- ``kind: force`` — a rectangular force pulse of ``magnitude`` N along
+  ``direction`` (base frame, normalised here), from ``start`` s for
+  ``duration`` s, at the TCP (``at: tcp``, the force acts at the TCP site) or at
+  the centre of mass of a named MuJoCo body (``at: panda_link4``). Applied through
+  ``data.xfrc_applied`` before each ``mj_step`` of the window.
+- ``kind: body`` — a capsule of ``radius`` and ``length`` (m, axis ``axis``),
+  a mocap body (kinematic: its motion is prescribed, the contact cannot stop it)
+  that moves at ``speed`` m/s along ``direction`` and passes the reference TCP
+  position at ``time`` (plus ``offset``, m) on a straight segment of ``travel`` m
+  centred there. It collides with the robot and the bottle only (not the table or
+  the cups).
+
+The log of a perturbed rollout gets the columns ``f_ext_x, f_ext_y, f_ext_z``
+(the external force on the robot, N, base frame: the pulse, or the net contact
+force of the capsule on the robot and bottle), ``w_ext`` (work the environment
+did on the robot over the step, J: ``F·Δp`` of the pushed point for the pulse,
+``F·v_c dt`` with the capsule's velocity for the body) and, for the body,
+``obst_x, obst_y, obst_z`` (the capsule's centre, m).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import mujoco
+import numpy as np
+
+__all__ = ["PERTURBATION_KINDS", "OBSTACLE", "check_perturbation", "add_obstacle", "Perturbation"]
+
+PERTURBATION_KINDS = ("force", "body")
+OBSTACLE = "obstacle"  # body and geom name of the capsule
+
+
+def _unit(v, key: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0.0:
+        raise ValueError(f"{key}: expected a nonzero 3-vector, got {v!r}")
+    return a / np.linalg.norm(a)
+
+
+def check_perturbation(cfg: Mapping, where: str) -> dict:
+    """Validate a ``perturbation`` block; returns a resolved copy (unit directions, floats).
+
+    Raises ValueError naming ``where.<key>``, what was expected and what came.
+    """
+    if not isinstance(cfg, Mapping):
+        raise ValueError(f"{where}: expected a mapping, got {cfg!r}")
+    kind = cfg.get("kind")
+    if kind not in PERTURBATION_KINDS:
+        raise ValueError(f"{where}.kind: expected one of {PERTURBATION_KINDS}, got {kind!r}")
+    need = {"force": ("name", "at", "magnitude", "direction", "start", "duration"),
+            "body": ("name", "radius", "length", "axis", "direction", "speed", "time", "travel")}[kind]
+    missing = [k for k in need if k not in cfg]
+    if missing:
+        raise ValueError(f"{where}: missing {missing} for kind {kind!r}")
+    out = dict(cfg)
+    out["direction"] = _unit(cfg["direction"], f"{where}.direction")
+    positive = ("duration",) if kind == "force" else ("radius", "length", "speed", "travel")
+    for k in positive:
+        if not float(cfg[k]) > 0:
+            raise ValueError(f"{where}.{k}: expected a value > 0, got {cfg[k]!r}")
+    if kind == "force":
+        if not float(cfg["magnitude"]) >= 0 or not float(cfg["start"]) >= 0:
+            raise ValueError(f"{where}: expected magnitude >= 0 N and start >= 0 s, got "
+                             f"{cfg['magnitude']!r}, {cfg['start']!r}")
+    else:
+        out["axis"] = _unit(cfg["axis"], f"{where}.axis")
+        out["offset"] = np.asarray(cfg.get("offset", [0.0, 0.0, 0.0]), dtype=float)
+        if out["offset"].shape != (3,):
+            raise ValueError(f"{where}.offset: expected 3 values (m), got {cfg.get('offset')!r}")
+    return out
+
+
+def add_obstacle(spec: mujoco.MjSpec, cfg: Mapping) -> None:
+    """Add the capsule of a ``kind: body`` perturbation as a mocap body (parked at its start later).
+
+    Contacts with the world body (table) and the cups are excluded: the capsule
+    meets the robot and the bottle only.
+    """
+    axis = np.asarray(cfg["axis"], dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    # quaternion turning the capsule's z axis onto `axis`
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ axis)
+    if c < -1.0 + 1e-12:
+        quat = [0.0, 1.0, 0.0, 0.0]
+    else:
+        w = np.cross(z, axis)
+        quat = (np.array([1.0 + c, *w]) / np.sqrt(2.0 * (1.0 + c))).tolist()
+    body = spec.worldbody.add_body(name=OBSTACLE, mocap=True, pos=[0.0, 0.0, -5.0], quat=quat)
+    body.add_geom(name=OBSTACLE, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                  size=[float(cfg["radius"]), float(cfg["length"]) / 2.0, 0.0], rgba=[0.9, 0.6, 0.5, 0.8])
+    spec.add_exclude(bodyname1="world", bodyname2=OBSTACLE)
+    for b in spec.bodies:
+        if b.name.startswith("cup_"):
+            spec.add_exclude(bodyname1=b.name, bodyname2=OBSTACLE)
+
+
+class Perturbation:
+    """The perturbation of one rollout: applied before each ``mj_step``, measured after it.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        The scene (with the obstacle for ``kind: body``, :func:`add_obstacle`).
+    cfg : mapping
+        A block resolved by :func:`check_perturbation`.
+    n_steps : int
+        Steps of the episode (reference and hold).
+    dt : float
+        Control period, s.
+    P_ref : ndarray, shape (n_ref, 3)
+        Reference TCP positions at the control rate (the capsule's path point).
+    """
+
+    def __init__(self, model: mujoco.MjModel, cfg: Mapping, n_steps: int, dt: float, P_ref: np.ndarray):
+        self.cfg = cfg
+        self._model = model
+        self.kind = cfg["kind"]
+        self.dt = float(dt)
+        self.force = np.zeros((n_steps, 3))
+        self.work = np.zeros(n_steps)
+        self._p0 = np.zeros(3)
+        if self.kind == "force":
+            self.F = float(cfg["magnitude"]) * np.asarray(cfg["direction"], float)
+            self.i_on = int(round(float(cfg["start"]) / dt))
+            self.i_off = self.i_on + max(1, int(round(float(cfg["duration"]) / dt)))
+            at = str(cfg["at"])
+            if at == "tcp":
+                self.site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "tcp")
+                self.body = int(model.site_bodyid[self.site])
+            else:
+                self.site = -1
+                self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, at)
+                if self.body < 0:
+                    raise ValueError(f"perturbation.at: expected 'tcp' or a body of the model, got {at!r}")
+        else:
+            self.mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, OBSTACLE)])
+            self.geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, OBSTACLE)
+            if self.mocap < 0 or self.geom < 0:
+                raise ValueError("perturbation kind body: the model has no obstacle (build it with obstacle=...)")
+            i_c = min(int(round(float(cfg["time"]) / dt)), len(P_ref) - 1)
+            self.centre = np.asarray(P_ref[i_c], float) + np.asarray(cfg["offset"], float)
+            self.v = float(cfg["speed"]) * np.asarray(cfg["direction"], float)
+            half = 0.5 * float(cfg["travel"])
+            self.i_on = int(round((float(cfg["time"]) - half / float(cfg["speed"])) / dt))
+            self.i_off = int(round((float(cfg["time"]) + half / float(cfg["speed"])) / dt))
+            self.t_c = float(cfg["time"])
+            self.half = half
+            self.pos = np.zeros((n_steps, 3))
+            self._f6 = np.zeros(6)
+
+    def _obstacle_at(self, t: float) -> tuple[np.ndarray, bool]:
+        s = float(np.linalg.norm(self.v)) * (t - self.t_c)
+        moving = -self.half < s < self.half
+        s = min(max(s, -self.half), self.half)
+        return self.centre + s * self.v / np.linalg.norm(self.v), moving
+
+    def before(self, i: int, data: mujoco.MjData) -> None:
+        """Set the push (``xfrc_applied``) or the capsule's position for step i."""
+        if self.kind == "force":
+            if self.i_on <= i < self.i_off:
+                point = data.site_xpos[self.site] if self.site >= 0 else data.xipos[self.body]
+                self._p0[:] = point
+                data.xfrc_applied[self.body, :3] = self.F
+                data.xfrc_applied[self.body, 3:] = np.cross(point - data.xipos[self.body], self.F)
+                self.force[i] = self.F
+            elif i == self.i_off:
+                data.xfrc_applied[self.body] = 0.0
+            return
+        pos, _ = self._obstacle_at(i * self.dt)
+        data.mocap_pos[self.mocap] = pos
+        self.pos[i] = pos
+
+    def after(self, i: int, data: mujoco.MjData) -> None:
+        """Measure the step: the work of the pulse, or the capsule's contact force and work."""
+        if self.kind == "force":
+            if self.i_on <= i < self.i_off:
+                point = data.site_xpos[self.site] if self.site >= 0 else data.xipos[self.body]
+                self.work[i] = float(self.F @ (point - self._p0))
+            return
+        if not (self.i_on <= i <= self.i_off) or not data.ncon:
+            return
+        total = np.zeros(3)
+        for j in range(data.ncon):
+            con = data.contact[j]
+            if con.geom1 == self.geom:
+                sign = 1.0  # the force acts from geom1 on geom2 (the robot)
+            elif con.geom2 == self.geom:
+                sign = -1.0
+            else:
+                continue
+            mujoco.mj_contactForce(self._model, data, j, self._f6)
+            total += sign * (con.frame.reshape(3, 3).T @ self._f6[:3])
+        self.force[i] = total
+        moving = self.i_on < i < self.i_off
+        self.work[i] = float(total @ self.v) * self.dt if moving else 0.0
+
+    def log_columns(self, n: int) -> dict[str, np.ndarray]:
+        """The log columns of the first n steps (module docstring)."""
+        cols = {"f_ext_x": self.force[:n, 0], "f_ext_y": self.force[:n, 1], "f_ext_z": self.force[:n, 2],
+                "w_ext": self.work[:n]}
+        if self.kind == "body":
+            cols.update({"obst_x": self.pos[:n, 0], "obst_y": self.pos[:n, 1], "obst_z": self.pos[:n, 2]})
+        return cols

@@ -1,0 +1,94 @@
+"""Tests of vicdmp.perturbation: a push on a resting arm, the capsule's contact, config checks."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from vicdmp.kinematics import PandaKinematics
+from vicdmp.perturbation import Perturbation, check_perturbation
+from vicdmp.quaternion import quat_from_matrix
+from vicdmp.rollout import run_episode
+from vicdmp.scene import build_model
+
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
+Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
+P_START = np.array([0.43, 0.0, 0.78])
+DT = ROBOT["timestep"]
+
+
+@pytest.fixture(scope="module")
+def kin():
+    return PandaKinematics.from_config(ROBOT)
+
+
+@pytest.fixture(scope="module")
+def q_start(kin):
+    return kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+
+
+def _hold(n, k):
+    return {"t": np.arange(n) * DT, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
+            "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile(np.asarray(k, float), (n, 1))}
+
+
+@pytest.mark.parametrize("k_t,direction", [(300.0, [0.0, 1.0, 0.0]), (800.0, [1.0, 0.0, -1.0])])
+def test_push_on_a_resting_arm_displaces_it_by_f_over_k(kin, q_start, k_t, direction):
+    # No bottle (no payload sag); joint friction is viscous only, so it vanishes at rest.
+    model = build_model(ROBOT, SCENE, None)
+    n, f = 3800, 12.0
+    ref = _hold(n, (k_t, k_t, k_t, 50.0, 50.0, 50.0))
+    cfg = check_perturbation({"kind": "force", "name": "push", "at": "tcp", "magnitude": f,
+                              "direction": direction, "start": 0.5, "duration": 2.4}, "perturbation")
+    pert = Perturbation(model, cfg, n, DT, ref["P"])
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert)
+    assert status == "ok"
+    u = np.asarray(direction, float) / np.linalg.norm(direction)
+    p = log[["p_x", "p_y", "p_z"]].to_numpy()
+    settled = (p[2700:2890] - P_START).mean(axis=0)  # the last 0.2 s of the pulse
+    assert settled @ u == pytest.approx(f / k_t, rel=0.05)
+    assert np.linalg.norm(settled - (settled @ u) * u) < 0.05 * f / k_t  # along the push only
+    np.testing.assert_allclose(log[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy()[1000], f * u)
+    assert log["f_ext_x"].iloc[:500].abs().max() == 0.0 and log["f_ext_x"].iloc[2900:].abs().max() == 0.0  # pulse 0.5-2.9 s
+    # the force's work F·Δx over the pulse: F²/K to the displaced spring and its damping
+    assert log["w_ext"].sum() == pytest.approx(f * f / k_t, rel=0.05)
+    # after the pulse the arm returns to the reference
+    assert np.linalg.norm(p[-1] - P_START) < 0.1 * f / k_t
+
+
+def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start):
+    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
+                              "direction": [0, -1, 0], "speed": 0.5, "time": 0.6, "travel": 0.6,
+                              "offset": [0.0, 0.0, 0.0]}, "perturbation")
+    model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
+    n = 1500
+    ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
+    pert = Perturbation(model, cfg, n, DT, ref["P"])
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert)
+    assert status == "ok"
+    obst = log[["obst_x", "obst_y", "obst_z"]].to_numpy()
+    np.testing.assert_allclose(obst[600], P_START, atol=1e-9)  # passes the reference TCP at `time`
+    np.testing.assert_allclose(np.diff(obst[400:800, 1]), -0.5 * DT, atol=1e-12)
+    f = log[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy()
+    assert np.linalg.norm(f, axis=1).max() > 1.0  # it hit the hand or the bottle
+    assert f[:, 1].min() < 0.0  # pushing along its motion (-y)
+    assert log["p_y"].min() < P_START[1] - 0.01  # and displaced the TCP
+    assert log["w_ext"].sum() > 0.0  # the moving body did work on the robot
+
+
+def test_perturbation_config_errors():
+    with pytest.raises(ValueError, match=r"p\.kind: expected one of"):
+        check_perturbation({"kind": "wind"}, "p")
+    with pytest.raises(ValueError, match=r"p: missing \['duration'\]"):
+        check_perturbation({"kind": "force", "name": "a", "at": "tcp", "magnitude": 1.0, "direction": [1, 0, 0],
+                            "start": 0.0}, "p")
+    with pytest.raises(ValueError, match=r"p\.direction: expected a nonzero 3-vector"):
+        check_perturbation({"kind": "force", "name": "a", "at": "tcp", "magnitude": 1.0, "direction": [0, 0, 0],
+                            "start": 0.0, "duration": 1.0}, "p")
+    model = build_model(ROBOT, SCENE, None)
+    cfg = check_perturbation({"kind": "force", "name": "a", "at": "panda_link99", "magnitude": 1.0,
+                              "direction": [1, 0, 0], "start": 0.0, "duration": 1.0}, "p")
+    with pytest.raises(ValueError, match="perturbation.at: expected 'tcp' or a body"):
+        Perturbation(model, cfg, 10, DT, np.zeros((10, 3)))
