@@ -77,6 +77,10 @@ controller:
   nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.3, limit_stiffness: 100.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
+  # Energy tank (Ferraguti, Secchi & Fantuzzi, ICRA 2013), J: stores the damping's dissipation ėᵀDė up to
+  # `max`, pays each stiffness increase ½ eᵀΔKe; an increase that would take it below `min` is refused.
+  # Design values (the paper leaves them to the designer); a scenario switches it on with controller: {tank: {enabled: true}}.
+  tank: {enabled: false, initial: 0.05, max: 0.5, min: 0.001}
 
 scene:
   table: {height: 0.0, size: [1.2, 1.4, 0.04], position: [0.5, 0.0]}  # m: top height, full extents, centre x, y
@@ -129,6 +133,9 @@ experiments:
     pour: [7.0, null]
   payload:                     # mode `payload`: tolerances the stiffness must meet
     sag_fraction: 0.25         # static sag m·g/K ≤ this fraction of the cup's inner radius
+  push:                        # the push test (scenarios with a base and a perturbation; vicdmp.push)
+    tolerance: 0.005           # m, deviation from the unperturbed rollout counted as recovered
+    confidence: 0.95           # of the bootstrap intervals over trials
   scenarios:
     e1_trans200:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
     e1_trans550:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
@@ -168,6 +175,30 @@ experiments:
     damp_inertia_glass:   {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: inertia}}
     damp_sqrt2k_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: sqrt2k}}
     damp_2sqrtk_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: 2sqrtk}}
+    # The push test (vicdmp.perturbation): trial N of a pushed scenario is trial N of its `base` plus the push.
+    # Profiles: learned (e2_middle), constant 200 and 550 N/m (e1_trans200/550), the authors' generalized one, and
+    # the learned one under the energy tank. Pushes: a 15 N, 0.3 s force at the TCP toward -y (a person shoving the
+    # arm aside; well below the 140 N ISO/TS 15066 Table A.2 permits on the hand quasi-statically), during the reach (2 s)
+    # and the pour (8 s); a forearm sweeping through the reach path: a capsule of radius 0.04 m, length 0.26 m
+    # (forearm length ≈ 0.146 × body height 1.78 m, Winter, Biomechanics and Motor Control of Human Movement,
+    # 4th ed. 2009, Fig. 4.1), upright, moving at 0.5 m/s along -y through the point 0.2 m above the reference TCP
+    # at 2 s (it strikes the bottle and the hand; through the TCP itself it drags the arm off its path).
+    push_base_authors: {experiment: push, cup: middle, bottle: plastic, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    push_reach_learned:      {experiment: push, base: e2_middle, perturbation: &push_reach {kind: force, name: reach TCP push, at: tcp, magnitude: 15.0, direction: [0, -1, 0], start: 2.0, duration: 0.3}}
+    push_reach_200:          {experiment: push, base: e1_trans200, perturbation: *push_reach}
+    push_reach_550:          {experiment: push, base: e1_trans550, perturbation: *push_reach}
+    push_reach_authors:      {experiment: push, base: push_base_authors, perturbation: *push_reach}
+    push_reach_learned_tank: {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *push_reach}
+    push_pour_learned:       {experiment: push, base: e2_middle, perturbation: &push_pour {kind: force, name: pour TCP push, at: tcp, magnitude: 15.0, direction: [0, -1, 0], start: 8.0, duration: 0.3}}
+    push_pour_200:           {experiment: push, base: e1_trans200, perturbation: *push_pour}
+    push_pour_550:           {experiment: push, base: e1_trans550, perturbation: *push_pour}
+    push_pour_authors:       {experiment: push, base: push_base_authors, perturbation: *push_pour}
+    push_pour_learned_tank:  {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *push_pour}
+    arm_reach_learned:       {experiment: push, base: e2_middle, perturbation: &arm_reach {kind: body, name: reach forearm sweep, radius: 0.04, length: 0.26, axis: [0, 0, 1], direction: [0, -1, 0], speed: 0.5, time: 2.0, travel: 0.6, offset: [0, 0, 0.2]}}
+    arm_reach_200:           {experiment: push, base: e1_trans200, perturbation: *arm_reach}
+    arm_reach_550:           {experiment: push, base: e1_trans550, perturbation: *arm_reach}
+    arm_reach_authors:       {experiment: push, base: push_base_authors, perturbation: *arm_reach}
+    arm_reach_learned_tank:  {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *arm_reach}
 
 # ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
 generate:

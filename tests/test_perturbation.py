@@ -58,7 +58,7 @@ def test_push_on_a_resting_arm_displaces_it_by_f_over_k(kin, q_start, k_t, direc
     assert np.linalg.norm(p[-1] - P_START) < 0.1 * f / k_t
 
 
-def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start):
+def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start, tmp_path):
     cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
                               "direction": [0, -1, 0], "speed": 0.5, "time": 0.6, "travel": 0.6,
                               "offset": [0.0, 0.0, 0.0]}, "perturbation")
@@ -66,7 +66,8 @@ def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start):
     n = 1500
     ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
     pert = Perturbation(model, cfg, n, DT, ref["P"])
-    log, status, _ = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert)
+    tank = {"enabled": True, "initial": 0.05, "max": 0.5, "min": 0.001}
+    log, status, _ = run_episode(model, kin, ref, {**CTRL, "tank": tank}, q_start, perturbation=pert)
     assert status == "ok"
     obst = log[["obst_x", "obst_y", "obst_z"]].to_numpy()
     np.testing.assert_allclose(obst[600], P_START, atol=1e-9)  # passes the reference TCP at `time`
@@ -76,6 +77,16 @@ def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start):
     assert f[:, 1].min() < 0.0  # pushing along its motion (-y)
     assert log["p_y"].min() < P_START[1] - 0.01  # and displaced the TCP
     assert log["w_ext"].sum() > 0.0  # the moving body did work on the robot
+    # the recording shows the force arrow, the moving capsule and the tank level
+    from vicdmp.recording import FORCE_ARROW_SCALE, read_back, record_rollout
+
+    got = read_back(record_rollout(tmp_path / "push.rrd", log, model, rate_hz=50.0))
+    arrows = got["/world/push/force"]["Arrows3D:vectors"]
+    peak = np.linalg.norm(np.asarray(arrows.tolist(), float), axis=1).max() / FORCE_ARROW_SCALE
+    assert peak == pytest.approx(np.linalg.norm(f, axis=1).max(), rel=1e-5)  # each frame keeps its interval's peak
+    moved = np.asarray(got["/world/push/obstacle"]["Transform3D:translation"].tolist(), float)
+    assert np.ptp(moved[:, 1]) == pytest.approx(0.6, abs=0.02)  # the whole 0.6 m travel
+    assert "/plots/tank" in got
 
 
 def test_perturbation_config_errors():

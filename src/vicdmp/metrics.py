@@ -171,6 +171,14 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
     )
     if joint_damping is not None:
         row.update(passivity(log, joint_damping))
+    kb = outcome.get("kronander_billard")
+    if kb is not None:  # the Kronander–Billard condition along the commanded profile (vicdmp.passivity)
+        row.update({"kb_ok": bool(kb["ok"]), "kb_violations": int(kb["n_violations"]),
+                    "kb_margin_min": float(kb["margin_min"])})
+    tank = outcome.get("tank")
+    if tank is not None:
+        row.update({"tank_enabled": bool(tank["enabled"]), "tank_refused": int(tank["n_refused"]),
+                    "tank_final_j": float(tank["final_j"])})
     return row
 
 
@@ -191,6 +199,7 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
         pour_pos_mean_mm=("pour_pos_mean_mm", "mean"),
         pour_ori_mean_deg=("pour_ori_mean_deg", "mean"),
         **({"tank_needed_j": ("tank_needed_j", "max")} if "tank_needed_j" in metrics else {}),
+        **({"kb_ok": ("kb_ok", "all")} if "kb_ok" in metrics else {}),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
     out["paper"] = [

@@ -400,7 +400,7 @@ def _outcome_markdown(outcome: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _blueprint(has_contact: bool, has_outcome: bool) -> rrb.Blueprint:
+def _blueprint(has_contact: bool, has_outcome: bool, extra_plots: Sequence[tuple[str, str]] = ()) -> rrb.Blueprint:
     plots = [
         rrb.TimeSeriesView(origin="/plots/error", name="pose error"),
         rrb.TimeSeriesView(origin="/plots/stiffness/translation", name="stiffness (N/m)"),
@@ -409,6 +409,7 @@ def _blueprint(has_contact: bool, has_outcome: bool) -> rrb.Blueprint:
     ]
     if has_contact:
         plots.append(rrb.TimeSeriesView(origin="/plots/contact", name="contact force (N)"))
+    plots += [rrb.TimeSeriesView(origin=origin, name=name) for origin, name in extra_plots]
     left: list = [rrb.Spatial3DView(origin="/world", name="scene")]
     if has_outcome:
         left.append(rrb.TextDocumentView(origin="/outcome", name="outcome"))
@@ -500,7 +501,8 @@ def record_rollout(
 
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, send_properties=True)
-        rec.save(tmp, default_blueprint=_blueprint(bool(ccols), outcome is not None) if blueprint else None)
+        extra = [("/plots/tank", "energy tank (J)")] if _has(log_df, "tank") else []
+        rec.save(tmp, default_blueprint=_blueprint(bool(ccols), outcome is not None, extra) if blueprint else None)
         rec.send_recording_name(recording_name or path.stem)
         _send_static(rec, "/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
 
@@ -588,6 +590,7 @@ def record_rollout(
         tilt = cols.frames("tilt")
         if tilt is not None:
             series("/plots/tilt", np.rad2deg(tilt[:, 0]), ["tilt (deg)"])
+        _send_perturbation(rec, log_df, model, idx, times)
         if outcome is not None:
             _send_static(rec, "/outcome", rr.TextDocument(_outcome_markdown(outcome), media_type=rr.MediaType.MARKDOWN))
 
@@ -595,6 +598,47 @@ def record_rollout(
         rec.disconnect()
     log.info("record_rollout: %s, %d frames at %g Hz", path, len(t), rate_hz)
     return path
+
+
+def _has(df: pd.DataFrame, column: str) -> bool:
+    return column in df.columns and bool(np.isfinite(df[column].to_numpy(dtype=float)).any())
+
+
+#: Length of the external-force arrow per newton, m (15 N -> 15 cm).
+FORCE_ARROW_SCALE = 0.01
+
+
+def _send_perturbation(rec: rr.RecordingStream, df: pd.DataFrame, model: mujoco.MjModel, idx: np.ndarray,
+                       times: list) -> None:
+    """The push test's entities: the external force as an arrow at the TCP (``/world/push/force``),
+    the moving capsule (``/world/push/obstacle``) and the energy tank level (``/plots/tank``)."""
+    if _has(df, "f_ext_x") and all(c in df.columns for c in ("p_x", "p_y", "p_z")):
+        F = df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float)
+        # the largest force within each frame's interval, so a short pulse is not skipped between frames
+        edges = np.append(idx, len(df))
+        Fmax = np.array([F[a + np.argmax(np.linalg.norm(F[a:b], axis=1))] if b > a else F[a]
+                         for a, b in zip(edges[:-1], edges[1:])])
+        origins = df[["p_x", "p_y", "p_z"]].to_numpy(dtype=float)[idx]
+        _send_static(rec, "/world/push/force", rr.Arrows3D(vectors=[[0.0, 0.0, 0.0]], colors=[(230, 30, 30)],
+                                                           radii=[0.004]))
+        rec.send_columns("/world/push/force", indexes=times,
+                         columns=rr.Arrows3D.columns(origins=origins, vectors=FORCE_ARROW_SCALE * Fmax))
+    if _has(df, "obst_x"):
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+        radius, half = (float(model.geom_size[g, 0]), float(model.geom_size[g, 1])) if g >= 0 else (0.04, 0.13)
+        quat = model.body_quat[model.geom_bodyid[g]] if g >= 0 else np.array([1.0, 0.0, 0.0, 0.0])
+        axis = matrix_from_quat(np.asarray(quat, float))[:, 2]
+        centres = df[["obst_x", "obst_y", "obst_z"]].to_numpy(dtype=float)[idx]
+        _send_static(rec, "/world/push/obstacle", rr.Capsules3D(lengths=[2 * half], radii=[radius],
+                                                               colors=[(230, 150, 120, 200)]))
+        # a capsule's axis is its local +z from its base: place the base half a length behind the centre
+        rec.send_columns("/world/push/obstacle", indexes=times,
+                         columns=rr.Transform3D.columns(translation=centres - half * axis,
+                                                        quaternion=np.tile(xyzw_from_wxyz(quat), (len(idx), 1))))
+    if _has(df, "tank"):
+        _send_static(rec, "/plots/tank", rr.SeriesLines(names=["tank level (J)"]))
+        rec.send_columns("/plots/tank", indexes=times,
+                         columns=rr.Scalars.columns(scalars=df["tank"].to_numpy(dtype=float)[idx]))
 
 
 def _contact_cols(df: pd.DataFrame) -> list[str]:

@@ -25,6 +25,10 @@ reference a rollout tracks:
 - **Trial variations** (``experiments.variation``) are drawn from a generator
   seeded by (config seed, scenario name, trial): initial joint offsets, bottle
   mass and centre of mass, measurement noise.
+- **Perturbed scenarios** (the push test, :mod:`vicdmp.perturbation`): ``base:
+  <scenario>`` takes every setting of that scenario (the scenario's own keys
+  override them) and draws the trial variations under the base's name, so trial
+  N of the perturbed scenario is trial N of its base plus the ``perturbation``.
 """
 
 from __future__ import annotations
@@ -74,6 +78,8 @@ class Scenario:
     orientation_noise: float  # rad
     seed: int
     controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
+    base: str | None = None  # the unperturbed scenario whose trials this one repeats
+    perturbation: dict | None = None  # resolved by vicdmp.perturbation.check_perturbation
 
 
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
@@ -114,6 +120,18 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
     sc = scenarios[name]
     where = f"experiments.scenarios.{name}"
+    base = sc.get("base")
+    if base is not None:
+        if base not in scenarios:
+            raise ValueError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
+        if "base" in scenarios[base]:
+            raise ValueError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
+        sc = {**scenarios[base], **sc}
+    perturbation = None
+    if "perturbation" in sc:
+        from vicdmp.perturbation import check_perturbation
+
+        perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
     n_trials = int(exp.get("trials", 1))
     if not 0 <= int(trial) < n_trials:
         raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
@@ -136,7 +154,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     if goal_scaling not in ("goal", "none"):
         raise ValueError(f"{where}.goal_scaling: expected 'goal' or 'none', got {goal_scaling!r}")
     variation = exp.get("variation", {})
-    rng = trial_rng(config["seed"], name, trial)
+    rng = trial_rng(config["seed"], name if base is None else base, trial)
     bottle = vary_bottle(bottles[bottle_name], variation, rng)
     q_off = float(variation.get("q_init_std", 0.0)) * rng.standard_normal(7)
     seed = int(rng.integers(2**31 - 1))
@@ -155,6 +173,8 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         orientation_noise=float(variation.get("orientation_noise", 0.0)),
         seed=seed,
         controller=dict(sc.get("controller", {})),
+        base=base,
+        perturbation=perturbation,
     )
 
 

@@ -47,7 +47,11 @@ _SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
 def scenario_config(wildcards):
     """The config a rollout of one scenario sees: editing another scenario reruns nothing here."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
-    exp["scenarios"] = {wildcards.scenario: config["experiments"]["scenarios"][wildcards.scenario]}
+    scenarios = config["experiments"]["scenarios"]
+    exp["scenarios"] = {wildcards.scenario: scenarios[wildcards.scenario]}
+    base = scenarios[wildcards.scenario].get("base")
+    if base in scenarios:  # a perturbed scenario repeats its base's trials
+        exp["scenarios"][base] = scenarios[base]
     cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
@@ -63,6 +67,22 @@ def rollout_files(kind):
     return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
 
 
+def push_scenarios():
+    """The selected perturbed scenarios (those with a `base`) and their bases."""
+    scenarios = config["experiments"]["scenarios"]
+    pushed = [n for n in SCENARIOS if "base" in scenarios[n]]
+    return list(dict.fromkeys(pushed + [scenarios[n]["base"] for n in pushed]))
+
+
+def push_files(kind):
+    """The logs or outcomes the push test reads: every perturbed rollout and its unperturbed base."""
+    pattern = {
+        "log": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",
+        "outcome": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.json",
+    }[kind]
+    return expand(pattern, scenario=push_scenarios(), trial=TRIALS)
+
+
 def all_targets():
     """Every final product of the default run."""
     return [
@@ -76,4 +96,5 @@ def all_targets():
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",
+        *([f"{REPORTS}/tables/push.csv", f"{REPORTS}/figures/push.png"] if push_scenarios() else []),
     ]

@@ -74,3 +74,34 @@ rule figures_experiments:
         f"{LOGS}/benchmarks/figures_experiments.tsv"
     script:
         "../scripts/figures_experiments.py"
+
+
+rule push:
+    input:
+        logs=push_files("log"),
+        outcomes=push_files("outcome"),
+        code=pkg("push", "plots_push", "plots_experiments", "stats", "pipeline/push"),
+    output:
+        csv=report(
+            f"{REPORTS}/tables/push.csv",
+            caption="../report/push.rst",
+            category="3. Experiments",
+            labels={"table": "push test"},
+        ),
+        rollouts=f"{REPORTS}/tables/push_rollouts.csv",
+        figure=report(
+            f"{REPORTS}/figures/push.png",
+            caption="../report/push.rst",
+            category="3. Experiments",
+            labels={"figure": "push test"},
+        ),
+    params:
+        cfg={"scenarios": config["experiments"]["scenarios"], "seed": config["seed"], **config["experiments"]["push"]},
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/push.log",
+    benchmark:
+        f"{LOGS}/benchmarks/push.tsv"
+    script:
+        "../scripts/push.py"

@@ -8,7 +8,7 @@ rule simulate:
         skill=f"{INTERIM}/skill.npz",
         code=pkg(
             "scenario", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
-            "recording", "dmp", "quaternion", "robot_assets", "pipeline/simulate",
+            "recording", "dmp", "quaternion", "robot_assets", "perturbation", "passivity", "pipeline/simulate",
         ),
     output:
         log=f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",

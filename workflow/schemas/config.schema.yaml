@@ -6,6 +6,40 @@ definitions:
   positive: {type: number, exclusiveMinimum: 0}
   vec3: {type: array, items: {type: number}, minItems: 3, maxItems: 3}
   vec7: {type: array, items: {type: number}, minItems: 7, maxItems: 7}
+  tank:
+    type: object
+    description: energy tank of the controller (Ferraguti et al. 2013), J
+    properties:
+      enabled: {type: boolean}
+      initial: {type: number, minimum: 0}
+      max: {type: number, minimum: 0}
+      min: {type: number, minimum: 0}
+    additionalProperties: false
+  perturbation:
+    type: object
+    description: push test (vicdmp.perturbation); force pulse or moving capsule
+    properties:
+      kind: {enum: [force, body]}
+      name: {type: string}
+      at: {type: string}
+      magnitude: {type: number, minimum: 0}
+      direction: {$ref: "#/definitions/vec3"}
+      start: {type: number, minimum: 0}
+      duration: {$ref: "#/definitions/positive"}
+      radius: {$ref: "#/definitions/positive"}
+      length: {$ref: "#/definitions/positive"}
+      axis: {$ref: "#/definitions/vec3"}
+      speed: {$ref: "#/definitions/positive"}
+      time: {type: number, minimum: 0}
+      travel: {$ref: "#/definitions/positive"}
+      offset: {$ref: "#/definitions/vec3"}
+    required: [kind, name, direction]
+    allOf:
+      - if: {properties: {kind: {const: force}}}
+        then: {required: [at, magnitude, start, duration]}
+      - if: {properties: {kind: {const: body}}}
+        then: {required: [radius, length, axis, speed, time, travel]}
+    additionalProperties: false
   bounds:
     type: object
     properties:
@@ -117,6 +151,7 @@ properties:
           max_orientation_error: {$ref: "#/definitions/positive"}
         required: [max_position_error, max_orientation_error]
       dynamics_update_every: {type: integer, minimum: 1}
+      tank: {$ref: "#/definitions/tank"}
     required: [damping, zeta, orientation_error, nullspace, divergence]
   scene:
     type: object
@@ -227,7 +262,10 @@ properties:
                 damping: {enum: [inertia, sqrt2k, 2sqrtk]}
                 zeta: {$ref: "#/definitions/positive"}
                 orientation_error: {enum: [rotvec, quatvec]}
+                tank: {$ref: "#/definitions/tank"}
               additionalProperties: false
+            base: {type: string, description: "unperturbed scenario whose settings and trials this one repeats"}
+            perturbation: {$ref: "#/definitions/perturbation"}
             stiffness:
               type: object
               properties:
@@ -238,8 +276,17 @@ properties:
                 goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
               required: [mode]
               additionalProperties: false
-          required: [cup, bottle, stiffness]
+          anyOf:
+            - required: [cup, bottle, stiffness]
+            - required: [base]
           additionalProperties: false
+      push:
+        type: object
+        properties:
+          tolerance: {$ref: "#/definitions/positive"}
+          confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
+        required: [tolerance, confidence]
+        additionalProperties: false
     required: [trials, hold, k_limits, payload, phases, scenarios]
   paths:
     type: object

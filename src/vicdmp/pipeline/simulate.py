@@ -14,6 +14,8 @@ from vicdmp.dmp import ExtendedDMP
 from vicdmp.fileio import atomic_path, write_table
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
+from vicdmp.passivity import damping_profile, kronander_billard
+from vicdmp.perturbation import Perturbation
 from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
@@ -70,6 +72,25 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
     return reference, made
 
 
+def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dict:
+    """The Kronander–Billard condition along the commanded stiffness and the damping its rule gives.
+
+    The constant mass per direction is the diagonal of the Cartesian inertia
+    ``Λ = (J M⁻¹ Jᵀ)⁻¹`` at the start configuration (the theorem assumes a
+    constant inertia; :mod:`vicdmp.passivity`).
+    """
+    J = kin.jacobian(q_init)
+    lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
+    mass = np.diag(lam).copy()
+    K = np.asarray(reference["K"], dtype=float)
+    D = damping_profile(K, controller["damping"], float(controller.get("zeta", 1.0)), mass)
+    r = kronander_billard(np.asarray(reference["t"], float), K, D, mass)
+    return {"ok": r["ok"], "n_violations": int(r["n_violations"].sum()),
+            "margin_min": float(np.min(r["margin"])), "alpha_lo": r["alpha_lo"].tolist(),
+            "alpha_hi": r["alpha_hi"].tolist(), "worst_t": [None if np.isnan(x) else float(x) for x in r["worst_t"]],
+            "mass": mass.tolist()}
+
+
 def run(
     skill_path: str | os.PathLike,
     config: Mapping[str, Any],
@@ -89,7 +110,9 @@ def run(
     skill = ExtendedDMP.load(skill_path)
     reference, made = reference_for(skill, config, sc)
     exp = config["experiments"]
-    model = build_model(config["robot"], config["scene"], sc.bottle)
+    pert = sc.perturbation
+    obstacle = pert if pert is not None and pert["kind"] == "body" else None
+    model = build_model(config["robot"], config["scene"], sc.bottle, obstacle=obstacle)
     kin = PandaKinematics.from_config(config["robot"])
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
@@ -101,9 +124,14 @@ def run(
         "seed": sc.seed,
     }
     controller = {**config["controller"], **sc.controller}
+    if "tank" in sc.controller:  # a scenario's tank settings complete the config's
+        controller["tank"] = {**config["controller"].get("tank", {}), **sc.controller["tank"]}
+    dt = float(model.opt.timestep)
+    n_steps = len(reference["t"]) + int(round(hold / dt))
+    perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
-        measurement_noise=noise,
+        measurement_noise=noise, perturbation=perturbation,
     )
     outcome = pour_outcome(log_df, config["scene"], sc.bottle, sc.cup)
     outcome.update(
@@ -122,6 +150,15 @@ def run(
         wall_time_s=float(info.get("wall_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
+        tank={"enabled": bool(controller.get("tank", {}).get("enabled", False)),
+              "n_refused": int(info["n_tank_refused"]), "final_j": float(info["tank_final_j"])},
+        kronander_billard=stability_check(reference, controller, kin, q_init),
+        perturbation=None if pert is None else {
+            "name": str(pert["name"]), "kind": pert["kind"], "base": sc.base,
+            "onset_s": float(perturbation.i_on * dt), "end_s": float(perturbation.i_off * dt),
+            "at": str(pert.get("at", "capsule")), "magnitude_n": float(pert.get("magnitude", np.nan)),
+            "speed_m_s": float(pert.get("speed", np.nan)),
+        },
     )
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome,
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}

@@ -1,0 +1,71 @@
+"""Rule `push`: the push test's table and figure from the perturbed rollouts and their unperturbed bases."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+from collections.abc import Mapping, Sequence
+
+import pandas as pd
+
+from vicdmp.fileio import atomic_path, read_table
+from vicdmp.plots_experiments import stiffness_label
+from vicdmp.plots_push import plot_push
+from vicdmp.push import push_metrics, push_table
+
+log = logging.getLogger(__name__)
+
+_NAME = re.compile(r"(?P<scenario>[^/\\]+)[/\\]trial(?P<trial>\d+)\.(json|parquet)$")
+
+
+def _key(path) -> tuple[str, int]:
+    m = _NAME.search(os.fspath(path))
+    if m is None:
+        raise ValueError(f"{path}: expected a rollout file named <scenario>/trial<N>.json or .parquet")
+    return m["scenario"], int(m["trial"])
+
+
+def run(log_paths: Sequence, outcome_paths: Sequence, params: Mapping, out_csv, out_rollouts_csv, out_figure) -> None:
+    """Push metrics per perturbed rollout (against trial N of its base), the table with intervals, the figure.
+
+    ``params``: ``scenarios`` (config experiments.scenarios), ``seed``,
+    ``tolerance`` (m, recovery band) and ``confidence`` of the intervals.
+    """
+    logs = {_key(p): p for p in log_paths}
+    outcomes = {}
+    for p in outcome_paths:
+        with open(p) as fh:
+            outcomes[_key(p)] = json.load(fh)
+    rows = []
+    for (name, trial), oc in sorted(outcomes.items()):
+        pert = oc.get("perturbation")
+        if not pert:
+            continue
+        base = pert["base"]
+        df, _ = read_table(logs[(name, trial)])
+        base_oc = outcomes.get((base, trial))
+        base_df = read_table(logs[(base, trial)])[0] if (base, trial) in logs else None
+        if base_df is None:
+            log.warning("push: no unperturbed rollout %s trial %d for %s: deviation and spill are NaN", base, trial, name)
+        m = push_metrics(df, base_df, float(pert["onset_s"]), float(params["tolerance"]))
+        spill = (base_oc["fraction_in_target"] - oc["fraction_in_target"]) if base_oc else float("nan")
+        tank = bool(oc.get("tank", {}).get("enabled", False))
+        label = stiffness_label(params["scenarios"][base]["stiffness"]) + (" + tank" if tank else "")
+        rows.append({"push": pert["name"], "scenario": name, "base": base, "label": label, "tank": tank,
+                     "mode": oc["stiffness_mode"], "trial": trial, "status": oc["status"],
+                     "success": bool(oc["success"]) and oc["status"] == "ok",
+                     "base_success": bool(base_oc["success"]) if base_oc else None,
+                     "spill_due_to_push": spill, "tank_refused": int(oc.get("tank", {}).get("n_refused", 0)), **m})
+    if not rows:
+        raise ValueError("push: no perturbed rollout among the inputs (expected scenarios with a `perturbation`)")
+    per = pd.DataFrame(rows)
+    table = push_table(rows, seed=int(params["seed"]), confidence=float(params["confidence"]))
+    table = table.merge(per.groupby(["push", "base", "tank"])["label"].first().reset_index(), on=["push", "base", "tank"])
+    with atomic_path(out_rollouts_csv) as tmp:
+        per.to_csv(tmp, index=False, float_format="%.6g")
+    with atomic_path(out_csv) as tmp:
+        table.to_csv(tmp, index=False, float_format="%.4g")
+    plot_push(table, out_figure)
+    log.info("push: %d perturbed rollouts in %d conditions", len(per), len(table))

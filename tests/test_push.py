@@ -1,0 +1,104 @@
+"""Tests of vicdmp.push (push metrics, table) and of the push test through the rule scripts."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vicdmp.push import PUSH_METRICS, push_metrics, push_table
+
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+
+
+def _log(dev_y, force_y, dt=1e-3):
+    n = len(dev_y)
+    df = pd.DataFrame({"t": np.arange(n) * dt})
+    for a in "xyz":
+        df[f"p_ref_{a}"] = 0.0
+        df[f"p_{a}"] = dev_y if a == "y" else 0.0
+        df[f"f_ext_{a}"] = force_y if a == "y" else 0.0
+    df["w_ext"] = force_y * np.gradient(dev_y)
+    return df
+
+
+def test_push_metrics_of_a_known_deviation():
+    n = 3000
+    t = np.arange(n) * 1e-3
+    force = np.where((t >= 1.0) & (t < 1.2), 10.0, 0.0)  # 10 N for 0.2 s
+    dev = np.where(t < 1.0, 0.0, 0.02 * np.exp(-(t - 1.0) / 0.3))  # 20 mm, decaying with τ = 0.3 s
+    base = _log(np.zeros(n), np.zeros(n))
+    m = push_metrics(_log(dev, force), base, onset_s=1.0, tolerance_m=0.005)
+    assert m["peak_force_n"] == 10.0
+    assert m["impulse_ns"] == pytest.approx(2.0, rel=1e-9)
+    assert m["peak_deviation_mm"] == pytest.approx(20.0) and m["peak_error_mm"] == pytest.approx(20.0)
+    assert m["pre_onset_deviation_mm"] == 0.0
+    # below 5 mm from t = 1 + 0.3 ln 4 on; the push ended at its last nonzero sample, 1.199 s
+    assert m["recovery_s"] == pytest.approx(1.0 + 0.3 * np.log(4.0) - 1.199, abs=1.5e-3)
+    assert m["work_net_j"] == pytest.approx(float(np.sum(force * np.gradient(dev))))
+    # never back within the tolerance: NaN; never out of it: 0
+    stuck = np.where(t < 1.0, 0.0, 0.02)
+    assert np.isnan(push_metrics(_log(stuck, force), base, 1.0, 0.005)["recovery_s"])
+    assert push_metrics(_log(0.001 * (t > 1.0), force), base, 1.0, 0.005)["recovery_s"] == 0.0
+    # without the unperturbed rollout, what needs it is NaN
+    m = push_metrics(_log(dev, force), None, 1.0, 0.005)
+    assert np.isnan(m["peak_deviation_mm"]) and np.isnan(m["recovery_s"]) and m["peak_force_n"] == 10.0
+
+
+def test_push_table_means_and_intervals():
+    rows = [{"push": "p", "base": b, "tank": False, "mode": "learned", "trial": i, "success": True,
+             **{k: float(v + i) for k in PUSH_METRICS}} for b, v in (("a", 1.0), ("b", 10.0)) for i in range(3)]
+    table = push_table(rows, seed=1).set_index("base")
+    assert table.loc["a", "peak_force_n"] == pytest.approx(2.0) and table.loc["b", "peak_force_n"] == pytest.approx(11.0)
+    assert table.loc["a", "peak_force_n_lo"] >= 1.0 and table.loc["a", "peak_force_n_hi"] <= 3.0
+    assert table.loc["a", "peak_force_n_lo"] < 2.0 < table.loc["a", "peak_force_n_hi"]
+    assert table.loc["a", "trials"] == 3 and table.loc["a", "not_recovered"] == 0
+    again = push_table(rows, seed=1).set_index("base")
+    assert again.loc["a", "recovery_s_lo"] == table.loc["a", "recovery_s_lo"]  # seeded
+
+
+def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
+    from vicdmp.dmp import ExtendedDMP
+    from vicdmp.fileio import read_table
+    from vicdmp.pipeline.push import run as push_run
+    from vicdmp.pipeline.simulate import run
+    from vicdmp.quaternion import qexp, qmul
+
+    t = np.arange(0, 2.0 + 1e-9, 0.01)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
+    P = np.array([0.43, 0.0, 0.78]) + s[:, None] * np.array([0.10, 0.05, -0.10])
+    Q = qmul(qexp(np.outer(s, [0.0, 0.0, -0.3])), np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476]))
+    K = np.column_stack([200 + 350 * s] * 3 + [20 - 5 * s] * 3)
+    skill = tmp_path / "skill.npz"
+    ExtendedDMP(n_basis=20).fit(t, P, Q, K).save(skill, {"made_by": "test"})
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 1.2
+    cfg["experiments"]["scenarios"]["push_reach_learned"]["perturbation"] = {
+        **cfg["experiments"]["scenarios"]["push_reach_learned"]["perturbation"], "start": 0.5, "duration": 0.2}
+    logs, outcomes = [], []
+    for name in ("e2_middle", "push_reach_learned"):
+        logs.append(tmp_path / name / "trial0.parquet")
+        outcomes.append(tmp_path / name / "trial0.json")
+        logs[-1].parent.mkdir()
+        run(skill, cfg, name, 0, logs[-1], outcomes[-1])
+    base, pushed = (read_table(p)[0] for p in logs)
+    # identical up to the onset (same trial variations and noise), different after
+    np.testing.assert_array_equal(base[["p_x", "p_y", "p_z"]].to_numpy()[:500], pushed[["p_x", "p_y", "p_z"]].to_numpy()[:500])
+    assert np.abs(pushed["p_y"].to_numpy()[600] - base["p_y"].to_numpy()[600]) > 1e-3
+    oc = json.loads(outcomes[1].read_text())
+    assert oc["perturbation"]["base"] == "e2_middle" and oc["perturbation"]["onset_s"] == pytest.approx(0.5)
+    assert oc["kronander_billard"]["ok"] in (True, False) and len(oc["kronander_billard"]["alpha_lo"]) == 6
+    params = {"scenarios": cfg["experiments"]["scenarios"], "seed": cfg["seed"], **cfg["experiments"]["push"]}
+    csv, per_csv, png = tmp_path / "push.csv", tmp_path / "push_rollouts.csv", tmp_path / "push.png"
+    push_run(logs, outcomes, params, csv, per_csv, png)
+    per = pd.read_csv(per_csv)
+    assert len(per) == 1 and per.loc[0, "peak_force_n"] == pytest.approx(15.0)
+    assert per.loc[0, "pre_onset_deviation_mm"] == 0.0 and per.loc[0, "peak_deviation_mm"] > 1.0
+    assert png.stat().st_size > 0 and pd.read_csv(csv).loc[0, "label"] == "learned"
+    with pytest.raises(ValueError, match="push: no perturbed rollout"):
+        push_run(logs[:1], outcomes[:1], params, csv, per_csv, png)

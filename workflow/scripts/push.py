@@ -1,0 +1,15 @@
+"""Rule push: the push test's table and figure (vicdmp.pipeline.push)."""
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])
+
+from vicdmp.pipeline.push import run  # noqa: E402
+
+run(
+    snakemake.input.logs,
+    snakemake.input.outcomes,
+    dict(snakemake.params.cfg),
+    snakemake.output.csv,
+    snakemake.output.rollouts,
+    snakemake.output.figure,
+)
