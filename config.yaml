@@ -177,19 +177,19 @@ experiments:
     damp_2sqrtk_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: 2sqrtk}}
     # The push test (vicdmp.perturbation): trial N of a pushed scenario is trial N of its `base` plus the push.
     # Profiles: learned (e2_middle), constant 200 and 550 N/m (e1_trans200/550), the authors' generalized one, and
-    # the learned one under the energy tank. Pushes: a 15 N, 0.3 s force at the TCP toward -y (a person shoving the
-    # arm aside; well below the 140 N ISO/TS 15066 Table A.2 permits on the hand quasi-statically), during the reach (2 s)
-    # and the pour (8 s); a forearm sweeping through the reach path: a capsule of radius 0.04 m, length 0.26 m
+    # the learned one under the energy tank. Pushes: a 30 N, 0.3 s force at the TCP along +x, the row of cups (a person
+    # shoving the arm; below the 140 N ISO/TS 15066 Table A.2 permits on the hand quasi-statically), during the reach
+    # (2 s) and the pour (8 s; the bottle pours from 7.0 s on); a forearm sweeping through the reach path: a capsule of radius 0.04 m, length 0.26 m
     # (forearm length ≈ 0.146 × body height 1.78 m, Winter, Biomechanics and Motor Control of Human Movement,
     # 4th ed. 2009, Fig. 4.1), upright, moving at 0.5 m/s along -y through the point 0.2 m above the reference TCP
     # at 2 s (it strikes the bottle and the hand; through the TCP itself it drags the arm off its path).
     push_base_authors: {experiment: push, cup: middle, bottle: plastic, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
-    push_reach_learned:      {experiment: push, base: e2_middle, perturbation: &push_reach {kind: force, name: reach TCP push, at: tcp, magnitude: 15.0, direction: [0, -1, 0], start: 2.0, duration: 0.3}}
+    push_reach_learned:      {experiment: push, base: e2_middle, perturbation: &push_reach {kind: force, name: reach TCP push, at: tcp, magnitude: 30.0, direction: [1, 0, 0], start: 2.0, duration: 0.3}}
     push_reach_200:          {experiment: push, base: e1_trans200, perturbation: *push_reach}
     push_reach_550:          {experiment: push, base: e1_trans550, perturbation: *push_reach}
     push_reach_authors:      {experiment: push, base: push_base_authors, perturbation: *push_reach}
     push_reach_learned_tank: {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *push_reach}
-    push_pour_learned:       {experiment: push, base: e2_middle, perturbation: &push_pour {kind: force, name: pour TCP push, at: tcp, magnitude: 15.0, direction: [0, -1, 0], start: 8.0, duration: 0.3}}
+    push_pour_learned:       {experiment: push, base: e2_middle, perturbation: &push_pour {kind: force, name: pour TCP push, at: tcp, magnitude: 30.0, direction: [1, 0, 0], start: 8.0, duration: 0.3}}
     push_pour_200:           {experiment: push, base: e1_trans200, perturbation: *push_pour}
     push_pour_550:           {experiment: push, base: e1_trans550, perturbation: *push_pour}
     push_pour_authors:       {experiment: push, base: push_base_authors, perturbation: *push_pour}

@@ -89,7 +89,8 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
     base, pushed = (read_table(p)[0] for p in logs)
     # identical up to the onset (same trial variations and noise), different after
     np.testing.assert_array_equal(base[["p_x", "p_y", "p_z"]].to_numpy()[:500], pushed[["p_x", "p_y", "p_z"]].to_numpy()[:500])
-    assert np.abs(pushed["p_y"].to_numpy()[600] - base["p_y"].to_numpy()[600]) > 1e-3
+    xyz = ["p_x", "p_y", "p_z"]
+    assert np.linalg.norm(pushed[xyz].to_numpy()[600] - base[xyz].to_numpy()[600]) > 1e-3
     oc = json.loads(outcomes[1].read_text())
     assert oc["perturbation"]["base"] == "e2_middle" and oc["perturbation"]["onset_s"] == pytest.approx(0.5)
     assert oc["kronander_billard"]["ok"] in (True, False) and len(oc["kronander_billard"]["alpha_lo"]) == 6
@@ -97,7 +98,7 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
     csv, per_csv, png = tmp_path / "push.csv", tmp_path / "push_rollouts.csv", tmp_path / "push.png"
     push_run(logs, outcomes, params, csv, per_csv, png)
     per = pd.read_csv(per_csv)
-    assert len(per) == 1 and per.loc[0, "peak_force_n"] == pytest.approx(15.0)
+    assert len(per) == 1 and per.loc[0, "peak_force_n"] == pytest.approx(30.0)
     assert per.loc[0, "pre_onset_deviation_mm"] == 0.0 and per.loc[0, "peak_deviation_mm"] > 1.0
     assert png.stat().st_size > 0 and pd.read_csv(csv).loc[0, "label"] == "learned"
     with pytest.raises(ValueError, match="push: no perturbed rollout"):
