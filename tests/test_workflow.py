@@ -36,6 +36,9 @@ def tiny_config() -> dict:
                  "stiffness": {"mode": "constant", "translation": 550.0, "rotation": 20.0}},
         "t_e2": {"experiment": "E2", "cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}},
         "t_e3": {"experiment": "E3", "cup": "right", "bottle": "glass", "stiffness": {"mode": "payload"}},
+        "t_push": {"experiment": "push", "base": "t_e1", "perturbation": {
+            "kind": "force", "name": "t", "at": "tcp", "magnitude": 20.0, "direction": [1, 0, 0], "start": 0.1,
+            "duration": 0.1}},
     }
     cfg["recording"]["rate_hz"] = 30.0
     return cfg
@@ -87,6 +90,9 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
     assert {"success_rate", "paper"} <= set(summary.columns)
+    push = pd.read_csv(reports / "tables" / "push.csv")
+    assert push.loc[0, "base"] == "t_e1" and push.loc[0, "peak_force_n"] == pytest.approx(20.0)
+    assert (reports / "figures" / "push.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
 

@@ -96,7 +96,11 @@ rule push:
             labels={"figure": "push test"},
         ),
     params:
-        cfg={"scenarios": config["experiments"]["scenarios"], "seed": config["seed"], **config["experiments"]["push"]},
+        cfg={
+            "scenarios": {n: config["experiments"]["scenarios"][n] for n in push_scenarios()},
+            "seed": config["seed"],
+            **config["experiments"]["push"],
+        },
     conda:
         "../envs/vicdmp.yaml"
     log:
