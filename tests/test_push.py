@@ -103,3 +103,25 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
     assert png.stat().st_size > 0 and pd.read_csv(csv).loc[0, "label"] == "learned"
     with pytest.raises(ValueError, match="push: no perturbed rollout"):
         push_run(logs[:1], outcomes[:1], params, csv, per_csv, png)
+
+
+def test_pushed_scenario_config_errors():
+    from vicdmp.errors import InputError
+    from vicdmp.scenario import resolve_scenario
+
+    cfg = copy.deepcopy(CONFIG)
+    sc = cfg["experiments"]["scenarios"]
+    r = resolve_scenario(cfg, "push_pour_550", 1)
+    base = resolve_scenario(cfg, "e1_trans550", 1)
+    assert r.base == "e1_trans550" and r.experiment == "push" and r.stiffness == base.stiffness
+    assert r.seed == base.seed and r.bottle == base.bottle  # the base's trial variations
+    assert r.perturbation["kind"] == "force" and r.perturbation["direction"].tolist() == [1.0, 0.0, 0.0]
+    sc["push_pour_550"] = {**sc["push_pour_550"], "base": "nope"}
+    with pytest.raises(InputError, match=r"experiments\.scenarios\.push_pour_550\.base: no scenario 'nope'"):
+        resolve_scenario(cfg, "push_pour_550", 0)
+    sc["push_pour_550"] = {**sc["push_pour_550"], "base": "push_pour_200"}
+    with pytest.raises(InputError, match="has a base itself"):
+        resolve_scenario(cfg, "push_pour_550", 0)
+    sc["push_pour_550"] = {"base": "e1_trans550", "perturbation": {"kind": "force", "name": "x"}}
+    with pytest.raises(InputError, match=r"push_pour_550\.perturbation: missing \['at', 'magnitude'"):
+        resolve_scenario(cfg, "push_pour_550", 0)

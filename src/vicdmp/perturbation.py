@@ -29,6 +29,8 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
+from vicdmp.errors import InputError
+
 __all__ = ["PERTURBATION_KINDS", "OBSTACLE", "check_perturbation", "add_obstacle", "Perturbation"]
 
 PERTURBATION_KINDS = ("force", "body")
@@ -38,40 +40,40 @@ OBSTACLE = "obstacle"  # body and geom name of the capsule
 def _unit(v, key: str) -> np.ndarray:
     a = np.asarray(v, dtype=float)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) == 0.0:
-        raise ValueError(f"{key}: expected a nonzero 3-vector, got {v!r}")
+        raise InputError(f"{key}: expected a nonzero 3-vector, got {v!r}")
     return a / np.linalg.norm(a)
 
 
 def check_perturbation(cfg: Mapping, where: str) -> dict:
     """Validate a ``perturbation`` block; returns a resolved copy (unit directions, floats).
 
-    Raises ValueError naming ``where.<key>``, what was expected and what came.
+    Raises InputError naming ``where.<key>``, what was expected and what came.
     """
     if not isinstance(cfg, Mapping):
-        raise ValueError(f"{where}: expected a mapping, got {cfg!r}")
+        raise InputError(f"{where}: expected a mapping, got {cfg!r}")
     kind = cfg.get("kind")
     if kind not in PERTURBATION_KINDS:
-        raise ValueError(f"{where}.kind: expected one of {PERTURBATION_KINDS}, got {kind!r}")
+        raise InputError(f"{where}.kind: expected one of {PERTURBATION_KINDS}, got {kind!r}")
     need = {"force": ("name", "at", "magnitude", "direction", "start", "duration"),
             "body": ("name", "radius", "length", "axis", "direction", "speed", "time", "travel")}[kind]
     missing = [k for k in need if k not in cfg]
     if missing:
-        raise ValueError(f"{where}: missing {missing} for kind {kind!r}")
+        raise InputError(f"{where}: missing {missing} for kind {kind!r}")
     out = dict(cfg)
     out["direction"] = _unit(cfg["direction"], f"{where}.direction")
     positive = ("duration",) if kind == "force" else ("radius", "length", "speed", "travel")
     for k in positive:
         if not float(cfg[k]) > 0:
-            raise ValueError(f"{where}.{k}: expected a value > 0, got {cfg[k]!r}")
+            raise InputError(f"{where}.{k}: expected a value > 0, got {cfg[k]!r}")
     if kind == "force":
         if not float(cfg["magnitude"]) >= 0 or not float(cfg["start"]) >= 0:
-            raise ValueError(f"{where}: expected magnitude >= 0 N and start >= 0 s, got "
+            raise InputError(f"{where}: expected magnitude >= 0 N and start >= 0 s, got "
                              f"{cfg['magnitude']!r}, {cfg['start']!r}")
     else:
         out["axis"] = _unit(cfg["axis"], f"{where}.axis")
         out["offset"] = np.asarray(cfg.get("offset", [0.0, 0.0, 0.0]), dtype=float)
         if out["offset"].shape != (3,):
-            raise ValueError(f"{where}.offset: expected 3 values (m), got {cfg.get('offset')!r}")
+            raise InputError(f"{where}.offset: expected 3 values (m), got {cfg.get('offset')!r}")
     return out
 
 
@@ -137,12 +139,12 @@ class Perturbation:
                 self.site = -1
                 self.body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, at)
                 if self.body < 0:
-                    raise ValueError(f"perturbation.at: expected 'tcp' or a body of the model, got {at!r}")
+                    raise InputError(f"perturbation.at: expected 'tcp' or a body of the model, got {at!r}")
         else:
             self.mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, OBSTACLE)])
             self.geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, OBSTACLE)
             if self.mocap < 0 or self.geom < 0:
-                raise ValueError("perturbation kind body: the model has no obstacle (build it with obstacle=...)")
+                raise InputError("perturbation kind body: the model has no obstacle (build it with obstacle=...)")
             i_c = min(int(round(float(cfg["time"]) / dt)), len(P_ref) - 1)
             self.centre = np.asarray(P_ref[i_c], float) + np.asarray(cfg["offset"], float)
             self.v = float(cfg["speed"]) * np.asarray(cfg["direction"], float)
@@ -183,7 +185,7 @@ class Perturbation:
                 point = data.site_xpos[self.site] if self.site >= 0 else data.xipos[self.body]
                 self.work[i] = float(self.F @ (point - self._p0))
             return
-        if not (self.i_on <= i <= self.i_off) or not data.ncon:
+        if not data.ncon:  # also outside the sweep: the parked capsule may touch the arm
             return
         total = np.zeros(3)
         for j in range(data.ncon):
@@ -197,6 +199,8 @@ class Perturbation:
             mujoco.mj_contactForce(self._model, data, j, self._f6)
             total += sign * (con.frame.reshape(3, 3).T @ self._f6[:3])
         self.force[i] = total
+        if not total.any():
+            return
         moving = self.i_on < i < self.i_off
         self.work[i] = float(total @ self.v) * self.dt if moving else 0.0
 

@@ -49,6 +49,7 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
+from vicdmp.errors import InputError
 from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
@@ -204,10 +205,10 @@ def _controller_settings(cfg: Mapping) -> dict:
     if tank.get("enabled", False):
         missing = [k for k in ("initial", "max", "min") if k not in tank]
         if missing:
-            raise ValueError(f"controller.tank: missing {missing} (J) with enabled: true")
+            raise InputError(f"controller.tank: missing {missing} (J) with enabled: true")
         level = (float(tank["initial"]), float(tank["max"]), float(tank["min"]))
         if not 0.0 <= level[2] <= level[0] <= level[1]:
-            raise ValueError(f"controller.tank: expected 0 <= min <= initial <= max (J), got "
+            raise InputError(f"controller.tank: expected 0 <= min <= initial <= max (J), got "
                              f"min {level[2]}, initial {level[0]}, max {level[1]}")
     else:
         level = None

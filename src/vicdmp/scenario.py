@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.errors import InputError
 from vicdmp.outcome import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat
 
@@ -123,9 +124,9 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     base = sc.get("base")
     if base is not None:
         if base not in scenarios:
-            raise ValueError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
+            raise InputError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
         if "base" in scenarios[base]:
-            raise ValueError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
+            raise InputError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
         sc = {**scenarios[base], **sc}
     perturbation = None
     if "perturbation" in sc:

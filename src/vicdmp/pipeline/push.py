@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
+from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, read_table
 from vicdmp.plots_experiments import stiffness_label
 from vicdmp.plots_push import plot_push
@@ -23,7 +24,7 @@ _NAME = re.compile(r"(?P<scenario>[^/\\]+)[/\\]trial(?P<trial>\d+)\.(json|parque
 def _key(path) -> tuple[str, int]:
     m = _NAME.search(os.fspath(path))
     if m is None:
-        raise ValueError(f"{path}: expected a rollout file named <scenario>/trial<N>.json or .parquet")
+        raise InputError(f"{path}: expected a rollout file named <scenario>/trial<N>.json or .parquet")
     return m["scenario"], int(m["trial"])
 
 
@@ -59,7 +60,7 @@ def run(log_paths: Sequence, outcome_paths: Sequence, params: Mapping, out_csv, 
                      "base_success": bool(base_oc["success"]) if base_oc else None,
                      "spill_due_to_push": spill, "tank_refused": int(oc.get("tank", {}).get("n_refused", 0)), **m})
     if not rows:
-        raise ValueError("push: no perturbed rollout among the inputs (expected scenarios with a `perturbation`)")
+        raise InputError("push: no perturbed rollout among the inputs (expected scenarios with a `perturbation`)")
     per = pd.DataFrame(rows)
     table = push_table(rows, seed=int(params["seed"]), confidence=float(params["confidence"]))
     table = table.merge(per.groupby(["push", "base", "tank"])["label"].first().reset_index(), on=["push", "base", "tank"])
