@@ -287,7 +287,7 @@ properties:
           confidence: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1}
         required: [tolerance, confidence]
         additionalProperties: false
-    required: [trials, hold, k_limits, payload, phases, scenarios]
+    required: [trials, hold, k_limits, payload, phases, push, scenarios]
   paths:
     type: object
     properties:
