@@ -182,7 +182,8 @@ experiments:
     # (2 s) and the pour (8 s; the bottle pours from 7.0 s on); a forearm sweeping through the reach path: a capsule of radius 0.04 m, length 0.26 m
     # (forearm length ≈ 0.146 × body height 1.78 m, Winter, Biomechanics and Motor Control of Human Movement,
     # 4th ed. 2009, Fig. 4.1), upright, moving at 0.5 m/s along -y through the point 0.2 m above the reference TCP
-    # at 2 s (it strikes the bottle and the hand; through the TCP itself it drags the arm off its path).
+    # at 2 s (it strikes the bottle and the hand; through the TCP itself it drags the arm off its path), and during
+    # the pour along +x, 6 cm along the bottle from the TCP and 0.185 m above it: it grazes the top of the bottle.
     push_base_authors: {experiment: push, cup: middle, bottle: plastic, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
     push_reach_learned:      {experiment: push, base: e2_middle, perturbation: &push_reach {kind: force, name: reach TCP push, at: tcp, magnitude: 30.0, direction: [1, 0, 0], start: 2.0, duration: 0.3}}
     push_reach_200:          {experiment: push, base: e1_trans200, perturbation: *push_reach}
@@ -199,6 +200,11 @@ experiments:
     arm_reach_550:           {experiment: push, base: e1_trans550, perturbation: *arm_reach}
     arm_reach_authors:       {experiment: push, base: push_base_authors, perturbation: *arm_reach}
     arm_reach_learned_tank:  {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *arm_reach}
+    arm_pour_learned:        {experiment: push, base: e2_middle, perturbation: &arm_pour {kind: body, name: pour forearm sweep, radius: 0.04, length: 0.26, axis: [0, 0, 1], direction: [1, 0, 0], speed: 0.5, time: 8.5, travel: 0.6, offset: [0, 0.06, 0.185]}}
+    arm_pour_200:            {experiment: push, base: e1_trans200, perturbation: *arm_pour}
+    arm_pour_550:            {experiment: push, base: e1_trans550, perturbation: *arm_pour}
+    arm_pour_authors:        {experiment: push, base: push_base_authors, perturbation: *arm_pour}
+    arm_pour_learned_tank:   {experiment: push, base: e2_middle, controller: {tank: {enabled: true}}, perturbation: *arm_pour}
 
 # ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
 generate:

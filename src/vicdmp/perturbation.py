@@ -11,8 +11,9 @@ A scenario's ``perturbation`` block (config.yaml, schema ``perturbation``):
   a mocap body (kinematic: its motion is prescribed, the contact cannot stop it)
   that moves at ``speed`` m/s along ``direction`` and passes the reference TCP
   position at ``time`` (plus ``offset``, m) on a straight segment of ``travel`` m
-  centred there. It collides with the robot and the bottle only (not the table or
-  the cups).
+  centred there; before and after that sweep it is parked out of reach (it
+  appears at the start of its segment when the sweep begins). It collides with
+  the robot and the bottle only (not the table or the cups).
 
 The log of a perturbed rollout gets the columns ``f_ext_x, f_ext_y, f_ext_z``
 (the external force on the robot, N, base frame: the pulse, or the net contact
@@ -35,6 +36,7 @@ __all__ = ["PERTURBATION_KINDS", "OBSTACLE", "check_perturbation", "add_obstacle
 
 PERTURBATION_KINDS = ("force", "body")
 OBSTACLE = "obstacle"  # body and geom name of the capsule
+PARKED = (0.0, 0.0, -5.0)  # m, where the capsule waits outside its sweep (under the table: it touches nothing)
 
 
 def _unit(v, key: str) -> np.ndarray:
@@ -93,7 +95,7 @@ def add_obstacle(spec: mujoco.MjSpec, cfg: Mapping) -> None:
     else:
         w = np.cross(z, axis)
         quat = (np.array([1.0 + c, *w]) / np.sqrt(2.0 * (1.0 + c))).tolist()
-    body = spec.worldbody.add_body(name=OBSTACLE, mocap=True, pos=[0.0, 0.0, -5.0], quat=quat)
+    body = spec.worldbody.add_body(name=OBSTACLE, mocap=True, pos=list(PARKED), quat=quat)
     body.add_geom(name=OBSTACLE, type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                   size=[float(cfg["radius"]), float(cfg["length"]) / 2.0, 0.0], rgba=[0.9, 0.6, 0.5, 0.8])
     spec.add_exclude(bodyname1="world", bodyname2=OBSTACLE)
@@ -156,11 +158,12 @@ class Perturbation:
             self.pos = np.zeros((n_steps, 3))
             self._f6 = np.zeros(6)
 
-    def _obstacle_at(self, t: float) -> tuple[np.ndarray, bool]:
-        s = float(np.linalg.norm(self.v)) * (t - self.t_c)
-        moving = -self.half < s < self.half
+    def _obstacle_at(self, i: int) -> np.ndarray:
+        if not self.i_on <= i <= self.i_off:
+            return np.array(PARKED)
+        s = float(np.linalg.norm(self.v)) * (i * self.dt - self.t_c)
         s = min(max(s, -self.half), self.half)
-        return self.centre + s * self.v / np.linalg.norm(self.v), moving
+        return self.centre + s * self.v / np.linalg.norm(self.v)
 
     def before(self, i: int, data: mujoco.MjData) -> None:
         """Set the push (``xfrc_applied``) or the capsule's position for step i."""
@@ -174,7 +177,7 @@ class Perturbation:
             elif i == self.i_off:
                 data.xfrc_applied[self.body] = 0.0
             return
-        pos, _ = self._obstacle_at(i * self.dt)
+        pos = self._obstacle_at(i)
         data.mocap_pos[self.mocap] = pos
         self.pos[i] = pos
 
@@ -185,7 +188,7 @@ class Perturbation:
                 point = data.site_xpos[self.site] if self.site >= 0 else data.xipos[self.body]
                 self.work[i] = float(self.F @ (point - self._p0))
             return
-        if not data.ncon:  # also outside the sweep: the parked capsule may touch the arm
+        if not (self.i_on <= i <= self.i_off and data.ncon):
             return
         total = np.zeros(3)
         for j in range(data.ncon):
