@@ -103,3 +103,22 @@ def test_perturbation_config_errors():
                               "direction": [1, 0, 0], "start": 0.0, "duration": 1.0}, "p")
     with pytest.raises(ValueError, match="perturbation.at: expected 'tcp' or a body"):
         Perturbation(model, cfg, 10, DT, np.zeros((10, 3)))
+
+
+def test_push_on_a_link_does_work_and_is_released(kin, q_start):
+    import mujoco
+
+    model = build_model(ROBOT, SCENE, None)
+    data = mujoco.MjData(model)
+    n = 1500
+    ref = _hold(n, (500.0, 500.0, 500.0, 50.0, 50.0, 50.0))
+    cfg = check_perturbation({"kind": "force", "name": "elbow", "at": "panda_link4", "magnitude": 30.0,
+                              "direction": [0.0, 1.0, 0.0], "start": 0.2, "duration": 0.5}, "perturbation")
+    pert = Perturbation(model, cfg, n, DT, ref["P"])
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_start, data=data, perturbation=pert)
+    assert status == "ok"
+    assert np.count_nonzero(log["f_ext_y"].to_numpy()) == 500
+    assert log["w_ext"].sum() > 0.0  # the elbow gave way along the push (null space and task space)
+    assert not data.xfrc_applied.any()  # released after the pulse
+    e = np.linalg.norm(log[["e_x", "e_y", "e_z"]].to_numpy(), axis=1)
+    assert e[200:700].max() > 1e-4 and e[-1] < e[200:700].max()  # it disturbs the TCP, which comes back
