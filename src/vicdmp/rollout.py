@@ -32,7 +32,8 @@ column                                 meaning
 ``e_inj``                              energy the stiffness change injected, ½ eᵀ (K_i − K_{i−1}) e, J
 ``e_diss``                             energy the controller's damping dissipated over the step, ėᵀ D ė dt, J
 ``tank``                               energy tank level after the step, J (NaN without the tank)
-``f_ext_x, f_ext_y, f_ext_z``          only with a perturbation: external force on the robot, N (base frame)
+``f_ext_x, f_ext_y, f_ext_z``          only with a perturbation: external force on the robot, N (base frame);
+                                       also ``w_ext`` and ``obst_*`` (:mod:`vicdmp.perturbation`)
 =====================================  =============================================
 """
 
@@ -49,8 +50,8 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
-from vicdmp.errors import InputError
 from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
+from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
 
