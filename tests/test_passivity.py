@@ -130,3 +130,28 @@ def test_kronander_billard_flags_a_violating_profile():
     assert np.all(kdot + alphas * ddot - 2.0 * alphas * k[i] >= 0.0)
     with pytest.raises(ValueError, match="kronander_billard: expected t"):
         kronander_billard(t, K, K[:, :1], m)
+
+
+def test_passivity_metric_counts_the_controller_damping():
+    import pandas as pd
+
+    from vicdmp.metrics import passivity
+
+    n, dt = 1001, 1e-3
+    t = np.arange(n) * dt
+    log = pd.DataFrame({"t": t})
+    for a in ("x", "y", "z", "rx", "ry", "rz"):
+        log[f"e_{a}"] = 0.01 if a == "z" else 0.0
+        log[f"k_{a}"] = 200.0 + 350.0 * t
+    for i in range(7):
+        log[f"q{i}"] = 0.0  # joints still: their friction dissipates nothing
+    injected = 0.5 * 0.01**2 * 350.0 * dt  # per step
+    log["e_inj"] = np.r_[0.0, np.full(n - 1, injected)]
+    log["e_diss"] = 0.5 * injected  # the damping pays half of it
+    p = passivity(log, [1.0] * 7)
+    assert p["energy_injected_j"] == pytest.approx(0.5 * 0.01**2 * 350.0, rel=1e-9)
+    assert p["energy_dissipated_controller_j"] == pytest.approx(0.5 * p["energy_injected_j"], rel=1e-9)
+    assert p["tank_needed_joint_j"] == pytest.approx(p["energy_injected_j"], rel=1e-9)
+    assert p["tank_needed_j"] == pytest.approx(0.5 * p["energy_injected_j"], rel=1e-6)
+    log["e_diss"] = 2.0 * injected
+    assert passivity(log, [1.0] * 7)["tank_needed_j"] == 0.0
