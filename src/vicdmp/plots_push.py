@@ -30,9 +30,10 @@ def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> None:
     """Small multiples: one row per metric, one column per push, a bar per profile with its interval.
 
     ``table`` is :func:`vicdmp.push.push_table`'s (columns ``push``, ``label``,
-    each metric and its ``_lo`` / ``_hi``).
+    each metric and its ``_lo`` / ``_hi``; ``onset_s``, if present, orders the columns).
     """
-    pushes = sorted(table["push"].unique())
+    pushes = list(dict.fromkeys(table.sort_values(["onset_s", "push"])["push"])) if "onset_s" in table else sorted(
+        table["push"].unique())  # in the order they happen
     labels = list(dict.fromkeys(table.sort_values("label")["label"]))
     colors = plt.get_cmap("tab10")(np.arange(len(labels)) % 10)
     fig, axes = plt.subplots(len(PANELS), len(pushes), figsize=(3.2 * len(pushes) + 1.5, 1.9 * len(PANELS)),

@@ -54,7 +54,7 @@ def run(log_paths: Sequence, outcome_paths: Sequence, params: Mapping, out_csv, 
         spill = (base_oc["fraction_in_target"] - oc["fraction_in_target"]) if base_oc else float("nan")
         tank = bool(oc.get("tank", {}).get("enabled", False))
         label = stiffness_label(params["scenarios"][base]["stiffness"]) + (" + tank" if tank else "")
-        rows.append({"push": pert["name"], "scenario": name, "base": base, "label": label, "tank": tank,
+        rows.append({"push": pert["name"], "onset_s": float(pert["onset_s"]), "scenario": name, "base": base, "label": label, "tank": tank,
                      "mode": oc["stiffness_mode"], "trial": trial, "status": oc["status"],
                      "success": bool(oc["success"]) and oc["status"] == "ok",
                      "base_success": bool(base_oc["success"]) if base_oc else None,
@@ -63,7 +63,8 @@ def run(log_paths: Sequence, outcome_paths: Sequence, params: Mapping, out_csv, 
         raise InputError("push: no perturbed rollout among the inputs (expected scenarios with a `perturbation`)")
     per = pd.DataFrame(rows)
     table = push_table(rows, seed=int(params["seed"]), confidence=float(params["confidence"]))
-    table = table.merge(per.groupby(["push", "base", "tank"])["label"].first().reset_index(), on=["push", "base", "tank"])
+    first = per.groupby(["push", "base", "tank"])[["label", "onset_s"]].first().reset_index()
+    table = table.merge(first, on=["push", "base", "tank"]).sort_values(["onset_s", "push", "label"])
     with atomic_path(out_rollouts_csv) as tmp:
         per.to_csv(tmp, index=False, float_format="%.6g")
     with atomic_path(out_csv) as tmp:
