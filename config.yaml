@@ -69,11 +69,33 @@ robot:
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
   integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
   self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
+  friction:                    # joint friction, unknown to the controller (vicdmp.scene.joint_friction)
+    # τ_f(q̇) = φ1/(1+exp(−φ2(q̇+φ3))) − φ1/(1+exp(−φ2·φ3)) per joint, a passive torque every step.
+    # Source: C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano, A. De Luca, "Dynamic identification
+    # of the Franka Emika Panda robot with retrieval of feasible parameters using penalty-based
+    # optimization", IEEE RA-L 4(4), 2019; values of the authors' model (github
+    # marcocognetti/FrankaEmikaPandaDynModel, matlab/dyn_model_panda/get_FrictionTorque.m).
+    phi1: [0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489]            # N·m
+    phi2: [5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336]                   # s/rad
+    phi3: [0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526]   # rad/s
+    frictionloss: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # N·m, dry friction at rest (MuJoCo frictionloss); fitted, README "Sim-to-real"
 
 controller:
-  damping: inertia             # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
+  profile: franka              # conventions (an entry of profiles); a key set here or in a scenario overrides it
+  profiles:
+    # Franka's Cartesian impedance example (franka_ros, cartesian_impedance_example_controller.cpp).
+    franka:
+      damping: 2sqrtk          # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
+      orientation_error: quatvec  # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
+      damped_velocity: absolute   # error: V_d − J q̇ | absolute: −J q̇ (Franka example)
+      torque_rate_limit: 1000.0   # N·m/s, largest change of a commanded torque (1 N·m per ms, Franka example); null: off
+    # The ideal controller (ablation): modal damping, rotation-vector error, twist error, no rate limit.
+    ideal:
+      damping: inertia
+      orientation_error: rotvec
+      damped_velocity: error
+      torque_rate_limit: null
   zeta: 1.0                    # damping ratio of the inertia rule
-  orientation_error: rotvec    # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
   nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.3, limit_stiffness: 100.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)

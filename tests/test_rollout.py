@@ -12,7 +12,12 @@ from vicdmp.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_st
 from vicdmp.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
-ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
+SCENE = CONFIG["scene"]
+# The ideal controller (twist-error damping, rotation vector, no rate limit) on the arm without
+# joint friction: these tests check the control law's own properties; friction and the franka
+# profile are tested in test_sim_to_real.py.
+ROBOT = {k: v for k, v in CONFIG["robot"].items() if k != "friction"}
+CTRL = {**CONFIG["controller"], "profile": "ideal"}
 PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])

@@ -6,6 +6,7 @@ divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
 inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
 feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
+torque-rate limit, the
 saturation clip, the log row and the write of ``ctrl``. The maths is that of
 :mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
 rollout against a loop built from those functions.
@@ -32,7 +33,7 @@ import numba
 import numpy as np
 from numpy.linalg import LinAlgError
 
-__all__ = ["step", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
+__all__ = ["step", "friction", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +72,9 @@ W_SMALL = 104  # small-angle threshold of the rotation-vector factor (control._S
 W_QLO = 105  # 7   joint lower limits + avoidance margin, rad (control.limit_avoidance)
 W_QHI = 112  # 7   joint upper limits − avoidance margin, rad
 W_KLIM = 119  # joint-limit avoidance stiffness, N·m/rad (0: off)
-N_WS = 120
+W_DTAU = 120  # largest torque change per step, N·m (controller torque-rate limit; 0: off)
+W_TPREV = 121  # 7   torque commanded at the previous step, N·m
+N_WS = 128
 
 # Integer workspace: flags, then counters.
 I_EVERY = 0  # dynamics refresh period, steps
@@ -81,7 +84,8 @@ I_NOISY = 3  # 1: add the measurement noise C_NP / C_NR
 I_MOUTH = 4  # 1: the scene has a bottle mouth site
 I_NSAT = 5  # counter: steps with a clipped torque
 I_NSATJ = 6  # counter: clipped joints summed over steps
-N_IWS = 7
+I_NRATE = 7  # counter: steps with a rate-limited torque
+N_IWS = 8
 
 # Return codes of step().
 OK = 0
@@ -380,6 +384,22 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         for j in range(7):
             row[C_TAU + j] = tau[j]
         return NAN_TORQUE
+    dtau = ws[W_DTAU]
+    if dtau > 0.0 and i > 0:  # torque-rate limit (Franka's saturateTorqueRate), from the second step
+        limited = False
+        n_over = 0
+        for j in range(7):
+            prev = ws[W_TPREV + j]
+            if tau[j] > prev + dtau:
+                tau[j] = prev + dtau
+                limited = True
+            elif tau[j] < prev - dtau:
+                tau[j] = prev - dtau
+                limited = True
+            if abs(tau[j]) > ws[W_LIM + j]:
+                n_over += 1
+        if limited:
+            iws[I_NRATE] += 1
     if n_over:
         for j in range(7):
             lim = ws[W_LIM + j]
@@ -390,7 +410,16 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     for j in range(7):
         row[C_TAU + j] = tau[j]
         ctrl[j] = tau[j]
+        ws[W_TPREV + j] = tau[j]
     return OK
+
+
+@_jit
+def friction(v, phi, out):  # pragma: no cover - compiled
+    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.scene.joint_friction`), into ``out``."""
+    for j in range(v.shape[0]):
+        a, b, c = phi[0, j], phi[1, j], phi[2, j]
+        out[j] = a / (1.0 + math.exp(-b * c)) - a / (1.0 + math.exp(-b * (v[j] + c)))
 
 
 @numba.njit(cache=True)

@@ -31,10 +31,33 @@ __all__ = [
     "cartesian_inertia_inv",
     "inertia_damping",
     "vic_torque",
+    "DAMPED_VELOCITIES",
+    "resolve_controller",
 ]
 
 ORIENTATION_ERRORS = ("rotvec", "quatvec")
 DAMPING_RULES = ("sqrt2k", "2sqrtk", "inertia")
+#: What the damping acts on: ``error`` the twist error V_d − J q̇, ``absolute`` the
+#: measured twist −J q̇ (Franka's Cartesian impedance example).
+DAMPED_VELOCITIES = ("error", "absolute")
+
+
+def resolve_controller(cfg) -> dict:
+    """The controller settings of config ``controller`` with its named profile applied.
+
+    ``profile`` names an entry of ``profiles`` (a set of conventions, e.g.
+    ``franka``: Franka's Cartesian impedance example); its keys are the
+    defaults, and every other key of ``cfg`` (e.g. a scenario's ``damping``
+    override) takes precedence. Without ``profile`` the mapping is used as it is.
+    """
+    cfg = dict(cfg)
+    name = cfg.pop("profile", None)
+    profiles = cfg.pop("profiles", None) or {}
+    if name is None:
+        return cfg
+    if name not in profiles:
+        raise ValueError(f"controller.profile: {name!r} is not in controller.profiles (have {sorted(profiles)})")
+    return {**profiles[name], **cfg}
 
 #: Below this rotation angle (rad) the factors θ/sin θ and 1/(2cos(θ/2)) use
 #: their series; the first neglected term is O(θ⁴) ≈ 1e-24.

@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
-from vicdmp.control import _SMALL_ANGLE, DAMPING_RULES, ORIENTATION_ERRORS
+from vicdmp.control import _SMALL_ANGLE, DAMPED_VELOCITIES, DAMPING_RULES, ORIENTATION_ERRORS, resolve_controller
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
 
@@ -176,6 +176,8 @@ def time_bare_steps(model: mujoco.MjModel, n: int = 5000, q=None) -> float:
 
 
 def _controller_settings(cfg: Mapping) -> dict:
+    cfg = resolve_controller(cfg)
+
     def get(key, default=None):
         if key in cfg:
             return cfg[key]
@@ -194,7 +196,16 @@ def _controller_settings(cfg: Mapping) -> dict:
     every = int(get("dynamics_update_every", 1))
     if every < 1:
         raise ValueError(f"controller.dynamics_update_every: expected an integer >= 1, got {every}")
+    rate = cfg.get("torque_rate_limit")
+    rate = 0.0 if rate is None else float(rate)
+    if not rate >= 0:
+        raise ValueError(f"controller.torque_rate_limit: expected a value >= 0 N·m/s or null, got {rate}")
+    damped = cfg.get("damped_velocity", "error")
+    if damped not in DAMPED_VELOCITIES:
+        raise ValueError(f"controller.damped_velocity: expected one of {DAMPED_VELOCITIES}, got {damped!r}")
     return {
+        "rate": rate,
+        "damped": damped,
         "rule": rule,
         "zeta": float(get("zeta", 1.0)),
         "mode": mode,
@@ -286,6 +297,8 @@ def run_episode(
     V6 = np.concatenate([ref["V"], ref["Omega"]], axis=1)[idx]
     if n_hold:
         V6[n_ref:] = 0.0
+    if cs["damped"] == "absolute":  # Franka's example damps the measured twist, not the twist error
+        V6[:] = 0.0
     Kref = ref["K"][idx]
     with np.errstate(invalid="ignore"):
         bad_k = ~(Kref >= 0)  # negative or NaN stiffness
@@ -347,6 +360,7 @@ def run_episode(
     ws[kernels.W_QLO : kernels.W_QLO + 7] = kin.lower + cs["limit_margin"]
     ws[kernels.W_QHI : kernels.W_QHI + 7] = kin.upper - cs["limit_margin"]
     ws[kernels.W_KLIM] = cs["limit_stiffness"]
+    ws[kernels.W_DTAU] = cs["rate"] * dt
     iws = np.zeros(kernels.N_IWS, dtype=np.int64)
     every = cs["every"]
     iws[kernels.I_EVERY] = every
@@ -369,6 +383,15 @@ def run_episode(
     else:  # no bottle: the kernel ignores them (I_MOUTH = 0)
         mouth_pos, mouth_mat = np.zeros(3), np.zeros(9)
     terms, minv = kin.controller_terms, kin.mass_matrix_inverse_upper
+    # Joint friction (vicdmp.scene.joint_friction): the sigmoid of each arm joint, parameters in
+    # jnt_user, applied as a passive torque from the current velocity before every mj_step.
+    # Unknown to the controller, as on the real robot.
+    jids = [int(model.dof_jntid[k]) for k in range(da.start, da.stop)]
+    phi = np.ascontiguousarray(model.jnt_user[jids, :3].T) if model.nuser_jnt >= 3 else np.zeros((3, 7))
+    has_friction = bool(np.any(phi[0] != 0.0))
+    f_arm = data.qfrc_applied[da]  # view
+    friction = kernels.friction
+    friction(v_arm, phi, f_arm)  # compile / load
     step = kernels.step
     mj_step = mujoco.mj_step
     status, reason = "ok", ""
@@ -396,6 +419,8 @@ def run_episode(
             status, reason = _stop_reason(code, tab[i], t_all[i])
             n_done, stepped = i + 1, False
             break
+        if has_friction:
+            friction(v_arm, phi, f_arm)
         mj_step(model, data)
         if data.ncon:
             fc = _bottle_contacts(model, data, bottle, cups, table, f6)
@@ -456,6 +481,7 @@ def run_episode(
         "n_steps": n_done,
         "n_saturated": int(iws[kernels.I_NSAT]),
         "n_saturated_joints": int(iws[kernels.I_NSATJ]),
+        "n_rate_limited": int(iws[kernels.I_NRATE]),
         "n_warnings": int(sum(warn_counts.values())),
         "warnings": warn_counts,
         "stop_step": None if status == "ok" and not stopped_by_callback else n_done - 1,

@@ -37,7 +37,16 @@ import numpy as np
 
 from vicdmp.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
 
-__all__ = ["URDF_ADDITIONS", "ARM_JOINTS", "build_model", "arm_indices", "scene_ids", "srdf_disabled_pairs"]
+__all__ = [
+    "URDF_ADDITIONS",
+    "ARM_JOINTS",
+    "build_model",
+    "arm_indices",
+    "scene_ids",
+    "srdf_disabled_pairs",
+    "friction_parameters",
+    "joint_friction",
+]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +66,10 @@ URDF_ADDITIONS: dict[str, str] = {
     "absent from the URDF; without it joint 7 (0.0067 kg·m²) is within 1.5-3x of the "
     "explicit stability limit at 1 kHz (METHOD.md 6b). Menagerie's Panda uses 0.1.",
     "joint damping": "{robot.damping} N·m·s/rad viscous friction replaces the URDF's 0.003.",
+    "joint friction": "{robot.friction}: the identified sigmoid friction of Gaz et al. (RA-L 2019), "
+    "its parameters (phi1, phi2, phi3) stored per joint in jnt_user and applied by the rollout "
+    "as a passive joint torque every step (see joint_friction), plus dry friction at rest as "
+    "MuJoCo frictionloss (a constraint: a joint under a smaller torque stays put).",
     "actuators": "one torque motor per arm joint (gear 1), ctrlrange = URDF effort limit.",
     "self-collision": "the SRDF's disabled pairs become contact excludes (pairs of links "
     "that are adjacent or can never touch); the base link is fused into the world body, "
@@ -105,6 +118,51 @@ def _quat_x_from_z() -> list[float]:
     return [s, 0.0, s, 0.0]
 
 
+def friction_parameters(robot_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """Joint friction of config ``robot.friction``: sigmoid parameters (3, 7) and frictionloss (7,).
+
+    Without a ``friction`` section both are zero (no friction beyond ``robot.damping``).
+    ``phi1`` N·m, ``phi2`` s/rad, ``phi3`` rad/s (Gaz et al. 2019); ``frictionloss``
+    N·m, one number for every joint or one per joint.
+    """
+    fr = robot_cfg.get("friction")
+    if fr is None:
+        return np.zeros((3, 7)), np.zeros(7)
+    if not isinstance(fr, Mapping):
+        raise ValueError(f"robot.friction: expected a mapping (phi1, phi2, phi3, frictionloss), got {fr!r}")
+    phi = np.stack([_vec(_get(fr, k, "robot.friction"), 7, f"robot.friction.{k}") for k in ("phi1", "phi2", "phi3")])
+    loss = np.asarray(fr.get("frictionloss", 0.0), dtype=float)
+    loss = np.broadcast_to(loss, (7,)).copy() if loss.ndim == 0 else _vec(loss, 7, "robot.friction.frictionloss")
+    if np.any(phi[:2] < 0) or np.any(loss < 0) or not np.all(np.isfinite(loss)):
+        raise ValueError("robot.friction: expected phi1, phi2 and frictionloss >= 0")
+    return phi, loss
+
+
+def joint_friction(v, phi, out=None) -> np.ndarray:
+    r"""Identified joint friction torque of Gaz et al. (RA-L 2019), N·m, for joint velocities ``v`` (rad/s).
+
+    .. math:: τ_f(\dot q) = \frac{φ_1}{1 + e^{-φ_2(\dot q + φ_3)}} - \frac{φ_1}{1 + e^{-φ_2 φ_3}}
+
+    per joint (zero at rest). It is the torque the motor spends on friction
+    (τ = M q̈ + c + g + τ_f), so it acts on the joint as −τ_f.
+
+    Parameters
+    ----------
+    v : array_like, shape (7,) or (n, 7)
+    phi : array_like, shape (3, 7)
+        Rows φ1 (N·m), φ2 (s/rad), φ3 (rad/s).
+    out : ndarray, optional
+        Buffer of v's shape.
+    """
+    phi1, phi2, phi3 = np.asarray(phi, dtype=float)
+    v = np.asarray(v, dtype=float)
+    r = phi1 / (1.0 + np.exp(-phi2 * (v + phi3))) - phi1 / (1.0 + np.exp(-phi2 * phi3))
+    if out is None:
+        return r
+    out[...] = r
+    return out
+
+
 # ---------------------------------------------------------------------- pieces
 def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
     armature = _vec(_get(robot_cfg, "armature", "robot"), 7, "robot.armature")
@@ -126,12 +184,15 @@ def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
         axis = np.asarray(joint.axis, dtype=float)
         body.pos = np.asarray(body.pos, dtype=float) + opening * axis
         spec.delete(joint)
-    for name, a, c in zip(ARM_JOINTS, armature, damping):
+    phi, loss = friction_parameters(robot_cfg)
+    spec.nuser_jnt = 3  # (phi1, phi2, phi3) of the sigmoid friction, read by the rollout
+    for k, (name, a, c) in enumerate(zip(ARM_JOINTS, armature, damping)):
         joint = spec.joint(name)
         joint.armature = float(a)
         # MuJoCo 4: damping is (linear, higher-order terms); only the linear term is used.
         joint.damping = [float(c), 0.0, 0.0]
-        joint.frictionloss = 0.0
+        joint.frictionloss = float(loss[k])
+        joint.userdata = phi[:, k].tolist()
     for i, name in enumerate(ARM_JOINTS, start=1):
         act = spec.add_actuator(name=f"motor{i}", target=name)
         act.trntype = mujoco.mjtTrn.mjTRN_JOINT

@@ -94,13 +94,38 @@ properties:
       finger_opening: {type: number, minimum: 0, maximum: 0.04}
       integrator: {enum: [implicitfast, euler, implicit, rk4]}
       self_collision: {enum: [srdf, "off", all]}
+      friction:
+        type: object
+        properties:
+          phi1: {$ref: "#/definitions/vec7"}
+          phi2: {$ref: "#/definitions/vec7"}
+          phi3: {$ref: "#/definitions/vec7"}
+          frictionloss:
+            oneOf:
+              - {type: number, minimum: 0}
+              - {type: array, items: {type: number, minimum: 0}, minItems: 7, maxItems: 7}
+        required: [phi1, phi2, phi3]
+        additionalProperties: false
     required: [ee_frame, armature, damping, timestep, q_home]
   controller:
     type: object
     properties:
+      profile: {type: string}
+      profiles:
+        type: object
+        additionalProperties:
+          type: object
+          properties:
+            damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+            orientation_error: {enum: [rotvec, quatvec]}
+            damped_velocity: {enum: [error, absolute]}
+            torque_rate_limit: {type: [number, "null"], minimum: 0}
+          additionalProperties: false
       damping: {enum: [inertia, sqrt2k, 2sqrtk]}
       zeta: {$ref: "#/definitions/positive"}
       orientation_error: {enum: [rotvec, quatvec]}
+      damped_velocity: {enum: [error, absolute]}
+      torque_rate_limit: {type: [number, "null"], minimum: 0}
       nullspace:
         type: object
         properties:
@@ -117,7 +142,7 @@ properties:
           max_orientation_error: {$ref: "#/definitions/positive"}
         required: [max_position_error, max_orientation_error]
       dynamics_update_every: {type: integer, minimum: 1}
-    required: [damping, zeta, orientation_error, nullspace, divergence]
+    required: [zeta, nullspace, divergence]
   scene:
     type: object
     properties:
@@ -224,9 +249,12 @@ properties:
             controller:
               type: object
               properties:
+                profile: {type: string}
                 damping: {enum: [inertia, sqrt2k, 2sqrtk]}
                 zeta: {$ref: "#/definitions/positive"}
                 orientation_error: {enum: [rotvec, quatvec]}
+                damped_velocity: {enum: [error, absolute]}
+                torque_rate_limit: {type: [number, "null"], minimum: 0}
               additionalProperties: false
             stiffness:
               type: object

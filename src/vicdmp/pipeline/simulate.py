@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.control import resolve_controller
 from vicdmp.dmp import ExtendedDMP
 from vicdmp.fileio import atomic_path, write_table
 from vicdmp.kinematics import PandaKinematics
@@ -100,7 +101,7 @@ def run(
         "orientation": sc.orientation_noise,
         "seed": sc.seed,
     }
-    controller = {**config["controller"], **sc.controller}
+    controller = resolve_controller({**config["controller"], **sc.controller})
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
         measurement_noise=noise,
