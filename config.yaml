@@ -63,7 +63,7 @@ dmp:
 robot:
   ee_frame: panda_hand_tcp     # pinocchio / URDF frame that libfranka's O_T_EE reports
   armature: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]        # kg·m², reflected rotor inertia (URDF has none)
-  damping: [1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]         # N·m·s/rad, joint friction (URDF has almost none)
+  damping: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]         # N·m·s/rad, extra viscous joint damping; 0: robot.friction (identified) is the joints' whole friction
   timestep: 0.001              # s, physics and control period (1 kHz)
   q_home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] # rad, IK seed and null-space posture
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
@@ -78,7 +78,11 @@ robot:
     phi1: [0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489]            # N·m
     phi2: [5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336]                   # s/rad
     phi3: [0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526]   # rad/s
-    frictionloss: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # N·m, dry friction at rest (MuJoCo frictionloss); fitted, README "Sim-to-real"
+    # Dry friction at rest (MuJoCo frictionloss), one level per joint group (joints 1-4, the large
+    # drives; joints 5-7, the wrist): the only values fitted to the real execution in
+    # ../shared/demos/franka-executions (README "Sim-to-real").
+    frictionloss: [1.6, 1.6, 1.6, 1.6, 0.6, 0.6, 0.6]  # N·m
+    solimp: [0.99, 0.999, 0.001]  # MuJoCo solimp of the frictionloss constraint: near-hard, a joint held below its level does not creep
 
 controller:
   profile: franka              # conventions (an entry of profiles); a key set here or in a scenario overrides it

@@ -69,7 +69,8 @@ URDF_ADDITIONS: dict[str, str] = {
     "joint friction": "{robot.friction}: the identified sigmoid friction of Gaz et al. (RA-L 2019), "
     "its parameters (phi1, phi2, phi3) stored per joint in jnt_user and applied by the rollout "
     "as a passive joint torque every step (see joint_friction), plus dry friction at rest as "
-    "MuJoCo frictionloss (a constraint: a joint under a smaller torque stays put).",
+    "MuJoCo frictionloss (a constraint: a joint under a smaller torque stays put; its impedance "
+    "{robot.friction.solimp} near-hard, so a joint held below the level does not creep).",
     "actuators": "one torque motor per arm joint (gear 1), ctrlrange = URDF effort limit.",
     "self-collision": "the SRDF's disabled pairs become contact excludes (pairs of links "
     "that are adjacent or can never touch); the base link is fused into the world body, "
@@ -138,6 +139,16 @@ def friction_parameters(robot_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     return phi, loss
 
 
+def _friction_solimp(robot_cfg: Mapping) -> list[float] | None:
+    imp = (robot_cfg.get("friction") or {}).get("solimp")
+    if imp is None:
+        return None
+    a = _vec(imp, 3, "robot.friction.solimp")
+    if not (0 < a[0] <= a[1] < 1 and a[2] > 0):
+        raise ValueError(f"robot.friction.solimp: expected 0 < d0 <= dwidth < 1 and width > 0, got {imp!r}")
+    return a.tolist()
+
+
 def joint_friction(v, phi, out=None) -> np.ndarray:
     r"""Identified joint friction torque of Gaz et al. (RA-L 2019), N·m, for joint velocities ``v`` (rad/s).
 
@@ -185,6 +196,7 @@ def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
         body.pos = np.asarray(body.pos, dtype=float) + opening * axis
         spec.delete(joint)
     phi, loss = friction_parameters(robot_cfg)
+    solimp = _friction_solimp(robot_cfg)
     spec.nuser_jnt = 3  # (phi1, phi2, phi3) of the sigmoid friction, read by the rollout
     for k, (name, a, c) in enumerate(zip(ARM_JOINTS, armature, damping)):
         joint = spec.joint(name)
@@ -192,6 +204,8 @@ def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
         # MuJoCo 4: damping is (linear, higher-order terms); only the linear term is used.
         joint.damping = [float(c), 0.0, 0.0]
         joint.frictionloss = float(loss[k])
+        if solimp is not None:
+            joint.solimp_friction = solimp + [0.5, 2.0]  # MuJoCo's default midpoint and power
         joint.userdata = phi[:, k].tolist()
     for i, name in enumerate(ARM_JOINTS, start=1):
         act = spec.add_actuator(name=f"motor{i}", target=name)

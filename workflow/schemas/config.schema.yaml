@@ -104,6 +104,7 @@ properties:
             oneOf:
               - {type: number, minimum: 0}
               - {type: array, items: {type: number, minimum: 0}, minItems: 7, maxItems: 7}
+          solimp: {type: array, items: {type: number, minimum: 0, maximum: 1}, minItems: 3, maxItems: 3}
         required: [phi1, phi2, phi3]
         additionalProperties: false
     required: [ee_frame, armature, damping, timestep, q_home]
