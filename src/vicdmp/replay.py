@@ -38,6 +38,8 @@ __all__ = [
     "read_row_reference",
     "reference_table",
     "write_reference",
+    "held_reference",
+    "parse_stiffness",
     "replay",
 ]
 
@@ -263,6 +265,21 @@ def reference_table(reference: Mapping) -> pd.DataFrame:
     """The reference as a table of :data:`REFERENCE_COLUMNS` + :data:`TWIST_COLUMNS`."""
     A = np.column_stack([reference["t"], reference["P"], reference["Q"], reference["K"], reference["V"], reference["Omega"]])
     return pd.DataFrame(A, columns=REFERENCE_COLUMNS + TWIST_COLUMNS)
+
+
+def held_reference(reference: Mapping, hold: float, dt: float) -> dict:
+    """The reference with its last pose and stiffness held for ``hold`` s (zero twist), as a rollout holds it."""
+    n_hold = int(round(hold / dt))
+    if n_hold <= 0:
+        return {k: np.asarray(v) for k, v in reference.items()}
+    n = len(reference["t"])
+    idx = np.minimum(np.arange(n + n_hold), n - 1)
+    out = {k: np.asarray(reference[k])[idx] for k in ("P", "Q", "K", "V", "Omega")}
+    out["t"] = reference["t"][0] + dt * np.arange(n + n_hold)
+    out["t"][:n] = reference["t"]
+    out["V"][n:] = 0.0
+    out["Omega"][n:] = 0.0
+    return out
 
 
 def write_reference(path, reference: Mapping) -> None:

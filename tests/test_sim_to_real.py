@@ -1,0 +1,250 @@
+"""Sim-to-real: joint friction, the franka controller profile, `vicdmp replay` / `vicdmp export`, sim_vs_real."""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vicdmp import cli
+from vicdmp.control import resolve_controller
+from vicdmp.dmp import ExtendedDMP
+from vicdmp.errors import InputError
+from vicdmp.fileio import read_table
+from vicdmp.kinematics import PandaKinematics
+from vicdmp.pipeline.simulate import run
+from vicdmp.quaternion import align_sign, qexp, qmul
+from vicdmp.replay import read_reference, reference_table, write_reference
+from vicdmp.rollout import run_episode
+from vicdmp.scene import arm_indices, build_model, friction_parameters, joint_friction
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = yaml.safe_load((ROOT / "config.yaml").read_text())
+ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
+EXECUTIONS = ROOT.parent / "shared" / "demos" / "franka-executions"
+DT = ROBOT["timestep"]
+
+
+# ---------------------------------------------------------------------- friction model
+def test_sigmoid_friction_matches_the_published_formula_and_opposes_motion():
+    phi, _ = friction_parameters(ROBOT)
+    fr = ROBOT["friction"]
+    for v in (-0.5, -0.05, 0.0, 0.01, 0.2, 1.5):
+        tau = joint_friction(np.full(7, v), phi)
+        for j in range(7):
+            a, b, c = fr["phi1"][j], fr["phi2"][j], fr["phi3"][j]
+            expected = a / (1 + np.exp(-b * (v + c))) - a / (1 + np.exp(-b * c))
+            assert tau[j] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+    assert np.all(joint_friction(np.zeros(7), phi) == 0.0)
+    # monotone in the velocity: it resists motion either way, saturating below phi1
+    v = np.linspace(-2, 2, 401)[:, None] * np.ones(7)
+    tau = joint_friction(v, phi)
+    assert np.all(np.diff(tau, axis=0) > 0)
+    assert np.all(np.abs(tau) < np.asarray(fr["phi1"]))
+    # the compiled step applies the same torque, with the acting sign
+    from vicdmp import _kernels
+
+    out = np.empty(7)
+    _kernels.friction(np.full(7, 0.3), phi, out)
+    np.testing.assert_allclose(out, -joint_friction(np.full(7, 0.3), phi), rtol=1e-12)
+
+
+def _one_joint_under_torque(tau: float, loss: float, joint: int = 6, seconds: float = 0.5):
+    """Arm under gravity compensation (MuJoCo's own bias, the bottle-free arm), plus ``tau`` on one joint."""
+    robot = copy.deepcopy(ROBOT)
+    robot["friction"]["frictionloss"] = loss
+    model = build_model(robot, SCENE, None)
+    data = mujoco.MjData(model)
+    qa, da, aa = arm_indices(model)
+    data.qpos[qa] = ROBOT["q_home"]
+    mujoco.mj_forward(model, data)
+    q0 = data.qpos[qa].copy()
+    for _ in range(int(seconds / DT)):
+        mujoco.mj_forward(model, data)
+        data.ctrl[aa] = data.qfrc_bias[da]
+        data.ctrl[aa[joint]] += tau
+        mujoco.mj_step(model, data)
+    return data.qpos[qa] - q0
+
+
+def test_joint_at_rest_under_a_torque_below_its_dry_friction_stays_put():
+    loss = ROBOT["friction"]["frictionloss"][6]
+    held = _one_joint_under_torque(0.8 * loss, loss)
+    # stuck: the soft constraint (robot.friction.solimp) leaves a creep of ~0.2 mrad in 0.5 s
+    assert abs(held[6]) < 1e-3
+    moved = _one_joint_under_torque(1.5 * loss, loss)
+    assert moved[6] > 0.05  # above the level it turns
+    free = _one_joint_under_torque(0.8 * loss, 0.0)
+    assert free[6] > 0.05  # the same torque turns the joint without dry friction
+
+
+# ---------------------------------------------------------------------- franka profile
+def test_franka_profile_is_the_default_and_scenario_keys_override_it():
+    ctrl = resolve_controller(CONFIG["controller"])
+    assert CONFIG["controller"]["profile"] == "franka"
+    assert ctrl["damping"] == "2sqrtk" and ctrl["orientation_error"] == "quatvec"
+    assert ctrl["damped_velocity"] == "absolute" and ctrl["torque_rate_limit"] == 1000.0
+    over = resolve_controller({**CONFIG["controller"], "damping": "inertia"})
+    assert over["damping"] == "inertia" and over["orientation_error"] == "quatvec"
+    with pytest.raises(ValueError, match="controller.profile"):
+        resolve_controller({**CONFIG["controller"], "profile": "nope"})
+
+
+def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
+    kin = PandaKinematics.from_config(ROBOT)
+    model = build_model(ROBOT, SCENE, None)
+    p0 = np.array([0.43, 0.0, 0.78])
+    q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])
+    q_init = kin.ik(p0, q0, np.array(ROBOT["q_home"]))
+    n = 300
+    P = np.tile(p0, (n, 1))
+    P[100:] += [0.03, 0.0, 0.0]  # a 3 cm step of the reference at 0.1 s
+    ref = {"t": np.arange(n) * DT, "P": P, "V": np.zeros((n, 3)),
+           "Q": np.tile(q0, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([2000.0] * 3 + [50.0] * 3, (n, 1))}
+    cols = [f"tau{j}" for j in range(7)]
+    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q_init)
+    rate = np.abs(np.diff(log[cols].to_numpy(), axis=0)).max()
+    assert status == "ok" and info["n_rate_limited"] > 0
+    assert rate <= 1000.0 * DT + 1e-9  # 1 N·m per ms
+    # without the limit the 3 cm step at 2000 N/m asks for a jump of several N·m
+    log2, _, info2 = run_episode(model, kin, ref, {**CONFIG["controller"], "torque_rate_limit": None}, q_init)
+    assert info2["n_rate_limited"] == 0
+    assert np.abs(np.diff(log2[cols].to_numpy(), axis=0)).max() > 5 * 1000.0 * DT
+
+
+# ---------------------------------------------------------------------- replay / export
+@pytest.fixture(scope="module")
+def skill_path(tmp_path_factory) -> Path:
+    t = np.arange(0, 2.0 + 1e-9, 0.01)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
+    P = np.array([0.43, 0.0, 0.78]) + s[:, None] * np.array([0.10, 0.05, -0.10])
+    Q = qmul(qexp(np.outer(s, [0.0, 0.0, -0.3])), np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476]))
+    K = np.column_stack([200 + 350 * s] * 3 + [20 - 5 * s] * 3)
+    path = tmp_path_factory.mktemp("skill") / "skill.npz"
+    ExtendedDMP(n_basis=20).fit(t, P, Q, K).save(path, {"made_by": "test"})
+    return path
+
+
+def _short_config(tmp_path: Path) -> Path:
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.4
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_export_then_replay_reproduces_the_workflow_rollout(skill_path, tmp_path):
+    cfg_path = _short_config(tmp_path)
+    cfg = yaml.safe_load(cfg_path.read_text())
+    run(skill_path, cfg, "e1_translearn", 1, tmp_path / "wf.parquet", tmp_path / "wf.json", None)
+    ref_csv = tmp_path / "ref.csv"
+    assert cli.main(["export", "--config", str(cfg_path), "--skill", str(skill_path), "--scenario", "e1_translearn",
+                     "--trial", "1", "--out", str(ref_csv)]) == 0
+    header = ref_csv.read_text().splitlines()[0].split(",")
+    assert header[:14] == ["t", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z", "k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
+    out = tmp_path / "replay"
+    assert cli.main(["replay", "--config", str(cfg_path), "--reference", str(ref_csv), "--bottle", "plastic",
+                     "--out", str(out), "--scenario", "e1_translearn", "--trial", "1", "--no-recording"]) == 0
+    wf, _ = read_table(tmp_path / "wf.parquet")
+    rp, _ = read_table(out / "log.parquet")
+    assert list(rp.columns) == list(wf.columns) and len(rp) == len(wf) == 401
+    num = [c for c in wf.columns if c != "saturated"]
+    np.testing.assert_allclose(rp[num].to_numpy(), wf[num].to_numpy(), rtol=1e-9, atol=1e-9)
+    a, b = json.loads((tmp_path / "wf.json").read_text()), json.loads((out / "outcome.json").read_text())
+    assert (a["success"], a["status"], a["reason"]) == (b["success"], b["status"], b["reason"])
+
+
+def test_cli_replays_a_tiny_row_layout_reference(tmp_path):
+    n = 150
+    p = np.array([0.43, 0.0, 0.78]) + np.outer(np.linspace(0, 1, n), [0.01, 0.0, 0.0])
+    rows = np.vstack([p.T, np.tile([[0.7071067811865476], [0.0], [0.7071067811865476], [0.0]], n)])  # qx qy qz qw
+    ref = tmp_path / "ref.txt"
+    np.savetxt(ref, rows)
+    out = tmp_path / "out"
+    assert cli.main(["replay", "--config", str(ROOT / "config.yaml"), "--reference", str(ref), "--bottle", "plastic",
+                     "--stiffness", "550,550,550,20,20,20", "--hold", "0.05", "--out", str(out)]) == 0
+    log, meta = read_table(out / "log.parquet")
+    assert len(log) == n + 50 and meta["status"] == "ok"
+    np.testing.assert_allclose(log[["k_x", "k_rz"]].to_numpy(), [[550.0, 20.0]] * len(log))
+    np.testing.assert_allclose(log[["p_ref_x"]].to_numpy()[n:], p[-1, 0])  # the last pose held
+    assert (out / "recording.rrd").stat().st_size > 0
+    assert json.loads((out / "outcome.json").read_text())["bottle"] == "plastic"
+
+
+def _table(n=20):
+    t = np.arange(n) * DT
+    return pd.DataFrame({"t": t, "p_x": 0.43, "p_y": 0.0, "p_z": 0.78, "q_w": 0.0, "q_x": 0.7071067811865476,
+                         "q_y": 0.0, "q_z": 0.7071067811865476, "k_x": 550.0, "k_y": 550.0, "k_z": 550.0,
+                         "k_rx": 20.0, "k_ry": 20.0, "k_rz": 20.0})
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda d: d.drop(columns="k_ry"), r"missing column\(s\) \['k_ry'\]"),
+        (lambda d: d.assign(t=d["t"].where(d.index != 7, d["t"][5])), r"line 9, column 't': expected t increasing"),
+        (lambda d: d.assign(t=d["t"] * np.where(d.index >= 10, 1.5, 1.0)), r"line 12, column 't': expected a uniform step"),
+        (lambda d: d.assign(q_w=np.where(d.index == 4, 0.3, 0.0)), r"line 6, columns q_w/q_x/q_y/q_z: expected a unit quaternion"),
+        (lambda d: d.assign(p_y=np.where(d.index == 3, np.nan, 0.0)), r"line 5, column 'p_y': expected a finite number"),
+        (lambda d: d.assign(k_x=np.where(d.index == 2, "abc", "550")), r"line 4, column 'k_x': expected a number"),
+    ],
+)
+def test_replay_rejects_bad_tables_naming_file_row_and_column(tmp_path, edit, match):
+    path = tmp_path / "bad.csv"
+    edit(_table()).to_csv(path, index=False)
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match=match) as exc:
+        read_reference(path, DT)
+    assert str(path) in str(exc.value)
+    assert cli.main(["replay", "--config", str(ROOT / "config.yaml"), "--reference", str(path), "--bottle", "plastic",
+                     "--out", str(out)]) == 2
+    assert not out.exists()  # nothing written
+
+
+def test_replay_rejects_bad_row_layouts(tmp_path):
+    rows = np.vstack([np.tile([[0.43], [0.0], [0.78]], 10), np.tile([[0.7071067811865476], [0.0], [0.7071067811865476], [0.0]], 10)])
+    path = tmp_path / "ref.txt"
+    np.savetxt(path, rows[:6])
+    with pytest.raises(InputError, match=r"6 rows, expected 7"):
+        read_reference(path, DT, [550] * 3 + [20] * 3)
+    np.savetxt(path, rows)
+    with pytest.raises(InputError, match=r"no stiffness"):
+        read_reference(path, DT)
+    kfile = tmp_path / "k.txt"
+    np.savetxt(kfile, np.full((5, 10), 300.0))
+    with pytest.raises(InputError, match=r"k.txt: 5 rows, expected 6"):
+        read_reference(path, DT, str(kfile))
+    np.savetxt(kfile, np.full((6, 9), 300.0))
+    with pytest.raises(InputError, match=r"9 columns, expected 10"):
+        read_reference(path, DT, str(kfile))
+    bad = rows.copy()
+    bad[6, 3] = 0.2  # qw of sample 4
+    np.savetxt(path, bad)
+    with pytest.raises(InputError, match=r"column 4: expected a unit quaternion"):
+        read_reference(path, DT, [550] * 3 + [20] * 3)
+    np.savetxt(kfile, np.full((6, 10), 300.0))
+    np.savetxt(path, rows)
+    ref = read_reference(path, DT, str(kfile))
+    assert ref["K"].shape == (10, 6) and np.all(ref["K"] == 300.0)
+
+
+def test_reference_table_round_trips_through_csv_and_parquet(tmp_path):
+    rng = np.random.default_rng(CONFIG["seed"])
+    n = 30
+    q = rng.standard_normal((n, 4))
+    ref = {"t": 0.25 + np.arange(n) * DT, "P": rng.standard_normal((n, 3)), "V": rng.standard_normal((n, 3)),
+           "Q": q / np.linalg.norm(q, axis=1, keepdims=True), "Omega": rng.standard_normal((n, 3)),
+           "K": rng.uniform(10, 600, (n, 6))}
+    for suffix in (".csv", ".parquet"):
+        write_reference(tmp_path / f"r{suffix}", ref)
+        back = read_reference(tmp_path / f"r{suffix}", DT)
+        back["Q"] = align_sign(back["Q"], ref["Q"])  # the reader makes the signs continuous: the same rotations
+        for k in ref:
+            np.testing.assert_allclose(back[k], ref[k], rtol=1e-14, atol=1e-15, err_msg=f"{suffix} {k}")
+    assert list(reference_table(ref).columns)[-6:] == ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"]
