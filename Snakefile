@@ -16,6 +16,7 @@ include: "workflow/rules/common.smk"
 include: "workflow/rules/learn.smk"
 include: "workflow/rules/simulate.smk"
 include: "workflow/rules/experiments.smk"
+include: "workflow/rules/sim_vs_real.smk"
 
 
 rule all:

@@ -118,6 +118,15 @@ scene:
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
     gravity: 9.81               # m/s², as the MuJoCo scene
 
+# ---------------------------------------------------------------- sim-to-real (rule sim_vs_real)
+sim_vs_real:                   # a real execution replayed in the simulator; the rule runs only where dir exists
+  dir: ../shared/demos/franka-executions   # read-only real data (README there)
+  reference: reference_pose_e1.txt         # 7 rows x y z qx qy qz qw at 1 kHz (the commanded pose)
+  executed: executed_pose_k550_r20.txt     # measured O_T_EE (libfranka text log, 1 kHz, last pose held)
+  stiffness: [550.0, 550.0, 550.0, 20.0, 20.0, 20.0]  # N/m ×3, N·m/rad ×3: the execution's constant stiffness
+  bottle: plastic              # scene.bottles entry held (0.25 kg bottle with water)
+  windows: [[0.0, 4.0], [4.0, 11.0], [11.0, 15.0]]  # s, windows of the mean errors (11-15 s: the arm at rest)
+
 # ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
 recording:
   rate_hz: 50.0                 # Hz, viewer rate of body poses, stiffness ellipsoids, liquid and time series

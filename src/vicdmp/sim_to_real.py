@@ -21,7 +21,7 @@ import pandas as pd
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, quat_angle
 
-__all__ = ["read_execution", "window_errors", "error_series", "compare_table"]
+__all__ = ["read_execution", "window_errors", "error_series", "compare_table", "plot_sim_vs_real"]
 
 log = logging.getLogger(__name__)
 
@@ -92,3 +92,38 @@ def compare_table(real: Sequence[Mapping], sim: Sequence[Mapping]) -> pd.DataFra
             "rot_ratio": s["rot_deg"] / r["rot_deg"],
         })
     return pd.DataFrame(rows)
+
+
+def plot_sim_vs_real(t_real, e_real, t_sim, e_sim, table: pd.DataFrame, path, title: str = "") -> None:
+    """Real and simulated error time series overlaid (position norm, rotation angle), windows marked.
+
+    ``e_real``, ``e_sim``: tuples (position error m, rotation angle rad) per sample.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vicdmp.fileio import atomic_path
+
+    fig, axes = plt.subplots(2, 1, figsize=(8.0, 5.6), sharex=True)
+    scales = (1e3, np.rad2deg(1.0))
+    labels = ("‖p − p_ref‖ (mm)", "rotation angle (°)")
+    cols = (("real_pos_mm", "sim_pos_mm"), ("real_rot_deg", "sim_rot_deg"))
+    for k, ax in enumerate(axes):
+        ax.plot(t_real, scales[k] * e_real[k], color="k", lw=1.0, label="real Panda")
+        ax.plot(t_sim, scales[k] * e_sim[k], color="tab:orange", lw=1.0, label="simulation")
+        for _, row in table.iterrows():
+            a, b = (float(x) for x in row["window"].removesuffix(" s").split("-"))
+            ax.axvline(a, color="0.8", lw=0.8)
+            ax.hlines([row[cols[k][0]], row[cols[k][1]]], a, b, colors=["k", "tab:orange"], linestyles=":", lw=1.2)
+        ax.set_ylabel(labels[k])
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].set_xlabel("t (s)")
+    if title:
+        axes[0].set_title(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
+    plt.close(fig)

@@ -76,4 +76,5 @@ def all_targets():
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",
+        *sim_vs_real_targets(),
     ]

@@ -188,6 +188,24 @@ properties:
           exit_speed: {type: [number, "null"], minimum: 0}
           gravity: {$ref: "#/definitions/positive"}
     required: [table, cup, cups, bottles]
+  sim_vs_real:
+    type: object
+    properties:
+      dir: {type: string}
+      reference: {type: string}
+      executed: {type: string}
+      stiffness:
+        type: array
+        items: {type: number, minimum: 0}
+        minItems: 6
+        maxItems: 6
+      bottle: {type: string}
+      windows:
+        type: array
+        minItems: 1
+        items: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2}
+    required: [dir, reference, executed, stiffness, bottle, windows]
+    additionalProperties: false
   recording:
     type: object
     properties:

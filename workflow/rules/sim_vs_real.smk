@@ -1,0 +1,44 @@
+# The simulated Panda against a real execution of the same reference (config sim_vs_real):
+# only where the execution folder exists (../shared in the project's CI and checkouts).
+
+
+def sim_vs_real_targets():
+    """The rule's products, or none where config sim_vs_real.dir is absent."""
+    s2r = config.get("sim_vs_real")
+    if not s2r or not os.path.isdir(s2r["dir"]):
+        return []
+    return [f"{REPORTS}/tables/sim_vs_real.csv", f"{REPORTS}/figures/sim_vs_real.png"]
+
+
+rule sim_vs_real:
+    input:
+        reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
+        executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
+        code=pkg(
+            "sim_to_real", "replay", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
+            "quaternion", "io", "robot_assets", "pipeline/sim_vs_real",
+        ),
+    output:
+        table=report(
+            f"{REPORTS}/tables/sim_vs_real.csv",
+            caption="../report/sim_vs_real.rst",
+            category="2. Simulation",
+            labels={"table": "simulation vs real Panda"},
+        ),
+        figure=report(
+            f"{REPORTS}/figures/sim_vs_real.png",
+            caption="../report/sim_vs_real.rst",
+            category="2. Simulation",
+            labels={"figure": "simulation vs real Panda"},
+        ),
+    params:
+        cfg={k: config[k] for k in ("robot", "controller", "scene", "experiments", "sim_vs_real")},
+        out_dir=f"{INTERIM}/sim_vs_real",
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/sim_vs_real.log",
+    benchmark:
+        f"{LOGS}/benchmarks/sim_vs_real.tsv"
+    script:
+        "../scripts/sim_vs_real.py"

@@ -1,0 +1,8 @@
+"""Rule sim_vs_real: the simulated Panda against a real execution (vicdmp.pipeline.sim_vs_real)."""
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])
+
+from vicdmp.pipeline.sim_vs_real import run  # noqa: E402
+
+run(dict(snakemake.params.cfg), snakemake.params.out_dir, snakemake.output.table, snakemake.output.figure)
