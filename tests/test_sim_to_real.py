@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from vicdmp import cli
-from vicdmp.control import resolve_controller
+from vicdmp.control import pose_error, resolve_controller
 from vicdmp.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
@@ -23,6 +23,7 @@ from vicdmp.quaternion import align_sign, qexp, qmul
 from vicdmp.replay import read_reference, reference_table, write_reference
 from vicdmp.rollout import run_episode
 from vicdmp.scene import arm_indices, build_model, friction_parameters, joint_friction
+from vicdmp.sim_to_real import read_execution, window_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "config.yaml").read_text())
@@ -248,3 +249,50 @@ def test_reference_table_round_trips_through_csv_and_parquet(tmp_path):
         for k in ref:
             np.testing.assert_allclose(back[k], ref[k], rtol=1e-14, atol=1e-15, err_msg=f"{suffix} {k}")
     assert list(reference_table(ref).columns)[-6:] == ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"]
+
+
+# ---------------------------------------------------------------------- sim vs real
+def test_window_errors_average_each_window():
+    t = np.arange(0, 3.0, DT)
+    e_p = np.where(t < 1.0, 0.01, 0.03)
+    e_r = np.deg2rad(np.where(t < 2.0, 5.0, 10.0))
+    rows = window_errors(t, e_p, e_r, [[0, 1], [1, 3], [2, 3]])
+    assert [r["pos_mm"] for r in rows] == pytest.approx([10.0, 30.0, 30.0])
+    assert [r["rot_deg"] for r in rows] == pytest.approx([5.0, 7.5, 10.0], rel=1e-3)
+    with pytest.raises(InputError, match="holds no sample"):
+        window_errors(t, e_p, e_r, [[5, 6]])
+
+
+needs_executions = pytest.mark.skipif(not EXECUTIONS.is_dir(), reason="../shared/demos/franka-executions absent")
+
+
+@needs_executions
+def test_real_controller_logs_the_quaternion_vector_error_of_the_franka_profile():
+    """The execution's logged error is p − p_ref and vec(q q_ref⁻¹): the franka profile's error, sign reversed."""
+    s2r = CONFIG["sim_vs_real"]
+    ex = read_execution(EXECUTIONS, s2r["reference"], s2r["executed"], DT, s2r["stiffness"])
+    logged = np.loadtxt(EXECUTIONS / "executed_error_k550_r20.txt", max_rows=len(ex["t"]))
+    sel = slice(0, None, 50)
+    ours = np.array([pose_error(p, q, pr, qr, mode="quatvec")
+                     for p, q, pr, qr in zip(ex["P"][sel], ex["Q"][sel], ex["P_ref"][sel], ex["Q_ref"][sel])])
+    assert np.median(np.linalg.norm(-ours[:, :3] - logged[sel, :3], axis=1)) < 1e-3  # m
+    d_rot = np.linalg.norm(-ours[:, 3:] - logged[sel, 3:], axis=1)
+    assert np.median(d_rot) < 0.1 * np.median(np.linalg.norm(logged[sel, 3:], axis=1))
+    # the rotation vector would be about twice as large
+    rv = np.array([pose_error(p, q, pr, qr, mode="rotvec")[3:]
+                   for p, q, pr, qr in zip(ex["P"][sel], ex["Q"][sel], ex["P_ref"][sel], ex["Q_ref"][sel])])
+    ratio = np.median(np.linalg.norm(rv, axis=1)) / np.median(np.linalg.norm(logged[sel, 3:], axis=1))
+    assert ratio == pytest.approx(2.0, rel=0.05)
+
+
+@needs_executions
+def test_simulation_tracks_like_the_real_panda_within_15_percent(tmp_path):
+    from vicdmp.pipeline.sim_vs_real import run as run_sim_vs_real
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["sim_vs_real"]["dir"] = str(EXECUTIONS)
+    run_sim_vs_real(cfg, tmp_path / "rollout", tmp_path / "t.csv", tmp_path / "f.png")
+    table = pd.read_csv(tmp_path / "t.csv")
+    assert len(table) == 3 and (tmp_path / "f.png").stat().st_size > 0
+    assert np.all(np.abs(table["pos_ratio"] - 1.0) <= 0.15), table
+    assert np.all(np.abs(table["rot_ratio"] - 1.0) <= 0.15), table

@@ -17,6 +17,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEFILE = REPO / "Snakefile"
+EXECUTIONS = REPO.parent / "shared" / "demos" / "franka-executions"
 
 pytestmark = pytest.mark.slow
 
@@ -38,6 +39,7 @@ def tiny_config() -> dict:
         "t_e3": {"experiment": "E3", "cup": "right", "bottle": "glass", "stiffness": {"mode": "payload"}},
     }
     cfg["recording"]["rate_hz"] = 30.0
+    cfg["sim_vs_real"]["dir"] = str(EXECUTIONS)  # the rule joins the DAG only where the folder exists
     return cfg
 
 
@@ -89,6 +91,23 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert {"success_rate", "paper"} <= set(summary.columns)
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
+    # the real execution replayed (only where ../shared is present)
+    s2r = reports / "tables" / "sim_vs_real.csv"
+    if EXECUTIONS.is_dir():
+        assert len(pd.read_csv(s2r)) == len(cfg["sim_vs_real"]["windows"])
+        assert (reports / "figures" / "sim_vs_real.png").read_bytes()[:4] == b"\x89PNG"
+    else:
+        assert not s2r.exists()
+
+
+def test_sim_vs_real_joins_the_dag_only_where_the_execution_folder_exists(workdir: Path, tmp_path: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    cfg["sim_vs_real"]["dir"] = str(tmp_path / "no-such-folder")
+    wd = tmp_path / "absent"
+    wd.mkdir()
+    (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    jobs = planned_jobs(wd)
+    assert "sim_vs_real" not in jobs and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
 
 
 def test_second_run_does_nothing(workdir: Path):

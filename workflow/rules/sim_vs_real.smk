@@ -32,7 +32,10 @@ rule sim_vs_real:
             labels={"figure": "simulation vs real Panda"},
         ),
     params:
-        cfg={k: config[k] for k in ("robot", "controller", "scene", "experiments", "sim_vs_real")},
+        cfg={
+            **{k: config[k] for k in ("robot", "controller", "scene", "recording", "sim_vs_real") if k in config},
+            "experiments": {"reference_cup": config["experiments"].get("reference_cup", "middle")},
+        },
         out_dir=f"{INTERIM}/sim_vs_real",
     conda:
         "../envs/vicdmp.yaml"
