@@ -48,9 +48,11 @@ def test_simulate_writes_consistent_log_outcome_and_recording(skill_path, tmp_pa
     np.testing.assert_array_equal(log[["k_rx", "k_ry", "k_rz"]].to_numpy(), 20.0)
     assert log["k_x"].iloc[0] < log["k_x"].iloc[-1]
     # the robot starts near its reference (the trial's joint offset, 0.01 rad std, moves the TCP by
-    # about a centimetre) and the impedance pulls it onto the path
+    # about a centimetre) and the impedance pulls it along the path: at 200-375 N/m on a reference
+    # moving at up to 0.17 m/s, the joints' dry friction and the damping of the measured twist
+    # (franka profile) keep it several centimetres behind, as on the real Panda (README, Sim-to-real)
     err = np.linalg.norm(log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[["p_x", "p_y", "p_z"]].to_numpy(), axis=1)
-    assert err[0] < 0.03 and err.max() < 0.05
+    assert err[0] < 0.03 and err.max() < 0.1
     # the recording holds the logged values at its own rate
     rec = read_back(out_rrd)
     series = rec["/plots/stiffness/translation"]
