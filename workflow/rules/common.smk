@@ -63,6 +63,14 @@ def rollout_files(kind):
     return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
 
 
+def sim_vs_real_targets():
+    """The rule's products, or none where config sim_vs_real.dir is absent."""
+    s2r = config.get("sim_vs_real")
+    if not s2r or not os.path.isdir(s2r["dir"]):
+        return []
+    return [f"{REPORTS}/tables/sim_vs_real.csv", f"{REPORTS}/figures/sim_vs_real.png"]
+
+
 def all_targets():
     """Every final product of the default run."""
     return [

@@ -2,14 +2,6 @@
 # only where the execution folder exists (../shared in the project's CI and checkouts).
 
 
-def sim_vs_real_targets():
-    """The rule's products, or none where config sim_vs_real.dir is absent."""
-    s2r = config.get("sim_vs_real")
-    if not s2r or not os.path.isdir(s2r["dir"]):
-        return []
-    return [f"{REPORTS}/tables/sim_vs_real.csv", f"{REPORTS}/figures/sim_vs_real.png"]
-
-
 rule sim_vs_real:
     input:
         reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
