@@ -296,3 +296,19 @@ def test_simulation_tracks_like_the_real_panda_within_15_percent(tmp_path):
     assert len(table) == 3 and (tmp_path / "f.png").stat().st_size > 0
     assert np.all(np.abs(table["pos_ratio"] - 1.0) <= 0.15), table
     assert np.all(np.abs(table["rot_ratio"] - 1.0) <= 0.15), table
+
+
+def test_passivity_counts_the_joint_friction_as_dissipation():
+    from vicdmp.metrics import passivity
+
+    n, qdot = 1001, 0.1
+    t = np.arange(n) * DT
+    log = pd.DataFrame({"t": t, **{f"e_{a}": 0.0 for a in ("x", "y", "z", "rx", "ry", "rz")},
+                        **{f"k_{a}": 500.0 for a in ("x", "y", "z", "rx", "ry", "rz")},
+                        **{f"q{i}": qdot * t for i in range(7)}})
+    fr = ROBOT["friction"]
+    phi, loss = friction_parameters(ROBOT)
+    expected = t[-1] * float(np.sum(joint_friction(np.full(7, qdot), phi) * qdot + loss * qdot))
+    p = passivity(log, [0.0] * 7, fr)
+    assert p["energy_dissipated_joint_j"] == pytest.approx(expected, rel=1e-6)
+    assert passivity(log, [0.0] * 7)["energy_dissipated_joint_j"] == 0.0

@@ -78,7 +78,7 @@ def tracking_errors(log: pd.DataFrame, phases: Mapping[str, Sequence[float | Non
     return out
 
 
-def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, float]:
+def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction: Mapping | None = None) -> dict[str, float]:
     """Energy a changing stiffness injects, against the energy the joints' friction dissipates.
 
     With a time-varying stiffness the spring's energy ``V = ½ eᵀ K e`` changes by
@@ -96,6 +96,9 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
         Rollout log (``t``, ``e_*``, ``k_*``, ``q0..q6``).
     joint_damping : sequence of 7 floats
         config ``robot.damping``, N·m·s/rad.
+    joint_friction : mapping, optional
+        config ``robot.friction``: its sigmoid ``τ_f(q̇)·q̇`` and dry friction
+        ``frictionloss·|q̇|`` are counted as dissipation too (both >= 0).
 
     Returns
     -------
@@ -115,6 +118,11 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
     q = log[[f"q{i}" for i in range(7)]].to_numpy()
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
+    if joint_friction:
+        from vicdmp.scene import friction_parameters, joint_friction as tau_f
+
+        phi, loss = friction_parameters({"friction": joint_friction})
+        p_diss = p_diss + np.sum(tau_f(qd, phi) * qd, axis=1) + np.abs(qd) @ loss
     injected = np.cumsum(np.maximum(p_in, 0.0) * dt)
     dissipated = np.cumsum(p_diss * dt)
     return {
@@ -126,7 +134,7 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
 
 
 def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence],
-                    joint_damping: Sequence[float] | None = None) -> dict[str, Any]:
+                    joint_damping: Sequence[float] | None = None, joint_friction: Mapping | None = None) -> dict[str, Any]:
     """One tidy row for a rollout: identity, outcome, tracking errors, torques, contacts, passivity."""
     tau = log[[f"tau{i}" for i in range(7)]].to_numpy()
     row: dict[str, Any] = {
@@ -157,7 +165,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         }
     )
     if joint_damping is not None:
-        row.update(passivity(log, joint_damping))
+        row.update(passivity(log, joint_damping, joint_friction))
     return row
 
 

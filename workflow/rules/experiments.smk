@@ -6,7 +6,7 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
-        code=pkg("metrics", "quaternion", "pipeline/metrics"),
+        code=pkg("metrics", "quaternion", "scene", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -28,7 +28,11 @@ rule metrics:
             labels={"table": "damping rules"},
         ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
+        cfg={
+            **config["experiments"],
+            "joint_damping": config["robot"]["damping"],
+            "joint_friction": config["robot"].get("friction"),
+        },
     conda:
         "../envs/vicdmp.yaml"
     log:

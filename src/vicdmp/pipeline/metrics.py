@@ -26,7 +26,8 @@ def run(
     damping-rule table (CSV; every rollout grouped by damping rule and bottle).
 
     ``params``: config ``experiments`` (its ``phases`` {name: [t0, t1 or null]} s) and
-    ``joint_damping`` (config ``robot.damping``) for the passivity check.
+    ``joint_damping`` (config ``robot.damping``) and ``joint_friction`` (``robot.friction``) for the
+    passivity check.
     """
     if len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
@@ -36,7 +37,7 @@ def run(
         with open(op) as fh:
             outcome = json.load(fh)
         df, _ = read_table(lp)
-        rows.append(rollout_metrics(df, outcome, phases, params.get("joint_damping")))
+        rows.append(rollout_metrics(df, outcome, phases, params.get("joint_damping"), params.get("joint_friction")))
     table = metrics_table(rows)
     summary = summary_table(table)
     write_table(table, out_parquet, {"phases": dict(phases), "rows": "one per rollout"})
