@@ -150,6 +150,9 @@ def test_export_then_replay_reproduces_the_workflow_rollout(skill_path, tmp_path
     header = ref_csv.read_text().splitlines()[0].split(",")
     assert header[:14] == ["t", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z", "k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
     out = tmp_path / "replay"
+    assert cli.main(["replay", "--config", str(cfg_path), "--reference", str(ref_csv), "--bottle", "glass",
+                     "--out", str(out), "--scenario", "e1_translearn"]) == 2  # the scenario holds the plastic one
+    assert not out.exists()
     assert cli.main(["replay", "--config", str(cfg_path), "--reference", str(ref_csv), "--bottle", "plastic",
                      "--out", str(out), "--scenario", "e1_translearn", "--trial", "1", "--no-recording"]) == 0
     wf, _ = read_table(tmp_path / "wf.parquet")

@@ -385,7 +385,10 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
             row[C_TAU + j] = tau[j]
         return NAN_TORQUE
     dtau = ws[W_DTAU]
-    if dtau > 0.0 and i > 0:  # torque-rate limit (Franka's saturateTorqueRate), from the second step
+    # Torque-rate limit (Franka's saturateTorqueRate), from the second step. It acts on the whole
+    # torque; Franka's on the torque without gravity (the robot adds it), whose change at the
+    # arm's speeds is far below the limit.
+    if dtau > 0.0 and i > 0:
         limited = False
         n_over = 0
         for j in range(7):

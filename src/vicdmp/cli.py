@@ -132,6 +132,8 @@ def _replay(args: argparse.Namespace) -> int:
     tol = float(config.get("demos", {}).get("quat_norm_tol", 1e-2))
     reference = read_reference(args.reference, dt, parse_stiffness(args.stiffness), tol)  # before anything is written
     variation = resolve_scenario(config, args.scenario, args.trial) if args.scenario else None
+    if variation is not None and variation.bottle_name != args.bottle:
+        raise ValueError(f"--bottle: {args.bottle!r}, but scenario {args.scenario!r} holds {variation.bottle_name!r}")
     if variation is None and args.bottle not in config["scene"]["bottles"]:
         raise ValueError(f"--bottle: {args.bottle!r} is not in scene.bottles (have {sorted(config['scene']['bottles'])})")
     _, outcome = replay(config, reference, args.bottle, args.out, cup=args.cup, hold=args.hold, variation=variation,
