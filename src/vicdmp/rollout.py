@@ -4,7 +4,8 @@ Each control step reads the arm's joint state from MuJoCo, computes the
 payload-free kinematics, gravity and Coriolis terms with pinocchio (never
 MuJoCo's ``qfrc_bias``, which would include the bottle), then the impedance torque
 of :mod:`vicdmp.control` in one compiled call (:mod:`vicdmp._kernels`), which also
-writes ``d.ctrl``, and calls ``mj_step``. Divergence
+writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.scene.joint_friction`,
+unknown to the controller) and calls ``mj_step``. Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
 
@@ -246,7 +247,9 @@ def run_episode(
         ``Q`` (n, 4) (w, x, y, z), ``Omega`` (n, 3) rad/s (base axes),
         ``K`` (n, 6) stiffness (N/m ×3, N·m/rad ×3).
     controller_cfg : mapping
-        config.yaml ``controller``: damping, zeta, orientation_error,
+        config.yaml ``controller`` (a ``profile`` of its ``profiles`` applied first,
+        :func:`vicdmp.control.resolve_controller`): damping, zeta, orientation_error,
+        damped_velocity (``error`` default | ``absolute``), torque_rate_limit (N·m/s, null: off),
         nullspace {stiffness, damping, posture (optional, default q_init)},
         divergence {max_position_error, max_orientation_error},
         dynamics_update_every (optional, default 1).
@@ -274,7 +277,8 @@ def run_episode(
         ``ok``, ``diverged_nan``, ``joint_limit`` or ``runaway_error``.
     info : dict
         ``n_steps``, ``n_saturated`` (steps with a clipped torque),
-        ``n_saturated_joints`` (sum of clipped joints over steps), ``n_warnings``
+        ``n_saturated_joints`` (sum of clipped joints over steps), ``n_rate_limited``
+        (steps with a rate-limited torque), ``n_warnings``
         (MuJoCo warnings), ``warnings`` {name: count}, ``stop_step``,
         ``stop_reason`` (text), ``wall_time_s``, ``step_cost_s``, ``max_contact_force``.
     """
