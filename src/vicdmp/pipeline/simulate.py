@@ -119,6 +119,7 @@ def run(
         status=status,
         stop_reason=info.get("stop_reason", ""),
         n_saturated=int(info.get("n_saturated", 0)),
+        n_rate_limited=int(info.get("n_rate_limited", 0)),
         n_warnings=int(info.get("n_warnings", 0)),
         wall_time_s=float(info.get("wall_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
