@@ -93,12 +93,14 @@ controller:
       orientation_error: quatvec  # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
       damped_velocity: absolute   # error: V_d − J q̇ | absolute: −J q̇ (Franka example)
       torque_rate_limit: 1000.0   # N·m/s, largest change of a commanded torque (1 N·m per ms, Franka example); null: off
+      nullspace_projector: kinematic  # dynamic: I − JᵀΛJM⁻¹ (dynamically consistent) | kinematic: I − Jᵀ(JJᵀ)⁻¹J (Franka example)
     # The ideal controller (ablation): modal damping, rotation-vector error, twist error, no rate limit.
     ideal:
       damping: inertia
       orientation_error: rotvec
       damped_velocity: error
       torque_rate_limit: null
+      nullspace_projector: dynamic
   zeta: 1.0                    # damping ratio of the inertia rule
   nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.3, limit_stiffness: 100.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad

@@ -91,6 +91,7 @@ def test_franka_profile_is_the_default_and_scenario_keys_override_it():
     assert CONFIG["controller"]["profile"] == "franka"
     assert ctrl["damping"] == "2sqrtk" and ctrl["orientation_error"] == "quatvec"
     assert ctrl["damped_velocity"] == "absolute" and ctrl["torque_rate_limit"] == 1000.0
+    assert ctrl["nullspace_projector"] == "kinematic"
     over = resolve_controller({**CONFIG["controller"], "damping": "inertia"})
     assert over["damping"] == "inertia" and over["orientation_error"] == "quatvec"
     with pytest.raises(ValueError, match="controller.profile"):
@@ -117,6 +118,33 @@ def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
     log2, _, info2 = run_episode(model, kin, ref, {**CONFIG["controller"], "torque_rate_limit": None}, q_init)
     assert info2["n_rate_limited"] == 0
     assert np.abs(np.diff(log2[cols].to_numpy(), axis=0)).max() > 5 * 1000.0 * DT
+
+
+def test_kinematic_null_space_projector_of_the_franka_profile():
+    """First step at rest on the reference, posture 0.2 rad away: τ = nle + (I − Jᵀ(J Jᵀ)⁻¹J) K_n (q_n − q)."""
+    kin = PandaKinematics.from_config(ROBOT)
+    model = build_model(ROBOT, SCENE, None)
+    p0 = np.array([0.43, 0.0, 0.78])
+    q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])
+    q_init = kin.ik(p0, q0, np.array(ROBOT["q_home"]))
+    p_act, R, _, _ = kin.controller_terms(q_init, np.zeros(7))
+    n = 5
+    from vicdmp.quaternion import quat_from_matrix
+
+    ref = {"t": np.arange(n) * DT, "P": np.tile(p_act, (n, 1)), "V": np.zeros((n, 3)),
+           "Q": np.tile(quat_from_matrix(R), (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0] * 3 + [20.0] * 3, (n, 1))}
+    ns = {**CONFIG["controller"]["nullspace"], "posture": (q_init + 0.2).tolist(), "limit_stiffness": 0.0}
+    ctrl = {**CONFIG["controller"], "nullspace": ns}
+    assert resolve_controller(ctrl)["nullspace_projector"] == "kinematic"
+    tau = {}
+    for proj in ("kinematic", "dynamic"):
+        log, status, _ = run_episode(model, kin, ref, {**ctrl, "nullspace_projector": proj}, q_init)
+        tau[proj] = log[[f"tau{j}" for j in range(7)]].to_numpy()[0]
+    _, _, J, nle = kin.controller_terms(q_init, np.zeros(7))
+    tau0 = ns["stiffness"] * 0.2 * np.ones(7)
+    Pn = np.eye(7) - J.T @ np.linalg.solve(J @ J.T, J)
+    np.testing.assert_allclose(tau["kinematic"], nle + Pn @ tau0, atol=1e-6)
+    assert np.abs(tau["dynamic"] - tau["kinematic"]).max() > 0.05  # the dynamically consistent one differs
 
 
 # ---------------------------------------------------------------------- replay / export

@@ -85,7 +85,8 @@ I_MOUTH = 4  # 1: the scene has a bottle mouth site
 I_NSAT = 5  # counter: steps with a clipped torque
 I_NSATJ = 6  # counter: clipped joints summed over steps
 I_NRATE = 7  # counter: steps with a rate-limited torque
-N_IWS = 8
+I_KINNULL = 8  # 1: kinematic null-space projector I − Jᵀ(J Jᵀ)⁻¹J (Franka's example), 0: dynamically consistent
+N_IWS = 9
 
 # Return codes of step().
 OK = 0
@@ -167,10 +168,24 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
                 s += J[r, m] * MJt[m, c]
             Linv[r, c] = s
     # X = Λ J M⁻¹ = (Λ⁻¹)⁻¹ (M⁻¹ Jᵀ)ᵀ by Cholesky Λ⁻¹ = L Lᵀ (lower triangle used).
+    # Kinematic projector (Franka's example): the same with M = I, X = (J Jᵀ)⁻¹ J.
+    A, B = Linv, MJt
+    if iws[I_KINNULL] != 0:
+        A = np.empty((6, 6))
+        B = np.empty((7, 6))
+        for r in range(6):
+            for c in range(6):
+                s = 0.0
+                for m in range(7):
+                    s += J[r, m] * J[c, m]
+                A[r, c] = s
+        for r in range(7):
+            for c in range(6):
+                B[r, c] = J[c, r]
     L = np.zeros((6, 6))
     chol_ok = True
     for c in range(6):
-        d = Linv[c, c]
+        d = A[c, c]
         for m in range(c):
             d -= L[c, m] * L[c, m]
         if not d > 0.0:  # not positive definite (singular J) or NaN
@@ -179,7 +194,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         d = math.sqrt(d)
         L[c, c] = d
         for r in range(c + 1, 6):
-            s = Linv[r, c]
+            s = A[r, c]
             for m in range(c):
                 s -= L[r, m] * L[c, m]
             L[r, c] = s / d
@@ -187,7 +202,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
     if chol_ok:
         for k in range(7):
             for r in range(6):  # L y = b
-                s = MJt[k, r]
+                s = B[k, r]
                 for m in range(r):
                     s -= L[r, m] * X[m, k]
                 X[r, k] = s / L[r, r]
@@ -197,7 +212,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
                     s -= L[m, r] * X[m, k]
                 X[r, k] = s / L[r, r]
     else:  # not positive definite (singular J): the general solver, as a reference
-        _lu_solve(Linv, MJt, X)
+        _lu_solve(A, B, X)
     for r in range(7):  # Pn = I − Jᵀ X
         for c in range(7):
             s = 1.0 if r == c else 0.0

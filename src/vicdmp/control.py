@@ -32,6 +32,7 @@ __all__ = [
     "inertia_damping",
     "vic_torque",
     "DAMPED_VELOCITIES",
+    "NULLSPACE_PROJECTORS",
     "resolve_controller",
 ]
 
@@ -40,6 +41,9 @@ DAMPING_RULES = ("sqrt2k", "2sqrtk", "inertia")
 #: What the damping acts on: ``error`` the twist error V_d − J q̇, ``absolute`` the
 #: measured twist −J q̇ (Franka's Cartesian impedance example).
 DAMPED_VELOCITIES = ("error", "absolute")
+#: Null-space projector of the posture torque: ``dynamic`` I − Jᵀ Λ J M⁻¹ (dynamically
+#: consistent, Khatib 1987), ``kinematic`` I − Jᵀ (J Jᵀ)⁻¹ J (Franka's example).
+NULLSPACE_PROJECTORS = ("dynamic", "kinematic")
 
 
 def resolve_controller(cfg) -> dict:

@@ -46,7 +46,14 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
-from vicdmp.control import _SMALL_ANGLE, DAMPED_VELOCITIES, DAMPING_RULES, ORIENTATION_ERRORS, resolve_controller
+from vicdmp.control import (
+    _SMALL_ANGLE,
+    DAMPED_VELOCITIES,
+    DAMPING_RULES,
+    NULLSPACE_PROJECTORS,
+    ORIENTATION_ERRORS,
+    resolve_controller,
+)
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.scene import arm_indices, scene_ids
 
@@ -201,12 +208,16 @@ def _controller_settings(cfg: Mapping) -> dict:
     rate = 0.0 if rate is None else float(rate)
     if not rate >= 0:
         raise ValueError(f"controller.torque_rate_limit: expected a value >= 0 N·m/s or null, got {rate}")
+    projector = cfg.get("nullspace_projector", "dynamic")
+    if projector not in NULLSPACE_PROJECTORS:
+        raise ValueError(f"controller.nullspace_projector: expected one of {NULLSPACE_PROJECTORS}, got {projector!r}")
     damped = cfg.get("damped_velocity", "error")
     if damped not in DAMPED_VELOCITIES:
         raise ValueError(f"controller.damped_velocity: expected one of {DAMPED_VELOCITIES}, got {damped!r}")
     return {
         "rate": rate,
         "damped": damped,
+        "kinematic_null": projector == "kinematic",
         "rule": rule,
         "zeta": float(get("zeta", 1.0)),
         "mode": mode,
@@ -250,6 +261,7 @@ def run_episode(
         config.yaml ``controller`` (a ``profile`` of its ``profiles`` applied first,
         :func:`vicdmp.control.resolve_controller`): damping, zeta, orientation_error,
         damped_velocity (``error`` default | ``absolute``), torque_rate_limit (N·m/s, null: off),
+        nullspace_projector (``dynamic`` default | ``kinematic``),
         nullspace {stiffness, damping, posture (optional, default q_init)},
         divergence {max_position_error, max_orientation_error},
         dynamics_update_every (optional, default 1).
@@ -370,6 +382,7 @@ def run_episode(
     iws[kernels.I_EVERY] = every
     iws[kernels.I_ROTVEC] = cs["mode"] == "rotvec"
     iws[kernels.I_INERTIA] = inertia_rule
+    iws[kernels.I_KINNULL] = cs["kinematic_null"]
     iws[kernels.I_NOISY] = noisy
     has_mouth = mouth_site >= 0
     iws[kernels.I_MOUTH] = has_mouth

@@ -121,12 +121,14 @@ properties:
             orientation_error: {enum: [rotvec, quatvec]}
             damped_velocity: {enum: [error, absolute]}
             torque_rate_limit: {type: [number, "null"], minimum: 0}
+            nullspace_projector: {enum: [dynamic, kinematic]}
           additionalProperties: false
       damping: {enum: [inertia, sqrt2k, 2sqrtk]}
       zeta: {$ref: "#/definitions/positive"}
       orientation_error: {enum: [rotvec, quatvec]}
       damped_velocity: {enum: [error, absolute]}
       torque_rate_limit: {type: [number, "null"], minimum: 0}
+      nullspace_projector: {enum: [dynamic, kinematic]}
       nullspace:
         type: object
         properties:
@@ -274,6 +276,7 @@ properties:
                 orientation_error: {enum: [rotvec, quatvec]}
                 damped_velocity: {enum: [error, absolute]}
                 torque_rate_limit: {type: [number, "null"], minimum: 0}
+                nullspace_projector: {enum: [dynamic, kinematic]}
               additionalProperties: false
             stiffness:
               type: object
