@@ -49,18 +49,18 @@ def _outcome(scenario, trial, success=True, status="ok", mode="learned", damping
 
 def test_rows_and_summary():
     df = _log()
-    rows = [rollout_metrics(df, _outcome("a", i, success=i != 1), {"reach": [0, 0.5], "pour": [0.5, None]})
+    rows = [rollout_metrics(df, _outcome("e1_translearn", i, success=i != 1), {"reach": [0, 0.5], "pour": [0.5, None]})
             for i in range(3)]
-    rows.append(rollout_metrics(df, _outcome("b", 0, status="joint_limit", damping="sqrt2k"),
+    rows.append(rollout_metrics(df, _outcome("x_diverged", 0, status="joint_limit", damping="sqrt2k"),
                                 {"reach": [0, 0.5], "pour": [0.5, None]}))
     table = metrics_table(rows)
     assert list(table["trial"][:3]) == [0, 1, 2]
     assert table["peak_torque_nm"].iloc[0] == pytest.approx(np.abs(df[[f"tau{i}" for i in range(7)]]).to_numpy().max())
-    assert not table.loc[table.scenario == "b", "success"].item()  # a diverged rollout is never a success
+    assert not table.loc[table.scenario == "x_diverged", "success"].item()  # a diverged rollout is never a success
     s = summary_table(table).set_index("scenario")
-    assert s.loc["a", "successes"] == 2 and s.loc["a", "trials"] == 3
-    assert s.loc["a", "success_rate"] == pytest.approx(2 / 3)
-    assert "tracks like 200 N/m" in s.loc["a", "paper"]
+    assert s.loc["e1_translearn", "successes"] == 2 and s.loc["e1_translearn", "trials"] == 3
+    assert s.loc["e1_translearn", "success_rate"] == pytest.approx(2 / 3)
+    assert "tracks like 200 N/m" in s.loc["e1_translearn", "paper"]
     d = damping_table(table).set_index("damping")
     assert d.loc["inertia", "stable"] and not d.loc["sqrt2k", "stable"]
 
@@ -93,3 +93,16 @@ def test_passivity_energy_of_a_stiffness_change():
     p = passivity(_still_log(lambda t: 200.0 + 350.0 * t, qdot=0.1), damping)
     assert p["energy_dissipated_joint_j"] == pytest.approx(0.07, rel=1e-6)
     assert p["tank_needed_j"] == 0.0
+
+
+def test_paper_outcome_only_for_the_papers_scenarios():
+    """A user's scenario never gets the paper's outcome text, even with a paper scenario's experiment and mode."""
+    df = _log()
+    phases = {"reach": [0, 0.5], "pour": [0.5, None]}
+    rows = [rollout_metrics(df, _outcome(name, 0, mode=mode, experiment="E3") | {"cup": cup, "bottle": "glass"}, phases)
+            for name, cup, mode in (("e3_middle_water", "middle", "learned"), ("my_heavy_middle", "middle", "learned"),
+                                    ("e3_left_water", "right", "learned"))]
+    s = summary_table(metrics_table(rows)).set_index("scenario")
+    assert s.loc["e3_middle_water", "paper"] == "1 of 9 pours succeeded (middle cup only)"
+    assert s.loc["my_heavy_middle", "paper"] == "not a scenario of the paper"
+    assert s.loc["e3_left_water", "paper"] == "not a scenario of the paper"  # known name, another cup

@@ -8,9 +8,9 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-import yaml
-
-from vicdmp.pipeline import setup_logging
+from vicdmp.errors import InputError
+from vicdmp.fileio import read_yaml
+from vicdmp.pipeline import exit_on_sigterm, setup_logging
 
 __all__ = ["main", "build_parser"]
 
@@ -53,13 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _load_config(path: Path) -> dict:
     try:
-        with open(path, encoding="utf-8") as fh:
-            config = yaml.safe_load(fh)
-    except OSError as exc:
-        raise SystemExit(f"--config: cannot read {path}: {exc}") from exc
-    if not isinstance(config, dict):
-        raise SystemExit(f"--config: expected a YAML mapping in {path}, got {type(config).__name__}")
-    return config
+        return read_yaml(path)
+    except InputError as exc:
+        raise InputError(f"--config: {exc}") from exc
 
 
 def _generate_demos(args: argparse.Namespace) -> int:
@@ -90,10 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``vicdmp`` console script; returns the exit code."""
     args = build_parser().parse_args(argv)
     setup_logging(None, logging.DEBUG if args.verbose else logging.INFO)
+    exit_on_sigterm()
     try:
         return int(args.func(args))
-    except ValueError as exc:  # bad config or infeasible demos: a message, not a traceback
-        log.error("%s", exc)
+    except ValueError as exc:  # InputError (a bad file or config) or infeasible demos: one line, no traceback
+        log.error("%s", str(exc).strip().replace("\n", " "))
         return 2
 
 

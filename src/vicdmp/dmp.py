@@ -631,9 +631,18 @@ class ExtendedDMP:
     def load(cls, path: str | os.PathLike) -> "ExtendedDMP":
         """Restore a skill written by :meth:`save`; its rollouts are bit-identical."""
         z = load_npz(path)
-        version = int(z.get("format_version", -1))
+        version = int(z["format_version"]) if "format_version" in z and z["format_version"].shape == () else -1
         if version != FORMAT_VERSION:
             raise InputError(f"{path}: expected skill format_version {FORMAT_VERSION}, got {version}")
+        keys = ["T", "dt", "provenance", "n_basis", "alpha", "alpha_x", "width_factor", "regularization",
+                "amplitude_eps", *(p + k for p in ("p_", "q_", "k_") for k in _Fitted._STATE)]
+        missing = [k for k in keys if k not in z]
+        if missing:
+            raise InputError(f"{path}: not a complete skill file, missing arrays {missing}")
+        try:
+            provenance = json.loads(str(z["provenance"]))
+        except ValueError as exc:
+            raise InputError(f"{path}: array 'provenance' is not valid JSON ({exc})") from exc
         obj = cls(n_basis=int(z["n_basis"]), alpha=float(z["alpha"]), alpha_x=float(z["alpha_x"]),
                   width_factor=float(z["width_factor"]), regularization=float(z["regularization"]),
                   amplitude_eps=float(z["amplitude_eps"]))
@@ -641,7 +650,7 @@ class ExtendedDMP:
         obj.orientation.load_state(z, "q_")
         obj.stiffness.load_state(z, "k_")
         obj.T, obj.dt = float(z["T"]), float(z["dt"])
-        obj.provenance = json.loads(str(z["provenance"]))
+        obj.provenance = provenance
         return obj
 
 

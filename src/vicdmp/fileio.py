@@ -1,11 +1,17 @@
-"""Atomic, deterministic writing and reading of tables (Parquet) and arrays (npz)."""
+"""Atomic, deterministic writing and reading of the artefacts: tables (Parquet), arrays (npz), JSON, YAML.
+
+Each reader turns every failure (missing, truncated, empty or wrong-kind file)
+into :class:`vicdmp.errors.InputError` naming the file, never a raw traceback.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -13,8 +19,14 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+import yaml
 
-__all__ = ["atomic_path", "write_table", "read_table", "save_npz", "load_npz", "METADATA_KEY"]
+from vicdmp.errors import InputError
+
+__all__ = [
+    "atomic_path", "write_table", "read_table", "save_npz", "load_npz", "read_json", "read_yaml",
+    "file_sha256", "config_sha256", "METADATA_KEY",
+]
 
 #: Key of the JSON blob that vicdmp stores in a Parquet schema's metadata.
 METADATA_KEY = b"vicdmp"
@@ -54,11 +66,26 @@ def write_table(df: pd.DataFrame, path: str | os.PathLike, metadata: dict[str, A
         pq.write_table(table, tmp)
 
 
-def read_table(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata)."""
-    table = pq.read_table(path)
+def read_table(path: str | os.PathLike, columns: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata).
+
+    ``columns``: names that must be present (an :class:`InputError` lists the missing ones).
+    """
+    _exists(path, "Parquet table")
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # pyarrow raises several types for broken files
+        raise InputError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc})") from exc
     raw = (table.schema.metadata or {}).get(METADATA_KEY, b"{}")
-    return table.to_pandas(), json.loads(raw)
+    try:
+        meta = json.loads(raw)
+    except ValueError as exc:
+        raise InputError(f"{path}: the vicdmp metadata of the Parquet schema is not valid JSON ({exc})") from exc
+    df = table.to_pandas()
+    missing = [c for c in (columns or ()) if c not in df.columns]
+    if missing:
+        raise InputError(f"{path}: missing columns {missing}")
+    return df, meta
 
 
 def save_npz(path: str | os.PathLike, **arrays: Any) -> None:
@@ -68,10 +95,86 @@ def save_npz(path: str | os.PathLike, **arrays: Any) -> None:
             np.savez(fh, **arrays)
 
 
-def load_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Load every array of an ``.npz`` file into a dict (no pickles)."""
-    with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+def load_npz(path: str | os.PathLike, keys: Any = None) -> dict[str, np.ndarray]:
+    """Load every array of an ``.npz`` file into a dict (no pickles, never).
+
+    ``keys``: arrays that must be present (an :class:`InputError` lists the missing ones).
+    """
+    _exists(path, ".npz archive")
+    try:
+        z = np.load(path, allow_pickle=False)
+        if not hasattr(z, "files"):
+            raise InputError(f"{path}: expected an .npz archive of arrays, got a single .npy array")
+        with z:
+            arrays = {k: z[k] for k in z.files}
+    except InputError:
+        raise
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as exc:
+        # numpy's own message for a non-npz file suggests allow_pickle=True; an
+        # unsafe invitation for a file of unknown origin, so it is not repeated.
+        if Path(path).stat().st_size == 0:
+            what = "empty file"
+        elif isinstance(exc, zipfile.BadZipFile):
+            what = f"corrupt or truncated zip archive: {exc}"
+        elif isinstance(exc, ValueError):
+            what = "no zip signature: not an .npz file"
+        else:
+            what = f"{type(exc).__name__}: {exc}"
+        raise InputError(f"{path}: not a readable .npz archive of arrays ({what})") from exc
+    missing = [k for k in (keys or ()) if k not in arrays]
+    if missing:
+        raise InputError(f"{path}: missing arrays {missing} (has {sorted(arrays)})")
+    return arrays
+
+
+def read_json(path: str | os.PathLike, keys: Any = None) -> dict[str, Any]:
+    """Read a JSON object (an outcome file); ``keys`` must be present."""
+    _exists(path, "JSON file")
+    try:
+        obj = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable JSON file ({exc})") from exc
+    if not isinstance(obj, dict):
+        raise InputError(f"{path}: expected a JSON object, got {type(obj).__name__}")
+    missing = [k for k in (keys or ()) if k not in obj]
+    if missing:
+        raise InputError(f"{path}: missing keys {missing}")
+    return obj
+
+
+def read_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a YAML mapping (a config file)."""
+    _exists(path, "YAML file")
+    try:
+        obj = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"{path}: not a readable YAML file ({first})") from exc
+    if not isinstance(obj, dict):
+        raise InputError(f"{path}: expected a YAML mapping (a config), got {type(obj).__name__}")
+    return obj
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def config_sha256(cfg: Any) -> str:
+    """SHA-256 (hex) of a config object's canonical JSON (sorted keys; the recipe common.smk repeats)."""
+    return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _exists(path: str | os.PathLike, what: str) -> None:
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{path}: no such file (expected a {what})")
+    if not p.is_file():
+        raise InputError(f"{path}: not a file (expected a {what})")
 
 
 def _json_default(o: Any) -> Any:

@@ -18,6 +18,8 @@ __all__ = [
     "summary_table",
     "damping_table",
     "PAPER_OUTCOMES",
+    "PAPER_SCENARIOS",
+    "paper_outcome",
     "error_timeseries",
 ]
 
@@ -33,6 +35,28 @@ PAPER_OUTCOMES: dict[tuple[str, str], str] = {
     ("E3", "generalized"): "all pours succeeded",
     ("E3", "payload"): "not in the paper (stiffness goals set by hand there)",
 }
+
+#: The scenarios of the default config that are the paper's conditions: name -> (experiment, cup,
+#: bottle, stiffness mode). Only these, unchanged and with the paper's goal scaling, get the
+#: paper's outcome in the summary; a user's scenario (new name, or a known name with another cup,
+#: bottle or mode) never does.
+PAPER_SCENARIOS: dict[str, tuple[str, str, str, str]] = {
+    **{f"e1_{n}": ("E1", "middle", "plastic", m) for n, m in (
+        ("trans200", "constant"), ("trans550", "constant"), ("translearn", "learned"),
+        ("rot10", "constant"), ("rot20", "constant"), ("rotlearn", "learned"))},
+    **{f"e2_{c}": ("E2", c, "plastic", "learned") for c in ("left", "middle", "right")},
+    **{f"e3_{c}_{k}": ("E3", c, "glass", m) for c in ("left", "middle", "right")
+       for k, m in (("water", "learned"), ("authors", "generalized"), ("payload", "payload"))},
+}
+
+
+def paper_outcome(scenario: str, experiment: str, cup: str, bottle: str, mode: str, goal_scaling: str) -> str:
+    """The paper's outcome for one of :data:`PAPER_SCENARIOS` as the paper ran it, else why there is none."""
+    if PAPER_SCENARIOS.get(scenario) != (experiment, cup, bottle, mode):
+        return "not a scenario of the paper"
+    if goal_scaling != "goal":
+        return "not in the paper (DMP forcing terms not rescaled)"
+    return PAPER_OUTCOMES.get((experiment, mode), "")
 
 
 def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -180,10 +204,8 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
         **({"tank_needed_j": ("tank_needed_j", "max")} if "tank_needed_j" in metrics else {}),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
-    out["paper"] = [
-        PAPER_OUTCOMES.get((e, m), "") if gs == "goal" else "not in the paper (DMP forcing terms not rescaled)"
-        for e, m, gs in zip(out["experiment"], out["mode"], out["goal_scaling"])
-    ]
+    out["paper"] = [paper_outcome(*r) for r in zip(out["scenario"], out["experiment"], out["cup"], out["bottle"],
+                                                  out["mode"], out["goal_scaling"])]
     return out
 
 

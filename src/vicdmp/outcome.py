@@ -383,6 +383,17 @@ def pour_parcels(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
                    in_cup=in_cup, tilt=tilt, gravity=gravity, target=cup_name)
 
 
+def _shares(frac: Mapping[str, float]) -> str:
+    """Where the parcels landed, largest share first: "fell 77 % into no cup, 23 % into cup 'middle'"."""
+    parts = [(f, f"cup {name!r}") for name, f in frac.items() if f > 0.0]
+    rest = 1.0 - sum(frac.values())
+    if rest > 1e-12:
+        parts.append((rest, "no cup"))
+    parts.sort(key=lambda p: -p[0])
+    text = [f"{100 * f:.3g} % into {where}" for f, where in parts]
+    return "fell " + ", ".join(text) if text else "no liquid landed"
+
+
 def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str,
                  parcels: Parcels | None = None) -> dict[str, Any]:
     """Judge a pour: did all the liquid land in ``cup_name`` without the bottle touching anything?
@@ -452,7 +463,7 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
     elif n_in < n:
         reasons.append(
             f"{n - n_in} of {n} parcels missed cup {cup_name!r} (nearest landing {1e3 * min_d:.1f} mm from its centre, "
-            f"opening radius {1e3 * r_open:.1f} mm; most liquid fell into {landed or 'no cup'})"
+            f"opening radius {1e3 * r_open:.1f} mm; {_shares(frac)})"
         )
     if touched_cup:
         reasons.append(f"bottle touched a cup (max force {f_cup:.3g} N)")

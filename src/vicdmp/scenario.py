@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.errors import InputError
 from vicdmp.outcome import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat
 
@@ -50,6 +51,7 @@ __all__ = [
     "stiffness_targets",
     "vary_bottle",
     "k_bounds_from_config",
+    "check_k_limits",
 ]
 
 STIFFNESS_MODES = ("learned", "constant", "generalized", "payload")
@@ -232,6 +234,42 @@ def k_bounds_from_config(exp_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     lo_t, hi_t = lim["translation"]
     lo_r, hi_r = lim["rotation"]
     return np.array([lo_t] * 3 + [lo_r] * 3, float), np.array([hi_t] * 3 + [hi_r] * 3, float)
+
+
+def check_k_limits(name: str, stiffness: Mapping, exp_cfg: Mapping) -> None:
+    """Stiffness values a scenario sets by hand must lie within ``experiments.k_limits``.
+
+    The constant groups (``translation`` / ``rotation`` numbers) and the
+    ``start`` / ``goal`` of mode ``generalized`` are checked; the profile the
+    DMP generates between them is clamped to the limits and the clamped samples
+    counted (``n_clamped`` of the outcome's reference).
+
+    Raises
+    ------
+    InputError
+        Naming the scenario's key, the value and the limits.
+    """
+    lo, hi = k_bounds_from_config(exp_cfg)
+    where = f"experiments.scenarios.{name}.stiffness"
+    for group, i in (("translation", 0), ("rotation", 3)):
+        value = stiffness.get(group, "learned")
+        if value in ("learned", None):
+            continue
+        unit = "N/m" if i == 0 else "N·m/rad"
+        if not (isinstance(value, (int, float)) and np.isfinite(value) and lo[i] <= value <= hi[i]):
+            raise InputError(f"{where}.{group}: {value!r} {unit} is outside experiments.k_limits.{group} "
+                             f"[{lo[i]:g}, {hi[i]:g}] {unit}")
+    if stiffness.get("mode") == "generalized":
+        for key in ("start", "goal"):
+            k = np.asarray(stiffness.get(key, []), dtype=float)
+            if k.shape != (6,):
+                raise InputError(f"{where}.{key}: expected 6 values (N/m ×3, N·m/rad ×3), got {stiffness.get(key)!r}")
+            bad = np.flatnonzero(~((k >= lo) & (k <= hi)))
+            if bad.size:
+                j = int(bad[0])
+                group = "translation" if j < 3 else "rotation"
+                raise InputError(f"{where}.{key}[{j}]: {k[j]:g} is outside experiments.k_limits.{group} "
+                                 f"[{lo[j]:g}, {hi[j]:g}]")
 
 
 def stiffness_targets(

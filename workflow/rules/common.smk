@@ -1,6 +1,9 @@
 # Config validation, paths and input functions shared by every rule.
 import glob
+import hashlib
+import json
 import os
+from types import SimpleNamespace
 
 from snakemake.utils import validate
 
@@ -41,7 +44,9 @@ SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
 
 #: Config sections a rollout depends on (besides its own scenario entry).
-_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
+#: The learning sections are there so that a rollout can check its skill's provenance
+#: (vicdmp.pipeline.simulate.SIM_SECTIONS is the same list).
+_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
 
 
 def scenario_config(wildcards):
@@ -51,6 +56,17 @@ def scenario_config(wildcards):
     cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
+
+
+def scenario_config_sha256():
+    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256's recipe);
+    the metrics rule refuses a log whose metadata records another."""
+    return {
+        s: hashlib.sha256(
+            json.dumps(scenario_config(SimpleNamespace(scenario=s)), sort_keys=True, default=str).encode()
+        ).hexdigest()
+        for s in SCENARIOS
+    }
 
 
 def rollout_files(kind):

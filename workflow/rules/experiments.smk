@@ -6,6 +6,7 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
+        skill=f"{INTERIM}/skill.npz",
         code=pkg("metrics", "quaternion", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
@@ -28,7 +29,12 @@ rule metrics:
             labels={"table": "damping rules"},
         ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
+        cfg={
+            **config["experiments"],
+            "joint_damping": config["robot"]["damping"],
+            "scenario_sha256": scenario_config_sha256(),
+            "timestep": config["robot"]["timestep"],
+        },
     conda:
         "../envs/vicdmp.yaml"
     log:

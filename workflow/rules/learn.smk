@@ -103,7 +103,7 @@ rule dmp:
         f"{INTERIM}/skill.npz",
     params:
         cfg=config["dmp"],
-        stiffness_cfg=config["stiffness"],
+        upstream={"align": config["align"], "gmr": config["gmr"]},
     conda:
         "../envs/vicdmp.yaml"
     log:

@@ -1,8 +1,8 @@
 """Snakemake shim of rule align: demos.parquet -> aligned.parquet."""
 
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])  # noqa: F821
+setup_rule_log(snakemake.log[0])  # noqa: F821
 
 from vicdmp.pipeline.align import run  # noqa: E402
 

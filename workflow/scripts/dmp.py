@@ -1,9 +1,10 @@
 """Snakemake shim of rule dmp: gmr.npz + stiffness.parquet -> skill.npz."""
 
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])  # noqa: F821 (snakemake is injected)
+setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
 
 from vicdmp.pipeline.dmp import run  # noqa: E402
 
-run(snakemake.input.gmr, snakemake.input.stiffness, snakemake.output[0], dict(snakemake.params.cfg))  # noqa: F821
+run(snakemake.input.gmr, snakemake.input.stiffness, snakemake.output[0], dict(snakemake.params.cfg),  # noqa: F821
+    upstream=dict(snakemake.params.upstream))  # noqa: F821

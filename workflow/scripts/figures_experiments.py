@@ -1,7 +1,7 @@
 """Rule figures_experiments: E1-E3 figures (vicdmp.pipeline.figures_experiments)."""
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.figures_experiments import run  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake shim of rule gmr: tangent.parquet -> gmr.npz."""
 
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])  # noqa: F821 (snakemake is injected)
+setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
 
 from vicdmp.pipeline.gmr import run  # noqa: E402
 

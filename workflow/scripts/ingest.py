@@ -1,8 +1,8 @@
 """Snakemake shim of rule ingest: demos.dir -> data/interim/demos.parquet."""
 
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])  # noqa: F821
+setup_rule_log(snakemake.log[0])  # noqa: F821
 
 from vicdmp.pipeline.ingest import run  # noqa: E402
 

@@ -1,8 +1,8 @@
 """Snakemake shim of rule logmap: aligned.parquet -> tangent.parquet."""
 
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])  # noqa: F821
+setup_rule_log(snakemake.log[0])  # noqa: F821
 
 from vicdmp.pipeline.logmap import run  # noqa: E402
 

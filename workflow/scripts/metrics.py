@@ -1,7 +1,7 @@
 """Rule metrics: tidy table of every rollout and the summary (vicdmp.pipeline.metrics)."""
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.metrics import run  # noqa: E402
 
@@ -13,4 +13,5 @@ run(
     snakemake.output.summary,
     snakemake.output.damping,
     dict(snakemake.params.cfg),
+    skill_path=snakemake.input.skill,
 )

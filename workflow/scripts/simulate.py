@@ -1,7 +1,7 @@
 """Rule simulate: roll out the skill for one scenario and trial (vicdmp.pipeline.simulate)."""
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.simulate import run  # noqa: E402
 

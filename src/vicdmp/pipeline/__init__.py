@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
+import traceback
+from typing import TextIO
+
+__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm"]
+
+_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 
 def setup_logging(log_path: str | os.PathLike | None = None, level: int = logging.INFO) -> None:
@@ -15,7 +22,60 @@ def setup_logging(log_path: str | os.PathLike | None = None, level: int = loggin
     else:
         os.makedirs(os.path.dirname(os.path.abspath(log_path)), exist_ok=True)
         handler = logging.FileHandler(log_path, mode="w")
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    handler.setFormatter(logging.Formatter(_FORMAT))
     root = logging.getLogger("vicdmp")
     root.handlers[:] = [handler]
     root.setLevel(level)
+
+
+def exit_on_sigterm() -> None:
+    """Turn SIGTERM (a cluster's or Snakemake's kill) into ``SystemExit(143)``.
+
+    The exception unwinds through :func:`vicdmp.fileio.atomic_path`, which then
+    removes its temporary file: a killed job leaves no ``*.tmp.*`` behind.
+    """
+
+    def _raise(signum, frame):  # noqa: ARG001
+        logging.getLogger("vicdmp").error("terminated by signal %d; temporary files removed", signum)
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _raise)
+
+
+def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO) -> TextIO:
+    """Make a rule's ``log:`` file hold everything its script emits, the failure included.
+
+    Called first by every ``workflow/scripts/*.py``. The file receives the
+    package's log records, Python warnings, everything written to stderr (file
+    descriptor 2, so also the C libraries' messages) and, if the script fails,
+    the full traceback. Snakemake's own stderr keeps one line naming the error
+    and this file. SIGTERM exits cleanly (:func:`exit_on_sigterm`).
+
+    Returns the original stderr (as a text stream).
+    """
+    path = os.path.abspath(log_path)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    sys.stderr.flush()
+    console = os.fdopen(os.dup(2), "w", buffering=1)
+    fh = open(path, "w", buffering=1, encoding="utf-8")  # noqa: SIM115 (lives as long as the process)
+    os.dup2(fh.fileno(), 2)  # shares fh's file offset: records and raw stderr interleave in order
+    sys.stderr = fh
+    handler = logging.StreamHandler(fh)
+    handler.setFormatter(logging.Formatter(_FORMAT))
+    for name in ("vicdmp", "py.warnings"):
+        logger = logging.getLogger(name)
+        logger.handlers[:] = [handler]
+        logger.setLevel(level)
+        logger.propagate = False
+    logging.captureWarnings(True)
+
+    def _hook(exc_type, exc, tb):
+        text = "".join(traceback.format_exception(exc_type, exc, tb))
+        logging.getLogger("vicdmp").error("rule failed:\n%s", text.rstrip())
+        fh.flush()
+        console.write(f"{exc_type.__name__}: {exc} (traceback in {log_path})\n")
+        console.flush()
+
+    sys.excepthook = _hook
+    exit_on_sigterm()
+    return console

@@ -24,8 +24,13 @@ log = logging.getLogger(__name__)
 _K_COLS = ["kx", "ky", "kz", "krx", "kry", "krz"]
 
 
+#: Config keys of the learning stages a skill depends on besides the ``dmp`` section; recorded in its
+#: provenance (``depends``) and compared with the config of every rollout (``pipeline.simulate.check_skill``).
+UPSTREAM_KEYS = {"align": ("T", "hold", "rate"), "gmr": ("rate",)}
+
+
 def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str | os.PathLike,
-        params: Mapping[str, Any]) -> None:
+        params: Mapping[str, Any], upstream: Mapping[str, Mapping[str, Any]] | None = None) -> None:
     """Fit the extended DMP to the GMR reference pose (mu_p, Q) and the stiffness profile.
 
     Parameters
@@ -38,6 +43,9 @@ def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str
         skill.npz (see :meth:`vicdmp.dmp.ExtendedDMP.save`), written atomically.
     params : mapping
         The dmp config section.
+    upstream : mapping, optional
+        The config sections ``align`` and ``gmr``; their :data:`UPSTREAM_KEYS` and
+        every key of ``params`` go into the provenance's ``depends``.
 
     Notes
     -----
@@ -45,14 +53,8 @@ def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str
     SHA-256 of both inputs, the package version and the measured reproduction
     error of the default rollout (also logged).
     """
-    g = load_npz(gmr_path)
-    missing = [k for k in ("t", "mu_p", "Q") if k not in g]
-    if missing:
-        raise InputError(f"{gmr_path}: missing arrays {missing} (expected the gmr stage's output)")
-    df, _ = read_table(stiffness_path)
-    missing = [c for c in ["t", *_K_COLS] if c not in df.columns]
-    if missing:
-        raise InputError(f"{stiffness_path}: missing columns {missing}")
+    g = load_npz(gmr_path, keys=("t", "mu_p", "Q"))
+    df, _ = read_table(stiffness_path, columns=("t", *_K_COLS))
     t = np.asarray(g["t"], dtype=float)
     t_k = df["t"].to_numpy(dtype=float)
     if t_k.shape != t.shape or not np.allclose(t_k, t, rtol=0, atol=1e-9):
@@ -66,7 +68,12 @@ def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str
              errors["max_translational_stiffness_error"], errors["max_rotational_stiffness_error"],
              100 * errors["max_stiffness_rel_error"])
     config = dict(params)
+    depends = {f"dmp.{k}": v for k, v in config.items()}
+    for section, keys in UPSTREAM_KEYS.items():
+        if upstream and section in upstream:
+            depends.update({f"{section}.{k}": upstream[section][k] for k in keys if k in upstream[section]})
     provenance = {
+        "depends": depends,
         "config": config,
         "config_sha256": hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest(),
         "inputs": {"gmr": _file_info(gmr_path), "stiffness": _file_info(stiffness_path)},

@@ -2,15 +2,60 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import os
+import re
 from collections.abc import Mapping, Sequence
+from typing import Any
 
-from vicdmp.fileio import atomic_path, read_table, write_table
+from vicdmp.errors import InputError
+from vicdmp.fileio import atomic_path, file_sha256, load_npz, read_json, read_table, write_table
 from vicdmp.metrics import damping_table, metrics_table, rollout_metrics, summary_table
 
 log = logging.getLogger(__name__)
+
+_LOG_NAME = re.compile(r"(?P<scenario>[^/\\]+)[/\\]trial(?P<trial>\d+)\.(parquet|json)$")
+#: Keys every outcome JSON must hold for the metrics.
+_OUTCOME_KEYS = ("scenario", "trial", "status", "success", "reason", "cup", "bottle", "stiffness_mode", "reference")
+
+
+def _expect(path, field: str, expected: Any, found: Any) -> None:
+    if expected != found:
+        raise InputError(f"{path}: {field} is {found!r}, expected {expected!r}; the file does not belong here "
+                         "(copied, stale or cut short); delete it and rerun its simulate job")
+
+
+def check_rollout(log_path, log_meta: Mapping, n_rows: int, t_end: float, outcome_path, outcome: Mapping,
+                  expected: Mapping[str, Any]) -> None:
+    """Check one rollout's log and outcome against what the metrics expect of them.
+
+    The scenario and trial come from the file names (``<scenario>/trial<N>``),
+    the config hash of each scenario (``expected['scenario_sha256']``) from the
+    workflow, the skill hash from the skill file, and the duration from the
+    skill's T, ``experiments.hold`` and ``max_sim_time``. Raises
+    :class:`InputError` naming the file, the field, expected and found.
+    """
+    for path, found_sc, found_tr in ((log_path, log_meta.get("scenario"), log_meta.get("trial")),
+                                     (outcome_path, outcome.get("scenario"), outcome.get("trial"))):
+        m = _LOG_NAME.search(os.fspath(path))
+        if m is not None:
+            _expect(path, "scenario", m["scenario"], found_sc)
+            _expect(path, "trial", int(m["trial"]), found_tr)
+    _expect(outcome_path, "scenario (of its log)", log_meta.get("scenario"), outcome["scenario"])
+    _expect(outcome_path, "trial (of its log)", log_meta.get("trial"), outcome["trial"])
+    _expect(log_path, "status (of its outcome)", outcome["status"], log_meta.get("status"))
+    sha = (expected.get("scenario_sha256") or {}).get(outcome["scenario"])
+    for path, meta in ((log_path, log_meta), (outcome_path, outcome)):
+        if sha is not None:
+            _expect(path, "config_sha256 (of its scenario's config)", sha, meta.get("config_sha256"))
+        if expected.get("skill_sha256") is not None:
+            _expect(path, "skill_sha256", expected["skill_sha256"], meta.get("skill_sha256"))
+    if "n_rows" in log_meta:
+        _expect(log_path, "row count (metadata n_rows)", int(log_meta["n_rows"]), n_rows)
+    t_expected = expected.get("t_end")
+    if t_expected is not None and outcome["status"] == "ok" and abs(t_end - t_expected) > 2.0 * expected["timestep"]:
+        raise InputError(f"{log_path}: a rollout with status ok ends at t = {t_end:.4g} s, expected {t_expected:.4g} s "
+                         "(skill T + experiments.hold, or max_sim_time); the log is truncated or stale")
 
 
 def run(
@@ -21,21 +66,31 @@ def run(
     out_summary: str | os.PathLike,
     out_damping: str | os.PathLike,
     params: Mapping,
+    skill_path: str | os.PathLike | None = None,
 ) -> None:
     """Read every rollout's log and outcome; write the metrics (Parquet, CSV), the summary and the
     damping-rule table (CSV; every rollout grouped by damping rule and bottle).
 
     ``params``: config ``experiments`` (its ``phases`` {name: [t0, t1 or null]} s) and
-    ``joint_damping`` (config ``robot.damping``) for the passivity check.
+    ``joint_damping`` (config ``robot.damping``) for the passivity check, ``scenario_sha256``
+    ({scenario: config hash}) and ``timestep`` (s) for :func:`check_rollout`. With ``skill_path``
+    every log must come from that skill and last its full duration.
     """
     if len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
     phases = params["phases"]
+    expected: dict[str, Any] = {"scenario_sha256": params.get("scenario_sha256"), "timestep": params.get("timestep", 1e-3)}
+    if skill_path is not None:
+        expected["skill_sha256"] = file_sha256(skill_path)
+        T = float(load_npz(skill_path, keys=("T",))["T"])
+        max_t = params.get("max_sim_time")
+        expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params.get("hold", 0.0))
     rows = []
     for lp, op in zip(log_paths, outcome_paths):
-        with open(op) as fh:
-            outcome = json.load(fh)
-        df, _ = read_table(lp)
+        outcome = read_json(op, keys=_OUTCOME_KEYS)
+        df, meta = read_table(lp, columns=("t",))
+        t_end = float(df["t"].iloc[-1]) if len(df) else float("nan")
+        check_rollout(lp, meta, len(df), t_end, op, outcome, expected)
         rows.append(rollout_metrics(df, outcome, phases, params.get("joint_damping")))
     table = metrics_table(rows)
     summary = summary_table(table)

@@ -11,12 +11,14 @@ from typing import Any
 import numpy as np
 
 from vicdmp.dmp import ExtendedDMP
-from vicdmp.fileio import atomic_path, write_table
+from vicdmp.errors import InputError
+from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
+    check_k_limits,
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -26,6 +28,53 @@ from vicdmp.scenario import (
 from vicdmp.scene import build_model
 
 log = logging.getLogger(__name__)
+
+#: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
+#: workflow/rules/common.smk: the config hash in a log's metadata is over these).
+SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
+
+
+def scenario_view(config: Mapping, scenario: str) -> dict:
+    """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
+    exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
+    exp["scenarios"] = {scenario: config["experiments"]["scenarios"][scenario]}
+    cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
+    cfg["experiments"] = exp
+    return cfg
+
+
+def check_skill(skill: ExtendedDMP, skill_path: str | os.PathLike, config: Mapping) -> None:
+    """Compare the config values the skill was learned with (its provenance) against ``config``.
+
+    Raises :class:`InputError` naming the skill file, the config key, the skill's
+    value and the config's. A skill without recorded dependencies (made by hand)
+    is logged as unchecked.
+    """
+    depends = skill.provenance.get("depends")
+    if not isinstance(depends, Mapping):
+        log.warning("%s: the skill records no config it was learned with (provenance 'depends'); not checked",
+                    skill_path)
+        return
+    for key, made_with in sorted(depends.items()):
+        section, _, name = key.partition(".")
+        if section not in config:
+            continue  # a config that does not hold the learning sections (a rollout by hand)
+        now = config[section].get(name) if isinstance(config[section], Mapping) else None
+        if now != made_with:
+            raise InputError(
+                f"{skill_path}: the skill was learned with {key} = {made_with!r}, the config has {key} = {now!r}; "
+                "rerun the learning rules (snakemake) or use the config the skill was made with"
+            )
+
+
+def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
+    """Every phase of experiments.phases must start inside the rollout [0, t_end) s."""
+    for name, (a, _b) in dict(exp.get("phases") or {}).items():
+        if a is not None and float(a) >= t_end:
+            raise InputError(
+                f"experiments.phases.{name}: starts at {a} s, but a rollout of {skill_path} ends at {t_end:g} s "
+                "(skill duration + experiments.hold); the phase would hold no sample"
+            )
 
 
 def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
@@ -45,6 +94,7 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
             q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
         )
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
+    check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
     ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
                        goal_scaling=sc.goal_scaling)
@@ -87,8 +137,12 @@ def run(
     """
     sc = resolve_scenario(config, scenario, trial)
     skill = ExtendedDMP.load(skill_path)
+    check_skill(skill, skill_path, config)
     reference, made = reference_for(skill, config, sc)
     exp = config["experiments"]
+    if exp.get("max_sim_time") is None:
+        _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), skill_path)
+    provenance = {"skill_sha256": file_sha256(skill_path), "config_sha256": config_sha256(scenario_view(config, scenario))}
     model = build_model(config["robot"], config["scene"], sc.bottle)
     kin = PandaKinematics.from_config(config["robot"])
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
@@ -122,8 +176,10 @@ def run(
         wall_time_s=float(info.get("wall_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
+        **provenance,
     )
-    meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome,
+    meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
+            **provenance,
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_log, meta)
     if out_recording is not None:
