@@ -30,6 +30,7 @@ align:
   position_interp: linear      # linear | cubic: interpolation of positions onto the grid
   min_speed: 0.005             # m/s, floor of the linear-speed threshold (a channel peaking below it is ignored)
   min_angular_speed: 0.02      # rad/s, floor of the angular-speed threshold
+  max_demo_ratio: 3.0          # a demo whose motion duration or peak (angular) speed differs from the others' median by more than this factor is rejected (kept with a warning if align.overrides gives its interval)
 
 # ---------------------------------------------------------------- log map
 logmap:

@@ -10,29 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.dmp import ExtendedDMP
 from vicdmp.fileio import read_table
 from vicdmp.pipeline.simulate import run
-from vicdmp.quaternion import qexp, qmul
 from vicdmp.recording import read_back
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
-
-
-@pytest.fixture(scope="module")
-def skill_path(tmp_path_factory) -> Path:
-    """A pouring-like skill fitted in the test: 2 s from the start pose toward the cup, tilting."""
-    t = np.arange(0, 2.0 + 1e-9, 0.01)
-    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
-    p0 = np.array([0.43, 0.0, 0.78])
-    P = p0 + s[:, None] * np.array([0.10, 0.05, -0.10])
-    q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])
-    Q = qmul(qexp(np.outer(s, [0.0, 0.0, -0.3])), q0)
-    K = np.column_stack([200 + 350 * s] * 3 + [20 - 5 * s] * 3)
-    dmp = ExtendedDMP(n_basis=20).fit(t, P, Q, K)
-    path = tmp_path_factory.mktemp("skill") / "skill.npz"
-    dmp.save(path, {"made_by": "test"})
-    return path
 
 
 def test_simulate_writes_consistent_log_outcome_and_recording(skill_path, tmp_path):

@@ -312,7 +312,8 @@ def _detect(
         )
 
     edge = min(margin, n - 1)
-    return {"t0": float(t[i0]), "t1": float(t[i1]), "starts_moving": naive(edge), "ends_moving": naive(n - 1 - edge)}
+    return {"t0": float(t[i0]), "t1": float(t[i1]), "starts_moving": naive(edge), "ends_moving": naive(n - 1 - edge),
+            "peak_speed": float(v_s.max()), "peak_angular_speed": float(w_s.max())}
 
 
 def time_grid(T: float, rate: float) -> np.ndarray:
@@ -346,6 +347,14 @@ def resample_demo(
     T, hold, rate : float
         s, s, Hz.
     position_interp : {'linear', 'cubic'}
+    max_demo_ratio : float, optional
+        A demonstration whose motion lasts longer or shorter than the median of
+        the others by more than this factor, or whose peak linear or angular
+        speed differs by more, is rejected (:class:`InputError` naming it and the
+        ratios): the speed floors ``min_speed`` / ``min_angular_speed`` are
+        absolute, so a demonstration far slower than the others has its slow
+        parts cut off (a demonstration 10× slower loses its pour). With its
+        interval given in ``overrides`` it is kept with a warning. None: no check.
 
     Returns
     -------
@@ -416,6 +425,7 @@ def align_demos(
     position_interp: str = "linear",
     min_speed: float = 5e-3,
     min_angular_speed: float = 0.02,
+    max_demo_ratio: float | None = 3.0,
 ) -> tuple[pd.DataFrame, dict[str, dict[str, Any]]]:
     """Detect every demonstration's motion interval and resample all onto ``[0, T]``.
 
@@ -437,6 +447,14 @@ def align_demos(
     outlier_factor, outlier_min_jump, outlier_min_angle
         See :func:`find_outliers`.
     position_interp : {'linear', 'cubic'}
+    max_demo_ratio : float, optional
+        A demonstration whose motion lasts longer or shorter than the median of
+        the others by more than this factor, or whose peak linear or angular
+        speed differs by more, is rejected (:class:`InputError` naming it and the
+        ratios): the speed floors ``min_speed`` / ``min_angular_speed`` are
+        absolute, so a demonstration far slower than the others has its slow
+        parts cut off (a demonstration 10× slower loses its pour). With its
+        interval given in ``overrides`` it is kept with a warning. None: no check.
 
     Returns
     -------
@@ -482,6 +500,8 @@ def align_demos(
             "detected_t1": t1,
             "starts_moving": det["starts_moving"],
             "ends_moving": det["ends_moving"],
+            "peak_speed": det["peak_speed"],
+            "peak_angular_speed": det["peak_angular_speed"],
             "source_t0": "detected",
             "source_t1": "detected",
         }
@@ -523,6 +543,46 @@ def align_demos(
                 }
             )
         )
+    if max_demo_ratio is not None:
+        _check_outlier_demos(intervals, float(max_demo_ratio), ovr)
     aligned = pd.concat(frames, ignore_index=True)
     aligned["demo"] = aligned["demo"].astype(str)
     return aligned, intervals
+
+
+def _check_outlier_demos(intervals: dict[str, dict[str, Any]], factor: float, overrides: Mapping) -> None:
+    """Reject (or, with overrides, warn about) demonstrations far slower or faster than the others."""
+    if not factor > 1.0:
+        raise InputError(f"align.max_demo_ratio: expected a factor > 1, got {factor!r}")
+    demos = list(intervals)
+    if len(demos) < 2:
+        return
+    quantities = {  # name, unit, value per demo
+        "motion duration": ("s", {d: iv["t1"] - iv["t0"] for d, iv in intervals.items()}),
+        "peak speed": ("m/s", {d: iv["peak_speed"] for d, iv in intervals.items()}),
+        "peak angular speed": ("rad/s", {d: iv["peak_angular_speed"] for d, iv in intervals.items()}),
+    }
+    problems: dict[str, list[str]] = {}
+    for name, (unit, values) in quantities.items():
+        for d in demos:
+            others = np.median([values[o] for o in demos if o != d])
+            x = values[d]
+            if not (x > 0 and others > 0):
+                continue
+            ratio = x / others
+            if max(ratio, 1.0 / ratio) > factor:
+                problems.setdefault(d, []).append(
+                    f"{name} {x:.3g} {unit}, {ratio:.2f}× the median {others:.3g} {unit} of the others")
+    for d, what in problems.items():
+        intervals[d]["outlier"] = what
+        text = f"demonstration {d!r}: " + "; ".join(what) + f" (beyond align.max_demo_ratio = {factor:g})"
+        if d in overrides:
+            log.warning("%s; kept, as align.overrides gives its motion interval", text)
+    rejected = [d for d in problems if d not in overrides]
+    if rejected:
+        lines = [f"demonstration {d!r}: " + "; ".join(problems[d]) for d in rejected]
+        raise InputError(
+            "; ".join(lines) + f" (beyond align.max_demo_ratio = {factor:g}). A demonstration this much slower or "
+            "faster than the others is not aligned reliably (its slow parts fall under align.min_speed / "
+            "align.min_angular_speed); check the recording, remove it, or give its motion interval in align.overrides"
+        )

@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 import mujoco
 import numpy as np
 
+from vicdmp.errors import InputError
 from vicdmp.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
 
 __all__ = ["URDF_ADDITIONS", "ARM_JOINTS", "build_model", "arm_indices", "scene_ids", "srdf_disabled_pairs"]
@@ -315,6 +316,7 @@ def build_model(
     spec.worldbody.add_light(name="top", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0])
 
     model = spec.compile()
+    _check_cups_clear_of_base(model, scene_cfg, list(scene_cfg["cups"]) if cup_names is None else list(cup_names))
     # Torque limits = URDF effort limits (MuJoCo parsed them into jnt_actfrcrange).
     for i, name in enumerate(ARM_JOINTS):
         jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -325,6 +327,43 @@ def build_model(
         model.actuator_ctrllimited[i] = 1
     log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
     return model
+
+
+def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
+    """A cup whose footprint overlaps the robot base's (panda_link0's collision mesh, in the plane) is a config error.
+
+    The base and the static cups are both fused into the world body, so MuJoCo
+    would never report their contact: the overlap is checked here, on the
+    convex hull of the base mesh's vertices projected onto the table.
+    """
+    from scipy.spatial import ConvexHull
+
+    pts = []
+    for g in np.flatnonzero((model.geom_bodyid == 0) & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
+        mid = model.geom_dataid[g]
+        V = model.mesh_vert[model.mesh_vertadr[mid] : model.mesh_vertadr[mid] + model.mesh_vertnum[mid]]
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, model.geom_quat[g])
+        pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
+    if not pts:
+        return
+    xy = np.concatenate(pts)
+    hull = xy[ConvexHull(xy).vertices]  # counter-clockwise
+    r = float(scene_cfg["cup"]["radius"])
+    for name in cup_names:
+        c = np.asarray(scene_cfg["cups"][name], dtype=float)[:2]
+        a, b = hull, np.roll(hull, -1, axis=0)
+        ab = b - a
+        s = np.clip(np.einsum("ij,ij->i", c - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+        dist = float(np.min(np.linalg.norm(a + s[:, None] * ab - c, axis=1)))
+        inside = bool(np.all(ab[:, 0] * (c[1] - a[:, 1]) - ab[:, 1] * (c[0] - a[:, 0]) >= 0.0))
+        if inside or dist < r:
+            lo, hi = xy.min(axis=0), xy.max(axis=0)
+            raise InputError(
+                f"scene.cups.{name}: a cup of radius {r} m at ({c[0]:g}, {c[1]:g}) m overlaps the robot base "
+                f"(panda_link0 spans x [{lo[0]:.3f}, {hi[0]:.3f}] m, y [{lo[1]:.3f}, {hi[1]:.3f}] m in the base frame); "
+                "expected its footprint outside the base"
+            )
 
 
 def arm_indices(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

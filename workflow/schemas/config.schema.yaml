@@ -50,6 +50,7 @@ properties:
       position_interp: {enum: [linear, cubic]}
       min_speed: {type: number, minimum: 0}
       min_angular_speed: {type: number, minimum: 0}
+      max_demo_ratio: {type: number, exclusiveMinimum: 1}
     required: [T, hold, rate, onset_threshold, smoothing, overrides]
   logmap:
     type: object

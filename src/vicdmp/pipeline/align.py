@@ -27,6 +27,7 @@ DEFAULTS: dict[str, Any] = {
     "position_interp": "linear",
     "min_speed": 5e-3,
     "min_angular_speed": 0.02,
+    "max_demo_ratio": 3.0,
 }
 
 
@@ -58,6 +59,7 @@ def align_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
         position_interp=str(p["position_interp"]),
         min_speed=float(p["min_speed"]),
         min_angular_speed=float(p["min_angular_speed"]),
+        max_demo_ratio=float(p["max_demo_ratio"]),
     )
 
 

@@ -1,0 +1,146 @@
+"""vicdmp.fileio: every broken artefact gives an InputError naming the file; atomic writes leave nothing behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vicdmp.dmp import ExtendedDMP
+from vicdmp.errors import InputError
+from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _broken_copies(skill: Path, tmp: Path) -> dict[str, Path]:
+    """The broken skill files of a new user: truncated, empty, a text file, a key missing."""
+    raw = skill.read_bytes()
+    files = {"truncated": raw[: len(raw) // 2], "empty": b"", "text": b"these are not arrays\n"}
+    out = {}
+    for name, data in files.items():
+        out[name] = tmp / f"{name}.npz"
+        out[name].write_bytes(data)
+    arrays = load_npz(skill)
+    del arrays["k_weights"]
+    out["missing_key"] = tmp / "missing_key.npz"
+    np.savez(out["missing_key"], **arrays)
+    return out
+
+
+@pytest.mark.parametrize("kind, match", [
+    ("truncated", r"truncated\.npz: not a readable \.npz archive of arrays \(corrupt or truncated zip"),
+    ("empty", r"empty\.npz: not a readable \.npz archive of arrays \(empty file\)"),
+    ("text", r"text\.npz: not a readable \.npz archive of arrays \(no zip signature"),
+    ("missing_key", r"missing_key\.npz: not a complete skill file, missing arrays \['k_weights'\]"),
+])
+def test_broken_skill_files_name_the_file(skill_path, tmp_path, kind, match):
+    path = _broken_copies(skill_path, tmp_path)[kind]
+    with pytest.raises(InputError, match=match) as info:
+        ExtendedDMP.load(path)
+    assert "allow_pickle" not in str(info.value)
+
+
+def test_missing_files_of_every_kind(tmp_path):
+    for reader, name in ((load_npz, "skill.npz"), (read_table, "log.parquet"), (read_json, "o.json"),
+                         (read_yaml, "config.yaml")):
+        with pytest.raises(InputError, match=rf"{name}: no such file"):
+            reader(tmp_path / name)
+
+
+def test_corrupt_json_and_tables_and_config(tmp_path):
+    bad = tmp_path / "trial0.json"
+    bad.write_text('{"scenario": "e2_left", "trial": ')
+    with pytest.raises(InputError, match=r"trial0\.json: not a readable JSON file"):
+        read_json(bad)
+    bad.write_text("[1, 2]")
+    with pytest.raises(InputError, match=r"trial0\.json: expected a JSON object, got list"):
+        read_json(bad)
+    bad.write_text('{"scenario": "e2_left"}')
+    with pytest.raises(InputError, match=r"trial0\.json: missing keys \['trial'\]"):
+        read_json(bad, keys=("scenario", "trial"))
+    with pytest.raises(InputError, match=r"README\.md: not a readable YAML file"):
+        read_yaml(REPO / "README.md")
+    plain = tmp_path / "list.yaml"
+    plain.write_text("- a\n- b\n")
+    with pytest.raises(InputError, match=r"list\.yaml: expected a YAML mapping"):
+        read_yaml(plain)
+    table = tmp_path / "t.parquet"
+    write_table(pd.DataFrame({"t": [0.0, 1.0]}), table, {"a": 1})
+    table.write_bytes(table.read_bytes()[:-20])
+    with pytest.raises(InputError, match=r"t\.parquet: not a readable Parquet file"):
+        read_table(table)
+    write_table(pd.DataFrame({"t": [0.0, 1.0]}), table, {"a": 1})
+    with pytest.raises(InputError, match=r"t\.parquet: missing columns \['k_x'\]"):
+        read_table(table, columns=("t", "k_x"))
+
+
+def test_sigterm_during_an_atomic_write_leaves_no_temporary_file(tmp_path):
+    """A job killed while writing (SIGTERM, as Snakemake or SLURM do) leaves neither the output nor a temp file."""
+    code = (
+        "import sys, time\n"
+        "from vicdmp.fileio import atomic_path\n"
+        "from vicdmp.pipeline import exit_on_sigterm\n"
+        "exit_on_sigterm()\n"
+        f"with atomic_path({str(tmp_path / 'trial0.parquet')!r}) as tmp:\n"
+        "    tmp.write_bytes(b'half a table')\n"
+        "    print('writing', flush=True)\n"
+        "    time.sleep(60)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    assert proc.stdout.readline().strip() == b"writing"
+    assert any(p.name.endswith(".tmp.parquet") for p in tmp_path.iterdir())  # the half-written file exists
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_exception_inside_an_atomic_write_keeps_the_old_file(tmp_path):
+    out = tmp_path / "summary.csv"
+    out.write_text("old")
+    with pytest.raises(RuntimeError):
+        with atomic_path(out) as tmp:
+            tmp.write_text("new, half")
+            raise RuntimeError("boom")
+    assert out.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["summary.csv"]
+
+
+def test_rule_log_holds_warnings_stderr_and_the_traceback(tmp_path):
+    """setup_rule_log: the rule's log file gets the package log, warnings, raw stderr and the failure."""
+    log = tmp_path / "logs" / "metrics.log"
+    code = (
+        "import os, sys, warnings, logging\n"
+        "from vicdmp.pipeline import setup_rule_log\n"
+        f"setup_rule_log({str(log)!r})\n"
+        "logging.getLogger('vicdmp.test').info('a record')\n"
+        "warnings.warn('a warning')\n"
+        "print('python stderr', file=sys.stderr)\n"
+        "os.write(2, b'c-level stderr\\n')\n"
+        "from vicdmp.errors import InputError\n"
+        "raise InputError('trial0.parquet: scenario is e2_middle, expected e2_left')\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 1
+    text = log.read_text()
+    for piece in ("a record", "UserWarning: a warning", "python stderr", "c-level stderr", "Traceback (most recent call last)",
+                  "InputError: trial0.parquet: scenario is e2_middle, expected e2_left"):
+        assert piece in text, (piece, text)
+    # the console keeps one line naming the error and the log
+    assert proc.stderr.strip().splitlines() == [
+        f"InputError: trial0.parquet: scenario is e2_middle, expected e2_left (traceback in {log})"]
+
+
+def test_every_rule_script_sets_up_its_log_first():
+    for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
+        code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith(("#", '"""', "from", "import"))]
+        assert code[0].startswith("setup_rule_log(snakemake.log[0])"), script.name
