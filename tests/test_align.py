@@ -259,3 +259,44 @@ def test_align_run(tmp_path):
     assert not out2.exists()
     with pytest.raises(InputError, match=r"config align: missing keys \['rate'\]"):
         align_rule.run(inp, out2, {k: v for k, v in CFG.items() if k != "rate"})
+
+
+def _project_demos(stretch: float = 1.0, which: str = "demo_03") -> pd.DataFrame:
+    """data/demos with one demonstration played ``stretch`` times slower (time axis scaled)."""
+    from vicdmp.io import read_demos
+
+    full = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+    d = full["demos"]
+    df, _ = read_demos(Path(__file__).resolve().parents[1] / "data" / "demos", d["format"], d["sample_rate"],
+                       d["min_samples"], d["quat_norm_tol"], d["rot_orth_tol"])
+    df.loc[df["demo"] == which, "t"] *= stretch
+    return df
+
+
+def _final_spread(aligned: pd.DataFrame, demo: str) -> float:
+    """m, distance of ``demo``'s final position from the median final position of the others."""
+    end = aligned.groupby("demo")[P_COLS].last()
+    return float(np.linalg.norm(end.loc[demo] - end.drop(index=demo).median()))
+
+
+def test_a_demo_ten_times_slower_is_rejected_naming_it():
+    """Played 10x slower, demo_03's slow pour fell under the speed floors and its motion was cut short
+    (it ended 11 cm from the others); now it is rejected, and a 2x slower one still aligns."""
+    kw = align_rule.align_kwargs(CFG)
+    with pytest.raises(InputError, match=r"demonstration 'demo_03': motion duration .* the median .* of the others; "
+                                         r"peak speed .*, 0\.1\d× the median .*align\.max_demo_ratio = 3"):
+        align_demos(_project_demos(10.0), **kw)
+    aligned, intervals = align_demos(_project_demos(2.0), **kw)
+    assert _final_spread(aligned, "demo_03") < 0.01
+    assert "outlier" not in intervals["demo_03"]
+
+
+def test_a_slow_demo_with_its_interval_given_aligns_with_a_warning(caplog):
+    df = _project_demos(10.0)
+    iv = align_demos(_project_demos(), **align_rule.align_kwargs(CFG))[1]["demo_03"]  # its interval at 1x
+    kw = align_rule.align_kwargs({**CFG, "overrides": {"demo_03": {"t0": 10 * iv["t0"], "t1": 10 * iv["t1"]}}})
+    with caplog.at_level("WARNING", logger="vicdmp.align"):
+        aligned, intervals = align_demos(df, **kw)
+    assert "demonstration 'demo_03'" in caplog.text and "kept, as align.overrides gives its motion interval" in caplog.text
+    assert intervals["demo_03"]["outlier"]
+    assert _final_spread(aligned, "demo_03") < 0.01

@@ -238,3 +238,18 @@ def test_a_mouth_aimed_with_mouth_for_landing_pours_into_the_cup():
     aimed = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     assert aimed["success"], aimed["reason"]
     assert aimed["min_landing_distance"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_reason_says_where_the_liquid_fell():
+    """23 % into the target, 77 % into no cup: the text says so (it once said "most liquid fell into middle")."""
+    c, z_rim, r_open = _rim()
+    t = np.linspace(0.0, 6.0, 6001)
+    pouring = (t >= 2.0) & (t < 4.0)
+    mouth = np.tile([c[0], c[1], z_rim + 0.05], (len(t), 1))
+    mouth[t >= 2.46, 1] -= 0.2  # 0.2 m towards the robot, over the table, far from every cup
+    out = pour_outcome(_log(mouth, _quat_tilt_x(np.where(pouring, np.pi, 0.0)), t), SCENE, BOTTLE, "middle")
+    assert not out["success"]
+    share = out["fraction_per_cup"]["middle"]
+    assert share == pytest.approx(0.23, abs=0.002)
+    assert "most liquid" not in out["reason"]
+    assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.fileio import read_table
+from vicdmp.errors import InputError
+from vicdmp.fileio import file_sha256, read_table
 from vicdmp.pipeline.simulate import run
 from vicdmp.recording import read_back
 
@@ -69,3 +70,53 @@ def test_cli_simulate_by_hand(skill_path, tmp_path):
     assert outcome["trial"] == 1 and outcome["status"] == "ok"
     assert len(read_table(tmp_path / "e2_middle_trial1.parquet")[0]) == 201
     assert not (tmp_path / "e2_middle_trial1.rrd").exists()
+
+
+def _skill_made_with(tmp_path, depends: dict) -> Path:
+    from conftest import fit_short_skill
+
+    path = tmp_path / "skill.npz"
+    fit_short_skill().save(path, {"depends": depends})
+    return path
+
+
+def test_a_skill_learned_with_another_config_is_refused(tmp_path):
+    """A skill made with align.T = 6 is not run under a config with align.T = 11; nothing is written."""
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.2
+    depends = {"align.T": 6.0, "align.hold": cfg["align"]["hold"], "align.rate": cfg["align"]["rate"],
+               "gmr.rate": cfg["gmr"]["rate"], **{f"dmp.{k}": v for k, v in cfg["dmp"].items()}}
+    skill = _skill_made_with(tmp_path, depends)
+    out = tmp_path / "out"
+    with pytest.raises(InputError, match=r"skill\.npz: the skill was learned with align\.T = 6\.0, the config has align\.T = 11\.0"):
+        run(skill, cfg, "e2_left", 0, out / "log.parquet", out / "o.json")
+    assert not out.exists()
+    # the same skill under the config it was made with runs
+    cfg["align"]["T"] = 6.0
+    assert run(skill, cfg, "e2_left", 0, out / "log.parquet", out / "o.json")["status"] == "ok"
+    assert read_table(out / "log.parquet")[1]["skill_sha256"] == file_sha256(skill)
+
+
+def test_a_phase_beyond_the_rollout_is_refused(skill_path, tmp_path):
+    """The 2 s test skill with the default pour phase [7 s, end]: the phase would hold no sample."""
+    cfg = copy.deepcopy(CONFIG)  # full rollout: 2 s + experiments.hold
+    with pytest.raises(InputError, match=r"experiments\.phases\.pour: starts at 7\.0 s, but a rollout of .*skill\.npz ends at 3 s"):
+        run(skill_path, cfg, "e2_left", 0, tmp_path / "log.parquet", tmp_path / "o.json")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("stiffness, match", [
+    ({"mode": "constant", "translation": 1.0e6, "rotation": 20.0},
+     r"experiments\.scenarios\.e1_trans200\.stiffness\.translation: 1000000\.0 N/m is outside experiments\.k_limits\.translation \[50, 3000\]"),
+    ({"mode": "learned", "translation": "learned", "rotation": 0.5},
+     r"stiffness\.rotation: 0\.5 N·m/rad is outside experiments\.k_limits\.rotation \[2, 300\]"),
+    ({"mode": "generalized", "start": [600, 600, 800, 30, 20, 20], "goal": [800, 800, 5000, 40, 30, 30]},
+     r"stiffness\.goal\[2\]: 5000 is outside experiments\.k_limits\.translation \[50, 3000\]"),
+])
+def test_stiffness_set_by_hand_respects_k_limits(skill_path, tmp_path, stiffness, match):
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.2
+    cfg["experiments"]["scenarios"]["e1_trans200"]["stiffness"] = stiffness
+    with pytest.raises(InputError, match=match):
+        run(skill_path, cfg, "e1_trans200", 0, tmp_path / "log.parquet", tmp_path / "o.json")
+    assert list(tmp_path.iterdir()) == []

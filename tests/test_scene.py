@@ -1,5 +1,6 @@
 """Tests of vicdmp.scene: the scene compiles, steps cleanly, and its geometry fits the demonstrations."""
 
+import copy
 from pathlib import Path
 
 import mujoco
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from vicdmp.errors import InputError
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
@@ -154,3 +156,11 @@ def test_srdf_exclusions_remove_the_disabled_pairs(kin):
     assert n_all > 30 and n_srdf < 0.7 * n_all
     assert any(p & disabled for p in pairs_all)
     assert not any(p & disabled for p in pairs_srdf)
+
+
+@pytest.mark.parametrize("pos", [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [-0.1, 0.1, 0.0]])
+def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
+    scene = copy.deepcopy(CONFIG["scene"])
+    scene["cups"]["left"] = pos
+    with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
+        build_model(CONFIG["robot"], scene)

@@ -129,3 +129,18 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
     n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
     assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+
+
+def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
+    """The file Snakemake points to (the rule's log:) holds the error and its traceback, not nothing."""
+    cfg = tiny_config()
+    empty = tmp_path / "no_demos"
+    empty.mkdir()
+    cfg["demos"]["dir"] = str(empty)
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    proc = snakemake(tmp_path, "--cores", "1", f"{cfg['paths']['interim']}/demos.parquet", check=False)
+    assert proc.returncode != 0
+    text = (tmp_path / cfg["paths"]["logs"] / "ingest.log").read_text()
+    assert "Traceback (most recent call last)" in text
+    assert f"InputError: demonstration directory '{empty}': no file matches '*.parquet'" in text
+    assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()
