@@ -109,3 +109,15 @@ def test_a_corrupt_or_foreign_outcome_is_refused(rollouts, skill_path, tmp_path)
     with pytest.raises(InputError, match=r"e2_left/trial0\.json: scenario is 'e2_middle', expected 'e2_left'"):
         _metrics(root, skill_path, tmp_path / "tables")
     assert _nothing_written(tmp_path / "tables")
+
+
+def test_the_workflow_hashes_the_same_config_sections_as_simulate():
+    """common.smk's _SIM_SECTIONS (the rollout's config, hashed by metrics) is simulate's SIM_SECTIONS."""
+    import ast
+    import re
+
+    from vicdmp.pipeline.simulate import SIM_SECTIONS
+
+    text = (Path(__file__).resolve().parents[1] / "workflow" / "rules" / "common.smk").read_text()
+    found = ast.literal_eval(re.search(r"^_SIM_SECTIONS = (\(.*\))$", text, re.M).group(1))
+    assert found == SIM_SECTIONS
