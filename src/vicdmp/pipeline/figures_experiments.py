@@ -8,6 +8,7 @@ import re
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 
+from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
 from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3
 
@@ -21,7 +22,7 @@ def _by_scenario(log_paths: Sequence[str | os.PathLike]) -> dict[str, dict[int, 
     for p in log_paths:
         m = _LOG_NAME.search(os.fspath(p))
         if m is None:
-            raise ValueError(f"{p}: expected a rollout log named <scenario>/trial<N>.parquet")
+            raise InputError(f"{p}: expected a rollout log named <scenario>/trial<N>.parquet")
         out[m["scenario"]][int(m["trial"])] = os.fspath(p)
     return out
 
@@ -35,7 +36,7 @@ def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3) -> Non
     """Draw the three experiment figures; scenarios are picked by their ``experiment`` key."""
     scenarios = config["experiments"]["scenarios"]
     paths = _by_scenario(log_paths)
-    metrics, _ = read_table(metrics_path)
+    metrics, _ = read_table(metrics_path, columns=("scenario", "experiment", "cup", "mode", "trial", "success", "fraction_in_target"))
     of = lambda exp: {n: s for n, s in scenarios.items() if s.get("experiment") == exp and n in paths}  # noqa: E731
 
     e1 = of("E1")
