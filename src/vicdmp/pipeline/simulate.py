@@ -57,9 +57,9 @@ def check_skill(skill: ExtendedDMP, skill_path: str | os.PathLike, config: Mappi
         return
     for key, made_with in sorted(depends.items()):
         section, _, name = key.partition(".")
-        if section not in config:
-            continue  # a config that does not hold the learning sections (a rollout by hand)
-        now = config[section].get(name) if isinstance(config[section], Mapping) else None
+        if not isinstance(config.get(section), Mapping) or name not in config[section]:
+            continue  # a config without this key (a rollout by hand with a partial config)
+        now = config[section][name]
         if now != made_with:
             raise InputError(
                 f"{skill_path}: the skill was learned with {key} = {made_with!r}, the config has {key} = {now!r}; "
