@@ -6,6 +6,7 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
+        skill=f"{INTERIM}/skill.npz",
         code=pkg("metrics", "quaternion", "scene", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
@@ -32,6 +33,8 @@ rule metrics:
             **config["experiments"],
             "joint_damping": config["robot"]["damping"],
             "joint_friction": config["robot"].get("friction"),
+            "scenario_sha256": scenario_config_sha256(),
+            "timestep": config["robot"]["timestep"],
         },
     conda:
         "../envs/vicdmp.yaml"
