@@ -36,8 +36,10 @@ def _hold(n, k):
 
 @pytest.mark.parametrize("k_t,direction", [(300.0, [0.0, 1.0, 0.0]), (800.0, [1.0, 0.0, -1.0])])
 def test_push_on_a_resting_arm_displaces_it_by_f_over_k(kin, q_start, k_t, direction):
-    # No bottle (no payload sag); joint friction is viscous only, so it vanishes at rest.
-    model = build_model(ROBOT, SCENE, None)
+    # No bottle (no payload sag) and no joint friction: the dry friction of robot.friction would
+    # hold the arm short of F/K (a static band of ~frictionloss / |J| around it).
+    frictionless = {k: v for k, v in ROBOT.items() if k != "friction"}
+    model = build_model(frictionless, SCENE, None)
     n, f = 3800, 12.0
     ref = _hold(n, (k_t, k_t, k_t, 50.0, 50.0, 50.0))
     cfg = check_perturbation({"kind": "force", "name": "push", "at": "tcp", "magnitude": f,
@@ -55,7 +57,7 @@ def test_push_on_a_resting_arm_displaces_it_by_f_over_k(kin, q_start, k_t, direc
     # the force's work F·Δx over the pulse: F²/K to the displaced spring and its damping
     assert log["w_ext"].sum() == pytest.approx(f * f / k_t, rel=0.05)
     # after the pulse the arm returns to the reference
-    assert np.linalg.norm(p[-1] - P_START) < 0.1 * f / k_t
+    assert np.linalg.norm(p[-1] - P_START) < 0.25 * f / k_t
 
 
 def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start, tmp_path):

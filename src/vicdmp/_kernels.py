@@ -6,8 +6,9 @@ divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
 inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
 feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
-saturation clip, the log row and the write of ``ctrl``, and the energy
-bookkeeping of the stiffness change and the damping with the optional energy tank. The maths is that of
+torque-rate limit, the
+saturation clip, the log row and the write of ``ctrl``, and the energy bookkeeping
+of the stiffness change and the damping with the optional energy tank. The maths is that of
 :mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
 rollout against a loop built from those functions.
 
@@ -33,7 +34,7 @@ import numba
 import numpy as np
 from numpy.linalg import LinAlgError
 
-__all__ = ["step", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
+__all__ = ["step", "friction", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
 
 log = logging.getLogger(__name__)
 
@@ -75,12 +76,14 @@ W_SMALL = 104  # small-angle threshold of the rotation-vector factor (control._S
 W_QLO = 105  # 7   joint lower limits + avoidance margin, rad (control.limit_avoidance)
 W_QHI = 112  # 7   joint upper limits − avoidance margin, rad
 W_KLIM = 119  # joint-limit avoidance stiffness, N·m/rad (0: off)
-W_KPREV = 120  # 6   stiffness used at the previous step (the step's K̇ e energy is taken against it)
-W_TANK = 126  # energy tank level, J
-W_TMAX = 127  # tank level above which dissipated energy is not stored, J
-W_TMIN = 128  # tank level a stiffness increase may not take the tank below, J
-W_DT = 129  # control period, s
-N_WS = 130
+W_DTAU = 120  # largest torque change per step, N·m (controller torque-rate limit; 0: off)
+W_TPREV = 121  # 7   torque commanded at the previous step, N·m
+W_KPREV = 128  # 6   stiffness used at the previous step (the step's K̇ e energy is taken against it)
+W_TANK = 134  # energy tank level, J
+W_TMAX = 135  # tank level above which dissipated energy is not stored, J
+W_TMIN = 136  # tank level a stiffness increase may not take the tank below, J
+W_DT = 137  # control period, s
+N_WS = 138
 
 # Integer workspace: flags, then counters.
 I_EVERY = 0  # dynamics refresh period, steps
@@ -90,9 +93,11 @@ I_NOISY = 3  # 1: add the measurement noise C_NP / C_NR
 I_MOUTH = 4  # 1: the scene has a bottle mouth site
 I_NSAT = 5  # counter: steps with a clipped torque
 I_NSATJ = 6  # counter: clipped joints summed over steps
-I_TANK = 7  # 1: energy tank on (stiffness increases it cannot pay are refused)
-I_NREFUSED = 8  # counter: steps whose stiffness increase the tank refused
-N_IWS = 9
+I_NRATE = 7  # counter: steps with a rate-limited torque
+I_KINNULL = 8  # 1: kinematic null-space projector I − Jᵀ(J Jᵀ)⁻¹J (Franka's example), 0: dynamically consistent
+I_TANK = 9  # 1: energy tank on (stiffness increases it cannot pay are refused)
+I_NREFUSED = 10  # counter: steps whose stiffness increase the tank refused
+N_IWS = 11
 
 # Return codes of step().
 OK = 0
@@ -174,10 +179,24 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
                 s += J[r, m] * MJt[m, c]
             Linv[r, c] = s
     # X = Λ J M⁻¹ = (Λ⁻¹)⁻¹ (M⁻¹ Jᵀ)ᵀ by Cholesky Λ⁻¹ = L Lᵀ (lower triangle used).
+    # Kinematic projector (Franka's example): the same with M = I, X = (J Jᵀ)⁻¹ J.
+    A, B = Linv, MJt
+    if iws[I_KINNULL] != 0:
+        A = np.empty((6, 6))
+        B = np.empty((7, 6))
+        for r in range(6):
+            for c in range(6):
+                s = 0.0
+                for m in range(7):
+                    s += J[r, m] * J[c, m]
+                A[r, c] = s
+        for r in range(7):
+            for c in range(6):
+                B[r, c] = J[c, r]
     L = np.zeros((6, 6))
     chol_ok = True
     for c in range(6):
-        d = Linv[c, c]
+        d = A[c, c]
         for m in range(c):
             d -= L[c, m] * L[c, m]
         if not d > 0.0:  # not positive definite (singular J) or NaN
@@ -186,7 +205,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         d = math.sqrt(d)
         L[c, c] = d
         for r in range(c + 1, 6):
-            s = Linv[r, c]
+            s = A[r, c]
             for m in range(c):
                 s -= L[r, m] * L[c, m]
             L[r, c] = s / d
@@ -194,7 +213,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
     if chol_ok:
         for k in range(7):
             for r in range(6):  # L y = b
-                s = MJt[k, r]
+                s = B[k, r]
                 for m in range(r):
                     s -= L[r, m] * X[m, k]
                 X[r, k] = s / L[r, r]
@@ -204,7 +223,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
                     s -= L[m, r] * X[m, k]
                 X[r, k] = s / L[r, r]
     else:  # not positive definite (singular J): the general solver, as a reference
-        _lu_solve(Linv, MJt, X)
+        _lu_solve(A, B, X)
     for r in range(7):  # Pn = I − Jᵀ X
         for c in range(7):
             s = 1.0 if r == c else 0.0
@@ -410,6 +429,25 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         for j in range(7):
             row[C_TAU + j] = tau[j]
         return NAN_TORQUE
+    dtau = ws[W_DTAU]
+    # Torque-rate limit (Franka's saturateTorqueRate), from the second step. It acts on the whole
+    # torque; Franka's on the torque without gravity (the robot adds it), whose change at the
+    # arm's speeds is far below the limit.
+    if dtau > 0.0 and i > 0:
+        limited = False
+        n_over = 0
+        for j in range(7):
+            prev = ws[W_TPREV + j]
+            if tau[j] > prev + dtau:
+                tau[j] = prev + dtau
+                limited = True
+            elif tau[j] < prev - dtau:
+                tau[j] = prev - dtau
+                limited = True
+            if abs(tau[j]) > ws[W_LIM + j]:
+                n_over += 1
+        if limited:
+            iws[I_NRATE] += 1
     if n_over:
         for j in range(7):
             lim = ws[W_LIM + j]
@@ -420,6 +458,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     for j in range(7):
         row[C_TAU + j] = tau[j]
         ctrl[j] = tau[j]
+        ws[W_TPREV + j] = tau[j]
     edis = pdis * ws[W_DT]
     row[C_EINJ] = dv
     row[C_EDIS] = edis
@@ -432,6 +471,14 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     for a in range(6):
         ws[W_KPREV + a] = row[C_K + a]
     return OK
+
+
+@_jit
+def friction(v, phi, out):  # pragma: no cover - compiled
+    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.scene.joint_friction`), into ``out``."""
+    for j in range(v.shape[0]):
+        a, b, c = phi[0, j], phi[1, j], phi[2, j]
+        out[j] = a / (1.0 + math.exp(-b * c)) - a / (1.0 + math.exp(-b * (v[j] + c)))
 
 
 @numba.njit(cache=True)
