@@ -1,7 +1,7 @@
 """Rule push: the push test's table and figure (vicdmp.pipeline.push)."""
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.push import run  # noqa: E402
 
