@@ -152,3 +152,24 @@ def test_pipeline_run_writes_both_figures(tmp_path):
     first = (enc.read_bytes(), stiff.read_bytes())
     figures.run(tmp_path / "tangent.parquet", tmp_path / "gmr.npz", tmp_path / "stiffness.parquet", enc, stiff, params)
     assert (enc.read_bytes(), stiff.read_bytes()) == first
+
+
+def test_learning_figures_share_the_style_time_label_and_legend_swatches(tmp_path):
+    from matplotlib.colors import to_rgba
+
+    from vicdmp.plot_style import TIME_LABEL
+
+    tangent = _tangent_df(np.random.default_rng(3))
+    fig = plot_gmr_encoding(tangent, _gmr_result(tangent, "joint"), tmp_path / "g.png")
+    assert {ax.get_xlabel() for ax in fig.axes[3:]} == {TIME_LABEL}
+    # The GMM ellipses are orange outlines (no fill to mix with the band), as their legend swatch.
+    ellipses = [p for p in fig.axes[0].patches if type(p).__name__ == "Ellipse"]
+    assert len(ellipses) == N_COMPONENTS
+    assert all(p.get_facecolor()[3] == 0.0 and p.get_edgecolor()[:3] == to_rgba("tab:orange")[:3] for p in ellipses)
+    swatch = [h for h, lab in zip(*fig.axes[0].get_legend_handles_labels()) if lab.startswith("GMM components")][0]
+    assert swatch.get_facecolor()[3] == 0.0 and swatch.get_edgecolor()[:3] == to_rgba("tab:orange")[:3]
+    fig = plot_stiffness(_stiffness_df(), tmp_path / "s.png", translation_bounds=(200.0, 550.0))
+    assert {ax.get_xlabel() for ax in fig.axes[2:4]} == {TIME_LABEL}
+    fig.canvas.draw()
+    for ax in fig.axes[:4]:  # legends to the right of their axes, not over the curves
+        assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1 - 1

@@ -1,4 +1,8 @@
-"""Tests of vicdmp.plots_experiments: the E1-E3 figures are written, deterministic, and labelled."""
+"""Tests of vicdmp.plots_experiments: the E1-E3 figures are written, deterministic, and read at a glance.
+
+The figures are checked by value from the returned matplotlib objects: axis
+labels, legend entries, what is plotted where, the intervals of the error bars.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 import yaml
 
-from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3, stiffness_label
+from vicdmp.plot_style import MODE_COLOURS, SCALING_STYLE, TIME_LABEL
+from vicdmp.plots_experiments import (
+    condition_intervals, plot_e1, plot_e2, plot_e3, stiffness_label, success_criterion,
+)
+from vicdmp.stats import bootstrap_ci, wilson_interval
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 
@@ -29,6 +38,29 @@ def _log(n=300, seed=0, k=500.0):
     return df
 
 
+E1 = {"a": {"sweep": "translation", "stiffness": {"mode": "constant", "translation": 200.0, "rotation": 20.0}},
+      "b": {"sweep": "rotation", "stiffness": {"mode": "learned", "translation": 550.0}}}
+E3 = {f"e3_{cup}_{m}{'_shape' if g == 'none' else ''}": {"cup": cup, "goal_scaling": g, "stiffness": {"mode": m}}
+      for cup in ("left", "middle") for m in ("learned", "payload") for g in ("goal", "none")}
+
+
+def _e3_metrics():
+    rows = []
+    for name, sc in E3.items():
+        for trial in range(3):
+            ok = sc["stiffness"]["mode"] == "payload" and (sc["cup"] == "middle" or trial > 0)
+            rows.append({"scenario": name, "experiment": "E3", "cup": sc["cup"], "mode": sc["stiffness"]["mode"],
+                         "goal_scaling": sc["goal_scaling"], "trial": trial, "success": ok,
+                         "fraction_in_target": 1.0 if ok else 0.9 + 0.01 * trial})
+    return pd.DataFrame(rows)
+
+
+def _e1_metrics():
+    rows = [{"scenario": n, "trial": i, "success": True, "reach_pos_mean_mm": 5.0 + i, "pour_pos_mean_mm": 3.0,
+             "reach_ori_mean_deg": 1.0, "pour_ori_mean_deg": 2.0 + 0.1 * i} for n in E1 for i in range(3)]
+    return pd.DataFrame(rows)
+
+
 def test_stiffness_labels():
     assert stiffness_label({"mode": "learned"}) == "learned"
     assert stiffness_label({"mode": "constant", "translation": 200.0, "rotation": 20}) == "trans 200, rot 20"
@@ -37,16 +69,105 @@ def test_stiffness_labels():
 
 
 def test_figures_are_written_and_deterministic(tmp_path):
-    e1 = {"a": {"sweep": "translation", "stiffness": {"mode": "constant", "translation": 200.0, "rotation": 20.0}},
-          "b": {"sweep": "rotation", "stiffness": {"mode": "learned", "translation": 550.0}}}
     logs = {"a": [_log(seed=1), _log(seed=2)], "b": [_log(seed=3)]}
-    metrics = pd.DataFrame({"cup": ["left", "left", "right"], "mode": ["learned", "payload", "learned"],
-                            "success": [True, False, False], "fraction_in_target": [1.0, 0.97, 0.5]})
+    e2 = {"l": {"cup": "left", "bottle": "plastic"}, "r": {"cup": "right", "bottle": "plastic", "goal_scaling": "none"}}
     for run in (1, 2):
-        plot_e1(e1, logs, tmp_path / f"e1_{run}.png", {"reach": [0.0, 1.0], "pour": [2.0, None]})
-        plot_e2(CONFIG["scene"], {"left": _log(seed=4), "right": _log(seed=5)}, tmp_path / f"e2_{run}.png")
-        plot_e3({"learned": _log(k=400.0), "payload": _log(k=900.0)}, metrics, tmp_path / f"e3_{run}.png")
+        plot_e1(E1, logs, tmp_path / f"e1_{run}.png", {"reach": [0.0, 1.0], "pour": [2.0, None]}, _e1_metrics())
+        plot_e2(CONFIG["scene"], e2, {"l": _log(seed=4), "r": _log(seed=5)}, tmp_path / f"e2_{run}.png")
+        plot_e3(E3, {n: _log(k=400.0) for n in E3}, _e3_metrics(), tmp_path / f"e3_{run}.png", "criterion")
     for name in ("e1", "e2", "e3"):
         first = (tmp_path / f"{name}_1.png").read_bytes()
         assert first[:8] == b"\x89PNG\r\n\x1a\n" and len(first) > 10_000
         assert first == (tmp_path / f"{name}_2.png").read_bytes(), name
+
+
+def _outside(fig, legend, ax) -> bool:
+    """The legend's box does not overlap the axes' data area (rendered extents)."""
+    fig.canvas.draw()
+    lb, ab = legend.get_window_extent(), ax.get_window_extent()
+    return lb.x0 >= ab.x1 - 1 or lb.y1 <= ab.y0 + 1 or lb.x1 <= ab.x0 + 1 or lb.y0 >= ab.y1 - 1
+
+
+def test_e1_labels_time_names_the_band_and_keeps_legends_off_the_data(tmp_path):
+    fig = plot_e1(E1, {"a": [_log(seed=1), _log(seed=2)], "b": [_log(seed=3)]}, tmp_path / "e1.png",
+                  {"reach": [0.0, 1.0], "pour": [2.0, None]}, _e1_metrics(), seed=7)
+    ax_t, ax_r = fig.axes[0], fig.axes[1]
+    assert ax_r.get_xlabel() == TIME_LABEL
+    labels = [t.get_text() for t in ax_t.get_legend().get_texts()]
+    assert labels == ["trans 200, rot 20", "band: min–max of 2 trials"]
+    assert _outside(fig, ax_t.get_legend(), ax_t) and _outside(fig, ax_r.get_legend(), ax_r)
+    # Phases are named above the data with their spans.
+    notes = [t.get_text() for t in ax_t.texts]
+    assert "reach phase (0–1 s)" in notes and "pour phase (2–2.99 s)" in notes
+    # The plotted mean is the mean of the trials' position errors, in mm.
+    from vicdmp.metrics import error_timeseries
+    expect = 1e3 * np.mean([error_timeseries(_log(seed=s))[1] for s in (1, 2)], axis=0)
+    np.testing.assert_allclose(ax_t.lines[0].get_ydata(), expect)
+    # The table row of scenario "a" holds the bootstrap interval of the reach error.
+    table = fig.axes[2].tables[0]
+    lo, hi = bootstrap_ci(np.array([5.0, 6.0, 7.0]), seed=int(np.random.SeedSequence([7, 0, 0]).generate_state(1)[0]))
+    assert table[1, 2].get_text().get_text() == f"6.0 [{lo:.1f}, {hi:.1f}]"
+
+
+def test_e3_one_panel_per_mode_wilson_bars_and_the_criterion(tmp_path):
+    crit = success_criterion(CONFIG)
+    fig = plot_e3(E3, {n: _log(k=400.0 if "learned" in n else 900.0) for n in E3}, _e3_metrics(), tmp_path / "e3.png",
+                  crit)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert "learned (water demos)" in titles and "payload-derived" in titles
+    assert "goal scaling G = g − y₀ (paper)" in titles and "no goal scaling (learned shape)" in titles
+    # Stiffness panels: one per mode, time on x, one line per goal scaling in its style.
+    k_panel = fig.axes[titles.index("payload-derived")]
+    assert {ln.get_linestyle() for ln in k_panel.lines} == {"-", "--"}
+    np.testing.assert_allclose(k_panel.lines[0].get_ydata(), 900.0)
+    assert all(ax.get_xlabel() == TIME_LABEL for ax in fig.axes if ax.get_ylabel().startswith("rotational"))
+    # Outcome panel (paper scaling): bar heights are success rates, whiskers the Wilson interval.
+    out = fig.axes[titles.index("goal scaling G = g − y₀ (paper)")]
+    heights = sorted(round(p.get_height(), 6) for p in out.patches if p.get_height() > 0)
+    assert heights == sorted([round(100 * 2 / 3, 6), 100.0])  # payload: left 2/3, middle 3/3
+    payload = [p for p in out.patches if p.get_facecolor()[:3] == pytest.approx(_rgb(MODE_COLOURS["payload"]))]
+    assert len(payload) == 2
+    lo, hi = wilson_interval(2, 3)
+    segs = [seg for coll in out.collections for seg in coll.get_segments()]
+    assert any(np.allclose(seg[:, 1], [100 * lo, 100 * hi]) for seg in segs)
+    assert {t.get_text() for t in out.texts} >= {"0/3", "2/3", "3/3"}
+    # Legend outside the data; the criterion is stated from the config.
+    assert "radius 37 mm" in crit and "every liquid parcel" in crit
+    assert fig._supxlabel.get_text().replace("\n", " ") == crit
+    assert SCALING_STYLE["none"]["hatch"] in {p.get_hatch() for ax in fig.axes for p in ax.patches}
+
+
+def _rgb(colour):
+    from matplotlib.colors import to_rgb
+    return to_rgb(colour)
+
+
+def test_success_criterion_follows_a_graded_config():
+    cfg = {**CONFIG, "outcome": {"min_fraction": 0.95}}
+    assert "≥ 95 % of the released liquid" in success_criterion(cfg)
+
+
+def test_e2_one_top_view_per_cup_with_the_landing_points(tmp_path):
+    e2 = {"l": {"cup": "left", "bottle": "plastic"}, "r": {"cup": "right", "bottle": "plastic"}}
+    metrics = pd.DataFrame({"scenario": ["l", "l", "r"], "success": [True, False, True]})
+    fig = plot_e2(CONFIG["scene"], e2, {"l": _log(seed=4), "r": _log(seed=5)}, tmp_path / "e2.png", metrics)
+    tops = [ax for ax in fig.axes if ax.get_ylabel() == "y (m)"]
+    assert [ax.get_title().split("\n")[0] for ax in tops] == ["left cup", "right cup"]
+    assert tops[0].get_title().split("\n")[1] == "1/2 ok (paper scaling)"
+    # Each top view draws only its own scenario's paths: reference, actual, mouth.
+    np.testing.assert_allclose(tops[1].lines[1].get_xdata(), _log(seed=5)["p_x"])
+    assert all(len(ax.lines) == 3 for ax in tops)
+    legend = fig.legends[0]
+    assert "liquid landing points" in [t.get_text() for t in legend.get_texts()]
+
+
+def test_condition_intervals_prefer_the_summary_columns():
+    m = _e3_metrics()
+    ci = condition_intervals(m, ["goal_scaling", "mode", "cup"], ["fraction_in_target"], seed=1)
+    row = ci[(ci["mode"] == "payload") & (ci["cup"] == "left") & (ci["goal_scaling"] == "goal")].iloc[0]
+    assert (row["successes"], row["trials"]) == (2, 3)
+    assert (row["success_rate_lo"], row["success_rate_hi"]) == pytest.approx(wilson_interval(2, 3))
+    summary = ci[["goal_scaling", "mode", "cup"]].assign(success_rate_lo=0.123, success_rate_hi=0.9)
+    given = condition_intervals(m, ["goal_scaling", "mode", "cup"], ["fraction_in_target"], seed=1, summary=summary)
+    assert (given["success_rate_lo"] == 0.123).all()
+    np.testing.assert_allclose(given["fraction_in_target_lo"], ci["fraction_in_target_lo"])

@@ -13,14 +13,13 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path
+from vicdmp.plot_style import AXIS_COLOURS, TIME_LABEL, legend_right, new_figure, save_figure, styled
 
-__all__ = ["plot_gmr_encoding", "plot_stiffness", "save_figure"]
+__all__ = ["plot_gmr_encoding", "plot_stiffness", "save_figure"]  # save_figure: from vicdmp.plot_style
 
 #: Output dimensions of the encoding figure: (tangent column, gmr key, index, label).
 _ENCODING_PANELS = (
@@ -31,31 +30,8 @@ _ENCODING_PANELS = (
     ("uy", "u", 1, "u_y"),
     ("uz", "u", 2, "u_z"),
 )
-_DIM_COLOURS = ("tab:red", "tab:green", "tab:blue")
-_DPI = 120
+_DIM_COLOURS = AXIS_COLOURS
 _N_SIGMA = 2.0
-
-
-# ---------------------------------------------------------------------- saving
-def save_figure(fig: Figure, path: str | os.PathLike) -> None:
-    """Save ``fig`` atomically with reproducible bytes (no software/date metadata).
-
-    The format comes from the suffix of ``path`` (png, pdf or svg).
-    """
-    path = Path(path)
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    metadata = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None, "CreationDate": None},
-                "svg": {"Date": None, "Creator": None}}.get(fmt)
-    if metadata is None:
-        raise ValueError(f"path: expected a .png, .pdf or .svg file, got {path.name!r}")
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format=fmt, dpi=_DPI, metadata=metadata)
-
-
-def _new_figure(figsize: tuple[float, float]) -> Figure:
-    fig = Figure(figsize=figsize, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
 
 
 # ---------------------------------------------------------------------- GMM-GMR encoding
@@ -97,7 +73,8 @@ def _check_columns(df: pd.DataFrame, columns: Sequence[str], name: str) -> None:
         raise InputError(f"{name}: missing columns {missing}; has {list(df.columns)}")
 
 
-def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], path: str | os.PathLike) -> None:
+@styled
+def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], path: str | os.PathLike) -> Figure:
     """Figure of the GMM-GMR encoding of positions and tangent vectors (cf. the paper's Fig. 4).
 
     Six panels, position x, y, z (top, in m) and tangent coordinates
@@ -139,7 +116,7 @@ def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], p
                 f"gmr_result mu_{group}/Sigma_{group}: expected shapes ({n}, 3)/({n}, 3, 3), got {mu.shape}/{sigma.shape}"
             )
 
-    fig = _new_figure((13.0, 6.8))
+    fig = new_figure((13.0, 6.8))
     axes = fig.subplots(2, 3, sharex=True)
     demos = list(dict.fromkeys(tangent_df["demo"]))  # order of appearance
     for ax, (col, group, i, label) in zip(axes.flat, _ENCODING_PANELS):
@@ -150,10 +127,12 @@ def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], p
             ax.plot(rows["t"].to_numpy(), rows[col].to_numpy(), color="0.55", lw=0.6, alpha=0.8,
                     label="demonstrations" if d == 0 else None, zorder=3)
         w, means, covs = _mixture_2d(gmr_result, group, i)
-        alpha = 0.15 + 0.35 * w / max(float(np.max(w)), 1e-12)
+        # Outlines (line width by weight), not fills: overlapping translucent fills over the blue
+        # band mixed into colours the legend swatch does not show.
+        lw = 0.6 + 1.4 * w / max(float(np.max(w)), 1e-12)
         for h in range(len(w)):
-            ax.add_patch(_ellipse(means[h], covs[h], _N_SIGMA, facecolor="tab:orange", edgecolor="tab:orange",
-                                  alpha=float(alpha[h]), lw=0.8, zorder=1,
+            ax.add_patch(_ellipse(means[h], covs[h], _N_SIGMA, facecolor="none", edgecolor="tab:orange",
+                                  lw=float(lw[h]), zorder=5,
                                   label=f"GMM components ({_N_SIGMA:g}σ)" if h == 0 else None))
         ax.fill_between(t, mu - _N_SIGMA * sd, mu + _N_SIGMA * sd, color="tab:blue", alpha=0.25, lw=0,
                         label=f"GMR ±{_N_SIGMA:g}σ", zorder=2)
@@ -165,7 +144,7 @@ def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], p
         ax.grid(True, lw=0.3, alpha=0.5)
         ax.margins(x=0.0)
     for ax in axes[1]:
-        ax.set_xlabel("t / s")
+        ax.set_xlabel(TIME_LABEL)
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=4, frameon=False)
     fig.suptitle(
@@ -173,6 +152,7 @@ def plot_gmr_encoding(tangent_df: pd.DataFrame, gmr_result: Mapping[str, Any], p
         "coordinates u = log(q q̄_ref) (rad)"
     )
     save_figure(fig, path)
+    return fig
 
 
 # ---------------------------------------------------------------------- stiffness
@@ -191,12 +171,13 @@ def _bounds(bounds: Sequence[float] | Mapping[str, float] | None, name: str) -> 
     return lo, hi
 
 
+@styled
 def plot_stiffness(
     stiffness_df: pd.DataFrame,
     path: str | os.PathLike,
     translation_bounds: Sequence[float] | Mapping[str, float] | None = None,
     rotation_bounds: Sequence[float] | Mapping[str, float] | None = None,
-) -> None:
+) -> Figure:
     """Figure of the spread of the demonstrations and the stiffness learned from it (cf. Fig. 5).
 
     Top row: the standard deviations the stiffness indicator uses, translation
@@ -229,7 +210,7 @@ def plot_stiffness(
     b_rot = _bounds(rotation_bounds, "rotation_bounds")
     t = stiffness_df["t"].to_numpy(dtype=float)
 
-    fig = _new_figure((12.0, 7.0))
+    fig = new_figure((12.0, 7.0))
     axes = fig.subplots(2, 2, sharex=True)
     panels = [
         (axes[0, 0], ["dx", "dy", "dz"], 1e3, "translational spread $d$ (mm)", "mm", None),
@@ -256,9 +237,10 @@ def plot_stiffness(
         ax.set_title(title)
         ax.set_ylabel(unit)
         ax.grid(True, lw=0.3, alpha=0.5)
-        ax.legend(loc="best", fontsize=8, ncol=3, frameon=False)
+        legend_right(ax)
         ax.margins(x=0.0)
     for ax in axes[1]:
-        ax.set_xlabel("t / s")
+        ax.set_xlabel(TIME_LABEL)
     fig.suptitle("Spread of the demonstrations (GMR standard deviation) and the stiffness learned from it")
     save_figure(fig, path)
+    return fig

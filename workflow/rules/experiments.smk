@@ -39,12 +39,22 @@ rule metrics:
         "../scripts/metrics.py"
 
 
+def figure_params(cfg):
+    """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
+    out = {k: cfg[k] for k in ("seed", "scene", "experiments") if k in cfg}
+    out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
+    if "outcome" in cfg:
+        out["outcome"] = cfg["outcome"]
+    return out
+
+
 rule figures_experiments:
     input:
         metrics=f"{REPORTS}/tables/rollouts.parquet",
+        summary=f"{REPORTS}/tables/summary.csv",
         logs=rollout_files("log"),
         skill=f"{INTERIM}/skill.npz",
-        code=pkg("plots_experiments", "metrics", "pipeline/figures_experiments"),
+        code=pkg("plots_experiments", "plot_style", "metrics", "stats", "outcome", "pipeline/figures_experiments"),
     output:
         e1=report(
             f"{REPORTS}/figures/e1_tracking.png",
@@ -65,7 +75,7 @@ rule figures_experiments:
             labels={"figure": "E3 stiffness and outcomes"},
         ),
     params:
-        cfg=config,
+        cfg=figure_params(config),
     conda:
         "../envs/vicdmp.yaml"
     log:

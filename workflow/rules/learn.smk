@@ -119,7 +119,7 @@ rule figures_learning:
         tangent=f"{INTERIM}/tangent.parquet",
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=pkg("plots", "pipeline/figures"),
+        code=pkg("plots", "plot_style", "pipeline/figures"),
     output:
         encoding=report(
             f"{REPORTS}/figures/gmr_encoding.png",

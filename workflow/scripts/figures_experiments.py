@@ -12,4 +12,5 @@ run(
     snakemake.output.e1,
     snakemake.output.e2,
     snakemake.output.e3,
+    summary_path=snakemake.input.summary,
 )

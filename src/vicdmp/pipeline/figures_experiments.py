@@ -8,8 +8,10 @@ import re
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 
+import pandas as pd
+
 from vicdmp.fileio import read_table
-from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3
+from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
 
 log = logging.getLogger(__name__)
 
@@ -26,34 +28,38 @@ def _by_scenario(log_paths: Sequence[str | os.PathLike]) -> dict[str, dict[int, 
     return out
 
 
-def _e3_label(mode: str, goal_scaling: str) -> str:
-    """Legend label of an E3 condition: the stiffness mode, and the DMP goal scaling if not the paper's."""
-    return mode if goal_scaling == "goal" else f"{mode}, no goal scaling"
+def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3, summary_path=None) -> None:
+    """Draw the three experiment figures; scenarios are picked by their ``experiment`` key.
 
-
-def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3) -> None:
-    """Draw the three experiment figures; scenarios are picked by their ``experiment`` key."""
+    ``config`` needs ``seed``, ``scene``, ``experiments`` and, for the shades of
+    E1's constants, ``stiffness``; ``summary_path`` (summary.csv) supplies
+    interval columns where it has them.
+    """
     scenarios = config["experiments"]["scenarios"]
+    seed = int(config.get("seed", 0))
     paths = _by_scenario(log_paths)
     metrics, _ = read_table(metrics_path)
+    if "goal_scaling" not in metrics:
+        metrics["goal_scaling"] = "goal"
     of = lambda exp: {n: s for n, s in scenarios.items() if s.get("experiment") == exp and n in paths}  # noqa: E731
+    first = lambda n: read_table(paths[n][min(paths[n])])[0]  # noqa: E731
 
     e1 = of("E1")
     plot_e1(e1, {n: [read_table(p)[0] for _, p in sorted(paths[n].items())] for n in e1}, out_e1,
-            config["experiments"].get("phases"))
+            config["experiments"].get("phases"), metrics=metrics[metrics["scenario"].isin(e1)], seed=seed,
+            bounds=config.get("stiffness"))
 
     e2 = of("E2")
-    plot_e2(config["scene"], {f"{s['cup']} ({n})": read_table(paths[n][min(paths[n])])[0] for n, s in e2.items()}, out_e2)
+    plot_e2(config["scene"], e2, {n: first(n) for n in e2}, out_e2, metrics=metrics[metrics["scenario"].isin(e2)])
 
     e3 = of("E3")
     ref_cup = config["experiments"].get("reference_cup", "middle")
-    profiles = {}
+    chosen: dict[tuple[str, str], str] = {}  # one log per mode and scaling, the reference cup's if there
     for n, s in e3.items():
-        label = _e3_label(s["stiffness"]["mode"], s.get("goal_scaling", "goal"))
-        if label not in profiles or s["cup"] == ref_cup:
-            profiles[label] = read_table(paths[n][min(paths[n])])[0]
-    rows = metrics[metrics["experiment"] == "E3"].copy()
-    if len(rows):
-        rows["mode"] = [_e3_label(m, g) for m, g in zip(rows["mode"], rows.get("goal_scaling", ["goal"] * len(rows)))]
-    plot_e3(profiles, rows, out_e3)
+        key = (s["stiffness"]["mode"], s.get("goal_scaling", "goal"))
+        if key not in chosen or s["cup"] == ref_cup:
+            chosen[key] = n
+    plot_e3(e3, {n: first(n) for n in chosen.values()}, metrics[metrics["experiment"] == "E3"], out_e3,
+            criterion=success_criterion(config), seed=seed,
+            summary=pd.read_csv(summary_path) if summary_path is not None else None)
     log.info("figures: E1 %d, E2 %d, E3 %d scenarios", len(e1), len(e2), len(e3))
