@@ -95,7 +95,7 @@ scene:
 # ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
 recording:
   rate_hz: 50.0                 # Hz, viewer rate of body poses, stiffness ellipsoids, liquid and time series
-  stiffness_scale: 1.0e-4       # m per N/m, half-size of the translational stiffness ellipsoid (550 N/m -> 5.5 cm)
+  stiffness_scale: 2.0e-4       # m per N/m, half-size of the translational stiffness ellipsoid (550 N/m -> 11 cm; stated in the 3-D view's name)
 
 # ---------------------------------------------------------------- where outputs go
 paths:

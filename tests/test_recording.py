@@ -110,8 +110,10 @@ def test_time_series_equal_the_log_at_the_recorded_rate(recorded):
     np.testing.assert_allclose(rb["/plots/stiffness/rotation"]["Scalars:scalars"],
                                log_df[["k_rx", "k_ry", "k_rz"]].to_numpy()[rows])
     e = log_df[["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]].to_numpy()[rows]
-    np.testing.assert_allclose(rb["/plots/error/position"]["Scalars:scalars"], np.linalg.norm(e[:, :3], axis=1))
-    np.testing.assert_allclose(rb["/plots/error/orientation"]["Scalars:scalars"], np.linalg.norm(e[:, 3:], axis=1))
+    np.testing.assert_allclose(rb["/plots/error/position"]["Scalars:scalars"], 1e3 * np.linalg.norm(e[:, :3], axis=1))
+    np.testing.assert_allclose(rb["/plots/error/orientation"]["Scalars:scalars"],
+                               np.degrees(np.linalg.norm(e[:, 3:], axis=1)))
+    np.testing.assert_allclose(rb["/plots/tilt"]["Scalars:scalars"], np.degrees(log_df["tilt"].to_numpy()[rows]))
     # Stiffness ellipsoid: at the actual TCP, half-sizes proportional to k (float32 in the file).
     np.testing.assert_allclose(rb["/world/stiffness"]["Ellipsoids3D:centers"],
                                log_df[["p_x", "p_y", "p_z"]].to_numpy()[rows], atol=1e-6)
@@ -129,7 +131,7 @@ def test_entities_blueprint_and_name_exist(recorded):
     assert "Ellipsoids3D:half_sizes" in rb["/world/stiffness"]
     assert "Transform3D:translation" in rb["/world/tcp/actual"]
     assert "Boxes3D:half_sizes" in rb["/world/scene/table"]["static"]
-    assert "TextDocument:text" in rb["/outcome"]["static"]
+    assert "TextDocument:text" in rb["/outcome"]  # on the timeline: see test_outcome_text_appears_when_the_last_parcel_has_landed
     n_mesh = sum(1 for v in rb.values() if isinstance(v, dict) and "Mesh3D:vertex_positions" in v["static"])
     assert n_mesh == int(np.sum(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH))
     moving = [k for k, v in rb.items() if k.startswith("/world/bodies/") and k.count("/") == 3]
@@ -254,7 +256,75 @@ def test_liquid_stream_is_recorded_while_pouring(recorded):
     got = [len(p) for p in stream["Points3D:positions"]]
     assert got == lengths.tolist()
     assert sum(got) > 0 and got[0] == 0 and got[-1] == 0
-    assert rb["/world/liquid/landing"]["static"]["Points3D:positions"].shape[1] == parcels.n
+    # Every parcel's landing point is logged at the time it lands, none before the pour.
+    landing = rb["/world/liquid/landing"]
+    t_land = parcels.t0 + parcels.t_flight
+    np.testing.assert_allclose(landing["sim_time"], np.sort(t_land), atol=1e-9)
+    assert landing["sim_time"][0] > 6.0 and len(landing["Points3D:positions"]) == parcels.n
+    np.testing.assert_allclose(landing["Points3D:positions"], parcels.landing[np.argsort(t_land, kind="stable")],
+                               atol=1e-6)
+    # Liquid fractions: released and landed in the cup, % of the pour, at the recorded frames.
+    liquid = rb["/plots/liquid"]["Scalars:scalars"]
+    assert liquid.shape == (t.size, 2) and liquid[0].tolist() == [0.0, 0.0] and liquid[-1].tolist() == [100.0, 100.0]
+    mid = np.searchsorted(t, 7.0)
+    assert liquid[mid, 0] == pytest.approx(100.0 * np.sum(parcels.t0 <= t[mid]) / parcels.n)
+    assert np.all(np.diff(liquid, axis=0) >= 0) and np.all(liquid[:, 1] <= liquid[:, 0])
+
+
+def test_outcome_text_appears_when_the_last_parcel_has_landed(recorded):
+    doc = recorded["rb"]["/outcome"]
+    t_last = float(np.max(recorded["parcels"].t0 + recorded["parcels"].t_flight))
+    np.testing.assert_allclose(doc["sim_time"], [0.0, t_last], atol=1e-9)
+    assert doc["TextDocument:text"][0].startswith("# Pour in progress")
+    assert "SUCCESS" not in doc["TextDocument:text"][0] and "**SUCCESS**" in doc["TextDocument:text"][1]
+
+
+def _blueprint_views(path) -> dict[str, dict]:
+    """The views of a recording's embedded blueprint: name -> components of the view's entities."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    comps: dict[str, dict] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        batch = chunk.to_record_batch()
+        entry = comps.setdefault(chunk.entity_path, {})
+        for name in batch.schema.names:
+            if name not in chunk.timeline_names:
+                entry[name] = batch.column(name).to_pylist()[-1]
+    views = {}
+    for ent, c in comps.items():
+        if ent.startswith("/view/") and ent.count("/") == 2 and "ViewBlueprint:display_name" in c:
+            views[c["ViewBlueprint:display_name"][0]] = {k: v for e, v in comps.items() if e.startswith(ent) for k, v in v.items()} | c
+            views[c["ViewBlueprint:display_name"][0]]["_id"] = ent
+            views[c["ViewBlueprint:display_name"][0]]["_all"] = {e: v for e, v in comps.items() if e.startswith(ent)}
+    return views
+
+
+def test_blueprint_shows_tilt_liquid_seven_torques_and_a_side_camera(recorded):
+    views = _blueprint_views(recorded["path"])
+    names = list(views)
+    assert "pour: bottle tilt (deg), liquid (% of the pour)" in names
+    assert "joint torques (N·m)" in names
+    assert not any(n.startswith("contact") for n in names)  # all-zero contact forces get no panel
+    scene = [n for n in names if n.startswith("scene")][0]
+    assert scene == "scene (stiffness ellipsoid: 1 cm per 50 N/m)"
+    rb = recorded["rb"]
+    assert rb["/plots/torque"]["static"]["SeriesLines:names"] == [f"joint {i}" for i in range(1, 8)]
+    # The camera looks at the point between the mouth at the largest tilt and the target cup's rim.
+    flat = {k: v for e in views[scene]["_all"].values() for k, v in e.items()}
+    look = np.array(flat["EyeControls3D:look_target"][0] if isinstance(flat["EyeControls3D:look_target"][0], list)
+                    else flat["EyeControls3D:look_target"])
+    log_df = recorded["log"]
+    mouth = log_df[["mouth_x", "mouth_y", "mouth_z"]].to_numpy()[np.argmax(log_df["tilt"].to_numpy())]
+    c = np.asarray(SCENE["cups"]["middle"], float) + [0.0, 0.0, SCENE["cup"]["height"]]
+    np.testing.assert_allclose(look.ravel(), 0.5 * (mouth + c), atol=1e-5)
+    eye = np.array(flat["EyeControls3D:position"]).ravel()
+    assert abs(eye[2] - look.ravel()[2]) < 0.5 * np.linalg.norm(eye - look.ravel())  # from the side, not from above
+    # Torque panel: the y range leaves room above the data for the 7-entry legend.
+    torque = {k: v for e in views["joint torques (N·m)"]["_all"].values() for k, v in e.items()}
+    lo, hi = np.ravel(torque["ScalarAxis:range"])
+    data = rb["/plots/torque"]["Scalars:scalars"]
+    assert hi > data.max() + 0.5 * (data.max() - data.min()) and lo < data.min()
 
 
 def test_offset_mesh_is_drawn_at_its_asset_coordinates(tmp_path):

@@ -36,30 +36,36 @@ entity                             content
 ``/world/tcp/reference|actual``    TCP frames per frame (Transform3D + TransformAxes3D)
 ``/world/stiffness``               translational stiffness ellipsoid at the actual TCP per
                                    frame, axes along the base axes (K is diagonal in the base
-                                   frame) with half-sizes ``stiffness_scale * k`` (the
-                                   ellipsoid grows with the stiffness); rotation not drawn
+                                   frame) with half-sizes ``stiffness_scale * k`` (stated in
+                                   the 3-D view's name); a wireframe over a light fill
 ``/world/liquid/stream``           in-flight liquid parcels per frame (from outcome.stream_points)
-``/world/liquid/landing``          landing points on the target rim plane (static; green in
-                                   the target cup, red outside)
-``/plots/error/position``          ‖e_p‖, m
-``/plots/error/orientation``       ‖e_r‖, rad
+``/world/liquid/landing``          each parcel's landing point on the target rim plane at the
+                                   time it lands (green in the target cup, red outside); the
+                                   view shows every landing up to the time cursor
+``/plots/error/position``          ‖e_p‖, mm
+``/plots/error/orientation``       ‖e_r‖, deg
+``/plots/tilt``                    bottle tilt from the vertical, deg
+``/plots/liquid``                  liquid released and landed in the target cup, % of the pour
 ``/plots/stiffness/translation``   k_x, k_y, k_z, N/m
 ``/plots/stiffness/rotation``      k_rx, k_ry, k_rz, N·m/rad
-``/plots/torque``                  τ_0 … τ_6, N·m
-``/plots/contact``                 contact-force columns of the log, N
-``/plots/tilt``                    bottle tilt from the vertical, deg
-``/outcome``                       TextDocument with the pour outcome (static)
+``/plots/torque``                  τ of joints 1 … 7, N·m
+``/plots/contact``                 contact-force columns of the log, N (only if not all zero)
+``/outcome``                       TextDocument: "pour in progress" from t = 0, the pour
+                                   outcome from the time the last parcel landed
 =================================  ============================================================
 
 The time series are sampled at the same frames as the 3-D poses: the first
 log row at or after each multiple of ``1 / rate_hz`` (so the values are the
-logged values, not interpolations). A default blueprint (3-D view beside the
-time-series views) is embedded in the file. Open a recording with
+logged values, not interpolations). A default blueprint is embedded in the
+file: the 3-D view with a side camera on the bottle mouth and the target cup
+(:func:`_side_camera`) beside the time-series views of :data:`PLOT_VIEWS`,
+each with room above its data for its legend. Open a recording with
 ``rerun path.rrd``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -88,8 +94,12 @@ log = logging.getLogger(__name__)
 TIMELINE = "sim_time"
 #: Hz, viewer rate of the poses and time series.
 DEFAULT_RATE_HZ = 50.0
-#: m per N/m: half-size of the stiffness ellipsoid per unit of stiffness (550 N/m -> 5.5 cm).
-DEFAULT_STIFFNESS_SCALE = 1.0e-4
+#: m per N/m: half-size of the stiffness ellipsoid per unit of stiffness (550 N/m -> 11 cm).
+DEFAULT_STIFFNESS_SCALE = 2.0e-4
+
+#: Colour (RGB) and radius (m) of the in-flight liquid parcels: large and bright enough to see a 7 cm fall.
+STREAM_COLOUR = (0, 170, 255)
+STREAM_RADIUS = 0.005
 
 _ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 _AXES = ("x", "y", "z")
@@ -390,6 +400,14 @@ def _body_poses(model: mujoco.MjModel, qpos_addr: np.ndarray, Qj: np.ndarray) ->
     return xpos, xquat
 
 
+def _liquid_percent(parcels: Parcels, t: np.ndarray) -> np.ndarray:
+    """Share of the pour released and landed in the target cup by each of ``t``, % of all parcels, shape (n, 2)."""
+    n = max(parcels.n, 1)
+    released = np.searchsorted(np.sort(parcels.t0), t, side="right")
+    landed_in = np.sort((parcels.t0 + parcels.t_flight)[parcels.in_cup[parcels.target]])
+    return 100.0 / n * np.stack([released, np.searchsorted(landed_in, t, side="right")], axis=1)
+
+
 def _outcome_markdown(outcome: Mapping[str, Any]) -> str:
     head = "**SUCCESS**" if outcome.get("success") else "**FAILURE**"
     lines = [f"# Pour outcome: {head}", "", str(outcome.get("reason", "")), "", "| key | value |", "|---|---|"]
@@ -400,25 +418,119 @@ def _outcome_markdown(outcome: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _blueprint(has_contact: bool, has_outcome: bool) -> rrb.Blueprint:
-    plots = [
-        rrb.TimeSeriesView(origin="/plots/error", name="pose error"),
-        rrb.TimeSeriesView(origin="/plots/stiffness/translation", name="stiffness (N/m)"),
-        rrb.TimeSeriesView(origin="/plots/stiffness/rotation", name="stiffness (N·m/rad)"),
-        rrb.TimeSeriesView(origin="/plots/torque", name="torque (N·m)"),
-    ]
-    if has_contact:
-        plots.append(rrb.TimeSeriesView(origin="/plots/contact", name="contact force (N)"))
-    left: list = [rrb.Spatial3DView(origin="/world", name="scene")]
+@dataclasses.dataclass(frozen=True)
+class PlotView:
+    """A time-series view of the default blueprint: the entities it shows and its relative height."""
+
+    name: str
+    contents: tuple[str, ...]
+    share: float = 1.0
+
+
+#: The time-series views of the default blueprint, top to bottom. A view whose
+#: entities were not logged is left out; add an entry here (and log under
+#: ``/plots``) to show a new series.
+PLOT_VIEWS: list[PlotView] = [
+    PlotView("pose error: |e_p| (mm), |e_r| (deg)", ("/plots/error/**",)),
+    PlotView("pour: bottle tilt (deg), liquid (% of the pour)", ("/plots/tilt", "/plots/liquid/**")),
+    PlotView("translational stiffness (N/m)", ("/plots/stiffness/translation",)),
+    PlotView("rotational stiffness (N·m/rad)", ("/plots/stiffness/rotation",)),
+    PlotView("joint torques (N·m)", ("/plots/torque",), 1.6),
+    PlotView("contact force on the bottle (N)", ("/plots/contact",)),
+]
+#: px, the height the right column of plots is laid out for (a 1000 px high viewer window).
+_PLOT_COLUMN_PX = 760.0
+#: px per legend entry of rerun's plot legend, and its padding.
+_LEGEND_ROW_PX, _LEGEND_PAD_PX = 17.0, 16.0
+
+
+def _y_axis(values: Sequence[np.ndarray], n_entries: int, share: float, total_share: float) -> rrb.ScalarAxis | None:
+    """A y range with room above the data for the legend (top right), so that the legend hides no curve."""
+    finite = np.concatenate([np.asarray(v, float).ravel() for v in values]) if values else np.zeros(0)
+    finite = finite[np.isfinite(finite)]
+    if finite.size == 0:
+        return None
+    lo, hi = float(finite.min()), float(finite.max())
+    span = hi - lo if hi > lo else max(abs(hi), 1.0)
+    panel_px = _PLOT_COLUMN_PX * share / total_share
+    f = min(0.62, (n_entries * _LEGEND_ROW_PX + _LEGEND_PAD_PX) / panel_px)  # fraction of the panel the legend covers
+    return rrb.ScalarAxis(range=(lo - 0.05 * span, hi + span * f / (1.0 - f)), zoom_lock=False)
+
+
+def _blueprint(series: Mapping[str, tuple[np.ndarray, Sequence[str]]], has_outcome: bool,
+               camera: tuple[np.ndarray, np.ndarray] | None, stiffness_scale: float) -> rrb.Blueprint:
+    """3-D scene and outcome on the left; the :data:`PLOT_VIEWS` that have data, stacked on the right."""
+
+    def matches(ent: str, pattern: str) -> bool:
+        return ent == pattern or (pattern.endswith("/**") and ent.startswith(pattern[:-2]))
+
+    views = []
+    for v in PLOT_VIEWS:
+        ents = [e for e in series if any(matches(e, c) for c in v.contents)]
+        if ents:
+            views.append((v, ents))
+    total = sum(v.share for v, _ in views) or 1.0
+    plots = []
+    for v, ents in views:
+        n_entries = sum(len(series[e][1]) for e in ents)
+        plots.append(rrb.TimeSeriesView(
+            origin="/plots", contents=list(v.contents), name=v.name,
+            axis_y=_y_axis([series[e][0] for e in ents], n_entries, v.share, total),
+            plot_legend=rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop, visible=True)))
+    per_cm = 0.01 / stiffness_scale
+    eye = None
+    if camera is not None:
+        eye = rrb.EyeControls3D(kind=rrb.components.Eye3DKind.Orbital, position=camera[0], look_target=camera[1],
+                                eye_up=[0.0, 0.0, 1.0])
+    landing_history = rrb.VisibleTimeRanges(rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative(seconds=0.0)))
+    scene = rrb.Spatial3DView(origin="/world", name=f"scene (stiffness ellipsoid: 1 cm per {per_cm:.3g} N/m)",
+                              eye_controls=eye, overrides={"/world/liquid/landing": landing_history})
     if has_outcome:
-        left.append(rrb.TextDocumentView(origin="/outcome", name="outcome"))
-        left_view = rrb.Vertical(*left, row_shares=[4, 1])
+        left_view = rrb.Vertical(scene, rrb.TextDocumentView(origin="/outcome", name="outcome"), row_shares=[4, 1])
     else:
-        left_view = left[0]
+        left_view = scene
     return rrb.Blueprint(
-        rrb.Horizontal(left_view, rrb.Vertical(*plots), column_shares=[3, 2]),
+        rrb.Horizontal(left_view, rrb.Vertical(*plots, row_shares=[v.share for v, _ in views]), column_shares=[3, 2])
+        if plots else left_view,
         collapse_panels=False,
     )
+
+
+def _side_camera(model: mujoco.MjModel, log_df: pd.DataFrame, target: str | None,
+                 distance: float = 0.75, elevation_deg: float = 15.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """Eye position and look target of a side view of the bottle mouth and the target cup.
+
+    The target is midway between the mouth (at the largest tilt) and the
+    target cup's rim centre; the eye looks at it horizontally across the line
+    from the robot base to the cup (so the arm is seen in profile, not in
+    front of the stream), ``elevation_deg`` above the horizontal.
+    """
+    rim = None
+    if target is not None:
+        site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"cup_{target}_rim")
+        if site >= 0:
+            data = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, data)
+            rim = np.array(data.site_xpos[site])
+    mouth = None
+    if all(f"mouth_{a}" in log_df for a in _AXES):
+        M = log_df[[f"mouth_{a}" for a in _AXES]].to_numpy(dtype=float)
+        tilt = log_df["tilt"].to_numpy(dtype=float) if "tilt" in log_df else np.zeros(len(M))
+        ok = np.isfinite(M).all(axis=1) & np.isfinite(tilt)
+        if ok.any():
+            mouth = M[np.flatnonzero(ok)[np.argmax(tilt[ok])]]
+    points = [p for p in (mouth, rim) if p is not None]
+    if not points:
+        return None
+    look = np.mean(points, axis=0)
+    base = np.asarray(model.body_pos[1] if model.nbody > 1 else np.zeros(3), float)
+    reach = look[:2] - base[:2]
+    reach = reach / np.linalg.norm(reach) if np.linalg.norm(reach) > 1e-9 else np.array([1.0, 0.0])
+    side = np.array([reach[1], -reach[0]])  # horizontal, across the base-to-cup line
+    el = np.radians(elevation_deg)
+    eye = look + distance * np.array([np.cos(el) * side[0], np.cos(el) * side[1], np.sin(el)])
+    return eye, look
 
 
 # ---------------------------------------------------------------------- public
@@ -498,9 +610,45 @@ def record_rollout(
     })
     cols.set_frames(idx)
 
+    # --- liquid: in-flight parcels, landings at the time they land, fractions -----------
+    landing_t = None
+    if isinstance(stream, Parcels):
+        parcels = stream
+        points, lengths = parcels.positions_at(t)
+        landing_t = parcels.t0 + parcels.t_flight
+        stream = {"times": t, "points": points, "lengths": lengths, "landing": parcels.landing,
+                  "landing_in_target": parcels.in_cup[parcels.target]}
+    else:
+        parcels = None
+
+    # --- time series: entity -> (values (n_frames, n_series), names) ----------------------
+    series: dict[str, tuple[np.ndarray, list[str]]] = {}
+    E = cols.frames("e")
+    if E is not None:
+        series["/plots/error/position"] = (1e3 * np.linalg.norm(E[:, :3], axis=1), ["|e_p| (mm)"])
+        series["/plots/error/orientation"] = (np.degrees(np.linalg.norm(E[:, 3:], axis=1)), ["|e_r| (deg)"])
+    tilt = cols.frames("tilt")
+    if tilt is not None:
+        series["/plots/tilt"] = (np.rad2deg(tilt[:, 0]), ["bottle tilt from vertical (deg)"])
+    if parcels is not None and parcels.n:
+        series["/plots/liquid"] = (_liquid_percent(parcels, t), ["released", "landed in the target cup"])
+    K = cols.frames("k")
+    if K is not None:
+        series["/plots/stiffness/translation"] = (K[:, :3], ["k_x", "k_y", "k_z"])
+        series["/plots/stiffness/rotation"] = (K[:, 3:], ["k_rx", "k_ry", "k_rz"])
+    tau = cols.frames("tau")
+    if tau is not None:
+        series["/plots/torque"] = (tau, [f"joint {i + 1}" for i in range(tau.shape[1])])
+    F_contact = cols.frames("contact")
+    if F_contact is not None and np.nanmax(np.abs(F_contact), initial=0.0) > 0.0:  # an all-zero panel says nothing
+        series["/plots/contact"] = (F_contact, ccols)
+    target = (outcome or {}).get("target_cup") or (parcels.target if parcels is not None else None)
+    camera = _side_camera(model, log_df, target)
+
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(app_id, send_properties=True)
-        rec.save(tmp, default_blueprint=_blueprint(bool(ccols), outcome is not None) if blueprint else None)
+        rec.save(tmp, default_blueprint=_blueprint(series, outcome is not None, camera, stiffness_scale)
+                 if blueprint else None)
         rec.send_recording_name(recording_name or path.stem)
         _send_static(rec, "/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
 
@@ -542,54 +690,46 @@ def record_rollout(
                 _send_static(rec, f"/world/tcp/{name}", rr.TransformAxes3D(axis_length=0.05))
                 rec.send_columns(f"/world/tcp/{name}", indexes=times,
                                  columns=rr.Transform3D.columns(translation=P[idx], quaternion=xyzw_from_wxyz(Q)))
-        K = cols.frames("k")
         if K is not None and P_act is not None:
+            # A wireframe over a light fill: readable at its size without hiding the bottle inside it.
             _send_static(rec, "/world/stiffness",
-                         rr.Ellipsoids3D(half_sizes=[[0.01] * 3], colors=[(200, 60, 200, 90)], fill_mode="solid"))
+                         rr.Ellipsoids3D(half_sizes=[[0.01] * 3], colors=[(200, 60, 200, 70)],
+                                         fill_mode="TransparentFillMajorWireframe", line_radii=[0.0007]))
             rec.send_columns("/world/stiffness", indexes=times,
                              columns=rr.Ellipsoids3D.columns(centers=P_act[idx], half_sizes=stiffness_scale * K[:, :3]))
 
-        # --- liquid -------------------------------------------------------------------
-        if isinstance(stream, Parcels):
-            points, lengths = stream.positions_at(t)
-            stream = {"times": t, "points": points, "lengths": lengths, "landing": stream.landing,
-                      "landing_in_target": stream.in_cup[stream.target]}
         if stream is not None:
             lengths = np.asarray(stream["lengths"], dtype=np.int64)
             s_times = [rr.TimeColumn(TIMELINE, duration=np.asarray(stream["times"], dtype=float))]
-            _send_static(rec, "/world/liquid/stream", rr.Points3D(np.zeros((0, 3)), colors=[(30, 120, 255)], radii=[0.003]))
+            _send_static(rec, "/world/liquid/stream", rr.Points3D(np.zeros((0, 3)), colors=[STREAM_COLOUR],
+                                                                  radii=[STREAM_RADIUS]))
             rec.send_columns("/world/liquid/stream", indexes=s_times,
                              columns=rr.Points3D.columns(positions=np.asarray(stream["points"], float)).partition(lengths))
             landing = np.asarray(stream.get("landing", np.zeros((0, 3))), float)
             if landing.size:
                 inside = np.asarray(stream.get("landing_in_target", np.ones(len(landing), bool)), bool)
                 colors = np.where(inside[:, None], [[40, 200, 40]], [[230, 40, 40]]).astype(np.uint8)
-                _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[0.002]))
+                if landing_t is None:  # no landing times given: shown throughout
+                    _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[0.002]))
+                else:  # each parcel from the time it lands (the view keeps the history up to the cursor)
+                    order = np.argsort(landing_t, kind="stable")
+                    _send_static(rec, "/world/liquid/landing", rr.Points3D(np.zeros((0, 3)), radii=[0.002]))
+                    rec.send_columns("/world/liquid/landing", indexes=[rr.TimeColumn(TIMELINE, duration=landing_t[order])],
+                                     columns=rr.Points3D.columns(positions=landing[order], colors=colors[order]))
 
         # --- time series ----------------------------------------------------------------
-        def series(ent: str, values: np.ndarray, names: Sequence[str]) -> None:
-            values = np.asarray(values, dtype=float).reshape(n_frames, -1)
+        for ent, (values, names) in series.items():
             _send_static(rec, ent, rr.SeriesLines(names=list(names)))
-            rec.send_columns(ent, indexes=times, columns=rr.Scalars.columns(scalars=values))
-
-        E = cols.frames("e")
-        if E is not None:
-            series("/plots/error/position", np.linalg.norm(E[:, :3], axis=1), ["|e_p| (m)"])
-            series("/plots/error/orientation", np.linalg.norm(E[:, 3:], axis=1), ["|e_r| (rad)"])
-        if K is not None:
-            series("/plots/stiffness/translation", K[:, :3], ["k_x", "k_y", "k_z"])
-            series("/plots/stiffness/rotation", K[:, 3:], ["k_rx", "k_ry", "k_rz"])
-        tau = cols.frames("tau")
-        if tau is not None:
-            series("/plots/torque", tau, [f"tau{i}" for i in range(tau.shape[1])])
-        F_contact = cols.frames("contact")
-        if F_contact is not None:
-            series("/plots/contact", F_contact, ccols)
-        tilt = cols.frames("tilt")
-        if tilt is not None:
-            series("/plots/tilt", np.rad2deg(tilt[:, 0]), ["tilt (deg)"])
+            rec.send_columns(ent, indexes=times,
+                             columns=rr.Scalars.columns(scalars=np.asarray(values, float).reshape(n_frames, -1)))
         if outcome is not None:
-            _send_static(rec, "/outcome", rr.TextDocument(_outcome_markdown(outcome), media_type=rr.MediaType.MARKDOWN))
+            t_known = float(t[-1])
+            if landing_t is not None and landing_t.size:
+                t_known = float(min(max(np.max(landing_t), t[0]), t[-1]))
+            docs = [f"# Pour in progress\n\nThe outcome is known at t = {t_known:.2f} s, when the last liquid "
+                    "parcel has landed (or at the end of the rollout).", _outcome_markdown(outcome)]
+            rec.send_columns("/outcome", indexes=[rr.TimeColumn(TIMELINE, duration=[float(t[0]), t_known])],
+                             columns=rr.TextDocument.columns(text=docs, media_type=[rr.MediaType.MARKDOWN] * 2))
 
         rec.flush()
         rec.disconnect()
