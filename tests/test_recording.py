@@ -315,11 +315,13 @@ def test_blueprint_shows_tilt_liquid_seven_torques_and_a_side_camera(recorded):
     look = np.array(flat["EyeControls3D:look_target"][0] if isinstance(flat["EyeControls3D:look_target"][0], list)
                     else flat["EyeControls3D:look_target"])
     log_df = recorded["log"]
-    mouth = log_df[["mouth_x", "mouth_y", "mouth_z"]].to_numpy()[np.argmax(log_df["tilt"].to_numpy())]
+    tilt = log_df["tilt"].to_numpy()
+    mouth = log_df[["mouth_x", "mouth_y", "mouth_z"]].to_numpy()[tilt >= tilt.max() - np.radians(10.0)].mean(axis=0)
     c = np.asarray(SCENE["cups"]["middle"], float) + [0.0, 0.0, SCENE["cup"]["height"]]
     np.testing.assert_allclose(look.ravel(), 0.5 * (mouth + c), atol=1e-5)
     eye = np.array(flat["EyeControls3D:position"]).ravel()
     assert abs(eye[2] - look.ravel()[2]) < 0.5 * np.linalg.norm(eye - look.ravel())  # from the side, not from above
+    assert np.linalg.norm(eye[:2]) > np.linalg.norm(look.ravel()[:2])  # from beyond the target, the arm behind
     # Torque panel: the y range leaves room above the data for the 7-entry legend.
     torque = {k: v for e in views["joint torques (N·m)"]["_all"].values() for k, v in e.items()}
     lo, hi = np.ravel(torque["ScalarAxis:range"])

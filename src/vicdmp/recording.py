@@ -435,13 +435,13 @@ PLOT_VIEWS: list[PlotView] = [
     PlotView("pour: bottle tilt (deg), liquid (% of the pour)", ("/plots/tilt", "/plots/liquid/**")),
     PlotView("translational stiffness (N/m)", ("/plots/stiffness/translation",)),
     PlotView("rotational stiffness (N·m/rad)", ("/plots/stiffness/rotation",)),
-    PlotView("joint torques (N·m)", ("/plots/torque",), 1.6),
+    PlotView("joint torques (N·m)", ("/plots/torque",), 2.0),
     PlotView("contact force on the bottle (N)", ("/plots/contact",)),
 ]
 #: px, the height the right column of plots is laid out for (a 1000 px high viewer window).
-_PLOT_COLUMN_PX = 760.0
+_PLOT_COLUMN_PX = 820.0
 #: px per legend entry of rerun's plot legend, and its padding.
-_LEGEND_ROW_PX, _LEGEND_PAD_PX = 17.0, 16.0
+_LEGEND_ROW_PX, _LEGEND_PAD_PX = 20.0, 24.0
 
 
 def _y_axis(values: Sequence[np.ndarray], n_entries: int, share: float, total_share: float) -> rrb.ScalarAxis | None:
@@ -462,7 +462,9 @@ def _blueprint(series: Mapping[str, tuple[np.ndarray, Sequence[str]]], has_outco
     """3-D scene and outcome on the left; the :data:`PLOT_VIEWS` that have data, stacked on the right."""
 
     def matches(ent: str, pattern: str) -> bool:
-        return ent == pattern or (pattern.endswith("/**") and ent.startswith(pattern[:-2]))
+        if pattern.endswith("/**"):
+            return ent == pattern[:-3] or ent.startswith(pattern[:-2])
+        return ent == pattern
 
     views = []
     for v in PLOT_VIEWS:
@@ -493,18 +495,23 @@ def _blueprint(series: Mapping[str, tuple[np.ndarray, Sequence[str]]], has_outco
     return rrb.Blueprint(
         rrb.Horizontal(left_view, rrb.Vertical(*plots, row_shares=[v.share for v, _ in views]), column_shares=[3, 2])
         if plots else left_view,
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="paused"),
     )
 
 
 def _side_camera(model: mujoco.MjModel, log_df: pd.DataFrame, target: str | None,
-                 distance: float = 0.75, elevation_deg: float = 15.0) -> tuple[np.ndarray, np.ndarray] | None:
+                 distance: float = 0.6, elevation_deg: float = 10.0) -> tuple[np.ndarray, np.ndarray] | None:
     """Eye position and look target of a side view of the bottle mouth and the target cup.
 
-    The target is midway between the mouth (at the largest tilt) and the
-    target cup's rim centre; the eye looks at it horizontally across the line
-    from the robot base to the cup (so the arm is seen in profile, not in
-    front of the stream), ``elevation_deg`` above the horizontal.
+    The target is midway between the mouth (its mean position while the tilt
+    is within 10° of its largest value, i.e. while pouring) and the target
+    cup's rim centre. The eye looks across the plane in which the stream falls
+    (the vertical plane of the bottle axis at the largest tilt; without
+    orientations, the plane through the robot base and the target), from the
+    side away from the robot base, so that neither the arm nor the bottle is
+    between the eye and the stream; ``elevation_deg`` above the horizontal.
     """
     rim = None
     if target is not None:
@@ -513,21 +520,32 @@ def _side_camera(model: mujoco.MjModel, log_df: pd.DataFrame, target: str | None
             data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, data)
             rim = np.array(data.site_xpos[site])
-    mouth = None
+    mouth, axis = None, None
     if all(f"mouth_{a}" in log_df for a in _AXES):
         M = log_df[[f"mouth_{a}" for a in _AXES]].to_numpy(dtype=float)
         tilt = log_df["tilt"].to_numpy(dtype=float) if "tilt" in log_df else np.zeros(len(M))
         ok = np.isfinite(M).all(axis=1) & np.isfinite(tilt)
         if ok.any():
-            mouth = M[np.flatnonzero(ok)[np.argmax(tilt[ok])]]
+            rows = np.flatnonzero(ok)
+            row = rows[np.argmax(tilt[rows])]
+            near = rows[tilt[rows] >= tilt[row] - np.radians(10.0)]  # the pour: within 10° of the largest tilt
+            mouth = M[near].mean(axis=0)
+            if all(f"q_{a}" in log_df for a in "wxyz"):
+                q = log_df[[f"q_{a}" for a in "wxyz"]].to_numpy(dtype=float)[row]
+                axis = matrix_from_quat(q[None])[0][:, 0]  # bottle axis, +x of the TCP frame
     points = [p for p in (mouth, rim) if p is not None]
     if not points:
         return None
     look = np.mean(points, axis=0)
     base = np.asarray(model.body_pos[1] if model.nbody > 1 else np.zeros(3), float)
-    reach = look[:2] - base[:2]
-    reach = reach / np.linalg.norm(reach) if np.linalg.norm(reach) > 1e-9 else np.array([1.0, 0.0])
-    side = np.array([reach[1], -reach[0]])  # horizontal, across the base-to-cup line
+    outward = look[:2] - base[:2]
+    plane = axis[:2] if axis is not None and np.linalg.norm(axis[:2]) > 1e-3 else outward
+    if np.linalg.norm(plane) < 1e-9:
+        plane = np.array([1.0, 0.0])
+    plane = plane / np.linalg.norm(plane)
+    side = np.array([plane[1], -plane[0]])  # horizontal, normal to the plane of the stream
+    if np.dot(side, outward) < 0.0:
+        side = -side
     el = np.radians(elevation_deg)
     eye = look + distance * np.array([np.cos(el) * side[0], np.cos(el) * side[1], np.sin(el)])
     return eye, look

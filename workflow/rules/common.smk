@@ -76,4 +76,8 @@ def all_targets():
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",
+        f"{REPORTS}/results.html",
+        f"{REPORTS}/tables/rollouts.html",
+        f"{REPORTS}/tables/summary.html",
+        f"{REPORTS}/tables/damping.html",
     ]

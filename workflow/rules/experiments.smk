@@ -13,22 +13,23 @@ rule metrics:
             f"{REPORTS}/tables/rollouts.csv",
             caption="../report/rollouts.rst",
             category="3. Experiments",
-            labels={"table": "every rollout"},
+            labels={"table": "every rollout (CSV download)"},
         ),
         summary=report(
             f"{REPORTS}/tables/summary.csv",
             caption="../report/summary.rst",
             category="3. Experiments",
-            labels={"table": "success summary vs paper"},
+            labels={"table": "success summary vs paper (CSV download)"},
         ),
         damping=report(
             f"{REPORTS}/tables/damping.csv",
             caption="../report/damping.rst",
             category="2. Simulation",
-            labels={"table": "damping rules"},
+            labels={"table": "damping rules (CSV download)"},
         ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
+        cfg={**{k: v for k, v in config["experiments"].items() if k != "scenarios"},
+             "joint_damping": config["robot"]["damping"]},
     conda:
         "../envs/vicdmp.yaml"
     log:
@@ -41,7 +42,11 @@ rule metrics:
 
 def figure_params(cfg):
     """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
-    out = {k: cfg[k] for k in ("seed", "scene", "experiments") if k in cfg}
+    exp = cfg["experiments"]
+    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles")}}
+    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup") if k in exp}
+    out["experiments"]["scenarios"] = {n: s for n, s in exp["scenarios"].items()
+                                       if s.get("experiment") in ("E1", "E2", "E3")}
     out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
     if "outcome" in cfg:
         out["outcome"] = cfg["outcome"]
@@ -84,3 +89,49 @@ rule figures_experiments:
         f"{LOGS}/benchmarks/figures_experiments.tsv"
     script:
         "../scripts/figures_experiments.py"
+
+
+rule report_pages:
+    input:
+        rollouts=f"{REPORTS}/tables/rollouts.csv",
+        summary=f"{REPORTS}/tables/summary.csv",
+        damping=f"{REPORTS}/tables/damping.csv",
+        e1=f"{REPORTS}/figures/e1_tracking.png",
+        e2=f"{REPORTS}/figures/e2_generalization.png",
+        e3=f"{REPORTS}/figures/e3_heavy_bottle.png",
+        code=pkg("report_tables", "plots_experiments", "pipeline/report_pages"),
+    output:
+        results=report(
+            f"{REPORTS}/results.html",
+            caption="../report/results.rst",
+            category="0. Results",
+            labels={"page": "results at a glance"},
+        ),
+        rollouts=report(
+            f"{REPORTS}/tables/rollouts.html",
+            caption="../report/rollouts.rst",
+            category="3. Experiments",
+            labels={"table": "every rollout (sortable)"},
+        ),
+        summary=report(
+            f"{REPORTS}/tables/summary.html",
+            caption="../report/summary.rst",
+            category="3. Experiments",
+            labels={"table": "success summary vs paper (sortable)"},
+        ),
+        damping=report(
+            f"{REPORTS}/tables/damping.html",
+            caption="../report/damping.rst",
+            category="2. Simulation",
+            labels={"table": "damping rules (sortable)"},
+        ),
+    params:
+        cfg={"scene": {"cup": config["scene"]["cup"]}, **({"outcome": config["outcome"]} if "outcome" in config else {})},
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/report_pages.log",
+    benchmark:
+        f"{LOGS}/benchmarks/report_pages.tsv"
+    script:
+        "../scripts/report_pages.py"

@@ -1,0 +1,19 @@
+"""Rule report_pages: HTML tables and the results page (vicdmp.pipeline.report_pages)."""
+from vicdmp.pipeline import setup_logging
+
+setup_logging(snakemake.log[0])
+
+from vicdmp.pipeline.report_pages import run  # noqa: E402
+
+inp, out = snakemake.input, snakemake.output
+run(
+    {name: (inp[name], out[name]) for name in ("rollouts", "summary", "damping")},
+    inp.summary,
+    {
+        "E1: tracking errors (paper Fig. 6)": (inp.e1, "Mean tracking error per stiffness; table: phase means with 95 % intervals."),
+        "E2: pose goal generalized to each cup (paper Fig. 8)": (inp.e2, "Top and side views per cup, landing points of the liquid."),
+        "E3: heavy bottle (paper Fig. 9)": (inp.e3, "Commanded stiffness per mode; success rate per cup with 95 % Wilson intervals."),
+    },
+    snakemake.params.cfg,
+    out.results,
+)
