@@ -87,6 +87,12 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
     assert {"success_rate", "paper"} <= set(summary.columns)
+    # every table also as a page of the report, and the results page with the summary and figures
+    for table in ("rollouts", "summary", "damping"):
+        page = (reports / "tables" / f"{table}.html").read_text()
+        assert page.count("<tr>") == len(pd.read_csv(reports / "tables" / f"{table}.csv")) + 1, table
+    results = (reports / "results.html").read_text()
+    assert results.count("data:image/png;base64,") == 3 and all(sc in results for sc in summary["scenario"])
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
 
@@ -105,7 +111,7 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     finally:
         (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     assert jobs.get("simulate") == 1, jobs
-    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "all"}, jobs
+    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
 
 
 def test_lint_is_clean(workdir: Path):
