@@ -63,6 +63,19 @@ def rollout_files(kind):
     return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
 
 
+def figure_params(cfg):
+    """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
+    exp = cfg["experiments"]
+    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles")}}
+    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup") if k in exp}
+    out["experiments"]["scenarios"] = {n: s for n, s in exp["scenarios"].items()
+                                       if s.get("experiment") in ("E1", "E2", "E3")}
+    out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
+    if "outcome" in cfg:
+        out["outcome"] = cfg["outcome"]
+    return out
+
+
 def all_targets():
     """Every final product of the default run."""
     return [

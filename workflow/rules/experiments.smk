@@ -40,19 +40,6 @@ rule metrics:
         "../scripts/metrics.py"
 
 
-def figure_params(cfg):
-    """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
-    exp = cfg["experiments"]
-    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles")}}
-    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup") if k in exp}
-    out["experiments"]["scenarios"] = {n: s for n, s in exp["scenarios"].items()
-                                       if s.get("experiment") in ("E1", "E2", "E3")}
-    out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
-    if "outcome" in cfg:
-        out["outcome"] = cfg["outcome"]
-    return out
-
-
 rule figures_experiments:
     input:
         metrics=f"{REPORTS}/tables/rollouts.parquet",
