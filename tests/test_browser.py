@@ -21,11 +21,17 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.browser import Browser, check_recording, check_report, find_chromium
+from vicdmp.browser import _scene_fraction, _time_bar, Browser, check_recording, check_report, find_chromium
+from vicdmp.errors import InputError
 
-pytest.importorskip("websockets")
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(find_chromium() is None, reason="needs chromium (apt-get install chromium)")]
+try:
+    import websockets  # noqa: F401
+    _HAVE_WS = True
+except ImportError:
+    _HAVE_WS = False
+needs_browser = [pytest.mark.slow,
+                 pytest.mark.skipif(find_chromium() is None or not _HAVE_WS,
+                                    reason="needs chromium (apt-get install chromium) and websockets")]
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((REPO / "config.yaml").read_text())
@@ -59,6 +65,8 @@ def report_html(tmp_path_factory) -> Path:
     return wd / "report.html"
 
 
+@needs_browser[0]
+@needs_browser[1]
 def test_report_description_starts_inside_a_1000_px_window(report_html, tmp_path):
     with Browser(width=1400, height=1000) as browser:
         info = check_report(report_html, tmp_path, heights=(1000, 700), browser=browser)
@@ -87,6 +95,8 @@ def _short_log(n: int = 1500) -> pd.DataFrame:
     return df
 
 
+@needs_browser[0]
+@needs_browser[1]
 def test_recording_scene_is_drawn_in_the_web_viewer(tmp_path):
     from vicdmp.recording import record_rollout
     from vicdmp.scene import build_model
@@ -98,3 +108,30 @@ def test_recording_scene_is_drawn_in_the_web_viewer(tmp_path):
     assert info["scene_fraction"] > 0.15, info
     assert info["canvas"][0] >= 1000 and info["canvas"][1] >= 600
     assert Path(info["screenshot"]).stat().st_size > 20_000
+
+
+def test_scene_fraction_counts_pixels_unlike_the_background():
+    img = np.full((100, 200, 3), 240, np.uint8)
+    assert _scene_fraction(img, (0.0, 0.0, 1.0, 1.0)) == 0.0
+    img[10:30, 20:70] = (120, 80, 40)  # 1000 of the 20000 pixels
+    assert _scene_fraction(img, (0.0, 0.0, 1.0, 1.0)) == pytest.approx(0.05)
+    assert _scene_fraction(img, (0.5, 0.5, 1.0, 1.0)) == 0.0  # outside the box
+
+
+def test_time_bar_is_the_longest_dark_run_at_the_bottom():
+    img = np.full((200, 400, 3), 250, np.uint8)
+    img[185, 100:350] = 60
+    img[185, 10:30] = 60  # a button, not the bar
+    assert _time_bar(img) == (185, 100, 350)
+    assert _time_bar(np.full((200, 400, 3), 250, np.uint8)) is None
+
+
+def test_missing_inputs_are_named(tmp_path, monkeypatch):
+    monkeypatch.setenv("VICDMP_CHROMIUM", str(tmp_path / "no-such-chromium"))
+    assert find_chromium() is None
+    with pytest.raises(InputError, match="chromium: expected Debian's chromium"):
+        Browser()
+    with pytest.raises(InputError, match="report.html: expected the report"):
+        check_report(tmp_path / "report.html", tmp_path)
+    with pytest.raises(InputError, match=r"x.rrd: expected a rerun recording \(.rrd\), not found"):
+        check_recording(tmp_path / "x.rrd", tmp_path)

@@ -379,3 +379,12 @@ def _matrix_xyzw(q: np.ndarray) -> np.ndarray:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])
+
+
+def test_no_component_is_both_static_and_temporal(recorded):
+    """The viewer shows a static component instead of any temporal one: a static default would hide the data."""
+    clashes = {ent: sorted(set(v["static"]) & (set(v) - {"static", "sim_time"}))
+               for ent, v in recorded["rb"].items() if isinstance(v, dict) and v.get("sim_time") is not None}
+    assert {e: c for e, c in clashes.items() if c} == {}
+    assert "Ellipsoids3D:half_sizes" not in recorded["rb"]["/world/stiffness"]["static"]
+    assert "Points3D:positions" not in recorded["rb"]["/world/liquid/stream"]["static"]

@@ -122,6 +122,7 @@ class Browser:
     def __enter__(self) -> "Browser":
         from websockets.sync.client import connect
 
+        self._stack = contextlib.ExitStack()
         self._profile = tempfile.TemporaryDirectory(prefix="vicdmp-chromium-")
         args = [self.executable, *CHROMIUM_FLAGS, f"--user-data-dir={self._profile.name}",
                 "--remote-debugging-port=0", "--remote-debugging-address=127.0.0.1",
@@ -133,7 +134,8 @@ class Browser:
             port = int(port_file.read_text().split()[0])
             targets = _wait_for(lambda: [t for t in self._json(port, "list") if t.get("type") == "page"], 10.0,
                                 what="a page target")
-            self._ws = connect(targets[0]["webSocketDebuggerUrl"], max_size=2**28, open_timeout=10).__enter__()
+            self._ws = self._stack.enter_context(connect(targets[0]["webSocketDebuggerUrl"], max_size=2**28,
+                                                         open_timeout=10))
             self.send("Page.enable")
             self.send("Runtime.enable")
             self.set_size(self.width, self.height)
@@ -145,7 +147,7 @@ class Browser:
     def __exit__(self, *exc) -> None:
         if self._ws is not None:
             with contextlib.suppress(Exception):
-                self._ws.close()
+                self._stack.close()
             self._ws = None
         if self._proc is not None:
             _stop(self._proc)
@@ -220,7 +222,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 10.0) -> None:
 # ---------------------------------------------------------------------- the report
 _FIRST_HEADING_JS = """
 (() => {
-  const h = document.querySelector('h1, h2, h3');
+  const h = document.querySelector('.prose h1, .prose h2') || document.querySelector('main h1, h1, h2');
   if (!h || !h.textContent.trim()) return null;
   const r = h.getBoundingClientRect();
   return {text: h.textContent.trim(), top: r.top, bottom: r.bottom, left: r.left,

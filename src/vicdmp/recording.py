@@ -100,6 +100,8 @@ DEFAULT_STIFFNESS_SCALE = 2.0e-4
 #: Colour (RGB) and radius (m) of the in-flight liquid parcels: large and bright enough to see a 7 cm fall.
 STREAM_COLOUR = (0, 170, 255)
 STREAM_RADIUS = 0.005
+#: m, radius of a landing point.
+LANDING_RADIUS = 0.003
 
 _ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 _AXES = ("x", "y", "z")
@@ -710,17 +712,17 @@ def record_rollout(
                                  columns=rr.Transform3D.columns(translation=P[idx], quaternion=xyzw_from_wxyz(Q)))
         if K is not None and P_act is not None:
             # A wireframe over a light fill: readable at its size without hiding the bottle inside it.
+            # Only components that do not change go static: a static component hides the temporal one.
             _send_static(rec, "/world/stiffness",
-                         rr.Ellipsoids3D(half_sizes=[[0.01] * 3], colors=[(200, 60, 200, 70)],
-                                         fill_mode="TransparentFillMajorWireframe", line_radii=[0.0007]))
+                         rr.Ellipsoids3D.from_fields(colors=[(200, 60, 200, 70)], fill_mode="TransparentFillMajorWireframe",
+                                                     line_radii=[0.0007]))
             rec.send_columns("/world/stiffness", indexes=times,
                              columns=rr.Ellipsoids3D.columns(centers=P_act[idx], half_sizes=stiffness_scale * K[:, :3]))
 
         if stream is not None:
             lengths = np.asarray(stream["lengths"], dtype=np.int64)
             s_times = [rr.TimeColumn(TIMELINE, duration=np.asarray(stream["times"], dtype=float))]
-            _send_static(rec, "/world/liquid/stream", rr.Points3D(np.zeros((0, 3)), colors=[STREAM_COLOUR],
-                                                                  radii=[STREAM_RADIUS]))
+            _send_static(rec, "/world/liquid/stream", rr.Points3D.from_fields(colors=[STREAM_COLOUR], radii=[STREAM_RADIUS]))
             rec.send_columns("/world/liquid/stream", indexes=s_times,
                              columns=rr.Points3D.columns(positions=np.asarray(stream["points"], float)).partition(lengths))
             landing = np.asarray(stream.get("landing", np.zeros((0, 3))), float)
@@ -728,10 +730,10 @@ def record_rollout(
                 inside = np.asarray(stream.get("landing_in_target", np.ones(len(landing), bool)), bool)
                 colors = np.where(inside[:, None], [[40, 200, 40]], [[230, 40, 40]]).astype(np.uint8)
                 if landing_t is None:  # no landing times given: shown throughout
-                    _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[0.002]))
+                    _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[LANDING_RADIUS]))
                 else:  # each parcel from the time it lands (the view keeps the history up to the cursor)
                     order = np.argsort(landing_t, kind="stable")
-                    _send_static(rec, "/world/liquid/landing", rr.Points3D(np.zeros((0, 3)), radii=[0.002]))
+                    _send_static(rec, "/world/liquid/landing", rr.Points3D.from_fields(radii=[LANDING_RADIUS]))
                     rec.send_columns("/world/liquid/landing", indexes=[rr.TimeColumn(TIMELINE, duration=landing_t[order])],
                                      columns=rr.Points3D.columns(positions=landing[order], colors=colors[order]))
 
