@@ -69,7 +69,7 @@ def test_units_come_from_the_column_names():
     assert column_unit("peak_torque_nm") == "N·m"
     assert column_unit("peak_contact_n") == "N"
     assert column_unit("k_rate_max_trans") == "N/m/s"
-    assert column_unit("success_rate_lo") == "1" and column_unit("reach_pos_mean_mm_hi") == "mm"
+    assert column_unit("success_rate_lo") == "fraction" and column_unit("reach_pos_mean_mm_hi") == "mm"
     assert column_unit("scenario") is None and column_unit("trials") is None
 
 

@@ -27,8 +27,8 @@ __all__ = ["column_unit", "table_html", "write_table_html", "results_html", "wri
 
 #: Units of columns by exact name (checked first), then by name suffix.
 UNITS: dict[str, str] = {
-    "fraction_in_target": "1",
-    "success_rate": "1",
+    "fraction_in_target": "fraction",
+    "success_rate": "fraction",
     "bottle_mass_kg": "kg",
     "k_rate_max_trans": "N/m/s",
     "k_rate_max_rot": "N·m/rad/s",
@@ -40,7 +40,7 @@ UNITS: dict[str, str] = {
     "power_injected_max_w": "W",
 }
 _SUFFIX_UNITS = (("_mm", "mm"), ("_deg", "deg"), ("_j", "J"), ("_w", "W"), ("_nm", "N·m"), ("_n", "N"),
-                 ("_kg", "kg"), ("_s", "s"), ("_us", "µs"), ("_rate", "1"))
+                 ("_kg", "kg"), ("_s", "s"), ("_us", "µs"), ("_rate", "fraction"))
 
 
 def column_unit(name: str) -> str | None:
@@ -62,7 +62,8 @@ body { font: 13px/1.4 system-ui, -apple-system, "Segoe UI", sans-serif; margin: 
 h1 { font-size: 18px; margin: 0 0 6px; } h2 { font-size: 15px; margin: 18px 0 6px; }
 p.caption { max-width: 70em; color: #444; }
 table.data { border-collapse: collapse; font-variant-numeric: tabular-nums; }
-table.data th, table.data td { border: 1px solid #ccc; padding: 3px 6px; }
+table.data th, table.data td { border: 1px solid #ccc; padding: 3px 6px; white-space: nowrap; }
+table.data td.text { white-space: normal; min-width: 22em; }
 table.data th { background: #f0f0f0; position: sticky; top: 0; cursor: pointer; vertical-align: bottom; }
 table.data th .unit { display: block; font-weight: normal; color: #666; font-size: 11px; }
 table.data th.asc::after { content: " ▲"; } table.data th.desc::after { content: " ▼"; }
@@ -107,7 +108,7 @@ def _cell(value) -> tuple[str, str, str]:
         text = f"{v:.4g}" if abs(v) < 1e5 else f"{v:.3e}"
         return text, repr(v), "num"
     text = "" if value is None else str(value)
-    return text, text, ""
+    return text, text, "text" if len(text) > 30 else ""
 
 
 def table_html(df: pd.DataFrame, title: str, caption: str = "", units: Mapping[str, str] | None = None) -> str:
