@@ -30,6 +30,7 @@ align:
   position_interp: linear      # linear | cubic: interpolation of positions onto the grid
   min_speed: 0.005             # m/s, floor of the linear-speed threshold (a channel peaking below it is ignored)
   min_angular_speed: 0.02      # rad/s, floor of the angular-speed threshold
+  max_demo_ratio: 3.0          # a demo whose motion duration or peak (angular) speed differs from the others' median by more than this factor is rejected (kept with a warning if align.overrides gives its interval)
 
 # ---------------------------------------------------------------- log map
 logmap:
@@ -63,17 +64,45 @@ dmp:
 robot:
   ee_frame: panda_hand_tcp     # pinocchio / URDF frame that libfranka's O_T_EE reports
   armature: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]        # kg·m², reflected rotor inertia (URDF has none)
-  damping: [1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]         # N·m·s/rad, joint friction (URDF has almost none)
+  damping: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]         # N·m·s/rad, extra viscous joint damping; 0: robot.friction (identified) is the joints' whole friction
   timestep: 0.001              # s, physics and control period (1 kHz)
   q_home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] # rad, IK seed and null-space posture
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
   integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
   self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
+  friction:                    # joint friction, unknown to the controller (vicdmp.scene.joint_friction)
+    # τ_f(q̇) = φ1/(1+exp(−φ2(q̇+φ3))) − φ1/(1+exp(−φ2·φ3)) per joint, a passive torque every step.
+    # Source: C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano, A. De Luca, "Dynamic identification
+    # of the Franka Emika Panda robot with retrieval of feasible parameters using penalty-based
+    # optimization", IEEE RA-L 4(4), 2019; values of the authors' model (github
+    # marcocognetti/FrankaEmikaPandaDynModel, matlab/dyn_model_panda/get_FrictionTorque.m).
+    phi1: [0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489]            # N·m
+    phi2: [5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336]                   # s/rad
+    phi3: [0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526]   # rad/s
+    # Dry friction at rest (MuJoCo frictionloss), one level per joint group (joints 1-4, the large
+    # drives; joints 5-7, the wrist): the only values fitted to the real execution in
+    # ../shared/demos/franka-executions (README "Sim-to-real").
+    frictionloss: [1.6, 1.6, 1.6, 1.6, 0.6, 0.6, 0.6]  # N·m
+    solimp: [0.99, 0.999, 0.001]  # MuJoCo solimp of the frictionloss constraint: near-hard, a joint held below its level does not creep
 
 controller:
-  damping: inertia             # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
+  profile: franka              # conventions (an entry of profiles); a key set here or in a scenario overrides it
+  profiles:
+    # Franka's Cartesian impedance example (franka_ros, cartesian_impedance_example_controller.cpp).
+    franka:
+      damping: 2sqrtk          # inertia: 2ζ√(KΛ) | sqrt2k: √(2K) (paper) | 2sqrtk: 2√K (Franka example)
+      orientation_error: quatvec  # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
+      damped_velocity: absolute   # error: V_d − J q̇ | absolute: −J q̇ (Franka example)
+      torque_rate_limit: 1000.0   # N·m/s, largest change of a commanded torque (1 N·m per ms, Franka example); null: off
+      nullspace_projector: kinematic  # dynamic: I − JᵀΛJM⁻¹ (dynamically consistent) | kinematic: I − Jᵀ(JJᵀ)⁻¹J (Franka example)
+    # The ideal controller (ablation): modal damping, rotation-vector error, twist error, no rate limit.
+    ideal:
+      damping: inertia
+      orientation_error: rotvec
+      damped_velocity: error
+      torque_rate_limit: null
+      nullspace_projector: dynamic
   zeta: 1.0                    # damping ratio of the inertia rule
-  orientation_error: rotvec    # rotvec: 2 log(q_d q̄) | quatvec: vector part of q_d q̄ (Franka example)
   nullspace: {stiffness: 10.0, damping: 2.0, limit_margin: 0.3, limit_stiffness: 100.0}  # N·m/rad, N·m·s/rad; joint-limit avoidance: band (rad) inside each limit, N·m/rad
   divergence: {max_position_error: 0.25, max_orientation_error: 1.0}  # m, rad
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
@@ -91,6 +120,15 @@ scene:
   liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
     gravity: 9.81               # m/s², as the MuJoCo scene
+
+# ---------------------------------------------------------------- sim-to-real (rule sim_vs_real)
+sim_vs_real:                   # a real execution replayed in the simulator; the rule runs only where dir exists
+  dir: ../shared/demos/franka-executions   # read-only real data (README there)
+  reference: reference_pose_e1.txt         # 7 rows x y z qx qy qz qw at 1 kHz (the commanded pose)
+  executed: executed_pose_k550_r20.txt     # measured O_T_EE (libfranka text log, 1 kHz, last pose held)
+  stiffness: [550.0, 550.0, 550.0, 20.0, 20.0, 20.0]  # N/m ×3, N·m/rad ×3: the execution's constant stiffness
+  bottle: plastic              # scene.bottles entry held (0.25 kg bottle with water)
+  windows: [[0.0, 4.0], [4.0, 11.0], [11.0, 15.0]]  # s, windows of the mean errors (11-15 s: the arm at rest)
 
 # ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
 recording:

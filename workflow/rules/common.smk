@@ -1,6 +1,9 @@
 # Config validation, paths and input functions shared by every rule.
 import glob
+import hashlib
+import json
 import os
+from types import SimpleNamespace
 
 from snakemake.utils import validate
 
@@ -41,7 +44,9 @@ SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
 
 #: Config sections a rollout depends on (besides its own scenario entry).
-_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
+#: The learning sections are there so that a rollout can check its skill's provenance
+#: (vicdmp.pipeline.simulate.SIM_SECTIONS is the same list).
+_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
 
 
 def scenario_config(wildcards):
@@ -51,6 +56,17 @@ def scenario_config(wildcards):
     cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
+
+
+def scenario_config_sha256():
+    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256's recipe);
+    the metrics rule refuses a log whose metadata records another."""
+    return {
+        s: hashlib.sha256(
+            json.dumps(scenario_config(SimpleNamespace(scenario=s)), sort_keys=True, default=str).encode()
+        ).hexdigest()
+        for s in SCENARIOS
+    }
 
 
 def rollout_files(kind):
@@ -76,6 +92,14 @@ def figure_params(cfg):
     return out
 
 
+def sim_vs_real_targets():
+    """The rule's products, or none where config sim_vs_real.dir is absent."""
+    s2r = config.get("sim_vs_real")
+    if not s2r or not os.path.isdir(s2r["dir"]):
+        return []
+    return [f"{REPORTS}/tables/sim_vs_real.csv", f"{REPORTS}/figures/sim_vs_real.png"]
+
+
 def all_targets():
     """Every final product of the default run."""
     return [
@@ -93,4 +117,5 @@ def all_targets():
         f"{REPORTS}/tables/rollouts.html",
         f"{REPORTS}/tables/summary.html",
         f"{REPORTS}/tables/damping.html",
+        *sim_vs_real_targets(),
     ]

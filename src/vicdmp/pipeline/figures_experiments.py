@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
+from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
 from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
 
@@ -23,7 +24,7 @@ def _by_scenario(log_paths: Sequence[str | os.PathLike]) -> dict[str, dict[int, 
     for p in log_paths:
         m = _LOG_NAME.search(os.fspath(p))
         if m is None:
-            raise ValueError(f"{p}: expected a rollout log named <scenario>/trial<N>.parquet")
+            raise InputError(f"{p}: expected a rollout log named <scenario>/trial<N>.parquet")
         out[m["scenario"]][int(m["trial"])] = os.fspath(p)
     return out
 
@@ -38,7 +39,9 @@ def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3, summar
     scenarios = config["experiments"]["scenarios"]
     seed = int(config.get("seed", 0))
     paths = _by_scenario(log_paths)
-    metrics, _ = read_table(metrics_path)
+    metrics, _ = read_table(metrics_path, columns=("scenario", "experiment", "cup", "mode", "trial", "success",
+                                                   "fraction_in_target", "reach_pos_mean_mm", "pour_pos_mean_mm",
+                                                   "reach_ori_mean_deg", "pour_ori_mean_deg"))
     if "goal_scaling" not in metrics:
         metrics["goal_scaling"] = "goal"
     of = lambda exp: {n: s for n, s in scenarios.items() if s.get("experiment") == exp and n in paths}  # noqa: E731

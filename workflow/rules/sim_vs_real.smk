@@ -1,0 +1,39 @@
+# The simulated Panda against a real execution of the same reference (config sim_vs_real):
+# only where the execution folder exists (../shared in the project's CI and checkouts).
+
+
+rule sim_vs_real:
+    input:
+        reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
+        executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
+        code=pkg(
+            "sim_to_real", "replay", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
+            "quaternion", "io", "robot_assets", "pipeline/sim_vs_real",
+        ),
+    output:
+        table=report(
+            f"{REPORTS}/tables/sim_vs_real.csv",
+            caption="../report/sim_vs_real.rst",
+            category="2. Simulation",
+            labels={"table": "simulation vs real Panda"},
+        ),
+        figure=report(
+            f"{REPORTS}/figures/sim_vs_real.png",
+            caption="../report/sim_vs_real.rst",
+            category="2. Simulation",
+            labels={"figure": "simulation vs real Panda"},
+        ),
+    params:
+        cfg={
+            **{k: config[k] for k in ("robot", "controller", "scene", "recording", "sim_vs_real") if k in config},
+            "experiments": {"reference_cup": config["experiments"].get("reference_cup", "middle")},
+        },
+        out_dir=f"{INTERIM}/sim_vs_real",
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/sim_vs_real.log",
+    benchmark:
+        f"{LOGS}/benchmarks/sim_vs_real.tsv"
+    script:
+        "../scripts/sim_vs_real.py"
