@@ -99,14 +99,16 @@ def plot_sim_vs_real(t_real, e_real, t_sim, e_sim, table: pd.DataFrame, path, ti
 
     ``e_real``, ``e_sim``: tuples (position error m, rotation angle rad) per sample.
     """
-    import matplotlib
+    from vicdmp.plot_style import styled  # the project's figure style; matplotlib only when drawing
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    styled(_draw_sim_vs_real)(t_real, e_real, t_sim, e_sim, table, path, title)
 
-    from vicdmp.fileio import atomic_path
 
-    fig, axes = plt.subplots(2, 1, figsize=(8.0, 5.6), sharex=True)
+def _draw_sim_vs_real(t_real, e_real, t_sim, e_sim, table, path, title) -> None:
+    from vicdmp.plot_style import TIME_LABEL, legend_right, new_figure, save_figure
+
+    fig = new_figure((9.0, 5.6))
+    axes = fig.subplots(2, 1, sharex=True)
     scales = (1e3, np.rad2deg(1.0))
     labels = ("‖p − p_ref‖ (mm)", "rotation angle (°)")
     cols = (("real_pos_mm", "sim_pos_mm"), ("real_rot_deg", "sim_rot_deg"))
@@ -119,11 +121,8 @@ def plot_sim_vs_real(t_real, e_real, t_sim, e_sim, table: pd.DataFrame, path, ti
             ax.hlines([row[cols[k][0]], row[cols[k][1]]], a, b, colors=["k", "tab:orange"], linestyles=":", lw=1.2)
         ax.set_ylabel(labels[k])
         ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("t (s)")
+    legend_right(axes[0])
+    axes[1].set_xlabel(TIME_LABEL)
     if title:
         axes[0].set_title(title, fontsize=9)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
-    plt.close(fig)
+    save_figure(fig, path)

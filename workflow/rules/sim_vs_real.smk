@@ -7,7 +7,7 @@ rule sim_vs_real:
         reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
         executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
         code=pkg(
-            "sim_to_real", "replay", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
+            "sim_to_real", "plot_style", "replay", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
             "quaternion", "io", "robot_assets", "pipeline/sim_vs_real",
         ),
     output:

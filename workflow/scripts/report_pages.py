@@ -1,7 +1,7 @@
 """Rule report_pages: HTML tables and the results page (vicdmp.pipeline.report_pages)."""
-from vicdmp.pipeline import setup_logging
+from vicdmp.pipeline import setup_rule_log
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.report_pages import run  # noqa: E402
 
