@@ -73,13 +73,14 @@ def test_report_description_starts_inside_a_1000_px_window(report_html, tmp_path
         # The description's own title, not the navigation bar's brand.
         heading = browser.evaluate("(() => { const h = document.querySelector('.prose h1');"
                                    " const r = h.getBoundingClientRect(); return [h.textContent, r.top]; })()")
-        items = browser.evaluate("document.querySelectorAll('.prose ul li a[href$=\".rrd\"]').length")
+        items = browser.evaluate("Array.from(document.querySelectorAll('.prose ul > li'))"
+                                 ".map(li => li.querySelectorAll('a[href$=\".rrd\"]').length)")
     for h in (1000, 700):
         assert 0 <= info[h]["top"] < h, info[h]
         assert Path(info[h]["screenshot"]).stat().st_size > 10_000
     assert heading[0] == "vicdmp: a variable-impedance pouring skill" and 0 <= heading[1] < 700
-    # The recordings are a real list: one link per scenario and trial.
-    assert items == len(CONFIG["experiments"]["scenarios"]) * CONFIG["experiments"]["trials"]
+    # The recordings are a real list: one item per scenario, one link per trial in each.
+    assert items == [CONFIG["experiments"]["trials"]] * len(CONFIG["experiments"]["scenarios"])
 
 
 def _short_log(n: int = 1500) -> pd.DataFrame:
