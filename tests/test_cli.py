@@ -40,3 +40,18 @@ def test_bad_input_exits_2_with_one_line(case, skill_path, tmp_path):
     assert str(named) in lines[0] and "ERROR" in lines[0]
     assert "allow_pickle" not in proc.stderr
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_export_refuses_a_skill_learned_with_another_config(tmp_path, capsys):
+    from conftest import fit_short_skill
+
+    from vicdmp import cli
+
+    skill = tmp_path / "skill.npz"
+    fit_short_skill().save(skill, {"depends": {"align.T": 6.0}})
+    out = tmp_path / "reference.csv"
+    code = cli.main(["export", "--config", str(REPO / "config.yaml"), "--skill", str(skill), "--scenario", "e2_left",
+                     "--out", str(out)])
+    assert code == 2
+    assert "learned with align.T = 6.0, the config has align.T = 11.0" in capsys.readouterr().err
+    assert not out.exists()

@@ -139,13 +139,15 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from vicdmp.dmp import ExtendedDMP
-    from vicdmp.pipeline.simulate import reference_for
+    from vicdmp.pipeline.simulate import check_skill, reference_for
     from vicdmp.replay import held_reference, write_reference
     from vicdmp.scenario import resolve_scenario
 
     config = _load_config(args.config)
     sc = resolve_scenario(config, args.scenario, args.trial)
-    reference, _ = reference_for(ExtendedDMP.load(args.skill), config, sc)
+    skill = ExtendedDMP.load(args.skill)
+    check_skill(skill, args.skill, config)
+    reference, _ = reference_for(skill, config, sc)
     exp = config["experiments"]
     hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
     reference = held_reference(reference, hold, float(config["robot"]["timestep"]))
