@@ -95,6 +95,12 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     push = pd.read_csv(reports / "tables" / "push.csv")
     assert push.loc[0, "base"] == "t_e1" and push.loc[0, "peak_force_n"] == pytest.approx(20.0)
     assert (reports / "figures" / "push.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # every table also as a page of the report, and the results page with the summary and figures
+    for table in ("rollouts", "summary", "damping"):
+        page = (reports / "tables" / f"{table}.html").read_text()
+        assert page.count("<tr>") == len(pd.read_csv(reports / "tables" / f"{table}.csv")) + 1, table
+    results = (reports / "results.html").read_text()
+    assert results.count("data:image/png;base64,") == 3 and all(sc in results for sc in summary["scenario"])
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
     # the real execution replayed (only where ../shared is present)
@@ -130,7 +136,7 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     finally:
         (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     assert jobs.get("simulate") == 1, jobs
-    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "all"}, jobs
+    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
 
 
 def test_lint_is_clean(workdir: Path):
