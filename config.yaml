@@ -86,8 +86,12 @@ scene:
     middle: [0.62, 0.26, 0.0]
     right: [0.74, 0.26, 0.0]
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
-    plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0}
-    glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0}
+    # kg, m, m, m, m; pour_angle_deg: tilt at which the surface of fill_ml reaches the mouth; fill_ml: ml of
+    # liquid at the start (plastic: 0.2 l of water in a 0.25 kg bottle; glass: 0.4 l in a 0.9 kg one);
+    # mouth_radius: m, inner radius of the neck (PET 28 mm PCO 1881 finish, bore 21.7 mm; glass: the
+    # 18.5 mm bore of the CETIE cork-mouth standard)
+    plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0, fill_ml: 200.0, mouth_radius: 0.0109}
+    glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0, fill_ml: 400.0, mouth_radius: 0.00925}
   liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
     gravity: 9.81               # m/s², as the MuJoCo scene
@@ -109,18 +113,29 @@ paths:
 # `generalized` (the stiffness DMP run to new start/goal values), `payload`
 # (stiffness goals computed from the bottle's weight and the cup opening).
 experiments:
-  trials: 3
+  trials: 20                   # seeded trials per scenario (success rates with Wilson 95 % intervals)
   selected: null               # scenario names to run (a subset for a quick look); null = all
   hold: 1.0                    # s simulated after the DMP's end (settling, final pour)
   k_limits:                    # hardware bounds the generated stiffness is clamped to
     translation: [50.0, 3000.0]  # N/m
     rotation: [2.0, 300.0]       # N·m/rad
-  variation:                   # seeded per trial (seed, scenario, trial)
-    q_init_std: 0.01           # rad, offset of the initial joint configuration
-    mass_rel_std: 0.05         # relative spread of the bottle (liquid) mass
-    com_std: 0.005             # m, spread of the bottle's centre of mass along its axis
-    position_noise: 1.0e-4     # m, white noise on the measured TCP position
-    orientation_noise: 1.0e-3  # rad, white noise on the measured TCP orientation
+  variation:                   # drawn per trial from (seed, scenario, trial); ± = uniform in [-x, x]
+    cup_shift: 0.01            # m, ± shift of each cup's x and y from scene.cups (placement; the robot aims at the nominal cup)
+    q_init_std: 0.02           # rad, std of the offset of each initial joint angle (a coarse start, not a precise joint move)
+    mass_rel: 0.10             # ± relative change of the bottle mass (unknown payload, liquid)
+    com_shift: 0.01            # m, ± shift of the bottle's centre of mass along its axis
+    fill_rel: 0.10             # ± relative change of the fill volume (scene.bottles.*.fill_ml)
+    # White noise on the measured TCP pose: the Panda's own level, the std of the measured O_T_EE at rest in
+    # ../shared/demos/franka-executions (12-15 s, minus a 51 ms moving mean): 0.6-1.9 µm, 4-16 µrad per axis.
+    position_noise: 2.0e-6     # m
+    orientation_noise: 2.0e-5  # rad
+  success:                     # graded criterion of a pour (vicdmp.outcome.pour_success; README "When a pour succeeds")
+    spill_tolerance: 0.05      # largest share of the poured volume outside the target cup that still succeeds
+    contact_force_max: 0.75    # N, largest bottle-cup or bottle-table force that still succeeds: below the push at the
+                               # rim, m g r / h = 0.2 kg * 9.81 * 0.04 m / 0.10 m = 0.78 N, that tips an empty scene.cup
+    sensitivity:               # thresholds of reports/tables/sensitivity.csv (success rate of every pair)
+      spill_tolerance: [0.01, 0.02, 0.05, 0.10]
+      contact_force_max: [0.0, 0.75, 2.0, 5.0]   # N
   max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
   reference_bottle: plastic    # the bottle held in the demonstrations

@@ -6,7 +6,17 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vicdmp.metrics import damping_table, error_timeseries, metrics_table, rollout_metrics, summary_table, tracking_errors
+from vicdmp.metrics import (
+    INTERVAL_METRICS,
+    damping_table,
+    error_timeseries,
+    metrics_table,
+    rollout_metrics,
+    sensitivity_table,
+    summary_table,
+    tracking_errors,
+)
+from vicdmp.stats import wilson_interval
 from vicdmp.quaternion import qmul, quat_from_rotvec
 
 
@@ -39,11 +49,13 @@ def test_errors_from_true_pose_per_phase():
     assert np.isnan(m["later_pos_mean_mm"])
 
 
-def _outcome(scenario, trial, success=True, status="ok", mode="learned", damping="inertia", experiment="E1"):
+def _outcome(scenario, trial, success=True, status="ok", mode="learned", damping="inertia", experiment="E1",
+             spilled=0.0, force=0.5):
     return {"scenario": scenario, "experiment": experiment, "cup": "middle", "bottle": "plastic",
             "stiffness_mode": mode, "damping_rule": damping, "trial": trial, "status": status, "success": success,
-            "reason": "r", "fraction_in_target": 1.0, "bottle_mass": 0.25, "n_saturated": 3,
-            "max_contact_force": 0.5, "step_cost_s": 3e-5,
+            "reason": "r", "fraction_in_target": 1.0 - spilled / 100.0, "bottle_mass": 0.25, "n_saturated": 3,
+            "max_contact_force": force, "step_cost_s": 3e-5, "fill_ml": 200.0, "poured_ml": 100.0,
+            "landed_ml": 100.0 - spilled, "spilled_ml": spilled, "peak_contact_force": force, "contact_duration_s": 0.0,
             "reference": {"k_rate_max": [100, 120, 90, 3, 4, 5]}}
 
 
@@ -93,3 +105,49 @@ def test_passivity_energy_of_a_stiffness_change():
     p = passivity(_still_log(lambda t: 200.0 + 350.0 * t, qdot=0.1), damping)
     assert p["energy_dissipated_joint_j"] == pytest.approx(0.07, rel=1e-6)
     assert p["tank_needed_j"] == 0.0
+
+
+PHASES = {"reach": [0, 0.5], "pour": [0.5, None]}
+
+
+def _table(spills, forces, statuses=None, scenario="a"):
+    df = _log()
+    statuses = statuses or ["ok"] * len(spills)
+    return metrics_table([rollout_metrics(df, _outcome(scenario, i, status=st, spilled=sp, force=f), PHASES)
+                          for i, (sp, f, st) in enumerate(zip(spills, forces, statuses))])
+
+
+def test_summary_intervals_bracket_the_estimates_and_are_seeded():
+    rng = np.random.default_rng(3)
+    spills = list(rng.uniform(0.0, 10.0, 20))
+    table = _table(spills, [0.0] * 20)
+    table["success"] = [i % 2 == 0 for i in range(20)]  # 10 of 20
+    s = summary_table(table, seed=7).iloc[0]
+    assert (s["success_rate_lo"], s["success_rate_hi"]) == pytest.approx(wilson_interval(10, 20))
+    for m in INTERVAL_METRICS:
+        assert f"{m}_lo" in s and f"{m}_hi" in s
+    assert s["spilled_ml"] == pytest.approx(np.mean(spills))
+    assert s["spilled_ml_lo"] < s["spilled_ml"] < s["spilled_ml_hi"]
+    assert s["fraction_in_target_lo"] < s["fraction_in_target"] < s["fraction_in_target_hi"]
+    again = summary_table(table, seed=7).iloc[0]
+    other = summary_table(table, seed=8).iloc[0]
+    assert again["spilled_ml_lo"] == s["spilled_ml_lo"] and other["spilled_ml_lo"] != s["spilled_ml_lo"]
+    # identical trials have no spread: the interval collapses onto the mean
+    assert s["pour_pos_mean_mm_lo"] == pytest.approx(s["pour_pos_mean_mm"])
+    assert s["pour_pos_mean_mm_hi"] == pytest.approx(s["pour_pos_mean_mm"])
+
+
+def test_sensitivity_rejudges_every_rollout_from_its_raw_numbers():
+    # spilled ml of 100 poured, peak force N; the last rollout diverged
+    table = _table([0.5, 1.5, 4.0, 8.0, 0.0], [0.0, 0.5, 1.0, 0.0, 0.0], ["ok"] * 4 + ["joint_limit"])
+    sens = sensitivity_table(table, [0.01, 0.02, 0.05, 0.10], [0.0, 0.75, 5.0]).set_index(
+        ["spill_tolerance", "contact_force_max"])
+    assert len(sens) == 12 and (sens["trials"] == 5).all()
+    expected = {(0.01, 0.0): 1, (0.01, 0.75): 1, (0.02, 0.75): 2, (0.05, 0.75): 2, (0.05, 5.0): 3,
+                (0.10, 0.0): 2, (0.10, 0.75): 3, (0.10, 5.0): 4}
+    for key, k in expected.items():
+        assert sens.loc[key, "successes"] == k, key
+        assert (sens.loc[key, "success_rate_lo"], sens.loc[key, "success_rate_hi"]) == pytest.approx(
+            wilson_interval(k, 5))
+    with pytest.raises(ValueError, match="lacks columns"):
+        sensitivity_table(table.drop(columns=["poured_ml"]), [0.05], [0.75])

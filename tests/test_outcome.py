@@ -18,6 +18,7 @@ from vicdmp.outcome import (
     mouth_for_landing,
     pour_outcome,
     pour_parcels,
+    pour_success,
     stream_points,
 )
 from vicdmp.quaternion import matrix_from_quat
@@ -69,7 +70,10 @@ def test_still_mouth_above_cup_pours_into_it():
     assert out["success"], out["reason"]
     assert out["landed_cup"] == "middle"
     assert out["fraction_in_target"] == 1.0
-    assert out["n_parcels"] == 2000
+    # Upside down the whole fill leaves in ~0.35 s: fill / (π r_m² sqrt(2 g ℓ (cos 75° + 1))) by hand.
+    assert out["poured_ml"] == pytest.approx(BOTTLE["fill_ml"], rel=1e-12) and out["remaining_ml"] < 1e-9
+    assert 300 < out["n_parcels"] < 400
+    assert out["spilled_ml"] == 0.0 and out["landed_ml"] == pytest.approx(out["poured_ml"], rel=1e-12)
     assert out["first_pour_t"] == pytest.approx(2.0, abs=1e-3)
     assert out["min_landing_distance"] == pytest.approx(0.0, abs=1e-9)
     assert not out["touched_cup"] and not out["touched_table"]
@@ -109,12 +113,16 @@ def test_never_tilted_is_no_pour():
 
 
 @pytest.mark.parametrize("what", ["cup", "table"])
-def test_contact_fails_an_otherwise_good_pour(what):
+def test_contact_above_the_force_threshold_fails_an_otherwise_good_pour(what):
     c, z_rim, _ = _rim()
     df = _step_pour([c[0], c[1], z_rim + 0.05])
-    df.loc[100, f"f_{what}"] = 0.3
-    df.loc[100, "f_contact"] = 0.3
-    out = pour_outcome(df, SCENE, BOTTLE, "middle")
+    df.loc[100:109, f"f_{what}"] = 0.3
+    df.loc[100:109, "f_contact"] = 0.3
+    light = pour_outcome(df, SCENE, BOTTLE, "middle", contact_force_max=0.3)  # at the threshold: a success
+    assert light["success"], light["reason"]
+    assert light[f"touched_{what}"] and light["peak_contact_force"] == pytest.approx(0.3)
+    assert light["contact_duration_s"] == pytest.approx(10 * 1e-3)  # 10 log rows of 1 ms
+    out = pour_outcome(df, SCENE, BOTTLE, "middle", contact_force_max=0.29)
     assert not out["success"]
     assert f"touched {'a cup' if what == 'cup' else 'the table'}" in out["reason"]
     assert out[f"touched_{what}"] and out["max_contact_force"] == pytest.approx(0.3)
@@ -141,15 +149,24 @@ def test_moving_mouth_shifts_the_landing_by_the_ballistic_distance():
     np.testing.assert_allclose(parcels.t_flight, 0.142784, atol=1e-6)
 
 
-def test_torricelli_exit_speed_from_the_geometry():
+def test_torricelli_exit_speed_from_the_geometry_and_the_falling_head():
     # Plastic bottle lying horizontal: head = |mouth - com| (cos 75° - cos 90°)
-    # = 0.10 · 0.258819 m -> v = sqrt(2 · 9.81 · 0.0258819) = 0.712603 m/s.
+    # = 0.10 · 0.258819 m -> v = sqrt(2 · 9.81 · 0.0258819) = 0.712603 m/s at the nominal fill;
+    # then the surface falls by the poured volume over A_s = 2 r L.
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 101)
     q = _quat_tilt_x(np.full(t.size, np.pi / 2))
     parcels = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE, "middle")
-    np.testing.assert_allclose(parcels.v_exit, 0.712603, atol=1e-6)
-    np.testing.assert_allclose(parcels.v0, np.tile([0.712603, 0.0, 0.0], (t.size, 1)), atol=1e-6)
+    assert parcels.v_exit[0] == pytest.approx(0.712603, abs=1e-6)
+    np.testing.assert_allclose(parcels.v0[0], [0.712603, 0.0, 0.0], atol=1e-6)
+    before = np.concatenate([[0.0], np.cumsum(parcels.volume)[:-1]])
+    head = 0.1 * np.cos(np.deg2rad(75.0)) - before / (2 * BOTTLE["radius"] * BOTTLE["length"])
+    np.testing.assert_allclose(parcels.v_exit, np.sqrt(2 * G * head), rtol=1e-9)
+    # Each parcel carries π r_m² v_e Δt; the bottle empties within the second, the last parcel carries the rest.
+    flow = np.pi * BOTTLE["mouth_radius"] ** 2 * parcels.v_exit * 0.01
+    np.testing.assert_allclose(parcels.volume[:-1], flow[:-1], rtol=1e-9)
+    assert parcels.volume[-1] <= flow[-1] and parcels.volume.sum() == pytest.approx(1e-6 * BOTTLE["fill_ml"], rel=1e-12)
+    assert np.all(np.diff(parcels.v_exit) < 0.0)
     assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1).tolist() == [0.0, 0.0]
 
 
@@ -177,7 +194,8 @@ def test_stream_points_are_the_parcels_in_flight():
     h = 0.05
     df = _step_pour([c[0], c[1], z_rim + h])
     # Pointing down, v_e = sqrt(2 g ℓ (cos 75° + 1)) = 1.58 m/s: the flight lasts ~29 ms.
-    s = stream_points(df, SCENE, BOTTLE, "middle", times=[1.0, 3.0, 4.01, 5.0])
+    t_last = pour_parcels(df, SCENE, BOTTLE, "middle").t0[-1]  # the bottle is empty after ~0.35 s
+    s = stream_points(df, SCENE, BOTTLE, "middle", times=[1.0, 2.1, t_last + 0.01, 5.0])
     assert s["lengths"][0] == 0 and s["lengths"][-1] == 0
     # Straight down at v_e: every point of frame 3.0 lies on the vertical through the mouth.
     pts = s["points"][: s["lengths"][1]]
@@ -185,7 +203,7 @@ def test_stream_points_are_the_parcels_in_flight():
     np.testing.assert_allclose(pts[:, :2], np.tile(c[:2], (len(pts), 1)), atol=1e-12)
     assert np.all(pts[:, 2] <= z_rim + h + 1e-12) and np.all(pts[:, 2] >= z_rim - 1e-12)
     assert 0 < s["lengths"][2] < s["lengths"][1]  # the tail of the stream after the pour stopped
-    assert s["landing"].shape == (2000, 3) and s["landing_in_target"].all()
+    assert s["landing"].shape[1] == 3 and s["landing_in_target"].all()
 
 
 def test_errors_name_the_problem():
@@ -238,3 +256,86 @@ def test_a_mouth_aimed_with_mouth_for_landing_pours_into_the_cup():
     aimed = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     assert aimed["success"], aimed["reason"]
     assert aimed["min_landing_distance"] == pytest.approx(0.0, abs=1e-9)
+
+
+def _partial_pour(fraction_out: float, n: int = 4001):
+    """Bottle horizontal above the middle cup's centre, then moved sideways by more than the opening
+    at the time when ``fraction_out`` of the pour's volume has still to leave (computed from the
+    parcels of the still pour)."""
+    c, z_rim, r_open = _rim()
+    t = np.linspace(0.0, 4.0, n)
+    q = _quat_tilt_x(np.full(n, np.pi / 2))
+    # A horizontal bottle shoots the stream ~0.07 m forward along +x: aim it at the centre.
+    mouth = mouth_for_landing(np.array([c[0], c[1], z_rim]), np.array([1.0, 0.0, 0.0]), 0.05, SCENE, BOTTLE)
+    still = pour_parcels(_log(mouth, q, t), SCENE, BOTTLE, "middle")
+    cum = np.cumsum(still.volume) / still.volume.sum()
+    t_jump = still.t0[np.searchsorted(cum, 1.0 - fraction_out)]
+    path = np.tile(mouth, (n, 1))
+    path[t >= t_jump, 1] += 3.0 * r_open
+    return _log(path, q, t)
+
+
+def test_volume_is_conserved():
+    df = _partial_pour(0.3)
+    bottle = {**BOTTLE, "fill_ml_trial": 1.07 * BOTTLE["fill_ml"]}
+    parcels = pour_parcels(df, SCENE, bottle, "middle")
+    out = pour_outcome(df, SCENE, bottle, "middle", parcels=parcels)
+    assert out["poured_ml"] > 0.0 and out["spilled_ml"] > 0.0 and out["landed_ml"] > 0.0
+    assert out["landed_ml"] + out["spilled_ml"] == pytest.approx(out["poured_ml"], rel=1e-9)
+    assert out["poured_ml"] + out["remaining_ml"] == pytest.approx(out["fill_ml"], rel=1e-9)
+    assert out["fill_ml"] == pytest.approx(1.07 * BOTTLE["fill_ml"])
+    assert parcels.volume.sum() <= parcels.fill * (1 + 1e-12) and np.all(parcels.volume > 0.0)
+    assert sum(out["volume_per_cup_ml"].values()) <= out["poured_ml"] * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("fraction_out", [0.005, 0.03, 0.2, 0.6, 0.97])
+def test_a_partial_pour_succeeds_only_within_the_spill_tolerance(fraction_out):
+    df = _partial_pour(fraction_out)
+    out = pour_outcome(df, SCENE, BOTTLE, "middle", spill_tolerance=0.05)
+    share = out["spilled_ml"] / out["poured_ml"]
+    # The volume outside the cup is the share still to leave when the bottle moved (one step's parcel of slack).
+    assert 0.0 < share < 1.0
+    assert share == pytest.approx(fraction_out, abs=0.01)
+    assert out["fraction_in_target"] == pytest.approx(1.0 - share, rel=1e-9)
+    assert out["success"] == (share <= 0.05)
+    assert out["success"] == (fraction_out < 0.05)
+    if not out["success"]:
+        assert "missed cup 'middle'" in out["reason"]
+
+
+def test_pour_success_at_its_thresholds():
+    assert pour_success(100.0, 5.0, 0.75, 0.05, 0.75)          # both exactly at the threshold
+    assert not pour_success(100.0, 5.0 + 1e-9, 0.75, 0.05, 0.75)
+    assert not pour_success(100.0, 5.0, 0.75 + 1e-9, 0.05, 0.75)
+    assert not pour_success(0.0, 0.0, 0.0, 0.05, 0.75)          # nothing poured is no success
+    assert pour_success(100.0, 0.0, 0.0, 0.0, 0.0)              # the strict criterion: no spill, no touch
+    assert not pour_success(100.0, 1e-12, 0.0, 0.0, 0.0)
+    np.testing.assert_array_equal(pour_success(np.array([10.0, 10.0, 10.0]), np.array([0.1, 0.2, 0.0]),
+                                               np.array([0.0, 0.0, 1.0]), 0.01, 0.75), [True, False, False])
+    with pytest.raises(InputError, match="spill_tolerance"):
+        pour_success(1.0, 0.0, 0.0, 1.0, 0.75)
+    with pytest.raises(InputError, match="contact_force_max"):
+        pour_success(1.0, 0.0, 0.0, 0.05, -1.0)
+
+
+def test_a_fuller_bottle_starts_pouring_at_a_smaller_tilt():
+    c, z_rim, _ = _rim()
+    t = np.linspace(0.0, 3.0, 3001)
+    tilt = np.deg2rad(60.0 + 30.0 * t / t[-1])
+    df = _log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(tilt), t)
+    first = {}
+    for scale in (0.9, 1.0, 1.1):
+        first[scale] = pour_parcels(df, SCENE, {**BOTTLE, "fill_ml_trial": scale * BOTTLE["fill_ml"]}, "middle").t0[0]
+    assert first[1.1] < first[1.0] < first[0.9]
+    # At the nominal fill the liquid leaves just past the pour angle.
+    assert np.rad2deg(np.interp(first[1.0], t, tilt)) == pytest.approx(BOTTLE["pour_angle_deg"], abs=0.02)
+
+
+def test_missing_bottle_liquid_keys_are_named():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05])
+    bottle = {k: v for k, v in BOTTLE.items() if k != "mouth_radius"}
+    with pytest.raises(InputError, match="bottle.mouth_radius"):
+        pour_parcels(df, SCENE, bottle, "middle")
+    with pytest.raises(InputError, match="bottle.fill_ml"):
+        pour_parcels(df, SCENE, {**BOTTLE, "fill_ml": -1.0}, "middle")

@@ -18,6 +18,7 @@ from vicdmp.scenario import (
     resolve_scenario,
     stiffness_targets,
     trial_rng,
+    trial_scene,
 )
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
@@ -108,7 +109,43 @@ def test_trials_are_seeded_and_distinct():
     assert a.bottle == b.bottle and a.seed == b.seed
     assert not np.allclose(a.q_init_offset, c.q_init_offset)
     assert a.bottle["mass"] != c.bottle["mass"]
+    assert a.cups == b.cups and a.cups != c.cups
+    assert a.bottle["fill_ml_trial"] != c.bottle["fill_ml_trial"]
     assert trial_rng(1, "x", 0).random() != trial_rng(2, "x", 0).random()
+
+
+def test_trial_draws_stay_in_their_ranges_and_differ_between_trials():
+    var = CONFIG["experiments"]["variation"]
+    cups = SCENE["cups"]
+    n = CONFIG["experiments"]["trials"]
+    assert n >= 20
+    draws = [resolve_scenario(CONFIG, "e3_middle_water", k) for k in range(n)]
+    mass = np.array([d.bottle["mass"] for d in draws]) / GLASS["mass"] - 1.0
+    fill = np.array([d.bottle["fill_ml_trial"] for d in draws]) / GLASS["fill_ml"] - 1.0
+    com = np.array([d.bottle["com"][0] for d in draws]) - GLASS["com"][0]
+    shift = np.array([[np.subtract(d.cups[c], cups[c]) for c in cups] for d in draws])  # (trial, cup, 3)
+    for x, half in ((mass, var["mass_rel"]), (fill, var["fill_rel"]), (com, var["com_shift"]),
+                    (shift[..., :2], var["cup_shift"])):
+        assert np.all(np.abs(x) <= half) and np.ptp(x) > half  # inside ± half-width, and spread over it
+    np.testing.assert_array_equal(shift[..., 2], 0.0)  # cups stay on the table
+    assert len({d.seed for d in draws}) == n  # each trial its own noise realisation
+    q = np.array([d.q_init_offset for d in draws])
+    assert 0.5 * var["q_init_std"] < q.std() < 2.0 * var["q_init_std"]
+    # Every variation draws from the generator even when zero, so disabling one leaves the others unchanged.
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["variation"]["cup_shift"] = 0.0
+    quiet = resolve_scenario(cfg, "e3_middle_water", 3)
+    assert quiet.cups == {c: list(map(float, cups[c])) for c in cups}
+    np.testing.assert_array_equal(quiet.q_init_offset, draws[3].q_init_offset)
+    assert quiet.bottle == draws[3].bottle
+
+
+def test_trial_scene_moves_the_cups_and_leaves_the_config_alone():
+    sc = resolve_scenario(CONFIG, "e2_left", 2)
+    scene = trial_scene(SCENE, sc)
+    assert scene["cups"] == sc.cups and scene["cups"] != SCENE["cups"]
+    assert scene["bottles"] is SCENE["bottles"]
+    assert SCENE["cups"]["left"] == CONFIG["scene"]["cups"]["left"]
 
 
 def test_bad_scenarios_name_the_key():

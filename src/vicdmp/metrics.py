@@ -1,14 +1,17 @@
-"""Per-rollout metrics and the summary of outcomes beside the paper's reported ones."""
+"""Per-rollout metrics and the summary of outcomes, with 95 % intervals, beside the paper's reported ones."""
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from vicdmp.outcome import pour_success
 from vicdmp.quaternion import quat_angle
+from vicdmp.stats import bootstrap_ci, wilson_interval
 
 __all__ = [
     "passivity",
@@ -16,6 +19,8 @@ __all__ = [
     "rollout_metrics",
     "metrics_table",
     "summary_table",
+    "sensitivity_table",
+    "INTERVAL_METRICS",
     "damping_table",
     "PAPER_OUTCOMES",
     "error_timeseries",
@@ -143,6 +148,9 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "reason": outcome["reason"],
         "fraction_in_target": float(outcome.get("fraction_in_target", np.nan)),
         "bottle_mass_kg": float(outcome.get("bottle_mass", np.nan)),
+        # Raw numbers of the graded criterion (vicdmp.outcome.pour_success), ml, N, s.
+        **{key: float(outcome.get(key, np.nan)) for key in
+           ("fill_ml", "poured_ml", "landed_ml", "spilled_ml", "peak_contact_force", "contact_duration_s")},
     }
     row.update(tracking_errors(log, phases))
     row.update(
@@ -166,25 +174,88 @@ def metrics_table(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(list(rows)).sort_values(["experiment", "scenario", "trial"]).reset_index(drop=True)
 
 
-def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Success rate per experiment × cup × bottle × mode (and damping), beside the paper's outcome."""
+#: Per-rollout metrics the summary gives a percentile-bootstrap interval of the trials' mean for
+#: (columns ``<metric>``, ``<metric>_lo``, ``<metric>_hi``).
+INTERVAL_METRICS = ("reach_pos_mean_mm", "pour_pos_mean_mm", "pour_ori_mean_deg", "fraction_in_target", "spilled_ml")
+
+
+def _bootstrap_seed(seed: int, scenario: str, metric: str) -> int:
+    """Seed of one bootstrap, from the config seed, the scenario and the metric (stable across runs)."""
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(scenario.encode()), zlib.crc32(metric.encode())])
+               .generate_state(1)[0])
+
+
+def summary_table(metrics: pd.DataFrame, seed: int = 0, confidence: float = 0.95) -> pd.DataFrame:
+    """Success rate per experiment × cup × bottle × mode (and damping), beside the paper's outcome.
+
+    ``success_rate_lo`` / ``success_rate_hi``: Wilson score interval of the
+    success rate; for each of :data:`INTERVAL_METRICS` the mean over the trials
+    and ``<metric>_lo`` / ``<metric>_hi``, its percentile-bootstrap interval
+    (2000 resamples of the trials, seeded from ``seed``, the scenario and the
+    metric; NaN with fewer than two trials). ``confidence``: of both intervals.
+    """
     keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "scenario"]
     g = metrics.groupby(keys, sort=True)
+    present = [m for m in INTERVAL_METRICS if m in metrics]
     out = g.agg(
         trials=("success", "size"),
         successes=("success", "sum"),
         statuses_ok=("status", lambda s: int((s == "ok").sum())),
-        reach_pos_mean_mm=("reach_pos_mean_mm", "mean"),
-        pour_pos_mean_mm=("pour_pos_mean_mm", "mean"),
-        pour_ori_mean_deg=("pour_ori_mean_deg", "mean"),
+        **{m: (m, "mean") for m in present},
         **({"tank_needed_j": ("tank_needed_j", "max")} if "tank_needed_j" in metrics else {}),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
+    bounds = [wilson_interval(k, n, confidence) for k, n in zip(out["successes"], out["trials"])]
+    out["success_rate_lo"] = [lo for lo, _ in bounds]
+    out["success_rate_hi"] = [hi for _, hi in bounds]
+    for m in present:
+        cis = [bootstrap_ci(metrics.loc[metrics["scenario"] == sc, m].to_numpy(), _bootstrap_seed(seed, sc, m),
+                            confidence) for sc in out["scenario"]]
+        out[f"{m}_lo"] = [lo for lo, _ in cis]
+        out[f"{m}_hi"] = [hi for _, hi in cis]
     out["paper"] = [
         PAPER_OUTCOMES.get((e, m), "") if gs == "goal" else "not in the paper (DMP forcing terms not rescaled)"
         for e, m, gs in zip(out["experiment"], out["mode"], out["goal_scaling"])
     ]
     return out
+
+
+def sensitivity_table(metrics: pd.DataFrame, spill_tolerances: Sequence[float], force_maxima: Sequence[float],
+                      confidence: float = 0.95) -> pd.DataFrame:
+    """Each scenario's success rate judged again under every pair of thresholds of the criterion.
+
+    Every rollout is re-judged from its raw numbers (``poured_ml``,
+    ``spilled_ml``, ``peak_contact_force``) with :func:`vicdmp.outcome.pour_success`;
+    a rollout whose status is not ``ok`` never succeeds.
+
+    Returns
+    -------
+    DataFrame
+        One row per (scenario, spill_tolerance, contact_force_max): ``experiment``,
+        ``scenario``, ``spill_tolerance`` (share), ``contact_force_max`` (N),
+        ``trials``, ``successes``, ``success_rate``, ``success_rate_lo``,
+        ``success_rate_hi`` (Wilson interval).
+    """
+    missing = [c for c in ("poured_ml", "spilled_ml", "peak_contact_force", "status") if c not in metrics]
+    if missing:
+        raise ValueError(f"sensitivity_table: the metrics table lacks columns {missing}")
+    ok = (metrics["status"] == "ok").to_numpy()
+    poured = metrics["poured_ml"].to_numpy(dtype=float)
+    spilled = metrics["spilled_ml"].to_numpy(dtype=float)
+    force = metrics["peak_contact_force"].to_numpy(dtype=float)
+    rows = []
+    for tol in spill_tolerances:
+        for f_max in force_maxima:
+            judged = metrics[["experiment", "scenario"]].copy()
+            judged["success"] = ok & pour_success(poured, spilled, force, float(tol), float(f_max))
+            for (exp, sc), grp in judged.groupby(["experiment", "scenario"], sort=True):
+                k, n = int(grp["success"].sum()), len(grp)
+                lo, hi = wilson_interval(k, n, confidence)
+                rows.append({"experiment": exp, "scenario": sc, "spill_tolerance": float(tol),
+                             "contact_force_max": float(f_max), "trials": n, "successes": k,
+                             "success_rate": k / n, "success_rate_lo": lo, "success_rate_hi": hi})
+    return pd.DataFrame(rows).sort_values(["experiment", "scenario", "spill_tolerance", "contact_force_max"],
+                                          ignore_index=True)
 
 
 def damping_table(metrics: pd.DataFrame) -> pd.DataFrame:

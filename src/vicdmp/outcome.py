@@ -1,36 +1,53 @@
-"""Pour outcome of a rollout: a ballistic liquid-stream model and the success criterion.
+r"""Pour outcome of a rollout: a ballistic liquid-stream model and the success criterion.
 
 The pour model
 --------------
-The liquid leaves the bottle through its mouth while the bottle axis (``+x`` of
-the TCP frame, from the bottom to the mouth) is tilted from the upward vertical
-by more than the bottle's pour angle, ``θ > bottle.pour_angle_deg``; the tilt
-is computed from the logged TCP orientation, ``θ = arccos(a_z)`` with
-``a = R(q) e_x``. Every log row with ``θ > θ_pour`` emits one liquid parcel (so
-parcels are equal shares of the pour *time*). A parcel starts at the mouth
-position ``m`` (logged, or ``p + R(q) mouth`` from the config) with the mouth's
-velocity ``ṁ`` (central finite differences of the mouth positions over ``t``)
-plus an exit velocity ``v_e a`` along the bottle axis. The exit speed is
-Torricelli's ``v_e = sqrt(2 g h)`` with the head ``h = ℓ (cos θ_pour − cos θ)``:
-at the pour angle the free surface passes through the mouth, and tilting on
-about the liquid's centre (taken as the bottle's centre of mass, ``ℓ =
-|mouth − com|``) lowers the mouth by that much below the surface (the drop of
-the level as liquid leaves is neglected). ``scene.liquid.exit_speed`` (m/s)
-replaces the estimate by a fixed speed when it is not null. The parcel then
-falls ballistically, without drag, ``r(τ) = m + v τ − ½ g τ² e_z``, to the
-plane of the target cup's rim (cup base z + cup height); the landing time is
-the descending root ``τ* = (v_z + sqrt(v_z² + 2 g (m_z − z_rim))) / g``. A
-parcel that starts below the rim plane and never rises to it lands where it
+The liquid leaves the bottle through its mouth while the free surface stands
+above the mouth. The tilt of the bottle axis (``+x`` of the TCP frame, from
+the bottom to the mouth) from the upward vertical is computed from the logged
+TCP orientation, ``θ = arccos(a_z)`` with ``a = R(q) e_x``. The head of liquid
+over the mouth in log row ``i`` is
+
+.. math:: h_i = \ell (\cos\theta_{pour} - \cos\theta_i) + (V_i - V_{nom}) / A_s
+
+with ``ℓ = |mouth − com|`` (tilting about the liquid's centre, taken as the
+bottle's centre of mass, lowers the mouth by ``ℓ cos θ``), ``θ_pour`` the
+bottle's ``pour_angle_deg`` at which the surface of the nominal fill
+``V_nom = fill_ml`` passes through the mouth, ``V_i`` the liquid left in the
+bottle and ``A_s = 2 r L`` the free surface, approximated by the axial section
+of the bottle's cylinder (radius r, length L) as it lies near horizontal while
+pouring. A fuller bottle starts pouring at a smaller tilt; the head falls as
+the bottle empties. Every log row with ``h_i > 0`` and liquid left emits one
+parcel that carries the volume flowing in its step (Torricelli, the exit speed
+times the mouth's area ``π r_m²``, ``r_m`` = ``mouth_radius``):
+
+.. math:: \Delta V_i = \min(V_i,\ \pi r_m^2 \sqrt{2 g h_i}\ (t_{i+1} - t_i)),\quad V_{i+1} = V_i - \Delta V_i
+
+(explicit Euler on the log's own time steps; the volume is conserved exactly:
+the fill equals the poured plus the remaining volume, and the poured volume is
+the landed plus the spilled one). A parcel starts at the mouth position ``m``
+(logged, or ``p + R(q) mouth`` from the config) with the mouth's velocity
+``ṁ`` (central finite differences of the mouth positions over ``t``) plus the
+exit velocity ``v_e a`` along the bottle axis, ``v_e = sqrt(2 g h_i)``.
+``scene.liquid.exit_speed`` (m/s) replaces the Torricelli speed by a fixed
+speed when it is not null (the parcels still leave while ``h_i > 0``). The
+parcel then falls ballistically, without drag, ``r(τ) = m + v τ − ½ g τ² e_z``,
+to the plane of the target cup's rim (cup base z + cup height); the landing
+time is the descending root ``τ* = (v_z + sqrt(v_z² + 2 g (m_z − z_rim))) / g``.
+A parcel that starts below the rim plane and never rises to it lands where it
 starts. It falls into a cup when its landing point lies inside the cup's
 opening, ``‖xy − c_xy‖ < radius − wall``.
 
 The success criterion
 ---------------------
-A pour succeeds when (1) liquid left at all (the tilt exceeded the pour
-angle at least once), (2) every parcel landed inside the target cup's opening,
-and (3) the bottle never touched a cup or the table (every bottle–cup and
-bottle–table contact force in the log is zero). Nothing here is tuned: the
-opening radius, rim height, pour angle and lever come from the config geometry.
+A pour succeeds (:func:`pour_success`) when (1) liquid left at all, (2) at
+most ``spill_tolerance`` of the poured volume landed outside the target cup's
+opening, and (3) no bottle–cup or bottle–table contact force in the log exceeds
+``contact_force_max`` N (config ``experiments.success``). The outcome also
+keeps the raw numbers (spilled and landed ml, peak contact force, contact
+duration) so that the metrics can judge the rollouts again under other
+thresholds. Nothing here is tuned: the opening radius, rim height, pour angle,
+lever and mouth come from the config geometry.
 """
 
 from __future__ import annotations
@@ -47,6 +64,8 @@ from vicdmp.quaternion import matrix_from_quat
 
 __all__ = [
     "Parcels",
+    "pour_success",
+    "pour_volumes",
     "pour_parcels",
     "pour_outcome",
     "stream_points",
@@ -61,6 +80,9 @@ log = logging.getLogger(__name__)
 
 #: m/s², magnitude of gravity (MuJoCo's default ``-9.81`` along z).
 DEFAULT_GRAVITY = 9.81
+#: Defaults of the success criterion, as in config.yaml ``experiments.success``.
+DEFAULT_SPILL_TOLERANCE = 0.05
+DEFAULT_CONTACT_FORCE_MAX = 0.75
 
 _POSE_COLS = ["p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"]
 _MOUTH_COLS = ["mouth_x", "mouth_y", "mouth_z"]
@@ -94,6 +116,10 @@ class Parcels:
         m/s².
     target : str
         Name of the target cup (the rim plane of ``landing``).
+    volume : ndarray, shape (n,)
+        Volume each parcel carries, m³.
+    fill : float
+        Liquid in the bottle at the start, m³ (``volume.sum()`` of it left it).
     """
 
     t0: np.ndarray
@@ -106,6 +132,8 @@ class Parcels:
     tilt: np.ndarray
     gravity: float
     target: str
+    volume: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    fill: float = 0.0
 
     @property
     def n(self) -> int:
@@ -182,6 +210,96 @@ def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float
     """
     head = lever * (np.cos(pour_angle) - np.cos(np.asarray(tilt, dtype=float)))
     return np.sqrt(2.0 * gravity * np.clip(head, 0.0, None))
+
+
+def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: float, fill: float, fill_nominal: float,
+                 surface_area: float, mouth_area: float, gravity: float = DEFAULT_GRAVITY,
+                 speed: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which log rows pour, their exit speed and the volume each carries (the module docstring's model).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n_rows,)
+        Strictly increasing times, s.
+    tilt : ndarray, shape (n_rows,)
+        Tilt θ of the bottle axis from the upward vertical, rad.
+    pour_angle : float
+        θ_pour at the nominal fill, rad.
+    lever : float
+        ℓ, m.
+    fill, fill_nominal : float
+        Liquid in the bottle at the start and the nominal fill of ``pour_angle``, m³.
+    surface_area, mouth_area : float
+        A_s and the mouth's area, m².
+    gravity : float
+        m/s².
+    speed : float or None
+        A fixed exit speed (m/s) instead of Torricelli's.
+
+    Returns
+    -------
+    pouring : ndarray of bool, shape (n_rows,)
+        Rows that emit a parcel (head above the mouth and liquid left).
+    v_exit : ndarray, shape (n_parcels,)
+        m/s.
+    volume : ndarray, shape (n_parcels,)
+        m³; ``volume.sum() <= fill``.
+    """
+    t = np.asarray(t, dtype=float)
+    dt = np.diff(t)
+    dt = np.append(dt, dt[-1] if dt.size else 0.0)
+    head_full = lever * (np.cos(pour_angle) - np.cos(np.asarray(tilt, dtype=float)))
+    offset = (fill - fill_nominal) / surface_area
+    pouring = np.zeros(t.shape[0], dtype=bool)
+    v_out, vol_out = [], []
+    left = float(fill)
+    # Only rows whose head could be positive with the bottle still at its fill can pour (the head
+    # only falls as liquid leaves); the volume is a recursion over those rows, in time order.
+    for i in np.flatnonzero(head_full + offset > 0.0):
+        if left <= 0.0:
+            break
+        head = head_full[i] + (left - fill_nominal) / surface_area
+        if head <= 0.0:
+            continue
+        v = float(np.sqrt(2.0 * gravity * head)) if speed is None else float(speed)
+        dv = min(left, mouth_area * v * dt[i])
+        if dv <= 0.0:
+            continue
+        pouring[i] = True
+        v_out.append(v)
+        vol_out.append(dv)
+        left -= dv
+    return pouring, np.asarray(v_out, dtype=float), np.asarray(vol_out, dtype=float)
+
+
+def pour_success(poured, spilled, peak_force, spill_tolerance: float = DEFAULT_SPILL_TOLERANCE,
+                 contact_force_max: float = DEFAULT_CONTACT_FORCE_MAX):
+    """The graded success criterion: liquid left, at most ``spill_tolerance`` of it outside the
+    target cup, and no bottle–cup or bottle–table contact force above ``contact_force_max``.
+
+    Parameters
+    ----------
+    poured, spilled : float or ndarray
+        Poured volume and the part of it that landed outside the target cup (any one unit).
+    peak_force : float or ndarray
+        Largest bottle–cup or bottle–table contact force of the rollout, N.
+    spill_tolerance : float
+        Largest spilled share of the poured volume that still counts as a success, in [0, 1).
+    contact_force_max : float
+        Largest contact force that still counts as a success, N (0: any touch fails).
+
+    Returns
+    -------
+    bool or ndarray of bool
+    """
+    if not 0.0 <= float(spill_tolerance) < 1.0:
+        raise InputError(f"config experiments.success.spill_tolerance: expected in [0, 1), got {spill_tolerance!r}")
+    if not float(contact_force_max) >= 0.0:
+        raise InputError(f"config experiments.success.contact_force_max: expected >= 0 N, got {contact_force_max!r}")
+    poured = np.asarray(poured, dtype=float)
+    spilled = np.asarray(spilled, dtype=float)
+    ok = (poured > 0.0) & (spilled <= spill_tolerance * poured) & (np.asarray(peak_force, float) <= contact_force_max)
+    return bool(ok) if ok.ndim == 0 else ok
 
 
 def ballistic_landing(r0: np.ndarray, v0: np.ndarray, z_plane: float, gravity: float = DEFAULT_GRAVITY):
@@ -297,6 +415,19 @@ def _liquid(scene_cfg: Mapping[str, Any]) -> tuple[float | None, float]:
     return speed, gravity
 
 
+def _bottle_liquid(bottle_cfg: Mapping[str, Any]) -> tuple[float, float, float, float]:
+    """Nominal fill, this trial's fill (``fill_ml_trial``, else the nominal), free surface 2 r L and
+    mouth area π r_m², all SI (m³, m²), from a ``scene.bottles`` entry."""
+    fill_nominal = 1e-6 * _positive(_cfg(bottle_cfg, "fill_ml", "bottle"), "bottle.fill_ml")
+    fill = 1e-6 * _positive(bottle_cfg.get("fill_ml_trial", bottle_cfg["fill_ml"]), "bottle.fill_ml_trial")
+    radius = _positive(_cfg(bottle_cfg, "radius", "bottle"), "bottle.radius")
+    length = _positive(_cfg(bottle_cfg, "length", "bottle"), "bottle.length")
+    r_mouth = _positive(_cfg(bottle_cfg, "mouth_radius", "bottle"), "bottle.mouth_radius")
+    if r_mouth > radius:
+        raise InputError(f"config bottle.mouth_radius: expected at most the bottle radius {radius} m, got {r_mouth}")
+    return fill_nominal, fill, 2.0 * radius * length, np.pi * r_mouth**2
+
+
 def _log_arrays(log_df: pd.DataFrame, bottle_cfg: Mapping[str, Any]):
     """t (n,), mouth (n, 3), bottle axis (n, 3) from the log."""
     if not isinstance(log_df, pd.DataFrame):
@@ -358,15 +489,13 @@ def pour_parcels(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
         raise InputError(f"config bottle.pour_angle_deg: expected in (0, 180), got {np.rad2deg(pour_angle)}")
     lever = float(np.linalg.norm(np.asarray(_cfg(bottle_cfg, "mouth", "bottle"), float)
                                  - np.asarray(_cfg(bottle_cfg, "com", "bottle"), float)))
+    fill_nominal, fill, surface_area, mouth_area = _bottle_liquid(bottle_cfg)
 
     t, mouth, axis = _log_arrays(log_df, bottle_cfg)
     tilt = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
     mouth_vel = np.gradient(mouth, t, axis=0)
-    pouring = tilt > pour_angle
-    if speed_cfg is None:
-        v_exit = exit_speed(tilt[pouring], pour_angle, lever, gravity)
-    else:
-        v_exit = np.full(int(pouring.sum()), speed_cfg)
+    pouring, v_exit, volume = pour_volumes(t, tilt, pour_angle, lever, fill, fill_nominal, surface_area, mouth_area,
+                                           gravity, speed_cfg)
     r0 = mouth[pouring]
     v0 = mouth_vel[pouring] + v_exit[:, None] * axis[pouring]
 
@@ -380,12 +509,14 @@ def pour_parcels(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
             xy = ballistic_landing(r0, v0, centre[2] + height, gravity)[1][:, :2]
         in_cup[name] = np.linalg.norm(xy - centre[:2], axis=1) < r_open
     return Parcels(t0=t[pouring], r0=r0, v0=v0, v_exit=v_exit, t_flight=t_flight, landing=landing,
-                   in_cup=in_cup, tilt=tilt, gravity=gravity, target=cup_name)
+                   in_cup=in_cup, tilt=tilt, gravity=gravity, target=cup_name, volume=volume, fill=fill)
 
 
 def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str,
-                 parcels: Parcels | None = None) -> dict[str, Any]:
-    """Judge a pour: did all the liquid land in ``cup_name`` without the bottle touching anything?
+                 parcels: Parcels | None = None, spill_tolerance: float = DEFAULT_SPILL_TOLERANCE,
+                 contact_force_max: float = DEFAULT_CONTACT_FORCE_MAX) -> dict[str, Any]:
+    """Judge a pour: did at most ``spill_tolerance`` of the liquid miss ``cup_name``, and the bottle
+    touch nothing harder than ``contact_force_max``?
 
     Parameters
     ----------
@@ -397,20 +528,29 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
         As in :func:`pour_parcels`.
     parcels : Parcels, optional
         Reuse parcels already computed for this log.
+    spill_tolerance, contact_force_max
+        The criterion of :func:`pour_success` (config ``experiments.success``).
 
     Returns
     -------
     dict
         JSON-serialisable: ``success`` (bool), ``reason`` (str), ``target_cup``,
-        ``n_parcels``, ``n_in_target``, ``fraction_in_target``,
-        ``fraction_per_cup`` ({cup: fraction}), ``landed_cup`` (cup that got
-        most of the liquid, or None), ``first_pour_t`` / ``last_pour_t`` (s or
-        None), ``pour_duration`` (s), ``max_tilt_deg``, ``pour_angle_deg``,
-        ``exit_speed_max`` (m/s), ``min_landing_distance`` (m, landing point to
-        target centre, None without pour), ``mean_landing_offset`` ([dx, dy] m),
+        ``n_parcels``, ``n_in_target``; volumes in ml: ``fill_ml``,
+        ``poured_ml``, ``landed_ml`` (in the target cup), ``spilled_ml``
+        (poured, landed outside the target), ``remaining_ml``,
+        ``volume_per_cup_ml`` ({cup: ml}); ``fraction_in_target`` (by volume,
+        of the poured), ``parcel_fraction_in_target`` (by parcel count, i.e. of
+        the pouring time), ``fraction_per_cup`` ({cup: volume fraction}),
+        ``landed_cup`` (cup that got most of the liquid, or None),
+        ``first_pour_t`` / ``last_pour_t`` (s or None), ``pour_duration`` (s),
+        ``max_tilt_deg``, ``pour_angle_deg``, ``exit_speed_max`` (m/s),
+        ``min_landing_distance`` (m, landing point to target centre, None
+        without pour), ``mean_landing_offset`` ([dx, dy] m, volume-weighted),
         ``opening_radius`` (m), ``rim_height`` (m), ``touched_cup``,
         ``touched_table`` (bool), ``max_contact_force``, ``max_cup_force``,
-        ``max_table_force`` (N).
+        ``max_table_force``, ``peak_contact_force`` (the larger of cup and
+        table, N), ``contact_duration_s`` (time with a bottle–cup or
+        bottle–table force > 0, s), ``spill_tolerance``, ``contact_force_max``.
     """
     if parcels is None:
         parcels = pour_parcels(log_df, scene_cfg, bottle_cfg, cup_name)
@@ -422,44 +562,58 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
             f"got columns {list(log_df.columns)}"
         )
 
-    def _max(names: list[str]) -> float:
-        if not names:
-            return 0.0
-        vals = log_df[names].to_numpy(dtype=float)
-        return float(np.nanmax(np.abs(vals))) if vals.size else 0.0
+    def _abs(names: list[str]) -> np.ndarray:
+        vals = np.abs(log_df[names].to_numpy(dtype=float)) if names else np.zeros((len(log_df), 0))
+        return np.nanmax(vals, axis=1, initial=0.0) if vals.size else np.zeros(len(log_df))
 
-    f_cup, f_table = _max(cols["cup"]), _max(cols["table"])
-    f_total = max(_max(cols["total"]), f_cup, f_table)
+    f_cup_t, f_table_t = _abs(cols["cup"]), _abs(cols["table"])
+    f_cup, f_table = float(f_cup_t.max(initial=0.0)), float(f_table_t.max(initial=0.0))
+    f_total = max(float(_abs(cols["total"]).max(initial=0.0)), f_cup, f_table)
     touched_cup, touched_table = f_cup > 0.0, f_table > 0.0
+    peak_force = max(f_cup, f_table)
+    t_log = log_df["t"].to_numpy(dtype=float)
+    dt_log = np.append(np.diff(t_log), np.diff(t_log)[-1])
+    contact_duration = float(dt_log[(f_cup_t > 0.0) | (f_table_t > 0.0)].sum())
 
     n = parcels.n
     pour_angle_deg = float(bottle_cfg["pour_angle_deg"])
     max_tilt_deg = float(np.rad2deg(parcels.tilt.max()))
     target = cups[cup_name]
-    frac = {name: (float(mask.mean()) if n else 0.0) for name, mask in parcels.in_cup.items()}
+    vol = parcels.volume
+    poured = float(vol.sum())
+    per_cup = {name: float(vol[mask].sum()) for name, mask in parcels.in_cup.items()}
+    landed = per_cup[cup_name]
+    spilled = float(vol[~parcels.in_cup[cup_name]].sum())
+    frac = {name: (v / poured if poured > 0.0 else 0.0) for name, v in per_cup.items()}
     n_in = int(parcels.in_cup[cup_name].sum())
-    landed = max(frac, key=frac.get) if n and max(frac.values()) > 0.0 else None
+    landed_cup = max(frac, key=frac.get) if n and max(frac.values()) > 0.0 else None
     if n:
         d = np.linalg.norm(parcels.landing[:, :2] - target[:2], axis=1)
         min_d = float(d.min())
-        mean_offset = (parcels.landing[:, :2] - target[:2]).mean(axis=0).tolist()
+        mean_offset = np.average(parcels.landing[:, :2] - target[:2], axis=0, weights=vol).tolist()
     else:
         min_d, mean_offset = None, None
 
+    success = pour_success(poured, spilled, peak_force, spill_tolerance, contact_force_max)
     reasons = []
     if n == 0:
-        reasons.append(f"no pour: tilt never exceeded the pour angle {pour_angle_deg:g} deg (max {max_tilt_deg:.1f} deg)")
-    elif n_in < n:
+        reasons.append(f"no pour: the liquid never rose above the mouth (max tilt {max_tilt_deg:.1f} deg, "
+                       f"pour angle {pour_angle_deg:g} deg at the nominal fill)")
+    elif spilled > spill_tolerance * poured:
         reasons.append(
-            f"{n - n_in} of {n} parcels missed cup {cup_name!r} (nearest landing {1e3 * min_d:.1f} mm from its centre, "
-            f"opening radius {1e3 * r_open:.1f} mm; most liquid fell into {landed or 'no cup'})"
+            f"{1e6 * spilled:.1f} of {1e6 * poured:.1f} ml ({100 * spilled / poured:.2f} %, tolerance "
+            f"{100 * spill_tolerance:g} %) missed cup {cup_name!r} (nearest landing {1e3 * min_d:.1f} mm from its "
+            f"centre, opening radius {1e3 * r_open:.1f} mm; most liquid fell into {landed_cup or 'no cup'})"
         )
-    if touched_cup:
-        reasons.append(f"bottle touched a cup (max force {f_cup:.3g} N)")
-    if touched_table:
-        reasons.append(f"bottle touched the table (max force {f_table:.3g} N)")
-    success = not reasons
-    reason = f"all {n} parcels landed in cup {cup_name!r}" if success else "; ".join(reasons)
+    if f_cup > contact_force_max:
+        reasons.append(f"bottle touched a cup (max force {f_cup:.3g} N > {contact_force_max:g} N)")
+    if f_table > contact_force_max:
+        reasons.append(f"bottle touched the table (max force {f_table:.3g} N > {contact_force_max:g} N)")
+    if success:
+        reason = (f"{1e6 * landed:.1f} of {1e6 * poured:.1f} ml landed in cup {cup_name!r} "
+                  f"({100 * spilled / poured:.2f} % spilled, peak contact force {peak_force:.3g} N)")
+    else:
+        reason = "; ".join(reasons)
 
     return {
         "success": bool(success),
@@ -467,9 +621,16 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
         "target_cup": cup_name,
         "n_parcels": n,
         "n_in_target": n_in,
-        "fraction_in_target": float(n_in / n) if n else 0.0,
+        "fill_ml": 1e6 * parcels.fill,
+        "poured_ml": 1e6 * poured,
+        "landed_ml": 1e6 * landed,
+        "spilled_ml": 1e6 * spilled,
+        "remaining_ml": 1e6 * (parcels.fill - poured),
+        "volume_per_cup_ml": {name: 1e6 * v for name, v in per_cup.items()},
+        "fraction_in_target": float(landed / poured) if poured > 0.0 else 0.0,
+        "parcel_fraction_in_target": float(n_in / n) if n else 0.0,
         "fraction_per_cup": frac,
-        "landed_cup": landed,
+        "landed_cup": landed_cup,
         "first_pour_t": float(parcels.t0[0]) if n else None,
         "last_pour_t": float(parcels.t0[-1]) if n else None,
         "pour_duration": float(parcels.t0[-1] - parcels.t0[0]) if n else 0.0,
@@ -485,6 +646,10 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
         "max_contact_force": f_total,
         "max_cup_force": f_cup,
         "max_table_force": f_table,
+        "peak_contact_force": peak_force,
+        "contact_duration_s": contact_duration,
+        "spill_tolerance": float(spill_tolerance),
+        "contact_force_max": float(contact_force_max),
     }
 
 

@@ -22,9 +22,14 @@ reference a rollout tracks:
   stiffness DMP run to the given ``start`` and ``goal``, the authors' E3 values),
   ``payload`` (the learned profile scaled per direction so that its goal meets
   the static-sag tolerance of :func:`payload_stiffness`).
-- **Trial variations** (``experiments.variation``) are drawn from a generator
-  seeded by (config seed, scenario name, trial): initial joint offsets, bottle
-  mass and centre of mass, measurement noise.
+- **Trial variations** (``experiments.variation``, :func:`draw_trial`) are
+  drawn from a generator seeded by (config seed, scenario name, trial), what
+  varies from one execution to the next on a real robot: where each cup stands
+  (± ``cup_shift`` in x and y; the goal pose still aims at the nominal cup, as
+  the robot is not told), the initial joint configuration (offsets of std
+  ``q_init_std``), the bottle's mass (± ``mass_rel``) and centre of mass along
+  its axis (± ``com_shift``), the fill volume (± ``fill_rel``), and the seed of
+  the white measurement noise of the TCP pose.
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ __all__ = [
     "payload_stiffness",
     "stiffness_targets",
     "vary_bottle",
+    "draw_trial",
+    "trial_scene",
     "k_bounds_from_config",
 ]
 
@@ -74,6 +81,7 @@ class Scenario:
     orientation_noise: float  # rad
     seed: int
     controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
+    cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
 
 
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
@@ -87,16 +95,52 @@ def _require(mapping: Mapping, key: str, where: str) -> Any:
     return mapping[key]
 
 
+def _uniform(rng: np.random.Generator, half_width: float, size=None):
+    """Uniform draw in [-half_width, half_width] (always consumes the generator, so the draws of
+    one variation never shift the others)."""
+    return float(half_width) * rng.uniform(-1.0, 1.0, size)
+
+
 def vary_bottle(bottle: Mapping, variation: Mapping, rng: np.random.Generator) -> dict:
-    """A copy of ``bottle`` with its mass scaled by ``1 + N(0, mass_rel_std)`` and its
-    centre of mass shifted along the bottle axis (+x_ee) by ``N(0, com_std)`` m."""
+    """A copy of ``bottle`` with its mass scaled by ``1 ± mass_rel``, its centre of mass shifted
+    along the bottle axis (+x_ee) by ± ``com_shift`` m and its fill ``fill_ml_trial`` =
+    ``fill_ml (1 ± fill_rel)`` (uniform draws, in this order)."""
     out = copy.deepcopy(dict(bottle))
-    scale = 1.0 + float(variation.get("mass_rel_std", 0.0)) * rng.standard_normal()
-    out["mass"] = float(bottle["mass"]) * max(scale, 0.1)
+    out["mass"] = float(bottle["mass"]) * (1.0 + _uniform(rng, variation.get("mass_rel", 0.0)))
     com = np.asarray(bottle["com"], dtype=float).copy()
-    com[0] += float(variation.get("com_std", 0.0)) * rng.standard_normal()
+    com[0] += _uniform(rng, variation.get("com_shift", 0.0))
     out["com"] = com.tolist()
+    out["fill_ml_trial"] = float(bottle["fill_ml"]) * (1.0 + _uniform(rng, variation.get("fill_rel", 0.0)))
     return out
+
+
+def draw_trial(variation: Mapping, rng: np.random.Generator, bottle: Mapping, cups: Mapping) -> dict:
+    """Every random draw of one trial, in a fixed order: bottle (:func:`vary_bottle`), cup shifts
+    (x and y of each cup in name order, ± ``cup_shift`` m), initial joint offsets (7, std
+    ``q_init_std`` rad), the noise seed.
+
+    Returns
+    -------
+    dict with ``bottle`` (dict), ``cups`` ({name: [x, y, z]} m), ``q_init_offset`` (ndarray (7,) rad), ``seed`` (int).
+    """
+    bottle = vary_bottle(bottle, variation, rng)
+    shifted = {}
+    for name in sorted(cups):
+        pos = np.asarray(cups[name], dtype=float).copy()
+        pos[:2] += _uniform(rng, variation.get("cup_shift", 0.0), 2)
+        shifted[name] = pos.tolist()
+    q_off = float(variation.get("q_init_std", 0.0)) * rng.standard_normal(7)
+    seed = int(rng.integers(2**31 - 1))
+    return {"bottle": bottle, "cups": {name: shifted[name] for name in cups}, "q_init_offset": q_off, "seed": seed}
+
+
+def trial_scene(scene_cfg: Mapping, sc: "Scenario") -> dict:
+    """Config ``scene`` with the cups where this trial placed them (the physics and the outcome use
+    it; the goal pose uses the nominal ``scene_cfg``)."""
+    scene = dict(scene_cfg)
+    if sc.cups:
+        scene["cups"] = {name: list(pos) for name, pos in sc.cups.items()}
+    return scene
 
 
 def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
@@ -136,25 +180,23 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     if goal_scaling not in ("goal", "none"):
         raise ValueError(f"{where}.goal_scaling: expected 'goal' or 'none', got {goal_scaling!r}")
     variation = exp.get("variation", {})
-    rng = trial_rng(config["seed"], name, trial)
-    bottle = vary_bottle(bottles[bottle_name], variation, rng)
-    q_off = float(variation.get("q_init_std", 0.0)) * rng.standard_normal(7)
-    seed = int(rng.integers(2**31 - 1))
+    draws = draw_trial(variation, trial_rng(config["seed"], name, trial), bottles[bottle_name], cups)
     return Scenario(
         name=name,
         trial=int(trial),
         experiment=str(sc.get("experiment", "")),
         cup=cup,
         bottle_name=bottle_name,
-        bottle=bottle,
+        bottle=draws["bottle"],
         stiffness=stiff,
         goal=goal,
         goal_scaling=goal_scaling,
-        q_init_offset=q_off,
+        q_init_offset=draws["q_init_offset"],
         position_noise=float(variation.get("position_noise", 0.0)),
         orientation_noise=float(variation.get("orientation_noise", 0.0)),
-        seed=seed,
+        seed=draws["seed"],
         controller=dict(sc.get("controller", {})),
+        cups=draws["cups"],
     )
 
 

@@ -73,6 +73,7 @@ def all_targets():
         f"{REPORTS}/tables/rollouts.csv",
         f"{REPORTS}/tables/summary.csv",
         f"{REPORTS}/tables/damping.csv",
+        f"{REPORTS}/tables/sensitivity.csv",
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",

@@ -6,7 +6,7 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
-        code=pkg("metrics", "quaternion", "pipeline/metrics"),
+        code=pkg("metrics", "quaternion", "outcome", "stats", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -27,8 +27,14 @@ rule metrics:
             category="2. Simulation",
             labels={"table": "damping rules"},
         ),
+        sensitivity=report(
+            f"{REPORTS}/tables/sensitivity.csv",
+            caption="../report/sensitivity.rst",
+            category="3. Experiments",
+            labels={"table": "success vs criterion thresholds"},
+        ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
+        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"], "seed": config["seed"]},
     conda:
         "../envs/vicdmp.yaml"
     log:

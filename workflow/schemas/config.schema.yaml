@@ -154,7 +154,9 @@ properties:
             com: {$ref: "#/definitions/vec3"}
             mouth: {$ref: "#/definitions/vec3"}
             pour_angle_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
-          required: [mass, length, radius, com, mouth, pour_angle_deg]
+            fill_ml: {$ref: "#/definitions/positive"}
+            mouth_radius: {$ref: "#/definitions/positive"}
+          required: [mass, length, radius, com, mouth, pour_angle_deg, fill_ml, mouth_radius]
           additionalProperties: false
       liquid:
         type: object
@@ -199,11 +201,27 @@ properties:
       variation:
         type: object
         properties:
+          cup_shift: {type: number, minimum: 0}
           q_init_std: {type: number, minimum: 0}
-          mass_rel_std: {type: number, minimum: 0}
-          com_std: {type: number, minimum: 0}
+          mass_rel: {type: number, minimum: 0, maximum: 0.9}
+          com_shift: {type: number, minimum: 0}
+          fill_rel: {type: number, minimum: 0, maximum: 0.9}
           position_noise: {type: number, minimum: 0}
           orientation_noise: {type: number, minimum: 0}
+        additionalProperties: false
+      success:
+        type: object
+        properties:
+          spill_tolerance: {type: number, minimum: 0, exclusiveMaximum: 1}
+          contact_force_max: {type: number, minimum: 0}
+          sensitivity:
+            type: object
+            properties:
+              spill_tolerance: {type: array, minItems: 1, items: {type: number, minimum: 0, exclusiveMaximum: 1}}
+              contact_force_max: {type: array, minItems: 1, items: {type: number, minimum: 0}}
+            required: [spill_tolerance, contact_force_max]
+            additionalProperties: false
+        required: [spill_tolerance, contact_force_max, sensitivity]
         additionalProperties: false
       payload:
         type: object
@@ -240,7 +258,7 @@ properties:
               additionalProperties: false
           required: [cup, bottle, stiffness]
           additionalProperties: false
-    required: [trials, hold, k_limits, payload, phases, scenarios]
+    required: [trials, hold, k_limits, payload, phases, scenarios, success]
   paths:
     type: object
     properties:

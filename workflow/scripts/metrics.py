@@ -13,4 +13,5 @@ run(
     snakemake.output.summary,
     snakemake.output.damping,
     dict(snakemake.params.cfg),
+    out_sensitivity=snakemake.output.sensitivity,
 )

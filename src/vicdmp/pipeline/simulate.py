@@ -22,6 +22,7 @@ from vicdmp.scenario import (
     payload_stiffness,
     resolve_scenario,
     stiffness_targets,
+    trial_scene,
 )
 from vicdmp.scene import build_model
 
@@ -89,7 +90,8 @@ def run(
     skill = ExtendedDMP.load(skill_path)
     reference, made = reference_for(skill, config, sc)
     exp = config["experiments"]
-    model = build_model(config["robot"], config["scene"], sc.bottle)
+    scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
+    model = build_model(config["robot"], scene, sc.bottle)
     kin = PandaKinematics.from_config(config["robot"])
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
@@ -105,7 +107,9 @@ def run(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
         measurement_noise=noise,
     )
-    outcome = pour_outcome(log_df, config["scene"], sc.bottle, sc.cup)
+    criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+    parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
+    outcome = pour_outcome(log_df, scene, sc.bottle, sc.cup, parcels=parcels, **criterion)
     outcome.update(
         scenario=scenario,
         trial=int(trial),
@@ -113,6 +117,9 @@ def run(
         cup=sc.cup,
         bottle=sc.bottle_name,
         bottle_mass=sc.bottle["mass"],
+        bottle_com=sc.bottle["com"],
+        cups=sc.cups,
+        q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness["mode"],
         damping_rule=controller["damping"],
         status=status,
@@ -127,7 +134,6 @@ def run(
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_log, meta)
     if out_recording is not None:
-        parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
                        recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
     with atomic_path(out_outcome) as tmp:
