@@ -86,7 +86,13 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
-    assert {"success_rate", "paper"} <= set(summary.columns)
+    assert {"success_rate", "success_rate_lo", "success_rate_hi", "paper", "pour_pos_mean_mm_lo",
+            "pour_pos_mean_mm_hi"} <= set(summary.columns)
+    assert (summary["success_rate_lo"] <= summary["success_rate"]).all()
+    assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
+    sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
+    grid = cfg["experiments"]["success"]["sensitivity"]
+    assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
 
