@@ -695,7 +695,8 @@ def mouth_for_landing(target: np.ndarray, axis: np.ndarray, height: float, scene
     target : ndarray, shape (3,)
         Landing point, m (e.g. a cup's rim centre: base + [0, 0, height]).
     axis : ndarray, shape (3,)
-        Bottle axis in the base frame (TCP ``+x``); its tilt sets the exit speed.
+        Bottle axis in the base frame (TCP ``+x``); its tilt sets the exit speed (that of the
+        nominal fill, before the head falls: the goal aims the first, fastest stream).
     height : float
         Height of the mouth above ``target``, m (>= 0).
     scene_cfg, bottle_cfg
