@@ -134,7 +134,7 @@ experiments:
     contact_force_max: 0.75    # N, largest bottle-cup or bottle-table force that still succeeds: below the push at the
                                # rim, m g r / h = 0.2 kg * 9.81 * 0.04 m / 0.10 m = 0.78 N, that tips an empty scene.cup
     sensitivity:               # thresholds of reports/tables/sensitivity.csv (success rate of every pair)
-      spill_tolerance: [0.01, 0.02, 0.05, 0.10]
+      spill_tolerance: [0.0, 0.01, 0.02, 0.05, 0.10]   # 0 with force 0: the all-or-nothing rule (no parcel outside, no touch)
       contact_force_max: [0.0, 0.75, 2.0, 5.0, 10.0, 20.0]   # N (0: any touch fails)
   max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)

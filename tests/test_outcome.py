@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vicdmp.errors import InputError
 from vicdmp.outcome import (
@@ -19,6 +21,7 @@ from vicdmp.outcome import (
     pour_outcome,
     pour_parcels,
     pour_success,
+    pour_volumes,
     stream_points,
 )
 from vicdmp.quaternion import matrix_from_quat
@@ -339,3 +342,20 @@ def test_missing_bottle_liquid_keys_are_named():
         pour_parcels(df, SCENE, bottle, "middle")
     with pytest.raises(InputError, match="bottle.fill_ml"):
         pour_parcels(df, SCENE, {**BOTTLE, "fill_ml": -1.0}, "middle")
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), fill_scale=st.floats(0.5, 1.5), n=st.integers(50, 3000))
+def test_volume_is_conserved_for_any_tilt_history_and_log_rate(seed, fill_scale, n):
+    rng = np.random.default_rng(seed)
+    t = np.cumsum(rng.uniform(0.2e-3, 20e-3, n))  # uneven log steps (decimated or dropped rows)
+    tilt = np.clip(np.cumsum(rng.normal(0.0, 0.05, n)) + rng.uniform(1.0, 2.5), 0.0, np.pi)
+    fill = 1e-6 * fill_scale * BOTTLE["fill_ml"]
+    pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, 1e-6 * BOTTLE["fill_ml"], 0.014,
+                                   np.pi * 0.0109**2)
+    assert pouring.sum() == v.size == vol.size
+    assert np.all(vol > 0.0) and np.all(v > 0.0)
+    assert vol.sum() <= fill * (1.0 + 1e-12)
+    # a parcel never carries more than its step's Torricelli flow
+    dt = np.append(np.diff(t), np.diff(t)[-1])[pouring]
+    assert np.all(vol <= np.pi * 0.0109**2 * v * dt * (1.0 + 1e-12))

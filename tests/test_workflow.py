@@ -114,6 +114,18 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "all"}, jobs
 
 
+def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["success"]["sensitivity"]["contact_force_max"] = [0.0, 1.0]
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert "simulate" not in jobs and jobs.get("metrics") == 1, jobs
+
+
 def test_lint_is_clean(workdir: Path):
     proc = snakemake(workdir, "--lint", check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr

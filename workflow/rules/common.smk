@@ -48,6 +48,8 @@ def scenario_config(wildcards):
     """The config a rollout of one scenario sees: editing another scenario reruns nothing here."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     exp["scenarios"] = {wildcards.scenario: config["experiments"]["scenarios"][wildcards.scenario]}
+    # the thresholds of the sensitivity table are the metrics' business: editing them reruns no rollout
+    exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
     cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
