@@ -93,7 +93,7 @@ scene:
     plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0, fill_ml: 200.0, mouth_radius: 0.0109}
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0, fill_ml: 400.0, mouth_radius: 0.00925}
   liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
-    exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
+    exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g h), h = ℓ (cos θ_pour − cos θ) + (V − V_fill)/(2 r L) the head over the mouth, ℓ = |mouth − com|
     gravity: 9.81               # m/s², as the MuJoCo scene
 
 # ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
