@@ -359,3 +359,19 @@ def test_volume_is_conserved_for_any_tilt_history_and_log_rate(seed, fill_scale,
     # a parcel never carries more than its step's Torricelli flow
     dt = np.append(np.diff(t), np.diff(t)[-1])[pouring]
     assert np.all(vol <= np.pi * 0.0109**2 * v * dt * (1.0 + 1e-12))
+def test_reason_says_where_the_liquid_fell():
+    """23 % into the target, 77 % into no cup: the text says so (it once said "most liquid fell into middle")."""
+    c, z_rim, r_open = _rim()
+    t = np.linspace(0.0, 6.0, 6001)
+    pouring = (t >= 2.0) & (t < 4.0)
+    mouth = np.tile([c[0], c[1], z_rim + 0.05], (len(t), 1))
+    q = _quat_tilt_x(np.where(pouring, np.pi, 0.0))
+    still = pour_parcels(_log(mouth, q, t), SCENE, BOTTLE, "middle")
+    t_move = still.t0[np.searchsorted(np.cumsum(still.volume) / still.volume.sum(), 0.23)]
+    mouth[t >= t_move, 1] -= 0.2  # 0.2 m towards the robot, over the table, far from every cup
+    out = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
+    assert not out["success"]
+    share = out["fraction_per_cup"]["middle"]
+    assert share == pytest.approx(0.23, abs=0.01)  # ~350 parcels of ~0.3 % each, the jump blurs one or two
+    assert "most liquid" not in out["reason"]
+    assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]

@@ -17,6 +17,7 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 SNAKEFILE = REPO / "Snakefile"
+EXECUTIONS = REPO.parent / "shared" / "demos" / "franka-executions"
 
 pytestmark = pytest.mark.slow
 
@@ -38,6 +39,7 @@ def tiny_config() -> dict:
         "t_e3": {"experiment": "E3", "cup": "right", "bottle": "glass", "stiffness": {"mode": "payload"}},
     }
     cfg["recording"]["rate_hz"] = 30.0
+    cfg["sim_vs_real"]["dir"] = str(EXECUTIONS)  # the rule joins the DAG only where the folder exists
     return cfg
 
 
@@ -95,6 +97,23 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
     # every rule wrote its log
     assert (interim / "logs" / "ingest.log").read_text().strip()
+    # the real execution replayed (only where ../shared is present)
+    s2r = reports / "tables" / "sim_vs_real.csv"
+    if EXECUTIONS.is_dir():
+        assert len(pd.read_csv(s2r)) == len(cfg["sim_vs_real"]["windows"])
+        assert (reports / "figures" / "sim_vs_real.png").read_bytes()[:4] == b"\x89PNG"
+    else:
+        assert not s2r.exists()
+
+
+def test_sim_vs_real_joins_the_dag_only_where_the_execution_folder_exists(workdir: Path, tmp_path: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    cfg["sim_vs_real"]["dir"] = str(tmp_path / "no-such-folder")
+    wd = tmp_path / "absent"
+    wd.mkdir()
+    (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    jobs = planned_jobs(wd)
+    assert "sim_vs_real" not in jobs and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
 
 
 def test_second_run_does_nothing(workdir: Path):
@@ -147,3 +166,18 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
     n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
     assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+
+
+def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
+    """The file Snakemake points to (the rule's log:) holds the error and its traceback, not nothing."""
+    cfg = tiny_config()
+    empty = tmp_path / "no_demos"
+    empty.mkdir()
+    cfg["demos"]["dir"] = str(empty)
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    proc = snakemake(tmp_path, "--cores", "1", f"{cfg['paths']['interim']}/demos.parquet", check=False)
+    assert proc.returncode != 0
+    text = (tmp_path / cfg["paths"]["logs"] / "ingest.log").read_text()
+    assert "Traceback (most recent call last)" in text
+    assert f"InputError: demonstration directory '{empty}': no file matches '*.parquet'" in text
+    assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()

@@ -512,6 +512,17 @@ def pour_parcels(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
                    in_cup=in_cup, tilt=tilt, gravity=gravity, target=cup_name, volume=volume, fill=fill)
 
 
+def _shares(frac: Mapping[str, float]) -> str:
+    """Where the parcels landed, largest share first: "fell 77 % into no cup, 23 % into cup 'middle'"."""
+    parts = [(f, f"cup {name!r}") for name, f in frac.items() if f > 0.0]
+    rest = 1.0 - sum(frac.values())
+    if rest > 1e-12:
+        parts.append((rest, "no cup"))
+    parts.sort(key=lambda p: -p[0])
+    text = [f"{100 * f:.3g} % into {where}" for f, where in parts]
+    return "fell " + ", ".join(text) if text else "no liquid landed"
+
+
 def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any], cup_name: str,
                  parcels: Parcels | None = None, spill_tolerance: float = DEFAULT_SPILL_TOLERANCE,
                  contact_force_max: float = DEFAULT_CONTACT_FORCE_MAX) -> dict[str, Any]:
@@ -603,7 +614,7 @@ def pour_outcome(log_df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg:
         reasons.append(
             f"{1e6 * spilled:.1f} of {1e6 * poured:.1f} ml ({100 * spilled / poured:.2f} %, tolerance "
             f"{100 * spill_tolerance:g} %) missed cup {cup_name!r} (nearest landing {1e3 * min_d:.1f} mm from its "
-            f"centre, opening radius {1e3 * r_open:.1f} mm; most liquid fell into {landed_cup or 'no cup'})"
+            f"centre, opening radius {1e3 * r_open:.1f} mm; {_shares(frac)})"
         )
     if f_cup > contact_force_max:
         reasons.append(f"bottle touched a cup (max force {f_cup:.3g} N > {contact_force_max:g} N)")

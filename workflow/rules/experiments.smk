@@ -6,7 +6,8 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
-        code=pkg("metrics", "quaternion", "outcome", "stats", "pipeline/metrics"),
+        skill=f"{INTERIM}/skill.npz",
+        code=pkg("metrics", "quaternion", "scene", "outcome", "stats", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -34,7 +35,14 @@ rule metrics:
             labels={"table": "success vs criterion thresholds"},
         ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"], "seed": config["seed"]},
+        cfg={
+            **config["experiments"],
+            "joint_damping": config["robot"]["damping"],
+            "joint_friction": config["robot"].get("friction"),
+            "scenario_sha256": scenario_config_sha256(),
+            "timestep": config["robot"]["timestep"],
+            "seed": config["seed"],
+        },
     conda:
         "../envs/vicdmp.yaml"
     log:
