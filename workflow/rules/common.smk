@@ -81,6 +81,19 @@ def rollout_files(kind):
     return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
 
 
+def figure_params(cfg):
+    """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
+    exp = cfg["experiments"]
+    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles")}}
+    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup") if k in exp}
+    out["experiments"]["scenarios"] = {n: s for n, s in exp["scenarios"].items()
+                                       if s.get("experiment") in ("E1", "E2", "E3")}
+    out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
+    if "outcome" in cfg:
+        out["outcome"] = cfg["outcome"]
+    return out
+
+
 def sim_vs_real_targets():
     """The rule's products, or none where config sim_vs_real.dir is absent."""
     s2r = config.get("sim_vs_real")
@@ -103,5 +116,9 @@ def all_targets():
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",
+        f"{REPORTS}/results.html",
+        f"{REPORTS}/tables/rollouts.html",
+        f"{REPORTS}/tables/summary.html",
+        f"{REPORTS}/tables/damping.html",
         *sim_vs_real_targets(),
     ]
