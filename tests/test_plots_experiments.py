@@ -132,7 +132,7 @@ def test_e3_one_panel_per_mode_wilson_bars_and_the_criterion(tmp_path):
     assert any(np.allclose(seg[:, 1], [100 * lo, 100 * hi]) for seg in segs)
     assert {t.get_text() for t in out.texts} >= {"0/3", "2/3", "3/3"}
     # Legend outside the data; the criterion is stated from the config.
-    assert "radius 37 mm" in crit and "every liquid parcel" in crit
+    assert "radius 37 mm" in crit and "at most 5 % of the poured volume" in crit and "exceeded 0.75 N" in crit
     assert fig._supxlabel.get_text().replace("\n", " ") == crit
     assert SCALING_STYLE["none"]["hatch"] in {p.get_hatch() for ax in fig.axes for p in ax.patches}
 
@@ -143,8 +143,9 @@ def _rgb(colour):
 
 
 def test_success_criterion_follows_a_graded_config():
-    cfg = {**CONFIG, "outcome": {"min_fraction": 0.95}}
-    assert "≥ 95 % of the released liquid" in success_criterion(cfg)
+    cfg = {**CONFIG, "experiments": {**CONFIG["experiments"],
+                                     "success": {**CONFIG["experiments"]["success"], "spill_tolerance": 0.02}}}
+    assert "at most 2 % of the poured volume" in success_criterion(cfg)
 
 
 def test_e2_one_top_view_per_cup_with_the_landing_points(tmp_path):

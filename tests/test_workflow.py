@@ -91,7 +91,13 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
-    assert {"success_rate", "paper"} <= set(summary.columns)
+    assert {"success_rate", "success_rate_lo", "success_rate_hi", "paper", "pour_pos_mean_mm_lo",
+            "pour_pos_mean_mm_hi"} <= set(summary.columns)
+    assert (summary["success_rate_lo"] <= summary["success_rate"]).all()
+    assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
+    sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
+    grid = cfg["experiments"]["success"]["sensitivity"]
+    assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
     push = pd.read_csv(reports / "tables" / "push.csv")
     assert push.loc[0, "base"] == "t_e1" and push.loc[0, "peak_force_n"] == pytest.approx(20.0)
     assert (reports / "figures" / "push.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -137,6 +143,18 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
         (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     assert jobs.get("simulate") == 1, jobs
     assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
+
+
+def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["success"]["sensitivity"]["contact_force_max"] = [0.0, 1.0]
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert "simulate" not in jobs and jobs.get("metrics") == 1, jobs
 
 
 def test_lint_is_clean(workdir: Path):

@@ -413,7 +413,8 @@ def _liquid_percent(parcels: Parcels, t: np.ndarray) -> np.ndarray:
     n = max(parcels.n, 1)
     released = np.searchsorted(np.sort(parcels.t0), t, side="right")
     landed_in = np.sort((parcels.t0 + parcels.t_flight)[parcels.in_cup[parcels.target]])
-    return 100.0 / n * np.stack([released, np.searchsorted(landed_in, t, side="right")], axis=1)
+    counts = np.stack([released, np.searchsorted(landed_in, t, side="right")], axis=1)
+    return 100.0 * counts / n  # (100/n)·n can round to 100.00000000000001; 100·n/n is exact
 
 
 def _outcome_markdown(outcome: Mapping[str, Any]) -> str:

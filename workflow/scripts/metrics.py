@@ -14,4 +14,5 @@ run(
     snakemake.output.damping,
     dict(snakemake.params.cfg),
     skill_path=snakemake.input.skill,
+    out_sensitivity=snakemake.output.sensitivity,
 )
