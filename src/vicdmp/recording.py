@@ -407,7 +407,8 @@ def _liquid_percent(parcels: Parcels, t: np.ndarray) -> np.ndarray:
     n = max(parcels.n, 1)
     released = np.searchsorted(np.sort(parcels.t0), t, side="right")
     landed_in = np.sort((parcels.t0 + parcels.t_flight)[parcels.in_cup[parcels.target]])
-    return 100.0 / n * np.stack([released, np.searchsorted(landed_in, t, side="right")], axis=1)
+    # 100 k / n, not (100 / n) k: all parcels give exactly 100 %.
+    return 100.0 * np.stack([released, np.searchsorted(landed_in, t, side="right")], axis=1) / n
 
 
 def _outcome_markdown(outcome: Mapping[str, Any]) -> str:
