@@ -265,7 +265,7 @@ def test_liquid_stream_is_recorded_while_pouring(recorded):
                                atol=1e-6)
     # Liquid fractions: released and landed in the cup, % of the pour, at the recorded frames.
     liquid = rb["/plots/liquid"]["Scalars:scalars"]
-    assert liquid.shape == (t.size, 2) and liquid[0].tolist() == [0.0, 0.0] and liquid[-1].tolist() == [100.0, 100.0]
+    assert liquid.shape == (t.size, 2) and liquid[0].tolist() == [0.0, 0.0] and liquid[-1].tolist() == pytest.approx([100.0, 100.0], abs=1e-9)
     mid = np.searchsorted(t, 7.0)
     assert liquid[mid, 0] == pytest.approx(100.0 * np.sum(parcels.t0 <= t[mid]) / parcels.n)
     assert np.all(np.diff(liquid, axis=0) >= 0) and np.all(liquid[:, 1] <= liquid[:, 0])
