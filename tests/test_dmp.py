@@ -348,3 +348,93 @@ def test_goal_scaling_none_keeps_the_learned_shape(ref200):
     np.testing.assert_array_equal(same.Q, base.Q)
     with pytest.raises(ValueError, match="goal_scaling"):
         dmp.rollout(goal_scaling="stretch")
+
+
+# ---------------------------------------------------------------------- generalization modes
+def test_spatial_map_rotates_and_scales_one_vector_onto_another():
+    from vicdmp.dmp import spatial_map
+
+    rng = np.random.default_rng(3)
+    for a, b in [rng.normal(size=(2, 3)) for _ in range(5)] + [
+        (np.array([1.0, 0, 0]), np.array([-2.0, 0, 0])),  # opposite: a half turn
+        (np.array([0.0, 1, 0]), np.array([0.0, 3, 0])),  # parallel: no turn
+    ]:
+        R, s = spatial_map(a, b)
+        np.testing.assert_allclose(s * R @ a, b, atol=1e-12)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert s == pytest.approx(np.linalg.norm(b) / np.linalg.norm(a))
+    # the smallest rotation: it fixes the common normal of the two vectors
+    a, b = np.array([1.0, 0, 0]), np.array([1.0, 1.0, 0])
+    R, _ = spatial_map(a, b)
+    np.testing.assert_allclose(R @ np.array([0, 0, 1.0]), [0, 0, 1.0], atol=1e-12)
+    with pytest.raises(ValueError, match="spatial scaling"):
+        spatial_map(np.zeros(3), b)
+
+
+def test_spatial_scaling_maps_start_and_goal_and_keeps_the_shape(ref200):
+    """goal_scaling='spatial': the path is the demonstration's rollout turned and uniformly scaled."""
+    from vicdmp.dmp import spatial_map
+
+    dmp, (t, P, Q, K) = ref200
+    base = dmp.rollout()
+    p0_new = dmp.position.y0 + np.array([0.02, 0.05, -0.01])
+    p_goal = dmp.position.goal + np.array([-0.05, 0.25, 0.04])  # the y motion changes sign: G would mirror it
+    q_goal = qmul(quat_from_rotvec(np.array([0.0, 0.0, np.deg2rad(25.0)])), dmp.orientation.goal)
+    ro = dmp.rollout(p0=p0_new, p_goal=p_goal, q_goal=q_goal, goal_scaling="spatial")
+    d_demo = dmp.position.goal - dmp.position.y0
+    R, s = spatial_map(d_demo, p_goal - p0_new)
+    # start and goal exactly (up to the DMP's own convergence to its goal)
+    np.testing.assert_allclose(ro.P[0], p0_new, atol=1e-12)
+    end_gap = np.linalg.norm(base.P[-1] - dmp.position.goal)
+    assert np.linalg.norm(ro.P[-1] - p_goal) <= s * end_gap + 1e-12
+    # shape: every point is the rotated and scaled demonstration point
+    np.testing.assert_allclose(ro.P - p0_new, s * (base.P - dmp.position.y0) @ R.T, atol=1e-12)
+    np.testing.assert_allclose(ro.V, s * base.V @ R.T, atol=1e-12)
+    # distances between any two points scale by s (shape kept up to rotation and scale)
+    i, j = np.array([0, 300, 700, 1500]), np.array([200, 900, 1200, 2000])
+    np.testing.assert_allclose(np.linalg.norm(ro.P[i] - ro.P[j], axis=1),
+                               s * np.linalg.norm(base.P[i] - base.P[j], axis=1), rtol=1e-10)
+    # orientation: from the demonstration's start to the new goal, unit norm
+    np.testing.assert_allclose(np.linalg.norm(ro.Q, axis=1), 1.0, atol=1e-12)
+    assert np.rad2deg(quat_angle(ro.Q[:1], dmp.orientation.y0[None])[0]) < 1e-6
+    assert np.rad2deg(quat_angle(ro.Q[-1:], q_goal[None])[0]) < 0.05
+    # the demonstration's own goals: the same rollout as the other modes
+    same = dmp.rollout(goal_scaling="spatial")
+    np.testing.assert_allclose(same.P, base.P, atol=1e-12)
+    np.testing.assert_allclose(same.Q, base.Q, atol=1e-12)
+
+
+def test_range_stiffness_keeps_the_profile_shape_and_its_extrema_in_order(ref200):
+    """stiffness_scaling='range': the profile's range goes onto the new values' range, increasingly.
+
+    The paper's G = (kg' − k0') / (kg − k0) mirrors a profile whose goal − start changes sign
+    and amplifies a dip when the difference shrinks; the range map does neither.
+    """
+    dmp, (t, P, Q, K) = ref200
+    base = dmp.rollout()
+    k0 = np.array([600.0, 600, 800, 30, 20, 20])
+    kg = np.array([800.0, 800, 1000, 40, 30, 30])
+    ro = dmp.rollout(k0=k0, k_goal=kg, stiffness_scaling="range")
+    lo, hi = np.minimum(k0, kg), np.maximum(k0, kg)
+    np.testing.assert_allclose(ro.K.min(axis=0), lo, rtol=1e-9)
+    np.testing.assert_allclose(ro.K.max(axis=0), hi, rtol=1e-9)
+    for d in range(6):
+        # same times of the extrema, same order of every pair of samples (an increasing map)
+        assert np.argmin(ro.K[:, d]) == np.argmin(base.K[:, d])
+        assert np.argmax(ro.K[:, d]) == np.argmax(base.K[:, d])
+        order = np.argsort(base.K[:, d], kind="stable")
+        assert np.all(np.diff(ro.K[order, d]) >= -1e-9)
+        # affine: the correlation with the learned profile is exact
+        assert np.corrcoef(ro.K[:, d], base.K[:, d])[0, 1] == pytest.approx(1.0, abs=1e-9)
+    # a goal below the start: range keeps the shape, the paper's scaling mirrors it
+    k_down = dmp.stiffness.y0 - 0.3 * (dmp.stiffness.goal - dmp.stiffness.y0)
+    mirrored = dmp.rollout(k_goal=k_down, stiffness_scaling="goal", k_bounds=(-1e9, 1e9))
+    kept = dmp.rollout(k_goal=k_down, stiffness_scaling="range")
+    d = 0  # kx rises 200 -> 550 in the reference
+    assert np.corrcoef(kept.K[:, d], base.K[:, d])[0, 1] > 0.999
+    assert np.corrcoef(mirrored.K[:, d], base.K[:, d])[0, 1] < 0.0
+    # without new values the learned profile
+    np.testing.assert_array_equal(dmp.rollout(stiffness_scaling="range").K, base.K)
+    with pytest.raises(ValueError, match="stiffness_scaling"):
+        dmp.rollout(stiffness_scaling="spatial")

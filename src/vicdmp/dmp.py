@@ -15,14 +15,20 @@ import scipy.linalg
 import vicdmp
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, save_npz
-from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp_mul1, qlog, qlog_mul_conj1, qmul, qnormalize
+from vicdmp.quaternion import (
+    align_sign, make_continuous, qconj, qexp, qexp_mul1, qlog, qlog_mul_conj1, qmul, qnormalize,
+)
 
-__all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION", "GOAL_SCALINGS"]
+__all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION", "GOAL_SCALINGS",
+           "STIFFNESS_SCALINGS", "spatial_map", "range_map"]
 
 log = logging.getLogger(__name__)
 
-#: Forcing-term scalings a rollout can use toward new goals (see ExtendedDMP.rollout).
-GOAL_SCALINGS = ("goal", "none")
+#: How a rollout's pose follows new goals (see ExtendedDMP.rollout): the paper's per-axis
+#: forcing-term scaling, none, or spatial (one rotation and one uniform scale).
+GOAL_SCALINGS = ("goal", "none", "spatial")
+#: How the stiffness profile follows new start and goal values (see ExtendedDMP.rollout).
+STIFFNESS_SCALINGS = ("goal", "none", "range")
 
 #: Version of the skill.npz layout written by :meth:`ExtendedDMP.save`.
 FORMAT_VERSION = 1
@@ -432,6 +438,83 @@ class QuaternionDMP(_Fitted):
         return np.array(Qo), np.array(E) / tau, np.array(Ed) / tau
 
 
+def spatial_map(d_demo: np.ndarray, d_new: np.ndarray) -> tuple[np.ndarray, float]:
+    """Rotation R (3, 3) and uniform scale s with ``s R d_demo = d_new``; R the smallest such rotation.
+
+    Spatial generalization of a DMP (Koutras and Doulgeri 2020; Ginesi et al.
+    2021): the demonstrated start→goal vector is turned onto the new one about
+    their common normal and stretched by ``|d_new| / |d_demo|``, so the whole
+    path keeps its shape up to that rotation and scale. For opposite vectors the
+    rotation is the half turn about an axis normal to ``d_demo``.
+
+    Raises
+    ------
+    ValueError
+        If either vector is (nearly) zero: the map is then undefined.
+    """
+    a, b = np.asarray(d_demo, float), np.asarray(d_new, float)
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < 1e-9 or nb < 1e-9:
+        raise ValueError(
+            f"spatial scaling: expected start and goal apart in the demonstration and the new rollout, "
+            f"got |g - y0| = {na:.3g} (demo), {nb:.3g} (new)"
+        )
+    ua, ub = a / na, b / nb
+    axis = np.cross(ua, ub)
+    sin, cos = float(np.linalg.norm(axis)), float(np.dot(ua, ub))
+    if sin < 1e-12:
+        if cos > 0:
+            return np.eye(3), nb / na
+        # Half turn about any normal of ua.
+        n = np.cross(ua, np.eye(3)[int(np.argmin(np.abs(ua)))])
+        n /= np.linalg.norm(n)
+        return 2.0 * np.outer(n, n) - np.eye(3), nb / na
+    k = axis / sin
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    R = np.eye(3) + sin * Kx + (1.0 - cos) * (Kx @ Kx)
+    return R, nb / na
+
+
+def range_map(K: np.ndarray, k0_new: np.ndarray, kg_new: np.ndarray) -> np.ndarray:
+    """Map a stiffness profile affinely, per direction, onto the range its new start and goal span.
+
+    The profile's range ``[min K, max K]`` is mapped by an increasing affine
+    map onto ``[min(k0', kg'), max(k0', kg')]``: the shape is kept (a dip stays
+    a dip, the extrema keep their order and times), the profile stays inside
+    the new values, and a start or goal that is the profile's minimum or
+    maximum lands exactly on its new value. A direction whose profile is
+    constant becomes constant at ``min(k0', kg')``. The paper's scaling by
+    ``(kg' − k0') / (kg − k0)`` instead mirrors the profile when the sign of
+    goal − start changes and amplifies it when the difference shrinks.
+
+    Parameters
+    ----------
+    K : ndarray, shape (n, d)
+    k0_new, kg_new : ndarray, shape (d,)
+    """
+    K = np.asarray(K, float)
+    lo_new = np.minimum(k0_new, kg_new)
+    hi_new = np.maximum(k0_new, kg_new)
+    lo, hi = K.min(axis=0), K.max(axis=0)
+    span = hi - lo
+    slope = np.divide(hi_new - lo_new, span, out=np.zeros_like(span), where=span > 0)
+    return lo_new + (K - lo) * slope
+
+
+def _spatial_orientation(Q: np.ndarray, q0_demo: np.ndarray, qg_demo: np.ndarray, q0: np.ndarray,
+                         qg: np.ndarray) -> np.ndarray:
+    """Orientation path mapped by :func:`spatial_map` in the goal-error tangent space.
+
+    With ``u(t) = 2 log(q_g * q̄(t))`` the demonstrated path's rotation vector
+    to its goal, the new path is ``q'(t) = exp(−u'(t)/2) * q_g'``,
+    ``u' = s R u`` with ``s R u(0) = 2 log(q_g' * q̄_0')``: it starts at q0' and
+    ends at q_g' exactly.
+    """
+    U = 2.0 * qlog(qmul(qg_demo, qconj(Q)))
+    R, s = spatial_map(2.0 * qlog(qmul(qg_demo, qconj(q0_demo))), 2.0 * qlog(qmul(qg, qconj(q0))))
+    return make_continuous(qnormalize(qmul(qexp(-0.5 * s * U @ R.T), np.broadcast_to(qg, U.shape[:-1] + (4,)))))
+
+
 @dataclass
 class Rollout:
     """A generated skill, sampled on a uniform grid.
@@ -548,7 +631,8 @@ class ExtendedDMP:
                 p0: np.ndarray | None = None, p_goal: np.ndarray | None = None,
                 q0: np.ndarray | None = None, q_goal: np.ndarray | None = None,
                 k0: np.ndarray | None = None, k_goal: np.ndarray | None = None,
-                k_bounds: tuple[Any, Any] | None = None, goal_scaling: str = "goal") -> Rollout:
+                k_bounds: tuple[Any, Any] | None = None, goal_scaling: str = "goal",
+                stiffness_scaling: str | None = None) -> Rollout:
         """Generate the skill; the defaults reproduce the demonstration.
 
         Parameters
@@ -571,7 +655,17 @@ class ExtendedDMP:
             ``g − y0`` per dimension (METHOD.md §5, the paper's DMP), ``none``
             keeps the demonstration's scale (the learned shape is kept; no
             stretching, mirroring or amplification when a goal moves across or
-            near the start). Same for position, orientation and stiffness.
+            near the start), ``spatial`` runs the demonstration's own rollout and
+            maps it by the rotation and uniform scale that turn its start→goal
+            vector onto the new one (:func:`spatial_map`; for the orientation in
+            the tangent space of its goal error), so start and goal are met
+            exactly and the path keeps its shape up to rotation and scale.
+        stiffness_scaling : {"goal", "none", "range"}, optional
+            How the stiffness follows ``k0``/``k_goal``: ``goal`` and ``none``
+            as above, ``range`` maps the learned profile affinely onto the range
+            of the new values (:func:`range_map`; without new values the
+            learned profile). Default: ``none`` with
+            ``goal_scaling="none"``, else ``goal``.
 
         Returns
         -------
@@ -579,6 +673,10 @@ class ExtendedDMP:
         """
         if goal_scaling not in GOAL_SCALINGS:
             raise ValueError(f"goal_scaling: expected one of {GOAL_SCALINGS}, got {goal_scaling!r}")
+        if stiffness_scaling is None:
+            stiffness_scaling = "none" if goal_scaling == "none" else "goal"
+        if stiffness_scaling not in STIFFNESS_SCALINGS:
+            raise ValueError(f"stiffness_scaling: expected one of {STIFFNESS_SCALINGS}, got {stiffness_scaling!r}")
         if self.T is None:
             raise RuntimeError("ExtendedDMP: call fit() or load() before rollout()")
         dt = self.dt if dt is None else float(dt)
@@ -591,9 +689,29 @@ class ExtendedDMP:
         k0 = None if k0 is None else _check_vector(k0, 6, "k0")
         k_goal = None if k_goal is None else _check_vector(k_goal, 6, "k_goal")
         lo, hi = _check_bounds(k_bounds)
-        P, V, A = self.position.rollout(t, tau, p0, p_goal, goal_scaling)
-        Q, Omega, _ = self.orientation.rollout(t, tau, q0, q_goal, goal_scaling)
-        K_raw, _, _ = self.stiffness.rollout(t, tau, k0, k_goal, goal_scaling)
+        if goal_scaling == "spatial":
+            P, V, A = self.position.rollout(t, tau)
+            p0_new = self.position.y0 if p0 is None else p0
+            R, s = spatial_map(self.position.goal - self.position.y0,
+                               (self.position.goal if p_goal is None else p_goal) - p0_new)
+            P, V, A = p0_new + s * (P - self.position.y0) @ R.T, s * V @ R.T, s * A @ R.T
+            Q, _, _ = self.orientation.rollout(t, tau)
+            qd0, qdg = qnormalize(self.orientation.y0), qnormalize(self.orientation.goal)
+            q0_new = qd0 if q0 is None else qnormalize(q0)
+            qg_new = align_sign(qnormalize(qdg if q_goal is None else q_goal), q0_new)
+            if q0 is not None or q_goal is not None:
+                Q = _spatial_orientation(Q, qd0, align_sign(qdg, qd0), q0_new, qg_new)
+            # ω = 2 q̇ q̄ (base frame) of the mapped path.
+            Omega = 2.0 * qmul(np.gradient(Q, t, axis=0, edge_order=2), qconj(Q))[:, 1:]
+        else:
+            P, V, A = self.position.rollout(t, tau, p0, p_goal, goal_scaling)
+            Q, Omega, _ = self.orientation.rollout(t, tau, q0, q_goal, goal_scaling)
+        if stiffness_scaling == "range" and (k0 is not None or k_goal is not None):
+            K_raw, _, _ = self.stiffness.rollout(t, tau)
+            K_raw = range_map(K_raw, self.stiffness.y0 if k0 is None else k0,
+                              self.stiffness.goal if k_goal is None else k_goal)
+        else:
+            K_raw, _, _ = self.stiffness.rollout(t, tau, k0, k_goal, stiffness_scaling)
         K = np.clip(K_raw, lo, hi)
         n_clamped = int(np.count_nonzero(K != K_raw))
         if n_clamped:
