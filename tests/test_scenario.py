@@ -24,8 +24,8 @@ CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").re
 SCENE = CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 GLASS = SCENE["bottles"]["glass"]
-# A pouring orientation like the learned goal: bottle axis (+x_ee) tilted ~83° toward +y.
-Q_GOAL = qnormalize(np.array([0.1693, 0.5885, 0.7244, 0.3164]))
+# A pouring orientation like the learned goal: bottle axis (+x_ee) tilted ~95° toward +y (the real recordings' mean).
+Q_GOAL = qnormalize(np.array([0.409, 0.5126, 0.6272, 0.4203]))
 
 
 def _landing(p_goal, q_goal, bottle):
@@ -125,3 +125,107 @@ def test_bad_scenarios_name_the_key():
 def test_k_bounds_from_config():
     lo, hi = k_bounds_from_config(CONFIG["experiments"])
     assert lo.shape == hi.shape == (6,) and np.all(lo < hi)
+
+
+# ---------------------------------------------------------------------- the authors' world
+#: The authors' TCP goal positions (m, robot base frame): E1, the demonstrations' mean, E2.
+AUTHORS_GOALS = {"right": (0.796, -0.129, 0.561), "middle": (0.769, 0.132, 0.577), "left": (0.706, 0.374, 0.585)}
+
+
+def _nominal_goal():
+    from vicdmp.generate import nominal_goal
+
+    return nominal_goal(CONFIG)
+
+
+def test_cups_lie_along_y_about_a_quarter_metre_apart_on_one_table():
+    cups = {k: np.asarray(v, float) for k, v in SCENE["cups"].items()}
+    ys = [cups[k][1] for k in ("right", "middle", "left")]
+    assert ys[0] < ys[1] < ys[2]
+    for a, b in (("right", "middle"), ("middle", "left")):
+        assert 0.2 < np.linalg.norm(cups[a][:2] - cups[b][:2]) < 0.32
+    for c in cups.values():
+        assert c[2] == pytest.approx(SCENE["table"]["height"])
+        half = np.asarray(SCENE["table"]["size"][:2]) / 2 - SCENE["cup"]["radius"]
+        assert np.all(np.abs(c[:2] - np.asarray(SCENE["table"]["position"])) < half)
+
+
+@pytest.mark.parametrize("cup", ["right", "middle", "left"])
+@pytest.mark.parametrize("bottle_name", ["plastic", "glass"])
+def test_goal_pose_per_cup_pours_from_above_the_opening(cup, bottle_name):
+    """The goal pose computed from the geometry: tilted past the pour angle, the mouth above the rim
+    (the bottle's body clears it), the full stream on the cup's centre, the hand turned toward the cup."""
+    from vicdmp.scenario import cup_goal_orientation
+
+    bottle = SCENE["bottles"][bottle_name]
+    p_learned, q_learned = _nominal_goal()
+    q = cup_goal_orientation(q_learned, SCENE, cup, "middle")
+    p = cup_goal_position(q, p_learned, SCENE, bottle, cup, "middle", PLASTIC)
+    R = matrix_from_quat(q)
+    mouth = p + R @ np.asarray(bottle["mouth"], float)
+    rim = np.asarray(SCENE["cups"][cup], float) + [0, 0, SCENE["cup"]["height"]]
+    tilt = np.degrees(np.arccos(R[2, 0]))
+    assert tilt > bottle["pour_angle_deg"]  # it pours
+    assert mouth[2] - rim[2] > bottle["radius"]  # the body at the mouth clears the rim
+    np.testing.assert_allclose(_landing(p, q, bottle)[1][:2], rim[:2], atol=1e-6)
+    # the stream leaves toward the cup: its centre lies ahead of the mouth along the bottle axis
+    ahead = (rim - mouth)[:2] @ R[:2, 0] / np.linalg.norm(R[:2, 0])
+    assert 0.0 < ahead < 0.15
+    # turned about the vertical only: the tilt is the learned one
+    assert tilt == pytest.approx(np.degrees(np.arccos(matrix_from_quat(q_learned)[2, 0])), abs=1e-9)
+
+
+def test_plastic_goal_poses_are_the_authors_tcp_goals():
+    """With the plastic bottle the scene's goals are the authors' (within the 1.6 cm their mouth
+    heights differ by: one table, the learned mouth height for every cup)."""
+    from vicdmp.scenario import cup_goal_orientation
+
+    p_learned, q_learned = _nominal_goal()
+    np.testing.assert_allclose(p_learned, AUTHORS_GOALS["middle"], atol=2e-3)
+    for cup, goal in AUTHORS_GOALS.items():
+        q = cup_goal_orientation(q_learned, SCENE, cup, "middle")
+        p = cup_goal_position(q, p_learned, SCENE, PLASTIC, cup, "middle", PLASTIC)
+        assert np.linalg.norm(p[:2] - goal[:2]) < 0.01, cup
+        assert abs(p[2] - goal[2]) < 0.017, cup
+
+
+def test_goal_orientations_differ_between_cups_by_their_azimuth():
+    from vicdmp.scenario import cup_goal_orientation, rim_centre_for_goal
+
+    _, q_learned = _nominal_goal()
+    axes = {}
+    for cup in ("right", "middle", "left"):
+        R = matrix_from_quat(cup_goal_orientation(q_learned, SCENE, cup, "middle"))
+        axes[cup] = np.degrees(np.arctan2(R[1, 0], R[0, 0]))
+    assert axes["middle"] - axes["right"] == pytest.approx(20.0, abs=3.0)  # authors' E1: 18.5°
+    assert axes["left"] - axes["middle"] == pytest.approx(18.0, abs=3.0)
+    assert 20.0 < axes["left"] - axes["right"] < 45.0
+    # rim_centre_for_goal inverts cup_goal_position
+    q = cup_goal_orientation(q_learned, SCENE, "left", "middle")
+    rim_z = SCENE["cups"]["left"][2] + SCENE["cup"]["height"]
+    p = np.array([0.70, 0.37, 0.58])
+    c = rim_centre_for_goal(p, q, rim_z, SCENE, PLASTIC)
+    np.testing.assert_allclose(_landing(p, q, PLASTIC)[1][:2], c[:2], atol=1e-6)
+    with pytest.raises(ValueError, match="scene.cups"):
+        cup_goal_orientation(q_learned, SCENE, "nowhere", "middle")
+
+
+def test_generalization_modes_are_scenario_options():
+    cfg = copy.deepcopy(CONFIG)
+    sc = cfg["experiments"]["scenarios"]
+    sc["x"] = {"experiment": "E2", "cup": "left", "bottle": "plastic", "goal_scaling": "spatial",
+               "stiffness_scaling": "range", "stiffness": {"mode": "learned"}}
+    s = resolve_scenario(cfg, "x", 0)
+    assert (s.goal_scaling, s.stiffness_scaling) == ("spatial", "range")
+    sc["y"] = {"experiment": "E2", "cup": "left", "bottle": "plastic", "goal_scaling": "none",
+               "stiffness": {"mode": "learned"}}
+    assert resolve_scenario(cfg, "y", 0).stiffness_scaling == "none"
+    sc["z"] = {"experiment": "E2", "cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}}
+    assert (resolve_scenario(cfg, "z", 0).goal_scaling, resolve_scenario(cfg, "z", 0).stiffness_scaling) == (
+        "goal", "goal")
+    sc["bad"] = {**sc["x"], "stiffness_scaling": "spatial"}
+    with pytest.raises(ValueError, match="experiments.scenarios.bad.stiffness_scaling"):
+        resolve_scenario(cfg, "bad", 0)
+    sc["bad2"] = {**sc["x"], "goal_scaling": "range"}
+    with pytest.raises(ValueError, match="experiments.scenarios.bad2.goal_scaling"):
+        resolve_scenario(cfg, "bad2", 0)

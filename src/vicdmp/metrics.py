@@ -137,6 +137,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "mode": outcome["stiffness_mode"],
         "damping": outcome.get("damping_rule", ""),
         "goal_scaling": outcome.get("reference", {}).get("goal_scaling", "goal"),
+        "stiffness_scaling": outcome.get("reference", {}).get("stiffness_scaling", "goal"),
         "trial": int(outcome["trial"]),
         "status": outcome["status"],
         "success": bool(outcome["success"]) and outcome["status"] == "ok",
@@ -168,7 +169,7 @@ def metrics_table(rows: Sequence[Mapping[str, Any]]) -> pd.DataFrame:
 
 def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
     """Success rate per experiment × cup × bottle × mode (and damping), beside the paper's outcome."""
-    keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "scenario"]
+    keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "stiffness_scaling", "scenario"]
     g = metrics.groupby(keys, sort=True)
     out = g.agg(
         trials=("success", "size"),
@@ -181,8 +182,9 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
     out["paper"] = [
-        PAPER_OUTCOMES.get((e, m), "") if gs == "goal" else "not in the paper (DMP forcing terms not rescaled)"
-        for e, m, gs in zip(out["experiment"], out["mode"], out["goal_scaling"])
+        PAPER_OUTCOMES.get((e, m), "") if gs == "goal" and ks in ("goal", "none")
+        else f"not in the paper (goal scaling {gs}, stiffness scaling {ks})"
+        for e, m, gs, ks in zip(out["experiment"], out["mode"], out["goal_scaling"], out["stiffness_scaling"])
     ]
     return out
 

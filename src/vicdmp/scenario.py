@@ -37,8 +37,9 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
 from vicdmp.outcome import mouth_for_landing
-from vicdmp.quaternion import matrix_from_quat
+from vicdmp.quaternion import matrix_from_quat, qmul
 
 __all__ = [
     "STIFFNESS_MODES",
@@ -46,6 +47,8 @@ __all__ = [
     "trial_rng",
     "resolve_scenario",
     "cup_goal_position",
+    "cup_goal_orientation",
+    "rim_centre_for_goal",
     "payload_stiffness",
     "stiffness_targets",
     "vary_bottle",
@@ -68,7 +71,8 @@ class Scenario:
     bottle: dict  # the bottle config with this trial's mass and centre of mass
     stiffness: dict  # the scenario's stiffness block
     goal: str  # "cup" | "learned"
-    goal_scaling: str  # DMP forcing-term scaling toward the new goals: "goal" | "none"
+    goal_scaling: str  # how the DMP's pose follows the new goals: "goal" | "none" | "spatial"
+    stiffness_scaling: str  # how the stiffness follows new start/goal values: "goal" | "none" | "range"
     q_init_offset: np.ndarray  # rad, shape (7,)
     position_noise: float  # m
     orientation_noise: float  # rad
@@ -133,8 +137,13 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     if goal not in ("cup", "learned"):
         raise ValueError(f"{where}.goal: expected 'cup' or 'learned', got {goal!r}")
     goal_scaling = sc.get("goal_scaling", "goal")
-    if goal_scaling not in ("goal", "none"):
-        raise ValueError(f"{where}.goal_scaling: expected 'goal' or 'none', got {goal_scaling!r}")
+    if goal_scaling not in GOAL_SCALINGS:
+        raise ValueError(f"{where}.goal_scaling: expected one of {GOAL_SCALINGS}, got {goal_scaling!r}")
+    stiffness_scaling = sc.get("stiffness_scaling") or ("none" if goal_scaling == "none" else "goal")
+    if stiffness_scaling not in STIFFNESS_SCALINGS:
+        raise ValueError(
+            f"{where}.stiffness_scaling: expected one of {STIFFNESS_SCALINGS}, got {stiffness_scaling!r}"
+        )
     variation = exp.get("variation", {})
     rng = trial_rng(config["seed"], name, trial)
     bottle = vary_bottle(bottles[bottle_name], variation, rng)
@@ -150,6 +159,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         stiffness=stiff,
         goal=goal,
         goal_scaling=goal_scaling,
+        stiffness_scaling=stiffness_scaling,
         q_init_offset=q_off,
         position_noise=float(variation.get("position_noise", 0.0)),
         orientation_noise=float(variation.get("orientation_noise", 0.0)),
@@ -204,6 +214,48 @@ def cup_goal_position(
         )
     mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height, scene_cfg, bottle)
     return mouth - R @ np.asarray(bottle["mouth"], float)
+
+
+def rim_centre_for_goal(p_tcp: np.ndarray, q_tcp: np.ndarray, rim_height: float, scene_cfg: Mapping,
+                        bottle: Mapping) -> np.ndarray:
+    """Where a cup's rim centre must be for the stream poured from a TCP pose to land on it.
+
+    The inverse of :func:`cup_goal_position`: the mouth ``p + R m_ee`` is
+    ``h = mouth_z − rim_height`` above the rim plane, the stream lands the
+    horizontal distance it travels while falling ``h`` ahead of it
+    (:func:`vicdmp.outcome.mouth_for_landing`). Used to lay the scene's cups out
+    under the authors' TCP goal positions.
+    """
+    R = matrix_from_quat(np.asarray(q_tcp, dtype=float))
+    mouth = np.asarray(p_tcp, float) + R @ np.asarray(bottle["mouth"], float)
+    height = float(mouth[2] - rim_height)
+    if height <= 0.0:
+        raise ValueError(f"rim_height: the mouth is {height:.3f} m above the rim plane; expected it above")
+    target = np.array([mouth[0], mouth[1], rim_height])
+    # mouth_for_landing moves the mouth back by the stream's travel; that travel depends only
+    # on the axis and the height, so the rim centre is the mouth moved forward by it.
+    back = mouth_for_landing(target, R[:, 0], height, scene_cfg, bottle) - (target + np.array([0.0, 0.0, height]))
+    return target - np.array([back[0], back[1], 0.0])
+
+
+def cup_goal_orientation(q_goal: np.ndarray, scene_cfg: Mapping, cup: str, reference_cup: str) -> np.ndarray:
+    """Goal orientation for ``cup``: the learned one turned about the vertical by the cup's change of azimuth.
+
+    The teacher poured into ``reference_cup``; to pour into another cup the
+    hand turns with the direction in which the cup is seen from the robot base
+    (the base frame's z axis), so that the bottle meets each cup as it met the
+    taught one: ``q = R_z(φ_cup − φ_ref) q_g``, ``φ = atan2(y, x)`` of the cup's
+    centre. (In the authors' data the E1 goal orientation and the mean
+    demonstrated one differ by 18.5° about the vertical; the azimuths of their
+    TCP goals by 18.9°.)
+    """
+    cups = scene_cfg["cups"]
+    for name in (cup, reference_cup):
+        if name not in cups:
+            raise ValueError(f"scene.cups: expected a cup {name!r}, have {sorted(cups)}")
+    phi = float(np.arctan2(cups[cup][1], cups[cup][0]) - np.arctan2(cups[reference_cup][1], cups[reference_cup][0]))
+    turn = np.array([np.cos(0.5 * phi), 0.0, 0.0, np.sin(0.5 * phi)])
+    return qmul(turn, np.asarray(q_goal, dtype=float))
 
 
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:

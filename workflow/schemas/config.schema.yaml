@@ -174,6 +174,8 @@ properties:
       sample_rate: {$ref: "#/definitions/positive"}
       bottle: {type: string}
       cup: {type: string}
+      onset_lead: {type: number, minimum: 0}     # m
+      onset_blend: {type: number, minimum: 0}    # s
   experiments:
     type: object
     properties:
@@ -220,7 +222,8 @@ properties:
             cup: {type: string}
             bottle: {type: string}
             goal: {enum: [cup, learned]}
-            goal_scaling: {enum: [goal, none]}
+            goal_scaling: {enum: [goal, none, spatial]}      # goal: the paper's per-axis G = g - y0 | none | spatial: one rotation + uniform scale
+            stiffness_scaling: {enum: [goal, none, range]}   # default: none with goal_scaling none, else goal; range: affine map onto the new range
             controller:
               type: object
               properties:

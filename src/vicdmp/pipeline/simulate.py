@@ -17,6 +17,7 @@ from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
+    cup_goal_orientation,
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -40,14 +41,16 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
     q_goal = skill.orientation.goal
     p_goal = None
     if sc.goal == "cup":
+        ref_cup = exp.get("reference_cup", "middle")
         ref_bottle = scene["bottles"][exp.get("reference_bottle", "plastic")]
-        p_goal = cup_goal_position(
-            q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
-        )
+        # Turned toward this cup about the vertical (keeps the mouth's height over the taught cup).
+        q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
+        p_goal = cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle)
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
-    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
-                       goal_scaling=sc.goal_scaling)
+    ro = skill.rollout(dt=dt, p_goal=p_goal, q_goal=q_goal if sc.goal == "cup" else None, k0=k0, k_goal=k_goal,
+                       k_bounds=k_bounds_from_config(exp), goal_scaling=sc.goal_scaling,
+                       stiffness_scaling=sc.stiffness_scaling)
     K = ro.K.copy()
     if constant is not None:
         mask = np.isfinite(constant)
@@ -64,6 +67,7 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         "k_goal": K[-1].tolist(),
         "n_clamped": int(ro.n_clamped),
         "goal_scaling": sc.goal_scaling,
+        "stiffness_scaling": sc.stiffness_scaling,
         "payload_min_stiffness": payload_min.tolist(),
         "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
     }
