@@ -65,7 +65,7 @@ robot:
   armature: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]        # kg·m², reflected rotor inertia (URDF has none)
   damping: [1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5]         # N·m·s/rad, joint friction (URDF has almost none)
   timestep: 0.001              # s, physics and control period (1 kHz)
-  q_home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] # rad, IK seed and null-space posture
+  q_home: [-0.64, -0.89, 0.45, -2.22, 1.38, 2.81, -0.22]  # rad, IK seed and null-space posture (for the start pose, TCP x up at (0.43, 0, 0.78): a branch that reaches every cup without joints 1 and 3 turning to their limits)
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
   integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
   self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
@@ -79,14 +79,14 @@ controller:
   dynamics_update_every: 10    # steps between refreshes of M⁻¹, Λ, null-space projector, inertia-rule D (1 = every step)
 
 scene:
-  table: {height: 0.0, size: [1.2, 1.4, 0.04], position: [0.5, 0.0]}  # m: top height, full extents, centre x, y
+  table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
-  cups:                         # m, base centre in the robot base frame
-    left: [0.50, 0.26, 0.0]
-    middle: [0.62, 0.26, 0.0]
-    right: [0.74, 0.26, 0.0]
+  cups:                         # m, base centre in the robot base frame: under the authors' TCP goals (vicdmp.scenario.rim_centre_for_goal, plastic bottle)
+    right: [0.833, 0.044, 0.397]   # E1 goal (0.796, -0.129, 0.561)
+    middle: [0.743, 0.316, 0.397]  # the demonstrations' mean goal (0.769, 0.132, 0.577)
+    left: [0.622, 0.544, 0.397]    # E2 goal (0.706, 0.374, 0.585)
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
-    plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 75.0}
+    plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 85.0}  # pours from 85° (the real demonstrations end at 88-104°)
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0}
   liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g ℓ (cos θ_pour − cos θ)), ℓ = |mouth − com|
@@ -130,18 +130,21 @@ experiments:
   payload:                     # mode `payload`: tolerances the stiffness must meet
     sag_fraction: 0.25         # static sag m·g/K ≤ this fraction of the cup's inner radius
   scenarios:
-    e1_trans200:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
-    e1_trans550:   {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
-    e1_translearn: {experiment: E1, sweep: translation, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: learned, rotation: 20.0}}
-    e1_rot10:      {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 10.0}}
-    e1_rot20:      {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
-    e1_rotlearn:   {experiment: E1, sweep: rotation, cup: middle, bottle: plastic, stiffness: {mode: learned, translation: 550.0, rotation: learned}}
+    e1_trans200:   {experiment: E1, sweep: translation, cup: right, bottle: plastic, stiffness: {mode: constant, translation: 200.0, rotation: 20.0}}
+    e1_trans550:   {experiment: E1, sweep: translation, cup: right, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_translearn: {experiment: E1, sweep: translation, cup: right, bottle: plastic, stiffness: {mode: learned, translation: learned, rotation: 20.0}}
+    e1_rot10:      {experiment: E1, sweep: rotation, cup: right, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 10.0}}
+    e1_rot20:      {experiment: E1, sweep: rotation, cup: right, bottle: plastic, stiffness: {mode: constant, translation: 550.0, rotation: 20.0}}
+    e1_rotlearn:   {experiment: E1, sweep: rotation, cup: right, bottle: plastic, stiffness: {mode: learned, translation: 550.0, rotation: learned}}
     e2_left:       {experiment: E2, cup: left, bottle: plastic, stiffness: {mode: learned}}
     e2_middle:     {experiment: E2, cup: middle, bottle: plastic, stiffness: {mode: learned}}
     e2_right:      {experiment: E2, cup: right, bottle: plastic, stiffness: {mode: learned}}
     # The same with the DMP's forcing terms not rescaled by the new goal (goal_scaling: none).
     e2_left_shape:  {experiment: E2, cup: left, bottle: plastic, goal_scaling: none, stiffness: {mode: learned}}
     e2_right_shape: {experiment: E2, cup: right, bottle: plastic, goal_scaling: none, stiffness: {mode: learned}}
+    # Spatial scaling: one rotation and one uniform scale map the learned start->goal vector onto the new one.
+    e2_left_spatial:  {experiment: E2, cup: left, bottle: plastic, goal_scaling: spatial, stiffness: {mode: learned}}
+    e2_right_spatial: {experiment: E2, cup: right, bottle: plastic, goal_scaling: spatial, stiffness: {mode: learned}}
     e3_left_water:     {experiment: E3, cup: left, bottle: glass, stiffness: {mode: learned}}
     e3_middle_water:   {experiment: E3, cup: middle, bottle: glass, stiffness: {mode: learned}}
     e3_right_water:    {experiment: E3, cup: right, bottle: glass, stiffness: {mode: learned}}
@@ -161,6 +164,10 @@ experiments:
     e3_left_payload_shape:   {experiment: E3, cup: left, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
     e3_middle_payload_shape: {experiment: E3, cup: middle, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
     e3_right_payload_shape:  {experiment: E3, cup: right, bottle: glass, goal_scaling: none, stiffness: {mode: payload}}
+    # The authors' stiffness with the profile mapped onto its new range (stiffness_scaling: range), pose scaled spatially.
+    e3_left_authors_range:   {experiment: E3, cup: left, bottle: glass, goal_scaling: spatial, stiffness_scaling: range, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_middle_authors_range: {experiment: E3, cup: middle, bottle: glass, goal_scaling: spatial, stiffness_scaling: range, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
+    e3_right_authors_range:  {experiment: E3, cup: right, bottle: glass, goal_scaling: spatial, stiffness_scaling: range, stiffness: {mode: generalized, start: [600, 600, 800, 30, 20, 20], goal: [800, 800, 1000, 40, 30, 30]}}
     # Stability of each damping rule (METHOD.md §6) on the pouring rollout with both bottles.
     damp_inertia_plastic: {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: inertia}}
     damp_sqrt2k_plastic:  {experiment: damping, cup: middle, bottle: plastic, stiffness: {mode: learned}, controller: {damping: sqrt2k}}
@@ -171,31 +178,32 @@ experiments:
 
 # ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
 generate:
+  # Defaults matched to the statistics of the real recordings in ../shared/demos/franka-pouring
+  # (vicdmp.demostats; tests/test_demostats.py compares data/demos with them).
   n_demos: 8                   # demonstrations written to demos.dir (demo_00.parquet, ...)
   sample_rate: 500.0           # Hz, pose samples per second
-  duration: [6.0, 9.0]         # s, range of the motion's duration (uniform draw per demo)
-  idle_start: [0.3, 1.0]       # s, range of the rest before the motion
-  idle_end: [0.5, 1.4]         # s, range of the rest after it
+  duration: [6.0, 9.6]         # s, range of the motion's duration (uniform draw per demo; real: 5.7-9.5)
+  idle_start: [0.05, 0.6]      # s, range of the rest before the motion (real: 0.2-1.25)
+  idle_end: [0.05, 1.8]        # s, range of the rest after it (real: 0-3.0)
   start_position: [0.43, 0.0, 0.78]                 # m, nominal start of the TCP (as on the real robot)
   start_quat: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]  # (w, x, y, z): TCP x up, TCP z along base +x (180° from base)
-  start_std: [0.05, 0.04, 0.03]  # m, per-axis std of the start position (the teacher picks the bottle up anywhere)
-  via_std: [0.04, 0.04, 0.03]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
-  approach_offset: [0.0, -0.03, 0.14]  # m, end of the reach: the mouth relative to its pouring spot (behind and above it)
-  approach_std: 0.005           # m, per-axis std (one, or one per axis) of the reach's own endpoint error
-  goal_std: 0.002              # m, per-axis std of the teacher's aim point on the cup (spread at the cup)
-  reach_carry: 1.0             # share of the start offset the open-loop reach carries to its end (the settle over the cup removes it)
-  reach_fraction: [0.50, 0.54] # share of the motion's duration taken by the reach submovement
-  settle_fraction: [0.64, 0.67]  # share of the motion by which the mouth has settled on its pouring spot
-  pour_start: [0.62, 0.63]     # share of the motion at which the last, slow pouring rotation starts (just before the settle ends: no still spell; crosses the pour angle after it)
+  start_std: [0.045, 0.015, 0.02]  # m, per-axis std of the start position (the teacher picks the bottle up anywhere)
+  via_std: [0.05, 0.06, 0.035]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
+  goal_std: 0.006              # m, per-axis std of the teacher's aim point on the cup (spread at the cup)
+  onset_lead: 0.018            # m, the mouth is held this far short of the cup's centre (along the stream) when the bottle starts to pour
+  onset_blend: 0.3             # s, hand-led to mouth-led blend after the pour onset
+  reach_fraction: [0.50, 0.55] # share of the motion's duration taken by the reach's yaw and first tilt
+  settle_fraction: [0.62, 0.68]  # share of the motion by which the hand has arrived where it holds the bottle at the pour onset
+  pour_start: [0.62, 0.64]     # share of the motion at which the last, slow pouring rotation starts
   peak_shift: [0.1, 0.35]      # κ of the reach's time warp τ + κτ(1-τ): > 0 puts the speed peak before mid-movement
   pour_peak_shift: 0.2         # κ of the pouring rotation, the same in every demonstration (a consistent pour)
-  yaw_deg: 15.0                # deg, turn about the TCP x axis (vertical at the start) during the reach
-  pitch_deg: 60.0              # deg, the hand pitches down about base y during the reach (keeps joint 6 off its limit, the wrist off its flip near the base)
+  yaw_deg: 6.2                 # deg, turn about the TCP x axis (vertical at the start) during the reach
+  pitch_deg: 18.3              # deg, the hand pitches down about base y during the reach
   pitch_fraction: 0.6          # share of the reach's duration the pitch takes
-  tilt_reach_deg: 20.0         # deg of the pouring rotation already done during the reach
-  tilt_settle_deg: 82.0        # deg of it reached when the mouth has settled on its pouring spot (just short of pouring)
-  pour_angle_deg: 110.0        # deg, total rotation about the TCP z axis (bottle along +x_ee tips toward +y); bottle axis ends ~88° from upright
-  orientation_std_deg: {start: 1.0, mid: 5.0, goal: 0.5}   # deg, per-axis std of the orientation deviation
+  tilt_reach_deg: 20.0         # deg of the pouring rotation done during the reach (real: ~20°)
+  tilt_settle_deg: 55.0        # deg of it reached when the hand has settled (short of the pour angle)
+  pour_angle_deg: 97.0         # deg, total rotation about the TCP z axis; with pitch and yaw the real recordings' mean final orientation (bottle axis 94.7° from upright, toward +y)
+  orientation_std_deg: {start: 1.5, mid: 5.0, goal: 1.5}   # deg, per-axis std of the orientation deviation
   orientation_window: [0.05, 0.62]  # share of the motion over which the deviation goes from its start to its goal value (mid bump between); fixed during the pour
   bottle: plastic              # scene.bottles entry held (its mouth offset places the final pose)
   cup: middle                  # scene.cups entry poured into
@@ -204,4 +212,4 @@ generate:
   noise_orientation_deg: 0.05  # deg, std of white orientation noise per axis
   drift_position: 1.0e-4       # m/√s, Brownian drift of the position (visible while idle)
   drift_orientation_deg: 0.02  # deg/√s, Brownian drift of the orientation
-  feasibility: {check: true, rate: 20.0, max_speed_fraction: 1.0, min_limit_margin: 0.05}  # IK check: Hz, share of joint velocity limits, rad
+  feasibility: {check: true, rate: 20.0, max_speed_fraction: 1.0, min_limit_margin: 0.05, posture_gain: 0.5, q_seed: [0.05, -0.7, -0.1, -2.25, -0.85, 3.15, 1.55]}  # IK check: Hz, share of joint velocity limits, rad, null-space pull toward the start posture per iteration, IK seed of the first pose (rad; null = robot.q_home)

@@ -122,7 +122,7 @@ def test_durations_and_idle_periods(demos, config):
         rest0 = P[t < g["motion_start"]]
         rest1 = P[t > g["motion_end"]]
         assert np.ptp(rest0, axis=0).max() < 1.5e-3 and np.ptp(rest1, axis=0).max() < 1.5e-3
-        assert np.linalg.norm(P[-1] - P[0]) > 0.5
+        assert np.linalg.norm(P[-1] - P[0]) > 0.3  # the real recordings move ~0.42 m
         durations.append(g["motion_duration"])
         idle0.append(g["idle_start"])
     assert np.ptp(durations) > 1.0 and np.ptp(idle0) > 0.2
@@ -138,9 +138,9 @@ def test_speed_profile_is_bell_shaped(clean_demos):
         assert 0.1 < phase < 0.4  # the reach: peak before the middle of its submovement
         assert v[t < g["motion_start"] - 0.01].max() < 1e-9 and v[t > g["motion_end"] + 0.01].max() < 1e-9
         reach_end = g["motion_start"] + g["reach_fraction"] * g["motion_duration"]
-        reaching = (t > g["motion_start"] + 0.3) & (t < g["motion_start"] + 0.8 * (reach_end - g["motion_start"]))
-        assert v[reaching].min() > 0.01  # one movement, no stop while reaching
-        assert 0.15 < v.max() < 0.6  # m/s, a calm human pour
+        reaching = (t > g["motion_start"] + 0.5) & (t < g["motion_start"] + 0.8 * (reach_end - g["motion_start"]))
+        assert v[reaching].min() > 0.005  # one movement, no stop while reaching
+        assert 0.12 < v.max() < 0.6  # m/s, a calm human pour (real recordings: 0.13-0.25 at 0.2 s smoothing)
 
 
 def test_large_spread_while_reaching_small_at_the_cup(demos):
@@ -149,8 +149,8 @@ def test_large_spread_while_reaching_small_at_the_cup(demos):
     sd_mid, sd_end = mid.std(axis=0), end.std(axis=0)
     assert np.ptp(mid, axis=0).max() > 0.04  # several cm across demos mid-reach
     assert np.linalg.norm(sd_mid) > 0.02
-    assert sd_end.max() < 0.004 and np.linalg.norm(sd_end) < 0.005  # a few mm at the cup
-    assert np.linalg.norm(sd_mid) > 5 * np.linalg.norm(sd_end)
+    assert np.linalg.norm(sd_end) < 0.02  # about a centimetre at the cup (real recordings: 1.35 cm)
+    assert np.linalg.norm(sd_mid) > 2.5 * np.linalg.norm(sd_end)
 
 
 def test_orientation_spread_small_at_ends_larger_between(demos):
@@ -171,7 +171,7 @@ def test_orientation_near_180_degrees_and_pouring_in_the_second_half(demos, conf
         t = df["t"].to_numpy()
         Q = df[["qw", "qx", "qy", "qz"]].to_numpy()
         assert np.degrees(quat_angle(Q[0], IDENTITY)) > 175.0  # as on the real robot
-        assert np.degrees(quat_angle(Q[-1], IDENTITY)) > 150.0
+        assert np.degrees(quat_angle(Q[-1], IDENTITY)) > 120.0  # the real recordings end ~132° from it
         tilt = np.degrees(np.arccos(np.clip(matrix_from_quat(Q)[:, 2, 0], -1, 1)))  # bottle axis from upright
         assert tilt[0] < 5.0 and tilt[-1] > onset
         first_pour = t[np.argmax(tilt > onset)]
@@ -245,9 +245,10 @@ def test_mouth_settles_over_the_cup_before_the_pour(clean_demos, config):
         k = int(np.argmax(tilt > bottle["pour_angle_deg"]))
         phase = (t[k] - g["motion_start"]) / g["motion_duration"]
         assert g["settle_fraction"] < phase < 0.9  # settled by ~75 % of the motion, then the pour
-        assert np.linalg.norm(np.gradient(mouth, t, axis=0)[k]) < 0.03  # m/s: the mouth (nearly) still
-        assert np.linalg.norm(mouth[k, :2] - centre) < 0.25 * r_open  # the first trickle falls onto the centre
-        assert tilt[-1] > bottle["pour_angle_deg"] + 10.0  # a full pour, not a trickle at the threshold
+        # the first trickle falls inside the opening, about generate.onset_lead short of the centre
+        # (plus the teacher's aim, generate.goal_std)
+        assert np.linalg.norm(mouth[k, :2] - centre) < r_open - 0.003
+        assert tilt[-1] > bottle["pour_angle_deg"] + 5.0  # a full pour, not a trickle at the threshold (real: 3-19° past 85°)
 
 
 def test_bottle_clears_cups_and_table(clean_demos, config):
@@ -303,7 +304,8 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
         kc = k[c].to_numpy()
         assert kc[reach].max() < lo + 0.35 * (hi - lo), c  # compliant while reaching, the start included
         assert kc[reach].mean() < lo + 0.15 * (hi - lo), c
-        assert kc[pour].min() > lo + 0.6 * (hi - lo), c  # stiff while pouring, to the end
+        # stiff while pouring, to the end (ky dips while the mouth draws back, at times that differ by demo)
+        assert kc[pour].min() > lo + 0.35 * (hi - lo), c
         assert kc[pour].mean() > lo + 0.8 * (hi - lo), c
         assert kc[-1] > lo + 0.85 * (hi - lo), c
     lo, hi = s["rotation"]["kmin"], s["rotation"]["kmax"]
@@ -352,10 +354,10 @@ def test_bad_config_is_rejected(config, tmp_path):
         generate_demos(tmp_path, _small(config, duration=[9.0, 6.0]), 0)
     with pytest.raises(ValueError, match="generate.pour_peak_shift"):
         generate_demos(tmp_path, _small(config, pour_peak_shift=1.5), 0)
-    with pytest.raises(ValueError, match="generate.reach_carry"):
-        generate_demos(tmp_path, _small(config, reach_carry=-0.1), 0)
-    with pytest.raises(ValueError, match="generate.approach_std"):
-        generate_demos(tmp_path, _small(config, approach_std=[0.01, 0.01]), 0)
+    with pytest.raises(ValueError, match="generate.onset_lead"):
+        generate_demos(tmp_path, _small(config, onset_lead=-0.1), 0)
+    with pytest.raises(ValueError, match="generate.start_std"):
+        generate_demos(tmp_path, _small(config, start_std=[0.01, 0.01]), 0)
     with pytest.raises(ValueError, match="generate.orientation_window"):
         generate_demos(tmp_path, _small(config, orientation_window=[0.5, 1.2]), 0)
     with pytest.raises(ValueError, match="generate.pour_angle_deg: the bottle axis must tilt"):

@@ -147,7 +147,8 @@ def test_torricelli_exit_speed_from_the_geometry():
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 101)
     q = _quat_tilt_x(np.full(t.size, np.pi / 2))
-    parcels = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE, "middle")
+    bottle = {**BOTTLE, "pour_angle_deg": 75.0}
+    parcels = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, bottle, "middle")
     np.testing.assert_allclose(parcels.v_exit, 0.712603, atol=1e-6)
     np.testing.assert_allclose(parcels.v0, np.tile([0.712603, 0.0, 0.0], (t.size, 1)), atol=1e-6)
     assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1).tolist() == [0.0, 0.0]

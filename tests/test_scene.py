@@ -10,7 +10,7 @@ import yaml
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
-from vicdmp.quaternion import quat_from_matrix
+from vicdmp.quaternion import align_sign, qconj, qmul, quat_from_matrix, quat_from_rotvec, rotvec_from_quat
 from vicdmp.rollout import run_episode, set_arm_state
 from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, srdf_disabled_pairs
 
@@ -90,8 +90,12 @@ def test_demo_poses_geometry(kin, bottle):
     # the mouth above the rim, and its full stream lands in the cup with the plastic bottle (the
     # longer glass bottle overshoots at this pose: experiment E3 needs new goals).
     p_end, q_end = nominal_goal(CONFIG)
-    q_seed = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
-    set_arm_state(m, data, kin.ik(p_end, q_end, q_seed))
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    # warm-started along the straight path (the end pose is too far for one IK solve)
+    d = rotvec_from_quat(qmul(q_end, qconj(align_sign(Q_START, q_end))))
+    for s in np.linspace(0.1, 1.0, 10):
+        q = kin.ik(P_START + s * (p_end - P_START), qmul(quat_from_rotvec(s * d), align_sign(Q_START, q_end)), q)
+    set_arm_state(m, data, q)
     assert data.ncon == 0
     cup = np.asarray(SCENE["cups"]["middle"])
     rim = cup[2] + SCENE["cup"]["height"]

@@ -1,42 +1,43 @@
 """Synthetic kinesthetic pouring demonstrations: the project's own input data.
 
 Each demonstration is a sequence of end-effector poses of a Panda as libfranka
-would log it during kinesthetic teaching of a pour into the middle cup:
+would log it during kinesthetic teaching of a pour into the middle cup. The
+defaults (config ``generate:``) reproduce the statistics of the real recordings
+(``../shared/demos/franka-pouring``, measured by :mod:`vicdmp.demostats`): start
+near (0.43, 0, 0.78) with the bottle upright, end near (0.77, 0.13, 0.58) with
+the bottle axis ~95° from upright pointing toward +y, 0.2 m descent, ~98° of
+rotation, 6-9 s of motion at a peak TCP speed of ~0.2 m/s:
 
-- the arm rests for an idle period (0.3-1.0 s by default), moves for 6-9 s,
-  and rests again (0.5-1.4 s); while at rest the pose drifts slowly (Brownian) and every
-  sample carries white sensor noise (0.1 mm, 0.05°);
-- the teacher guides the bottle's MOUTH: a REACH (minimum-jerk submovement,
-  Flash and Hogan 1985, with a human-like speed peak before mid-movement)
-  carries it from the start to a point slightly behind and above the pouring
-  spot, bent through a random via-point (several cm spread mid-way), while the
-  hand turns (``yaw_deg``), pitches down toward the low cup (``pitch_deg``) and
-  starts tipping (``tilt_reach_deg``); an overlapping SETTLE submovement puts
-  the mouth on the pouring spot, ``mouth_clearance`` above the centre of the
-  cup's rim, by ``settle_fraction`` of the motion (a few mm spread);
-- only then does the POUR rotation (about the TCP z axis, to
-  ``pour_angle_deg``; the bottle pivots about its mouth, as people pour) carry
-  the bottle axis past the bottle's pour angle. At the onset the exit speed is
-  zero and the first trickle falls straight down from the mouth, onto the
-  cup's centre; as the tilt deepens the stream lengthens and the teacher draws
-  the mouth back against it, so that at the final tilt the full stream of
+- the arm rests for an idle period, moves, and rests again; while at rest the
+  pose drifts slowly (Brownian) and every sample carries white sensor noise
+  (0.1 mm, 0.05°);
+- the HAND leads first: one reach (minimum-jerk, Flash and Hogan 1985, with a
+  human-like speed peak before mid-movement), bent through a random via-point
+  (several cm spread mid-way), carries the TCP from the start, picked up
+  anywhere (``start_std``), to where it holds the bottle when it starts to pour,
+  by ``settle_fraction`` of the motion; meanwhile the hand turns (``yaw_deg``),
+  pitches down (``pitch_deg``) and tips the bottle (``tilt_reach_deg``, then
+  ``tilt_settle_deg``) about the hand, so the mouth swings onto its pouring spot;
+- the POUR rotation (about the TCP z axis, to ``pour_angle_deg``) carries the
+  bottle axis past the bottle's pour angle with the mouth ``mouth_clearance``
+  above the cup's rim and ``onset_lead`` short of its centre (along the stream),
+  so the first trickle falls inside the opening; as the tilt deepens the stream
+  lengthens and the teacher draws the mouth back just enough that it keeps
+  landing on the centre: at the final tilt the full stream of
   :mod:`vicdmp.outcome`'s pour model (Torricelli exit speed along the axis,
-  ballistic fall) lands on the cup's centre again
-  (:func:`vicdmp.outcome.mouth_for_landing`). That final pose is the one
-  :mod:`vicdmp.scenario` computes for a cup from the learned orientation and
-  mouth height, so the skill's own goal and the scenario goal agree;
-- the teacher picks the bottle up anywhere (``start_std``, several cm) and the
-  reach is open-loop: it carries that offset (``reach_carry``) to its end, bent
-  by the via-point, so the spread across demonstrations stays large until the
-  corrective SETTLE over the cup removes it; the phases are narrow shares of
-  the motion and the pour rotation starts just before the settle ends (no
-  still spell for the aligner to split at) with the same profile in every
-  demonstration (``pour_peak_shift``), so after time alignment the pours
-  coincide up to a few mm;
-- orientation deviations are small at the start and at the end and larger in
-  between (``orientation_window``, fixed during the pour), so a GMM fitted to
-  the aligned demonstrations has a low spread (high stiffness) at the cup and
-  a large one (low stiffness) while reaching.
+  ballistic fall) lands on the cup's centre
+  (:func:`vicdmp.outcome.mouth_for_landing`), the pose that
+  :mod:`vicdmp.scenario` computes for a cup; the mouth sinks as the bottle tips
+  so that the hand keeps its height;
+- the spread across demonstrations is large while reaching and about a
+  centimetre at the cup (``goal_std``); orientation deviations are small at the
+  start and the end and larger in between (``orientation_window``), so a GMM
+  fitted to the aligned demonstrations has a low spread (high stiffness) at the
+  cup and a large one (low stiffness) while reaching.
+
+The y path is not fully monotone as in the recordings: the stream falling
+``mouth_clearance`` lands 6-7 cm ahead of the mouth, so the mouth, which is
+over the opening when the first trickle leaves, draws back ~4 cm during the pour.
 
 Every demonstration is checked for kinematic feasibility on the Panda (IK
 along the path, warm-started, inside the joint limits, no jumps).
@@ -84,15 +85,14 @@ DEFAULTS: dict[str, Any] = {
     "start_quat": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
     "start_std": [0.05, 0.04, 0.03],
     "via_std": [0.04, 0.04, 0.03],
-    "approach_offset": [0.0, -0.03, 0.14],
-    "approach_std": 0.005,
     "goal_std": 0.002,
     "reach_fraction": [0.50, 0.54],
     "settle_fraction": [0.64, 0.67],
     "pour_start": [0.62, 0.63],
     "peak_shift": [0.1, 0.35],
     "pour_peak_shift": 0.2,
-    "reach_carry": 1.0,
+    "onset_lead": 0.02,
+    "onset_blend": 0.3,
     "orientation_window": [0.05, 0.62],
     "yaw_deg": 15.0,
     "pitch_deg": 60.0,
@@ -108,7 +108,8 @@ DEFAULTS: dict[str, Any] = {
     "noise_orientation_deg": 0.05,
     "drift_position": 1.0e-4,
     "drift_orientation_deg": 0.02,
-    "feasibility": {"check": True, "rate": 20.0, "max_speed_fraction": 1.0, "min_limit_margin": 0.05},
+    "feasibility": {"check": True, "rate": 20.0, "max_speed_fraction": 1.0, "min_limit_margin": 0.05,
+                    "posture_gain": 0.0, "q_seed": None},
 }
 
 
@@ -176,9 +177,11 @@ def _section(config: dict) -> dict[str, Any]:
     kappa = float(cfg["pour_peak_shift"])
     if not -1.0 < kappa < 1.0:
         raise ValueError(f"generate.pour_peak_shift: expected a value in (-1, 1), got {cfg['pour_peak_shift']!r}")
-    if not 0.0 <= float(cfg["reach_carry"]) <= 1.0:
-        raise ValueError(f"generate.reach_carry: expected a share in [0, 1], got {cfg['reach_carry']!r}")
-    for key in ("start_std", "via_std", "approach_std", "goal_std"):
+    if not float(cfg["onset_lead"]) >= 0.0:
+        raise ValueError(f"generate.onset_lead: expected a distance >= 0 m, got {cfg['onset_lead']!r}")
+    if not float(cfg["onset_blend"]) >= 0.0:
+        raise ValueError(f"generate.onset_blend: expected a duration >= 0 s, got {cfg['onset_blend']!r}")
+    for key in ("start_std", "via_std", "goal_std"):
         std = np.asarray(cfg[key], dtype=float)
         if std.shape not in ((), (3,)) or not np.all(std >= 0):
             raise ValueError(f"generate.{key}: expected a std >= 0 in m (one, or one per axis), got {cfg[key]!r}")
@@ -384,15 +387,7 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     q0 = qnormalize(np.asarray(cfg["start_quat"], float))
     p_start = np.asarray(cfg["start_position"], float) + rng.normal(0.0, cfg["start_std"], 3)
     aim = rng.normal(0.0, cfg["goal_std"], 3)  # the teacher's aim point on the cup, this demo
-    m_start = p_start + matrix_from_quat(q0) @ mouth_ee
     m_onset = np.asarray(geometry["mouth_onset"], float) + aim
-    # The reach is open-loop: it carries (reach_carry of) the offset of the start to its end,
-    # plus an endpoint error; the corrective settle over the cup removes both.
-    approach = (
-        np.asarray(cfg["approach_offset"], float)
-        + float(cfg["reach_carry"]) * (p_start - np.asarray(cfg["start_position"], float))
-        + rng.normal(0.0, 1.0, 3) * np.asarray(cfg["approach_std"], float)
-    )
     via = rng.normal(0.0, 1.0, 3) * np.asarray(cfg["via_std"], float)
     sd = {k: np.radians(float(v)) for k, v in cfg["orientation_std_deg"].items()}
     rot_start, rot_mid, rot_end = (rng.normal(0.0, sd[k], 3) for k in ("start", "mid", "goal"))
@@ -403,9 +398,7 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
 
     T_reach, T_settle = f_reach * duration, f_settle * duration
     s_reach = _submovement(tm, 0.0, T_reach, kappa_reach)
-    # The settle overlaps the end of the reach and is done by f_settle.
-    s_settle = _submovement(tm, 0.7 * T_reach, T_settle - 0.7 * T_reach, 0.0)
-    # The bottle tips toward the pour angle while the mouth settles, and past it only after.
+    # The bottle tips toward the pour angle while the hand settles, and past it only after.
     s_pretilt = _submovement(tm, 0.8 * T_reach, T_settle - 0.8 * T_reach, 0.0)
     s_pour = _submovement(tm, f_pour * duration, (1.0 - f_pour) * duration, kappa_pour)
     # The orientation deviation (start -> goal blend plus a mid bump) lives in a window of the
@@ -429,40 +422,48 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     )
     Q = qmul(quat_from_rotvec(deviation), Q_nominal)
 
-    # Mouth: reach to (onset spot + approach offset) through a via deviation and settle on the
-    # spot; the first trickle, at the pour angle, falls onto the cup's centre c.
-    M = (
-        m_start
-        + np.outer(s_reach, m_onset + approach - m_start)
-        + np.outer(_bump(s_reach), via)
-        - np.outer(s_settle, approach)
-    )
-    # Then the teacher keeps the stream on c as it lengthens: the landing point of a parcel,
-    # m + (ṁ + v_e a) τ, stays on c, i.e. τ ṁ = (c − v_e a τ) − m: the mouth follows the
-    # still-mouth aim point with a lag of one flight time τ (no jump of its velocity at the
-    # onset). It is blended onto the final aim point over the last 0.4 s of the motion, so the
-    # arm comes to rest.
+    # The pour: from the tilt at which the bottle starts to pour the teacher holds the mouth
+    # `onset_lead` short of the cup's centre (along the stream's horizontal direction) until the
+    # stream reaches that far, then draws it back so the stream keeps landing on the centre c:
+    # the landing point of a parcel, m + (ṁ + v_e a) τ, stays on c, i.e. τ ṁ = (c − v_e a τ) − m,
+    # the mouth follows the still-mouth aim point with a lag of one flight time τ. It is blended
+    # onto the final aim point over the last 0.4 s of the motion, so the arm comes to rest.
     axis = matrix_from_quat(Q)[:, :, 0]  # as the bottle is actually held
     travel, flight = _stream_reach(axis, float(geometry["height"]), geometry["scene"], geometry["bottle"])
-    aim_xy = m_onset[:2] - travel
     pouring = np.flatnonzero(np.any(travel != 0.0, axis=1))
-    if pouring.size:
-        dt = 1.0 / rate
-        k0 = int(pouring[0])
-        m_xy = M[k0, :2].copy()
-        for k in range(k0, n):
-            M[k, :2] = m_xy
-            m_xy = m_xy + dt / max(flight[k], dt) * (aim_xy[k] - m_xy)
-        w = min_jerk((tm - (duration - 0.4)) / 0.4)
-        M[:, :2] = (1.0 - w)[:, None] * M[:, :2] + np.outer(w, aim_xy[-1])
-    # The hand (TCP) holds the bottle: p = m - R m_ee with the hand's nominal orientation. Early
-    # in the reach the hand, not the mouth, leads (a straight hand path bent by the via point,
-    # as in the unconstrained reaching of the arm): the two are blended over the second half
-    # of the reach, from then on the mouth leads.
+    if not pouring.size:
+        raise ValueError("generate.pour_angle_deg: the demonstration never tilts the bottle past its pour angle")
+    k0 = int(pouring[0])
+    if tm[k0] <= T_settle:
+        raise ValueError(
+            f"generate.settle_fraction: the bottle starts to pour at {tm[k0] / duration:.2f} of the motion, "
+            f"before the hand has settled ({f_settle:.2f}); expected the settle to end first"
+        )
+    lead_dir = -travel[-1] / np.linalg.norm(travel[-1])  # horizontal, from the cup's centre back to the mouth
+    lead = float(cfg["onset_lead"])
+    along = travel @ -lead_dir
+    aim_xy = m_onset[:2] - travel - np.outer(np.maximum(0.0, lead - along), -lead_dir)
+    M = np.tile(m_onset + np.r_[lead * lead_dir, 0.0], (n, 1))
+    dt = 1.0 / rate
+    m_xy = M[k0, :2].copy()
+    for k in range(k0, n):
+        M[k, :2] = m_xy
+        m_xy = m_xy + dt / max(flight[k], dt) * (aim_xy[k] - m_xy)
+    w = min_jerk((tm - (duration - 0.4)) / 0.4)
+    M[:, :2] = (1.0 - w)[:, None] * M[:, :2] + np.outer(w, aim_xy[-1])
+    # The mouth sinks to `mouth_clearance` as the bottle tips, so that the hand keeps its height
+    # (the mouth pivots about the hand, as in the recordings: no dip and rise of the TCP).
+    lift = (R_nominal @ mouth_ee)[:, 2] - (R_nominal[-1] @ mouth_ee)[2]
+    M[:, 2] += np.maximum(lift, 0.0)
+    # The hand (TCP) leads until the pour: one reach from the start, bent by the via point, to
+    # where the hand holds the bottle at the pour onset, done by `settle_fraction` of the motion;
+    # the bottle meanwhile tips about the hand, so the mouth swings onto its pouring spot. From the
+    # onset on the mouth leads (p = m − R m_ee), blended in over `onset_blend`.
     P_mouth = M - R_nominal @ mouth_ee
-    k_reach = min(n - 1, int(np.searchsorted(tm, T_reach)))
-    P_hand = p_start + np.outer(s_reach, P_mouth[k_reach] - p_start) + np.outer(_bump(s_reach), via)
-    b = min_jerk((tm - 0.5 * T_reach) / (0.5 * T_reach))
+    s_hand = _submovement(tm, 0.0, T_settle, kappa_reach)
+    P_hand = p_start + np.outer(s_hand, P_mouth[k0] - p_start) + np.outer(_bump(s_hand), via)
+    blend = float(cfg["onset_blend"])
+    b = min_jerk((tm - tm[k0]) / blend) if blend > 0 else (tm >= tm[k0]).astype(float)
     P = (1.0 - b)[:, None] * P_hand + b[:, None] * P_mouth
 
     p_final = P[-1].copy()
@@ -504,6 +505,7 @@ def check_feasibility(
     min_limit_margin: float = 0.05,
     name: str = "demo",
     ik_tol: float = 1e-6,
+    posture_gain: float = 0.0,
 ) -> np.ndarray:
     """Solve IK along a demonstration, warm-started, and check limits and jumps.
 
@@ -529,6 +531,11 @@ def check_feasibility(
     ik_tol : float
         IK residual tolerance (``‖log6‖``, m and rad): 1e-6 is 1 µm / 0.06 mdeg,
         far below the sensor noise.
+    posture_gain : float
+        Null-space pull of the IK toward the first pose's solution (as the
+        controller's null space holds the start posture); 0 = plain
+        warm-started least squares, whose redundant joints can swing fast where
+        joints 1 and 3 align (q2 = 0) without the task needing it.
 
     Returns
     -------
@@ -553,7 +560,8 @@ def check_feasibility(
     path = []
     for k, i in enumerate(idx):
         try:
-            q_new = kinematics.ik(P[i], Q[i], q, tol=ik_tol)
+            q_new = kinematics.ik(P[i], Q[i], q, tol=ik_tol, q_posture=path[0] if path else None,
+                                  posture_gain=posture_gain if path else 0.0)
         except Exception as exc:  # IKError or a solver failure: the pose is not reachable
             raise ValueError(f"{name}: pose at t = {t[i]:.2f} s is not reachable by the Panda ({exc})") from exc
         if np.any(q_new < lower) or np.any(q_new > upper):
@@ -591,7 +599,7 @@ def generate_demos(
     config : dict
         The whole configuration: sections ``generate`` (see config.yaml; missing
         keys take :data:`DEFAULTS`), ``scene`` (cup and bottle geometry) and
-        ``robot`` (``ee_frame``, ``q_home`` as IK seed).
+        ``robot`` (``ee_frame``, ``q_home`` as IK seed unless ``generate.feasibility.q_seed``).
     seed : int
         Root seed; demonstration i draws from the i-th child of
         ``np.random.default_rng(seed)``, so it does not depend on ``n_demos``.
@@ -624,6 +632,10 @@ def generate_demos(
         robot = config.get("robot") or {}
         kin = PandaKinematics(ee_frame=robot.get("ee_frame", "panda_hand_tcp"))
         q_home = np.asarray(robot.get("q_home", 0.5 * (kin.lower + kin.upper)), dtype=float)
+        if feas.get("q_seed") is not None:  # any joint path proves feasibility; it need not start at q_home
+            q_home = np.asarray(feas["q_seed"], dtype=float)
+            if q_home.shape != (7,):
+                raise ValueError(f"generate.feasibility.q_seed: expected 7 joint angles (rad), got {feas['q_seed']!r}")
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -641,6 +653,7 @@ def generate_demos(
                 float(feas["max_speed_fraction"]),
                 float(feas["min_limit_margin"]),
                 name,
+                posture_gain=float(feas["posture_gain"]),
             )
             info["min_limit_margin"] = float(np.min(np.minimum(path - kin.lower, kin.upper - path)))
         demos.append((name, df, info))
