@@ -26,7 +26,8 @@ def kin():
 
 @pytest.fixture(scope="module")
 def q_start(kin):
-    return kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    # A fixed test posture (the URDF's ready pose), independent of the config's q_home.
+    return kin.ik(P_START, Q_START, np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]))
 
 
 def hold(n, p=P_START, quat=Q_START, k=(550.0, 550, 550, 20, 20, 20)):
@@ -293,7 +294,7 @@ def test_fast_loop_equals_reference_with_contact_saturation_and_stops(kin, q_sta
     model = build_model(ROBOT, SCENE, PLASTIC)
     # Bottle held horizontally just above the table and pushed 6 cm into it: contact forces.
     q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
-    p_low = np.array([0.55, 0.0, 0.06])
+    p_low = np.array([0.60, 0.0, SCENE["table"]["height"] + 0.06])
     q_low = kin.ik(p_low, q_flat, q_start)
     ref = hold(600, p=p_low - [0.0, 0.0, 0.06], quat=q_flat)
     log, status, info = run_episode(model, kin, ref, CTRL, q_low)
