@@ -76,7 +76,8 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
         ax.fill_between(t, scale * lo, scale * hi, color=line.get_color(), alpha=0.15, lw=0)
         ax.set_ylabel(ylabel)
     for sweep, (ax, _, _, _) in panels.items():
-        ax.set_title(f"E1, middle cup, light bottle: {sweep} stiffness varied")
+        cup = next(iter(dict.fromkeys(s.get("cup", "") for s in scenarios.values() if s.get("sweep") == sweep)), "")
+        ax.set_title(f"E1, {cup} cup, light bottle: {sweep} stiffness varied")
         ax.grid(alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=8, loc="upper left")

@@ -63,7 +63,7 @@ URDF_ADDITIONS: dict[str, str] = {
     "so its pairs refer to 'world'. Welded bodies never collide in MuJoCo.",
     "timestep, gravity, integrator": "{robot.timestep} s (1 kHz, the control rate), "
     "gravity (0, 0, -9.81) m/s², integrator {robot.integrator} (joint damping implicit).",
-    "table": "static box, top at {scene.table.height}, the robot base stands on it.",
+    "table": "static box, top at {scene.table.height}, in front of the robot; the cups stand on it.",
     "cups": "static (or free, {scene.cup.free}) hollow cylinders: a ring of "
     "{scene.cup.n_walls} box walls plus a bottom disc, {scene.cup} dimensions.",
     "bottle": "body welded to the TCP frame: a cylinder along +x_ee with the configured "

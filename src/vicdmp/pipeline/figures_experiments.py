@@ -26,9 +26,14 @@ def _by_scenario(log_paths: Sequence[str | os.PathLike]) -> dict[str, dict[int, 
     return out
 
 
-def _e3_label(mode: str, goal_scaling: str) -> str:
-    """Legend label of an E3 condition: the stiffness mode, and the DMP goal scaling if not the paper's."""
-    return mode if goal_scaling == "goal" else f"{mode}, no goal scaling"
+def _e3_label(mode: str, goal_scaling: str, stiffness_scaling: str | None = None) -> str:
+    """Legend label of an E3 condition: the stiffness mode, and the DMP scalings if not the paper's."""
+    parts = [mode]
+    if goal_scaling != "goal":
+        parts.append("no goal scaling" if goal_scaling == "none" else f"{goal_scaling} scaling")
+    if stiffness_scaling not in (None, "goal", "none"):
+        parts.append(f"{stiffness_scaling} stiffness")
+    return ", ".join(parts)
 
 
 def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3) -> None:
@@ -49,11 +54,13 @@ def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3) -> Non
     ref_cup = config["experiments"].get("reference_cup", "middle")
     profiles = {}
     for n, s in e3.items():
-        label = _e3_label(s["stiffness"]["mode"], s.get("goal_scaling", "goal"))
+        label = _e3_label(s["stiffness"]["mode"], s.get("goal_scaling", "goal"), s.get("stiffness_scaling"))
         if label not in profiles or s["cup"] == ref_cup:
             profiles[label] = read_table(paths[n][min(paths[n])])[0]
     rows = metrics[metrics["experiment"] == "E3"].copy()
     if len(rows):
-        rows["mode"] = [_e3_label(m, g) for m, g in zip(rows["mode"], rows.get("goal_scaling", ["goal"] * len(rows)))]
+        n = len(rows)
+        rows["mode"] = [_e3_label(m, g, k) for m, g, k in zip(rows["mode"], rows.get("goal_scaling", ["goal"] * n),
+                                                             rows.get("stiffness_scaling", ["goal"] * n))]
     plot_e3(profiles, rows, out_e3)
     log.info("figures: E1 %d, E2 %d, E3 %d scenarios", len(e1), len(e2), len(e3))
