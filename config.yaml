@@ -203,7 +203,7 @@ generate:
   tilt_reach_deg: 20.0         # deg of the pouring rotation done during the reach (real: ~20°)
   tilt_settle_deg: 55.0        # deg of it reached when the hand has settled (short of the pour angle)
   pour_angle_deg: 97.0         # deg, total rotation about the TCP z axis; with pitch and yaw the real recordings' mean final orientation (bottle axis 94.7° from upright, toward +y)
-  orientation_std_deg: {start: 1.5, mid: 5.0, goal: 1.5}   # deg, per-axis std of the orientation deviation
+  orientation_std_deg: {start: 1.0, mid: 5.0, goal: 0.7}   # deg, per-axis std of the orientation deviation
   orientation_window: [0.05, 0.62]  # share of the motion over which the deviation goes from its start to its goal value (mid bump between); fixed during the pour
   bottle: plastic              # scene.bottles entry held (its mouth offset places the final pose)
   cup: middle                  # scene.cups entry poured into
