@@ -37,7 +37,7 @@ rotation, 6-9 s of motion at a peak TCP speed of ~0.2 m/s:
 
 The y path is not fully monotone as in the recordings: the stream falling
 ``mouth_clearance`` lands 6-7 cm ahead of the mouth, so the mouth, which is
-over the opening when the first trickle leaves, draws back ~4 cm during the pour.
+over the opening when the first trickle leaves, draws back ~5 cm during the pour.
 
 Every demonstration is checked for kinematic feasibility on the Panda (IK
 along the path, warm-started, inside the joint limits, no jumps).
