@@ -129,3 +129,28 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
     n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
     assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+
+
+@pytest.mark.skipif(not (REPO.parent / "shared" / "demos" / "franka-pouring").is_dir(),
+                    reason="real recordings not found at ../shared/demos/franka-pouring")
+def test_real_recordings_overlay_runs_every_experiment(tmp_path: Path):
+    """`--configfile workflow/real_recordings.yaml` plans E1-E3 on the real skill, tables and figures beside
+    the default run's (a dry run: the whole run takes ~12 min on 2 cores)."""
+    wd = tmp_path / "real"
+    wd.mkdir()
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    overlay = yaml.safe_load((REPO / "workflow" / "real_recordings.yaml").read_text())
+    overlay["demos"]["dir"] = str((REPO / overlay["demos"]["dir"]).resolve())
+    (wd / "real.yaml").write_text(yaml.safe_dump(overlay, sort_keys=False))
+    proc = snakemake(wd, "-n", "--cores", "2", "--configfile", str(wd / "real.yaml"))
+    out = proc.stdout
+    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
+    jobs = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit():
+            jobs[parts[0]] = int(parts[1])
+    assert jobs.get("simulate") == n_rollouts and jobs.get("metrics") == 1 and jobs.get("figures_experiments") == 1, out
+    assert "reports/real/tables/summary.csv" in out and "reports/real/figures/e3_heavy_bottle.png" in out
+    assert "data/interim/real/skill.npz" in out
