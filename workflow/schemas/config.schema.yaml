@@ -176,6 +176,11 @@ properties:
       cup: {type: string}
       onset_lead: {type: number, minimum: 0}     # m
       onset_blend: {type: number, minimum: 0}    # s
+      feasibility:
+        type: object
+        properties:
+          posture_gain: {type: number, minimum: 0}
+          q_seed: {type: [array, "null"], items: {type: number}, minItems: 7, maxItems: 7}   # rad
   experiments:
     type: object
     properties:
