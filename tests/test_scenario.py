@@ -229,3 +229,38 @@ def test_generalization_modes_are_scenario_options():
     sc["bad2"] = {**sc["x"], "goal_scaling": "range"}
     with pytest.raises(ValueError, match="experiments.scenarios.bad2.goal_scaling"):
         resolve_scenario(cfg, "bad2", 0)
+
+
+@pytest.mark.parametrize("cup", ["right", "middle", "left"])
+def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup):
+    """A skill fitted to one (noise-free) demonstration, run to a cup's goal pose with spatial scaling:
+    when the bottle passes its pour angle the mouth is over that cup's opening, and at the end the
+    full stream lands on its centre."""
+    from vicdmp.dmp import ExtendedDMP
+    from vicdmp.generate import _section, pour_geometry, sample_demo
+    from vicdmp.scenario import cup_goal_orientation
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,
+                           drift_orientation_deg=0.0, sample_rate=100.0)
+    gen = _section(cfg)
+    df, info = sample_demo(gen, pour_geometry(cfg), np.random.default_rng(cfg["seed"]))
+    motion = (df["t"] >= info["motion_start"]) & (df["t"] <= info["motion_end"] + 0.5)
+    d = df[motion]
+    t = d["t"].to_numpy() - d["t"].iloc[0]
+    P, Q = d[["px", "py", "pz"]].to_numpy(), d[["qw", "qx", "qy", "qz"]].to_numpy()
+    skill = ExtendedDMP(n_basis=60).fit(t, P, Q, np.full((len(t), 6), 300.0))
+    q = cup_goal_orientation(skill.orientation.goal, SCENE, cup, "middle")
+    p = cup_goal_position(q, skill.position.goal, SCENE, PLASTIC, cup, "middle", PLASTIC)
+    ro = skill.rollout(dt=0.01, p_goal=p, q_goal=q, goal_scaling="spatial")
+    R = matrix_from_quat(ro.Q)
+    mouth = ro.P + R @ np.asarray(PLASTIC["mouth"], float)
+    tilt = np.degrees(np.arccos(np.clip(R[:, 2, 0], -1, 1)))
+    k = int(np.argmax(tilt > PLASTIC["pour_angle_deg"]))
+    assert k > 0
+    rim = np.asarray(SCENE["cups"][cup], float) + [0, 0, SCENE["cup"]["height"]]
+    r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
+    assert np.linalg.norm(mouth[k, :2] - rim[:2]) < r_open  # the first trickle falls into the cup
+    assert mouth[k, 2] - rim[2] > PLASTIC["radius"]  # above the rim
+    _, land = _landing(ro.P[-1], ro.Q[-1], PLASTIC)
+    assert np.linalg.norm(land[:2] - rim[:2]) < 0.005
