@@ -5,17 +5,21 @@ a stiffness mode. This module turns it, with a fitted skill, into the
 reference a rollout tracks:
 
 - **Goal pose** (``goal: cup``, the default): the skill's learned final
-  orientation ``q_g`` is kept; the bottle axis at the goal is
-  ``R(q_g) e_x``. The mouth must sit where the stream, falling from it,
+  orientation turned about the vertical by the change of the cup's azimuth
+  seen from the robot base (:func:`cup_goal_orientation`), ``q_g``; the bottle
+  axis at the goal is ``R(q_g) e_x``. The mouth must sit where the stream, falling from it,
   lands on the target cup's rim centre (:func:`vicdmp.outcome.mouth_for_landing`),
   at the same height above the rim as the learned skill holds its mouth over the
   cup it was taught on (``experiments.reference_cup``, with the bottle
   ``experiments.reference_bottle``). The TCP goal is then
   ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
   frame. ``goal: learned`` runs the skill's own goal unchanged.
-  ``goal_scaling`` picks how the DMP's forcing terms follow the new goals:
-  ``goal`` (default, METHOD.md §5) scales them by ``g − y0`` per dimension,
-  ``none`` keeps the demonstration's scale (:meth:`vicdmp.dmp.ExtendedDMP.rollout`).
+  ``goal_scaling`` picks how the DMP follows the new goals:
+  ``goal`` (default, METHOD.md §5) scales the forcing terms by ``g − y0`` per
+  dimension, ``none`` keeps the demonstration's scale, ``spatial`` maps the
+  demonstrated path by one rotation and one uniform scale;
+  ``stiffness_scaling`` (``goal``, ``none``, ``range``) how the stiffness
+  follows new values (:meth:`vicdmp.dmp.ExtendedDMP.rollout`).
 - **Stiffness modes**: ``learned`` (the stiffness DMP with its own start and
   goal; a number for ``translation`` or ``rotation`` replaces that group by a
   constant), ``constant`` (numbers for both groups), ``generalized`` (the
