@@ -50,6 +50,7 @@ properties:
       position_interp: {enum: [linear, cubic]}
       min_speed: {type: number, minimum: 0}
       min_angular_speed: {type: number, minimum: 0}
+      max_demo_ratio: {type: number, exclusiveMinimum: 1}
     required: [T, hold, rate, onset_threshold, smoothing, overrides]
   logmap:
     type: object
@@ -94,13 +95,41 @@ properties:
       finger_opening: {type: number, minimum: 0, maximum: 0.04}
       integrator: {enum: [implicitfast, euler, implicit, rk4]}
       self_collision: {enum: [srdf, "off", all]}
+      friction:
+        type: object
+        properties:
+          phi1: {$ref: "#/definitions/vec7"}
+          phi2: {$ref: "#/definitions/vec7"}
+          phi3: {$ref: "#/definitions/vec7"}
+          frictionloss:
+            oneOf:
+              - {type: number, minimum: 0}
+              - {type: array, items: {type: number, minimum: 0}, minItems: 7, maxItems: 7}
+          solimp: {type: array, items: {type: number, minimum: 0, maximum: 1}, minItems: 3, maxItems: 3}
+        required: [phi1, phi2, phi3]
+        additionalProperties: false
     required: [ee_frame, armature, damping, timestep, q_home]
   controller:
     type: object
     properties:
+      profile: {type: string}
+      profiles:
+        type: object
+        additionalProperties:
+          type: object
+          properties:
+            damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+            orientation_error: {enum: [rotvec, quatvec]}
+            damped_velocity: {enum: [error, absolute]}
+            torque_rate_limit: {type: [number, "null"], minimum: 0}
+            nullspace_projector: {enum: [dynamic, kinematic]}
+          additionalProperties: false
       damping: {enum: [inertia, sqrt2k, 2sqrtk]}
       zeta: {$ref: "#/definitions/positive"}
       orientation_error: {enum: [rotvec, quatvec]}
+      damped_velocity: {enum: [error, absolute]}
+      torque_rate_limit: {type: [number, "null"], minimum: 0}
+      nullspace_projector: {enum: [dynamic, kinematic]}
       nullspace:
         type: object
         properties:
@@ -117,7 +146,7 @@ properties:
           max_orientation_error: {$ref: "#/definitions/positive"}
         required: [max_position_error, max_orientation_error]
       dynamics_update_every: {type: integer, minimum: 1}
-    required: [damping, zeta, orientation_error, nullspace, divergence]
+    required: [zeta, nullspace, divergence]
   scene:
     type: object
     properties:
@@ -162,6 +191,24 @@ properties:
           exit_speed: {type: [number, "null"], minimum: 0}
           gravity: {$ref: "#/definitions/positive"}
     required: [table, cup, cups, bottles]
+  sim_vs_real:
+    type: object
+    properties:
+      dir: {type: string}
+      reference: {type: string}
+      executed: {type: string}
+      stiffness:
+        type: array
+        items: {type: number, minimum: 0}
+        minItems: 6
+        maxItems: 6
+      bottle: {type: string}
+      windows:
+        type: array
+        minItems: 1
+        items: {type: array, items: {type: number, minimum: 0}, minItems: 2, maxItems: 2}
+    required: [dir, reference, executed, stiffness, bottle, windows]
+    additionalProperties: false
   recording:
     type: object
     properties:
@@ -232,9 +279,13 @@ properties:
             controller:
               type: object
               properties:
+                profile: {type: string}
                 damping: {enum: [inertia, sqrt2k, 2sqrtk]}
                 zeta: {$ref: "#/definitions/positive"}
                 orientation_error: {enum: [rotvec, quatvec]}
+                damped_velocity: {enum: [error, absolute]}
+                torque_rate_limit: {type: [number, "null"], minimum: 0}
+                nullspace_projector: {enum: [dynamic, kinematic]}
               additionalProperties: false
             stiffness:
               type: object
