@@ -49,7 +49,8 @@ def _outcome(scenario, trial, success=True, status="ok", mode="learned", damping
 
 def test_rows_and_summary():
     df = _log()
-    rows = [rollout_metrics(df, _outcome("e1_translearn", i, success=i != 1), {"reach": [0, 0.5], "pour": [0.5, None]})
+    rows = [rollout_metrics(df, _outcome("e1_translearn", i, success=i != 1) | {"cup": "right"},  # the E1 cup
+                            {"reach": [0, 0.5], "pour": [0.5, None]})
             for i in range(3)]
     rows.append(rollout_metrics(df, _outcome("x_diverged", 0, status="joint_limit", damping="sqrt2k"),
                                 {"reach": [0, 0.5], "pour": [0.5, None]}))
