@@ -66,7 +66,7 @@ robot:
   armature: [0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1]        # kg·m², reflected rotor inertia (URDF has none)
   damping: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]         # N·m·s/rad, extra viscous joint damping; 0: robot.friction (identified) is the joints' whole friction
   timestep: 0.001              # s, physics and control period (1 kHz)
-  q_home: [-0.64, -0.89, 0.45, -2.22, 1.38, 2.81, -0.22]  # rad, IK seed and null-space posture (for the start pose, TCP x up at (0.43, 0, 0.78): a branch that reaches every cup without joints 1 and 3 turning to their limits)
+  q_home: [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] # rad, IK seed and null-space posture
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
   integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
   self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
@@ -160,6 +160,7 @@ experiments:
     position_noise: 1.0e-4     # m, white noise on the measured TCP position
     orientation_noise: 1.0e-3  # rad, white noise on the measured TCP orientation
   max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
+  q_seed: [-0.64, -0.89, 0.45, -2.22, 1.38, 2.81, -0.22]  # rad, IK seed of the start pose (TCP x up at (0.43, 0, 0.78)) and so the posture the null space holds: a branch that reaches every cup without joints 1 and 3 turning to their limits; null = robot.q_home
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
   reference_bottle: plastic    # the bottle held in the demonstrations
   phases:                      # s on the skill's timeline; METHOD.md §7: compliant reach ~first 4 s, stiff pour later

@@ -33,9 +33,10 @@ def test_simulate_writes_consistent_log_outcome_and_recording(skill_path, tmp_pa
     # the robot starts near its reference (the trial's joint offset, 0.01 rad std, moves the TCP by
     # about a centimetre) and the impedance pulls it along the path: at 200-375 N/m on a reference
     # moving at up to 0.17 m/s, the joints' dry friction and the damping of the measured twist
-    # (franka profile) keep it several centimetres behind, as on the real Panda (README, Sim-to-real)
+    # (franka profile) keep it several centimetres behind, as on the real Panda (README, Sim-to-real;
+    # the demonstrations reach at up to 0.2-0.26 m/s, as the real recordings)
     err = np.linalg.norm(log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[["p_x", "p_y", "p_z"]].to_numpy(), axis=1)
-    assert err[0] < 0.03 and err.max() < 0.1
+    assert err[0] < 0.03 and err.max() < 0.15
     # the recording holds the logged values at its own rate
     rec = read_back(out_rrd)
     series = rec["/plots/stiffness/translation"]

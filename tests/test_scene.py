@@ -165,6 +165,6 @@ def test_srdf_exclusions_remove_the_disabled_pairs(kin):
 @pytest.mark.parametrize("pos", [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [-0.1, 0.1, 0.0]])
 def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
     scene = copy.deepcopy(CONFIG["scene"])
-    scene["cups"]["left"] = pos
+    scene["cups"]["left"] = [pos[0], pos[1], scene["table"]["height"]]  # on the table's height, not below it
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
         build_model(CONFIG["robot"], scene)

@@ -352,7 +352,10 @@ def replay(
         raise InputError(f"--cup: {cup!r} is not in scene.cups (have {sorted(scene['cups'])})")
     model = build_model(config["robot"], scene, bottle_cfg)
     kin = PandaKinematics.from_config(config["robot"])
-    q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
+    # A workflow scenario's rollout starts from the experiments' posture (experiments.q_seed), as
+    # vicdmp.pipeline.simulate does; a bare reference from robot.q_home.
+    seed = exp.get("q_seed") if variation is not None else None
+    q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + offset, kin.lower + 1e-3, kin.upper - 1e-3)
     controller = resolve_controller({**config["controller"], **ctrl_over})

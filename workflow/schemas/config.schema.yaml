@@ -236,6 +236,7 @@ properties:
       hold: {type: number, minimum: 0}
       max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
       reference_cup: {type: string}
+      q_seed: {type: [array, "null"], items: {type: number}, minItems: 7, maxItems: 7}   # rad
       reference_bottle: {type: string}
       phases:
         type: object

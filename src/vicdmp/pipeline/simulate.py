@@ -150,7 +150,11 @@ def run(
     provenance = {"skill_sha256": file_sha256(skill_path), "config_sha256": config_sha256(scenario_view(config, scenario))}
     model = build_model(config["robot"], config["scene"], sc.bottle)
     kin = PandaKinematics.from_config(config["robot"])
-    q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
+    # The experiments' IK seed (their start posture, held in the null space), else robot.q_home.
+    seed = config["experiments"].get("q_seed")
+    q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
+    if q_seed.shape != (7,):
+        raise InputError(f"experiments.q_seed: expected 7 joint angles in rad or null, got {seed!r}")
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
     hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
