@@ -111,9 +111,9 @@ scene:
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
   cups:                         # m, base centre in the robot base frame: under the authors' TCP goals (vicdmp.scenario.rim_centre_for_goal, plastic bottle)
-    right: [0.833, 0.044, 0.397]   # E1 goal (0.796, -0.129, 0.561)
-    middle: [0.743, 0.316, 0.397]  # the demonstrations' mean goal (0.769, 0.132, 0.577)
     left: [0.622, 0.544, 0.397]    # E2 goal (0.706, 0.374, 0.585)
+    middle: [0.743, 0.316, 0.397]  # the demonstrations' mean goal (0.769, 0.132, 0.577)
+    right: [0.833, 0.044, 0.397]   # E1 goal (0.796, -0.129, 0.561)
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
     plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 85.0}  # pours from 85° (the real demonstrations end at 88-104°)
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0}

@@ -76,10 +76,12 @@ MODE_NAMES: dict[str, str] = {
 SCALING_STYLE: dict[str, dict[str, Any]] = {
     "goal": {"ls": "-", "hatch": "", "colour": "#d62728"},     # the paper's G = diag(g - y0)
     "none": {"ls": "--", "hatch": "//", "colour": "#17becf"},  # forcing terms not rescaled
+    "spatial": {"ls": "-.", "hatch": "xx", "colour": "#9467bd"},  # one rotation and uniform scale
 }
 SCALING_NAMES: dict[str, str] = {
     "goal": "goal scaling G = g − y₀ (paper)",
     "none": "no goal scaling (learned shape)",
+    "spatial": "spatial scaling (rotation and uniform scale)",
 }
 #: Colours of the x, y, z components of a vector.
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
