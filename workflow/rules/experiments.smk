@@ -7,7 +7,7 @@ rule metrics:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
         skill=f"{INTERIM}/skill.npz",
-        code=pkg("metrics", "quaternion", "scene", "pipeline/metrics"),
+        code=pkg("metrics", "quaternion", "scene", "outcome", "stats", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -28,6 +28,12 @@ rule metrics:
             category="2. Simulation",
             labels={"table": "damping rules (CSV download)"},
         ),
+        sensitivity=report(
+            f"{REPORTS}/tables/sensitivity.csv",
+            caption="../report/sensitivity.rst",
+            category="3. Experiments",
+            labels={"table": "success vs criterion thresholds"},
+        ),
     params:
         cfg={
             **{k: v for k, v in config["experiments"].items() if k != "scenarios"},
@@ -35,6 +41,7 @@ rule metrics:
             "joint_friction": config["robot"].get("friction"),
             "scenario_sha256": scenario_config_sha256(),
             "timestep": config["robot"]["timestep"],
+            "seed": config["seed"],
         },
     conda:
         "../envs/vicdmp.yaml"
@@ -119,7 +126,7 @@ rule report_pages:
             labels={"table": "damping rules (sortable)"},
         ),
     params:
-        cfg={"scene": {"cup": config["scene"]["cup"]}, **({"outcome": config["outcome"]} if "outcome" in config else {})},
+        cfg={"scene": {"cup": config["scene"]["cup"]}, "experiments": {"success": config["experiments"]["success"]}},
     conda:
         "../envs/vicdmp.yaml"
     log:

@@ -26,6 +26,7 @@ from vicdmp.scenario import (
     payload_stiffness,
     resolve_scenario,
     stiffness_targets,
+    trial_scene,
 )
 from vicdmp.scene import build_model
 
@@ -40,6 +41,8 @@ def scenario_view(config: Mapping, scenario: str) -> dict:
     """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     exp["scenarios"] = {scenario: config["experiments"]["scenarios"][scenario]}
+    if "success" in exp:  # the sensitivity grid is the metrics' business
+        exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
     cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
@@ -148,7 +151,8 @@ def run(
     if exp.get("max_sim_time") is None:
         _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), skill_path)
     provenance = {"skill_sha256": file_sha256(skill_path), "config_sha256": config_sha256(scenario_view(config, scenario))}
-    model = build_model(config["robot"], config["scene"], sc.bottle)
+    scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
+    model = build_model(config["robot"], scene, sc.bottle)
     kin = PandaKinematics.from_config(config["robot"])
     # The experiments' IK seed (their start posture, held in the null space), else robot.q_home.
     seed = config["experiments"].get("q_seed")
@@ -168,7 +172,9 @@ def run(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
         measurement_noise=noise,
     )
-    outcome = pour_outcome(log_df, config["scene"], sc.bottle, sc.cup)
+    criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+    parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
+    outcome = pour_outcome(log_df, scene, sc.bottle, sc.cup, parcels=parcels, **criterion)
     outcome.update(
         scenario=scenario,
         trial=int(trial),
@@ -176,6 +182,9 @@ def run(
         cup=sc.cup,
         bottle=sc.bottle_name,
         bottle_mass=sc.bottle["mass"],
+        bottle_com=sc.bottle["com"],
+        cups=sc.cups,
+        q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness["mode"],
         damping_rule=controller["damping"],
         status=status,
@@ -193,7 +202,6 @@ def run(
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_log, meta)
     if out_recording is not None:
-        parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
                        recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
     with atomic_path(out_outcome) as tmp:
