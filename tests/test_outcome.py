@@ -28,7 +28,7 @@ from vicdmp.quaternion import matrix_from_quat
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]
-BOTTLE = SCENE["bottles"]["plastic"]
+BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
 G = 9.81
 
