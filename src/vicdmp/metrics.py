@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 #: Outcomes the paper reports (METHOD.md §7), keyed by (experiment, stiffness mode).
-#: E1 reports tracking errors of successful pours into the middle cup; E2 pours
+#: E1 reports tracking errors of successful pours into the cup of its goal (right); E2 pours
 #: into the other cups with the generalized pose goal; E3: 1 of 9 pours with the
 #: water stiffness succeeded (middle cup only), all with the generalized one.
 PAPER_OUTCOMES: dict[tuple[str, str], str] = {
@@ -46,7 +46,7 @@ PAPER_OUTCOMES: dict[tuple[str, str], str] = {
 #: paper's outcome in the summary; a user's scenario (new name, or a known name with another cup,
 #: bottle or mode) never does.
 PAPER_SCENARIOS: dict[str, tuple[str, str, str, str]] = {
-    **{f"e1_{n}": ("E1", "middle", "plastic", m) for n, m in (
+    **{f"e1_{n}": ("E1", "right", "plastic", m) for n, m in (  # the cup under the authors' E1 goal
         ("trans200", "constant"), ("trans550", "constant"), ("translearn", "learned"),
         ("rot10", "constant"), ("rot20", "constant"), ("rotlearn", "learned"))},
     **{f"e2_{c}": ("E2", c, "plastic", "learned") for c in ("left", "middle", "right")},
@@ -55,12 +55,16 @@ PAPER_SCENARIOS: dict[str, tuple[str, str, str, str]] = {
 }
 
 
-def paper_outcome(scenario: str, experiment: str, cup: str, bottle: str, mode: str, goal_scaling: str) -> str:
+def paper_outcome(scenario: str, experiment: str, cup: str, bottle: str, mode: str, goal_scaling: str,
+                  stiffness_scaling: str = "goal") -> str:
     """The paper's outcome for one of :data:`PAPER_SCENARIOS` as the paper ran it, else why there is none."""
     if PAPER_SCENARIOS.get(scenario) != (experiment, cup, bottle, mode):
         return "not a scenario of the paper"
     if goal_scaling != "goal":
-        return "not in the paper (DMP forcing terms not rescaled)"
+        return ("not in the paper (DMP forcing terms not rescaled)" if goal_scaling == "none"
+                else f"not in the paper (goal scaling {goal_scaling})")
+    if stiffness_scaling != "goal":
+        return f"not in the paper (stiffness scaling {stiffness_scaling})"
     return PAPER_OUTCOMES.get((experiment, mode), "")
 
 
@@ -187,6 +191,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "mode": outcome["stiffness_mode"],
         "damping": outcome.get("damping_rule", ""),
         "goal_scaling": outcome.get("reference", {}).get("goal_scaling", "goal"),
+        "stiffness_scaling": outcome.get("reference", {}).get("stiffness_scaling", "goal"),
         "trial": int(outcome["trial"]),
         "status": outcome["status"],
         "success": bool(outcome["success"]) and outcome["status"] == "ok",
@@ -247,7 +252,7 @@ def summary_table(metrics: pd.DataFrame, seed: int = 0, confidence: float = 0.95
     (2000 resamples of the trials, seeded from ``seed``, the scenario and the
     metric; NaN with fewer than two trials). ``confidence``: of both intervals.
     """
-    keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "scenario"]
+    keys = ["experiment", "cup", "bottle", "mode", "damping", "goal_scaling", "stiffness_scaling", "scenario"]
     g = metrics.groupby(keys, sort=True)
     present = [m for m in INTERVAL_METRICS if m in metrics]
     out = g.agg(
@@ -268,7 +273,7 @@ def summary_table(metrics: pd.DataFrame, seed: int = 0, confidence: float = 0.95
         out[f"{m}_lo"] = [lo for lo, _ in cis]
         out[f"{m}_hi"] = [hi for _, hi in cis]
     out["paper"] = [paper_outcome(*r) for r in zip(out["scenario"], out["experiment"], out["cup"], out["bottle"],
-                                                  out["mode"], out["goal_scaling"])]
+                                                  out["mode"], out["goal_scaling"], out["stiffness_scaling"])]
     return out
 
 

@@ -258,6 +258,13 @@ properties:
       sample_rate: {$ref: "#/definitions/positive"}
       bottle: {type: string}
       cup: {type: string}
+      onset_lead: {type: number, minimum: 0}     # m
+      onset_blend: {type: number, minimum: 0}    # s
+      feasibility:
+        type: object
+        properties:
+          posture_gain: {type: number, minimum: 0}
+          q_seed: {type: [array, "null"], items: {type: number}, minItems: 7, maxItems: 7}   # rad
   experiments:
     type: object
     properties:
@@ -266,6 +273,7 @@ properties:
       hold: {type: number, minimum: 0}
       max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
       reference_cup: {type: string}
+      q_seed: {type: [array, "null"], items: {type: number}, minItems: 7, maxItems: 7}   # rad
       reference_bottle: {type: string}
       phases:
         type: object
@@ -320,7 +328,8 @@ properties:
             cup: {type: string}
             bottle: {type: string}
             goal: {enum: [cup, learned]}
-            goal_scaling: {enum: [goal, none]}
+            goal_scaling: {enum: [goal, none, spatial]}      # goal: the paper's per-axis G = g - y0 | none | spatial: one rotation + uniform scale
+            stiffness_scaling: {enum: [goal, none, range]}   # default: none with goal_scaling none, else goal; range: affine map onto the new range
             controller:
               type: object
               properties:

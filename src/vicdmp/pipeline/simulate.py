@@ -22,6 +22,7 @@ from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
     check_k_limits,
+    cup_goal_orientation,
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -99,15 +100,17 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
     q_goal = skill.orientation.goal
     p_goal = None
     if sc.goal == "cup":
+        ref_cup = exp.get("reference_cup", "middle")
         ref_bottle = scene["bottles"][exp.get("reference_bottle", "plastic")]
-        p_goal = cup_goal_position(
-            q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
-        )
+        # Turned toward this cup about the vertical (keeps the mouth's height over the taught cup).
+        q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
+        p_goal = cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle)
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
     check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
-    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
-                       goal_scaling=sc.goal_scaling)
+    ro = skill.rollout(dt=dt, p_goal=p_goal, q_goal=q_goal if sc.goal == "cup" else None, k0=k0, k_goal=k_goal,
+                       k_bounds=k_bounds_from_config(exp), goal_scaling=sc.goal_scaling,
+                       stiffness_scaling=sc.stiffness_scaling)
     K = ro.K.copy()
     if constant is not None:
         mask = np.isfinite(constant)
@@ -124,6 +127,7 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         "k_goal": K[-1].tolist(),
         "n_clamped": int(ro.n_clamped),
         "goal_scaling": sc.goal_scaling,
+        "stiffness_scaling": sc.stiffness_scaling,
         "payload_min_stiffness": payload_min.tolist(),
         "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
     }
@@ -177,7 +181,11 @@ def run(
     obstacle = pert if pert is not None and pert["kind"] == "body" else None
     model = build_model(config["robot"], scene, sc.bottle, obstacle=obstacle)
     kin = PandaKinematics.from_config(config["robot"])
-    q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
+    # The experiments' IK seed (their start posture, held in the null space), else robot.q_home.
+    seed = config["experiments"].get("q_seed")
+    q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
+    if q_seed.shape != (7,):
+        raise InputError(f"experiments.q_seed: expected 7 joint angles in rad or null, got {seed!r}")
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
     hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
