@@ -12,9 +12,10 @@ import yaml
 
 from vicdmp.dmp import ExtendedDMP
 from vicdmp.fileio import read_table
-from vicdmp.pipeline.simulate import run
+from vicdmp.pipeline.simulate import reference_for, run, run_scenario
 from vicdmp.quaternion import qexp, qmul
 from vicdmp.recording import read_back
+from vicdmp.scenario import resolve_scenario
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 
@@ -87,3 +88,87 @@ def test_cli_simulate_by_hand(skill_path, tmp_path):
     assert outcome["trial"] == 1 and outcome["status"] == "ok"
     assert len(read_table(tmp_path / "e2_middle_trial1.parquet")[0]) == 201
     assert not (tmp_path / "e2_middle_trial1.rrd").exists()
+
+
+def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
+    """run_scenario (the rule's one job per scenario) gives each trial what run gives it alone."""
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.3
+    cfg["experiments"]["log_dtype"] = "float64"
+    for scenario in ("e2_left", "e3_left_payload"):  # a shared reference; one per trial (bottle mass)
+        job = tmp_path / scenario
+        trials = [0, 1, 2]
+        outcomes = run_scenario(skill_path, cfg, scenario, [job / f"{t}.parquet" for t in trials],
+                                [job / f"{t}.json" for t in trials], {0: job / "0.rrd"}, trials=trials)
+        assert (job / "0.rrd").stat().st_size > 0
+        assert not (job / "1.rrd").exists() and not (job / "2.rrd").exists()
+        for t, outcome in zip(trials, outcomes):
+            alone = run(skill_path, cfg, scenario, t, tmp_path / "a.parquet", tmp_path / "a.json")
+            together, _ = read_table(job / f"{t}.parquet")
+            single, _ = read_table(tmp_path / "a.parquet")
+            assert list(together.columns) == list(single.columns)
+            np.testing.assert_allclose(together.drop(columns="saturated").to_numpy(),
+                                       single.drop(columns="saturated").to_numpy(), rtol=0, atol=1e-12)
+            timing = ("wall_time_s", "step_cost_s")
+            assert {k: v for k, v in outcome.items() if k not in timing} == \
+                   {k: v for k, v in alone.items() if k not in timing}
+            assert json.loads((job / f"{t}.json").read_text())["trial"] == t
+        made = [{k: v for k, v in o["reference"].items() if k != "payload_min_stiffness"} for o in outcomes]
+        if scenario == "e2_left":  # one reference for all trials
+            assert made[0] == made[1] == made[2]
+        else:  # payload mode: the stiffness goal follows each trial's bottle mass
+            assert outcomes[0]["reference"]["k_goal"] != outcomes[1]["reference"]["k_goal"]
+
+
+def test_trials_share_a_reference_only_when_its_inputs_agree(skill_path):
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.1
+    skill = ExtendedDMP.load(skill_path)
+    cache: dict = {}
+    a = reference_for(skill, cfg, resolve_scenario(cfg, "e2_left", 0), cache)
+    b = reference_for(skill, cfg, resolve_scenario(cfg, "e2_left", 1), cache)
+    c = reference_for(skill, cfg, resolve_scenario(cfg, "e2_right", 0), cache)
+    assert a[0] is b[0] and c[0] is not a[0] and len(cache) == 2
+    assert not a[0]["P"].flags.writeable  # a shared reference cannot be changed by one trial
+    fresh, _ = reference_for(skill, cfg, resolve_scenario(cfg, "e2_right", 0))
+    for key in fresh:
+        np.testing.assert_array_equal(c[0][key], fresh[key])
+
+
+def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
+    import pyarrow.parquet as pq
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.5
+    sizes = {}
+    for dtype in ("float32", "float64"):
+        cfg["experiments"]["log_dtype"] = dtype
+        run(skill_path, cfg, "e2_left", 0, tmp_path / f"{dtype}.parquet", tmp_path / f"{dtype}.json")
+        sizes[dtype] = (tmp_path / f"{dtype}.parquet").stat().st_size
+    schema = pq.read_schema(tmp_path / "float32.parquet")
+    assert str(schema.field("t").type) == "double" and str(schema.field("p_x").type) == "float"
+    small, _ = read_table(tmp_path / "float32.parquet")
+    full, _ = read_table(tmp_path / "float64.parquet")
+    assert (small.dtypes.drop("saturated") == np.float64).all()
+    np.testing.assert_array_equal(small["t"].to_numpy(), full["t"].to_numpy())
+    floats = full.columns.drop("saturated")
+    np.testing.assert_allclose(small[floats].to_numpy(), full[floats].to_numpy(), rtol=1e-6, atol=1e-9)
+    assert sizes["float32"] < 0.5 * sizes["float64"], sizes
+    # the outcome is computed from the full-precision log, whatever is stored
+    a, b = (json.loads((tmp_path / f"{d}.json").read_text()) for d in ("float32", "float64"))
+    assert {k: v for k, v in a.items() if k not in ("wall_time_s", "step_cost_s")} == \
+           {k: v for k, v in b.items() if k not in ("wall_time_s", "step_cost_s")}
+
+
+def test_bad_log_dtype_and_mismatched_paths_are_named(skill_path, tmp_path):
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["log_dtype"] = "float16"
+    with pytest.raises(ValueError, match="experiments.log_dtype"):
+        run(skill_path, cfg, "e2_left", 0, tmp_path / "x.parquet", tmp_path / "x.json")
+    cfg["experiments"]["log_dtype"] = "float32"
+    with pytest.raises(ValueError, match="2 trials but 1 log"):
+        run_scenario(skill_path, cfg, "e2_left", [tmp_path / "x.parquet"], [tmp_path / "x.json"] * 2, trials=[0, 1])
+    with pytest.raises(ValueError, match="recordings asked for trials \\[5\\]"):
+        run_scenario(skill_path, cfg, "e2_left", [tmp_path / "x.parquet"], [tmp_path / "x.json"], {5: tmp_path / "r.rrd"},
+                     trials=[0])
+    assert not (tmp_path / "x.parquet").exists()

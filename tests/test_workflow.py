@@ -22,14 +22,14 @@ pytestmark = pytest.mark.slow
 
 
 def tiny_config() -> dict:
-    """The default config, shrunk: the project's demos on a coarse grid, three short rollouts."""
+    """The default config, shrunk: the project's demos on a coarse grid, three scenarios of two short trials."""
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str(REPO / "data" / "demos")
     cfg["align"]["rate"] = 20.0
     cfg["gmr"].update(n_init=1, rate=100.0)
     cfg["dmp"]["n_basis"] = 30
     exp = cfg["experiments"]
-    exp["trials"] = 1
+    exp["trials"] = 2
     exp["max_sim_time"] = 0.3
     exp["scenarios"] = {
         "t_e1": {"experiment": "E1", "sweep": "translation", "cup": "middle", "bottle": "plastic",
@@ -78,12 +78,17 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         png = reports / "figures" / f"{fig}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
     for sc in cfg["experiments"]["scenarios"]:
+        # one job per scenario ran both trials; only the first is recorded (recording.all_trials: false)
         assert (reports / "recordings" / f"{sc}_trial0.rrd").stat().st_size > 0
-        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
-        assert outcome["status"] == "ok", outcome
-        assert outcome["scenario"] == sc
+        assert not (reports / "recordings" / f"{sc}_trial1.rrd").exists()
+        assert (interim / "logs" / "simulate" / f"{sc}.log").exists()
+        for trial in (0, 1):
+            outcome = json.loads((interim / "rollouts" / sc / f"trial{trial}.json").read_text())
+            assert outcome["status"] == "ok", outcome
+            assert outcome["scenario"] == sc and outcome["trial"] == trial
+    assert any((interim / "numba_cache").rglob("*.nbi")), "the jobs' shared numba cache is empty"
     metrics = pd.read_csv(reports / "tables" / "rollouts.csv")
-    assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
+    assert sorted(metrics["scenario"]) == sorted(2 * list(cfg["experiments"]["scenarios"]))
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
     assert {"success_rate", "paper"} <= set(summary.columns)
@@ -127,5 +132,5 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
-    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
-    assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+    jobs = {p[0]: int(p[1]) for p in (line.split() for line in proc.stdout.splitlines()) if len(p) == 2 and p[1].isdigit()}
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), proc.stdout  # one job per scenario

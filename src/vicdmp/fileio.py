@@ -44,21 +44,55 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
-def write_table(df: pd.DataFrame, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> None:
-    """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata."""
+#: Key of the list of float64 columns that :func:`write_table` stored as float32 (``compact``).
+FLOAT32_KEY = b"vicdmp_float32"
+
+
+def write_table(
+    df: pd.DataFrame,
+    path: str | os.PathLike,
+    metadata: dict[str, Any] | None = None,
+    compact: bool = False,
+    keep_float64: tuple[str, ...] = (),
+) -> None:
+    """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata.
+
+    ``compact`` stores the float64 columns (except ``keep_float64``) as float32
+    (7 significant digits) with byte-stream-split encoding and zstd compression,
+    about a quarter of the plain size for smooth signals such as a rollout's
+    log; :func:`read_table` returns them as float64 again.
+    """
+    narrowed: list[str] = []
+    if compact:
+        narrowed = [c for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
+        df = df.astype({c: np.float32 for c in narrowed})
     table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[METADATA_KEY] = json.dumps(metadata or {}, sort_keys=True, default=_json_default).encode()
+    if narrowed:
+        meta[FLOAT32_KEY] = json.dumps(narrowed).encode()
     table = table.replace_schema_metadata(meta)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        if compact:
+            floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+            pq.write_table(table, tmp, compression="zstd", use_dictionary=False, use_byte_stream_split=floats)
+        else:
+            pq.write_table(table, tmp)
 
 
 def read_table(path: str | os.PathLike) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata)."""
+    """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata).
+
+    Columns that ``write_table(..., compact=True)`` narrowed come back as float64.
+    """
     table = pq.read_table(path)
-    raw = (table.schema.metadata or {}).get(METADATA_KEY, b"{}")
-    return table.to_pandas(), json.loads(raw)
+    schema_meta = table.schema.metadata or {}
+    raw = schema_meta.get(METADATA_KEY, b"{}")
+    df = table.to_pandas()
+    narrowed = json.loads(schema_meta.get(FLOAT32_KEY, b"[]"))
+    if narrowed:
+        df = df.astype({c: np.float64 for c in narrowed if c in df.columns})
+    return df, json.loads(raw)
 
 
 def save_npz(path: str | os.PathLike, **arrays: Any) -> None:

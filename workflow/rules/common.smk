@@ -39,6 +39,10 @@ def _selected_scenarios():
 
 SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
+#: Trials with a rerun recording: the first of each scenario, or all with recording.all_trials.
+RECORDED = TRIALS if config.get("recording", {}).get("all_trials", False) else TRIALS[:1]
+#: numba's on-disk cache of the compiled controller, shared by the simulate jobs.
+NUMBA_CACHE = f"{INTERIM}/numba_cache"
 
 #: Config sections a rollout depends on (besides its own scenario entry).
 _SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
@@ -54,13 +58,13 @@ def scenario_config(wildcards):
 
 
 def rollout_files(kind):
-    """Every rollout's output of one kind (log, outcome, recording)."""
+    """Every rollout's output of one kind (log, outcome; recording: the recorded trials')."""
     pattern = {
         "log": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",
         "outcome": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.json",
         "recording": f"{REPORTS}/recordings/{{scenario}}_trial{{trial}}.rrd",
     }[kind]
-    return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
+    return expand(pattern, scenario=SCENARIOS, trial=RECORDED if kind == "recording" else TRIALS)
 
 
 def all_targets():

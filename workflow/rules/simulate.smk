@@ -1,6 +1,8 @@
-# Simulated executions of the skill: one MuJoCo rollout per scenario and trial
-# (its own job, so the same DAG runs on a cluster), then the pour outcome, the
-# per-step log and a rerun recording.
+# Simulated executions of the skill: one job per scenario runs all its trials
+# (the imports, the numba cache and the skill load are paid once per scenario;
+# every trial keeps its own log, outcome and, for the recorded trials, rerun
+# recording, so editing one scenario reruns only its job). The same DAG runs on
+# a cluster: one SLURM job per scenario.
 
 
 rule simulate:
@@ -11,23 +13,25 @@ rule simulate:
             "recording", "dmp", "quaternion", "robot_assets", "pipeline/simulate",
         ),
     output:
-        log=f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",
-        outcome=f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.json",
-        recording=f"{REPORTS}/recordings/{{scenario}}_trial{{trial}}.rrd",
+        logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
+        outcomes=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.json" for t in TRIALS],
+        recordings=[f"{REPORTS}/recordings/{{scenario}}_trial{t}.rrd" for t in RECORDED],
     params:
         cfg=scenario_config,
+        trials=TRIALS,
+        recorded=RECORDED,
+        numba_cache=NUMBA_CACHE,
     wildcard_constraints:
         scenario=r"[A-Za-z0-9_\-]+",
-        trial=r"\d+",
     threads: 1
     resources:
         mem_mb=1500,
-        runtime=20,
+        runtime=10 + len(TRIALS),  # min: about 1 s per rollout here, a wide margin for slow nodes
     conda:
         "../envs/vicdmp.yaml"
     log:
-        f"{LOGS}/simulate/{{scenario}}_trial{{trial}}.log",
+        f"{LOGS}/simulate/{{scenario}}.log",
     benchmark:
-        f"{LOGS}/benchmarks/simulate/{{scenario}}_trial{{trial}}.tsv"
+        f"{LOGS}/benchmarks/simulate/{{scenario}}.tsv"
     script:
         "../scripts/simulate.py"

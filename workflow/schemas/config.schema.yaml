@@ -167,6 +167,7 @@ properties:
     properties:
       rate_hz: {$ref: "#/definitions/positive"}
       stiffness_scale: {$ref: "#/definitions/positive"}
+      all_trials: {type: boolean}
   generate:
     type: object
     properties:
@@ -181,6 +182,7 @@ properties:
       selected: {type: [array, "null"], items: {type: string}}
       hold: {type: number, minimum: 0}
       max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
+      log_dtype: {enum: [float32, float64]}
       reference_cup: {type: string}
       reference_bottle: {type: string}
       phases:

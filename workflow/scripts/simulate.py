@@ -1,16 +1,21 @@
-"""Rule simulate: roll out the skill for one scenario and trial (vicdmp.pipeline.simulate)."""
-from vicdmp.pipeline import setup_logging
+"""Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
+import os
+
+# numba's compiled kernels in one project-local cache that every job (and a cluster's nodes) shares
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(snakemake.params.numba_cache))
+
+from vicdmp.pipeline import setup_logging  # noqa: E402
 
 setup_logging(snakemake.log[0])
 
-from vicdmp.pipeline.simulate import run  # noqa: E402
+from vicdmp.pipeline.simulate import run_scenario  # noqa: E402
 
-run(
+run_scenario(
     snakemake.input.skill,
     snakemake.params.cfg,
     snakemake.wildcards.scenario,
-    int(snakemake.wildcards.trial),
-    snakemake.output.log,
-    snakemake.output.outcome,
-    snakemake.output.recording,
+    list(snakemake.output.logs),
+    list(snakemake.output.outcomes),
+    dict(zip(snakemake.params.recorded, snakemake.output.recordings)),
+    trials=snakemake.params.trials,
 )

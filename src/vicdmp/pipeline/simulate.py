@@ -1,11 +1,19 @@
-"""Rule `simulate`: one rollout of a learned skill for one scenario and trial, logged and recorded."""
+"""Rule `simulate`: the rollouts of one scenario (all its trials in one process), logged and recorded.
+
+One job per scenario pays the imports, the numba cache load and the skill load
+once for all its trials; each trial still has its own log, outcome and (for the
+recorded trials, see config ``recording.all_trials``) recording, so a change to
+one scenario reruns only its own job. Trials whose reference inputs coincide
+(every stiffness mode but ``payload``, whose goal follows the trial's bottle
+mass) share one DMP rollout.
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -14,7 +22,6 @@ from vicdmp.dmp import ExtendedDMP
 from vicdmp.fileio import atomic_path, write_table
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
-from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
     cup_goal_position,
@@ -27,12 +34,18 @@ from vicdmp.scene import build_model
 
 log = logging.getLogger(__name__)
 
+#: Log columns written in float64 whatever ``experiments.log_dtype`` says (time is a key for joins).
+_FLOAT64_COLUMNS = ("t",)
 
-def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
+
+def reference_for(skill: ExtendedDMP, config: Mapping, sc, cache: dict | None = None) -> tuple[dict, dict]:
     """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario.
 
     Returns the reference and a dict describing how it was made (goal, stiffness
-    start/goal, clamping count) for the log's metadata.
+    start/goal, clamping count) for the log's metadata. With ``cache`` (a dict
+    kept across the trials of one skill and config), a reference whose inputs
+    (goal, stiffness start / goal / constants, goal scaling) equal an earlier
+    one's is reused; its arrays are read-only.
     """
     exp = config["experiments"]
     scene = config["scene"]
@@ -46,6 +59,13 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         )
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
+    key = None
+    if cache is not None:
+        key = (sc.goal_scaling, *(None if a is None else np.asarray(a, float).tobytes()
+                                  for a in (p_goal, k0, k_goal, constant)))
+        if key in cache:
+            reference, made = cache[key]
+            return reference, {**made, "payload_min_stiffness": payload_min.tolist()}
     ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
                        goal_scaling=sc.goal_scaling)
     K = ro.K.copy()
@@ -67,7 +87,62 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         "payload_min_stiffness": payload_min.tolist(),
         "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
     }
+    if cache is not None:
+        for a in reference.values():
+            a.flags.writeable = False
+        cache[key] = (reference, dict(made))
     return reference, made
+
+
+class _Job:
+    """What the trials of one job share: the config, the skill, the controller's kinematics, the references."""
+
+    def __init__(self, skill_path: str | os.PathLike, config: Mapping[str, Any]):
+        self.config = config
+        self.skill = ExtendedDMP.load(skill_path)
+        self.kin = PandaKinematics.from_config(config["robot"])
+        self.references: dict = {}
+        dtype = config["experiments"].get("log_dtype", "float32")
+        if dtype not in ("float32", "float64"):
+            raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
+        self.compact = dtype == "float32"
+
+
+def run_scenario(
+    skill_path: str | os.PathLike,
+    config: Mapping[str, Any],
+    scenario: str,
+    out_logs: Sequence[str | os.PathLike],
+    out_outcomes: Sequence[str | os.PathLike],
+    out_recordings: Mapping[int, str | os.PathLike] | None = None,
+    trials: Sequence[int] | None = None,
+    progress: bool = False,
+) -> list[dict]:
+    """Roll out ``skill_path`` in every trial of ``scenario``; write each trial's log, outcome and recording.
+
+    Parameters
+    ----------
+    out_logs, out_outcomes : sequence of paths
+        One per trial, in the order of ``trials``.
+    out_recordings : mapping trial -> path, optional
+        The trials to record (the rule: the first, or all with ``recording.all_trials``); the others get none.
+    trials : sequence of int, optional
+        Default ``range(experiments.trials)``.
+
+    Returns the outcomes in the order of ``trials``; each equals what :func:`run`
+    returns for that trial alone.
+    """
+    trials = list(range(int(config["experiments"]["trials"]))) if trials is None else [int(t) for t in trials]
+    if not (len(out_logs) == len(out_outcomes) == len(trials)):
+        raise ValueError(f"simulate {scenario}: {len(trials)} trials but {len(out_logs)} log and "
+                         f"{len(out_outcomes)} outcome paths")
+    recordings = dict(out_recordings or {})
+    unknown = sorted(set(recordings) - set(trials))
+    if unknown:
+        raise ValueError(f"simulate {scenario}: recordings asked for trials {unknown} not among {trials}")
+    job = _Job(skill_path, config)
+    return [_run_trial(job, scenario, trial, lp, op, recordings.get(trial), progress)
+            for trial, lp, op in zip(trials, out_logs, out_outcomes)]
 
 
 def run(
@@ -85,12 +160,15 @@ def run(
     The rollout never raises for a diverging episode: its status ends up in the
     outcome (``status`` != ``ok``) so the workflow goes on.
     """
+    return _run_trial(_Job(skill_path, config), scenario, trial, out_log, out_outcome, out_recording, progress)
+
+
+def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_recording, progress: bool) -> dict:
+    config, kin = job.config, job.kin
     sc = resolve_scenario(config, scenario, trial)
-    skill = ExtendedDMP.load(skill_path)
-    reference, made = reference_for(skill, config, sc)
+    reference, made = reference_for(job.skill, config, sc, job.references)
     exp = config["experiments"]
     model = build_model(config["robot"], config["scene"], sc.bottle)
-    kin = PandaKinematics.from_config(config["robot"])
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
@@ -125,11 +203,14 @@ def run(
     )
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome,
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
-    write_table(log_df, out_log, meta)
+    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if out_recording is not None:
+        from vicdmp.recording import record_rollout  # rerun's import only where a recording is written
+
         parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
-                       recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
+                       recording_name=f"{scenario}/trial{trial}",
+                       **{k: v for k, v in config.get("recording", {}).items() if k != "all_trials"})
     with atomic_path(out_outcome) as tmp:
         tmp.write_text(json.dumps(outcome, indent=1, sort_keys=True, default=float))
     log.info("%s trial %d: status %s, success %s (%s)", scenario, trial, status, outcome["success"], outcome["reason"])

@@ -1,7 +1,7 @@
 # Snakemake workflow profile for a SLURM cluster (snakemake-executor-plugin-slurm,
 # installed with `pip install -e .[cluster]`). Use it with
 #   snakemake --workflow-profile workflow/profiles/slurm
-# Every rollout is its own job; the learning stages are small and run as jobs too.
+# Every scenario is one job (running its trials); the learning stages are small and run as jobs too.
 executor: slurm
 jobs: 100                      # jobs in the queue at once
 latency-wait: 60               # s, shared file systems are slow to show new files
@@ -14,7 +14,6 @@ default-resources:
   cpus_per_task: 1
 set-resources:
   simulate:
-    mem_mb: 1500
-    runtime: 20
+    mem_mb: 1500               # the rule's own runtime (10 min + 1 min per trial) applies
   figures_experiments:
     mem_mb: 4000
