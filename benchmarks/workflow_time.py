@@ -1,17 +1,26 @@
-"""Wall time of the full default workflow on N cores, with per-rule times from Snakemake's benchmark files.
+"""Wall time of the full default workflow on N cores, per rule, per simulate job and per rollout; storage.
 
-    python benchmarks/workflow_time.py [--cores 2] [--workdir DIR] [--keep]
+    python benchmarks/workflow_time.py [--cores 2] [--trials 20] [--workdir DIR] [--keep]
 
 Runs `snakemake --cores N` from scratch in a fresh working directory (the
-repository's config.yaml, the project's demonstrations), prints the wall time,
-then the per-rule times Snakemake measured (benchmark: files): jobs, total,
-mean and max seconds, and the share of the summed job time. Writes the table to
-reports/benchmarks/workflow.csv. Measures; asserts nothing.
+repository's config.yaml, the project's demonstrations; ``--trials`` and
+``--max-sim-time`` override ``experiments``), prints the wall time, the per-rule
+times Snakemake measured (benchmark: files): jobs, total, mean and max seconds
+and the share of the summed job time, then the rollouts' costs beside the
+targets of the performance issue:
+
+- wall time per rollout of the whole run (target 0.12 s on 2 cores),
+- a simulate job's time per rollout over the episodes' own controlled loop
+  (``wall_time_s`` in the outcomes; target 2×),
+- the disk used by data/interim and the recordings (target 1 GB at 20 trials).
+
+Writes the table to reports/benchmarks/workflow.csv. Measures; asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import subprocess
@@ -24,11 +33,21 @@ import pandas as pd
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
+#: Targets of the performance issue (one run, side by side with the measurement).
+TARGET_WALL_PER_ROLLOUT_S = 0.12  # on 2 cores, the whole default run
+TARGET_ROLLOUT_OVER_LOOP = 2.0  # a simulate job's time per rollout / the episode's controlled loop
+TARGET_STORAGE_GB = 1.0
+
+
+def _du(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file()) if path.exists() else 0
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--trials", type=int, default=None, help="experiments.trials (default: config.yaml's)")
+    ap.add_argument("--max-sim-time", type=float, default=None, help="experiments.max_sim_time, s (default: none)")
     ap.add_argument("--workdir", type=Path, default=None, help="where to run (default: a temporary folder)")
     ap.add_argument("--keep", action="store_true", help="keep the working directory")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
@@ -38,9 +57,15 @@ def main(argv: list[str] | None = None) -> int:
     wd.mkdir(parents=True, exist_ok=True)
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
+    if args.trials is not None:
+        cfg["experiments"]["trials"] = args.trials
+    if args.max_sim_time is not None:
+        cfg["experiments"]["max_sim_time"] = args.max_sim_time
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
-    print(f"vicdmp workflow: {n_rollouts} rollouts, {args.cores} cores, working directory {wd}")
+    n_scenarios = len(cfg["experiments"]["scenarios"])
+    n_rollouts = n_scenarios * cfg["experiments"]["trials"]
+    print(f"vicdmp workflow: {n_rollouts} rollouts ({n_scenarios} scenarios × {cfg['experiments']['trials']} trials), "
+          f"{args.cores} cores, working directory {wd}")
     cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--directory", str(wd),
            "--cores", str(args.cores), "--quiet", "all"]
     t0 = time.perf_counter()
@@ -54,17 +79,38 @@ def main(argv: list[str] | None = None) -> int:
     bench_dir = wd / cfg["paths"]["logs"] / "benchmarks"
     for tsv in sorted(bench_dir.rglob("*.tsv")):
         rule = tsv.parent.name if tsv.parent != bench_dir else tsv.stem
-        s = float(pd.read_csv(tsv, sep="\t")["s"].iloc[0])
-        rows.append({"rule": rule, "job": tsv.stem, "s": s})
+        b = pd.read_csv(tsv, sep="\t").iloc[0]
+        rows.append({"rule": rule, "job": tsv.stem, "s": float(b["s"]), "cpu_s": float(b.get("cpu_time", float("nan")))})
     jobs = pd.DataFrame(rows)
-    table = jobs.groupby("rule")["s"].agg(jobs="size", total_s="sum", mean_s="mean", max_s="max").reset_index()
+    table = jobs.groupby("rule").agg(jobs=("s", "size"), total_s=("s", "sum"), mean_s=("s", "mean"),
+                                     max_s=("s", "max"), cpu_s=("cpu_s", "sum")).reset_index()
     table["share_of_job_time"] = table["total_s"] / table["total_s"].sum()
     table = table.sort_values("total_s", ascending=False)
     print(f"\nwall time of the full default run: {wall:.1f} s on {args.cores} cores "
           f"(summed job time {jobs['s'].sum():.1f} s, {len(jobs)} jobs)\n")
     print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+
+    interim = wd / cfg["paths"]["interim"]
+    loops = [json.loads(p.read_text())["wall_time_s"] for p in (interim / "rollouts").rglob("trial*.json")]
+    sim = jobs[jobs["rule"] == "simulate"]
+    per_rollout_job = sim["s"].sum() / n_rollouts
+    per_rollout_loop = sum(loops) / max(len(loops), 1)
+    per_rollout_wall = wall / n_rollouts
+    storage = {"data/interim": _du(interim), "recordings": _du(wd / cfg["paths"]["reports"] / "recordings")}
+    gb = sum(storage.values()) / 1e9
+    print(f"\nper rollout ({n_rollouts} rollouts, {len(sim)} simulate jobs):")
+    print(f"  whole run, wall / rollouts        {per_rollout_wall:.3f} s   target {TARGET_WALL_PER_ROLLOUT_S} s on 2 "
+          f"cores: {per_rollout_wall / TARGET_WALL_PER_ROLLOUT_S:.2f}× the target")
+    print(f"  simulate job time / rollouts      {per_rollout_job:.3f} s   (one job: {sim['s'].mean():.2f} s)")
+    print(f"  episode's controlled loop         {per_rollout_loop:.3f} s   (wall_time_s of the outcomes)")
+    print(f"  job per rollout / loop            {per_rollout_job / per_rollout_loop:.2f}×   target "
+          f"{TARGET_ROLLOUT_OVER_LOOP}×")
+    print(f"  storage: data/interim {storage['data/interim'] / 1e6:.0f} MB, recordings "
+          f"{storage['recordings'] / 1e6:.0f} MB, total {gb:.2f} GB   target {TARGET_STORAGE_GB} GB")
     args.out.mkdir(parents=True, exist_ok=True)
-    table.assign(wall_s=wall, cores=args.cores).to_csv(args.out / "workflow.csv", index=False, float_format="%.4g")
+    table.assign(wall_s=wall, cores=args.cores, rollouts=n_rollouts, wall_per_rollout_s=per_rollout_wall,
+                 job_per_rollout_s=per_rollout_job, loop_per_rollout_s=per_rollout_loop,
+                 storage_gb=gb).to_csv(args.out / "workflow.csv", index=False, float_format="%.4g")
     if not args.keep and args.workdir is None:
         shutil.rmtree(wd, ignore_errors=True)
     return 0
