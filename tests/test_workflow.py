@@ -113,6 +113,21 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "all"}, jobs
 
 
+def test_recording_every_trial_is_a_config_switch(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["recording"]["all_trials"] = True
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules", "--summary").stdout
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    for sc in cfg["experiments"]["scenarios"]:
+        assert f"recordings/{sc}_trial1.rrd" in out, out
+
+
 def test_lint_is_clean(workdir: Path):
     proc = snakemake(workdir, "--lint", check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
