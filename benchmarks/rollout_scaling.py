@@ -11,8 +11,9 @@ minutes on 2 cores; ``0`` runs the whole skill): the measurement is about how
 the per-rollout cost (imports, numba cache, skill load, model build, IK, log
 write, the first trial's recording, the episode) scales with the number of
 rollouts, not about one episode's length. Prints, per size, the wall time per
-rollout, the simulate jobs' summed time per rollout and the episodes' own
-controlled loop per rollout; writes reports/benchmarks/rollout_scaling.csv and
+rollout, the simulate jobs' summed CPU time per rollout and the episodes' own
+controlled loop's CPU time per rollout (CPU times: on a shared machine wall
+times follow the other load); writes reports/benchmarks/rollout_scaling.csv and
 .png. Measures; asserts nothing.
 """
 
@@ -66,8 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     print(f"rollout scaling: {n_sc} scenarios, {args.cores} cores, episodes of "
           f"{args.max_sim_time or 'full'} s, working directory {wd}")
-    print(f"{'rollouts':>9} {'trials':>6} {'wall s':>8} {'wall/rollout s':>15} {'job/rollout s':>14} "
-          f"{'loop/rollout s':>15} {'job/loop':>9}")
+    print(f"{'rollouts':>9} {'trials':>6} {'wall s':>8} {'wall/rollout s':>15} {'job CPU/roll.':>14} "
+          f"{'loop CPU/roll.':>15} {'job/loop':>9}")
     for size in args.sizes:
         trials = max(1, math.ceil(size / n_sc))
         cfg["experiments"]["trials"] = trials
@@ -75,16 +76,19 @@ def main(argv: list[str] | None = None) -> int:
         wall = snakemake(wd, args.cores, "--forcerun", "simulate", "--until", "simulate")
         n = n_sc * trials
         bench = wd / cfg["paths"]["logs"] / "benchmarks" / "simulate"
-        job_s = sum(float(pd.read_csv(bench / f"{sc}.tsv", sep="\t")["s"].iloc[0])
-                    for sc in cfg["experiments"]["scenarios"])
-        loop_s = sum(json.loads((interim / "rollouts" / sc / f"trial{t}.json").read_text())["wall_time_s"]
-                     for sc in cfg["experiments"]["scenarios"] for t in range(trials))
+        tsv = [pd.read_csv(bench / f"{sc}.tsv", sep="\t").iloc[0] for sc in cfg["experiments"]["scenarios"]]
+        job_cpu = sum(float(b["cpu_time"]) for b in tsv)
+        outcomes = [json.loads((interim / "rollouts" / sc / f"trial{t}.json").read_text())
+                    for sc in cfg["experiments"]["scenarios"] for t in range(trials)]
+        loop_cpu = sum(o["cpu_time_s"] for o in outcomes)
         row = {"rollouts": n, "trials": trials, "wall_s": wall, "wall_per_rollout_s": wall / n,
-               "job_per_rollout_s": job_s / n, "loop_per_rollout_s": loop_s / n, "job_over_loop": job_s / loop_s,
-               "cores": args.cores, "max_sim_time": args.max_sim_time}
+               "job_wall_per_rollout_s": sum(float(b["s"]) for b in tsv) / n,
+               "job_cpu_per_rollout_s": job_cpu / n, "loop_cpu_per_rollout_s": loop_cpu / n,
+               "job_over_loop_cpu": job_cpu / loop_cpu, "cores": args.cores, "max_sim_time": args.max_sim_time,
+               "load_average": os.getloadavg()[0]}
         rows.append(row)
-        print(f"{n:>9} {trials:>6} {wall:>8.1f} {wall / n:>15.4f} {job_s / n:>14.4f} {loop_s / n:>15.4f} "
-              f"{job_s / loop_s:>9.2f}")
+        print(f"{n:>9} {trials:>6} {wall:>8.1f} {wall / n:>15.4f} {job_cpu / n:>14.4f} {loop_cpu / n:>15.4f} "
+              f"{job_cpu / loop_cpu:>9.2f}")
     table = pd.DataFrame(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "rollout_scaling.csv", index=False, float_format="%.5g")
@@ -95,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
 
     fig, ax = plt.subplots(figsize=(6.0, 3.8))
     ax.plot(table["rollouts"], table["wall_per_rollout_s"], "o-", label=f"whole simulate step, wall / rollout ({args.cores} cores)")
-    ax.plot(table["rollouts"], table["job_per_rollout_s"], "s-", label="simulate jobs' time / rollout (one core)")
-    ax.plot(table["rollouts"], table["loop_per_rollout_s"], "^-", label="episode's controlled loop / rollout")
+    ax.plot(table["rollouts"], table["job_cpu_per_rollout_s"], "s-", label="simulate jobs' CPU time / rollout")
+    ax.plot(table["rollouts"], table["loop_cpu_per_rollout_s"], "^-", label="episode's controlled loop, CPU / rollout")
     ax.set_xscale("log")
     ax.set_ylim(0, None)
     ax.set_xlabel("rollouts in the run")

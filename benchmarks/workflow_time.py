@@ -9,9 +9,11 @@ times Snakemake measured (benchmark: files): jobs, total, mean and max seconds
 and the share of the summed job time, then the rollouts' costs beside the
 targets of the performance issue:
 
-- wall time per rollout of the whole run (target 0.12 s on 2 cores),
+- wall time per rollout of the whole run (target 0.12 s on 2 cores), and the
+  summed CPU time of all jobs / cores / rollouts (what an idle machine's wall
+  time would be: on a shared machine wall times grow with the other load),
 - a simulate job's time per rollout over the episodes' own controlled loop
-  (``wall_time_s`` in the outcomes; target 2×),
+  (``wall_time_s`` and ``cpu_time_s`` in the outcomes; target 2×),
 - the disk used by data/interim and the recordings (target 1 GB at 20 trials).
 
 Writes the table to reports/benchmarks/workflow.csv. Measures; asserts nothing.
@@ -91,26 +93,36 @@ def main(argv: list[str] | None = None) -> int:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
 
     interim = wd / cfg["paths"]["interim"]
-    loops = [json.loads(p.read_text())["wall_time_s"] for p in (interim / "rollouts").rglob("trial*.json")]
+    outcomes = [json.loads(p.read_text()) for p in (interim / "rollouts").rglob("trial*.json")]
     sim = jobs[jobs["rule"] == "simulate"]
     per_rollout_job = sim["s"].sum() / n_rollouts
-    per_rollout_loop = sum(loops) / max(len(loops), 1)
+    per_rollout_cpu = sim["cpu_s"].sum() / n_rollouts
+    per_rollout_loop = sum(o["wall_time_s"] for o in outcomes) / max(len(outcomes), 1)
+    per_rollout_loop_cpu = sum(o.get("cpu_time_s", float("nan")) for o in outcomes) / max(len(outcomes), 1)
     per_rollout_wall = wall / n_rollouts
+    # On a shared machine the wall times grow with the other load; CPU times much less so.
+    idle_wall = (jobs["cpu_s"].sum() / args.cores) / n_rollouts
     storage = {"data/interim": _du(interim), "recordings": _du(wd / cfg["paths"]["reports"] / "recordings")}
     gb = sum(storage.values()) / 1e9
-    print(f"\nper rollout ({n_rollouts} rollouts, {len(sim)} simulate jobs):")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"\nper rollout ({n_rollouts} rollouts, {len(sim)} simulate jobs; load average {load:.1f} at the end):")
     print(f"  whole run, wall / rollouts        {per_rollout_wall:.3f} s   target {TARGET_WALL_PER_ROLLOUT_S} s on 2 "
           f"cores: {per_rollout_wall / TARGET_WALL_PER_ROLLOUT_S:.2f}× the target")
-    print(f"  simulate job time / rollouts      {per_rollout_job:.3f} s   (one job: {sim['s'].mean():.2f} s)")
-    print(f"  episode's controlled loop         {per_rollout_loop:.3f} s   (wall_time_s of the outcomes)")
-    print(f"  job per rollout / loop            {per_rollout_job / per_rollout_loop:.2f}×   target "
-          f"{TARGET_ROLLOUT_OVER_LOOP}×")
+    print(f"  all jobs' CPU / cores / rollouts  {idle_wall:.3f} s   (the wall per rollout of an otherwise idle machine, "
+          f"{idle_wall / TARGET_WALL_PER_ROLLOUT_S:.2f}× the target)")
+    print(f"  simulate job wall / rollouts      {per_rollout_job:.3f} s   (one job: {sim['s'].mean():.2f} s)")
+    print(f"  simulate job CPU / rollouts       {per_rollout_cpu:.3f} s")
+    print(f"  episode's controlled loop         {per_rollout_loop:.3f} s wall, {per_rollout_loop_cpu:.3f} s CPU "
+          f"(wall_time_s, cpu_time_s of the outcomes)")
+    print(f"  job per rollout / loop            {per_rollout_job / per_rollout_loop:.2f}× wall, "
+          f"{per_rollout_cpu / per_rollout_loop_cpu:.2f}× CPU   target {TARGET_ROLLOUT_OVER_LOOP}×")
     print(f"  storage: data/interim {storage['data/interim'] / 1e6:.0f} MB, recordings "
           f"{storage['recordings'] / 1e6:.0f} MB, total {gb:.2f} GB   target {TARGET_STORAGE_GB} GB")
     args.out.mkdir(parents=True, exist_ok=True)
     table.assign(wall_s=wall, cores=args.cores, rollouts=n_rollouts, wall_per_rollout_s=per_rollout_wall,
-                 job_per_rollout_s=per_rollout_job, loop_per_rollout_s=per_rollout_loop,
-                 storage_gb=gb).to_csv(args.out / "workflow.csv", index=False, float_format="%.4g")
+                 cpu_wall_per_rollout_s=idle_wall, job_per_rollout_s=per_rollout_job,
+                 job_cpu_per_rollout_s=per_rollout_cpu, loop_per_rollout_s=per_rollout_loop,
+                 loop_cpu_per_rollout_s=per_rollout_loop_cpu, storage_gb=gb, load_average=load).to_csv(args.out / "workflow.csv", index=False, float_format="%.4g")
     if not args.keep and args.workdir is None:
         shutil.rmtree(wd, ignore_errors=True)
     return 0

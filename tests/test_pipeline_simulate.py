@@ -109,7 +109,7 @@ def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
             assert list(together.columns) == list(single.columns)
             np.testing.assert_allclose(together.drop(columns="saturated").to_numpy(),
                                        single.drop(columns="saturated").to_numpy(), rtol=0, atol=1e-12)
-            timing = ("wall_time_s", "step_cost_s")
+            timing = ("wall_time_s", "cpu_time_s", "step_cost_s")
             assert {k: v for k, v in outcome.items() if k not in timing} == \
                    {k: v for k, v in alone.items() if k not in timing}
             assert json.loads((job / f"{t}.json").read_text())["trial"] == t
@@ -156,8 +156,8 @@ def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
     assert sizes["float32"] < 0.5 * sizes["float64"], sizes
     # the outcome is computed from the full-precision log, whatever is stored
     a, b = (json.loads((tmp_path / f"{d}.json").read_text()) for d in ("float32", "float64"))
-    assert {k: v for k, v in a.items() if k not in ("wall_time_s", "step_cost_s")} == \
-           {k: v for k, v in b.items() if k not in ("wall_time_s", "step_cost_s")}
+    assert {k: v for k, v in a.items() if k not in ("wall_time_s", "cpu_time_s", "step_cost_s")} == \
+           {k: v for k, v in b.items() if k not in ("wall_time_s", "cpu_time_s", "step_cost_s")}
 
 
 def test_bad_log_dtype_and_mismatched_paths_are_named(skill_path, tmp_path):

@@ -265,7 +265,8 @@ def run_episode(
         ``n_steps``, ``n_saturated`` (steps with a clipped torque),
         ``n_saturated_joints`` (sum of clipped joints over steps), ``n_warnings``
         (MuJoCo warnings), ``warnings`` {name: count}, ``stop_step``,
-        ``stop_reason`` (text), ``wall_time_s``, ``step_cost_s``, ``max_contact_force``.
+        ``stop_reason`` (text), ``wall_time_s`` and ``cpu_time_s`` (the loop's, this thread's CPU),
+        ``step_cost_s``, ``max_contact_force``.
     """
     dt = float(model.opt.timestep)
     ref = check_reference(reference, dt)
@@ -384,7 +385,7 @@ def run_episode(
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
 
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.thread_time()
     n_done = n
     stepped = True  # the last executed row went through mj_step (its mouth state is after it)
     for i in range(n):
@@ -417,6 +418,7 @@ def run_episode(
             n_done = i + 1
             break
     wall = time.perf_counter() - t_start
+    cpu = time.thread_time() - cpu_start
     if bar is not None:
         bar.close()
     if stepped and has_mouth:  # the kernel logs row i's mouth at step i + 1: the last row's here
@@ -462,6 +464,7 @@ def run_episode(
         "stop_reason": reason,
         "stopped_by_callback": stopped_by_callback,
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
         "step_cost_s": wall / max(n_done, 1),
         "max_contact_force": max_force,
     }

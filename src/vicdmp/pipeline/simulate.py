@@ -198,6 +198,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         n_saturated=int(info.get("n_saturated", 0)),
         n_warnings=int(info.get("n_warnings", 0)),
         wall_time_s=float(info.get("wall_time_s", np.nan)),
+        cpu_time_s=float(info.get("cpu_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
     )
