@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
-import scipy.linalg
 
 import vicdmp
 from vicdmp.errors import InputError
@@ -119,6 +118,8 @@ def _solve_weights(Phi: np.ndarray, F: np.ndarray, regularization: float) -> np.
     gram = Phi.T @ Phi
     lam = regularization * np.trace(gram) / gram.shape[0]
     gram[np.diag_indices_from(gram)] += lam
+    import scipy.linalg  # only fitting needs it: a rollout job skips its import
+
     return scipy.linalg.solve(gram, Phi.T @ F, assume_a="pos").T
 
 
