@@ -11,8 +11,9 @@ import numpy as np
 from benchmarks.common import Context, make_row, median
 from benchmarks.learning import prepare
 
-#: Target of the controlled rollout with recording, in units of the bare step (issue 5).
-TARGET_RATIO = 2.5
+#: Targets of the controlled rollout with recording and of the controlled loop alone, in units of the bare step.
+TARGET_RATIO = 2.0
+TARGET_LOOP = 1.5
 
 
 def setup(ctx: Context) -> dict:
@@ -48,16 +49,26 @@ def _bare_replay(model, q_init: np.ndarray, tau: np.ndarray) -> float:
     from vicdmp.rollout import set_arm_state
     from vicdmp.scene import arm_indices
 
+    return _bare_replay_times(model, q_init, tau)[0]
+
+
+def _bare_replay_times(model, q_init: np.ndarray, tau: np.ndarray) -> tuple[float, float]:
+    """Wall and CPU (this thread's) time, s, of :func:`_bare_replay`'s loop."""
+    import mujoco
+
+    from vicdmp.rollout import set_arm_state
+    from vicdmp.scene import arm_indices
+
     data = mujoco.MjData(model)
     set_arm_state(model, data, q_init)
     _, _, aa = arm_indices(model)
     ctrl, step = data.ctrl, mujoco.mj_step
     a0, a1 = int(aa[0]), int(aa[-1]) + 1
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     for row in tau:
         ctrl[a0:a1] = row
         step(model, data)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.thread_time() - c0
 
 
 def _per_call(fn, n: int) -> float:
@@ -128,16 +139,20 @@ def stage_simulation(ctx: Context) -> list[dict]:
         tau = log_df[tau_cols].to_numpy(float)
         _bare_replay(model, q_init, tau)
         t_bare, t_free, t_ctrl, t_loop, t_rec = [], [], [], [], []
+        c_bare, c_loop = [], []  # CPU times: a shared machine's load changes them much less than wall times
         for r in range(ctx.repeats):
             t0 = time.perf_counter()
             log_df, status, info = episode()
             t_ctrl.append(time.perf_counter() - t0)
             t_loop.append(info["wall_time_s"])
+            c_loop.append(info["cpu_time_s"])
             t0 = time.perf_counter()
             record(log_df)
             t_rec.append(time.perf_counter() - t0)
             tau = log_df[tau_cols].to_numpy(float)
-            t_bare.append(_bare_replay(model, q_init, tau))
+            wall_bare, cpu_bare = _bare_replay_times(model, q_init, tau)
+            t_bare.append(wall_bare)
+            c_bare.append(cpu_bare)
             t_free.append(time_bare_steps(model, n=len(tau), q=q_init) * len(tau))
         rrd_mb = rrd.stat().st_size / 1e6
         # Recording cost = fixed (static scene, meshes, blueprint, flush) + per simulated step: fit both
@@ -174,6 +189,11 @@ def stage_simulation(ctx: Context) -> list[dict]:
                      vic_s=median(loop), peer_s=median(bare), ratios=ratio(loop),
                      accuracy=f"real-time factor {rtf(loop):.1f}×; status {status}",
                      per_step_s=median(loop), rtf=rtf(loop)),
+            make_row("simulation", "controlled rollout, run_episode (loop only), CPU time vs bare CPU time", size,
+                     vic_s=median(per(c_loop)), peer_s=median(per(c_bare)),
+                     ratios=[c / b for c, b in zip(c_loop, c_bare)], target=f"≤{TARGET_LOOP}× bare",
+                     met=bool(median([c / b for c, b in zip(c_loop, c_bare)]) <= TARGET_LOOP),
+                     per_step_s=median(per(c_loop))),
             make_row("simulation", "controlled rollout, run_episode (whole call)", size,
                      vic_s=median(ctrl), peer_s=median(bare), ratios=ratio(ctrl),
                      accuracy=f"real-time factor {rtf(ctrl):.1f}×", per_step_s=median(ctrl), rtf=rtf(ctrl)),
