@@ -429,3 +429,69 @@ def quat_from_rows(rows: np.ndarray, c0: int, out: np.ndarray) -> None:  # pragm
         if w < 0.0:
             s = -s
         out[i, 0], out[i, 1], out[i, 2], out[i, 3] = w * s, x * s, y * s, z * s
+
+
+@_jit
+def quat_dmp_integrate(qg, q0, eta0, F, dts, ab, a, tau, small, Q, E, Ed):  # pragma: no cover - compiled
+    """Euler / exponential-map integration of the quaternion DMP (Ude 2014) on a grid: fills Q, E, Ed.
+
+    The loop of :meth:`vicdmp.dmp.QuaternionDMP.rollout`, compiled: the same
+    expressions in the same order as :func:`vicdmp.quaternion.qlog_mul_conj1`
+    and :func:`~vicdmp.quaternion.qexp_mul1` (``small`` = their small-angle
+    threshold), so the result equals the interpreted loop's to rounding.
+
+    Parameters
+    ----------
+    qg, q0 : ndarray, shape (4,)
+        Goal (sign-aligned with q0) and start, unit (w, x, y, z).
+    eta0 : ndarray, shape (3,)
+        Initial scaled angular velocity η.
+    F : ndarray, shape (n, 3)
+        Forcing term on the grid.
+    dts : ndarray, shape (n - 1,)
+        Grid steps, s.
+    ab, a, tau : float
+        α·β, α and the duration τ.
+    Q : ndarray, shape (n, 4); E, Ed : ndarray, shape (n, 3)
+        Out: quaternions, η and η̇ (not yet divided by τ) at every grid point.
+    """
+    gw, gx, gy, gz = qg[0], qg[1], qg[2], qg[3]
+    qw, qx, qy, qz = q0[0], q0[1], q0[2], q0[3]
+    ex, ey, ez = eta0[0], eta0[1], eta0[2]
+    n = F.shape[0]
+    for k in range(n):
+        # goal error log(q_g * q̄): qlog_mul_conj1(qg, q)
+        cx, cy, cz = -qx, -qy, -qz
+        w = gw * qw - gx * cx - gy * cy - gz * cz
+        x = gw * cx + gx * qw + gy * cz - gz * cy
+        y = gw * cy - gx * cz + gy * qw + gz * cx
+        z = gw * cz + gx * cy - gy * cx + gz * qw
+        nv = math.sqrt(x * x + y * y + z * z)
+        if nv < small and w > 0.0:
+            f = 1.0 / w - nv * nv / (3.0 * w**3)
+        else:
+            f = math.atan2(nv, w) / (nv if nv != 0.0 else 1.0)
+        ux, uy, uz = x * f, y * f, z * f
+        edx = (ab * (2.0 * ux) - a * ex + F[k, 0]) / tau
+        edy = (ab * (2.0 * uy) - a * ey + F[k, 1]) / tau
+        edz = (ab * (2.0 * uz) - a * ez + F[k, 2]) / tau
+        Q[k, 0], Q[k, 1], Q[k, 2], Q[k, 3] = qw, qx, qy, qz
+        E[k, 0], E[k, 1], E[k, 2] = ex, ey, ez
+        Ed[k, 0], Ed[k, 1], Ed[k, 2] = edx, edy, edz
+        if k < n - 1:
+            h = dts[k]
+            ex = ex + h * edx
+            ey = ey + h * edy
+            ez = ez + h * edz
+            c = 0.5 * h / tau
+            # qexp_mul1((c ex, c ey, c ez), q)
+            vx, vy, vz = c * ex, c * ey, c * ez
+            nu = math.sqrt(vx * vx + vy * vy + vz * vz)
+            s = 1.0 - nu * nu / 6.0 if nu < small else math.sin(nu) / nu
+            pw, px, py, pz = math.cos(nu), vx * s, vy * s, vz * s
+            w = pw * qw - px * qx - py * qy - pz * qz
+            x = pw * qx + px * qw + py * qz - pz * qy
+            y = pw * qy - px * qz + py * qw + pz * qx
+            z = pw * qz + px * qy - py * qx + pz * qw
+            nq = math.sqrt(w * w + x * x + y * y + z * z)
+            qw, qx, qy, qz = w / nq, x / nq, y / nq, z / nq

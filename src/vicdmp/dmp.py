@@ -14,7 +14,8 @@ import numpy as np
 import vicdmp
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, save_npz
-from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp_mul1, qlog, qlog_mul_conj1, qmul, qnormalize
+from vicdmp.quaternion import _SMALL as _SMALL_ANGLE
+from vicdmp.quaternion import align_sign, make_continuous, qconj, qlog, qmul, qnormalize
 
 __all__ = ["CanonicalSystem", "DMP", "QuaternionDMP", "ExtendedDMP", "Rollout", "FORMAT_VERSION", "GOAL_SCALINGS"]
 
@@ -403,34 +404,19 @@ class QuaternionDMP(_Fitted):
         G = self._scale(self._goal_error(qg, q), scaling)
         eta = self.z0 * G / self.demo_scale
         F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
-        dts = np.diff(t).tolist()
-        ab, a, tau = self.alpha * self.beta, self.alpha, float(tau)
-        # One quaternion per step: plain floats and the single-quaternion helpers of
-        # vicdmp.quaternion (same expressions as the batch API, ~30x cheaper per call).
-        qg = tuple(qg.tolist())
-        q = tuple(q.tolist())
-        ex, ey, ez = eta.tolist()
-        Qo, E, Ed = [], [], []
-        rows = F.tolist()
-        last = len(rows) - 1
-        for k, (fx, fy, fz) in enumerate(rows):
-            ux, uy, uz = qlog_mul_conj1(qg, q)  # goal error 2 log(q_g * q̄) = 2 u
-            edx = (ab * (2.0 * ux) - a * ex + fx) / tau
-            edy = (ab * (2.0 * uy) - a * ey + fy) / tau
-            edz = (ab * (2.0 * uz) - a * ez + fz) / tau
-            Qo.append(q)
-            E.append((ex, ey, ez))
-            Ed.append((edx, edy, edz))
-            if k < last:
-                h = dts[k]
-                ex = ex + h * edx
-                ey = ey + h * edy
-                ez = ez + h * edz
-                # Exponential-map step; the renormalisation removes the ~1e-16
-                # per-step drift of a product of unit quaternions.
-                c = 0.5 * h / tau
-                q = qexp_mul1((c * ex, c * ey, c * ez), q)
-        return np.array(Qo), np.array(E) / tau, np.array(Ed) / tau
+        from vicdmp import _kernels  # numba only where a quaternion DMP is integrated
+
+        # The loop in compiled code: the expressions of vicdmp.quaternion's single-quaternion
+        # helpers (qlog_mul_conj1, qexp_mul1) in the same order; the exponential-map step's
+        # renormalisation removes the ~1e-16 per-step drift of a product of unit quaternions.
+        n = len(t)
+        F = np.ascontiguousarray(F, dtype=float)
+        Q, E, Ed = np.empty((n, 4)), np.empty((n, 3)), np.empty((n, 3))
+        tau = float(tau)
+        _kernels.quat_dmp_integrate(np.ascontiguousarray(qg, dtype=float), np.ascontiguousarray(q, dtype=float),
+                                    np.ascontiguousarray(eta, dtype=float), F, np.diff(np.asarray(t, float)),
+                                    float(self.alpha * self.beta), float(self.alpha), tau, _SMALL_ANGLE, Q, E, Ed)
+        return Q, E / tau, Ed / tau
 
 
 @dataclass
