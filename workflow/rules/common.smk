@@ -41,8 +41,10 @@ SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
 #: Trials with a rerun recording: the first of each scenario, or all with recording.all_trials.
 RECORDED = TRIALS if config.get("recording", {}).get("all_trials", False) else TRIALS[:1]
-#: numba's on-disk cache of the compiled controller, shared by the simulate jobs.
+#: numba's on-disk cache of the compiled kernels, one project-local folder that every job (on a
+#: cluster: every node's snakemake, which reads this file again) inherits; NUMBA_CACHE_DIR wins if set.
 NUMBA_CACHE = f"{INTERIM}/numba_cache"
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(NUMBA_CACHE))
 
 #: Config sections a rollout depends on (besides its own scenario entry).
 _SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")

@@ -98,7 +98,7 @@ rule dmp:
     input:
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=pkg("dmp", "quaternion", "pipeline/dmp"),
+        code=pkg("dmp", "quaternion", "_kernels", "pipeline/dmp"),
     output:
         f"{INTERIM}/skill.npz",
     params:

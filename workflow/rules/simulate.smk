@@ -20,7 +20,6 @@ rule simulate:
         cfg=scenario_config,
         trials=TRIALS,
         recorded=RECORDED,
-        numba_cache=NUMBA_CACHE,
     wildcard_constraints:
         scenario=r"[A-Za-z0-9_\-]+",
     threads: 1

@@ -1,10 +1,5 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
-import os
-
-# numba's compiled kernels in one project-local cache that every job (and a cluster's nodes) shares
-os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(snakemake.params.numba_cache))
-
-from vicdmp.pipeline import setup_logging  # noqa: E402
+from vicdmp.pipeline import setup_logging
 
 setup_logging(snakemake.log[0])
 
