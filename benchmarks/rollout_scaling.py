@@ -4,7 +4,7 @@
 
 In one working directory (the repository's config.yaml and demonstrations),
 learns the skill once, then for each size runs the simulate jobs of every
-scenario with ``experiments.trials = ceil(size / scenarios)`` (from scratch:
+scenario (or of the first ``--scenarios``) with ``experiments.trials = ceil(size / scenarios)`` (from scratch:
 ``--forcerun simulate --until simulate``). Episodes are cut at
 ``--max-sim-time`` seconds (default 2 s, so that 2 000 rollouts fit in a few
 minutes on 2 cores; ``0`` runs the whole skill): the measurement is about how
@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 2000])
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--max-sim-time", type=float, default=2.0, help="s per episode; 0 = the whole skill + hold")
+    ap.add_argument("--scenarios", type=int, default=None,
+                    help="use the first N scenarios of config.yaml (experiments.selected; default all)")
     ap.add_argument("--workdir", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
     args = ap.parse_args(argv)
@@ -60,7 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
     cfg["experiments"]["max_sim_time"] = args.max_sim_time or None
-    n_sc = len(cfg["experiments"]["scenarios"])
+    names = list(cfg["experiments"]["scenarios"])[: args.scenarios]
+    cfg["experiments"]["selected"] = names
+    n_sc = len(names)
     interim = wd / cfg["paths"]["interim"]
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     snakemake(wd, args.cores, "--until", "dmp")  # the learning stages, once
@@ -76,10 +80,10 @@ def main(argv: list[str] | None = None) -> int:
         wall = snakemake(wd, args.cores, "--forcerun", "simulate", "--until", "simulate")
         n = n_sc * trials
         bench = wd / cfg["paths"]["logs"] / "benchmarks" / "simulate"
-        tsv = [pd.read_csv(bench / f"{sc}.tsv", sep="\t").iloc[0] for sc in cfg["experiments"]["scenarios"]]
+        tsv = [pd.read_csv(bench / f"{sc}.tsv", sep="\t").iloc[0] for sc in names]
         job_cpu = sum(float(b["cpu_time"]) for b in tsv)
         outcomes = [json.loads((interim / "rollouts" / sc / f"trial{t}.json").read_text())
-                    for sc in cfg["experiments"]["scenarios"] for t in range(trials)]
+                    for sc in names for t in range(trials)]
         loop_cpu = sum(o["cpu_time_s"] for o in outcomes)
         row = {"rollouts": n, "trials": trials, "wall_s": wall, "wall_per_rollout_s": wall / n,
                "job_wall_per_rollout_s": sum(float(b["s"]) for b in tsv) / n,
