@@ -299,3 +299,24 @@ def test_ingest_run_writes_nothing_on_error(tmp_path):
     assert not (tmp_path / "interim").exists() or not any((tmp_path / "interim").iterdir())  # no temp files
     with pytest.raises(InputError, match=r"config demos: missing keys \['sample_rate'\]"):
         ingest.run(demo_dir, out, {k: v for k, v in CFG.items() if k != "sample_rate"})
+
+
+def test_compact_table_narrows_floats_and_reads_back_float64(tmp_path):
+    from vicdmp.fileio import read_table, write_table
+
+    rng = np.random.default_rng(3)
+    n = 2000
+    df = pd.DataFrame({"t": np.arange(n) * 1e-3 + 1e4, "x": np.cumsum(rng.normal(size=n)) * 1e-3,
+                       "k": np.full(n, 550.0), "flag": rng.random(n) > 0.5, "i": np.arange(n)})
+    write_table(df, tmp_path / "full.parquet", {"what": "full"})
+    write_table(df, tmp_path / "small.parquet", {"what": "small"}, compact=True, keep_float64=("t",))
+    full, meta_full = read_table(tmp_path / "full.parquet")
+    small, meta = read_table(tmp_path / "small.parquet")
+    assert meta == {"what": "small"} and meta_full == {"what": "full"}
+    pd.testing.assert_frame_equal(full, df)
+    assert list(small.dtypes) == list(df.dtypes)  # float32 on disk, float64 again in memory
+    np.testing.assert_array_equal(small["t"], df["t"])  # kept: 1e4 s + 1 ms steps need float64
+    np.testing.assert_array_equal(small["x"], df["x"].astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(small["flag"], df["flag"])
+    np.testing.assert_array_equal(small["i"], df["i"])
+    assert (tmp_path / "small.parquet").stat().st_size < 0.6 * (tmp_path / "full.parquet").stat().st_size
