@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -107,8 +108,8 @@ def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
             together, _ = read_table(job / f"{t}.parquet")
             single, _ = read_table(tmp_path / "a.parquet")
             assert list(together.columns) == list(single.columns)
-            np.testing.assert_allclose(together.drop(columns="saturated").to_numpy(),
-                                       single.drop(columns="saturated").to_numpy(), rtol=0, atol=1e-12)
+            # the job's scene is compiled once and its bottle reweighted per trial (scene.set_bottle_mass)
+            pd.testing.assert_frame_equal(together, single, check_exact=True)
             timing = ("wall_time_s", "cpu_time_s", "step_cost_s")
             assert {k: v for k, v in outcome.items() if k not in timing} == \
                    {k: v for k, v in alone.items() if k not in timing}

@@ -12,7 +12,7 @@ from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
 from vicdmp.quaternion import quat_from_matrix
 from vicdmp.rollout import run_episode, set_arm_state
-from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, srdf_disabled_pairs
+from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, set_bottle_mass, srdf_disabled_pairs
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
@@ -154,3 +154,26 @@ def test_srdf_exclusions_remove_the_disabled_pairs(kin):
     assert n_all > 30 and n_srdf < 0.7 * n_all
     assert any(p & disabled for p in pairs_all)
     assert not any(p & disabled for p in pairs_srdf)
+
+
+def test_reweighting_the_bottle_equals_a_fresh_build():
+    """set_bottle_mass (a trial's bottle mass and COM on a compiled scene) gives the freshly built model."""
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+    glass = cfg["scene"]["bottles"]["glass"]
+    heavier = {**glass, "mass": 1.07 * glass["mass"], "com": [0.031, 0.0, 0.0]}
+    model = build_model(cfg["robot"], cfg["scene"], glass)
+    fresh = build_model(cfg["robot"], cfg["scene"], heavier)
+    set_bottle_mass(model, heavier)
+    compared = 0
+    for name in dir(fresh):
+        value = getattr(fresh, name, None)
+        if name.startswith("_") or not isinstance(value, np.ndarray):
+            continue
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
+        compared += 1
+    assert compared > 100 and model.body("bottle").mass[0] == heavier["mass"]
+    assert model.stat.meaninertia == fresh.stat.meaninertia  # the solver's tolerance scale
+    with pytest.raises(ValueError, match="bottle.mass"):
+        set_bottle_mass(model, {**glass, "mass": 0.0})
+    with pytest.raises(ValueError, match="no bottle body"):
+        set_bottle_mass(build_model(cfg["robot"], cfg["scene"], None), glass)

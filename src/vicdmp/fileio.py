@@ -63,10 +63,17 @@ def write_table(
     log; :func:`read_table` returns them as float64 again.
     """
     narrowed: list[str] = []
-    if compact:
-        narrowed = [c for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
-        df = df.astype({c: np.float32 for c in narrowed})
-    table = pa.Table.from_pandas(df, preserve_index=False)
+    if compact:  # column by column in numpy (pandas' astype and pyarrow's threaded conversion cost more)
+        columns = {}
+        for c in df.columns:
+            a = df[c].to_numpy()
+            if a.dtype == np.float64 and c not in keep_float64:
+                a = a.astype(np.float32)
+                narrowed.append(c)
+            columns[str(c)] = a
+        table = pa.table(columns)
+    else:
+        table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[METADATA_KEY] = json.dumps(metadata or {}, sort_keys=True, default=_json_default).encode()
     if narrowed:

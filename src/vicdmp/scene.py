@@ -217,6 +217,41 @@ def _cups(spec: mujoco.MjSpec, scene_cfg: Mapping, cup_names: Sequence[str]) -> 
         body.add_site(name=f"cup_{name}_rim", pos=[0.0, 0.0, height], size=[0.004, 0.004, 0.004])
 
 
+def _bottle_inertia(m: float, L: float, r: float) -> list[float]:
+    """Solid cylinder about its COM, axis along x: Ixx = m r²/2, Iyy = Izz = m(3r² + L²)/12."""
+    i_ax = m * r * r / 2
+    i_tr = m * (3 * r * r + L * L) / 12
+    return [i_ax, i_tr, i_tr]
+
+
+def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
+    """Give a compiled scene's bottle the mass and centre of mass of ``bottle_cfg``, in place.
+
+    A trial's variation of the bottle without compiling the scene again: the
+    bottle body's mass, COM and inertia, then ``mj_setConst`` and the solver's
+    ``stat.meaninertia`` (trace of M at qpos0 over nv, as the compiler sets it).
+    The bottle's geometry (length, radius, mouth) must be the compiled one's.
+    tests/test_scene.py checks the result against a fresh :func:`build_model`.
+    """
+    b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "bottle")
+    if b < 0:
+        raise ValueError("set_bottle_mass: the model has no bottle body")
+    m = float(_get(bottle_cfg, "mass", "bottle"))
+    if not m > 0:
+        raise ValueError(f"bottle.mass: expected a value > 0, got {m}")
+    model.body_mass[b] = m
+    model.body_ipos[b] = _vec(_get(bottle_cfg, "com", "bottle"), 3, "bottle.com")
+    model.body_inertia[b] = _bottle_inertia(m, float(_get(bottle_cfg, "length", "bottle")),
+                                            float(_get(bottle_cfg, "radius", "bottle")))
+    data = mujoco.MjData(model)
+    mujoco.mj_setConst(model, data)
+    mujoco.mj_forward(model, data)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, data, M)
+    model.stat.meaninertia = np.trace(M) / model.nv
+    model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
+
+
 def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
     m = float(_get(bottle_cfg, "mass", "bottle"))
     L = float(_get(bottle_cfg, "length", "bottle"))
@@ -231,10 +266,7 @@ def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
     body.explicitinertial = True
     body.mass = m
     body.ipos = com.tolist()
-    # Solid cylinder about its COM, axis along x: Ixx = m r²/2, Iyy = Izz = m(3r² + L²)/12.
-    i_ax = m * r * r / 2
-    i_tr = m * (3 * r * r + L * L) / 12
-    body.inertia = [i_ax, i_tr, i_tr]
+    body.inertia = _bottle_inertia(m, L, r)
     centre = mouth - np.array([L / 2, 0.0, 0.0])  # the mouth is the +x end of the cylinder
     body.add_geom(
         name="bottle",

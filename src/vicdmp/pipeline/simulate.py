@@ -30,7 +30,7 @@ from vicdmp.scenario import (
     resolve_scenario,
     stiffness_targets,
 )
-from vicdmp.scene import build_model
+from vicdmp.scene import build_model, set_bottle_mass
 
 log = logging.getLogger(__name__)
 
@@ -102,10 +102,22 @@ class _Job:
         self.skill = ExtendedDMP.load(skill_path)
         self.kin = PandaKinematics.from_config(config["robot"])
         self.references: dict = {}
+        self._models: dict = {}
         dtype = config["experiments"].get("log_dtype", "float32")
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
         self.compact = dtype == "float32"
+
+    def model_for(self, bottle: Mapping) -> Any:
+        """The scene with this trial's bottle: compiled once per bottle geometry, then its mass and
+        centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`; equal to a fresh build)."""
+        key = json.dumps({k: v for k, v in bottle.items() if k not in ("mass", "com")}, sort_keys=True, default=float)
+        model = self._models.get(key)
+        if model is None:
+            model = self._models[key] = build_model(self.config["robot"], self.config["scene"], bottle)
+        else:
+            set_bottle_mass(model, bottle)
+        return model
 
 
 def run_scenario(
@@ -168,7 +180,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     sc = resolve_scenario(config, scenario, trial)
     reference, made = reference_for(job.skill, config, sc, job.references)
     exp = config["experiments"]
-    model = build_model(config["robot"], config["scene"], sc.bottle)
+    model = job.model_for(sc.bottle)
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
