@@ -1,5 +1,12 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
-from vicdmp.pipeline import setup_logging
+import os
+
+# The job's declared threads bound the BLAS / OpenMP pools before numpy loads (Snakemake sets these
+# for shell jobs only): idle OpenBLAS workers spin, taking the core another job has been given.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = str(snakemake.threads)
+
+from vicdmp.pipeline import setup_logging  # noqa: E402
 
 setup_logging(snakemake.log[0])
 
