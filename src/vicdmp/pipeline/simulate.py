@@ -3,9 +3,10 @@
 One job per scenario pays the imports, the numba cache load and the skill load
 once for all its trials; each trial still has its own log, outcome and (for the
 recorded trials, see config ``recording.all_trials``) recording, so a change to
-one scenario reruns only its own job. Trials whose reference inputs coincide
-(every stiffness mode but ``payload``, whose goal follows the trial's bottle
-mass) share one DMP rollout.
+one scenario reruns only its own job. The scene is compiled once per bottle
+geometry and job; trials whose reference inputs coincide (goal pose, stiffness
+start / goal) share one DMP rollout (with the cup goal the pose follows each
+trial's bottle centre of mass, so there every trial has its own).
 """
 
 from __future__ import annotations
