@@ -1,5 +1,6 @@
 """Tests of vicdmp.scene: the scene compiles, steps cleanly, and its geometry fits the demonstrations."""
 
+import copy
 from pathlib import Path
 
 import mujoco
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from vicdmp.errors import InputError
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
@@ -177,3 +179,11 @@ def test_reweighting_the_bottle_equals_a_fresh_build():
         set_bottle_mass(model, {**glass, "mass": 0.0})
     with pytest.raises(ValueError, match="no bottle body"):
         set_bottle_mass(build_model(cfg["robot"], cfg["scene"], None), glass)
+
+
+@pytest.mark.parametrize("pos", [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [-0.1, 0.1, 0.0]])
+def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
+    scene = copy.deepcopy(CONFIG["scene"])
+    scene["cups"]["left"] = pos
+    with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
+        build_model(CONFIG["robot"], scene)

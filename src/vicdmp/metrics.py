@@ -18,6 +18,8 @@ __all__ = [
     "summary_table",
     "damping_table",
     "PAPER_OUTCOMES",
+    "PAPER_SCENARIOS",
+    "paper_outcome",
     "error_timeseries",
 ]
 
@@ -33,6 +35,28 @@ PAPER_OUTCOMES: dict[tuple[str, str], str] = {
     ("E3", "generalized"): "all pours succeeded",
     ("E3", "payload"): "not in the paper (stiffness goals set by hand there)",
 }
+
+#: The scenarios of the default config that are the paper's conditions: name -> (experiment, cup,
+#: bottle, stiffness mode). Only these, unchanged and with the paper's goal scaling, get the
+#: paper's outcome in the summary; a user's scenario (new name, or a known name with another cup,
+#: bottle or mode) never does.
+PAPER_SCENARIOS: dict[str, tuple[str, str, str, str]] = {
+    **{f"e1_{n}": ("E1", "middle", "plastic", m) for n, m in (
+        ("trans200", "constant"), ("trans550", "constant"), ("translearn", "learned"),
+        ("rot10", "constant"), ("rot20", "constant"), ("rotlearn", "learned"))},
+    **{f"e2_{c}": ("E2", c, "plastic", "learned") for c in ("left", "middle", "right")},
+    **{f"e3_{c}_{k}": ("E3", c, "glass", m) for c in ("left", "middle", "right")
+       for k, m in (("water", "learned"), ("authors", "generalized"), ("payload", "payload"))},
+}
+
+
+def paper_outcome(scenario: str, experiment: str, cup: str, bottle: str, mode: str, goal_scaling: str) -> str:
+    """The paper's outcome for one of :data:`PAPER_SCENARIOS` as the paper ran it, else why there is none."""
+    if PAPER_SCENARIOS.get(scenario) != (experiment, cup, bottle, mode):
+        return "not a scenario of the paper"
+    if goal_scaling != "goal":
+        return "not in the paper (DMP forcing terms not rescaled)"
+    return PAPER_OUTCOMES.get((experiment, mode), "")
 
 
 def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -78,7 +102,7 @@ def tracking_errors(log: pd.DataFrame, phases: Mapping[str, Sequence[float | Non
     return out
 
 
-def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, float]:
+def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction: Mapping | None = None) -> dict[str, float]:
     """Energy a changing stiffness injects, against the energy the joints' friction dissipates.
 
     With a time-varying stiffness the spring's energy ``V = ½ eᵀ K e`` changes by
@@ -96,6 +120,9 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
         Rollout log (``t``, ``e_*``, ``k_*``, ``q0..q6``).
     joint_damping : sequence of 7 floats
         config ``robot.damping``, N·m·s/rad.
+    joint_friction : mapping, optional
+        config ``robot.friction``: its sigmoid ``τ_f(q̇)·q̇`` and dry friction
+        ``frictionloss·|q̇|`` are counted as dissipation too (both >= 0).
 
     Returns
     -------
@@ -115,6 +142,11 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
     q = log[[f"q{i}" for i in range(7)]].to_numpy()
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
+    if joint_friction:
+        from vicdmp.scene import friction_parameters, joint_friction as tau_f
+
+        phi, loss = friction_parameters({"friction": joint_friction})
+        p_diss = p_diss + np.sum(tau_f(qd, phi) * qd, axis=1) + np.abs(qd) @ loss
     injected = np.cumsum(np.maximum(p_in, 0.0) * dt)
     dissipated = np.cumsum(p_diss * dt)
     return {
@@ -126,7 +158,7 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float]) -> dict[str, fl
 
 
 def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence],
-                    joint_damping: Sequence[float] | None = None) -> dict[str, Any]:
+                    joint_damping: Sequence[float] | None = None, joint_friction: Mapping | None = None) -> dict[str, Any]:
     """One tidy row for a rollout: identity, outcome, tracking errors, torques, contacts, passivity."""
     tau = log[[f"tau{i}" for i in range(7)]].to_numpy()
     row: dict[str, Any] = {
@@ -157,7 +189,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         }
     )
     if joint_damping is not None:
-        row.update(passivity(log, joint_damping))
+        row.update(passivity(log, joint_damping, joint_friction))
     return row
 
 
@@ -180,10 +212,8 @@ def summary_table(metrics: pd.DataFrame) -> pd.DataFrame:
         **({"tank_needed_j": ("tank_needed_j", "max")} if "tank_needed_j" in metrics else {}),
     ).reset_index()
     out["success_rate"] = out["successes"] / out["trials"]
-    out["paper"] = [
-        PAPER_OUTCOMES.get((e, m), "") if gs == "goal" else "not in the paper (DMP forcing terms not rescaled)"
-        for e, m, gs in zip(out["experiment"], out["mode"], out["goal_scaling"])
-    ]
+    out["paper"] = [paper_outcome(*r) for r in zip(out["scenario"], out["experiment"], out["cup"], out["bottle"],
+                                                  out["mode"], out["goal_scaling"])]
     return out
 
 

@@ -1,6 +1,9 @@
 # Config validation, paths and input functions shared by every rule.
 import glob
+import hashlib
+import json
 import os
+from types import SimpleNamespace
 
 from snakemake.utils import validate
 
@@ -47,7 +50,9 @@ NUMBA_CACHE = f"{INTERIM}/numba_cache"
 os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(NUMBA_CACHE))
 
 #: Config sections a rollout depends on (besides its own scenario entry).
-_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording")
+#: The learning sections are there so that a rollout can check its skill's provenance
+#: (vicdmp.pipeline.simulate.SIM_SECTIONS is the same list).
+_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
 
 
 def scenario_config(wildcards):
@@ -59,6 +64,17 @@ def scenario_config(wildcards):
     return cfg
 
 
+def scenario_config_sha256():
+    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256's recipe);
+    the metrics rule refuses a log whose metadata records another."""
+    return {
+        s: hashlib.sha256(
+            json.dumps(scenario_config(SimpleNamespace(scenario=s)), sort_keys=True, default=str).encode()
+        ).hexdigest()
+        for s in SCENARIOS
+    }
+
+
 def rollout_files(kind):
     """Every rollout's output of one kind (log, outcome; recording: the recorded trials')."""
     pattern = {
@@ -67,6 +83,14 @@ def rollout_files(kind):
         "recording": f"{REPORTS}/recordings/{{scenario}}_trial{{trial}}.rrd",
     }[kind]
     return expand(pattern, scenario=SCENARIOS, trial=RECORDED if kind == "recording" else TRIALS)
+
+
+def sim_vs_real_targets():
+    """The rule's products, or none where config sim_vs_real.dir is absent."""
+    s2r = config.get("sim_vs_real")
+    if not s2r or not os.path.isdir(s2r["dir"]):
+        return []
+    return [f"{REPORTS}/tables/sim_vs_real.csv", f"{REPORTS}/figures/sim_vs_real.png"]
 
 
 def all_targets():
@@ -82,4 +106,5 @@ def all_targets():
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",
+        *sim_vs_real_targets(),
     ]

@@ -6,7 +6,8 @@ rule metrics:
     input:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
-        code=pkg("metrics", "quaternion", "pipeline/metrics"),
+        skill=f"{INTERIM}/skill.npz",
+        code=pkg("metrics", "quaternion", "scene", "pipeline/metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -28,7 +29,13 @@ rule metrics:
             labels={"table": "damping rules"},
         ),
     params:
-        cfg={**config["experiments"], "joint_damping": config["robot"]["damping"]},
+        cfg={
+            **config["experiments"],
+            "joint_damping": config["robot"]["damping"],
+            "joint_friction": config["robot"].get("friction"),
+            "scenario_sha256": scenario_config_sha256(),
+            "timestep": config["robot"]["timestep"],
+        },
     conda:
         "../envs/vicdmp.yaml"
     log:

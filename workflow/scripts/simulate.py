@@ -6,9 +6,9 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = str(snakemake.threads)
 
-from vicdmp.pipeline import setup_logging  # noqa: E402
+from vicdmp.pipeline import setup_rule_log  # noqa: E402
 
-setup_logging(snakemake.log[0])
+setup_rule_log(snakemake.log[0])
 
 from vicdmp.pipeline.simulate import run_scenario  # noqa: E402
 

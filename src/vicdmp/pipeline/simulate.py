@@ -19,12 +19,15 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.control import resolve_controller
 from vicdmp.dmp import ExtendedDMP
-from vicdmp.fileio import atomic_path, write_table
+from vicdmp.errors import InputError
+from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
+    check_k_limits,
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -37,6 +40,53 @@ log = logging.getLogger(__name__)
 
 #: Log columns written in float64 whatever ``experiments.log_dtype`` says (time is a key for joins).
 _FLOAT64_COLUMNS = ("t",)
+
+#: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
+#: workflow/rules/common.smk: the config hash in a log's metadata is over these).
+SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
+
+
+def scenario_view(config: Mapping, scenario: str) -> dict:
+    """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
+    exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
+    exp["scenarios"] = {scenario: config["experiments"]["scenarios"][scenario]}
+    cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
+    cfg["experiments"] = exp
+    return cfg
+
+
+def check_skill(skill: ExtendedDMP, skill_path: str | os.PathLike, config: Mapping) -> None:
+    """Compare the config values the skill was learned with (its provenance) against ``config``.
+
+    Raises :class:`InputError` naming the skill file, the config key, the skill's
+    value and the config's. A skill without recorded dependencies (made by hand)
+    is logged as unchecked.
+    """
+    depends = skill.provenance.get("depends")
+    if not isinstance(depends, Mapping):
+        log.warning("%s: the skill records no config it was learned with (provenance 'depends'); not checked",
+                    skill_path)
+        return
+    for key, made_with in sorted(depends.items()):
+        section, _, name = key.partition(".")
+        if not isinstance(config.get(section), Mapping) or name not in config[section]:
+            continue  # a config without this key (a rollout by hand with a partial config)
+        now = config[section][name]
+        if now != made_with:
+            raise InputError(
+                f"{skill_path}: the skill was learned with {key} = {made_with!r}, the config has {key} = {now!r}; "
+                "rerun the learning rules (snakemake) or use the config the skill was made with"
+            )
+
+
+def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
+    """Every phase of experiments.phases must start inside the rollout [0, t_end) s."""
+    for name, (a, _b) in dict(exp.get("phases") or {}).items():
+        if a is not None and float(a) >= t_end:
+            raise InputError(
+                f"experiments.phases.{name}: starts at {a} s, but a rollout of {skill_path} ends at {t_end:g} s "
+                "(skill duration + experiments.hold); the phase would hold no sample"
+            )
 
 
 def reference_for(skill: ExtendedDMP, config: Mapping, sc, cache: dict | None = None) -> tuple[dict, dict]:
@@ -59,6 +109,7 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc, cache: dict | None = 
             q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
         )
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
+    check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
     key = None
     if cache is not None:
@@ -100,7 +151,11 @@ class _Job:
 
     def __init__(self, skill_path: str | os.PathLike, config: Mapping[str, Any]):
         self.config = config
+        self.skill_path = skill_path
         self.skill = ExtendedDMP.load(skill_path)
+        check_skill(self.skill, skill_path, config)
+        self.skill_sha256 = file_sha256(skill_path)
+        self._config_sha256: dict = {}
         self.kin = PandaKinematics.from_config(config["robot"])
         self.references: dict = {}
         self._models: dict = {}
@@ -108,6 +163,12 @@ class _Job:
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
         self.compact = dtype == "float32"
+
+    def config_sha256(self, scenario: str) -> str:
+        """Hash of the config a rollout of ``scenario`` sees (:func:`scenario_view`)."""
+        if scenario not in self._config_sha256:
+            self._config_sha256[scenario] = config_sha256(scenario_view(self.config, scenario))
+        return self._config_sha256[scenario]
 
     def model_for(self, bottle: Mapping) -> Any:
         """The scene with this trial's bottle: compiled once per bottle geometry, then its mass and
@@ -181,6 +242,9 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     sc = resolve_scenario(config, scenario, trial)
     reference, made = reference_for(job.skill, config, sc, job.references)
     exp = config["experiments"]
+    if exp.get("max_sim_time") is None:
+        _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), job.skill_path)
+    provenance = {"skill_sha256": job.skill_sha256, "config_sha256": job.config_sha256(scenario)}
     model = job.model_for(sc.bottle)
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
@@ -191,7 +255,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         "orientation": sc.orientation_noise,
         "seed": sc.seed,
     }
-    controller = {**config["controller"], **sc.controller}
+    controller = resolve_controller({**config["controller"], **sc.controller})
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
         measurement_noise=noise,
@@ -209,13 +273,16 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         status=status,
         stop_reason=info.get("stop_reason", ""),
         n_saturated=int(info.get("n_saturated", 0)),
+        n_rate_limited=int(info.get("n_rate_limited", 0)),
         n_warnings=int(info.get("n_warnings", 0)),
         wall_time_s=float(info.get("wall_time_s", np.nan)),
         cpu_time_s=float(info.get("cpu_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
+        **provenance,
     )
-    meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome,
+    meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
+            **provenance,
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if out_recording is not None:
