@@ -134,7 +134,6 @@ sim_vs_real:                   # a real execution replayed in the simulator; the
 recording:
   rate_hz: 50.0                 # Hz, viewer rate of body poses, stiffness ellipsoids, liquid and time series
   stiffness_scale: 1.0e-4       # m per N/m, half-size of the translational stiffness ellipsoid (550 N/m -> 5.5 cm)
-  all_trials: false             # true: a recording of every trial; false: of each scenario's first trial (≈ 1.4 MB each)
 
 # ---------------------------------------------------------------- where outputs go
 paths:
@@ -161,6 +160,7 @@ experiments:
     position_noise: 1.0e-4     # m, white noise on the measured TCP position
     orientation_noise: 1.0e-3  # rad, white noise on the measured TCP orientation
   max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
+  record_all_trials: false     # true: a rerun recording of every trial; false: of each scenario's first trial (≈ 1.4 MB each)
   log_dtype: float32           # float32 | float64: stored precision of the per-rollout logs' float columns (t stays float64); outcomes use the full float64 log
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
   reference_bottle: plastic    # the bottle held in the demonstrations

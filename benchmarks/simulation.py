@@ -121,7 +121,7 @@ def stage_simulation(ctx: Context) -> list[dict]:
     cfg = ctx.cfg
     sim = setup(ctx)
     model, kin, ref, q_init, dt = sim["model"], sim["kin"], sim["reference"], sim["q_init"], sim["dt"]
-    rec_cfg = {k: v for k, v in cfg.get("recording", {}).items() if k != "all_trials"}
+    rec_cfg = cfg.get("recording", {})
     tau_cols = [f"tau{i}" for i in range(7)]
 
     def episode():
@@ -223,8 +223,7 @@ def profile_target(ctx: Context):
     def whole():
         log_df, _, _ = run_episode(sim["model"], sim["kin"], sim["reference"], ctx.cfg["controller"], sim["q_init"])
         with tempfile.TemporaryDirectory(prefix="vicdmp-bench-") as tmp:
-            record_rollout(Path(tmp) / "profile.rrd", log_df, sim["model"],
-                           **{k: v for k, v in ctx.cfg.get("recording", {}).items() if k != "all_trials"})
+            record_rollout(Path(tmp) / "profile.rrd", log_df, sim["model"], **ctx.cfg.get("recording", {}))
 
     return f"controlled rollout + recording, {sim['n']} steps", whole
 

@@ -163,6 +163,7 @@ def skill_path(tmp_path_factory) -> Path:
 def _short_config(tmp_path: Path) -> Path:
     cfg = copy.deepcopy(CONFIG)
     cfg["experiments"]["max_sim_time"] = 0.4
+    cfg["experiments"]["log_dtype"] = "float64"  # the workflow's log at the replay's precision (compared to 1e-9)
     path = tmp_path / "config.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path

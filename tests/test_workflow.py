@@ -80,7 +80,7 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         png = reports / "figures" / f"{fig}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
     for sc in cfg["experiments"]["scenarios"]:
-        # one job per scenario ran both trials; only the first is recorded (recording.all_trials: false)
+        # one job per scenario ran both trials; only the first is recorded (experiments.record_all_trials: false)
         assert (reports / "recordings" / f"{sc}_trial0.rrd").stat().st_size > 0
         assert not (reports / "recordings" / f"{sc}_trial1.rrd").exists()
         assert (interim / "logs" / "simulate" / f"{sc}.log").exists()
@@ -135,7 +135,7 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
 def test_recording_every_trial_is_a_config_switch(workdir: Path):
     cfg = yaml.safe_load((workdir / "config.yaml").read_text())
     edited = copy.deepcopy(cfg)
-    edited["recording"]["all_trials"] = True
+    edited["experiments"]["record_all_trials"] = True
     (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
     try:
         out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules", "--summary").stdout

@@ -42,8 +42,8 @@ def _selected_scenarios():
 
 SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
-#: Trials with a rerun recording: the first of each scenario, or all with recording.all_trials.
-RECORDED = TRIALS if config.get("recording", {}).get("all_trials", False) else TRIALS[:1]
+#: Trials with a rerun recording: the first of each scenario, or all with experiments.record_all_trials.
+RECORDED = TRIALS if config["experiments"].get("record_all_trials", False) else TRIALS[:1]
 #: numba's on-disk cache of the compiled kernels, one project-local folder that every job (on a
 #: cluster: every node's snakemake, which reads this file again) inherits; NUMBA_CACHE_DIR wins if set.
 NUMBA_CACHE = f"{INTERIM}/numba_cache"

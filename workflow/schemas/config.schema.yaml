@@ -214,7 +214,6 @@ properties:
     properties:
       rate_hz: {$ref: "#/definitions/positive"}
       stiffness_scale: {$ref: "#/definitions/positive"}
-      all_trials: {type: boolean}
   generate:
     type: object
     properties:
@@ -230,6 +229,7 @@ properties:
       hold: {type: number, minimum: 0}
       max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
       log_dtype: {enum: [float32, float64]}
+      record_all_trials: {type: boolean}
       reference_cup: {type: string}
       reference_bottle: {type: string}
       phases:

@@ -2,7 +2,7 @@
 
 One job per scenario pays the imports, the numba cache load and the skill load
 once for all its trials; each trial still has its own log, outcome and (for the
-recorded trials, see config ``recording.all_trials``) recording, so a change to
+recorded trials, see config ``experiments.record_all_trials``) recording, so a change to
 one scenario reruns only its own job. The scene is compiled once per bottle
 geometry and job; trials whose reference inputs coincide (goal pose, stiffness
 start / goal) share one DMP rollout (with the cup goal the pose follows each
@@ -199,7 +199,7 @@ def run_scenario(
     out_logs, out_outcomes : sequence of paths
         One per trial, in the order of ``trials``.
     out_recordings : mapping trial -> path, optional
-        The trials to record (the rule: the first, or all with ``recording.all_trials``); the others get none.
+        The trials to record (the rule: the first, or all with ``experiments.record_all_trials``); the others get none.
     trials : sequence of int, optional
         Default ``range(experiments.trials)``.
 
@@ -290,8 +290,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
 
         parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
-                       recording_name=f"{scenario}/trial{trial}",
-                       **{k: v for k, v in config.get("recording", {}).items() if k != "all_trials"})
+                       recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
     with atomic_path(out_outcome) as tmp:
         tmp.write_text(json.dumps(outcome, indent=1, sort_keys=True, default=float))
     log.info("%s trial %d: status %s, success %s (%s)", scenario, trial, status, outcome["success"], outcome["reason"])
