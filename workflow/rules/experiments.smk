@@ -14,23 +14,23 @@ rule metrics:
             f"{REPORTS}/tables/rollouts.csv",
             caption="../report/rollouts.rst",
             category="3. Experiments",
-            labels={"table": "every rollout"},
+            labels={"table": "every rollout (CSV download)"},
         ),
         summary=report(
             f"{REPORTS}/tables/summary.csv",
             caption="../report/summary.rst",
             category="3. Experiments",
-            labels={"table": "success summary vs paper"},
+            labels={"table": "success summary vs paper (CSV download)"},
         ),
         damping=report(
             f"{REPORTS}/tables/damping.csv",
             caption="../report/damping.rst",
             category="2. Simulation",
-            labels={"table": "damping rules"},
+            labels={"table": "damping rules (CSV download)"},
         ),
     params:
         cfg={
-            **config["experiments"],
+            **{k: v for k, v in config["experiments"].items() if k != "scenarios"},
             "joint_damping": config["robot"]["damping"],
             "joint_friction": config["robot"].get("friction"),
             "scenario_sha256": scenario_config_sha256(),
@@ -49,9 +49,10 @@ rule metrics:
 rule figures_experiments:
     input:
         metrics=f"{REPORTS}/tables/rollouts.parquet",
+        summary=f"{REPORTS}/tables/summary.csv",
         logs=rollout_files("log"),
         skill=f"{INTERIM}/skill.npz",
-        code=pkg("plots_experiments", "metrics", "pipeline/figures_experiments"),
+        code=pkg("plots_experiments", "plot_style", "metrics", "stats", "outcome", "pipeline/figures_experiments"),
     output:
         e1=report(
             f"{REPORTS}/figures/e1_tracking.png",
@@ -72,7 +73,7 @@ rule figures_experiments:
             labels={"figure": "E3 stiffness and outcomes"},
         ),
     params:
-        cfg=config,
+        cfg=figure_params(config),
     conda:
         "../envs/vicdmp.yaml"
     log:
@@ -81,3 +82,49 @@ rule figures_experiments:
         f"{LOGS}/benchmarks/figures_experiments.tsv"
     script:
         "../scripts/figures_experiments.py"
+
+
+rule report_pages:
+    input:
+        rollouts=f"{REPORTS}/tables/rollouts.csv",
+        summary=f"{REPORTS}/tables/summary.csv",
+        damping=f"{REPORTS}/tables/damping.csv",
+        e1=f"{REPORTS}/figures/e1_tracking.png",
+        e2=f"{REPORTS}/figures/e2_generalization.png",
+        e3=f"{REPORTS}/figures/e3_heavy_bottle.png",
+        code=pkg("report_tables", "plots_experiments", "pipeline/report_pages"),
+    output:
+        results=report(
+            f"{REPORTS}/results.html",
+            caption="../report/results.rst",
+            category="0. Results",
+            labels={"page": "results at a glance"},
+        ),
+        rollouts=report(
+            f"{REPORTS}/tables/rollouts.html",
+            caption="../report/rollouts.rst",
+            category="3. Experiments",
+            labels={"table": "every rollout (sortable)"},
+        ),
+        summary=report(
+            f"{REPORTS}/tables/summary.html",
+            caption="../report/summary.rst",
+            category="3. Experiments",
+            labels={"table": "success summary vs paper (sortable)"},
+        ),
+        damping=report(
+            f"{REPORTS}/tables/damping.html",
+            caption="../report/damping.rst",
+            category="2. Simulation",
+            labels={"table": "damping rules (sortable)"},
+        ),
+    params:
+        cfg={"scene": {"cup": config["scene"]["cup"]}, **({"outcome": config["outcome"]} if "outcome" in config else {})},
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/report_pages.log",
+    benchmark:
+        f"{LOGS}/benchmarks/report_pages.tsv"
+    script:
+        "../scripts/report_pages.py"
