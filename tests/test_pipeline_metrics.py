@@ -39,14 +39,14 @@ def rollouts(skill_path, tmp_path_factory) -> Path:
 
 def _params(cfg: dict) -> dict:
     return {**cfg["experiments"], "joint_damping": cfg["robot"]["damping"], "timestep": cfg["robot"]["timestep"],
-            "scenario_sha256": {s: config_sha256(scenario_view(cfg, s)) for s in SCENARIOS}}
+            "scenario_sha256": {s: config_sha256(scenario_view(cfg, s)) for s in SCENARIOS}, "seed": cfg["seed"]}
 
 
 def _metrics(root: Path, skill: Path, out: Path, cfg: dict | None = None) -> None:
     logs = [root / s / "trial0.parquet" for s in SCENARIOS]
     outcomes = [root / s / "trial0.json" for s in SCENARIOS]
     metrics_run(logs, outcomes, out / "rollouts.parquet", out / "rollouts.csv", out / "summary.csv",
-                out / "damping.csv", _params(cfg or _config()), skill_path=skill)
+                out / "damping.csv", _params(cfg or _config()), skill_path=skill, out_sensitivity=out / "sensitivity.csv")
 
 
 def _copy(rollouts: Path, tmp_path: Path) -> Path:
@@ -62,7 +62,7 @@ def _nothing_written(out: Path) -> bool:
 def test_valid_rollouts_give_the_tables(rollouts, skill_path, tmp_path):
     _metrics(rollouts, skill_path, tmp_path / "tables")
     assert sorted(p.name for p in (tmp_path / "tables").iterdir()) == [
-        "damping.csv", "rollouts.csv", "rollouts.parquet", "summary.csv"]
+        "damping.csv", "rollouts.csv", "rollouts.parquet", "sensitivity.csv", "summary.csv"]
 
 
 def test_a_log_copied_over_another_scenarios_is_refused(rollouts, skill_path, tmp_path):

@@ -93,7 +93,13 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert sorted(metrics["scenario"]) == sorted(2 * list(cfg["experiments"]["scenarios"]))
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
-    assert {"success_rate", "paper"} <= set(summary.columns)
+    assert {"success_rate", "success_rate_lo", "success_rate_hi", "paper", "pour_pos_mean_mm_lo",
+            "pour_pos_mean_mm_hi"} <= set(summary.columns)
+    assert (summary["success_rate_lo"] <= summary["success_rate"]).all()
+    assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
+    sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
+    grid = cfg["experiments"]["success"]["sensitivity"]
+    assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
     # every table also as a page of the report, and the results page with the summary and figures
     for table in ("rollouts", "summary", "damping"):
         page = (reports / "tables" / f"{table}.html").read_text()
@@ -151,6 +157,18 @@ def test_recording_every_trial_is_a_config_switch(workdir: Path):
     assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
     for sc in cfg["experiments"]["scenarios"]:
         assert f"recordings/{sc}_trial1.rrd" in out, out
+
+
+def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["success"]["sensitivity"]["contact_force_max"] = [0.0, 1.0]
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert "simulate" not in jobs and jobs.get("metrics") == 1, jobs
 
 
 def test_lint_is_clean(workdir: Path):

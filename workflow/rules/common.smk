@@ -59,6 +59,8 @@ def scenario_config(wildcards):
     """The config a rollout of one scenario sees: editing another scenario reruns nothing here."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     exp["scenarios"] = {wildcards.scenario: config["experiments"]["scenarios"][wildcards.scenario]}
+    # the thresholds of the sensitivity table are the metrics' business: editing them reruns no rollout
+    exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
     cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
@@ -116,6 +118,7 @@ def all_targets():
         f"{REPORTS}/tables/rollouts.csv",
         f"{REPORTS}/tables/summary.csv",
         f"{REPORTS}/tables/damping.csv",
+        f"{REPORTS}/tables/sensitivity.csv",
         f"{REPORTS}/figures/e1_tracking.png",
         f"{REPORTS}/figures/e2_generalization.png",
         f"{REPORTS}/figures/e3_heavy_bottle.png",

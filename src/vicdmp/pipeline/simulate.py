@@ -33,6 +33,7 @@ from vicdmp.scenario import (
     payload_stiffness,
     resolve_scenario,
     stiffness_targets,
+    trial_scene,
 )
 from vicdmp.scene import build_model, set_bottle_mass
 
@@ -50,6 +51,8 @@ def scenario_view(config: Mapping, scenario: str) -> dict:
     """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     exp["scenarios"] = {scenario: config["experiments"]["scenarios"][scenario]}
+    if "success" in exp:  # the sensitivity grid is the metrics' business
+        exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
     cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
     cfg["experiments"] = exp
     return cfg
@@ -170,13 +173,16 @@ class _Job:
             self._config_sha256[scenario] = config_sha256(scenario_view(self.config, scenario))
         return self._config_sha256[scenario]
 
-    def model_for(self, bottle: Mapping) -> Any:
-        """The scene with this trial's bottle: compiled once per bottle geometry, then its mass and
-        centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`; equal to a fresh build)."""
-        key = json.dumps({k: v for k, v in bottle.items() if k not in ("mass", "com")}, sort_keys=True, default=float)
+    def model_for(self, scene: Mapping, bottle: Mapping) -> Any:
+        """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
+        then the bottle's mass and centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`;
+        equal to a fresh build). Trials that move the cups each compile their own."""
+        key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}],
+                         sort_keys=True, default=float)
         model = self._models.get(key)
         if model is None:
-            model = self._models[key] = build_model(self.config["robot"], self.config["scene"], bottle)
+            self._models.clear()  # one scene at a time: a job whose trials move the cups keeps no stale models
+            model = self._models[key] = build_model(self.config["robot"], scene, bottle)
         else:
             set_bottle_mass(model, bottle)
         return model
@@ -245,7 +251,8 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     if exp.get("max_sim_time") is None:
         _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), job.skill_path)
     provenance = {"skill_sha256": job.skill_sha256, "config_sha256": job.config_sha256(scenario)}
-    model = job.model_for(sc.bottle)
+    scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
+    model = job.model_for(scene, sc.bottle)
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
@@ -260,7 +267,9 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
         measurement_noise=noise,
     )
-    outcome = pour_outcome(log_df, config["scene"], sc.bottle, sc.cup)
+    criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+    parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
+    outcome = pour_outcome(log_df, scene, sc.bottle, sc.cup, parcels=parcels, **criterion)
     outcome.update(
         scenario=scenario,
         trial=int(trial),
@@ -268,6 +277,9 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         cup=sc.cup,
         bottle=sc.bottle_name,
         bottle_mass=sc.bottle["mass"],
+        bottle_com=sc.bottle["com"],
+        cups=sc.cups,
+        q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness["mode"],
         damping_rule=controller["damping"],
         status=status,
@@ -288,7 +300,6 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     if out_recording is not None:
         from vicdmp.recording import record_rollout  # rerun's import only where a recording is written
 
-        parcels = pour_parcels(log_df, config["scene"], sc.bottle, sc.cup)
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
                        recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
     with atomic_path(out_outcome) as tmp:
