@@ -180,6 +180,8 @@ experiments:
       contact_force_max: [0.0, 0.75, 2.0, 5.0, 10.0, 20.0]   # N (0: any touch fails)
   max_sim_time: null           # s; truncates every episode (tests, quick looks); null = the whole skill + hold
   q_seed: [-0.64, -0.89, 0.45, -2.22, 1.38, 2.81, -0.22]  # rad, IK seed of the start pose (TCP x up at (0.43, 0, 0.78)) and so the posture the null space holds: a branch that reaches every cup without joints 1 and 3 turning to their limits; null = robot.q_home
+  record_all_trials: false     # true: a rerun recording of every trial; false: of each scenario's first trial (≈ 1.4 MB each)
+  log_dtype: float32           # float32 | float64: stored precision of the per-rollout logs' float columns (t stays float64); outcomes use the full float64 log
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
   reference_bottle: plastic    # the bottle held in the demonstrations
   phases:                      # s on the skill's timeline; METHOD.md §7: compliant reach ~first 4 s, stiff pour later

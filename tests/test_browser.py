@@ -79,8 +79,10 @@ def test_report_description_starts_inside_a_1000_px_window(report_html, tmp_path
         assert 0 <= info[h]["top"] < h, info[h]
         assert Path(info[h]["screenshot"]).stat().st_size > 10_000
     assert heading[0] == "vicdmp: a variable-impedance pouring skill" and 0 <= heading[1] < 700
-    # The recordings are a real list: one item per scenario, one link per trial in each.
-    assert items == [CONFIG["experiments"]["trials"]] * len(CONFIG["experiments"]["scenarios"])
+    # The recordings are a real list: one item per scenario, one link per recorded trial in each
+    # (the first, or every one with experiments.record_all_trials).
+    exp = CONFIG["experiments"]
+    assert items == [exp["trials"] if exp.get("record_all_trials") else 1] * len(exp["scenarios"])
 
 
 def _short_log(n: int = 1500) -> pd.DataFrame:

@@ -23,14 +23,14 @@ pytestmark = pytest.mark.slow
 
 
 def tiny_config() -> dict:
-    """The default config, shrunk: the project's demos on a coarse grid, three short rollouts."""
+    """The default config, shrunk: the project's demos on a coarse grid, three scenarios of two short trials."""
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str(REPO / "data" / "demos")
     cfg["align"]["rate"] = 20.0
     cfg["gmr"].update(n_init=1, rate=100.0)
     cfg["dmp"]["n_basis"] = 30
     exp = cfg["experiments"]
-    exp["trials"] = 1
+    exp["trials"] = 2
     exp["max_sim_time"] = 0.3
     exp["scenarios"] = {
         "t_e1": {"experiment": "E1", "sweep": "translation", "cup": "middle", "bottle": "plastic",
@@ -83,12 +83,17 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         png = reports / "figures" / f"{fig}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
     for sc in cfg["experiments"]["scenarios"]:
+        # one job per scenario ran both trials; only the first is recorded (experiments.record_all_trials: false)
         assert (reports / "recordings" / f"{sc}_trial0.rrd").stat().st_size > 0
-        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
-        assert outcome["status"] == "ok", outcome
-        assert outcome["scenario"] == sc
+        assert not (reports / "recordings" / f"{sc}_trial1.rrd").exists()
+        assert (interim / "logs" / "simulate" / f"{sc}.log").exists()
+        for trial in (0, 1):
+            outcome = json.loads((interim / "rollouts" / sc / f"trial{trial}.json").read_text())
+            assert outcome["status"] == "ok", outcome
+            assert outcome["scenario"] == sc and outcome["trial"] == trial
+    assert any((interim / "numba_cache").rglob("*.nbi")), "the jobs' shared numba cache is empty"
     metrics = pd.read_csv(reports / "tables" / "rollouts.csv")
-    assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
+    assert sorted(metrics["scenario"]) == sorted(2 * list(cfg["experiments"]["scenarios"]))
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
     assert {"success_rate", "success_rate_lo", "success_rate_hi", "paper", "pour_pos_mean_mm_lo",
@@ -145,6 +150,21 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
 
 
+def test_recording_every_trial_is_a_config_switch(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["record_all_trials"] = True
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules", "--summary").stdout
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    for sc in cfg["experiments"]["scenarios"]:
+        assert f"recordings/{sc}_trial1.rrd" in out, out
+
+
 def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
     cfg = yaml.safe_load((workdir / "config.yaml").read_text())
     edited = copy.deepcopy(cfg)
@@ -176,8 +196,8 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
-    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
-    assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+    jobs = {p[0]: int(p[1]) for p in (line.split() for line in proc.stdout.splitlines()) if len(p) == 2 and p[1].isdigit()}
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), proc.stdout  # one job per scenario
 
 
 @pytest.mark.skipif(not (REPO.parent / "shared" / "demos" / "franka-pouring").is_dir(),

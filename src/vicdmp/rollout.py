@@ -316,9 +316,9 @@ def run_episode(
         ``n_saturated_joints`` (sum of clipped joints over steps), ``n_rate_limited``
         (steps with a rate-limited torque), ``n_warnings``
         (MuJoCo warnings), ``warnings`` {name: count}, ``stop_step``,
-        ``stop_reason`` (text), ``wall_time_s``, ``step_cost_s``, ``max_contact_force``,
-        ``n_tank_refused`` (steps whose stiffness increase the energy tank refused),
-        ``tank_final_j`` (NaN without the tank).
+        ``stop_reason`` (text), ``wall_time_s`` and ``cpu_time_s`` (the loop's, this thread's CPU),
+        ``step_cost_s``, ``max_contact_force``, ``n_tank_refused`` (steps whose stiffness increase
+        the energy tank refused), ``tank_final_j`` (NaN without the tank).
     """
     dt = float(model.opt.timestep)
     ref = check_reference(reference, dt)
@@ -455,7 +455,7 @@ def run_episode(
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
 
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.thread_time()
     n_done = n
     stepped = True  # the last executed row went through mj_step (its mouth state is after it)
     for i in range(n):
@@ -494,6 +494,7 @@ def run_episode(
             n_done = i + 1
             break
     wall = time.perf_counter() - t_start
+    cpu = time.thread_time() - cpu_start
     if bar is not None:
         bar.close()
     if stepped and has_mouth:  # the kernel logs row i's mouth at step i + 1: the last row's here
@@ -546,6 +547,7 @@ def run_episode(
         "stop_reason": reason,
         "stopped_by_callback": stopped_by_callback,
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
         "step_cost_s": wall / max(n_done, 1),
         "max_contact_force": max_force,
         "n_tank_refused": int(iws[kernels.I_NREFUSED]),

@@ -272,6 +272,8 @@ properties:
       selected: {type: [array, "null"], items: {type: string}}
       hold: {type: number, minimum: 0}
       max_sim_time: {type: [number, "null"], exclusiveMinimum: 0}
+      log_dtype: {enum: [float32, float64]}
+      record_all_trials: {type: boolean}
       reference_cup: {type: string}
       q_seed: {type: [array, "null"], items: {type: number}, minItems: 7, maxItems: 7}   # rad
       reference_bottle: {type: string}
