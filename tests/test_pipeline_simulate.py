@@ -98,8 +98,9 @@ def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
             # the job's scene is compiled once and its bottle reweighted per trial (scene.set_bottle_mass)
             pd.testing.assert_frame_equal(together, single, check_exact=True)
             timing = ("wall_time_s", "cpu_time_s", "step_cost_s")
-            assert {k: v for k, v in outcome.items() if k not in timing} == \
-                   {k: v for k, v in alone.items() if k not in timing}
+            # compared as JSON, as they are written (NaN fields, e.g. a disabled tank's level, compare equal)
+            assert json.dumps({k: v for k, v in outcome.items() if k not in timing}, sort_keys=True, default=float) == \
+                   json.dumps({k: v for k, v in alone.items() if k not in timing}, sort_keys=True, default=float)
             assert json.loads((job / f"{t}.json").read_text())["trial"] == t
         made = [{k: v for k, v in o["reference"].items() if k != "payload_min_stiffness"} for o in outcomes]
         if scenario == "e2_left":  # one reference for all trials

@@ -214,13 +214,13 @@ def test_real_recordings_overlay_runs_every_experiment(tmp_path: Path):
     (wd / "real.yaml").write_text(yaml.safe_dump(overlay, sort_keys=False))
     proc = snakemake(wd, "-n", "--cores", "2", "--configfile", str(wd / "real.yaml"))
     out = proc.stdout
-    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
+    n_scenarios = len(cfg["experiments"]["scenarios"])  # one simulate job per scenario runs all its trials
     jobs = {}
     for line in out.splitlines():
         parts = line.split()
         if len(parts) == 2 and parts[1].isdigit():
             jobs[parts[0]] = int(parts[1])
-    assert jobs.get("simulate") == n_rollouts and jobs.get("metrics") == 1 and jobs.get("figures_experiments") == 1, out
+    assert jobs.get("simulate") == n_scenarios and jobs.get("metrics") == 1 and jobs.get("figures_experiments") == 1, out
     assert "reports/real/tables/summary.csv" in out and "reports/real/figures/e3_heavy_bottle.png" in out
     assert "data/interim/real/skill.npz" in out
 
