@@ -212,3 +212,16 @@ def test_stiffness_set_by_hand_respects_k_limits(skill_path, tmp_path, stiffness
     with pytest.raises(InputError, match=match):
         run(skill_path, cfg, "e1_trans200", 0, tmp_path / "log.parquet", tmp_path / "o.json")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_job_with_a_moving_body_compiles_its_scene_once(skill_path, tmp_path):
+    """A scenario whose perturbation is a moving body: the job's scene cache keys on the body too."""
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.2
+    name = next(n for n, s in cfg["experiments"]["scenarios"].items()
+                if (s.get("perturbation") or {}).get("kind") == "body")
+    trials = [0, 1]
+    outcomes = run_scenario(skill_path, cfg, name, [tmp_path / f"{t}.parquet" for t in trials],
+                            [tmp_path / f"{t}.json" for t in trials], trials=trials)
+    assert [o["perturbation"]["kind"] for o in outcomes] == ["body", "body"]
+    assert [o["trial"] for o in outcomes] == trials

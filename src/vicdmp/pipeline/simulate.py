@@ -208,7 +208,7 @@ class _Job:
         then the bottle's mass and centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`;
         equal to a fresh build). Trials that move the cups each compile their own."""
         key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}, obstacle],
-                         sort_keys=True, default=float)
+                         sort_keys=True, default=lambda o: np.asarray(o, dtype=float).tolist())
         model = self._models.get(key)
         if model is None:
             self._models.clear()  # one scene at a time: a job whose trials move the cups keeps no stale models
