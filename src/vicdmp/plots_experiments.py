@@ -56,13 +56,18 @@ def stiffness_label(stiffness: Mapping) -> str:
 def success_criterion(config: Mapping) -> str:
     """The success criterion of a pour in words, with its numbers from the config.
 
-    Reads ``outcome.min_fraction`` when the config has one (a graded criterion:
-    that share of the released liquid in the target cup), otherwise the
-    all-or-nothing criterion of :mod:`vicdmp.outcome`; the opening is the
-    cup's ``radius − wall`` of ``scene.cup``.
+    Reads ``experiments.success`` (the graded criterion of
+    :func:`vicdmp.outcome.pour_success`: spill tolerance and contact-force
+    threshold) when the config has it, otherwise ``outcome.min_fraction`` or the
+    all-or-nothing criterion; the opening is the cup's ``radius − wall`` of ``scene.cup``.
     """
     cup = config["scene"]["cup"]
     opening_mm = 1e3 * (float(cup["radius"]) - float(cup["wall"]))
+    success = (config.get("experiments") or {}).get("success")
+    if success is not None:
+        return (f"A pour succeeds when liquid left the bottle, at most {100.0 * float(success['spill_tolerance']):g} % "
+                f"of the poured volume landed outside the target cup's opening (radius {opening_mm:g} mm) and no "
+                f"bottle–cup or bottle–table contact force exceeded {float(success['contact_force_max']):g} N.")
     graded = (config.get("outcome") or {}).get("min_fraction")
     liquid = (f"≥ {100.0 * float(graded):g} % of the released liquid" if graded is not None
               else "every liquid parcel (all or nothing)")
