@@ -64,7 +64,8 @@ def test_gmr_stage_same_as_gmr_library(ctx):
     (row,) = learning.stage_gmr(ctx)
     assert row["max_abs_dmu_m"] < 1e-9
     assert row["rel_dSigma"] < 1e-9
-    assert row["met"] in ("yes", "NO")  # a timing verdict is printed, never asserted
+    # the verdict printed follows the measured ratio and the target (>= 100x, same to 1e-9); never a timed assertion
+    assert row["met"] == ("yes" if 1.0 / row["ratio"] >= 100.0 else "NO")
 
 
 def test_dmp_stage_and_output(ctx, tmp_path, capsys):

@@ -55,3 +55,51 @@ def test_export_refuses_a_skill_learned_with_another_config(tmp_path, capsys):
     assert code == 2
     assert "learned with align.T = 6.0, the config has align.T = 11.0" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _short_config(tmp_path: Path, max_sim_time: float = 0.2) -> Path:
+    import yaml
+
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    cfg["experiments"]["max_sim_time"] = max_sim_time
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return path
+
+
+def test_simulate_writes_log_outcome_and_recording_and_exits_0_when_ok(skill_path, tmp_path):
+    import json
+
+    import pandas as pd
+
+    from vicdmp import cli
+    from vicdmp.recording import read_back
+
+    out = tmp_path / "out"
+    code = cli.main(["simulate", "--config", str(_short_config(tmp_path)), "--skill", str(skill_path),
+                     "--scenario", "e2_left", "--trial", "1", "--out", str(out)])
+    stem = out / "e2_left_trial1"
+    outcome = json.loads(stem.with_suffix(".json").read_text())
+    assert outcome["status"] == "ok" and code == 0
+    log = pd.read_parquet(stem.with_suffix(".parquet"))
+    assert log["t"].iloc[-1] == pytest.approx(0.2, abs=0.01)
+    rec = read_back(stem.with_suffix(".rrd"))
+    times = [v["sim_time"] for k, v in rec.items() if not k.startswith("_") and v.get("sim_time") is not None]
+    assert times and max(float(t.max()) for t in times) <= log["t"].iloc[-1] + 1e-9
+
+
+def test_simulate_exits_1_when_the_rollout_status_is_not_ok(skill_path, tmp_path, monkeypatch):
+    from vicdmp import cli
+    from vicdmp.pipeline import simulate
+
+    calls = []
+
+    def diverged(*args, **kwargs):
+        calls.append(args)
+        return {"status": "diverged", "success": False, "reason": "joint velocity not finite"}
+
+    monkeypatch.setattr(simulate, "run", diverged)
+    code = cli.main(["simulate", "--config", str(REPO / "config.yaml"), "--skill", str(skill_path),
+                     "--scenario", "e2_left", "--out", str(tmp_path), "--no-recording"])
+    assert code == 1 and len(calls) == 1
+    assert calls[0][-1] is None  # --no-recording: no .rrd path handed on

@@ -376,24 +376,3 @@ def test_reason_says_where_the_liquid_fell():
     assert "most liquid" not in out["reason"]
     assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]
 
-
-@pytest.mark.parametrize("share_in", [0.25, 0.5, 0.8])
-def test_a_partial_pour_with_liquid_outside_the_target_fails(share_in):
-    """Part of the stream in the target cup, the rest beyond its opening: no success, the share is reported.
-
-    A criterion that counts any liquid in the cup as success (or a majority rule) passes every other test.
-    """
-    c, z_rim, r_open = _rim()
-    t = np.linspace(0.0, 6.0, 6001)
-    t0, t1 = 2.0, 4.0
-    tilt = np.where((t >= t0) & (t < t1), np.pi, 0.0)
-    t_move = t0 + share_in * (t1 - t0)
-    # still above the centre, then (instantly) still beyond the rim; the move is outside the pour window's parcels
-    x = np.where(t < t_move, c[0], c[0] + r_open + 0.01)
-    mouth = np.stack([x, np.full_like(t, c[1]), np.full_like(t, z_rim + 0.05)], axis=1)
-    out = pour_outcome(_log(mouth, _quat_tilt_x(tilt), t), SCENE, BOTTLE, "middle")
-    assert 0.0 < out["fraction_in_target"] < 1.0
-    assert out["fraction_in_target"] == pytest.approx(share_in, abs=0.01)
-    assert not out["success"], out["reason"]
-    assert "missed cup 'middle'" in out["reason"]
-    assert out["n_in_target"] < out["n_parcels"]

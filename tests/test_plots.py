@@ -173,3 +173,31 @@ def test_learning_figures_share_the_style_time_label_and_legend_swatches(tmp_pat
     fig.canvas.draw()
     for ax in fig.axes[:4]:  # legends to the right of their axes, not over the curves
         assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1 - 1
+
+
+def test_stiffness_figure_plots_the_table_it_is_given(tmp_path):
+    """By value: each panel's lines are the table's columns (scaled to the axis unit), labelled, with the bounds."""
+    df = _stiffness_df()
+    fig = plot_stiffness(df, tmp_path / "s.png", translation_bounds=(200.0, 550.0), rotation_bounds=(10.0, 20.0))
+    axes = [ax for ax in fig.axes if ax.get_lines()]
+    assert len(axes) == 4
+    expect = [(["dx", "dy", "dz"], 1e3, "mm", None), (["drx", "dry", "drz"], 360.0 / np.pi, "deg", None),
+              (["kx", "ky", "kz"], 1.0, "N/m", (200.0, 550.0)), (["krx", "kry", "krz"], 1.0, "N·m/rad", (10.0, 20.0))]
+    t = df["t"].to_numpy()
+    for ax, (names, scale, unit, bounds) in zip(axes, expect):
+        assert ax.get_ylabel() == unit
+        data = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == len(t)]
+        assert len(data) == 3
+        for ln, name in zip(data, names):
+            np.testing.assert_allclose(ln.get_xdata(), t)
+            np.testing.assert_allclose(ln.get_ydata(), df[name].to_numpy() * scale)
+            assert ln.get_label() == f"${name[0]}_{{{name[1:]}}}$"
+        legend = ax.get_legend() or next((lg for lg in fig.legends), None)
+        if legend is not None:
+            assert {tx.get_text() for tx in legend.get_texts()} >= {ln.get_label() for ln in data}
+        flat = sorted(float(ln.get_ydata()[0]) for ln in ax.get_lines() if len(ln.get_xdata()) == 2)
+        assert flat == ([] if bounds is None else list(bounds))
+        if bounds is not None:
+            lo, hi = ax.get_ylim()
+            assert lo < bounds[0] and hi > bounds[1]
+    assert all(ax.get_xlabel() for ax in axes[2:])

@@ -54,11 +54,15 @@ def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.Compl
 
 def planned_jobs(workdir: Path) -> dict[str, int]:
     """Rule name -> count of jobs a dry run would execute."""
-    out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules").stdout
+    return job_counts(snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules").stdout)
+
+
+def job_counts(out: str, total: bool = False) -> dict[str, int]:
+    """Rule name -> job count parsed from the table of ``snakemake -n --quiet rules`` (and ``total`` if asked)."""
     jobs: dict[str, int] = {}
     for line in out.splitlines():
         parts = line.split()
-        if len(parts) == 2 and parts[1].isdigit() and parts[0] not in ("total", "job"):
+        if len(parts) == 2 and parts[1].isdigit() and parts[0] != "job" and (total or parts[0] != "total"):
             jobs[parts[0]] = int(parts[1])
     return jobs
 
@@ -170,8 +174,12 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
+    jobs = job_counts(proc.stdout, total=True)
+    # one simulate job per rollout (scenario x trial), the per-run rules once
     n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
-    assert f"simulate" in proc.stdout and str(n_rollouts) in proc.stdout, proc.stdout
+    assert jobs.get("simulate") == n_rollouts, proc.stdout
+    assert jobs.get("metrics") == 1 and jobs.get("all") == 1, proc.stdout
+    assert jobs["total"] == sum(v for k, v in jobs.items() if k != "total"), proc.stdout
 
 
 def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
