@@ -375,4 +375,3 @@ def test_reason_says_where_the_liquid_fell():
     assert share == pytest.approx(0.23, abs=0.01)  # ~350 parcels of ~0.3 % each, the jump blurs one or two
     assert "most liquid" not in out["reason"]
     assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]
-
