@@ -40,8 +40,8 @@ MODULES: dict[str, list[str]] = {
     "scenario": ["tests/test_scenario.py"],
     "metrics": ["tests/test_metrics.py", "tests/test_pipeline_metrics.py"],
 }
-# numba-compiled: mutmut's trampolines cannot run inside @njit code; the kernel's arithmetic is
-# checked against the numpy reference controller in tests/test_control.py instead.
+# numba-compiled: mutmut's trampolines cannot run inside @njit code; the compiled loop is checked
+# against a numpy reference episode in tests/test_rollout.py instead.
 NOT_MUTATED = ["_kernels"]
 
 CONFIG = """[tool.mutmut]

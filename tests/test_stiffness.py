@@ -120,3 +120,75 @@ def test_pipeline_run(tmp_path):
     assert meta["translation"] == TRANS
     run(tmp_path / "gmr.npz", tmp_path / "a.parquet", {**params, "variant": "authors"})
     assert read_table(tmp_path / "a.parquet")[1]["units"]["dx"] == "m^2"
+
+
+# ------------------------------------------------ contracts pinned down by mutation testing (benchmarks/mutation.py)
+def test_column_units_of_both_variants():
+    from vicdmp.stiffness import _ROT_SPREAD, column_units
+
+    std = column_units()
+    assert std == column_units("std")
+    assert std["t"] == "s"
+    assert [std[f"k{a}"] for a in "xyz"] == ["N/m"] * 3 and [std[f"kr{a}"] for a in "xyz"] == ["N·m/rad"] * 3
+    assert [std[f"d{a}"] for a in "xyz"] == ["m"] * 3 and [std[f"dr{a}"] for a in "xyz"] == [_ROT_SPREAD] * 3
+    assert len(std) == 13
+    auth = column_units("authors")
+    assert [auth[f"d{a}"] for a in "xyz"] == ["m^2"] * 3
+    assert [auth[f"dr{a}"] for a in "xyz"] == [f"({_ROT_SPREAD})^2"] * 3
+    with pytest.raises(ValueError, match=r"stiffness\.variant: expected one of \('std', 'authors'\), got 'var'"):
+        column_units("var")
+
+
+def test_indicator_input_checks_name_the_problem():
+    with pytest.raises(ValueError, match=r"d: expected shape \(n,\) or \(n, m\) with n >= 1, got \(0,\)"):
+        stiffness_indicator(np.zeros(0), 1.0, 2.0)
+    with pytest.raises(ValueError, match=r"d: expected shape .* got \(2, 2, 2\)"):
+        stiffness_indicator(np.ones((2, 2, 2)), 1.0, 2.0)
+    for bad in ([0.1, np.nan], [0.1, -0.01]):  # each condition on its own
+        with pytest.raises(ValueError, match="^d: expected finite, non-negative spreads$"):
+            stiffness_indicator(np.array(bad), 1.0, 2.0)
+    with pytest.raises(ValueError, match="d_min/d_max: expected d_min <= d_max"):
+        stiffness_indicator(np.array([0.1, 0.2]), 1.0, 2.0, d_min=0.3, d_max=0.2)
+    # one sample is a valid (constant) profile
+    np.testing.assert_array_equal(stiffness_indicator(np.array([0.1]), 1.0, 2.0), [2.0])
+
+
+def test_indicator_with_per_column_range_and_a_constant_column_is_exact_without_warnings():
+    import warnings
+
+    d = np.array([[0.0, 1.0, 0.5], [0.5, 1.0, 0.5], [1.0, 1.0, 0.5]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no 0/0 on the constant columns
+        k = stiffness_indicator(d, 10.0, 50.0, d_min=np.array([0.0, 0.0, 0.5]), d_max=np.array([1.0, 2.0, 0.5]))
+    np.testing.assert_allclose(k[:, 0], [50.0, 20.0, 10.0])
+    np.testing.assert_allclose(k[:, 1], 40.0 * 0.25 + 10.0)  # (d - d_max)^2 / span^2 = 1/4
+    np.testing.assert_array_equal(k[:, 2], 50.0)
+
+
+def test_bounds_checks_name_the_key():
+    from vicdmp.stiffness import validate_bounds
+
+    with pytest.raises(ValueError, match=r"^kmin: expected a number, got 'a'$"):
+        validate_bounds("a", 5.0)
+    with pytest.raises(ValueError, match=r"^kmax: expected a finite stiffness > kmin = 5.0, got 5.0$"):
+        validate_bounds(5.0, 5.0)
+    assert validate_bounds(1, 2) == (1.0, 2.0)
+
+
+def test_profiles_reject_a_bounds_mapping_without_kmin():
+    n = 4
+    res = {"t": np.arange(n, dtype=float), "Sigma_p": np.tile(np.eye(3), (n, 1, 1)),
+           "Sigma_u": np.tile(np.eye(3), (n, 1, 1))}
+    with pytest.raises(ValueError, match=r"stiffness\.translation: expected a mapping with kmin and kmax"):
+        stiffness_profiles(res, {"kmax": 5.0}, {"kmin": 1.0, "kmax": 2.0})
+
+
+def test_profiles_tolerate_negative_roundoff_on_the_covariance_diagonal():
+    n = 5
+    s = np.linspace(1e-4, 4e-4, n)
+    Sigma = np.einsum("n,ij->nij", s, np.eye(3))
+    Sigma[2, 0, 0] = -1e-19  # eigen-roundoff of a near-singular GMR covariance
+    res = {"t": np.arange(n, dtype=float), "Sigma_p": Sigma, "Sigma_u": Sigma.copy()}
+    df = stiffness_profiles(res, {"kmin": 200.0, "kmax": 550.0}, {"kmin": 10.0, "kmax": 20.0})
+    assert df["dx"].iloc[2] == 0.0 and df["kx"].iloc[2] == 550.0
+    assert np.all(np.isfinite(df.to_numpy()))
