@@ -195,3 +195,17 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     assert "Traceback (most recent call last)" in text
     assert f"InputError: demonstration directory '{empty}': no file matches '*.parquet'" in text
     assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()
+
+
+def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
+    cfg = tiny_config()
+    cfg["experiments"]["trials"] = 2
+    cfg["experiments"]["selected"] = ["t_e2"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    jobs = planned_jobs(tmp_path)
+    assert jobs.get("simulate") == 2, jobs  # the selected scenario's two trials, not the other scenarios'
+    cfg["experiments"]["selected"] = ["t_e2", "no_such"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    proc = snakemake(tmp_path, "-n", "--cores", "1", check=False)
+    assert proc.returncode != 0
+    assert "experiments.selected: unknown scenarios ['no_such']" in proc.stdout + proc.stderr
