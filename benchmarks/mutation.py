@@ -121,7 +121,12 @@ def main(argv: list[str] | None = None) -> int:
         score = "n/a" if res["score"] is None else f"{100 * res['score']:.1f} %"
         print(f"{module}: {res['killed']}/{res['checked']} killed ({score}), {len(res['survivors'])} survivors, "
               f"{res['wall_s']} s{'' if finished else ' (stopped at --max-minutes)'}")
-    json_path.write_text(json.dumps(report, indent=1))
+        _write(out_dir, report)  # after each module: a long run can be stopped without losing the done ones
+    return 0
+
+
+def _write(out_dir: Path, report: dict) -> None:
+    (out_dir / "mutation.json").write_text(json.dumps(report, indent=1))
     lines = ["# Mutation testing (mutmut)", "", f"Modules not mutated: {NOT_MUTATED} (numba-compiled).", "",
              "| module | mutants | checked | killed | score | survivors | finished |", "|---|---|---|---|---|---|---|"]
     for m, r in report.items():
@@ -133,7 +138,6 @@ def main(argv: list[str] | None = None) -> int:
             lines += ["", f"## {name} ({s['status']})", "", "```diff", s["diff"].strip(), "```"]
     (out_dir / "mutation.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out_dir / 'mutation.md'}")
-    return 0
 
 
 if __name__ == "__main__":

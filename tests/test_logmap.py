@@ -125,3 +125,48 @@ def test_logmap_run(tmp_path):
     assert not out2.exists()
     with pytest.raises(InputError, match=r"config logmap: missing key 'chart'"):
         logmap_rule.run(inp, out2, {})
+
+
+# ------------------------------------------------ contracts pinned down by mutation testing (benchmarks/mutation.py)
+def _rot_z(angles):
+    a = np.asarray(angles, float)
+    return np.stack([np.cos(a / 2), 0 * a, 0 * a, np.sin(a / 2)], axis=-1)
+
+
+def test_continuous_per_demo_treats_each_demo_alone_and_leaves_the_input():
+    from vicdmp.logmap import continuous_per_demo
+
+    Qa = _rot_z(np.linspace(0.0, 0.3, 5))
+    Qb = -_rot_z(np.linspace(0.5, 0.8, 5))  # another demo, in the other sign
+    Qb[2] *= -1.0                           # one sign flip inside demo b
+    Q = np.vstack([Qa, Qb])
+    before = Q.copy()
+    out = continuous_per_demo(np.array(["a"] * 5 + ["b"] * 5), Q)
+    np.testing.assert_array_equal(Q, before)           # the caller's array is not changed
+    np.testing.assert_allclose(out[:5], Qa)            # demo a untouched
+    np.testing.assert_allclose(out[5:], -_rot_z(np.linspace(0.5, 0.8, 5)))  # b continuous from its own start
+
+
+def test_the_first_chart_is_the_mean_of_every_demos_first_orientation():
+    from vicdmp.logmap import reference_orientation, tangent_table
+
+    firsts = _rot_z([0.2, 0.4])
+    q = reference_orientation(_rot_z([1.0, 1.5, 2.0]), "first", first=firsts)
+    np.testing.assert_allclose(q, _rot_z(0.3), atol=1e-12)
+    np.testing.assert_allclose(reference_orientation(_rot_z([0.7, 1.5]), "first"), _rot_z(0.7), atol=1e-12)
+    np.testing.assert_allclose(reference_orientation(_rot_z(0.7), "first", first=_rot_z(0.1)), _rot_z(0.1),
+                               atol=1e-12)  # single quaternions, shape (4,)
+    t = np.arange(3, dtype=float)
+    rows = []
+    for name, start in (("d0", 0.2), ("d1", 0.4), ("d2", 0.6)):  # symmetric: the mean is the middle one
+        Q = _rot_z(start + 0.5 * t)
+        rows.append(pd.DataFrame({"demo": name, "t": t, "qw": Q[:, 0], "qx": Q[:, 1], "qy": Q[:, 2], "qz": Q[:, 3]}))
+    _, q_ref = tangent_table(pd.concat(rows, ignore_index=True), "first")
+    np.testing.assert_allclose(q_ref, _rot_z(0.4), atol=1e-12)
+
+
+def test_tangent_table_names_missing_columns():
+    from vicdmp.logmap import tangent_table
+
+    with pytest.raises(InputError, match=r"aligned table: missing columns \['qz'\]"):
+        tangent_table(pd.DataFrame({"demo": ["a"], "t": [0.0], "qw": [1.0], "qx": [0.0], "qy": [0.0]}), "mean")

@@ -96,6 +96,25 @@ def test_whole_workflow_produces_every_result(workdir: Path):
             "pour_pos_mean_mm_hi"} <= set(summary.columns)
     assert (summary["success_rate_lo"] <= summary["success_rate"]).all()
     assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
+    # by value: a rollout row recomputed from its log and outcome, the summary row from the rollout rows
+    from vicdmp.fileio import read_table
+    from vicdmp.metrics import tracking_errors
+
+    for sc in cfg["experiments"]["scenarios"]:
+        log, _ = read_table(interim / "rollouts" / sc / "trial0.parquet")
+        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
+        row = metrics[metrics["scenario"] == sc].iloc[0]
+        assert bool(row["success"]) == bool(outcome["success"])
+        assert row["fraction_in_target"] == pytest.approx(outcome["fraction_in_target"], rel=1e-9, abs=1e-12)
+        errors = tracking_errors(log, cfg["experiments"]["phases"])
+        shared = [k for k in errors if k in metrics.columns]
+        assert shared, (list(errors), list(metrics.columns))
+        for k in shared:
+            assert row[k] == pytest.approx(errors[k], rel=1e-6, abs=1e-9, nan_ok=True), k
+        srow = summary[summary["scenario"] == sc].iloc[0]
+        rows = metrics[metrics["scenario"] == sc]
+        assert srow["success_rate"] == pytest.approx(rows["success"].astype(float).mean())
+        assert srow["pour_pos_mean_mm"] == pytest.approx(rows["pour_pos_mean_mm"].mean(), nan_ok=True)
     sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
     grid = cfg["experiments"]["success"]["sensitivity"]
     assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
