@@ -110,7 +110,7 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         shared = [k for k in errors if k in metrics.columns]
         assert shared, (list(errors), list(metrics.columns))
         for k in shared:
-            assert row[k] == pytest.approx(errors[k], rel=1e-6, abs=1e-9, nan_ok=True), k
+            assert row[k] == pytest.approx(errors[k], rel=1e-5, abs=1e-6, nan_ok=True), k  # the CSV keeps 6 digits
         srow = summary[summary["scenario"] == sc].iloc[0]
         rows = metrics[metrics["scenario"] == sc]
         assert srow["success_rate"] == pytest.approx(rows["success"].astype(float).mean())
