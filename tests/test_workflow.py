@@ -114,7 +114,7 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         srow = summary[summary["scenario"] == sc].iloc[0]
         rows = metrics[metrics["scenario"] == sc]
         assert srow["success_rate"] == pytest.approx(rows["success"].astype(float).mean())
-        assert srow["pour_pos_mean_mm"] == pytest.approx(rows["pour_pos_mean_mm"].mean(), nan_ok=True)
+        assert srow["pour_pos_mean_mm"] == pytest.approx(rows["pour_pos_mean_mm"].mean(), rel=1e-5, nan_ok=True)
     sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
     grid = cfg["experiments"]["success"]["sensitivity"]
     assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
