@@ -50,6 +50,12 @@ entity                             content
 ``/plots/stiffness/rotation``      k_rx, k_ry, k_rz, N·m/rad
 ``/plots/torque``                  τ of joints 1 … 7, N·m
 ``/plots/contact``                 contact-force columns of the log, N (only if not all zero)
+``/world/push/force``              push test: the external force on the robot as an arrow at
+                                   the TCP, ``FORCE_ARROW_SCALE`` m per N (each frame keeps the
+                                   largest force of its interval)
+``/world/push/obstacle``           push test: the moving capsule (Capsules3D + Transform3D)
+``/plots/push``                    push test: ‖F_ext‖, N
+``/plots/tank``                    energy tank level, J (only with the tank)
 ``/outcome``                       TextDocument: "pour in progress" from t = 0, the pour
                                    outcome from the time the last parcel landed
 =================================  ============================================================
@@ -440,6 +446,8 @@ PLOT_VIEWS: list[PlotView] = [
     PlotView("rotational stiffness (N·m/rad)", ("/plots/stiffness/rotation",)),
     PlotView("joint torques (N·m)", ("/plots/torque",), 2.0),
     PlotView("contact force on the bottle (N)", ("/plots/contact",)),
+    PlotView("push: external force on the robot (N)", ("/plots/push",)),
+    PlotView("energy tank (J)", ("/plots/tank",)),
 ]
 #: px, the height the right column of plots is laid out for (a 1000 px high viewer window).
 _PLOT_COLUMN_PX = 820.0
@@ -663,6 +671,11 @@ def record_rollout(
     F_contact = cols.frames("contact")
     if F_contact is not None and np.nanmax(np.abs(F_contact), initial=0.0) > 0.0:  # an all-zero panel says nothing
         series["/plots/contact"] = (F_contact, ccols)
+    if _has(log_df, "f_ext_x"):  # the push test (vicdmp.perturbation)
+        f_ext = np.linalg.norm(log_df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float), axis=1)
+        series["/plots/push"] = (f_ext[idx], ["|F_ext| (N)"])
+    if _has(log_df, "tank"):
+        series["/plots/tank"] = (log_df["tank"].to_numpy(dtype=float)[idx], ["tank level (J)"])
     target = (outcome or {}).get("target_cup") or (parcels.target if parcels is not None else None)
     camera = _side_camera(model, log_df, target)
 
@@ -743,6 +756,7 @@ def record_rollout(
             _send_static(rec, ent, rr.SeriesLines(names=list(names)))
             rec.send_columns(ent, indexes=times,
                              columns=rr.Scalars.columns(scalars=np.asarray(values, float).reshape(n_frames, -1)))
+        _send_perturbation(rec, log_df, model, idx, times)
         if outcome is not None:
             t_known = float(t[-1])
             if landing_t is not None and landing_t.size:
@@ -758,8 +772,46 @@ def record_rollout(
     return path
 
 
+def _has(df: pd.DataFrame, column: str) -> bool:
+    return column in df.columns and bool(np.isfinite(df[column].to_numpy(dtype=float)).any())
+
+
+#: Length of the external-force arrow per newton, m (15 N -> 15 cm).
+FORCE_ARROW_SCALE = 0.01
+
+
+def _send_perturbation(rec: rr.RecordingStream, df: pd.DataFrame, model: mujoco.MjModel, idx: np.ndarray,
+                       times: list) -> None:
+    """The push test's entities: the external force as an arrow at the TCP (``/world/push/force``),
+    and the moving capsule (``/world/push/obstacle``); their time series are in ``series``."""
+    if _has(df, "f_ext_x") and all(c in df.columns for c in ("p_x", "p_y", "p_z")):
+        F = df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float)
+        # the largest force within each frame's interval, so a short pulse is not skipped between frames
+        edges = np.append(idx, len(df))
+        Fmax = np.array([F[a + np.argmax(np.linalg.norm(F[a:b], axis=1))] if b > a else F[a]
+                         for a, b in zip(edges[:-1], edges[1:])])
+        origins = df[["p_x", "p_y", "p_z"]].to_numpy(dtype=float)[idx]
+        _send_static(rec, "/world/push/force", rr.Arrows3D(vectors=[[0.0, 0.0, 0.0]], colors=[(230, 30, 30)],
+                                                           radii=[0.004]))
+        rec.send_columns("/world/push/force", indexes=times,
+                         columns=rr.Arrows3D.columns(origins=origins, vectors=FORCE_ARROW_SCALE * Fmax))
+    if _has(df, "obst_x"):
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
+        radius, half = (float(model.geom_size[g, 0]), float(model.geom_size[g, 1])) if g >= 0 else (0.04, 0.13)
+        quat = model.body_quat[model.geom_bodyid[g]] if g >= 0 else np.array([1.0, 0.0, 0.0, 0.0])
+        axis = matrix_from_quat(np.asarray(quat, float))[:, 2]
+        centres = df[["obst_x", "obst_y", "obst_z"]].to_numpy(dtype=float)[idx]
+        _send_static(rec, "/world/push/obstacle", rr.Capsules3D(lengths=[2 * half], radii=[radius],
+                                                               colors=[(230, 150, 120, 200)]))
+        # a capsule's axis is its local +z from its base: place the base half a length behind the centre
+        rec.send_columns("/world/push/obstacle", indexes=times,
+                         columns=rr.Transform3D.columns(translation=centres - half * axis,
+                                                        quaternion=np.tile(xyzw_from_wxyz(quat), (len(idx), 1))))
+
+
 def _contact_cols(df: pd.DataFrame) -> list[str]:
-    return [c for c in df.columns if str(c).startswith("f_") or "force" in str(c).lower()]
+    return [c for c in df.columns if (str(c).startswith("f_") or "force" in str(c).lower())
+            and not str(c).startswith("f_ext")]  # the push's force has a plot of its own
 
 
 def _column_to_numpy(arr) -> Any:

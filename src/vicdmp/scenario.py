@@ -30,6 +30,10 @@ reference a rollout tracks:
   ``q_init_std``), the bottle's mass (± ``mass_rel``) and centre of mass along
   its axis (± ``com_shift``), the fill volume (± ``fill_rel``), and the seed of
   the white measurement noise of the TCP pose.
+- **Perturbed scenarios** (the push test, :mod:`vicdmp.perturbation`): ``base:
+  <scenario>`` takes every setting of that scenario (the scenario's own keys
+  override them) and draws the trial variations under the base's name, so trial
+  N of the perturbed scenario is trial N of its base plus the ``perturbation``.
 """
 
 from __future__ import annotations
@@ -84,6 +88,8 @@ class Scenario:
     seed: int
     controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
     cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
+    base: str | None = None  # the unperturbed scenario whose trials this one repeats
+    perturbation: dict | None = None  # resolved by vicdmp.perturbation.check_perturbation
 
 
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
@@ -160,6 +166,18 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
     sc = scenarios[name]
     where = f"experiments.scenarios.{name}"
+    base = sc.get("base")
+    if base is not None:
+        if base not in scenarios:
+            raise InputError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
+        if "base" in scenarios[base]:
+            raise InputError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
+        sc = {**scenarios[base], **sc}
+    perturbation = None
+    if "perturbation" in sc:
+        from vicdmp.perturbation import check_perturbation
+
+        perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
     n_trials = int(exp.get("trials", 1))
     if not 0 <= int(trial) < n_trials:
         raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
@@ -182,7 +200,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     if goal_scaling not in ("goal", "none"):
         raise ValueError(f"{where}.goal_scaling: expected 'goal' or 'none', got {goal_scaling!r}")
     variation = exp.get("variation", {})
-    draws = draw_trial(variation, trial_rng(config["seed"], name, trial), bottles[bottle_name], cups)
+    draws = draw_trial(variation, trial_rng(config["seed"], name if base is None else base, trial), bottles[bottle_name], cups)
     return Scenario(
         name=name,
         trial=int(trial),
@@ -199,6 +217,8 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         seed=draws["seed"],
         controller=dict(sc.get("controller", {})),
         cups=draws["cups"],
+        base=base,
+        perturbation=perturbation,
     )
 
 

@@ -16,6 +16,8 @@ from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
+from vicdmp.passivity import damping_profile, kronander_billard
+from vicdmp.perturbation import Perturbation
 from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
@@ -39,7 +41,11 @@ SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "g
 def scenario_view(config: Mapping, scenario: str) -> dict:
     """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
-    exp["scenarios"] = {scenario: config["experiments"]["scenarios"][scenario]}
+    scenarios = config["experiments"]["scenarios"]
+    exp["scenarios"] = {scenario: scenarios[scenario]}
+    base = scenarios[scenario].get("base")
+    if base in scenarios:  # a perturbed scenario repeats its base's trials
+        exp["scenarios"][base] = scenarios[base]
     if "success" in exp:  # the sensitivity grid is the metrics' business
         exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
     cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
@@ -124,6 +130,25 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
     return reference, made
 
 
+def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dict:
+    """The Kronander–Billard condition along the commanded stiffness and the damping its rule gives.
+
+    The constant mass per direction is the diagonal of the Cartesian inertia
+    ``Λ = (J M⁻¹ Jᵀ)⁻¹`` at the start configuration (the theorem assumes a
+    constant inertia; :mod:`vicdmp.passivity`).
+    """
+    J = kin.jacobian(q_init)
+    lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
+    mass = np.diag(lam).copy()
+    K = np.asarray(reference["K"], dtype=float)
+    D = damping_profile(K, controller["damping"], float(controller.get("zeta", 1.0)), mass)
+    r = kronander_billard(np.asarray(reference["t"], float), K, D, mass)
+    return {"ok": r["ok"], "n_violations": int(r["n_violations"].sum()),
+            "margin_min": float(np.min(r["margin"])), "alpha_lo": r["alpha_lo"].tolist(),
+            "alpha_hi": r["alpha_hi"].tolist(), "worst_t": [None if np.isnan(x) else float(x) for x in r["worst_t"]],
+            "mass": mass.tolist()}
+
+
 def run(
     skill_path: str | os.PathLike,
     config: Mapping[str, Any],
@@ -148,7 +173,9 @@ def run(
         _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), skill_path)
     provenance = {"skill_sha256": file_sha256(skill_path), "config_sha256": config_sha256(scenario_view(config, scenario))}
     scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
-    model = build_model(config["robot"], scene, sc.bottle)
+    pert = sc.perturbation
+    obstacle = pert if pert is not None and pert["kind"] == "body" else None
+    model = build_model(config["robot"], scene, sc.bottle, obstacle=obstacle)
     kin = PandaKinematics.from_config(config["robot"])
     q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
@@ -160,9 +187,14 @@ def run(
         "seed": sc.seed,
     }
     controller = resolve_controller({**config["controller"], **sc.controller})
+    if "tank" in sc.controller:  # a scenario's tank settings complete the config's
+        controller["tank"] = {**config["controller"].get("tank", {}), **sc.controller["tank"]}
+    dt = float(model.opt.timestep)
+    n_steps = len(reference["t"]) + int(round(hold / dt))
+    perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
-        measurement_noise=noise,
+        measurement_noise=noise, perturbation=perturbation,
     )
     criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
     parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
@@ -188,6 +220,15 @@ def run(
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
         **provenance,
+        tank={"enabled": bool(controller.get("tank", {}).get("enabled", False)),
+              "n_refused": int(info["n_tank_refused"]), "final_j": float(info["tank_final_j"])},
+        kronander_billard=stability_check(reference, controller, kin, q_init),
+        perturbation=None if pert is None else {
+            "name": str(pert["name"]), "kind": pert["kind"], "base": sc.base,
+            "onset_s": float(perturbation.i_on * dt), "end_s": float(perturbation.i_off * dt),
+            "at": str(pert.get("at", "capsule")), "magnitude_n": float(pert.get("magnitude", np.nan)),
+            "speed_m_s": float(pert.get("speed", np.nan)),
+        },
     )
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
