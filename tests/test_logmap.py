@@ -139,12 +139,14 @@ def test_continuous_per_demo_treats_each_demo_alone_and_leaves_the_input():
     Qa = _rot_z(np.linspace(0.0, 0.3, 5))
     Qb = -_rot_z(np.linspace(0.5, 0.8, 5))  # another demo, in the other sign
     Qb[2] *= -1.0                           # one sign flip inside demo b
-    Q = np.vstack([Qa, Qb])
+    Qc = _rot_z(np.linspace(1.0, 1.3, 5))  # a third demo, in the first sign again
+    Q = np.vstack([Qa, Qb, Qc])
     before = Q.copy()
-    out = continuous_per_demo(np.array(["a"] * 5 + ["b"] * 5), Q)
+    out = continuous_per_demo(np.array(["a"] * 5 + ["b"] * 5 + ["c"] * 5), Q)
     np.testing.assert_array_equal(Q, before)           # the caller's array is not changed
     np.testing.assert_allclose(out[:5], Qa)            # demo a untouched
-    np.testing.assert_allclose(out[5:], -_rot_z(np.linspace(0.5, 0.8, 5)))  # b continuous from its own start
+    np.testing.assert_allclose(out[5:10], -_rot_z(np.linspace(0.5, 0.8, 5)))  # b continuous from its own start
+    np.testing.assert_allclose(out[10:], Qc)           # c not made continuous with b's end
 
 
 def test_the_first_chart_is_the_mean_of_every_demos_first_orientation():
