@@ -28,7 +28,8 @@ from vicdmp.quaternion import matrix_from_quat
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]
-BOTTLE = SCENE["bottles"]["plastic"]
+BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
+BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
 G = 9.81
 
 
@@ -159,7 +160,7 @@ def test_torricelli_exit_speed_from_the_geometry_and_the_falling_head():
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 101)
     q = _quat_tilt_x(np.full(t.size, np.pi / 2))
-    parcels = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE, "middle")
+    parcels = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE75, "middle")
     assert parcels.v_exit[0] == pytest.approx(0.712603, abs=1e-6)
     np.testing.assert_allclose(parcels.v0[0], [0.712603, 0.0, 0.0], atol=1e-6)
     before = np.concatenate([[0.0], np.cumsum(parcels.volume)[:-1]])

@@ -12,9 +12,9 @@ from vicdmp.errors import InputError
 from vicdmp.kinematics import PandaKinematics
 from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
-from vicdmp.quaternion import quat_from_matrix
+from vicdmp.quaternion import align_sign, qconj, qmul, quat_from_matrix, quat_from_rotvec, rotvec_from_quat
 from vicdmp.rollout import run_episode, set_arm_state
-from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, srdf_disabled_pairs
+from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, set_bottle_mass, srdf_disabled_pairs
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
@@ -92,8 +92,12 @@ def test_demo_poses_geometry(kin, bottle):
     # the mouth above the rim, and its full stream lands in the cup with the plastic bottle (the
     # longer glass bottle overshoots at this pose: experiment E3 needs new goals).
     p_end, q_end = nominal_goal(CONFIG)
-    q_seed = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
-    set_arm_state(m, data, kin.ik(p_end, q_end, q_seed))
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    # warm-started along the straight path (the end pose is too far for one IK solve)
+    d = rotvec_from_quat(qmul(q_end, qconj(align_sign(Q_START, q_end))))
+    for s in np.linspace(0.1, 1.0, 10):
+        q = kin.ik(P_START + s * (p_end - P_START), qmul(quat_from_rotvec(s * d), align_sign(Q_START, q_end)), q)
+    set_arm_state(m, data, q)
     assert data.ncon == 0
     cup = np.asarray(SCENE["cups"]["middle"])
     rim = cup[2] + SCENE["cup"]["height"]
@@ -158,9 +162,32 @@ def test_srdf_exclusions_remove_the_disabled_pairs(kin):
     assert not any(p & disabled for p in pairs_srdf)
 
 
+def test_reweighting_the_bottle_equals_a_fresh_build():
+    """set_bottle_mass (a trial's bottle mass and COM on a compiled scene) gives the freshly built model."""
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+    glass = cfg["scene"]["bottles"]["glass"]
+    heavier = {**glass, "mass": 1.07 * glass["mass"], "com": [0.031, 0.0, 0.0]}
+    model = build_model(cfg["robot"], cfg["scene"], glass)
+    fresh = build_model(cfg["robot"], cfg["scene"], heavier)
+    set_bottle_mass(model, heavier)
+    compared = 0
+    for name in dir(fresh):
+        value = getattr(fresh, name, None)
+        if name.startswith("_") or not isinstance(value, np.ndarray):
+            continue
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
+        compared += 1
+    assert compared > 100 and model.body("bottle").mass[0] == heavier["mass"]
+    assert model.stat.meaninertia == fresh.stat.meaninertia  # the solver's tolerance scale
+    with pytest.raises(ValueError, match="bottle.mass"):
+        set_bottle_mass(model, {**glass, "mass": 0.0})
+    with pytest.raises(ValueError, match="no bottle body"):
+        set_bottle_mass(build_model(cfg["robot"], cfg["scene"], None), glass)
+
+
 @pytest.mark.parametrize("pos", [[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [-0.1, 0.1, 0.0]])
 def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
     scene = copy.deepcopy(CONFIG["scene"])
-    scene["cups"]["left"] = pos
+    scene["cups"]["left"] = [pos[0], pos[1], scene["table"]["height"]]  # on the table's height, not below it
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
         build_model(CONFIG["robot"], scene)

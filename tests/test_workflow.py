@@ -23,14 +23,14 @@ pytestmark = pytest.mark.slow
 
 
 def tiny_config() -> dict:
-    """The default config, shrunk: the project's demos on a coarse grid, three short rollouts."""
+    """The default config, shrunk: the project's demos on a coarse grid, three scenarios of two short trials."""
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str(REPO / "data" / "demos")
     cfg["align"]["rate"] = 20.0
     cfg["gmr"].update(n_init=1, rate=100.0)
     cfg["dmp"]["n_basis"] = 30
     exp = cfg["experiments"]
-    exp["trials"] = 1
+    exp["trials"] = 2
     exp["max_sim_time"] = 0.3
     exp["scenarios"] = {
         "t_e1": {"experiment": "E1", "sweep": "translation", "cup": "middle", "bottle": "plastic",
@@ -87,12 +87,17 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         png = reports / "figures" / f"{fig}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", fig
     for sc in cfg["experiments"]["scenarios"]:
+        # one job per scenario ran both trials; only the first is recorded (experiments.record_all_trials: false)
         assert (reports / "recordings" / f"{sc}_trial0.rrd").stat().st_size > 0
-        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
-        assert outcome["status"] == "ok", outcome
-        assert outcome["scenario"] == sc
+        assert not (reports / "recordings" / f"{sc}_trial1.rrd").exists()
+        assert (interim / "logs" / "simulate" / f"{sc}.log").exists()
+        for trial in (0, 1):
+            outcome = json.loads((interim / "rollouts" / sc / f"trial{trial}.json").read_text())
+            assert outcome["status"] == "ok", outcome
+            assert outcome["scenario"] == sc and outcome["trial"] == trial
+    assert any((interim / "numba_cache").rglob("*.nbi")), "the jobs' shared numba cache is empty"
     metrics = pd.read_csv(reports / "tables" / "rollouts.csv")
-    assert sorted(metrics["scenario"]) == sorted(cfg["experiments"]["scenarios"])
+    assert sorted(metrics["scenario"]) == sorted(2 * list(cfg["experiments"]["scenarios"]))
     assert (metrics["status"] == "ok").all()
     summary = pd.read_csv(reports / "tables" / "summary.csv")
     assert {"success_rate", "success_rate_lo", "success_rate_hi", "paper", "pour_pos_mean_mm_lo",
@@ -168,6 +173,21 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
 
 
+def test_recording_every_trial_is_a_config_switch(workdir: Path):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited["experiments"]["record_all_trials"] = True
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules", "--summary").stdout
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    for sc in cfg["experiments"]["scenarios"]:
+        assert f"recordings/{sc}_trial1.rrd" in out, out
+
+
 def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
     cfg = yaml.safe_load((workdir / "config.yaml").read_text())
     edited = copy.deepcopy(cfg)
@@ -200,11 +220,35 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
     proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
     jobs = job_counts(proc.stdout, total=True)
-    # one simulate job per rollout (scenario x trial), the per-run rules once
-    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
-    assert jobs.get("simulate") == n_rollouts, proc.stdout
+    # one simulate job per scenario (it runs all the scenario's trials), the per-run rules once
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), proc.stdout
     assert jobs.get("metrics") == 1 and jobs.get("all") == 1, proc.stdout
     assert jobs["total"] == sum(v for k, v in jobs.items() if k != "total"), proc.stdout
+
+
+@pytest.mark.skipif(not (REPO.parent / "shared" / "demos" / "franka-pouring").is_dir(),
+                    reason="real recordings not found at ../shared/demos/franka-pouring")
+def test_real_recordings_overlay_runs_every_experiment(tmp_path: Path):
+    """`--configfile workflow/real_recordings.yaml` plans E1-E3 on the real skill, tables and figures beside
+    the default run's (a dry run: the whole run takes ~12 min on 2 cores)."""
+    wd = tmp_path / "real"
+    wd.mkdir()
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    overlay = yaml.safe_load((REPO / "workflow" / "real_recordings.yaml").read_text())
+    overlay["demos"]["dir"] = str((REPO / overlay["demos"]["dir"]).resolve())
+    (wd / "real.yaml").write_text(yaml.safe_dump(overlay, sort_keys=False))
+    proc = snakemake(wd, "-n", "--cores", "2", "--configfile", str(wd / "real.yaml"))
+    out = proc.stdout
+    n_rollouts = len(cfg["experiments"]["scenarios"]) * cfg["experiments"]["trials"]
+    jobs = {}
+    for line in out.splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1].isdigit():
+            jobs[parts[0]] = int(parts[1])
+    assert jobs.get("simulate") == n_rollouts and jobs.get("metrics") == 1 and jobs.get("figures_experiments") == 1, out
+    assert "reports/real/tables/summary.csv" in out and "reports/real/figures/e3_heavy_bottle.png" in out
+    assert "data/interim/real/skill.npz" in out
 
 
 def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
@@ -228,7 +272,7 @@ def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
     cfg["experiments"]["selected"] = ["t_e2"]
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     jobs = planned_jobs(tmp_path)
-    assert jobs.get("simulate") == 2, jobs  # the selected scenario's two trials, not the other scenarios'
+    assert jobs.get("simulate") == 1, jobs  # the selected scenario's job (both its trials), no other scenario's
     cfg["experiments"]["selected"] = ["t_e2", "no_such"]
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(tmp_path, "-n", "--cores", "1", check=False)

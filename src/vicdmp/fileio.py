@@ -56,32 +56,70 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
-def write_table(df: pd.DataFrame, path: str | os.PathLike, metadata: dict[str, Any] | None = None) -> None:
-    """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata."""
-    table = pa.Table.from_pandas(df, preserve_index=False)
+#: Key of the list of float64 columns that :func:`write_table` stored as float32 (``compact``).
+FLOAT32_KEY = b"vicdmp_float32"
+
+
+def write_table(
+    df: pd.DataFrame,
+    path: str | os.PathLike,
+    metadata: dict[str, Any] | None = None,
+    compact: bool = False,
+    keep_float64: tuple[str, ...] = (),
+) -> None:
+    """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata.
+
+    ``compact`` stores the float64 columns (except ``keep_float64``) as float32
+    (7 significant digits) with byte-stream-split encoding and zstd compression,
+    about a quarter of the plain size for smooth signals such as a rollout's
+    log; :func:`read_table` returns them as float64 again.
+    """
+    narrowed: list[str] = []
+    if compact:  # column by column in numpy (pandas' astype and pyarrow's threaded conversion cost more)
+        columns = {}
+        for c in df.columns:
+            a = df[c].to_numpy()
+            if a.dtype == np.float64 and c not in keep_float64:
+                a = a.astype(np.float32)
+                narrowed.append(c)
+            columns[str(c)] = a
+        table = pa.table(columns)
+    else:
+        table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[METADATA_KEY] = json.dumps(metadata or {}, sort_keys=True, default=_json_default).encode()
+    if narrowed:
+        meta[FLOAT32_KEY] = json.dumps(narrowed).encode()
     table = table.replace_schema_metadata(meta)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp)
+        if compact:
+            floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+            pq.write_table(table, tmp, compression="zstd", use_dictionary=False, use_byte_stream_split=floats)
+        else:
+            pq.write_table(table, tmp)
 
 
 def read_table(path: str | os.PathLike, columns: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata).
 
     ``columns``: names that must be present (an :class:`InputError` lists the missing ones).
+    Columns that ``write_table(..., compact=True)`` narrowed come back as float64.
     """
     _exists(path, "Parquet table")
     try:
         table = pq.read_table(path)
     except Exception as exc:  # pyarrow raises several types for broken files
         raise InputError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc})") from exc
-    raw = (table.schema.metadata or {}).get(METADATA_KEY, b"{}")
+    schema_meta = table.schema.metadata or {}
+    raw = schema_meta.get(METADATA_KEY, b"{}")
     try:
         meta = json.loads(raw)
+        narrowed = json.loads(schema_meta.get(FLOAT32_KEY, b"[]"))
     except ValueError as exc:
         raise InputError(f"{path}: the vicdmp metadata of the Parquet schema is not valid JSON ({exc})") from exc
     df = table.to_pandas()
+    if narrowed:
+        df = df.astype({c: np.float64 for c in narrowed if c in df.columns})
     missing = [c for c in (columns or ()) if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing columns {missing}")

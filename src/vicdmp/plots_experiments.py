@@ -206,7 +206,8 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
             ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
                       title=titles[sweep])
     axes[1].set_xlabel(TIME_LABEL)
-    fig.suptitle("E1: tracking error of the true TCP pose, middle cup, light bottle (mean of the trials)")
+    cups = ", ".join(dict.fromkeys(str(sc.get("cup", "")) for sc in scenarios.values()))
+    fig.suptitle(f"E1: tracking error of the true TCP pose, {cups} cup, light bottle (mean of the trials)")
     if metrics is not None:
         ax = fig.add_subplot(gs[2])
         ax.axis("off")

@@ -42,6 +42,12 @@ def _selected_scenarios():
 
 SCENARIOS = _selected_scenarios()
 TRIALS = list(range(config["experiments"]["trials"]))
+#: Trials with a rerun recording: the first of each scenario, or all with experiments.record_all_trials.
+RECORDED = TRIALS if config["experiments"].get("record_all_trials", False) else TRIALS[:1]
+#: numba's on-disk cache of the compiled kernels, one project-local folder that every job (on a
+#: cluster: every node's snakemake, which reads this file again) inherits; NUMBA_CACHE_DIR wins if set.
+NUMBA_CACHE = f"{INTERIM}/numba_cache"
+os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(NUMBA_CACHE))
 
 #: Config sections a rollout depends on (besides its own scenario entry).
 #: The learning sections are there so that a rollout can check its skill's provenance
@@ -76,13 +82,13 @@ def scenario_config_sha256():
 
 
 def rollout_files(kind):
-    """Every rollout's output of one kind (log, outcome, recording)."""
+    """Every rollout's output of one kind (log, outcome; recording: the recorded trials')."""
     pattern = {
         "log": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.parquet",
         "outcome": f"{INTERIM}/rollouts/{{scenario}}/trial{{trial}}.json",
         "recording": f"{REPORTS}/recordings/{{scenario}}_trial{{trial}}.rrd",
     }[kind]
-    return expand(pattern, scenario=SCENARIOS, trial=TRIALS)
+    return expand(pattern, scenario=SCENARIOS, trial=RECORDED if kind == "recording" else TRIALS)
 
 
 def push_scenarios():

@@ -1,11 +1,20 @@
-"""Rule `simulate`: one rollout of a learned skill for one scenario and trial, logged and recorded."""
+"""Rule `simulate`: the rollouts of one scenario (all its trials in one process), logged and recorded.
+
+One job per scenario pays the imports, the numba cache load and the skill load
+once for all its trials; each trial still has its own log, outcome and (for the
+recorded trials, see config ``experiments.record_all_trials``) recording, so a change to
+one scenario reruns only its own job. The scene is compiled once per bottle
+geometry and job; trials whose reference inputs coincide (goal pose, stiffness
+start / goal) share one DMP rollout (with the cup goal the pose follows each
+trial's bottle centre of mass, so there every trial has its own).
+"""
 
 from __future__ import annotations
 
 import json
 import logging
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,10 +27,10 @@ from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.passivity import damping_profile, kronander_billard
 from vicdmp.perturbation import Perturbation
-from vicdmp.recording import record_rollout
 from vicdmp.rollout import run_episode
 from vicdmp.scenario import (
     check_k_limits,
+    cup_goal_orientation,
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -29,9 +38,12 @@ from vicdmp.scenario import (
     stiffness_targets,
     trial_scene,
 )
-from vicdmp.scene import build_model
+from vicdmp.scene import build_model, set_bottle_mass
 
 log = logging.getLogger(__name__)
+
+#: Log columns written in float64 whatever ``experiments.log_dtype`` says (time is a key for joins).
+_FLOAT64_COLUMNS = ("t",)
 
 #: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
 #: workflow/rules/common.smk: the config hash in a log's metadata is over these).
@@ -87,11 +99,14 @@ def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
             )
 
 
-def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
+def reference_for(skill: ExtendedDMP, config: Mapping, sc, cache: dict | None = None) -> tuple[dict, dict]:
     """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario.
 
     Returns the reference and a dict describing how it was made (goal, stiffness
-    start/goal, clamping count) for the log's metadata.
+    start/goal, clamping count) for the log's metadata. With ``cache`` (a dict
+    kept across the trials of one skill and config), a reference whose inputs
+    (goal, stiffness start / goal / constants, goal scaling) equal an earlier
+    one's is reused; its arrays are read-only.
     """
     exp = config["experiments"]
     scene = config["scene"]
@@ -99,15 +114,25 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
     q_goal = skill.orientation.goal
     p_goal = None
     if sc.goal == "cup":
+        ref_cup = exp.get("reference_cup", "middle")
         ref_bottle = scene["bottles"][exp.get("reference_bottle", "plastic")]
-        p_goal = cup_goal_position(
-            q_goal, skill.position.goal, scene, sc.bottle, sc.cup, exp.get("reference_cup", "middle"), ref_bottle
-        )
+        # Turned toward this cup about the vertical (keeps the mouth's height over the taught cup).
+        q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
+        p_goal = cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle)
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
     check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
-    ro = skill.rollout(dt=dt, p_goal=p_goal, k0=k0, k_goal=k_goal, k_bounds=k_bounds_from_config(exp),
-                       goal_scaling=sc.goal_scaling)
+    q_goal_arg = q_goal if sc.goal == "cup" else None
+    key = None
+    if cache is not None:
+        key = (sc.goal_scaling, sc.stiffness_scaling, *(None if a is None else np.asarray(a, float).tobytes()
+                                                        for a in (p_goal, q_goal_arg, k0, k_goal, constant)))
+        if key in cache:
+            reference, made = cache[key]
+            return reference, {**made, "payload_min_stiffness": payload_min.tolist()}
+    ro = skill.rollout(dt=dt, p_goal=p_goal, q_goal=q_goal_arg, k0=k0, k_goal=k_goal,
+                       k_bounds=k_bounds_from_config(exp), goal_scaling=sc.goal_scaling,
+                       stiffness_scaling=sc.stiffness_scaling)
     K = ro.K.copy()
     if constant is not None:
         mask = np.isfinite(constant)
@@ -124,9 +149,14 @@ def reference_for(skill: ExtendedDMP, config: Mapping, sc) -> tuple[dict, dict]:
         "k_goal": K[-1].tolist(),
         "n_clamped": int(ro.n_clamped),
         "goal_scaling": sc.goal_scaling,
+        "stiffness_scaling": sc.stiffness_scaling,
         "payload_min_stiffness": payload_min.tolist(),
         "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
     }
+    if cache is not None:
+        for a in reference.values():
+            a.flags.writeable = False
+        cache[key] = (reference, dict(made))
     return reference, made
 
 
@@ -149,6 +179,82 @@ def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dic
             "mass": mass.tolist()}
 
 
+class _Job:
+    """What the trials of one job share: the config, the skill, the controller's kinematics, the references."""
+
+    def __init__(self, skill_path: str | os.PathLike, config: Mapping[str, Any]):
+        self.config = config
+        self.skill_path = skill_path
+        self.skill = ExtendedDMP.load(skill_path)
+        check_skill(self.skill, skill_path, config)
+        self.skill_sha256 = file_sha256(skill_path)
+        self._config_sha256: dict = {}
+        self.kin = PandaKinematics.from_config(config["robot"])
+        self.references: dict = {}
+        self._models: dict = {}
+        dtype = config["experiments"].get("log_dtype", "float32")
+        if dtype not in ("float32", "float64"):
+            raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
+        self.compact = dtype == "float32"
+
+    def config_sha256(self, scenario: str) -> str:
+        """Hash of the config a rollout of ``scenario`` sees (:func:`scenario_view`)."""
+        if scenario not in self._config_sha256:
+            self._config_sha256[scenario] = config_sha256(scenario_view(self.config, scenario))
+        return self._config_sha256[scenario]
+
+    def model_for(self, scene: Mapping, bottle: Mapping, obstacle: Mapping | None = None) -> Any:
+        """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
+        then the bottle's mass and centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`;
+        equal to a fresh build). Trials that move the cups each compile their own."""
+        key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}, obstacle],
+                         sort_keys=True, default=float)
+        model = self._models.get(key)
+        if model is None:
+            self._models.clear()  # one scene at a time: a job whose trials move the cups keeps no stale models
+            model = self._models[key] = build_model(self.config["robot"], scene, bottle, obstacle=obstacle)
+        else:
+            set_bottle_mass(model, bottle)
+        return model
+
+
+def run_scenario(
+    skill_path: str | os.PathLike,
+    config: Mapping[str, Any],
+    scenario: str,
+    out_logs: Sequence[str | os.PathLike],
+    out_outcomes: Sequence[str | os.PathLike],
+    out_recordings: Mapping[int, str | os.PathLike] | None = None,
+    trials: Sequence[int] | None = None,
+    progress: bool = False,
+) -> list[dict]:
+    """Roll out ``skill_path`` in every trial of ``scenario``; write each trial's log, outcome and recording.
+
+    Parameters
+    ----------
+    out_logs, out_outcomes : sequence of paths
+        One per trial, in the order of ``trials``.
+    out_recordings : mapping trial -> path, optional
+        The trials to record (the rule: the first, or all with ``experiments.record_all_trials``); the others get none.
+    trials : sequence of int, optional
+        Default ``range(experiments.trials)``.
+
+    Returns the outcomes in the order of ``trials``; each equals what :func:`run`
+    returns for that trial alone.
+    """
+    trials = list(range(int(config["experiments"]["trials"]))) if trials is None else [int(t) for t in trials]
+    if not (len(out_logs) == len(out_outcomes) == len(trials)):
+        raise ValueError(f"simulate {scenario}: {len(trials)} trials but {len(out_logs)} log and "
+                         f"{len(out_outcomes)} outcome paths")
+    recordings = dict(out_recordings or {})
+    unknown = sorted(set(recordings) - set(trials))
+    if unknown:
+        raise ValueError(f"simulate {scenario}: recordings asked for trials {unknown} not among {trials}")
+    job = _Job(skill_path, config)
+    return [_run_trial(job, scenario, trial, lp, op, recordings.get(trial), progress)
+            for trial, lp, op in zip(trials, out_logs, out_outcomes)]
+
+
 def run(
     skill_path: str | os.PathLike,
     config: Mapping[str, Any],
@@ -164,20 +270,26 @@ def run(
     The rollout never raises for a diverging episode: its status ends up in the
     outcome (``status`` != ``ok``) so the workflow goes on.
     """
+    return _run_trial(_Job(skill_path, config), scenario, trial, out_log, out_outcome, out_recording, progress)
+
+
+def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_recording, progress: bool) -> dict:
+    config, kin = job.config, job.kin
     sc = resolve_scenario(config, scenario, trial)
-    skill = ExtendedDMP.load(skill_path)
-    check_skill(skill, skill_path, config)
-    reference, made = reference_for(skill, config, sc)
+    reference, made = reference_for(job.skill, config, sc, job.references)
     exp = config["experiments"]
     if exp.get("max_sim_time") is None:
-        _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), skill_path)
-    provenance = {"skill_sha256": file_sha256(skill_path), "config_sha256": config_sha256(scenario_view(config, scenario))}
+        _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), job.skill_path)
+    provenance = {"skill_sha256": job.skill_sha256, "config_sha256": job.config_sha256(scenario)}
     scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
     pert = sc.perturbation
     obstacle = pert if pert is not None and pert["kind"] == "body" else None
-    model = build_model(config["robot"], scene, sc.bottle, obstacle=obstacle)
-    kin = PandaKinematics.from_config(config["robot"])
-    q_seed = np.asarray(config["robot"]["q_home"], dtype=float)
+    model = job.model_for(scene, sc.bottle, obstacle)
+    # The experiments' IK seed (their start posture, held in the null space), else robot.q_home.
+    seed = config["experiments"].get("q_seed")
+    q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
+    if q_seed.shape != (7,):
+        raise InputError(f"experiments.q_seed: expected 7 joint angles in rad or null, got {seed!r}")
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
     hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
@@ -217,6 +329,7 @@ def run(
         n_rate_limited=int(info.get("n_rate_limited", 0)),
         n_warnings=int(info.get("n_warnings", 0)),
         wall_time_s=float(info.get("wall_time_s", np.nan)),
+        cpu_time_s=float(info.get("cpu_time_s", np.nan)),
         step_cost_s=float(info.get("step_cost_s", np.nan)),
         reference=made,
         **provenance,
@@ -233,8 +346,10 @@ def run(
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
-    write_table(log_df, out_log, meta)
+    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if out_recording is not None:
+        from vicdmp.recording import record_rollout  # rerun's import only where a recording is written
+
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
                        recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
     with atomic_path(out_outcome) as tmp:
