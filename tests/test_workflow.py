@@ -111,7 +111,7 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     for sc in cfg["experiments"]["scenarios"]:
         log, _ = read_table(interim / "rollouts" / sc / "trial0.parquet")
         outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
-        row = metrics[metrics["scenario"] == sc].iloc[0]
+        row = metrics[(metrics["scenario"] == sc) & (metrics["trial"] == 0)].iloc[0]
         assert bool(row["success"]) == bool(outcome["success"])
         assert row["fraction_in_target"] == pytest.approx(outcome["fraction_in_target"], rel=1e-9, abs=1e-12)
         errors = tracking_errors(log, cfg["experiments"]["phases"])
