@@ -57,11 +57,15 @@ def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.Compl
 
 def planned_jobs(workdir: Path) -> dict[str, int]:
     """Rule name -> count of jobs a dry run would execute."""
-    out = snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules").stdout
+    return job_counts(snakemake(workdir, "-n", "--cores", "2", "--quiet", "rules").stdout)
+
+
+def job_counts(out: str, total: bool = False) -> dict[str, int]:
+    """Rule name -> job count parsed from the table of ``snakemake -n --quiet rules`` (and ``total`` if asked)."""
     jobs: dict[str, int] = {}
     for line in out.splitlines():
         parts = line.split()
-        if len(parts) == 2 and parts[1].isdigit() and parts[0] not in ("total", "job"):
+        if len(parts) == 2 and parts[1].isdigit() and parts[0] != "job" and (total or parts[0] != "total"):
             jobs[parts[0]] = int(parts[1])
     return jobs
 
@@ -100,6 +104,25 @@ def test_whole_workflow_produces_every_result(workdir: Path):
             "pour_pos_mean_mm_hi"} <= set(summary.columns)
     assert (summary["success_rate_lo"] <= summary["success_rate"]).all()
     assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
+    # by value: a rollout row recomputed from its log and outcome, the summary row from the rollout rows
+    from vicdmp.fileio import read_table
+    from vicdmp.metrics import tracking_errors
+
+    for sc in cfg["experiments"]["scenarios"]:
+        log, _ = read_table(interim / "rollouts" / sc / "trial0.parquet")
+        outcome = json.loads((interim / "rollouts" / sc / "trial0.json").read_text())
+        row = metrics[(metrics["scenario"] == sc) & (metrics["trial"] == 0)].iloc[0]
+        assert bool(row["success"]) == bool(outcome["success"])
+        assert row["fraction_in_target"] == pytest.approx(outcome["fraction_in_target"], rel=1e-9, abs=1e-12)
+        errors = tracking_errors(log, cfg["experiments"]["phases"])
+        shared = [k for k in errors if k in metrics.columns]
+        assert shared, (list(errors), list(metrics.columns))
+        for k in shared:
+            assert row[k] == pytest.approx(errors[k], rel=1e-5, abs=1e-6, nan_ok=True), k  # the CSV keeps 6 digits
+        srow = summary[summary["scenario"] == sc].iloc[0]
+        rows = metrics[metrics["scenario"] == sc]
+        assert srow["success_rate"] == pytest.approx(rows["success"].astype(float).mean())
+        assert srow["pour_pos_mean_mm"] == pytest.approx(rows["pour_pos_mean_mm"].mean(), rel=1e-5, nan_ok=True)
     sens = pd.read_csv(reports / "tables" / "sensitivity.csv")
     grid = cfg["experiments"]["success"]["sensitivity"]
     assert len(sens) == len(cfg["experiments"]["scenarios"]) * len(grid["spill_tolerance"]) * len(grid["contact_force_max"])
@@ -196,8 +219,11 @@ def test_slurm_profile_dry_run_resolves_whole_dag(tmp_path: Path):
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(wd, "-n", "--workflow-profile", str(REPO / "workflow" / "profiles" / "slurm"),
                      "--executor", "slurm", "--jobs", "8", "--quiet", "rules")
-    jobs = {p[0]: int(p[1]) for p in (line.split() for line in proc.stdout.splitlines()) if len(p) == 2 and p[1].isdigit()}
-    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), proc.stdout  # one job per scenario
+    jobs = job_counts(proc.stdout, total=True)
+    # one simulate job per scenario (it runs all the scenario's trials), the per-run rules once
+    assert jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), proc.stdout
+    assert jobs.get("metrics") == 1 and jobs.get("all") == 1, proc.stdout
+    assert jobs["total"] == sum(v for k, v in jobs.items() if k != "total"), proc.stdout
 
 
 @pytest.mark.skipif(not (REPO.parent / "shared" / "demos" / "franka-pouring").is_dir(),
@@ -238,3 +264,17 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     assert "Traceback (most recent call last)" in text
     assert f"InputError: demonstration directory '{empty}': no file matches '*.parquet'" in text
     assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()
+
+
+def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
+    cfg = tiny_config()
+    cfg["experiments"]["trials"] = 2
+    cfg["experiments"]["selected"] = ["t_e2"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    jobs = planned_jobs(tmp_path)
+    assert jobs.get("simulate") == 1, jobs  # the selected scenario's job (both its trials), no other scenario's
+    cfg["experiments"]["selected"] = ["t_e2", "no_such"]
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    proc = snakemake(tmp_path, "-n", "--cores", "1", check=False)
+    assert proc.returncode != 0
+    assert "experiments.selected: unknown scenarios ['no_such']" in proc.stdout + proc.stderr
