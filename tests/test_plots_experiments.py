@@ -172,3 +172,22 @@ def test_condition_intervals_prefer_the_summary_columns():
     given = condition_intervals(m, ["goal_scaling", "mode", "cup"], ["fraction_in_target"], seed=1, summary=summary)
     assert (given["success_rate_lo"] == 0.123).all()
     np.testing.assert_allclose(given["fraction_in_target_lo"], ci["fraction_in_target_lo"])
+
+
+def test_condition_intervals_pooling_scenarios_keep_their_own_interval():
+    """A condition made of several scenarios (one summary row each) gets the interval of its pooled trials,
+    never one scenario's: the interval always contains the pooled rate."""
+    import pandas as pd
+
+    from vicdmp.plots_experiments import condition_intervals
+
+    metrics = pd.DataFrame({"scenario": ["a"] * 10 + ["b"] * 10, "mode": "m", "cup": "c",
+                            "success": [True] * 10 + [False] * 10})
+    summary = pd.DataFrame({"scenario": ["a", "b"], "mode": "m", "cup": "c",
+                            "success_rate_lo": [0.72, 0.0], "success_rate_hi": [1.0, 0.28]})
+    ci = condition_intervals(metrics, ["mode", "cup"], summary=summary)
+    r = ci.iloc[0]
+    assert r["success_rate"] == 0.5
+    assert r["success_rate_lo"] < 0.5 < r["success_rate_hi"]
+    one = condition_intervals(metrics[metrics["scenario"] == "a"], ["mode", "cup"], summary=summary.iloc[:1])
+    assert one.iloc[0]["success_rate_lo"] == 0.72  # a condition that is one summary row takes its interval

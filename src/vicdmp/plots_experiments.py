@@ -119,8 +119,10 @@ def condition_intervals(metrics: pd.DataFrame, keys: Sequence[str], values: Sequ
     if summary is not None and len(out) and all(k in summary.columns for k in keys):
         given = [c for c in out.columns if c.endswith(("_lo", "_hi")) and c in summary.columns]
         if given:
-            merged = out.drop(columns=given).merge(summary[list(keys) + given].drop_duplicates(list(keys)),
-                                                   on=list(keys), how="left")
+            # Only conditions that are one summary row (one scenario): a condition that pools
+            # several scenarios keeps the interval computed over all its trials.
+            unique = summary[~summary.duplicated(list(keys), keep=False)]
+            merged = out.drop(columns=given).merge(unique[list(keys) + given], on=list(keys), how="left")
             for c in given:  # keep the computed value where the summary has none
                 merged[c] = merged[c].fillna(out[c])
             out = merged[out.columns]
@@ -370,6 +372,8 @@ def plot_e3(scenarios: Mapping[str, Mapping], logs: Mapping[str, pd.DataFrame], 
         rows = metrics.copy()
         if "goal_scaling" not in rows:
             rows["goal_scaling"] = "goal"
+        if "stiffness_scaling" in rows:  # the outcome bars: the paper's stiffness scaling (range mode in the tables)
+            rows = rows[rows["stiffness_scaling"].fillna("goal") == "goal"]
         ci = condition_intervals(rows, ["goal_scaling", "mode", "cup"], ["fraction_in_target"], seed, summary)
         cups = list(dict.fromkeys(rows["cup"]))
         w = 0.8 / max(len(modes), 1)
