@@ -154,7 +154,8 @@ def test_e2_one_top_view_per_cup_with_the_landing_points(tmp_path):
     fig = plot_e2(CONFIG["scene"], e2, {"l": _log(seed=4), "r": _log(seed=5)}, tmp_path / "e2.png", metrics)
     tops = [ax for ax in fig.axes if ax.get_ylabel() == "y (m)"]
     assert [ax.get_title().split("\n")[0] for ax in tops] == ["left cup", "right cup"]
-    assert tops[0].get_title().split("\n")[1] == "1/2 ok (paper scaling)"
+    # The count with its Wilson 95 % interval (1/2: 9.5-90.5 %), named by the goal scaling.
+    assert tops[0].get_title().split("\n")[1] == "G (paper): 1/2 ok [9, 91] %"
     # Each top view draws only its own scenario's paths: reference, actual, mouth.
     np.testing.assert_allclose(tops[1].lines[1].get_xdata(), _log(seed=5)["p_x"])
     assert all(len(ax.lines) == 3 for ax in tops)

@@ -293,8 +293,11 @@ def plot_e2(scene_cfg: Mapping, scenarios: Mapping[str, Mapping], logs: Mapping[
                             lw=0.6, zorder=4)
             if metrics is not None and name in set(metrics["scenario"]):
                 m = metrics[metrics["scenario"] == name]
-                outcome.append(f"{int(m['success'].sum())}/{len(m)} ok ({'paper' if gs_ == 'goal' else 'no'} scaling)")
-        top.set_title(f"{cup} cup" + (f"\n{', '.join(outcome)}" if outcome else ""))
+                k, n = int(m["success"].astype(bool).sum()), len(m)
+                lo, hi = wilson_interval(k, n)
+                label = {"goal": "G (paper)", "none": "no scaling"}.get(gs_, f"{gs_} scaling")
+                outcome.append(f"{label}: {k}/{n} ok [{100 * lo:.0f}, {100 * hi:.0f}] %")
+        top.set_title(f"{cup} cup" + (f"\n{chr(10).join(outcome)}" if outcome else ""), fontsize=8)
         top.set_aspect("equal", adjustable="datalim")
         side.sharex(top)
         side.set_xlabel("x (m)")
