@@ -6,9 +6,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from vicdmp.dmp import ExtendedDMP
 from vicdmp.quaternion import qexp, qmul
+
+
+#: config.yaml as committed (the tests' default configuration).
+CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+
+
+@pytest.fixture(scope="session")
+def kin():
+    """The controller's Panda model (pinocchio) from config.yaml's ``robot`` section."""
+    from vicdmp.kinematics import PandaKinematics
+
+    return PandaKinematics.from_config(CONFIG["robot"])
 
 
 def fit_short_skill(T: float = 2.0) -> ExtendedDMP:

@@ -23,11 +23,6 @@ Q_END = qmul(Q_START, quat_from_rotvec(np.deg2rad(-95.0) * np.array([0.0, 0.0, 1
 
 
 @pytest.fixture(scope="module")
-def kin():
-    return PandaKinematics.from_config(ROBOT)
-
-
-@pytest.fixture(scope="module")
 def mj():
     model = build_model(ROBOT, CONFIG["scene"], None)
     return model, mujoco.MjData(model)

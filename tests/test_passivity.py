@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.kinematics import PandaKinematics
 from vicdmp.passivity import damping_profile, kronander_billard
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
 from vicdmp.rollout import run_episode
@@ -19,11 +18,6 @@ P_START = np.array([0.43, 0.0, 0.78])
 DT = ROBOT["timestep"]
 K_COLS = ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
 E_COLS = ["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return PandaKinematics.from_config(ROBOT)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.kinematics import PandaKinematics
 from vicdmp.perturbation import Perturbation, check_perturbation
 from vicdmp.quaternion import quat_from_matrix
 from vicdmp.rollout import run_episode
@@ -17,11 +16,6 @@ ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])
 DT = ROBOT["timestep"]
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return PandaKinematics.from_config(ROBOT)
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.kinematics import PandaKinematics
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
 from vicdmp.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_steps
 from vicdmp.scene import build_model
@@ -22,11 +21,6 @@ PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])
 DT = ROBOT["timestep"]
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return PandaKinematics.from_config(ROBOT)
 
 
 @pytest.fixture(scope="module")

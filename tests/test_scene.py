@@ -9,7 +9,6 @@ import pytest
 import yaml
 
 from vicdmp.errors import InputError
-from vicdmp.kinematics import PandaKinematics
 from vicdmp.generate import nominal_goal
 from vicdmp.outcome import mouth_for_landing
 from vicdmp.quaternion import align_sign, qconj, qmul, quat_from_matrix, quat_from_rotvec, rotvec_from_quat
@@ -21,11 +20,6 @@ ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])
-
-
-@pytest.fixture(scope="module")
-def kin():
-    return PandaKinematics.from_config(ROBOT)
 
 
 @pytest.fixture(scope="module")
