@@ -332,7 +332,7 @@ def replay(
     from vicdmp.kinematics import PandaKinematics
     from vicdmp.outcome import pour_outcome, pour_parcels
     from vicdmp.recording import record_rollout
-    from vicdmp.rollout import run_episode
+    from vicdmp.rollout import episode_summary, run_episode
     from vicdmp.scene import build_model
 
     scene = config["scene"]
@@ -369,12 +369,7 @@ def replay(
         bottle_mass=bottle_cfg["mass"],
         damping_rule=controller["damping"],
         controller=controller,
-        status=status,
-        stop_reason=info.get("stop_reason", ""),
-        n_saturated=int(info.get("n_saturated", 0)),
-        n_rate_limited=int(info.get("n_rate_limited", 0)),
-        n_warnings=int(info.get("n_warnings", 0)),
-        wall_time_s=float(info.get("wall_time_s", np.nan)),
+        **episode_summary(status, info),
     )
     out_dir = Path(out_dir)
     meta = {"scenario": name, "status": status, "outcome": outcome,

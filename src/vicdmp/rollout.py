@@ -67,6 +67,7 @@ __all__ = [
     "LOG_COLUMNS",
     "STATUSES",
     "run_episode",
+    "episode_summary",
     "start_at_pose",
     "time_bare_steps",
     "check_reference",
@@ -556,6 +557,20 @@ def run_episode(
     if status != "ok":
         log.warning("run_episode: %s (%s) after %d of %d steps", status, reason, n_done, n)
     return df, status, info
+
+
+def episode_summary(status: str, info: Mapping) -> dict:
+    """The outcome fields every rollout reports from :func:`run_episode`'s ``status`` and ``info``."""
+    return {
+        "status": status,
+        "stop_reason": info.get("stop_reason", ""),
+        "n_saturated": int(info.get("n_saturated", 0)),
+        "n_rate_limited": int(info.get("n_rate_limited", 0)),
+        "n_warnings": int(info.get("n_warnings", 0)),
+        "wall_time_s": float(info.get("wall_time_s", np.nan)),
+        "cpu_time_s": float(info.get("cpu_time_s", np.nan)),
+        "step_cost_s": float(info.get("step_cost_s", np.nan)),
+    }
 
 
 def _stop_reason(code: int, row: np.ndarray, t: float) -> tuple[str, str]:

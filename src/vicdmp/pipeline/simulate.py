@@ -27,7 +27,7 @@ from vicdmp.kinematics import PandaKinematics
 from vicdmp.outcome import pour_outcome, pour_parcels
 from vicdmp.passivity import damping_profile, kronander_billard
 from vicdmp.perturbation import Perturbation
-from vicdmp.rollout import run_episode
+from vicdmp.rollout import episode_summary, run_episode
 from vicdmp.scenario import (
     check_k_limits,
     cup_goal_orientation,
@@ -323,14 +323,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness["mode"],
         damping_rule=controller["damping"],
-        status=status,
-        stop_reason=info.get("stop_reason", ""),
-        n_saturated=int(info.get("n_saturated", 0)),
-        n_rate_limited=int(info.get("n_rate_limited", 0)),
-        n_warnings=int(info.get("n_warnings", 0)),
-        wall_time_s=float(info.get("wall_time_s", np.nan)),
-        cpu_time_s=float(info.get("cpu_time_s", np.nan)),
-        step_cost_s=float(info.get("step_cost_s", np.nan)),
+        **episode_summary(status, info),
         reference=made,
         **provenance,
         tank={"enabled": bool(controller.get("tank", {}).get("enabled", False)),
