@@ -103,3 +103,28 @@ def test_simulate_exits_1_when_the_rollout_status_is_not_ok(skill_path, tmp_path
                      "--scenario", "e2_left", "--out", str(tmp_path), "--no-recording"])
     assert code == 1 and len(calls) == 1
     assert calls[0][-1] is None  # --no-recording: no .rrd path handed on
+
+
+@pytest.mark.parametrize("command", ["generate-demos", "simulate", "replay", "export"])
+def test_every_command_refuses_a_misspelt_config_key_naming_it(command, skill_path, tmp_path, capsys):
+    """Each command goes through vicdmp.config: a typo is exit 2 naming the key and its nearest valid one."""
+    import yaml
+
+    from vicdmp import cli
+
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    cfg["stiffness"]["variante"] = cfg["stiffness"].pop("variant")
+    config = tmp_path / "typo.yaml"
+    config.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    out = tmp_path / "out"
+    args = {
+        "generate-demos": ["--out", str(out)],
+        "simulate": ["--skill", str(skill_path), "--scenario", "e2_left", "--out", str(out)],
+        "replay": ["--reference", str(tmp_path / "ref.csv"), "--bottle", "plastic", "--out", str(out)],
+        "export": ["--skill", str(skill_path), "--scenario", "e2_left", "--out", str(out / "ref.csv")],
+    }[command]
+    assert cli.main([command, "--config", str(config), *args]) == 2
+    err = capsys.readouterr().err
+    assert f"--config: {config}: invalid config" in err
+    assert "stiffness.variante: unknown key; did you mean stiffness.variant?" in err
+    assert not out.exists()

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Sequence
 
 from vicdmp.errors import InputError
-from vicdmp.fileio import read_yaml
+from vicdmp.config import load as load_config
 from vicdmp.pipeline import exit_on_sigterm, setup_logging
 
 __all__ = ["main", "build_parser"]
@@ -89,8 +89,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_config(path: Path) -> dict:
+    """The config file, validated, defaults filled and checked across sections (vicdmp.config)."""
     try:
-        return read_yaml(path)
+        return load_config(path)
     except InputError as exc:
         raise InputError(f"--config: {exc}") from exc
 
@@ -99,9 +100,7 @@ def _generate_demos(args: argparse.Namespace) -> int:
     from vicdmp.generate import generate_demos
 
     config = _load_config(args.config)
-    seed = args.seed if args.seed is not None else config.get("seed")
-    if not isinstance(seed, int):
-        raise SystemExit(f"--seed: none given and the config's seed is not an integer (got {seed!r})")
+    seed = args.seed if args.seed is not None else config["seed"]
     paths = generate_demos(args.out, config, seed, n_demos=args.n_demos)
     log.info("wrote %d demonstrations to %s (seed %d)", len(paths), args.out, seed)
     return 0
@@ -125,7 +124,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     config = _load_config(args.config)
     dt = float(config["robot"]["timestep"])
-    tol = float(config.get("demos", {}).get("quat_norm_tol", 1e-2))
+    tol = float(config["demos"]["quat_norm_tol"])
     reference = read_reference(args.reference, dt, parse_stiffness(args.stiffness), tol)  # before anything is written
     variation = resolve_scenario(config, args.scenario, args.trial) if args.scenario else None
     if variation is not None and variation.bottle_name != args.bottle:
@@ -149,7 +148,7 @@ def _export(args: argparse.Namespace) -> int:
     check_skill(skill, args.skill, config)
     reference, _ = reference_for(skill, config, sc)
     exp = config["experiments"]
-    hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
+    hold = float(exp["hold"]) if exp["max_sim_time"] is None else 0.0
     reference = held_reference(reference, hold, float(config["robot"]["timestep"]))
     write_reference(args.out, reference)
     log.info("wrote %s: %d samples, %.3f s (scenario %s)", args.out, len(reference["t"]),

@@ -27,6 +27,7 @@ name                       element
 
 from __future__ import annotations
 
+import functools
 import logging
 import re
 import xml.etree.ElementTree as ET
@@ -445,12 +446,13 @@ def build_model(
 
 
 def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
-    """A cup whose footprint overlaps the robot base's (panda_link0's collision mesh, in the plane) is a config error.
+    """A cup whose footprint overlaps the robot base's is a config error (:func:`cups_on_base`)."""
+    for name, message in cups_on_base(scene_cfg, cup_names, _base_hull(model)).items():
+        raise InputError(f"scene.cups.{name}: {message}")
 
-    The base and the static cups are both fused into the world body, so MuJoCo
-    would never report their contact: the overlap is checked here, on the
-    convex hull of the base mesh's vertices projected onto the table.
-    """
+
+def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
+    """Counter-clockwise convex hull (n, 2) of the world body's meshes (panda_link0) projected onto the table."""
     from scipy.spatial import ConvexHull
 
     pts = []
@@ -461,11 +463,33 @@ def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_nam
         mujoco.mju_quat2Mat(R, model.geom_quat[g])
         pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
     if not pts:
-        return
+        return None
     xy = np.concatenate(pts)
-    hull = xy[ConvexHull(xy).vertices]  # counter-clockwise
+    return xy[ConvexHull(xy).vertices]
+
+
+@functools.cache
+def _robot_base_hull() -> np.ndarray | None:
+    """:func:`_base_hull` of the bare URDF model (compiles in a few ms, for the config check)."""
+    return _base_hull(mujoco.MjSpec.from_string(_urdf_text()).compile())
+
+
+def cups_on_base(scene_cfg: Mapping, cup_names: Sequence[str] | None = None,
+                 hull: np.ndarray | None = None) -> dict[str, str]:
+    """The cups whose footprint overlaps the robot base, each with the reason (empty: none).
+
+    The base and the static cups are both fused into the world body, so MuJoCo
+    would never report their contact: the overlap is checked on the convex hull
+    of the base mesh's vertices projected onto the table (``hull``; default the
+    bare URDF model's).
+    """
+    hull = _robot_base_hull() if hull is None else hull
+    if hull is None:
+        return {}
     r = float(scene_cfg["cup"]["radius"])
-    for name in cup_names:
+    lo, hi = hull.min(axis=0), hull.max(axis=0)
+    bad = {}
+    for name in scene_cfg["cups"] if cup_names is None else cup_names:
         c = np.asarray(scene_cfg["cups"][name], dtype=float)[:2]
         a, b = hull, np.roll(hull, -1, axis=0)
         ab = b - a
@@ -473,12 +497,12 @@ def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_nam
         dist = float(np.min(np.linalg.norm(a + s[:, None] * ab - c, axis=1)))
         inside = bool(np.all(ab[:, 0] * (c[1] - a[:, 1]) - ab[:, 1] * (c[0] - a[:, 0]) >= 0.0))
         if inside or dist < r:
-            lo, hi = xy.min(axis=0), xy.max(axis=0)
-            raise InputError(
-                f"scene.cups.{name}: a cup of radius {r} m at ({c[0]:g}, {c[1]:g}) m overlaps the robot base "
+            bad[name] = (
+                f"a cup of radius {r} m at ({c[0]:g}, {c[1]:g}) m overlaps the robot base "
                 f"(panda_link0 spans x [{lo[0]:.3f}, {hi[0]:.3f}] m, y [{lo[1]:.3f}, {hi[1]:.3f}] m in the base frame); "
                 "expected its footprint outside the base"
             )
+    return bad
 
 
 def arm_indices(model: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -3,11 +3,15 @@ import glob
 import hashlib
 import json
 import os
+import sys
 from types import SimpleNamespace
 
-from snakemake.utils import validate
+sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vicdmp, whatever is installed
 
-validate(config, schema="../schemas/config.schema.yaml")
+from vicdmp.config import check as check_config, selected_scenarios
+
+# The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
+config.update(check_config(config, source="config (config.yaml and --config)"))
 
 INTERIM = config["paths"]["interim"]
 REPORTS = config["paths"]["reports"]
@@ -29,21 +33,10 @@ def pkg(*modules):
     return [os.path.join(PKG, f"{m}.py") for m in (*modules, *shared)]
 
 
-def _selected_scenarios():
-    names = list(config["experiments"]["scenarios"])
-    chosen = config["experiments"].get("selected")
-    if chosen is None:
-        return names
-    unknown = sorted(set(chosen) - set(names))
-    if unknown:
-        raise ValueError(f"experiments.selected: unknown scenarios {unknown} (have {names})")
-    return [n for n in names if n in chosen]
-
-
-SCENARIOS = _selected_scenarios()
+SCENARIOS = selected_scenarios(config)
 TRIALS = list(range(config["experiments"]["trials"]))
 #: Trials with a rerun recording: the first of each scenario, or all with experiments.record_all_trials.
-RECORDED = TRIALS if config["experiments"].get("record_all_trials", False) else TRIALS[:1]
+RECORDED = TRIALS if config["experiments"]["record_all_trials"] else TRIALS[:1]
 #: numba's on-disk cache of the compiled kernels, one project-local folder that every job (on a
 #: cluster: every node's snakemake, which reads this file again) inherits; NUMBA_CACHE_DIR wins if set.
 NUMBA_CACHE = f"{INTERIM}/numba_cache"
