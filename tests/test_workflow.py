@@ -277,4 +277,4 @@ def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     proc = snakemake(tmp_path, "-n", "--cores", "1", check=False)
     assert proc.returncode != 0
-    assert "experiments.selected: unknown scenarios ['no_such']" in proc.stdout + proc.stderr
+    assert "experiments.selected[1]: no scenario 'no_such'" in proc.stdout + proc.stderr
