@@ -70,7 +70,7 @@ robot:
   finger_opening: 0.035        # m per finger, locked in both models (≈ bottle radius; max 0.04)
   integrator: implicitfast     # MuJoCo integrator: implicitfast (joint damping implicit) | euler | implicit | rk4
   self_collision: srdf         # srdf: SRDF disabled pairs excluded | off: no robot self-contacts | all
-  friction:                    # joint friction, unknown to the controller (vicdmp.scene.joint_friction)
+  friction:                    # joint friction, unknown to the controller (vicdmp.sim.scene.joint_friction)
     # τ_f(q̇) = φ1/(1+exp(−φ2(q̇+φ3))) − φ1/(1+exp(−φ2·φ3)) per joint, a passive torque every step.
     # Source: C. Gaz, M. Cognetti, A. Oliva, P. Robuffo Giordano, A. De Luca, "Dynamic identification
     # of the Franka Emika Panda robot with retrieval of feasible parameters using penalty-based
@@ -114,7 +114,7 @@ controller:
 scene:
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
-  cups:                         # m, base centre in the robot base frame: under the authors' TCP goals (vicdmp.scenario.rim_centre_for_goal, plastic bottle)
+  cups:                         # m, base centre in the robot base frame: under the authors' TCP goals (vicdmp.sim.scenario.rim_centre_for_goal, plastic bottle)
     left: [0.622, 0.544, 0.397]    # E2 goal (0.706, 0.374, 0.585)
     middle: [0.743, 0.316, 0.397]  # the demonstrations' mean goal (0.769, 0.132, 0.577)
     right: [0.833, 0.044, 0.397]   # E1 goal (0.796, -0.129, 0.561)
@@ -125,7 +125,7 @@ scene:
     # 18.5 mm bore of the CETIE cork-mouth standard)
     plastic: {mass: 0.25, length: 0.20, radius: 0.035, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], pour_angle_deg: 85.0, fill_ml: 200.0, mouth_radius: 0.0109}  # pours from 85° (the real demonstrations end at 88-104°)
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0, fill_ml: 400.0, mouth_radius: 0.00925}
-  liquid:                       # pour model of vicdmp.outcome (ballistic parcels from the mouth, no drag)
+  liquid:                       # pour model of vicdmp.sim.pour (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g h), h = ℓ (cos θ_pour − cos θ) + (V − V_fill)/(2 r L) the head over the mouth, ℓ = |mouth − com|
     gravity: 9.81               # m/s², as the MuJoCo scene
 
@@ -138,7 +138,7 @@ sim_vs_real:                   # a real execution replayed in the simulator; the
   bottle: plastic              # scene.bottles entry held (0.25 kg bottle with water)
   windows: [[0.0, 4.0], [4.0, 11.0], [11.0, 15.0]]  # s, windows of the mean errors (11-15 s: the arm at rest)
 
-# ---------------------------------------------------------------- rerun recordings (vicdmp.recording)
+# ---------------------------------------------------------------- rerun recordings (vicdmp.report.recording)
 recording:
   rate_hz: 50.0                 # Hz, viewer rate of body poses, stiffness ellipsoids, liquid and time series
   stiffness_scale: 2.0e-4       # m per N/m, half-size of the translational stiffness ellipsoid (550 N/m -> 11 cm; stated in the 3-D view's name)
@@ -171,7 +171,7 @@ experiments:
     # ../shared/demos/franka-executions (12-15 s, minus a 51 ms moving mean): 0.6-1.9 µm, 4-16 µrad per axis.
     position_noise: 2.0e-6     # m
     orientation_noise: 2.0e-5  # rad
-  success:                     # graded criterion of a pour (vicdmp.outcome.pour_success; README "When a pour succeeds")
+  success:                     # graded criterion of a pour (vicdmp.sim.pour.pour_success; README "When a pour succeeds")
     spill_tolerance: 0.05      # largest share of the poured volume outside the target cup that still succeeds
     contact_force_max: 0.75    # N, largest bottle-cup or bottle-table force that still succeeds: below the push at the
                                # rim, m g r / h = 0.2 kg * 9.81 * 0.04 m / 0.10 m = 0.78 N, that tips an empty scene.cup
@@ -189,7 +189,7 @@ experiments:
     pour: [7.0, null]
   payload:                     # mode `payload`: tolerances the stiffness must meet
     sag_fraction: 0.25         # static sag m·g/K ≤ this fraction of the cup's inner radius
-  push:                        # the push test (scenarios with a base and a perturbation; vicdmp.push)
+  push:                        # the push test (scenarios with a base and a perturbation; vicdmp.report.push)
     tolerance: 0.005           # m, deviation from the unperturbed rollout counted as recovered
     confidence: 0.95           # of the bootstrap intervals over trials
   scenarios:
@@ -238,7 +238,7 @@ experiments:
     damp_inertia_glass:   {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: inertia}}
     damp_sqrt2k_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: sqrt2k}}
     damp_2sqrtk_glass:    {experiment: damping, cup: middle, bottle: glass, stiffness: {mode: learned}, controller: {damping: 2sqrtk}}
-    # The push test (vicdmp.perturbation): trial N of a pushed scenario is trial N of its `base` plus the push.
+    # The push test (vicdmp.sim.perturbation): trial N of a pushed scenario is trial N of its `base` plus the push.
     # Profiles: learned (e2_middle), constant 200 and 550 N/m (e1_trans200/550), the authors' generalized one, and
     # the learned one under the energy tank. Pushes: a 30 N, 0.3 s force at the TCP along +x, the row of cups (a person
     # shoving the arm; below the 140 N ISO/TS 15066 Table A.2 permits on the hand quasi-statically), during the reach
@@ -272,7 +272,7 @@ experiments:
 # ---------------------------------------------------------------- synthetic demonstrations (vicdmp generate-demos)
 generate:
   # Defaults matched to the statistics of the real recordings in ../shared/demos/franka-pouring
-  # (vicdmp.demostats; tests/test_demostats.py compares data/demos with them).
+  # (vicdmp.demos.stats; tests/test_demostats.py compares data/demos with them).
   n_demos: 8                   # demonstrations written to demos.dir (demo_00.parquet, ...)
   sample_rate: 500.0           # Hz, pose samples per second
   duration: [6.0, 9.6]         # s, range of the motion's duration (uniform draw per demo; real: 5.7-9.5)

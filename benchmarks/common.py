@@ -165,8 +165,8 @@ def demo_source(cfg: Mapping) -> tuple[Path, str, float, str | None, str]:
 
 def load_aligned(cfg: Mapping) -> tuple[Any, str]:
     """Ingest and align the demonstrations (:func:`demo_source`) with vicdmp; returns (aligned DataFrame, note)."""
-    from vicdmp.align import align_demos
-    from vicdmp.io import read_demos
+    from vicdmp.learn.align import align_demos
+    from vicdmp.demos.io import read_demos
     from vicdmp.pipeline.align import align_kwargs
 
     d = cfg["demos"]

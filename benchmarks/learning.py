@@ -27,10 +27,10 @@ def prepare(ctx: Context) -> dict[str, Any]:
     """vicdmp's tangent table, chart, GMR reference, stiffness and skill on the context's data (cached)."""
     if "ref" in ctx.cache:
         return ctx.cache
-    from vicdmp.dmp import ExtendedDMP
-    from vicdmp.gmr import encode
-    from vicdmp.logmap import tangent_table
-    from vicdmp.stiffness import stiffness_profiles
+    from vicdmp.learn.dmp import ExtendedDMP
+    from vicdmp.learn.gmr import encode
+    from vicdmp.learn.logmap import tangent_table
+    from vicdmp.learn.stiffness import stiffness_profiles
 
     cfg = ctx.cfg
     tangent, q_ref = tangent_table(ctx.aligned, cfg["logmap"]["chart"])
@@ -227,15 +227,15 @@ def stage_quaternion(ctx: Context) -> list[dict]:
 
 
 def stage_gmm(ctx: Context) -> list[dict]:
-    """GMM fit of (t, p): vicdmp.gmr.fit_gmm (scikit-learn) vs gmr.GMM.from_samples, same H and data."""
-    from vicdmp.gmr import fit_gmm
+    """GMM fit of (t, p): vicdmp.learn.gmr.fit_gmm (scikit-learn) vs gmr.GMM.from_samples, same H and data."""
+    from vicdmp.learn.gmr import fit_gmm
 
     c = prepare(ctx)
     tan = c["tangent"]
     g = ctx.gmr_params
     H, seed = int(g["n_components"]), int(ctx.cfg["seed"])
     X = np.column_stack([tan["t"].to_numpy(float), tan[_P].to_numpy(float)])
-    Xs, _, _ = _standardise(X)  # both sides fit the standardised columns, as vicdmp.gmr.encode does
+    Xs, _, _ = _standardise(X)  # both sides fit the standardised columns, as vicdmp.learn.gmr.encode does
     peer = ctx.has("gmr")
 
     def vic():
@@ -261,7 +261,7 @@ def stage_gmm(ctx: Context) -> list[dict]:
 
 def stage_gmr(ctx: Context) -> list[dict]:
     """GMR mean and full covariance at every step of the grid, from the SAME mixture."""
-    from vicdmp.gmr import gmr
+    from vicdmp.learn.gmr import gmr
 
     c = prepare(ctx)
     ref = c["ref"]
@@ -292,7 +292,7 @@ def stage_gmr(ctx: Context) -> list[dict]:
 
 def stage_dmp(ctx: Context) -> list[dict]:
     """Position and quaternion DMP fit + rollout over the whole reference, same n_basis."""
-    from vicdmp.dmp import DMP, CanonicalSystem, QuaternionDMP
+    from vicdmp.learn.dmp import DMP, CanonicalSystem, QuaternionDMP
 
     c = prepare(ctx)
     ref = c["ref"]
@@ -356,10 +356,10 @@ def stage_dmp(ctx: Context) -> list[dict]:
 # ---------------------------------------------------------------------- whole learning stage
 def learn_vicdmp(ctx: Context, path: Path, gmr_params: dict | None = None) -> dict:
     """aligned demos -> logmap -> GMM/GMR encode -> stiffness -> ExtendedDMP fit + save (vicdmp)."""
-    from vicdmp.dmp import ExtendedDMP
-    from vicdmp.gmr import encode
-    from vicdmp.logmap import tangent_table
-    from vicdmp.stiffness import stiffness_profiles
+    from vicdmp.learn.dmp import ExtendedDMP
+    from vicdmp.learn.gmr import encode
+    from vicdmp.learn.logmap import tangent_table
+    from vicdmp.learn.stiffness import stiffness_profiles
 
     cfg = ctx.cfg
     st = cfg["stiffness"]
@@ -492,11 +492,11 @@ STAGES = {
 
 
 def _profile_gmr(ctx: Context):
-    from vicdmp.gmr import gmr
+    from vicdmp.learn.gmr import gmr
 
     ref = prepare(ctx)["ref"]
     args = (ref["gmm_p_weights"], ref["gmm_p_means"], ref["gmm_p_covariances"], ref["t"])
-    return f"vicdmp.gmr.gmr on {len(ref['t'])} steps", lambda: gmr(*args)
+    return f"vicdmp.learn.gmr.gmr on {len(ref['t'])} steps", lambda: gmr(*args)
 
 
 def _profile_learning(ctx: Context):

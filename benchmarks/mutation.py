@@ -43,10 +43,14 @@ MODULES: dict[str, list[str]] = {
 # numba-compiled: mutmut's trampolines cannot run inside @njit code; the compiled loop is checked
 # against a numpy reference episode in tests/test_rollout.py instead.
 NOT_MUTATED = ["_kernels"]
+# module -> its source file under src/vicdmp
+PATHS = {"stiffness": "learn/stiffness", "logmap": "learn/logmap", "quaternion": "quaternion", "gmr": "learn/gmr",
+         "align": "learn/align", "control": "sim/control", "outcome": "sim/pour", "dmp": "learn/dmp",
+         "scenario": "sim/scenario", "metrics": "report/metrics"}
 
 CONFIG = """[tool.mutmut]
 source_paths = ["src/vicdmp"]
-only_mutate = ["src/vicdmp/{module}.py"]
+only_mutate = ["src/vicdmp/{path}.py"]
 also_copy = ["config.yaml", "workflow"]
 pytest_add_cli_args = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow and not realdata"]
 pytest_add_cli_args_test_selection = {tests}
@@ -63,14 +67,14 @@ def _scratch(module: str) -> Path:
     for name in ("src", "tests", "workflow"):
         shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     shutil.copy2(ROOT / "config.yaml", work / "config.yaml")
-    (work / "pyproject.toml").write_text(CONFIG.format(module=module, tests=json.dumps(MODULES[module])))
+    (work / "pyproject.toml").write_text(CONFIG.format(path=PATHS[module], tests=json.dumps(MODULES[module])))
     return work
 
 
 def _results(work: Path, module: str) -> dict:
     from mutmut.stats import status_by_exit_code
 
-    meta = work / "mutants" / "src" / "vicdmp" / f"{module}.py.meta"
+    meta = work / "mutants" / "src" / "vicdmp" / f"{PATHS[module]}.py.meta"
     codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
     status = {k: (status_by_exit_code[c] if c is not None else "not checked") for k, c in codes.items()}
     survivors = {}

@@ -57,9 +57,9 @@ from benchmarks.common import (  # noqa: E402
 SECTIONS = {
     "stages": ("time of each vicdmp learning stage, as the workflow's rules run them", stages),
     "quaternion": ("quaternion log/exp maps: vicdmp.quaternion vs pytransform3d.batch_rotations", learning),
-    "gmm": ("GMM fit: vicdmp.gmr.fit_gmm (scikit-learn) vs gmr.GMM.from_samples", learning),
-    "gmr": ("GMR: vicdmp.gmr.gmr (vectorised) vs gmr per step, same mixture", learning),
-    "dmp": ("DMP fit + rollout: vicdmp.dmp vs movement_primitives", learning),
+    "gmm": ("GMM fit: vicdmp.learn.gmr.fit_gmm (scikit-learn) vs gmr.GMM.from_samples", learning),
+    "gmr": ("GMR: vicdmp.learn.gmr.gmr (vectorised) vs gmr per step, same mixture", learning),
+    "dmp": ("DMP fit + rollout: vicdmp.learn.dmp vs movement_primitives", learning),
     "learning": ("whole learning stage: aligned demos -> skill file", learning),
     "simulation": ("simulation: controlled rollout vs bare mj_step of the same scene (one core)", simulation),
 }

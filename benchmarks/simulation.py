@@ -20,8 +20,8 @@ def setup(ctx: Context) -> dict:
     """Scene with the plastic bottle, payload-free kinematics, a DMP reference of ``ctx.sim_seconds``."""
     if "sim" in ctx.cache:
         return ctx.cache["sim"]
-    from vicdmp.kinematics import PandaKinematics
-    from vicdmp.scene import build_model
+    from vicdmp.sim.kinematics import PandaKinematics
+    from vicdmp.sim.scene import build_model
 
     cfg = ctx.cfg
     robot, scene = cfg["robot"], cfg["scene"]
@@ -46,8 +46,8 @@ def _bare_replay(model, q_init: np.ndarray, tau: np.ndarray) -> float:
     """
     import mujoco
 
-    from vicdmp.rollout import set_arm_state
-    from vicdmp.scene import arm_indices
+    from vicdmp.sim.rollout import set_arm_state
+    from vicdmp.sim.scene import arm_indices
 
     return _bare_replay_times(model, q_init, tau)[0]
 
@@ -56,8 +56,8 @@ def _bare_replay_times(model, q_init: np.ndarray, tau: np.ndarray) -> tuple[floa
     """Wall and CPU (this thread's) time, s, of :func:`_bare_replay`'s loop."""
     import mujoco
 
-    from vicdmp.rollout import set_arm_state
-    from vicdmp.scene import arm_indices
+    from vicdmp.sim.rollout import set_arm_state
+    from vicdmp.sim.scene import arm_indices
 
     data = mujoco.MjData(model)
     set_arm_state(model, data, q_init)
@@ -115,8 +115,8 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
 
 def stage_simulation(ctx: Context) -> list[dict]:
     """Per-step cost of bare stepping, the controlled rollout, and rollout + recording; ratios; real-time factor."""
-    from vicdmp.recording import record_rollout
-    from vicdmp.rollout import run_episode, time_bare_steps
+    from vicdmp.report.recording import record_rollout
+    from vicdmp.sim.rollout import run_episode, time_bare_steps
 
     cfg = ctx.cfg
     sim = setup(ctx)
@@ -181,7 +181,7 @@ def stage_simulation(ctx: Context) -> list[dict]:
                      accuracy=f"real-time factor {rtf(bare):.1f}×",
                      note="same scene (Panda + plastic bottle + cups), same start and torques as the rollout",
                      per_step_s=median(bare), rtf=rtf(bare)),
-            make_row("simulation", "bare mj_step, vicdmp.rollout.time_bare_steps (free fall)", size,
+            make_row("simulation", "bare mj_step, vicdmp.sim.rollout.time_bare_steps (free fall)", size,
                      vic_s=median(per(t_free)), peer_s=median(bare), ratios=ratio(per(t_free)),
                      accuracy=f"real-time factor {rtf(per(t_free)):.1f}×", per_step_s=median(per(t_free)),
                      rtf=rtf(per(t_free))),
@@ -215,8 +215,8 @@ def stage_simulation(ctx: Context) -> list[dict]:
 
 def profile_target(ctx: Context):
     """The vicdmp work behind the simulation target: one controlled rollout and its recording."""
-    from vicdmp.recording import record_rollout
-    from vicdmp.rollout import run_episode
+    from vicdmp.report.recording import record_rollout
+    from vicdmp.sim.rollout import run_episode
 
     sim = setup(ctx)
 

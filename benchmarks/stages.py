@@ -14,13 +14,13 @@ from benchmarks.common import Context, demo_source, make_row, paired
 
 
 def stage_stages(ctx: Context) -> list[dict]:
-    from vicdmp.align import align_demos
-    from vicdmp.dmp import ExtendedDMP
-    from vicdmp.gmr import encode
-    from vicdmp.io import read_demos
-    from vicdmp.logmap import tangent_table
+    from vicdmp.learn.align import align_demos
+    from vicdmp.learn.dmp import ExtendedDMP
+    from vicdmp.learn.gmr import encode
+    from vicdmp.demos.io import read_demos
+    from vicdmp.learn.logmap import tangent_table
     from vicdmp.pipeline.align import align_kwargs
-    from vicdmp.stiffness import stiffness_profiles
+    from vicdmp.learn.stiffness import stiffness_profiles
 
     cfg = ctx.cfg
     d = cfg["demos"]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.quaternion import qexp, qmul
 
 
@@ -19,7 +19,7 @@ CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").re
 @pytest.fixture(scope="session")
 def kin():
     """The controller's Panda model (pinocchio) from config.yaml's ``robot`` section."""
-    from vicdmp.kinematics import PandaKinematics
+    from vicdmp.sim.kinematics import PandaKinematics
 
     return PandaKinematics.from_config(CONFIG["robot"])
 

@@ -1,4 +1,4 @@
-"""vicdmp.align: recovery of known motion intervals, outliers, overrides, the aligned grid."""
+"""vicdmp.learn.align: recovery of known motion intervals, outliers, overrides, the aligned grid."""
 
 from pathlib import Path
 
@@ -7,10 +7,10 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.align import align_demos, detect_motion, find_outliers, resample_demo, time_grid
+from vicdmp.learn.align import align_demos, detect_motion, find_outliers, resample_demo, time_grid
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
-from vicdmp.io import UNITS
+from vicdmp.demos.io import UNITS
 from vicdmp.pipeline import align as align_rule
 from vicdmp.quaternion import qmul, quat_angle, quat_from_rotvec
 
@@ -263,7 +263,7 @@ def test_align_run(tmp_path):
 
 def _project_demos(stretch: float = 1.0, which: str = "demo_03") -> pd.DataFrame:
     """data/demos with one demonstration played ``stretch`` times slower (time axis scaled)."""
-    from vicdmp.io import read_demos
+    from vicdmp.demos.io import read_demos
 
     full = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
     d = full["demos"]
@@ -295,7 +295,7 @@ def test_a_slow_demo_with_its_interval_given_aligns_with_a_warning(caplog):
     df = _project_demos(10.0)
     iv = align_demos(_project_demos(), **align_rule.align_kwargs(CFG))[1]["demo_03"]  # its interval at 1x
     kw = align_rule.align_kwargs({**CFG, "overrides": {"demo_03": {"t0": 10 * iv["t0"], "t1": 10 * iv["t1"]}}})
-    with caplog.at_level("WARNING", logger="vicdmp.align"):
+    with caplog.at_level("WARNING", logger="vicdmp.learn.align"):
         aligned, intervals = align_demos(df, **kw)
     assert "demonstration 'demo_03'" in caplog.text and "kept, as align.overrides gives its motion interval" in caplog.text
     assert intervals["demo_03"]["outlier"]

@@ -21,7 +21,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.browser import _scene_fraction, _time_bar, Browser, check_recording, check_report, find_chromium
+from vicdmp.report.browser import _scene_fraction, _time_bar, Browser, check_recording, check_report, find_chromium
 from vicdmp.errors import InputError
 
 try:
@@ -101,8 +101,8 @@ def _short_log(n: int = 1500) -> pd.DataFrame:
 @needs_browser[0]
 @needs_browser[1]
 def test_recording_scene_is_drawn_in_the_web_viewer(tmp_path):
-    from vicdmp.recording import record_rollout
-    from vicdmp.scene import build_model
+    from vicdmp.report.recording import record_rollout
+    from vicdmp.sim.scene import build_model
 
     model = build_model(CONFIG["robot"], CONFIG["scene"], CONFIG["scene"]["bottles"]["plastic"])
     rrd = record_rollout(tmp_path / "short.rrd", _short_log(), model, rate_hz=20.0)

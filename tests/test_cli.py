@@ -73,7 +73,7 @@ def test_simulate_writes_log_outcome_and_recording_and_exits_0_when_ok(skill_pat
     import pandas as pd
 
     from vicdmp import cli
-    from vicdmp.recording import read_back
+    from vicdmp.report.recording import read_back
 
     out = tmp_path / "out"
     code = cli.main(["simulate", "--config", str(_short_config(tmp_path)), "--skill", str(skill_path),

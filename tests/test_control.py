@@ -1,10 +1,10 @@
-"""Tests of vicdmp.control: pose error, damping rules, impedance torque."""
+"""Tests of vicdmp.sim.control: pose error, damping rules, impedance torque."""
 
 import numpy as np
 import pytest
 import scipy.linalg
 
-from vicdmp.control import damping_matrix, pose_error, pose_error_matrix, vic_torque
+from vicdmp.sim.control import damping_matrix, pose_error, pose_error_matrix, vic_torque
 from vicdmp.quaternion import matrix_from_quat, qmul, qnormalize, quat_from_rotvec
 
 
@@ -149,7 +149,7 @@ def test_vic_torque_saturation_counted():
 
 
 def test_limit_avoidance_pushes_out_of_the_band_only():
-    from vicdmp.control import limit_avoidance
+    from vicdmp.sim.control import limit_avoidance
 
     lo, hi = np.full(7, -1.0), np.full(7, 2.0)
     q = np.array([-0.95, -0.5, 0.0, 1.9, 1.95, 2.0, 1.0])

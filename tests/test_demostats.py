@@ -1,7 +1,7 @@
 """The project's demonstrations (data/demos) against the real recordings (../shared/demos/franka-pouring).
 
 The generator's defaults (config ``generate:``) are set so that data/demos has the
-real recordings' statistics (vicdmp.demostats); this compares them, each with the
+real recordings' statistics (vicdmp.demos.stats); this compares them, each with the
 tolerance stated beside it. Skipped where the real recordings are absent.
 """
 
@@ -14,8 +14,8 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.demostats import demo_statistics, monotonicity, spread_profile, summarize
-from vicdmp.io import read_demos
+from vicdmp.demos.stats import demo_statistics, monotonicity, spread_profile, summarize
+from vicdmp.demos.io import read_demos
 from vicdmp.pipeline.align import align_kwargs
 
 ROOT = Path(__file__).resolve().parents[1]

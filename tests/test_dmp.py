@@ -1,4 +1,4 @@
-"""Tests of vicdmp.dmp: reproduction, generalisation, degenerate goals, clamping, save/load, the dmp rule."""
+"""Tests of vicdmp.learn.dmp: reproduction, generalisation, degenerate goals, clamping, save/load, the dmp rule."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vicdmp.dmp import DMP, CanonicalSystem, ExtendedDMP
+from vicdmp.learn.dmp import DMP, CanonicalSystem, ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import save_npz, write_table
 from vicdmp.pipeline.dmp import run
@@ -157,7 +157,7 @@ def test_stiffness_clamped_and_counted(ref200, caplog):
     lo = np.array([250.0, 250.0, 250.0, 12.0, 12.0, 12.0])
     hi = np.array([500.0, 500.0, 500.0, 18.0, 18.0, 18.0])
     raw = dmp.rollout().K
-    with caplog.at_level(logging.WARNING, logger="vicdmp.dmp"):
+    with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
         roll = dmp.rollout(k_bounds=(lo, hi))
     assert np.all(roll.K >= lo) and np.all(roll.K <= hi)
     assert roll.n_clamped == int(np.sum((raw < lo) | (raw > hi))) > 0
@@ -352,7 +352,7 @@ def test_goal_scaling_none_keeps_the_learned_shape(ref200):
 
 # ---------------------------------------------------------------------- generalization modes
 def test_spatial_map_rotates_and_scales_one_vector_onto_another():
-    from vicdmp.dmp import spatial_map
+    from vicdmp.learn.dmp import spatial_map
 
     rng = np.random.default_rng(3)
     for a, b in [rng.normal(size=(2, 3)) for _ in range(5)] + [
@@ -374,7 +374,7 @@ def test_spatial_map_rotates_and_scales_one_vector_onto_another():
 
 def test_spatial_scaling_maps_start_and_goal_and_keeps_the_shape(ref200):
     """goal_scaling='spatial': the path is the demonstration's rollout turned and uniformly scaled."""
-    from vicdmp.dmp import spatial_map
+    from vicdmp.learn.dmp import spatial_map
 
     dmp, (t, P, Q, K) = ref200
     base = dmp.rollout()

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table
 

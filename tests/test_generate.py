@@ -1,4 +1,4 @@
-"""Tests of vicdmp.generate (synthetic kinesthetic pouring demonstrations) and its CLI."""
+"""Tests of vicdmp.demos.generate (synthetic kinesthetic pouring demonstrations) and its CLI."""
 
 from __future__ import annotations
 
@@ -12,12 +12,12 @@ import yaml
 
 from vicdmp import cli
 from vicdmp.fileio import read_table
-from vicdmp.align import align_demos, detect_motion
-from vicdmp.generate import DEFAULTS, check_feasibility, generate_demos, min_jerk, nominal_goal
+from vicdmp.learn.align import align_demos, detect_motion
+from vicdmp.demos.generate import DEFAULTS, check_feasibility, generate_demos, min_jerk, nominal_goal
 from vicdmp.quaternion import matrix_from_quat, qconj, qmul, quat_angle, quat_mean, rotvec_from_quat
-from vicdmp.gmr import encode
-from vicdmp.logmap import tangent_table
-from vicdmp.stiffness import stiffness_profiles
+from vicdmp.learn.gmr import encode
+from vicdmp.learn.logmap import tangent_table
+from vicdmp.learn.stiffness import stiffness_profiles
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG_PATH = ROOT / "config.yaml"
@@ -74,7 +74,7 @@ def test_format(demos, config):
         q = df[["qw", "qx", "qy", "qz"]].to_numpy()
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
         assert np.all(np.sum(q[1:] * q[:-1], axis=1) > 0)  # sign-continuous
-        assert meta["units"]["px"] == "m" and meta["source"].startswith("vicdmp.generate")
+        assert meta["units"]["px"] == "m" and meta["source"].startswith("vicdmp.demos.generate")
 
 
 def test_same_seed_same_bytes_different_seed_different_data(config, tmp_path):
@@ -208,11 +208,11 @@ def test_sensor_noise_level(demos, config):
         assert 0.6 * gen["noise_orientation_deg"] < sigma_r < 1.5 * gen["noise_orientation_deg"]
 
 
-@pytest.mark.xfail(reason="known gap: vicdmp.generate's teacher aims the stream of a full bottle (Torricelli head "
-                          "from the tilt only); vicdmp.outcome's head also falls as the bottle empties (fill_ml), so "
+@pytest.mark.xfail(reason="known gap: vicdmp.demos.generate's teacher aims the stream of a full bottle (Torricelli head "
+                          "from the tilt only); vicdmp.sim.pour's head also falls as the bottle empties (fill_ml), so "
                           "up to ~30 % of a generated pour lands short", strict=False)
 def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
-    outcome = pytest.importorskip("vicdmp.outcome")
+    outcome = pytest.importorskip("vicdmp.sim.pour")
     scene = config["scene"]
     bottle = scene["bottles"][config["generate"]["bottle"]]
     for df, _ in clean_demos:
@@ -220,13 +220,13 @@ def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
         log["f_bottle_cup"] = 0.0
         log["f_bottle_table"] = 0.0
         result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
-        # The teacher of vicdmp.generate aims the stream of a full bottle; the outcome model's head
+        # The teacher of vicdmp.demos.generate aims the stream of a full bottle; the outcome model's head
         # also falls as the bottle empties (fill_ml), so the end of the pour lands a little short:
         # at most 20 % of the liquid outside the cup, no contact (known gap, to align the two models).
         assert result["fraction_in_target"] > 0.8, result["reason"]
         assert result["max_contact_force"] == 0.0
     # the mouth of the nominal final pose is a few cm above the rim, where the full stream of
-    # the final tilt lands on the cup's centre (the goal vicdmp.scenario computes for a cup)
+    # the final tilt lands on the cup's centre (the goal vicdmp.sim.scenario computes for a cup)
     p, q = nominal_goal(config)
     R = matrix_from_quat(q)
     mouth = p + R @ np.asarray(bottle["mouth"])
@@ -326,7 +326,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
 
 # ---------------------------------------------------------------------- feasibility
 def test_feasible_on_the_panda_at_low_rate(demos, config):
-    kinematics = pytest.importorskip("vicdmp.kinematics")
+    kinematics = pytest.importorskip("vicdmp.sim.kinematics")
     kin = kinematics.PandaKinematics(ee_frame=config["robot"]["ee_frame"])
     q_home = np.asarray(config["robot"]["q_home"])
     for df, _ in demos[:2]:
@@ -339,7 +339,7 @@ def test_feasible_on_the_panda_at_low_rate(demos, config):
 
 
 def test_infeasible_demo_raises(config, tmp_path):
-    kinematics = pytest.importorskip("vicdmp.kinematics")
+    kinematics = pytest.importorskip("vicdmp.sim.kinematics")
     kin = kinematics.PandaKinematics()
     q_home = np.asarray(config["robot"]["q_home"])
     df, _ = read_table(generate_demos(tmp_path, _small(config, n_demos=1), 1)[0])

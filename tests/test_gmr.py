@@ -1,4 +1,4 @@
-"""Tests of vicdmp.gmr: GMR moments, recovery of a known curve, encode and the gmr rule."""
+"""Tests of vicdmp.learn.gmr: GMR moments, recovery of a known curve, encode and the gmr rule."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from scipy.stats import multivariate_normal
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, write_table
-from vicdmp.gmr import encode, fit_gmm, gmr
+from vicdmp.learn.gmr import encode, fit_gmm, gmr
 from vicdmp.pipeline.gmr import run
 from vicdmp.quaternion import qexp, qmul, qnormalize
 

@@ -1,4 +1,4 @@
-"""vicdmp.io.read_demos and pipeline.ingest: every format round trips, every bad input is named."""
+"""vicdmp.demos.io.read_demos and pipeline.ingest: every format round trips, every bad input is named."""
 
 from pathlib import Path
 
@@ -9,7 +9,7 @@ import yaml
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
-from vicdmp.io import COLUMNS, POSE_COLUMNS, read_demos
+from vicdmp.demos.io import COLUMNS, POSE_COLUMNS, read_demos
 from vicdmp.pipeline import ingest
 from vicdmp.quaternion import matrix_from_quat, quat_from_rotvec
 

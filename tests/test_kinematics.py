@@ -1,4 +1,4 @@
-"""Tests of vicdmp.kinematics and vicdmp.robot_assets: pinocchio agrees with MuJoCo, IK reaches the demo poses."""
+"""Tests of vicdmp.sim.kinematics and vicdmp.sim.robot_assets: pinocchio agrees with MuJoCo, IK reaches the demo poses."""
 
 from pathlib import Path
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.kinematics import IKError, PandaKinematics
+from vicdmp.sim.kinematics import IKError, PandaKinematics
 from vicdmp.quaternion import matrix_from_quat, qmul, quat_from_matrix, quat_from_rotvec
-from vicdmp.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
-from vicdmp.scene import arm_indices, build_model
+from vicdmp.sim.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
+from vicdmp.sim.scene import arm_indices, build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT = CONFIG["robot"]

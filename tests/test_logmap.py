@@ -1,4 +1,4 @@
-"""vicdmp.logmap: chart round trips, reference orientations, and pitfall 1 (the identity chart)."""
+"""vicdmp.learn.logmap: chart round trips, reference orientations, and pitfall 1 (the identity chart)."""
 
 import numpy as np
 import pandas as pd
@@ -6,7 +6,7 @@ import pytest
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
-from vicdmp.logmap import continuous_per_demo, from_tangent, reference_orientation, tangent_table, to_tangent
+from vicdmp.learn.logmap import continuous_per_demo, from_tangent, reference_orientation, tangent_table, to_tangent
 from vicdmp.pipeline import logmap as logmap_rule
 from vicdmp.quaternion import qmul, qnormalize, quat_angle, quat_from_rotvec
 
@@ -134,7 +134,7 @@ def _rot_z(angles):
 
 
 def test_continuous_per_demo_treats_each_demo_alone_and_leaves_the_input():
-    from vicdmp.logmap import continuous_per_demo
+    from vicdmp.learn.logmap import continuous_per_demo
 
     Qa = _rot_z(np.linspace(0.0, 0.3, 5))
     Qb = -_rot_z(np.linspace(0.5, 0.8, 5))  # another demo, in the other sign
@@ -150,7 +150,7 @@ def test_continuous_per_demo_treats_each_demo_alone_and_leaves_the_input():
 
 
 def test_the_first_chart_is_the_mean_of_every_demos_first_orientation():
-    from vicdmp.logmap import reference_orientation, tangent_table
+    from vicdmp.learn.logmap import reference_orientation, tangent_table
 
     firsts = _rot_z([0.2, 0.4])
     q = reference_orientation(_rot_z([1.0, 1.5, 2.0]), "first", first=firsts)
@@ -168,7 +168,7 @@ def test_the_first_chart_is_the_mean_of_every_demos_first_orientation():
 
 
 def test_tangent_table_names_missing_columns():
-    from vicdmp.logmap import tangent_table
+    from vicdmp.learn.logmap import tangent_table
 
     with pytest.raises(InputError, match=r"aligned table: missing columns \['qz'\]"):
         tangent_table(pd.DataFrame({"demo": ["a"], "t": [0.0], "qw": [1.0], "qx": [0.0], "qy": [0.0]}), "mean")

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.metrics: tracking errors per phase, tidy rows, summaries."""
+"""Tests of vicdmp.report.metrics: tracking errors per phase, tidy rows, summaries."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vicdmp.metrics import (
+from vicdmp.report.metrics import (
     INTERVAL_METRICS,
     damping_table,
     error_timeseries,
@@ -16,7 +16,7 @@ from vicdmp.metrics import (
     summary_table,
     tracking_errors,
 )
-from vicdmp.stats import wilson_interval
+from vicdmp.report.stats import wilson_interval
 from vicdmp.quaternion import qmul, quat_from_rotvec
 
 
@@ -90,7 +90,7 @@ def _still_log(K_of_t, e=0.01, n=1001, dt=1e-3, qdot=0.0):
 
 
 def test_passivity_energy_of_a_stiffness_change():
-    from vicdmp.metrics import passivity
+    from vicdmp.report.metrics import passivity
 
     damping = [1.0] * 7
     # constant stiffness, no motion: nothing injected, nothing needed

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.outcome: the ballistic pour model and the success criterion."""
+"""Tests of vicdmp.sim.pour: the ballistic pour model and the success criterion."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vicdmp.errors import InputError
-from vicdmp.outcome import (
+from vicdmp.sim.pour import (
     ballistic_landing,
     contact_columns,
     exit_speed,

@@ -1,4 +1,4 @@
-"""Tests of the energy tank of the controller and of vicdmp.passivity (Kronander–Billard condition)."""
+"""Tests of the energy tank of the controller and of vicdmp.sim.passivity (Kronander–Billard condition)."""
 
 from pathlib import Path
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.passivity import damping_profile, kronander_billard
+from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
-from vicdmp.rollout import run_episode
-from vicdmp.scene import build_model
+from vicdmp.sim.rollout import run_episode
+from vicdmp.sim.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
@@ -129,7 +129,7 @@ def test_kronander_billard_flags_a_violating_profile():
 def test_passivity_metric_counts_the_controller_damping():
     import pandas as pd
 
-    from vicdmp.metrics import passivity
+    from vicdmp.report.metrics import passivity
 
     n, dt = 1001, 1e-3
     t = np.arange(n) * dt

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.perturbation: a push on a resting arm, the capsule's contact, config checks."""
+"""Tests of vicdmp.sim.perturbation: a push on a resting arm, the capsule's contact, config checks."""
 
 from pathlib import Path
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.perturbation import Perturbation, check_perturbation
+from vicdmp.sim.perturbation import Perturbation, check_perturbation
 from vicdmp.quaternion import quat_from_matrix
-from vicdmp.rollout import run_episode
-from vicdmp.scene import build_model
+from vicdmp.sim.rollout import run_episode
+from vicdmp.sim.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
@@ -74,7 +74,7 @@ def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start, tmp_path):
     assert log["p_y"].min() < P_START[1] - 0.01  # and displaced the TCP
     assert log["w_ext"].sum() > 0.0  # the moving body did work on the robot
     # the recording shows the force arrow, the moving capsule and the tank level
-    from vicdmp.recording import FORCE_ARROW_SCALE, read_back, record_rollout
+    from vicdmp.report.recording import FORCE_ARROW_SCALE, read_back, record_rollout
 
     got = read_back(record_rollout(tmp_path / "push.rrd", log, model, rate_hz=50.0))
     arrows = got["/world/push/force"]["Arrows3D:vectors"]

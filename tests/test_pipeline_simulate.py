@@ -11,12 +11,12 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import file_sha256, read_table
 from vicdmp.pipeline.simulate import reference_for, run, run_scenario
-from vicdmp.recording import read_back
-from vicdmp.scenario import resolve_scenario
+from vicdmp.report.recording import read_back
+from vicdmp.sim.scenario import resolve_scenario
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.plots and the figures rule (vicdmp.pipeline.figures)."""
+"""Tests of vicdmp.report.plots and the figures rule (vicdmp.pipeline.figures)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from PIL import Image
 from vicdmp.errors import InputError
 from vicdmp.fileio import save_npz, write_table
 from vicdmp.pipeline import figures
-from vicdmp.plots import plot_gmr_encoding, plot_stiffness
+from vicdmp.report.plots import plot_gmr_encoding, plot_stiffness
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 N_STEPS, N_COMPONENTS = 60, 3
@@ -157,7 +157,7 @@ def test_pipeline_run_writes_both_figures(tmp_path):
 def test_learning_figures_share_the_style_time_label_and_legend_swatches(tmp_path):
     from matplotlib.colors import to_rgba
 
-    from vicdmp.plot_style import TIME_LABEL
+    from vicdmp.report.plot_style import TIME_LABEL
 
     tangent = _tangent_df(np.random.default_rng(3))
     fig = plot_gmr_encoding(tangent, _gmr_result(tangent, "joint"), tmp_path / "g.png")

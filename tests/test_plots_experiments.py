@@ -1,4 +1,4 @@
-"""Tests of vicdmp.plots_experiments: the E1-E3 figures are written, deterministic, and read at a glance.
+"""Tests of vicdmp.report.plots_experiments: the E1-E3 figures are written, deterministic, and read at a glance.
 
 The figures are checked by value from the returned matplotlib objects: axis
 labels, legend entries, what is plotted where, the intervals of the error bars.
@@ -13,11 +13,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.plot_style import MODE_COLOURS, SCALING_STYLE, TIME_LABEL
-from vicdmp.plots_experiments import (
+from vicdmp.report.plot_style import MODE_COLOURS, SCALING_STYLE, TIME_LABEL
+from vicdmp.report.plots_experiments import (
     condition_intervals, plot_e1, plot_e2, plot_e3, stiffness_label, success_criterion,
 )
-from vicdmp.stats import bootstrap_ci, wilson_interval
+from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 
@@ -100,7 +100,7 @@ def test_e1_labels_time_names_the_band_and_keeps_legends_off_the_data(tmp_path):
     notes = [t.get_text() for t in ax_t.texts]
     assert "reach phase (0–1 s)" in notes and "pour phase (2–2.99 s)" in notes
     # The plotted mean is the mean of the trials' position errors, in mm.
-    from vicdmp.metrics import error_timeseries
+    from vicdmp.report.metrics import error_timeseries
     expect = 1e3 * np.mean([error_timeseries(_log(seed=s))[1] for s in (1, 2)], axis=0)
     np.testing.assert_allclose(ax_t.lines[0].get_ydata(), expect)
     # The table row of scenario "a" holds the bootstrap interval of the reach error.
@@ -180,7 +180,7 @@ def test_condition_intervals_pooling_scenarios_keep_their_own_interval():
     never one scenario's: the interval always contains the pooled rate."""
     import pandas as pd
 
-    from vicdmp.plots_experiments import condition_intervals
+    from vicdmp.report.plots_experiments import condition_intervals
 
     metrics = pd.DataFrame({"scenario": ["a"] * 10 + ["b"] * 10, "mode": "m", "cup": "c",
                             "success": [True] * 10 + [False] * 10})

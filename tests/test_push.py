@@ -1,4 +1,4 @@
-"""Tests of vicdmp.push (push metrics, table) and of the push test through the rule scripts."""
+"""Tests of vicdmp.report.push (push metrics, table) and of the push test through the rule scripts."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from vicdmp.push import PUSH_METRICS, push_metrics, push_table
+from vicdmp.report.push import PUSH_METRICS, push_metrics, push_table
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 
@@ -63,7 +63,7 @@ def test_push_table_means_and_intervals():
 
 
 def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
-    from vicdmp.dmp import ExtendedDMP
+    from vicdmp.learn.dmp import ExtendedDMP
     from vicdmp.fileio import read_table
     from vicdmp.pipeline.push import run as push_run
     from vicdmp.pipeline.simulate import run
@@ -107,7 +107,7 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
 
 def test_pushed_scenario_config_errors():
     from vicdmp.errors import InputError
-    from vicdmp.scenario import resolve_scenario
+    from vicdmp.sim.scenario import resolve_scenario
 
     cfg = copy.deepcopy(CONFIG)
     sc = cfg["experiments"]["scenarios"]

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.fileio import load_npz, read_table
 from vicdmp.quaternion import quat_angle
 

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.recording: a synthetic rollout written to .rrd and read back with RrdReader."""
+"""Tests of vicdmp.report.recording: a synthetic rollout written to .rrd and read back with RrdReader."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 import yaml
 
 from vicdmp.errors import InputError
-from vicdmp.outcome import pour_outcome, pour_parcels
-from vicdmp.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
-from vicdmp.scene import build_model
+from vicdmp.sim.pour import pour_outcome, pour_parcels
+from vicdmp.report.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
+from vicdmp.sim.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]

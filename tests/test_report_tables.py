@@ -1,4 +1,4 @@
-"""Tests of vicdmp.report_tables: the report's HTML tables and results page."""
+"""Tests of vicdmp.report.tables: the report's HTML tables and results page."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from vicdmp.errors import InputError
-from vicdmp.report_tables import column_unit, table_html, write_results_html, write_table_html
+from vicdmp.report.tables import column_unit, table_html, write_results_html, write_table_html
 
 
 class _Cells(HTMLParser):

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.rollout: payload sag, tracking, divergence detection, log layout."""
+"""Tests of vicdmp.sim.rollout: payload sag, tracking, divergence detection, log layout."""
 
 from pathlib import Path
 
@@ -7,8 +7,8 @@ import pytest
 import yaml
 
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
-from vicdmp.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_steps
-from vicdmp.scene import build_model
+from vicdmp.sim.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_steps
+from vicdmp.sim.scene import build_model
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]
@@ -150,7 +150,7 @@ def test_start_at_pose_and_bare_timing(kin):
 def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold_s=0.0, measurement_noise=None):
     """The controlled rollout written plainly (the loop before its optimisation), for comparison.
 
-    Same algorithm as :func:`vicdmp.rollout.run_episode` (dynamics refreshed every
+    Same algorithm as :func:`vicdmp.sim.rollout.run_episode` (dynamics refreshed every
     ``dynamics_update_every`` steps, null-space projector held in between), with the
     public building blocks: kin.frame_placement / jacobian / nonlinear / mass_matrix,
     control.pose_error_matrix, numpy's inv and eigh. Returns (log, status, n_saturated).
@@ -160,10 +160,10 @@ def _reference_episode(model, kin, reference, controller_cfg, q_init, extra_hold
     import mujoco
     import pandas as pd
 
-    from vicdmp.control import limit_avoidance, pose_error_matrix
+    from vicdmp.sim.control import limit_avoidance, pose_error_matrix
     from vicdmp.quaternion import align_sign, matrix_from_quat
-    from vicdmp.rollout import _bottle_contacts, _controller_settings, check_reference, set_arm_state
-    from vicdmp.scene import arm_indices, scene_ids
+    from vicdmp.sim.rollout import _bottle_contacts, _controller_settings, check_reference, set_arm_state
+    from vicdmp.sim.scene import arm_indices, scene_ids
 
     dt = model.opt.timestep
     ref = check_reference(reference, dt)

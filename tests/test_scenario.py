@@ -1,4 +1,4 @@
-"""Tests of vicdmp.scenario: cup goals from geometry, stiffness modes, seeded trial variations."""
+"""Tests of vicdmp.sim.scenario: cup goals from geometry, stiffness modes, seeded trial variations."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from vicdmp.outcome import ballistic_landing, exit_speed
+from vicdmp.sim.pour import ballistic_landing, exit_speed
 from vicdmp.quaternion import matrix_from_quat, qnormalize
-from vicdmp.scenario import (
+from vicdmp.sim.scenario import (
     cup_goal_position,
     k_bounds_from_config,
     payload_stiffness,
@@ -170,7 +170,7 @@ AUTHORS_GOALS = {"right": (0.796, -0.129, 0.561), "middle": (0.769, 0.132, 0.577
 
 
 def _nominal_goal():
-    from vicdmp.generate import nominal_goal
+    from vicdmp.demos.generate import nominal_goal
 
     return nominal_goal(CONFIG)
 
@@ -192,7 +192,7 @@ def test_cups_lie_along_y_about_a_quarter_metre_apart_on_one_table():
 def test_goal_pose_per_cup_pours_from_above_the_opening(cup, bottle_name):
     """The goal pose computed from the geometry: tilted past the pour angle, the mouth above the rim
     (the bottle's body clears it), the full stream on the cup's centre, the hand turned toward the cup."""
-    from vicdmp.scenario import cup_goal_orientation
+    from vicdmp.sim.scenario import cup_goal_orientation
 
     bottle = SCENE["bottles"][bottle_name]
     p_learned, q_learned = _nominal_goal()
@@ -215,7 +215,7 @@ def test_goal_pose_per_cup_pours_from_above_the_opening(cup, bottle_name):
 def test_plastic_goal_poses_are_the_authors_tcp_goals():
     """With the plastic bottle the scene's goals are the authors' (within the 1.6 cm their mouth
     heights differ by: one table, the learned mouth height for every cup)."""
-    from vicdmp.scenario import cup_goal_orientation
+    from vicdmp.sim.scenario import cup_goal_orientation
 
     p_learned, q_learned = _nominal_goal()
     np.testing.assert_allclose(p_learned, AUTHORS_GOALS["middle"], atol=2e-3)
@@ -227,7 +227,7 @@ def test_plastic_goal_poses_are_the_authors_tcp_goals():
 
 
 def test_goal_orientations_differ_between_cups_by_their_azimuth():
-    from vicdmp.scenario import cup_goal_orientation, rim_centre_for_goal
+    from vicdmp.sim.scenario import cup_goal_orientation, rim_centre_for_goal
 
     _, q_learned = _nominal_goal()
     axes = {}
@@ -273,9 +273,9 @@ def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup)
     """A skill fitted to one (noise-free) demonstration, run to a cup's goal pose with spatial scaling:
     when the bottle passes its pour angle the mouth is over that cup's opening, and at the end the
     full stream lands on its centre."""
-    from vicdmp.dmp import ExtendedDMP
-    from vicdmp.generate import _section, pour_geometry, sample_demo
-    from vicdmp.scenario import cup_goal_orientation
+    from vicdmp.learn.dmp import ExtendedDMP
+    from vicdmp.demos.generate import _section, pour_geometry, sample_demo
+    from vicdmp.sim.scenario import cup_goal_orientation
 
     cfg = copy.deepcopy(CONFIG)
     cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.scene: the scene compiles, steps cleanly, and its geometry fits the demonstrations."""
+"""Tests of vicdmp.sim.scene: the scene compiles, steps cleanly, and its geometry fits the demonstrations."""
 
 import copy
 from pathlib import Path
@@ -9,11 +9,11 @@ import pytest
 import yaml
 
 from vicdmp.errors import InputError
-from vicdmp.generate import nominal_goal
-from vicdmp.outcome import mouth_for_landing
+from vicdmp.demos.generate import nominal_goal
+from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import align_sign, qconj, qmul, quat_from_matrix, quat_from_rotvec, rotvec_from_quat
-from vicdmp.rollout import run_episode, set_arm_state
-from vicdmp.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, set_bottle_mass, srdf_disabled_pairs
+from vicdmp.sim.rollout import run_episode, set_arm_state
+from vicdmp.sim.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, set_bottle_mass, srdf_disabled_pairs
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]

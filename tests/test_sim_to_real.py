@@ -13,17 +13,17 @@ import pytest
 import yaml
 
 from vicdmp import cli
-from vicdmp.control import pose_error, resolve_controller
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.sim.control import pose_error, resolve_controller
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
-from vicdmp.kinematics import PandaKinematics
+from vicdmp.sim.kinematics import PandaKinematics
 from vicdmp.pipeline.simulate import run
 from vicdmp.quaternion import align_sign, qexp, qmul
-from vicdmp.replay import read_reference, reference_table, write_reference
-from vicdmp.rollout import run_episode
-from vicdmp.scene import arm_indices, build_model, friction_parameters, joint_friction
-from vicdmp.sim_to_real import read_execution, window_errors
+from vicdmp.sim.replay import read_reference, reference_table, write_reference
+from vicdmp.sim.rollout import run_episode
+from vicdmp.sim.scene import arm_indices, build_model, friction_parameters, joint_friction
+from vicdmp.report.sim_to_real import read_execution, window_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = yaml.safe_load((ROOT / "config.yaml").read_text())
@@ -331,7 +331,7 @@ def test_simulation_tracks_like_the_real_panda_within_15_percent(tmp_path):
 
 
 def test_passivity_counts_the_joint_friction_as_dissipation():
-    from vicdmp.metrics import passivity
+    from vicdmp.report.metrics import passivity
 
     n, qdot = 1001, 0.1
     t = np.arange(n) * DT

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from vicdmp.stats import bootstrap_ci, wilson_interval
+from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""Tests of vicdmp.stiffness: the indicator's shape and bounds, both variants, the stiffness rule."""
+"""Tests of vicdmp.learn.stiffness: the indicator's shape and bounds, both variants, the stiffness rule."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from vicdmp.fileio import read_table, save_npz
 from vicdmp.pipeline.stiffness import run
-from vicdmp.stiffness import stiffness_indicator, stiffness_profiles
+from vicdmp.learn.stiffness import stiffness_indicator, stiffness_profiles
 
 TRANS = {"kmin": 200.0, "kmax": 550.0}
 ROT = {"kmin": 10.0, "kmax": 20.0}
@@ -124,7 +124,7 @@ def test_pipeline_run(tmp_path):
 
 # ------------------------------------------------ contracts pinned down by mutation testing (benchmarks/mutation.py)
 def test_column_units_of_both_variants():
-    from vicdmp.stiffness import _ROT_SPREAD, column_units
+    from vicdmp.learn.stiffness import _ROT_SPREAD, column_units
 
     std = column_units()
     assert std == column_units("std")
@@ -166,7 +166,7 @@ def test_indicator_with_per_column_range_and_a_constant_column_is_exact_without_
 
 
 def test_bounds_checks_name_the_key():
-    from vicdmp.stiffness import validate_bounds
+    from vicdmp.learn.stiffness import validate_bounds
 
     with pytest.raises(ValueError, match=r"^kmin: expected a number, got 'a'$"):
         validate_bounds("a", 5.0)

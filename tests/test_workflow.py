@@ -106,7 +106,7 @@ def test_whole_workflow_produces_every_result(workdir: Path):
     assert (summary["success_rate"] <= summary["success_rate_hi"]).all()
     # by value: a rollout row recomputed from its log and outcome, the summary row from the rollout rows
     from vicdmp.fileio import read_table
-    from vicdmp.metrics import tracking_errors
+    from vicdmp.report.metrics import tracking_errors
 
     for sc in cfg["experiments"]["scenarios"]:
         log, _ = read_table(interim / "rollouts" / sc / "trial0.parquet")
@@ -278,3 +278,38 @@ def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
     proc = snakemake(tmp_path, "-n", "--cores", "1", check=False)
     assert proc.returncode != 0
     assert "experiments.selected: unknown scenarios ['no_such']" in proc.stdout + proc.stderr
+
+
+def _code_of():
+    """common.smk's code_of, run outside Snakemake (it needs only os, ast and the repository's root)."""
+    import ast
+    from types import SimpleNamespace
+
+    tree = ast.parse((REPO / "workflow" / "rules" / "common.smk").read_text())
+    wanted = {"_module_file", "_imported", "code_of"}
+    funcs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name in wanted]
+    assert {f.name for f in funcs} == wanted
+    ns = {"os": os, "ast": ast, "SRC": str(REPO / "src"), "workflow": SimpleNamespace(basedir=str(REPO))}
+    exec(compile(ast.Module(body=funcs, type_ignores=[]), "common.smk", "exec"), ns)
+    return ns["code_of"]
+
+
+@pytest.mark.parametrize("script", sorted(p.stem for p in (REPO / "workflow" / "scripts").glob("*.py")))
+def test_rule_code_inputs_cover_every_module_the_script_imports(script):
+    """Each rule's `code` inputs (derived from its script's import graph) contain every vicdmp module
+    that importing the script's modules loads, so editing any of them reruns the rule."""
+    code = {Path(p).resolve() for p in _code_of()(script)}
+    assert all(p.is_file() for p in code)
+    probe = (
+        "import ast, json, sys\n"
+        f"tree = ast.parse(open({str(REPO / 'workflow' / 'scripts' / (script + '.py'))!r}).read())\n"
+        "imports = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]\n"
+        "exec(compile(ast.Module(body=imports, type_ignores=[]), 'script', 'exec'), {})\n"
+        "print(json.dumps(sorted(m.__file__ for n, m in list(sys.modules.items())\n"
+        "                        if n.split('.')[0] == 'vicdmp' and getattr(m, '__file__', None))))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=True)
+    loaded = {Path(p).resolve() for p in json.loads(out.stdout)}
+    assert loaded, "the script imports no vicdmp module"
+    assert loaded <= code, f"modules loaded but not inputs of the rule: {sorted(map(str, loaded - code))}"

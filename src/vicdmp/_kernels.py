@@ -1,15 +1,15 @@
-"""Compiled (numba) body of the 1 kHz control step of :func:`vicdmp.rollout.run_episode`.
+"""Compiled (numba) body of the 1 kHz control step of :func:`vicdmp.sim.rollout.run_episode`.
 
 One call per control step does everything between pinocchio's kinematics and
-``mj_step``: the pose error (:func:`vicdmp.control.pose_error_matrix`), the
+``mj_step``: the pose error (:func:`vicdmp.sim.control.pose_error_matrix`), the
 divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
-inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
-feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
+inertia-rule damping of :func:`vicdmp.sim.control.inertia_damping`), the impedance,
+feed-forward and null-space torque (:func:`vicdmp.sim.control.vic_torque`), the
 torque-rate limit, the
 saturation clip, the log row and the write of ``ctrl``, and the energy bookkeeping
 of the stiffness change and the damping with the optional energy tank. The maths is that of
-:mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
+:mod:`vicdmp.sim.control` (the plain reference); tests/test_rollout.py checks the
 rollout against a loop built from those functions.
 
 Why compiled: on 6×7 arrays every numpy call costs ~0.3-1 µs whatever its size,
@@ -475,7 +475,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
 
 @_jit
 def friction(v, phi, out):  # pragma: no cover - compiled
-    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.scene.joint_friction`), into ``out``."""
+    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.sim.scene.joint_friction`), into ``out``."""
     for j in range(v.shape[0]):
         a, b, c = phi[0, j], phi[1, j], phi[2, j]
         out[j] = a / (1.0 + math.exp(-b * c)) - a / (1.0 + math.exp(-b * (v[j] + c)))
@@ -523,7 +523,7 @@ def quat_from_rows(rows: np.ndarray, c0: int, out: np.ndarray) -> None:  # pragm
 def quat_dmp_integrate(qg, q0, eta0, F, dts, ab, a, tau, small, Q, E, Ed):  # pragma: no cover - compiled
     """Euler / exponential-map integration of the quaternion DMP (Ude 2014) on a grid: fills Q, E, Ed.
 
-    The loop of :meth:`vicdmp.dmp.QuaternionDMP.rollout`, compiled: the same
+    The loop of :meth:`vicdmp.learn.dmp.QuaternionDMP.rollout`, compiled: the same
     expressions in the same order as :func:`vicdmp.quaternion.qlog_mul_conj1`
     and :func:`~vicdmp.quaternion.qexp_mul1` (``small`` = their small-angle
     threshold), so the result equals the interpreted loop's to rounding.

@@ -96,7 +96,7 @@ def _load_config(path: Path) -> dict:
 
 
 def _generate_demos(args: argparse.Namespace) -> int:
-    from vicdmp.generate import generate_demos
+    from vicdmp.demos.generate import generate_demos
 
     config = _load_config(args.config)
     seed = args.seed if args.seed is not None else config.get("seed")
@@ -120,8 +120,8 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from vicdmp.replay import parse_stiffness, read_reference, replay
-    from vicdmp.scenario import resolve_scenario
+    from vicdmp.sim.replay import parse_stiffness, read_reference, replay
+    from vicdmp.sim.scenario import resolve_scenario
 
     config = _load_config(args.config)
     dt = float(config["robot"]["timestep"])
@@ -138,10 +138,10 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from vicdmp.dmp import ExtendedDMP
+    from vicdmp.learn.dmp import ExtendedDMP
     from vicdmp.pipeline.simulate import check_skill, reference_for
-    from vicdmp.replay import held_reference, write_reference
-    from vicdmp.scenario import resolve_scenario
+    from vicdmp.sim.replay import held_reference, write_reference
+    from vicdmp.sim.scenario import resolve_scenario
 
     config = _load_config(args.config)
     sc = resolve_scenario(config, args.scenario, args.trial)

@@ -1,4 +1,5 @@
 # Config validation, paths and input functions shared by every rule.
+import ast
 import glob
 import hashlib
 import json
@@ -12,7 +13,7 @@ validate(config, schema="../schemas/config.schema.yaml")
 INTERIM = config["paths"]["interim"]
 REPORTS = config["paths"]["reports"]
 LOGS = config["paths"]["logs"]
-PKG = os.path.join(workflow.basedir, "src", "vicdmp")
+SRC = os.path.join(workflow.basedir, "src")
 
 _DEMO_PATTERNS = {"parquet": "*.parquet", "csv": "*.csv", "libfranka": "*.txt"}
 
@@ -23,10 +24,50 @@ def demo_files(wildcards):
     return sorted(glob.glob(os.path.join(config["demos"]["dir"], pattern)))
 
 
-def pkg(*modules):
-    """Source files of the package modules a rule runs (Snakemake does not track imports)."""
-    shared = ("pipeline/__init__", "fileio", "errors")
-    return [os.path.join(PKG, f"{m}.py") for m in (*modules, *shared)]
+def _module_file(name):
+    """The source file of a dotted vicdmp module or package, or None for a name inside a module."""
+    base = os.path.join(SRC, *name.split("."))
+    if os.path.isfile(os.path.join(base, "__init__.py")):
+        return os.path.join(base, "__init__.py")
+    source = f"{base}.py"
+    return source if os.path.isfile(source) else None
+
+
+def _imported(path):
+    """Every vicdmp module a file imports, at the top or inside a function (absolute or relative)."""
+    package = os.path.relpath(os.path.dirname(path), SRC).split(os.sep)
+    tree = ast.parse(open(path, encoding="utf-8").read(), filename=path)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:  # relative: resolved against the importing file's package
+                base = ".".join(package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
+            else:
+                base = node.module
+            yield base
+            # `from vicdmp.sim import scene` imports the module vicdmp.sim.scene
+            yield from (f"{base}.{alias.name}" for alias in node.names)
+
+
+def code_of(script):
+    """Source files of the package modules a rule's script runs: the closure of its vicdmp imports.
+
+    Snakemake tracks the script itself, not what it imports; derived from the import graph, the
+    list cannot miss a module, so editing any code a rule runs reruns that rule (and only those)."""
+    start = os.path.join(workflow.basedir, "workflow", "scripts", f"{script}.py")
+    found, todo = set(), [start]
+    while todo:
+        for name in _imported(todo.pop()):
+            parts = name.split(".")
+            if parts[0] != "vicdmp":
+                continue
+            for i in range(1, len(parts) + 1):  # each enclosing package's __init__ runs too
+                path = _module_file(".".join(parts[:i]))
+                if path and path not in found:
+                    found.add(path)
+                    todo.append(path)
+    return sorted(found)
 
 
 def _selected_scenarios():

@@ -7,7 +7,7 @@ rule metrics:
         logs=rollout_files("log"),
         outcomes=rollout_files("outcome"),
         skill=f"{INTERIM}/skill.npz",
-        code=pkg("metrics", "quaternion", "scene", "outcome", "stats", "pipeline/metrics"),
+        code=code_of("metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -59,7 +59,7 @@ rule figures_experiments:
         summary=f"{REPORTS}/tables/summary.csv",
         logs=rollout_files("log"),
         skill=f"{INTERIM}/skill.npz",
-        code=pkg("plots_experiments", "plot_style", "metrics", "stats", "outcome", "pipeline/figures_experiments"),
+        code=code_of("figures_experiments"),
     output:
         e1=report(
             f"{REPORTS}/figures/e1_tracking.png",
@@ -95,7 +95,7 @@ rule push:
     input:
         logs=push_files("log"),
         outcomes=push_files("outcome"),
-        code=pkg("push", "plots_push", "plots_experiments", "stats", "pipeline/push"),
+        code=code_of("push"),
     output:
         csv=report(
             f"{REPORTS}/tables/push.csv",
@@ -134,7 +134,7 @@ rule report_pages:
         e1=f"{REPORTS}/figures/e1_tracking.png",
         e2=f"{REPORTS}/figures/e2_generalization.png",
         e3=f"{REPORTS}/figures/e3_heavy_bottle.png",
-        code=pkg("report_tables", "plots_experiments", "pipeline/report_pages"),
+        code=code_of("report_pages"),
     output:
         results=report(
             f"{REPORTS}/results.html",

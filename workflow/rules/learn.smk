@@ -5,7 +5,7 @@
 rule ingest:
     input:
         demos=demo_files,
-        code=pkg("io", "quaternion", "pipeline/ingest"),
+        code=code_of("ingest"),
     output:
         f"{INTERIM}/demos.parquet",
     params:
@@ -24,7 +24,7 @@ rule ingest:
 rule align:
     input:
         demos=f"{INTERIM}/demos.parquet",
-        code=pkg("align", "quaternion", "pipeline/align"),
+        code=code_of("align"),
     output:
         f"{INTERIM}/aligned.parquet",
     params:
@@ -42,7 +42,7 @@ rule align:
 rule logmap:
     input:
         aligned=f"{INTERIM}/aligned.parquet",
-        code=pkg("logmap", "quaternion", "pipeline/logmap"),
+        code=code_of("logmap"),
     output:
         f"{INTERIM}/tangent.parquet",
     params:
@@ -60,7 +60,7 @@ rule logmap:
 rule gmr:
     input:
         tangent=f"{INTERIM}/tangent.parquet",
-        code=pkg("gmr", "quaternion", "pipeline/gmr"),
+        code=code_of("gmr"),
     output:
         f"{INTERIM}/gmr.npz",
     params:
@@ -79,7 +79,7 @@ rule gmr:
 rule stiffness:
     input:
         gmr=f"{INTERIM}/gmr.npz",
-        code=pkg("stiffness", "pipeline/stiffness"),
+        code=code_of("stiffness"),
     output:
         f"{INTERIM}/stiffness.parquet",
     params:
@@ -98,7 +98,7 @@ rule dmp:
     input:
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=pkg("dmp", "quaternion", "_kernels", "pipeline/dmp"),
+        code=code_of("dmp"),
     output:
         f"{INTERIM}/skill.npz",
     params:
@@ -119,7 +119,7 @@ rule figures_learning:
         tangent=f"{INTERIM}/tangent.parquet",
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=pkg("plots", "plot_style", "pipeline/figures"),
+        code=code_of("figures"),
     output:
         encoding=report(
             f"{REPORTS}/figures/gmr_encoding.png",

@@ -6,10 +6,7 @@ rule sim_vs_real:
     input:
         reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
         executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
-        code=pkg(
-            "sim_to_real", "plot_style", "replay", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
-            "quaternion", "io", "robot_assets", "pipeline/sim_vs_real",
-        ),
+        code=code_of("sim_vs_real"),
     output:
         table=report(
             f"{REPORTS}/tables/sim_vs_real.csv",

@@ -8,10 +8,7 @@
 rule simulate:
     input:
         skill=f"{INTERIM}/skill.npz",
-        code=pkg(
-            "scenario", "scene", "kinematics", "control", "_kernels", "rollout", "outcome",
-            "recording", "dmp", "quaternion", "robot_assets", "perturbation", "passivity", "pipeline/simulate",
-        ),
+        code=code_of("simulate"),
     output:
         logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
         outcomes=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.json" for t in TRIALS],

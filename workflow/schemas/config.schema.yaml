@@ -17,7 +17,7 @@ definitions:
     additionalProperties: false
   perturbation:
     type: object
-    description: push test (vicdmp.perturbation); force pulse or moving capsule
+    description: push test (vicdmp.sim.perturbation); force pulse or moving capsule
     properties:
       kind: {enum: [force, body]}
       name: {type: string}

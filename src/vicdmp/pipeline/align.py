@@ -6,10 +6,10 @@ import logging
 import os
 from typing import Any, Mapping
 
-from vicdmp.align import align_demos
+from vicdmp.learn.align import align_demos
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
-from vicdmp.io import UNITS
+from vicdmp.demos.io import UNITS
 
 __all__ = ["run", "align_kwargs", "DEFAULTS"]
 
@@ -39,7 +39,7 @@ def _with_defaults(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def align_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments of :func:`vicdmp.align.align_demos` from the config section ``align``.
+    """Keyword arguments of :func:`vicdmp.learn.align.align_demos` from the config section ``align``.
 
     Raises :class:`InputError` naming the missing keys; optional keys take :data:`DEFAULTS`.
     """

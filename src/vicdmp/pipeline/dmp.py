@@ -12,7 +12,7 @@ from typing import Any, Mapping
 import numpy as np
 
 import vicdmp
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, read_table
 from vicdmp.quaternion import quat_angle
@@ -40,7 +40,7 @@ def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str
     stiffness_path : path
         stiffness.parquet with t, kx, ky, kz, krx, kry, krz on the same grid.
     out : path
-        skill.npz (see :meth:`vicdmp.dmp.ExtendedDMP.save`), written atomically.
+        skill.npz (see :meth:`vicdmp.learn.dmp.ExtendedDMP.save`), written atomically.
     params : mapping
         The dmp config section.
     upstream : mapping, optional

@@ -7,7 +7,7 @@ import os
 from typing import Any, Mapping
 
 from vicdmp.fileio import load_npz, read_table
-from vicdmp.plots import plot_gmr_encoding, plot_stiffness
+from vicdmp.report.plots import plot_gmr_encoding, plot_stiffness
 
 __all__ = ["run"]
 

@@ -12,7 +12,7 @@ import pandas as pd
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
-from vicdmp.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
+from vicdmp.report.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
 
 log = logging.getLogger(__name__)
 

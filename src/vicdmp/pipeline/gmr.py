@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, save_npz
-from vicdmp.gmr import encode
+from vicdmp.learn.gmr import encode
 
 __all__ = ["run"]
 
@@ -20,7 +20,7 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
 
     The chart orientation comes from the table's metadata key "q_ref"
     (w, x, y, z); ``out`` is an .npz with the contents listed by
-    :func:`vicdmp.gmr.encode`, written atomically.
+    :func:`vicdmp.learn.gmr.encode`, written atomically.
     """
     df, meta = read_table(inp)
     if "q_ref" not in meta:

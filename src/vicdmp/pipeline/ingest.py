@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import write_table
-from vicdmp.io import UNITS, read_demos
+from vicdmp.demos.io import UNITS, read_demos
 
 __all__ = ["run"]
 

@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
-from vicdmp.logmap import tangent_table
+from vicdmp.learn.logmap import tangent_table
 
 __all__ = ["run"]
 

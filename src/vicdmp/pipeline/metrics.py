@@ -10,7 +10,7 @@ from typing import Any
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, file_sha256, load_npz, read_json, read_table, write_table
-from vicdmp.metrics import damping_table, metrics_table, rollout_metrics, sensitivity_table, summary_table
+from vicdmp.report.metrics import damping_table, metrics_table, rollout_metrics, sensitivity_table, summary_table
 
 log = logging.getLogger(__name__)
 

@@ -12,9 +12,9 @@ import pandas as pd
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, read_table
-from vicdmp.plots_experiments import stiffness_label
-from vicdmp.plots_push import plot_push
-from vicdmp.push import push_metrics, push_table
+from vicdmp.report.plots_experiments import stiffness_label
+from vicdmp.report.plots_push import plot_push
+from vicdmp.report.push import push_metrics, push_table
 
 log = logging.getLogger(__name__)
 

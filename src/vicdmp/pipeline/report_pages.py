@@ -6,8 +6,8 @@ import logging
 import os
 from collections.abc import Mapping
 
-from vicdmp.plots_experiments import success_criterion
-from vicdmp.report_tables import write_results_html, write_table_html
+from vicdmp.report.plots_experiments import success_criterion
+from vicdmp.report.tables import write_results_html, write_table_html
 
 log = logging.getLogger(__name__)
 

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from vicdmp.fileio import atomic_path
-from vicdmp.replay import replay
-from vicdmp.sim_to_real import compare_table, error_series, plot_sim_vs_real, read_execution, window_errors
+from vicdmp.sim.replay import replay
+from vicdmp.report.sim_to_real import compare_table, error_series, plot_sim_vs_real, read_execution, window_errors
 
 log = logging.getLogger(__name__)
 

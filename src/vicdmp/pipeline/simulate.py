@@ -19,16 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from vicdmp.control import resolve_controller
-from vicdmp.dmp import ExtendedDMP
+from vicdmp.sim.control import resolve_controller
+from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
-from vicdmp.kinematics import PandaKinematics
-from vicdmp.outcome import pour_outcome, pour_parcels
-from vicdmp.passivity import damping_profile, kronander_billard
-from vicdmp.perturbation import Perturbation
-from vicdmp.rollout import episode_summary, run_episode
-from vicdmp.scenario import (
+from vicdmp.sim.kinematics import PandaKinematics
+from vicdmp.sim.pour import pour_outcome, pour_parcels
+from vicdmp.sim.passivity import damping_profile, kronander_billard
+from vicdmp.sim.perturbation import Perturbation
+from vicdmp.sim.rollout import episode_summary, run_episode
+from vicdmp.sim.scenario import (
     check_k_limits,
     cup_goal_orientation,
     cup_goal_position,
@@ -38,7 +38,7 @@ from vicdmp.scenario import (
     stiffness_targets,
     trial_scene,
 )
-from vicdmp.scene import build_model, set_bottle_mass
+from vicdmp.sim.scene import build_model, set_bottle_mass
 
 log = logging.getLogger(__name__)
 
@@ -165,7 +165,7 @@ def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dic
 
     The constant mass per direction is the diagonal of the Cartesian inertia
     ``Λ = (J M⁻¹ Jᵀ)⁻¹`` at the start configuration (the theorem assumes a
-    constant inertia; :mod:`vicdmp.passivity`).
+    constant inertia; :mod:`vicdmp.sim.passivity`).
     """
     J = kin.jacobian(q_init)
     lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
@@ -205,7 +205,7 @@ class _Job:
 
     def model_for(self, scene: Mapping, bottle: Mapping, obstacle: Mapping | None = None) -> Any:
         """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
-        then the bottle's mass and centre of mass set in place (:func:`vicdmp.scene.set_bottle_mass`;
+        then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`;
         equal to a fresh build). Trials that move the cups each compile their own."""
         key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}, obstacle],
                          sort_keys=True, default=lambda o: np.asarray(o, dtype=float).tolist())
@@ -341,7 +341,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if out_recording is not None:
-        from vicdmp.recording import record_rollout  # rerun's import only where a recording is written
+        from vicdmp.report.recording import record_rollout  # rerun's import only where a recording is written
 
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
                        recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))

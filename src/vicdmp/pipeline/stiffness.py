@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, write_table
-from vicdmp.stiffness import column_units, stiffness_profiles
+from vicdmp.learn.stiffness import column_units, stiffness_profiles
 
 __all__ = ["run"]
 

@@ -3,8 +3,8 @@
 Each control step reads the arm's joint state from MuJoCo, computes the
 payload-free kinematics, gravity and Coriolis terms with pinocchio (never
 MuJoCo's ``qfrc_bias``, which would include the bottle), then the impedance torque
-of :mod:`vicdmp.control` in one compiled call (:mod:`vicdmp._kernels`), which also
-writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.scene.joint_friction`,
+of :mod:`vicdmp.sim.control` in one compiled call (:mod:`vicdmp._kernels`), which also
+writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.sim.scene.joint_friction`,
 unknown to the controller) and calls ``mj_step``. Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
@@ -34,7 +34,7 @@ column                                 meaning
 ``e_diss``                             energy the controller's damping dissipated over the step, ėᵀ D ė dt, J
 ``tank``                               energy tank level after the step, J (NaN without the tank)
 ``f_ext_x, f_ext_y, f_ext_z``          only with a perturbation: external force on the robot, N (base frame);
-                                       also ``w_ext`` and ``obst_*`` (:mod:`vicdmp.perturbation`)
+                                       also ``w_ext`` and ``obst_*`` (:mod:`vicdmp.sim.perturbation`)
 =====================================  =============================================
 """
 
@@ -51,7 +51,7 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
-from vicdmp.control import (
+from vicdmp.sim.control import (
     _SMALL_ANGLE,
     DAMPED_VELOCITIES,
     DAMPING_RULES,
@@ -61,7 +61,7 @@ from vicdmp.control import (
 )
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
-from vicdmp.scene import arm_indices, scene_ids
+from vicdmp.sim.scene import arm_indices, scene_ids
 
 __all__ = [
     "LOG_COLUMNS",
@@ -148,7 +148,7 @@ def start_at_pose(model: mujoco.MjModel, data: mujoco.MjData, kin, p, quat, q_se
     Parameters
     ----------
     model, data : mujoco.MjModel, mujoco.MjData
-    kin : vicdmp.kinematics.PandaKinematics
+    kin : vicdmp.sim.kinematics.PandaKinematics
     p : array_like, shape (3,)
         TCP position, m.
     quat : array_like, shape (4,)
@@ -272,8 +272,8 @@ def run_episode(
     Parameters
     ----------
     model : mujoco.MjModel
-        Scene from :func:`vicdmp.scene.build_model`; its timestep is the control period.
-    kin : vicdmp.kinematics.PandaKinematics
+        Scene from :func:`vicdmp.sim.scene.build_model`; its timestep is the control period.
+    kin : vicdmp.sim.kinematics.PandaKinematics
         Payload-free model used by the controller.
     reference : mapping
         ``t`` (n,) s at the control rate, ``P`` (n, 3) m, ``V`` (n, 3) m/s,
@@ -281,7 +281,7 @@ def run_episode(
         ``K`` (n, 6) stiffness (N/m ×3, N·m/rad ×3).
     controller_cfg : mapping
         config.yaml ``controller`` (a ``profile`` of its ``profiles`` applied first,
-        :func:`vicdmp.control.resolve_controller`): damping, zeta, orientation_error,
+        :func:`vicdmp.sim.control.resolve_controller`): damping, zeta, orientation_error,
         damped_velocity (``error`` default | ``absolute``), torque_rate_limit (N·m/s, null: off),
         nullspace_projector (``dynamic`` default | ``kinematic``),
         nullspace {stiffness, damping, posture (optional, default q_init)},
@@ -302,7 +302,7 @@ def run_episode(
         noise on the TCP pose the controller measures, and the ``seed`` of its
         generator. The log keeps the true pose (``p_*``, ``q_*``); its ``e_*``
         columns are the errors the controller saw.
-    perturbation : vicdmp.perturbation.Perturbation, optional
+    perturbation : vicdmp.sim.perturbation.Perturbation, optional
         External push or moving body: ``before(i, data)`` before every ``mj_step``,
         ``after(i, data)`` after it; its ``log_columns(n)`` are appended to the log.
 
@@ -432,7 +432,7 @@ def run_episode(
     else:  # no bottle: the kernel ignores them (I_MOUTH = 0)
         mouth_pos, mouth_mat = np.zeros(3), np.zeros(9)
     terms, minv = kin.controller_terms, kin.mass_matrix_inverse_upper
-    # Joint friction (vicdmp.scene.joint_friction): the sigmoid of each arm joint, parameters in
+    # Joint friction (vicdmp.sim.scene.joint_friction): the sigmoid of each arm joint, parameters in
     # jnt_user, applied as a passive torque from the current velocity before every mj_step.
     # Unknown to the controller, as on the real robot.
     jids = [int(model.dof_jntid[k]) for k in range(da.start, da.stop)]

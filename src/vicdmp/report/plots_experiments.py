@@ -1,12 +1,12 @@
 """Figures of the experiments E1–E3: tracking errors, generalized poses, heavy-bottle stiffness and outcomes.
 
-Every figure uses :mod:`vicdmp.plot_style` (fonts, colours per stiffness mode
+Every figure uses :mod:`vicdmp.report.plot_style` (fonts, colours per stiffness mode
 and goal scaling, ``time (s)``, legends outside the data) and returns its
 :class:`~matplotlib.figure.Figure` after saving it, so tests read the plotted
 data back. Error bars come from the trials through one helper,
 :func:`condition_intervals`: it takes the interval columns of the summary
 table where they exist (``success_rate_lo/_hi``, ``<metric>_lo/_hi``) and
-otherwise computes them from the per-trial rows with :mod:`vicdmp.stats`
+otherwise computes them from the per-trial rows with :mod:`vicdmp.report.stats`
 (Wilson interval of the success rate, seeded percentile bootstrap of a mean).
 """
 
@@ -22,12 +22,12 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
 
-from vicdmp.metrics import error_timeseries
-from vicdmp.plot_style import (
+from vicdmp.report.metrics import error_timeseries
+from vicdmp.report.plot_style import (
     AXIS_COLOURS, SCALING_NAMES, SCALING_STYLE, TIME_LABEL, legend_below, legend_right, mode_colour, mode_name,
     new_figure, save_figure, shade_phases, styled,
 )
-from vicdmp.stats import bootstrap_ci, wilson_interval
+from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
 __all__ = ["plot_e1", "plot_e2", "plot_e3", "stiffness_label", "condition_intervals", "success_criterion"]
 
@@ -57,7 +57,7 @@ def success_criterion(config: Mapping) -> str:
     """The success criterion of a pour in words, with its numbers from the config.
 
     Reads ``experiments.success`` (the graded criterion of
-    :func:`vicdmp.outcome.pour_success`: spill tolerance and contact-force
+    :func:`vicdmp.sim.pour.pour_success`: spill tolerance and contact-force
     threshold) when the config has it, otherwise ``outcome.min_fraction`` or the
     all-or-nothing criterion; the opening is the cup's ``radius − wall`` of ``scene.cup``.
     """
@@ -234,7 +234,7 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
 def _landing(df: pd.DataFrame, scene_cfg: Mapping, bottle_cfg: Mapping | None, cup: str) -> np.ndarray:
     if bottle_cfg is None:
         return np.zeros((0, 3))
-    from vicdmp.outcome import pour_parcels  # the same liquid model as the outcome
+    from vicdmp.sim.pour import pour_parcels  # the same liquid model as the outcome
 
     return pour_parcels(df, scene_cfg, bottle_cfg, cup).landing
 

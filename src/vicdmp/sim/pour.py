@@ -347,7 +347,7 @@ def contact_columns(columns) -> dict[str, list[str]]:
 
     A column is a contact column when its name contains ``force`` or
     ``contact`` or starts with ``f_``; it belongs to ``cup`` or ``table`` when its name contains that
-    word, and to ``total`` otherwise. The rollout log (:mod:`vicdmp.rollout`)
+    word, and to ``total`` otherwise. The rollout log (:mod:`vicdmp.sim.rollout`)
     has ``f_contact`` (total), ``f_cup`` and ``f_table``.
 
     Returns

@@ -29,7 +29,7 @@ PANELS = (
 def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> None:
     """Small multiples: one row per metric, one column per push, a bar per profile with its interval.
 
-    ``table`` is :func:`vicdmp.push.push_table`'s (columns ``push``, ``label``,
+    ``table`` is :func:`vicdmp.report.push.push_table`'s (columns ``push``, ``label``,
     each metric and its ``_lo`` / ``_hi``; ``onset_s``, if present, orders the columns).
     """
     pushes = list(dict.fromkeys(table.sort_values(["onset_s", "push"])["push"])) if "onset_s" in table else sorted(

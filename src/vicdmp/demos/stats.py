@@ -3,7 +3,7 @@
 :func:`demo_statistics` measures, per demonstration, what a teacher's pouring
 motion is made of: start and end pose, descent, total rotation, how monotone
 the x and y paths are, peak TCP speed, motion duration and idle periods (from
-:func:`vicdmp.align.detect_motion`). :func:`spread_profile` measures the
+:func:`vicdmp.learn.align.detect_motion`). :func:`spread_profile` measures the
 spread of the time-aligned demonstrations over the normalised motion time.
 :func:`summarize` reduces both to the numbers the generator's defaults are
 matched to (``tests/test_demostats.py`` compares ``data/demos`` with the real
@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import uniform_filter1d
 
-from vicdmp.align import align_demos, detect_motion, motion_speeds
+from vicdmp.learn.align import align_demos, detect_motion, motion_speeds
 from vicdmp.quaternion import qconj, qlog, qmul
 
 __all__ = ["demo_statistics", "spread_profile", "summarize", "monotonicity"]
@@ -46,14 +46,14 @@ def _rotation_angle(q0: np.ndarray, q1: np.ndarray) -> float:
 
 
 def demo_statistics(df: pd.DataFrame, align_kw: Mapping[str, Any], smooth: float = 0.1) -> pd.DataFrame:
-    """One row of statistics per demonstration of a canonical table (:data:`vicdmp.io.COLUMNS`).
+    """One row of statistics per demonstration of a canonical table (:data:`vicdmp.demos.io.COLUMNS`).
 
     Parameters
     ----------
     df : DataFrame
         Demonstrations, t in s.
     align_kw : mapping
-        Keyword arguments of :func:`vicdmp.align.align_demos`
+        Keyword arguments of :func:`vicdmp.learn.align.align_demos`
         (:func:`vicdmp.pipeline.align.align_kwargs`); the onset detection's
         parameters are taken from it.
     smooth : float
@@ -103,7 +103,7 @@ def demo_statistics(df: pd.DataFrame, align_kw: Mapping[str, Any], smooth: float
 def spread_profile(df: pd.DataFrame, align_kw: Mapping[str, Any], n: int = 21) -> pd.DataFrame:
     """Spread of the aligned demonstrations over the normalised motion time.
 
-    The demonstrations are aligned (:func:`vicdmp.align.align_demos`); at ``n``
+    The demonstrations are aligned (:func:`vicdmp.learn.align.align_demos`); at ``n``
     points ``s`` of the motion ``[0, T − hold]`` the position spread is the
     root of the summed per-axis variances over the demonstrations (m), the
     orientation spread the RMS angle to the mean direction (deg, about the

@@ -13,7 +13,7 @@ Chromium is Debian's ``chromium`` (or ``$VICDMP_CHROMIUM``), driven directly
 over the Chrome DevTools Protocol with the ``websockets`` client (dev extra):
 no browser download, no Playwright. Run it from the repository root::
 
-    python -m vicdmp.browser --report reports/report.html --recording reports/recordings/e2_left_trial0.rrd
+    python -m vicdmp.report.browser --report reports/report.html --recording reports/recordings/e2_left_trial0.rrd
 
 Screenshots go to ``reports/screenshots/`` (``--out``).
 """
@@ -379,7 +379,7 @@ def check_recording(rrd: str | os.PathLike, out_dir: str | os.PathLike, width: i
 
 # ---------------------------------------------------------------------- command line
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m vicdmp.browser", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m vicdmp.report.browser", description=__doc__.split("\n\n")[0])
     parser.add_argument("--report", type=Path, help="report.html to open")
     parser.add_argument("--recording", type=Path, help=".rrd to open in rerun's web viewer")
     parser.add_argument("--out", type=Path, default=Path("reports/screenshots"), help="screenshot folder")

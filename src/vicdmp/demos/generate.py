@@ -3,7 +3,7 @@
 Each demonstration is a sequence of end-effector poses of a Panda as libfranka
 would log it during kinesthetic teaching of a pour into the middle cup. The
 defaults (config ``generate:``) reproduce the statistics of the real recordings
-(``../shared/demos/franka-pouring``, measured by :mod:`vicdmp.demostats`): start
+(``../shared/demos/franka-pouring``, measured by :mod:`vicdmp.demos.stats`): start
 near (0.43, 0, 0.78) with the bottle upright, end near (0.77, 0.13, 0.58) with
 the bottle axis ~95° from upright pointing toward +y, 0.2 m descent, ~98° of
 rotation, 6-9 s of motion at a peak TCP speed of ~0.2 m/s:
@@ -24,10 +24,10 @@ rotation, 6-9 s of motion at a peak TCP speed of ~0.2 m/s:
   so the first trickle falls inside the opening; as the tilt deepens the stream
   lengthens and the teacher draws the mouth back just enough that it keeps
   landing on the centre: at the final tilt the full stream of
-  :mod:`vicdmp.outcome`'s pour model (Torricelli exit speed along the axis,
+  :mod:`vicdmp.sim.pour`'s pour model (Torricelli exit speed along the axis,
   ballistic fall) lands on the cup's centre
-  (:func:`vicdmp.outcome.mouth_for_landing`), the pose that
-  :mod:`vicdmp.scenario` computes for a cup; the mouth sinks as the bottle tips
+  (:func:`vicdmp.sim.pour.mouth_for_landing`), the pose that
+  :mod:`vicdmp.sim.scenario` computes for a cup; the mouth sinks as the bottle tips
   so that the hand keeps its height;
 - the spread across demonstrations is large while reaching and about a
   centimetre at the cup (``goal_std``); orientation deviations are small at the
@@ -55,8 +55,8 @@ import pandas as pd
 
 from vicdmp import __version__
 from vicdmp.fileio import write_table
-from vicdmp.io import UNITS, pose_table
-from vicdmp.outcome import DEFAULT_GRAVITY, ballistic_landing, exit_speed, mouth_for_landing
+from vicdmp.demos.io import UNITS, pose_table
+from vicdmp.sim.pour import DEFAULT_GRAVITY, ballistic_landing, exit_speed, mouth_for_landing
 from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
 
 __all__ = [
@@ -204,7 +204,7 @@ def _section(config: dict) -> dict[str, Any]:
 def _stream_reach(axis: np.ndarray, height: float, scene: dict, bottle: dict) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal travel and flight time of the stream of a still mouth ``height`` above the landing plane.
 
-    The pour model of :mod:`vicdmp.outcome` (exit speed along the bottle axis,
+    The pour model of :mod:`vicdmp.sim.pour` (exit speed along the bottle axis,
     Torricelli or ``scene.liquid.exit_speed``, zero below the pour angle;
     ballistic fall).
 
@@ -513,7 +513,7 @@ def check_feasibility(
     ----------
     df : pandas.DataFrame
         Columns t, px, py, pz, qw, qx, qy, qz.
-    kinematics : vicdmp.kinematics.PandaKinematics
+    kinematics : vicdmp.sim.kinematics.PandaKinematics
         Provides ``ik(p, quat, q_init)``, ``lower``, ``upper`` and
         ``velocity_limit`` (rad/s; Panda datasheet values if missing).
     q_init : ndarray, shape (7,)
@@ -627,7 +627,7 @@ def generate_demos(
     feas = cfg["feasibility"]
     kin = q_home = None
     if feas["check"]:
-        from vicdmp.kinematics import PandaKinematics  # pinocchio is imported only there
+        from vicdmp.sim.kinematics import PandaKinematics  # pinocchio is imported only there
 
         robot = config.get("robot") or {}
         kin = PandaKinematics(ee_frame=robot.get("ee_frame", "panda_hand_tcp"))
@@ -663,7 +663,7 @@ def generate_demos(
         path = out_dir / f"{name}.parquet"
         metadata = {
             "units": UNITS,
-            "source": f"vicdmp.generate {__version__}",
+            "source": f"vicdmp.demos.generate {__version__}",
             "format": "parquet",
             "seed": int(seed),
             "demo": name,

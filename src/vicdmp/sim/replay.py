@@ -323,17 +323,17 @@ def replay(
         The target cup of the pour outcome; default ``experiments.reference_cup``.
     hold : float
         Seconds to hold the last sample after the reference ends.
-    variation : vicdmp.scenario.Scenario, optional
+    variation : vicdmp.sim.scenario.Scenario, optional
         A resolved scenario trial: its bottle, cup, controller overrides, initial
         joint offset and measurement noise are used (the workflow's rollout of it).
     """
-    from vicdmp.control import resolve_controller
+    from vicdmp.sim.control import resolve_controller
     from vicdmp.fileio import atomic_path, write_table
-    from vicdmp.kinematics import PandaKinematics
-    from vicdmp.outcome import pour_outcome, pour_parcels
-    from vicdmp.recording import record_rollout
-    from vicdmp.rollout import episode_summary, run_episode
-    from vicdmp.scene import build_model
+    from vicdmp.sim.kinematics import PandaKinematics
+    from vicdmp.sim.pour import pour_outcome, pour_parcels
+    from vicdmp.report.recording import record_rollout
+    from vicdmp.sim.rollout import episode_summary, run_episode
+    from vicdmp.sim.scene import build_model
 
     scene = config["scene"]
     exp = config.get("experiments", {})

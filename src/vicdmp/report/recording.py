@@ -89,7 +89,7 @@ from rerun.chunk import RrdReader
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path
-from vicdmp.outcome import Parcels
+from vicdmp.sim.pour import Parcels
 from vicdmp.quaternion import matrix_from_quat, qmul, xyzw_from_wxyz
 
 __all__ = ["record_rollout", "read_back", "frame_indices", "TIMELINE", "DEFAULT_RATE_HZ", "DEFAULT_STIFFNESS_SCALE"]
@@ -587,12 +587,12 @@ def record_rollout(
         ``e_x..e_rz`` (pose error), ``k_x..k_rz`` (stiffness), ``tau0..tau6``,
         contact-force columns (``f_*``/``*force*``) and ``tilt`` (rad).
     model : mujoco.MjModel
-        The scene the rollout ran in (:func:`vicdmp.scene.build_model`).
+        The scene the rollout ran in (:func:`vicdmp.sim.scene.build_model`).
     outcome : mapping, optional
-        :func:`vicdmp.outcome.pour_outcome` result, shown as a text document.
+        :func:`vicdmp.sim.pour.pour_outcome` result, shown as a text document.
     stream : Parcels or mapping, optional
-        The liquid: :class:`vicdmp.outcome.Parcels` (evaluated at the recorded
-        frames), or a :func:`vicdmp.outcome.stream_points` result (its own
+        The liquid: :class:`vicdmp.sim.pour.Parcels` (evaluated at the recorded
+        frames), or a :func:`vicdmp.sim.pour.stream_points` result (its own
         ``times`` are used as the stamps).
     blueprint : bool
         Embed the default blueprint (3-D view and time-series views).
@@ -671,7 +671,7 @@ def record_rollout(
     F_contact = cols.frames("contact")
     if F_contact is not None and np.nanmax(np.abs(F_contact), initial=0.0) > 0.0:  # an all-zero panel says nothing
         series["/plots/contact"] = (F_contact, ccols)
-    if _has(log_df, "f_ext_x"):  # the push test (vicdmp.perturbation)
+    if _has(log_df, "f_ext_x"):  # the push test (vicdmp.sim.perturbation)
         f_ext = np.linalg.norm(log_df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float), axis=1)
         series["/plots/push"] = (f_ext[idx], ["|F_ext| (N)"])
     if _has(log_df, "tank"):

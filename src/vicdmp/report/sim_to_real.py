@@ -32,12 +32,12 @@ def read_execution(directory, reference: str, executed: str, dt: float, stiffnes
     Returns
     -------
     dict
-        ``reference`` (the replay's arrays, :func:`vicdmp.replay.read_reference`),
+        ``reference`` (the replay's arrays, :func:`vicdmp.sim.replay.read_reference`),
         ``t`` (m,), ``P`` (m, 3), ``Q`` (m, 4) measured pose, ``P_ref``, ``Q_ref``
         the reference held after its end (m rows), ``hold`` s.
     """
-    from vicdmp.io import read_demo
-    from vicdmp.replay import read_reference
+    from vicdmp.demos.io import read_demo
+    from vicdmp.sim.replay import read_reference
 
     directory = Path(directory)
     ref = read_reference(directory / reference, dt, stiffness)
@@ -99,13 +99,13 @@ def plot_sim_vs_real(t_real, e_real, t_sim, e_sim, table: pd.DataFrame, path, ti
 
     ``e_real``, ``e_sim``: tuples (position error m, rotation angle rad) per sample.
     """
-    from vicdmp.plot_style import styled  # the project's figure style; matplotlib only when drawing
+    from vicdmp.report.plot_style import styled  # the project's figure style; matplotlib only when drawing
 
     styled(_draw_sim_vs_real)(t_real, e_real, t_sim, e_sim, table, path, title)
 
 
 def _draw_sim_vs_real(t_real, e_real, t_sim, e_sim, table, path, title) -> None:
-    from vicdmp.plot_style import TIME_LABEL, legend_right, new_figure, save_figure
+    from vicdmp.report.plot_style import TIME_LABEL, legend_right, new_figure, save_figure
 
     fig = new_figure((9.0, 5.6))
     axes = fig.subplots(2, 1, sharex=True)

@@ -1,6 +1,6 @@
 """One style for every figure of the project: fonts, sizes, colours, labels, legends, saving.
 
-Every figure module (:mod:`vicdmp.plots`, :mod:`vicdmp.plots_experiments`)
+Every figure module (:mod:`vicdmp.report.plots`, :mod:`vicdmp.report.plots_experiments`)
 builds its figures with :func:`new_figure` inside :func:`styled` and saves them
 with :func:`save_figure`, so that
 

@@ -1,11 +1,11 @@
 """Build the MuJoCo model of the pouring scene: Panda from its URDF, table, cups and a held bottle.
 
-The robot comes from the SAME URDF as :mod:`vicdmp.kinematics` (pinocchio),
+The robot comes from the SAME URDF as :mod:`vicdmp.sim.kinematics` (pinocchio),
 parsed with ``mujoco.MjSpec.from_string`` after rewriting its ``package://``
 mesh URIs to the installed share folder. Everything the URDF lacks, or that
 is changed on the way, is listed once in :data:`URDF_ADDITIONS`.
 
-Names in the compiled model (used by :mod:`vicdmp.rollout`, the recording and
+Names in the compiled model (used by :mod:`vicdmp.sim.rollout`, the recording and
 the pour outcome):
 
 =========================  ======================================================
@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from vicdmp.errors import InputError
-from vicdmp.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
+from vicdmp.sim.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
 
 __all__ = [
     "URDF_ADDITIONS",
@@ -382,7 +382,7 @@ def build_model(
         Cups to place (keys of ``scene.cups``); default all of them.
     obstacle : mapping, optional
         A ``kind: body`` perturbation: its capsule is added as a mocap body
-        (:func:`vicdmp.perturbation.add_obstacle`).
+        (:func:`vicdmp.sim.perturbation.add_obstacle`).
 
     Returns
     -------
@@ -425,7 +425,7 @@ def build_model(
     if bottle_cfg is not None:
         _bottle(spec, bottle_cfg)
     if obstacle is not None:
-        from vicdmp.perturbation import add_obstacle
+        from vicdmp.sim.perturbation import add_obstacle
 
         add_obstacle(spec, obstacle)
     spec.worldbody.add_light(name="top", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0])

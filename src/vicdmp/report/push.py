@@ -1,7 +1,7 @@
 """Metrics of the push test: what a push does to a rollout, against the same trial unperturbed.
 
 A perturbed scenario repeats the trials of its ``base`` (same variations and
-noise, :mod:`vicdmp.scenario`), so the two rollouts of trial N are identical up
+noise, :mod:`vicdmp.sim.scenario`), so the two rollouts of trial N are identical up
 to the push's onset and every difference after it is the push's doing.
 
 Per rollout (:func:`push_metrics`):
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vicdmp.stats import bootstrap_ci
+from vicdmp.report.stats import bootstrap_ci
 
 __all__ = ["PUSH_METRICS", "push_metrics", "push_table"]
 

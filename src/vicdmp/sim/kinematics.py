@@ -1,7 +1,7 @@
 """Kinematics and rigid-body dynamics of the 7-DoF Panda arm (pinocchio), payload-free.
 
 The model is built from the installed example-robot-data URDF (the same file
-MuJoCo loads in :mod:`vicdmp.scene`), with the two finger joints locked by
+MuJoCo loads in :mod:`vicdmp.sim.scene`), with the two finger joints locked by
 ``pin.buildReducedModel`` at a fixed opening, so it has ``nq == nv == 7``.
 The end-effector frame defaults to ``panda_hand_tcp``: the Franka hand's TCP,
 0.1034 m beyond the flange and rotated -45° about its z axis, which is what
@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from vicdmp.quaternion import quat_from_matrix, matrix_from_quat
-from vicdmp.robot_assets import panda_urdf_path
+from vicdmp.sim.robot_assets import panda_urdf_path
 
 __all__ = ["PandaKinematics", "IKError", "ARM_JOINTS", "FINGER_JOINTS"]
 

@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vicdmp.outcome import pour_success
+from vicdmp.sim.pour import pour_success
 from vicdmp.quaternion import quat_angle
-from vicdmp.stats import bootstrap_ci, wilson_interval
+from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
 __all__ = [
     "passivity",
@@ -87,7 +87,7 @@ def tracking_errors(log: pd.DataFrame, phases: Mapping[str, Sequence[float | Non
     Parameters
     ----------
     log : DataFrame
-        A rollout log (:mod:`vicdmp.rollout` columns).
+        A rollout log (:mod:`vicdmp.sim.rollout` columns).
     phases : mapping
         Phase name -> [t_start, t_end] in s (None: open end).
 
@@ -159,7 +159,7 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
     if joint_friction:
-        from vicdmp.scene import friction_parameters, joint_friction as tau_f
+        from vicdmp.sim.scene import friction_parameters, joint_friction as tau_f
 
         phi, loss = friction_parameters({"friction": joint_friction})
         p_diss = p_diss + np.sum(tau_f(qd, phi) * qd, axis=1) + np.abs(qd) @ loss
@@ -198,7 +198,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "reason": outcome["reason"],
         "fraction_in_target": float(outcome.get("fraction_in_target", np.nan)),
         "bottle_mass_kg": float(outcome.get("bottle_mass", np.nan)),
-        # Raw numbers of the graded criterion (vicdmp.outcome.pour_success), ml, N, s.
+        # Raw numbers of the graded criterion (vicdmp.sim.pour.pour_success), ml, N, s.
         **{key: float(outcome.get(key, np.nan)) for key in
            ("fill_ml", "poured_ml", "landed_ml", "spilled_ml", "peak_contact_force", "contact_duration_s")},
     }
@@ -217,7 +217,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
     if joint_damping is not None:
         row.update(passivity(log, joint_damping, joint_friction))
     kb = outcome.get("kronander_billard")
-    if kb is not None:  # the Kronander–Billard condition along the commanded profile (vicdmp.passivity)
+    if kb is not None:  # the Kronander–Billard condition along the commanded profile (vicdmp.sim.passivity)
         row.update({"kb_ok": bool(kb["ok"]), "kb_violations": int(kb["n_violations"]),
                     "kb_margin_min": float(kb["margin_min"])})
     tank = outcome.get("tank")
@@ -282,7 +282,7 @@ def sensitivity_table(metrics: pd.DataFrame, spill_tolerances: Sequence[float], 
     """Each scenario's success rate judged again under every pair of thresholds of the criterion.
 
     Every rollout is re-judged from its raw numbers (``poured_ml``,
-    ``spilled_ml``, ``peak_contact_force``) with :func:`vicdmp.outcome.pour_success`;
+    ``spilled_ml``, ``peak_contact_force``) with :func:`vicdmp.sim.pour.pour_success`;
     a rollout whose status is not ``ok`` never succeeds.
 
     Returns

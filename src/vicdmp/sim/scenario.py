@@ -8,7 +8,7 @@ reference a rollout tracks:
   orientation turned about the vertical by the change of the cup's azimuth
   seen from the robot base (:func:`cup_goal_orientation`), ``q_g``; the bottle
   axis at the goal is ``R(q_g) e_x``. The mouth must sit where the stream, falling from it,
-  lands on the target cup's rim centre (:func:`vicdmp.outcome.mouth_for_landing`),
+  lands on the target cup's rim centre (:func:`vicdmp.sim.pour.mouth_for_landing`),
   at the same height above the rim as the learned skill holds its mouth over the
   cup it was taught on (``experiments.reference_cup``, with the bottle
   ``experiments.reference_bottle``). The TCP goal is then
@@ -19,7 +19,7 @@ reference a rollout tracks:
   dimension, ``none`` keeps the demonstration's scale, ``spatial`` maps the
   demonstrated path by one rotation and one uniform scale;
   ``stiffness_scaling`` (``goal``, ``none``, ``range``) how the stiffness
-  follows new values (:meth:`vicdmp.dmp.ExtendedDMP.rollout`).
+  follows new values (:meth:`vicdmp.learn.dmp.ExtendedDMP.rollout`).
 - **Stiffness modes**: ``learned`` (the stiffness DMP with its own start and
   goal; a number for ``translation`` or ``rotation`` replaces that group by a
   constant), ``constant`` (numbers for both groups), ``generalized`` (the
@@ -34,7 +34,7 @@ reference a rollout tracks:
   ``q_init_std``), the bottle's mass (± ``mass_rel``) and centre of mass along
   its axis (± ``com_shift``), the fill volume (± ``fill_rel``), and the seed of
   the white measurement noise of the TCP pose.
-- **Perturbed scenarios** (the push test, :mod:`vicdmp.perturbation`): ``base:
+- **Perturbed scenarios** (the push test, :mod:`vicdmp.sim.perturbation`): ``base:
   <scenario>`` takes every setting of that scenario (the scenario's own keys
   override them) and draws the trial variations under the base's name, so trial
   N of the perturbed scenario is trial N of its base plus the ``perturbation``.
@@ -50,9 +50,9 @@ from typing import Any
 
 import numpy as np
 
-from vicdmp.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
+from vicdmp.learn.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
 from vicdmp.errors import InputError
-from vicdmp.outcome import mouth_for_landing
+from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
 
 __all__ = [
@@ -97,7 +97,7 @@ class Scenario:
     controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
     cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
     base: str | None = None  # the unperturbed scenario whose trials this one repeats
-    perturbation: dict | None = None  # resolved by vicdmp.perturbation.check_perturbation
+    perturbation: dict | None = None  # resolved by vicdmp.sim.perturbation.check_perturbation
 
 
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
@@ -183,7 +183,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         sc = {**scenarios[base], **sc}
     perturbation = None
     if "perturbation" in sc:
-        from vicdmp.perturbation import check_perturbation
+        from vicdmp.sim.perturbation import check_perturbation
 
         perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
     n_trials = int(exp.get("trials", 1))
@@ -291,7 +291,7 @@ def rim_centre_for_goal(p_tcp: np.ndarray, q_tcp: np.ndarray, rim_height: float,
     The inverse of :func:`cup_goal_position`: the mouth ``p + R m_ee`` is
     ``h = mouth_z − rim_height`` above the rim plane, the stream lands the
     horizontal distance it travels while falling ``h`` ahead of it
-    (:func:`vicdmp.outcome.mouth_for_landing`). Used to lay the scene's cups out
+    (:func:`vicdmp.sim.pour.mouth_for_landing`). Used to lay the scene's cups out
     under the authors' TCP goal positions.
     """
     R = matrix_from_quat(np.asarray(q_tcp, dtype=float))

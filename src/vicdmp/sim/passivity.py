@@ -27,7 +27,7 @@ __all__ = ["damping_profile", "kronander_billard"]
 
 
 def damping_profile(K: np.ndarray, rule: str, zeta: float, mass: np.ndarray) -> np.ndarray:
-    """Diagonal damping (n, 6) a damping rule of :mod:`vicdmp.control` gives for stiffness K (n, 6).
+    """Diagonal damping (n, 6) a damping rule of :mod:`vicdmp.sim.control` gives for stiffness K (n, 6).
 
     ``sqrt2k``: √(2k); ``2sqrtk``: 2√k; ``inertia``: 2ζ√(k m) with ``mass`` (6,)
     the diagonal of the Cartesian inertia (kg, kg·m²): the decoupled form of 2ζ√(KΛ).

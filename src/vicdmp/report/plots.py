@@ -17,9 +17,9 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
 from vicdmp.errors import InputError
-from vicdmp.plot_style import AXIS_COLOURS, TIME_LABEL, legend_right, new_figure, save_figure, styled
+from vicdmp.report.plot_style import AXIS_COLOURS, TIME_LABEL, legend_right, new_figure, save_figure, styled
 
-__all__ = ["plot_gmr_encoding", "plot_stiffness", "save_figure"]  # save_figure: from vicdmp.plot_style
+__all__ = ["plot_gmr_encoding", "plot_stiffness", "save_figure"]  # save_figure: from vicdmp.report.plot_style
 
 #: Output dimensions of the encoding figure: (tangent column, gmr key, index, label).
 _ENCODING_PANELS = (

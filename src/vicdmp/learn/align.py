@@ -432,7 +432,7 @@ def align_demos(
     Parameters
     ----------
     df : DataFrame
-        Canonical demonstrations table (:data:`vicdmp.io.COLUMNS`), t in s.
+        Canonical demonstrations table (:data:`vicdmp.demos.io.COLUMNS`), t in s.
     T : float
         s, common duration.
     hold : float

@@ -1,0 +1,1 @@
+"""The project's demonstrations: reading recorded ones, generating its own, their statistics."""

@@ -1,0 +1,1 @@
+"""Evaluation and reporting: metrics, statistics, figures, tables, recordings."""
