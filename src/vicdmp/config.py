@@ -207,8 +207,8 @@ def _reference_errors(cfg: Mapping) -> Iterator[str]:
 
 
 def _cup_base_errors(cfg: Mapping) -> Iterator[str]:
-    """A cup whose footprint overlaps the robot base (vicdmp.scene.cups_on_base)."""
-    from vicdmp.scene import cups_on_base
+    """A cup whose footprint overlaps the robot base (vicdmp.sim.scene.cups_on_base)."""
+    from vicdmp.sim.scene import cups_on_base
 
     for name, message in cups_on_base(cfg["scene"]).items():
         yield f"scene.cups.{name}: {message}"

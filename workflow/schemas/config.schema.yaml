@@ -52,7 +52,7 @@ definitions:
     additionalProperties: false
   perturbation:
     type: object
-    description: push test (vicdmp.perturbation); force pulse or moving capsule
+    description: push test (vicdmp.sim.perturbation); force pulse or moving capsule
     properties:
       kind: {$ref: "#/definitions/perturbation_kind"}
       name: {type: string}
