@@ -171,7 +171,7 @@ experiments:
     # ../shared/demos/franka-executions (12-15 s, minus a 51 ms moving mean): 0.6-1.9 µm, 4-16 µrad per axis.
     position_noise: 2.0e-6     # m
     orientation_noise: 2.0e-5  # rad
-  success:                     # graded criterion of a pour (vicdmp.sim.pour.pour_success; README "When a pour succeeds")
+  success:                     # graded criterion of a pour (vicdmp.report.criterion.pour_success; README "When a pour succeeds")
     spill_tolerance: 0.05      # largest share of the poured volume outside the target cup that still succeeds
     contact_force_max: 0.75    # N, largest bottle-cup or bottle-table force that still succeeds: below the push at the
                                # rim, m g r / h = 0.2 kg * 9.81 * 0.04 m / 0.10 m = 0.78 N, that tips an empty scene.cup

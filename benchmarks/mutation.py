@@ -36,6 +36,7 @@ MODULES: dict[str, list[str]] = {
     "align": ["tests/test_align.py"],
     "control": ["tests/test_control.py"],
     "outcome": ["tests/test_outcome.py"],
+    "criterion": ["tests/test_outcome.py"],
     "dmp": ["tests/test_dmp.py"],
     "scenario": ["tests/test_scenario.py"],
     "metrics": ["tests/test_metrics.py", "tests/test_pipeline_metrics.py"],
@@ -45,7 +46,7 @@ MODULES: dict[str, list[str]] = {
 NOT_MUTATED = ["_kernels"]
 # module -> its source file under src/vicdmp
 PATHS = {"stiffness": "learn/stiffness", "logmap": "learn/logmap", "quaternion": "quaternion", "gmr": "learn/gmr",
-         "align": "learn/align", "control": "sim/control", "outcome": "sim/pour", "dmp": "learn/dmp",
+         "align": "learn/align", "control": "sim/control", "outcome": "sim/pour", "criterion": "report/criterion", "dmp": "learn/dmp",
          "scenario": "sim/scenario", "metrics": "report/metrics"}
 
 CONFIG = """[tool.mutmut]

@@ -212,14 +212,18 @@ def test_sensor_noise_level(demos, config):
                           "from the tilt only); vicdmp.sim.pour's head also falls as the bottle empties (fill_ml), so "
                           "up to ~30 % of a generated pour lands short", strict=False)
 def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
-    outcome = pytest.importorskip("vicdmp.sim.pour")
+    from vicdmp.report.criterion import pour_outcome
+    from vicdmp.sim.pour import pour_parcels
+
     scene = config["scene"]
     bottle = scene["bottles"][config["generate"]["bottle"]]
     for df, _ in clean_demos:
         log = df.rename(columns={"px": "p_x", "py": "p_y", "pz": "p_z", "qw": "q_w", "qx": "q_x", "qy": "q_y", "qz": "q_z"})
         log["f_bottle_cup"] = 0.0
         log["f_bottle_table"] = 0.0
-        result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
+        parcels = pour_parcels(log, scene, bottle, config["generate"]["cup"])
+        criterion = {k: config["experiments"]["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+        result = pour_outcome(log, parcels, scene, bottle, **criterion)
         # The teacher of vicdmp.demos.generate aims the stream of a full bottle; the outcome model's head
         # also falls as the bottle empties (fill_ml), so the end of the pour lands a little short:
         # at most 20 % of the liquid outside the cup, no contact (known gap, to align the two models).

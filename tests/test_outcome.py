@@ -1,4 +1,4 @@
-"""Tests of vicdmp.sim.pour: the ballistic pour model and the success criterion."""
+"""Tests of the pour: the ballistic liquid model (vicdmp.sim.pour) and the success criterion (vicdmp.report.criterion)."""
 
 from __future__ import annotations
 
@@ -13,14 +13,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vicdmp.errors import InputError
+from vicdmp.report.criterion import contact_columns, pour_outcome, pour_success
 from vicdmp.sim.pour import (
     ballistic_landing,
-    contact_columns,
     exit_speed,
     mouth_for_landing,
-    pour_outcome,
     pour_parcels,
-    pour_success,
     pour_volumes,
     stream_points,
 )
@@ -31,6 +29,15 @@ SCENE = CONFIG["scene"]
 BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
 G = 9.81
+SUCCESS = CONFIG["experiments"]["success"]
+
+
+def _judge(df, scene, bottle, cup, parcels=None, spill_tolerance=SUCCESS["spill_tolerance"],
+           contact_force_max=SUCCESS["contact_force_max"]):
+    """The rollout's judgement: its parcels (unless given) and the criterion with config.yaml's thresholds."""
+    parcels = pour_parcels(df, scene, bottle, cup) if parcels is None else parcels
+    return pour_outcome(df, parcels, scene, bottle, spill_tolerance=spill_tolerance,
+                        contact_force_max=contact_force_max)
 
 
 def _quat_tilt_x(tilt: np.ndarray) -> np.ndarray:
@@ -70,7 +77,7 @@ def _step_pour(mouth, t0=2.0, t1=4.0, n=6001):
 
 def test_still_mouth_above_cup_pours_into_it():
     c, z_rim, _ = _rim()
-    out = pour_outcome(_step_pour([c[0], c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
+    out = _judge(_step_pour([c[0], c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
     assert out["success"], out["reason"]
     assert out["landed_cup"] == "middle"
     assert out["fraction_in_target"] == 1.0
@@ -89,7 +96,7 @@ def test_still_mouth_above_cup_pours_into_it():
 
 def test_mouth_offset_beyond_the_opening_misses():
     c, z_rim, r_open = _rim()
-    out = pour_outcome(_step_pour([c[0] + r_open + 0.005, c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
+    out = _judge(_step_pour([c[0] + r_open + 0.005, c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
     assert not out["success"]
     assert "missed cup 'middle'" in out["reason"]
     assert out["fraction_in_target"] == 0.0
@@ -99,7 +106,7 @@ def test_mouth_offset_beyond_the_opening_misses():
 
 def test_stream_into_the_wrong_cup_is_named():
     c, z_rim, _ = _rim("left")
-    out = pour_outcome(_step_pour([c[0], c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
+    out = _judge(_step_pour([c[0], c[1], z_rim + 0.05]), SCENE, BOTTLE, "middle")
     assert not out["success"]
     assert out["landed_cup"] == "left"
     assert out["fraction_per_cup"]["left"] == 1.0
@@ -109,7 +116,7 @@ def test_never_tilted_is_no_pour():
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 3.0, 301)
     tilt = np.deg2rad(BOTTLE["pour_angle_deg"] - 1.0) * t / t[-1]
-    out = pour_outcome(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(tilt), t), SCENE, BOTTLE, "middle")
+    out = _judge(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(tilt), t), SCENE, BOTTLE, "middle")
     assert not out["success"]
     assert out["reason"].startswith("no pour")
     assert out["n_parcels"] == 0 and out["first_pour_t"] is None
@@ -122,11 +129,11 @@ def test_contact_above_the_force_threshold_fails_an_otherwise_good_pour(what):
     df = _step_pour([c[0], c[1], z_rim + 0.05])
     df.loc[100:109, f"f_{what}"] = 0.3
     df.loc[100:109, "f_contact"] = 0.3
-    light = pour_outcome(df, SCENE, BOTTLE, "middle", contact_force_max=0.3)  # at the threshold: a success
+    light = _judge(df, SCENE, BOTTLE, "middle", contact_force_max=0.3)  # at the threshold: a success
     assert light["success"], light["reason"]
     assert light[f"touched_{what}"] and light["peak_contact_force"] == pytest.approx(0.3)
     assert light["contact_duration_s"] == pytest.approx(10 * 1e-3)  # 10 log rows of 1 ms
-    out = pour_outcome(df, SCENE, BOTTLE, "middle", contact_force_max=0.29)
+    out = _judge(df, SCENE, BOTTLE, "middle", contact_force_max=0.29)
     assert not out["success"]
     assert f"touched {'a cup' if what == 'cup' else 'the table'}" in out["reason"]
     assert out[f"touched_{what}"] and out["max_contact_force"] == pytest.approx(0.3)
@@ -214,15 +221,15 @@ def test_errors_name_the_problem():
     c, z_rim, _ = _rim()
     df = _step_pour([c[0], c[1], z_rim + 0.05])
     with pytest.raises(InputError, match="cup_name: expected one of"):
-        pour_outcome(df, SCENE, BOTTLE, "kitchen")
+        _judge(df, SCENE, BOTTLE, "kitchen")
     with pytest.raises(InputError, match="contact-force columns"):
-        pour_outcome(df.drop(columns=["f_cup", "f_table"]), SCENE, BOTTLE, "middle")
+        _judge(df.drop(columns=["f_cup", "f_table"]), SCENE, BOTTLE, "middle")
     with pytest.raises(InputError, match="missing"):
-        pour_outcome(df.drop(columns=["q_w"]), SCENE, BOTTLE, "middle")
+        _judge(df.drop(columns=["q_w"]), SCENE, BOTTLE, "middle")
     bad = copy.deepcopy(SCENE)
     bad["cup"]["wall"] = 0.05
     with pytest.raises(InputError, match="scene.cup.wall"):
-        pour_outcome(df, bad, BOTTLE, "middle")
+        _judge(df, bad, BOTTLE, "middle")
 
 
 def test_contact_columns_of_the_rollout_log_and_of_other_namings():
@@ -235,13 +242,13 @@ def test_contact_columns_of_the_rollout_log_and_of_other_namings():
 def test_non_finite_tail_of_a_diverged_rollout_is_skipped():
     c, z_rim, _ = _rim()
     df = _step_pour([c[0], c[1], z_rim + 0.05])
-    good = pour_outcome(df, SCENE, BOTTLE, "middle")
+    good = _judge(df, SCENE, BOTTLE, "middle")
     df.loc[df.index[-10:], ["mouth_x", "mouth_y", "mouth_z", "q_w"]] = np.nan
-    out = pour_outcome(df, SCENE, BOTTLE, "middle")
+    out = _judge(df, SCENE, BOTTLE, "middle")
     assert out["success"] and out["n_parcels"] == good["n_parcels"]
     df.loc[:, "mouth_x"] = np.nan
     with pytest.raises(InputError, match="finite mouth position"):
-        pour_outcome(df, SCENE, BOTTLE, "middle")
+        _judge(df, SCENE, BOTTLE, "middle")
 
 
 def test_a_mouth_aimed_with_mouth_for_landing_pours_into_the_cup():
@@ -253,11 +260,11 @@ def test_a_mouth_aimed_with_mouth_for_landing_pours_into_the_cup():
     t = np.linspace(0.0, 1.0, 201)
     q = _quat_tilt_x(np.full(t.size, tilt))
     centre = np.array([c[0], c[1], z_rim])
-    above = pour_outcome(_log(centre + [0, 0, 0.05], q, t), SCENE, BOTTLE, "middle")
+    above = _judge(_log(centre + [0, 0, 0.05], q, t), SCENE, BOTTLE, "middle")
     assert not above["success"] and above["min_landing_distance"] > r_open
     mouth = mouth_for_landing(centre, axis, 0.05, SCENE, BOTTLE)
     assert mouth[2] == pytest.approx(z_rim + 0.05) and mouth[0] < c[0] - r_open
-    aimed = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
+    aimed = _judge(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     assert aimed["success"], aimed["reason"]
     assert aimed["min_landing_distance"] == pytest.approx(0.0, abs=1e-9)
 
@@ -283,7 +290,7 @@ def test_volume_is_conserved():
     df = _partial_pour(0.3)
     bottle = {**BOTTLE, "fill_ml_trial": 1.07 * BOTTLE["fill_ml"]}
     parcels = pour_parcels(df, SCENE, bottle, "middle")
-    out = pour_outcome(df, SCENE, bottle, "middle", parcels=parcels)
+    out = _judge(df, SCENE, bottle, "middle", parcels=parcels)
     assert out["poured_ml"] > 0.0 and out["spilled_ml"] > 0.0 and out["landed_ml"] > 0.0
     assert out["landed_ml"] + out["spilled_ml"] == pytest.approx(out["poured_ml"], rel=1e-9)
     assert out["poured_ml"] + out["remaining_ml"] == pytest.approx(out["fill_ml"], rel=1e-9)
@@ -295,7 +302,7 @@ def test_volume_is_conserved():
 @pytest.mark.parametrize("fraction_out", [0.005, 0.03, 0.2, 0.6, 0.97])
 def test_a_partial_pour_succeeds_only_within_the_spill_tolerance(fraction_out):
     df = _partial_pour(fraction_out)
-    out = pour_outcome(df, SCENE, BOTTLE, "middle", spill_tolerance=0.05)
+    out = _judge(df, SCENE, BOTTLE, "middle", spill_tolerance=0.05)
     share = out["spilled_ml"] / out["poured_ml"]
     # The volume outside the cup is the share still to leave when the bottle moved (one step's parcel of slack).
     assert 0.0 < share < 1.0
@@ -370,7 +377,7 @@ def test_reason_says_where_the_liquid_fell():
     still = pour_parcels(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     t_move = still.t0[np.searchsorted(np.cumsum(still.volume) / still.volume.sum(), 0.23)]
     mouth[t >= t_move, 1] -= 0.2  # 0.2 m towards the robot, over the table, far from every cup
-    out = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
+    out = _judge(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     assert not out["success"]
     share = out["fraction_per_cup"]["middle"]
     assert share == pytest.approx(0.23, abs=0.01)  # ~350 parcels of ~0.3 % each, the jump blurs one or two

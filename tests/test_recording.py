@@ -11,7 +11,8 @@ import pytest
 import yaml
 
 from vicdmp.errors import InputError
-from vicdmp.sim.pour import pour_outcome, pour_parcels
+from vicdmp.report.criterion import pour_outcome
+from vicdmp.sim.pour import pour_parcels
 from vicdmp.report.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
 from vicdmp.sim.scene import build_model
 
@@ -88,7 +89,7 @@ def recorded(tmp_path_factory):
     n_joints = 7 if model.njnt >= 7 else model.njnt
     log_df = _synthetic_log(n_joints)
     parcels = pour_parcels(log_df, SCENE, BOTTLE, "middle")
-    outcome = pour_outcome(log_df, SCENE, BOTTLE, "middle", parcels=parcels)
+    outcome = pour_outcome(log_df, parcels, SCENE, BOTTLE, spill_tolerance=0.05, contact_force_max=0.75)
     path = tmp_path_factory.mktemp("rec") / "rollout.rrd"
     record_rollout(path, log_df, model, outcome=outcome, stream=parcels, rate_hz=RATE, recording_name="synthetic")
     return {"path": path, "log": log_df, "model": model, "parcels": parcels, "outcome": outcome,

@@ -24,7 +24,8 @@ from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.sim.kinematics import PandaKinematics
-from vicdmp.sim.pour import pour_outcome, pour_parcels
+from vicdmp.report.criterion import pour_outcome
+from vicdmp.sim.pour import pour_parcels
 from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.sim.perturbation import Perturbation
 from vicdmp.sim.rollout import episode_summary, run_episode
@@ -310,7 +311,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     )
     criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
     parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
-    outcome = pour_outcome(log_df, scene, sc.bottle, sc.cup, parcels=parcels, **criterion)
+    outcome = pour_outcome(log_df, parcels, scene, sc.bottle, **criterion)
     outcome.update(
         scenario=scenario,
         trial=int(trial),

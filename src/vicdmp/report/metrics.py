@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vicdmp.sim.pour import pour_success
+from vicdmp.report.criterion import pour_success
 from vicdmp.quaternion import quat_angle
 from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
@@ -198,7 +198,7 @@ def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mappi
         "reason": outcome["reason"],
         "fraction_in_target": float(outcome.get("fraction_in_target", np.nan)),
         "bottle_mass_kg": float(outcome.get("bottle_mass", np.nan)),
-        # Raw numbers of the graded criterion (vicdmp.sim.pour.pour_success), ml, N, s.
+        # Raw numbers of the graded criterion (vicdmp.report.criterion.pour_success), ml, N, s.
         **{key: float(outcome.get(key, np.nan)) for key in
            ("fill_ml", "poured_ml", "landed_ml", "spilled_ml", "peak_contact_force", "contact_duration_s")},
     }
@@ -282,7 +282,7 @@ def sensitivity_table(metrics: pd.DataFrame, spill_tolerances: Sequence[float], 
     """Each scenario's success rate judged again under every pair of thresholds of the criterion.
 
     Every rollout is re-judged from its raw numbers (``poured_ml``,
-    ``spilled_ml``, ``peak_contact_force``) with :func:`vicdmp.sim.pour.pour_success`;
+    ``spilled_ml``, ``peak_contact_force``) with :func:`vicdmp.report.criterion.pour_success`;
     a rollout whose status is not ``ok`` never succeeds.
 
     Returns

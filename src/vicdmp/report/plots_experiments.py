@@ -57,7 +57,7 @@ def success_criterion(config: Mapping) -> str:
     """The success criterion of a pour in words, with its numbers from the config.
 
     Reads ``experiments.success`` (the graded criterion of
-    :func:`vicdmp.sim.pour.pour_success`: spill tolerance and contact-force
+    :func:`vicdmp.report.criterion.pour_success`: spill tolerance and contact-force
     threshold) when the config has it, otherwise ``outcome.min_fraction`` or the
     all-or-nothing criterion; the opening is the cup's ``radius − wall`` of ``scene.cup``.
     """

@@ -38,7 +38,7 @@ entity                             content
                                    frame, axes along the base axes (K is diagonal in the base
                                    frame) with half-sizes ``stiffness_scale * k`` (stated in
                                    the 3-D view's name); a wireframe over a light fill
-``/world/liquid/stream``           in-flight liquid parcels per frame (from outcome.stream_points)
+``/world/liquid/stream``           in-flight liquid parcels per frame (from vicdmp.sim.pour.stream_points)
 ``/world/liquid/landing``          each parcel's landing point on the target rim plane at the
                                    time it lands (green in the target cup, red outside); the
                                    view shows every landing up to the time cursor
@@ -589,7 +589,7 @@ def record_rollout(
     model : mujoco.MjModel
         The scene the rollout ran in (:func:`vicdmp.sim.scene.build_model`).
     outcome : mapping, optional
-        :func:`vicdmp.sim.pour.pour_outcome` result, shown as a text document.
+        :func:`vicdmp.report.criterion.pour_outcome` result, shown as a text document.
     stream : Parcels or mapping, optional
         The liquid: :class:`vicdmp.sim.pour.Parcels` (evaluated at the recorded
         frames), or a :func:`vicdmp.sim.pour.stream_points` result (its own

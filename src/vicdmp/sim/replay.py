@@ -330,7 +330,8 @@ def replay(
     from vicdmp.sim.control import resolve_controller
     from vicdmp.fileio import atomic_path, write_table
     from vicdmp.sim.kinematics import PandaKinematics
-    from vicdmp.sim.pour import pour_outcome, pour_parcels
+    from vicdmp.report.criterion import pour_outcome
+    from vicdmp.sim.pour import pour_parcels
     from vicdmp.report.recording import record_rollout
     from vicdmp.sim.rollout import episode_summary, run_episode
     from vicdmp.sim.scene import build_model
@@ -361,7 +362,9 @@ def replay(
     controller = resolve_controller({**config["controller"], **ctrl_over})
     log_df, status, info = run_episode(model, kin, reference, controller, q_init, extra_hold_s=hold,
                                        progress=progress, measurement_noise=noise)
-    outcome = pour_outcome(log_df, scene, bottle_cfg, cup)
+    parcels = pour_parcels(log_df, scene, bottle_cfg, cup)  # once: for the outcome and the recording
+    criterion = {k: config["experiments"]["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+    outcome = pour_outcome(log_df, parcels, scene, bottle_cfg, **criterion)
     outcome.update(
         scenario=name,
         bottle=bottle,
@@ -376,7 +379,6 @@ def replay(
             "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
     write_table(log_df, out_dir / "log.parquet", meta)
     if recording:
-        parcels = pour_parcels(log_df, scene, bottle_cfg, cup)
         record_rollout(out_dir / "recording.rrd", log_df, model, outcome=outcome, stream=parcels,
                        recording_name=name, **config.get("recording", {}))
     with atomic_path(out_dir / "outcome.json") as tmp:
