@@ -14,9 +14,9 @@ import yaml
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import file_sha256, read_table
-from vicdmp.pipeline.simulate import reference_for, run, run_scenario
+from vicdmp.pipeline.simulate import run, run_scenario
 from vicdmp.report.recording import read_back
-from vicdmp.sim.scenario import resolve_scenario
+from vicdmp.sim.scenario import reference_for, resolve_scenario
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 

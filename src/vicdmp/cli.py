@@ -138,9 +138,9 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from vicdmp.learn.dmp import ExtendedDMP
-    from vicdmp.pipeline.simulate import check_skill, reference_for
+    from vicdmp.pipeline.simulate import check_skill
     from vicdmp.sim.replay import held_reference, write_reference
-    from vicdmp.sim.scenario import resolve_scenario
+    from vicdmp.sim.scenario import reference_for, resolve_scenario
 
     config = _load_config(args.config)
     sc = resolve_scenario(config, args.scenario, args.trial)

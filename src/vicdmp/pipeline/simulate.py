@@ -29,16 +29,7 @@ from vicdmp.sim.pour import pour_parcels
 from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.sim.perturbation import Perturbation
 from vicdmp.sim.rollout import episode_summary, run_episode
-from vicdmp.sim.scenario import (
-    check_k_limits,
-    cup_goal_orientation,
-    cup_goal_position,
-    k_bounds_from_config,
-    payload_stiffness,
-    resolve_scenario,
-    stiffness_targets,
-    trial_scene,
-)
+from vicdmp.sim.scenario import reference_for, resolve_scenario, trial_scene
 from vicdmp.sim.scene import build_model, set_bottle_mass
 
 log = logging.getLogger(__name__)
@@ -98,67 +89,6 @@ def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
                 f"experiments.phases.{name}: starts at {a} s, but a rollout of {skill_path} ends at {t_end:g} s "
                 "(skill duration + experiments.hold); the phase would hold no sample"
             )
-
-
-def reference_for(skill: ExtendedDMP, config: Mapping, sc, cache: dict | None = None) -> tuple[dict, dict]:
-    """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario.
-
-    Returns the reference and a dict describing how it was made (goal, stiffness
-    start/goal, clamping count) for the log's metadata. With ``cache`` (a dict
-    kept across the trials of one skill and config), a reference whose inputs
-    (goal, stiffness start / goal / constants, goal scaling) equal an earlier
-    one's is reused; its arrays are read-only.
-    """
-    exp = config["experiments"]
-    scene = config["scene"]
-    dt = float(config["robot"]["timestep"])
-    q_goal = skill.orientation.goal
-    p_goal = None
-    if sc.goal == "cup":
-        ref_cup = exp.get("reference_cup", "middle")
-        ref_bottle = scene["bottles"][exp.get("reference_bottle", "plastic")]
-        # Turned toward this cup about the vertical (keeps the mouth's height over the taught cup).
-        q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
-        p_goal = cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle)
-    payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
-    check_k_limits(sc.name, sc.stiffness, exp)
-    k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
-    q_goal_arg = q_goal if sc.goal == "cup" else None
-    key = None
-    if cache is not None:
-        key = (sc.goal_scaling, sc.stiffness_scaling, *(None if a is None else np.asarray(a, float).tobytes()
-                                                        for a in (p_goal, q_goal_arg, k0, k_goal, constant)))
-        if key in cache:
-            reference, made = cache[key]
-            return reference, {**made, "payload_min_stiffness": payload_min.tolist()}
-    ro = skill.rollout(dt=dt, p_goal=p_goal, q_goal=q_goal_arg, k0=k0, k_goal=k_goal,
-                       k_bounds=k_bounds_from_config(exp), goal_scaling=sc.goal_scaling,
-                       stiffness_scaling=sc.stiffness_scaling)
-    K = ro.K.copy()
-    if constant is not None:
-        mask = np.isfinite(constant)
-        K[:, mask] = constant[mask]
-    reference = {"t": ro.t, "P": ro.P, "V": ro.V, "Q": ro.Q, "Omega": ro.Omega, "K": K}
-    max_t = exp.get("max_sim_time")
-    if max_t is not None:
-        n = min(len(ro.t), int(round(float(max_t) / dt)) + 1)
-        reference = {k: v[:n] for k, v in reference.items()}
-    made = {
-        "p_goal": (skill.position.goal if p_goal is None else p_goal).tolist(),
-        "q_goal": np.asarray(q_goal).tolist(),
-        "k0": K[0].tolist(),
-        "k_goal": K[-1].tolist(),
-        "n_clamped": int(ro.n_clamped),
-        "goal_scaling": sc.goal_scaling,
-        "stiffness_scaling": sc.stiffness_scaling,
-        "payload_min_stiffness": payload_min.tolist(),
-        "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
-    }
-    if cache is not None:
-        for a in reference.values():
-            a.flags.writeable = False
-        cache[key] = (reference, dict(made))
-    return reference, made
 
 
 def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dict:
@@ -322,7 +252,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         bottle_com=sc.bottle["com"],
         cups=sc.cups,
         q_init_offset=np.asarray(sc.q_init_offset).tolist(),
-        stiffness_mode=sc.stiffness["mode"],
+        stiffness_mode=sc.stiffness_mode,
         damping_rule=controller["damping"],
         **episode_summary(status, info),
         reference=made,

@@ -70,6 +70,8 @@ __all__ = [
     "trial_scene",
     "k_bounds_from_config",
     "check_k_limits",
+    "goal_pose",
+    "reference_for",
 ]
 
 STIFFNESS_MODES = ("learned", "constant", "generalized", "payload")
@@ -98,6 +100,11 @@ class Scenario:
     cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
     base: str | None = None  # the unperturbed scenario whose trials this one repeats
     perturbation: dict | None = None  # resolved by vicdmp.sim.perturbation.check_perturbation
+
+    @property
+    def stiffness_mode(self) -> str:
+        """The stiffness mode (an entry of :data:`STIFFNESS_MODES`, checked by :func:`resolve_scenario`)."""
+        return self.stiffness["mode"]
 
 
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
@@ -422,3 +429,81 @@ def stiffness_targets(
         raise ValueError("stiffness mode payload: payload_min is required")
     scale = np.maximum(1.0, np.asarray(payload_min, float) / np.asarray(kg_learned, float))
     return np.asarray(k0_learned, float) * scale, np.asarray(kg_learned, float) * scale, None
+
+
+def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, np.ndarray]:
+    """The pose goal of a scenario trial: (position or None for the learned one, orientation (w, x, y, z)).
+
+    With ``goal: cup`` the learned goal orientation is turned toward the trial's
+    cup about the vertical (keeping the mouth's height over the taught cup,
+    ``experiments.reference_cup`` / ``reference_bottle``) and the position puts
+    the stream onto the cup (:func:`cup_goal_position`); with ``goal: learned``
+    the skill's own goal stays.
+    """
+    q_goal = skill.orientation.goal
+    if sc.goal != "cup":
+        return None, q_goal
+    exp, scene = config["experiments"], config["scene"]
+    ref_cup = exp["reference_cup"]
+    ref_bottle = scene["bottles"][exp["reference_bottle"]]
+    q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
+    return cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle), q_goal
+
+
+def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = None) -> tuple[dict, dict]:
+    """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario trial.
+
+    ``skill`` is the :class:`vicdmp.learn.dmp.ExtendedDMP`; the pose goes to
+    :func:`goal_pose`, the stiffness to :func:`stiffness_targets` (checked against
+    ``experiments.k_limits`` and clamped to them), the scenario's goal and stiffness
+    scalings apply, and ``experiments.max_sim_time`` truncates it.
+
+    Returns the reference and a dict describing how it was made (goal, stiffness
+    start/goal, clamping count) for the log's metadata. With ``cache`` (a dict
+    kept across the trials of one skill and config), a reference whose inputs
+    (goal, stiffness start / goal / constants, goal scaling) equal an earlier
+    one's is reused; its arrays are read-only.
+    """
+    exp = config["experiments"]
+    scene = config["scene"]
+    dt = float(config["robot"]["timestep"])
+    p_goal, q_goal = goal_pose(skill, config, sc)
+    payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
+    check_k_limits(sc.name, sc.stiffness, exp)
+    k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
+    q_goal_arg = q_goal if sc.goal == "cup" else None
+    key = None
+    if cache is not None:
+        key = (sc.goal_scaling, sc.stiffness_scaling, *(None if a is None else np.asarray(a, float).tobytes()
+                                                        for a in (p_goal, q_goal_arg, k0, k_goal, constant)))
+        if key in cache:
+            reference, made = cache[key]
+            return reference, {**made, "payload_min_stiffness": payload_min.tolist()}
+    ro = skill.rollout(dt=dt, p_goal=p_goal, q_goal=q_goal_arg, k0=k0, k_goal=k_goal,
+                       k_bounds=k_bounds_from_config(exp), goal_scaling=sc.goal_scaling,
+                       stiffness_scaling=sc.stiffness_scaling)
+    K = ro.K.copy()
+    if constant is not None:
+        mask = np.isfinite(constant)
+        K[:, mask] = constant[mask]
+    reference = {"t": ro.t, "P": ro.P, "V": ro.V, "Q": ro.Q, "Omega": ro.Omega, "K": K}
+    max_t = exp["max_sim_time"]
+    if max_t is not None:
+        n = min(len(ro.t), int(round(float(max_t) / dt)) + 1)
+        reference = {k: v[:n] for k, v in reference.items()}
+    made = {
+        "p_goal": (skill.position.goal if p_goal is None else p_goal).tolist(),
+        "q_goal": np.asarray(q_goal).tolist(),
+        "k0": K[0].tolist(),
+        "k_goal": K[-1].tolist(),
+        "n_clamped": int(ro.n_clamped),
+        "goal_scaling": sc.goal_scaling,
+        "stiffness_scaling": sc.stiffness_scaling,
+        "payload_min_stiffness": payload_min.tolist(),
+        "k_rate_max": np.abs(np.diff(K, axis=0)).max(axis=0).__truediv__(dt).tolist(),
+    }
+    if cache is not None:
+        for a in reference.values():
+            a.flags.writeable = False
+        cache[key] = (reference, dict(made))
+    return reference, made
