@@ -23,7 +23,10 @@ rule sim_vs_real:
     params:
         cfg={
             **{k: config[k] for k in ("robot", "controller", "scene", "recording", "sim_vs_real") if k in config},
-            "experiments": {"reference_cup": config["experiments"].get("reference_cup", "middle")},
+            "experiments": {
+                "reference_cup": config["experiments"]["reference_cup"],
+                "success": {k: config["experiments"]["success"][k] for k in ("spill_tolerance", "contact_force_max")},
+            },
         },
         out_dir=f"{INTERIM}/sim_vs_real",
     conda:
