@@ -19,7 +19,7 @@ from benchmarks.common import Context, make_row, paired
 _P = ["px", "py", "pz"]
 _Q = ["qw", "qx", "qy", "qz"]
 _U = ["ux", "uy", "uz"]
-_K = ["kx", "ky", "kz", "krx", "kry", "krz"]
+_K = ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
 
 
 # ---------------------------------------------------------------------- shared inputs

@@ -49,7 +49,7 @@ def stage_stages(ctx: Context) -> list[dict]:
     def dmp():
         g, k = state["gmr"], state["k"]
         skill = ExtendedDMP.from_config(cfg["dmp"]).fit(g["t"], g["mu_p"], g["Q"],
-                                                        k[["kx", "ky", "kz", "krx", "kry", "krz"]].to_numpy())
+                                                        k[["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]].to_numpy())
         skill.save(out, {"benchmark": "stages"})
 
     rows = []

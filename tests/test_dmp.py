@@ -214,7 +214,7 @@ def test_validation():
 def test_pipeline_run(tmp_path):
     t, P, Q, K = reference(100.0)
     save_npz(tmp_path / "gmr.npz", t=t, mu_p=P, Q=Q, Sigma_p=np.zeros((len(t), 3, 3)))
-    cols = ["kx", "ky", "kz", "krx", "kry", "krz"]
+    cols = ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
     write_table(pd.DataFrame(np.column_stack([t, K]), columns=["t", *cols]), tmp_path / "stiffness.parquet", {})
     params = {"n_basis": 60, "alpha_x": 4.0, "alpha": 48.0, "width_factor": 1.5,
               "regularization": 1e-8, "amplitude_eps": 0.1}
@@ -431,7 +431,7 @@ def test_range_stiffness_keeps_the_profile_shape_and_its_extrema_in_order(ref200
     k_down = dmp.stiffness.y0 - 0.3 * (dmp.stiffness.goal - dmp.stiffness.y0)
     mirrored = dmp.rollout(k_goal=k_down, stiffness_scaling="goal", k_bounds=(-1e9, 1e9))
     kept = dmp.rollout(k_goal=k_down, stiffness_scaling="range")
-    d = 0  # kx rises 200 -> 550 in the reference
+    d = 0  # k_x rises 200 -> 550 in the reference
     assert np.corrcoef(kept.K[:, d], base.K[:, d])[0, 1] > 0.999
     assert np.corrcoef(mirrored.K[:, d], base.K[:, d])[0, 1] < 0.0
     # without new values the learned profile

@@ -311,7 +311,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
     t = k["t"].to_numpy()
     lo, hi = s["translation"]["kmin"], s["translation"]["kmax"]
     reach, pour = t <= 4.0, t >= 7.0
-    for c in ("kx", "ky", "kz"):
+    for c in ("k_x", "k_y", "k_z"):
         kc = k[c].to_numpy()
         assert kc[reach].max() < lo + 0.35 * (hi - lo), c  # compliant while reaching, the start included
         assert kc[reach].mean() < lo + 0.15 * (hi - lo), c
@@ -321,7 +321,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
         assert kc[pour].mean() > lo + 0.7 * (hi - lo), c
         assert kc[-1] > lo + 0.7 * (hi - lo), c
     lo, hi = s["rotation"]["kmin"], s["rotation"]["kmax"]
-    for c in ("krx", "kry", "krz"):
+    for c in ("k_rx", "k_ry", "k_rz"):
         kc = k[c].to_numpy()
         assert kc[0] > lo + 0.5 * (hi - lo), c  # high at the start
         assert kc[(t >= 3.0) & (t <= 6.0)].min() < lo + 0.2 * (hi - lo), c  # the dip in the middle

@@ -66,10 +66,10 @@ def _stiffness_df() -> pd.DataFrame:
     s = 1.0 / (1.0 + np.exp(-(t - 4.0)))
     d = {"t": t}
     for i, a in enumerate("xyz"):
-        d[f"d{a}"] = 0.02 * (1.0 - s) + 0.002 + 0.001 * i
-        d[f"k{a}"] = 200.0 + 350.0 * s
-        d[f"dr{a}"] = 0.01 + 0.02 * np.exp(-((t - 5.0) ** 2) / 4.0)
-        d[f"kr{a}"] = 20.0 - 10.0 * np.exp(-((t - 5.0) ** 2) / 4.0)
+        d[f"d_{a}"] = 0.02 * (1.0 - s) + 0.002 + 0.001 * i
+        d[f"k_{a}"] = 200.0 + 350.0 * s
+        d[f"d_r{a}"] = 0.01 + 0.02 * np.exp(-((t - 5.0) ** 2) / 4.0)
+        d[f"k_r{a}"] = 20.0 - 10.0 * np.exp(-((t - 5.0) ** 2) / 4.0)
     return pd.DataFrame(d)
 
 
@@ -131,8 +131,8 @@ def test_stiffness_figure_is_written_and_deterministic(tmp_path):
 
 def test_stiffness_figure_rejects_bad_input(tmp_path):
     df = _stiffness_df()
-    with pytest.raises(InputError, match=r"stiffness_df: missing columns \['drz'\]"):
-        plot_stiffness(df.drop(columns="drz"), tmp_path / "x.png")
+    with pytest.raises(InputError, match=r"stiffness_df: missing columns \['d_rz'\]"):
+        plot_stiffness(df.drop(columns="d_rz"), tmp_path / "x.png")
     with pytest.raises(ValueError, match="translation_bounds: expected kmin <= kmax"):
         plot_stiffness(df, tmp_path / "x.png", translation_bounds=(550.0, 200.0))
     with pytest.raises(ValueError, match=r"path: expected a \.png"):
@@ -181,8 +181,8 @@ def test_stiffness_figure_plots_the_table_it_is_given(tmp_path):
     fig = plot_stiffness(df, tmp_path / "s.png", translation_bounds=(200.0, 550.0), rotation_bounds=(10.0, 20.0))
     axes = [ax for ax in fig.axes if ax.get_lines()]
     assert len(axes) == 4
-    expect = [(["dx", "dy", "dz"], 1e3, "mm", None), (["drx", "dry", "drz"], 360.0 / np.pi, "deg", None),
-              (["kx", "ky", "kz"], 1.0, "N/m", (200.0, 550.0)), (["krx", "kry", "krz"], 1.0, "N·m/rad", (10.0, 20.0))]
+    expect = [(["d_x", "d_y", "d_z"], 1e3, "mm", None), (["d_rx", "d_ry", "d_rz"], 360.0 / np.pi, "deg", None),
+              (["k_x", "k_y", "k_z"], 1.0, "N/m", (200.0, 550.0)), (["k_rx", "k_ry", "k_rz"], 1.0, "N·m/rad", (10.0, 20.0))]
     t = df["t"].to_numpy()
     for ax, (names, scale, unit, bounds) in zip(axes, expect):
         assert ax.get_ylabel() == unit
@@ -191,7 +191,7 @@ def test_stiffness_figure_plots_the_table_it_is_given(tmp_path):
         for ln, name in zip(data, names):
             np.testing.assert_allclose(ln.get_xdata(), t)
             np.testing.assert_allclose(ln.get_ydata(), df[name].to_numpy() * scale)
-            assert ln.get_label() == f"${name[0]}_{{{name[1:]}}}$"
+            assert ln.get_label() == f"${name[0]}_{{{name[2:]}}}$"
         legend = ax.get_legend() or next((lg for lg in fig.legends), None)
         if legend is not None:
             assert {tx.get_text() for tx in legend.get_texts()} >= {ln.get_label() for ln in data}

@@ -60,7 +60,7 @@ def test_onsets_and_offsets_are_detected(interim: Path):
 def test_stiffness_has_the_shape_of_method_section_4(interim: Path):
     df, _ = read_table(interim / "stiffness.parquet")
     t = df["t"].to_numpy()
-    ktr = df[["kx", "ky", "kz"]].to_numpy()
+    ktr = df[["k_x", "k_y", "k_z"]].to_numpy()
     early, late = t < 3.0, t > 7.0
     # translational: low while reaching, rising after ~4 s to near the maximum while pouring
     assert np.all(ktr[early].mean(axis=0) < 300.0), ktr[early].mean(axis=0)
@@ -70,7 +70,7 @@ def test_stiffness_has_the_shape_of_method_section_4(interim: Path):
     assert 3.0 < rising < 6.0, rising
     # rotational (x, the pouring axis in the data chart): high at the start, a dip between
     # ~3 s and 7 s, rising again toward the end
-    krx = df["krx"].to_numpy()
+    krx = df["k_rx"].to_numpy()
     assert krx[t < 0.5].mean() > 18.0
     dip = krx[(t > 3.0) & (t < 7.0)].min()
     assert dip < 12.0

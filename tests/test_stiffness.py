@@ -55,34 +55,34 @@ def test_indicator_constant_spread_gives_kmax():
 def test_profiles_std_variant():
     res, std_p, std_u = gmr_result()
     df = stiffness_profiles(res, TRANS, ROT, "std")
-    assert list(df.columns) == ["t", "kx", "ky", "kz", "krx", "kry", "krz",
-                                "dx", "dy", "dz", "drx", "dry", "drz"]
-    np.testing.assert_allclose(df[["dx", "dy", "dz"]].to_numpy(), std_p, rtol=1e-12)
-    np.testing.assert_allclose(df[["drx", "dry", "drz"]].to_numpy(), std_u, rtol=1e-12)
-    for col, d in (("kx", std_p[:, 0]), ("kz", std_p[:, 2]), ("krx", std_u[:, 0])):
+    assert list(df.columns) == ["t", "k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz",
+                                "d_x", "d_y", "d_z", "d_rx", "d_ry", "d_rz"]
+    np.testing.assert_allclose(df[["d_x", "d_y", "d_z"]].to_numpy(), std_p, rtol=1e-12)
+    np.testing.assert_allclose(df[["d_rx", "d_ry", "d_rz"]].to_numpy(), std_u, rtol=1e-12)
+    for col, d in (("k_x", std_p[:, 0]), ("k_z", std_p[:, 2]), ("k_rx", std_u[:, 0])):
         k = df[col].to_numpy()
-        kmin, kmax = (200.0, 550.0) if col[1] != "r" else (10.0, 20.0)
+        kmin, kmax = (200.0, 550.0) if not col.startswith("k_r") else (10.0, 20.0)
         assert k[np.argmax(d)] == pytest.approx(kmin) and k[np.argmin(d)] == pytest.approx(kmax)
         assert np.all((k >= kmin) & (k <= kmax))
         order = np.argsort(d)
         assert np.all(np.diff(k[order]) <= 1e-9)  # non-increasing in d
-    np.testing.assert_array_equal(df["krz"], 20.0)  # constant spread -> kmax
+    np.testing.assert_array_equal(df["k_rz"], 20.0)  # constant spread -> kmax
     # Each direction reaches both bounds on its own (per-direction min/max).
-    assert df["ky"].min() == pytest.approx(200.0) and df["ky"].max() == pytest.approx(550.0)
+    assert df["k_y"].min() == pytest.approx(200.0) and df["k_y"].max() == pytest.approx(550.0)
 
 
 def test_profiles_authors_variant():
     res, std_p, _ = gmr_result()
     df = stiffness_profiles(res, TRANS, ROT, "authors")
     var = std_p**2
-    np.testing.assert_allclose(df[["dx", "dy", "dz"]].to_numpy(), var, rtol=1e-12)
+    np.testing.assert_allclose(df[["d_x", "d_y", "d_z"]].to_numpy(), var, rtol=1e-12)
     lo, hi = var.min(), var.max()
     expected = (550.0 - 200.0) / (lo - hi) ** 2 * (var - hi) ** 2 + 200.0
-    np.testing.assert_allclose(df[["kx", "ky", "kz"]].to_numpy(), expected, rtol=1e-12)
+    np.testing.assert_allclose(df[["k_x", "k_y", "k_z"]].to_numpy(), expected, rtol=1e-12)
     # One range for the group: y never reaches the global extremes, so it never reaches the bounds.
-    assert df["ky"].min() > 200.0 + 1 and df["ky"].max() < 550.0 - 1
+    assert df["k_y"].min() > 200.0 + 1 and df["k_y"].max() < 550.0 - 1
     # Rotational group: the constant z direction is no longer pinned to kmax.
-    assert df["krz"].iloc[0] < 20.0
+    assert df["k_rz"].iloc[0] < 20.0
 
 
 @pytest.mark.parametrize(
@@ -115,11 +115,11 @@ def test_pipeline_run(tmp_path):
     run(tmp_path / "gmr.npz", tmp_path / "out" / "stiffness.parquet", params)
     df, meta = read_table(tmp_path / "out" / "stiffness.parquet")
     assert len(df) == 51
-    assert meta["units"]["kx"] == "N/m" and meta["units"]["krx"] == "N·m/rad"
-    assert meta["units"]["dx"] == "m" and meta["variant"] == "std"
+    assert meta["units"]["k_x"] == "N/m" and meta["units"]["k_rx"] == "N·m/rad"
+    assert meta["units"]["d_x"] == "m" and meta["variant"] == "std"
     assert meta["translation"] == TRANS
     run(tmp_path / "gmr.npz", tmp_path / "a.parquet", {**params, "variant": "authors"})
-    assert read_table(tmp_path / "a.parquet")[1]["units"]["dx"] == "m^2"
+    assert read_table(tmp_path / "a.parquet")[1]["units"]["d_x"] == "m^2"
 
 
 # ------------------------------------------------ contracts pinned down by mutation testing (benchmarks/mutation.py)
@@ -129,12 +129,12 @@ def test_column_units_of_both_variants():
     std = column_units()
     assert std == column_units("std")
     assert std["t"] == "s"
-    assert [std[f"k{a}"] for a in "xyz"] == ["N/m"] * 3 and [std[f"kr{a}"] for a in "xyz"] == ["N·m/rad"] * 3
-    assert [std[f"d{a}"] for a in "xyz"] == ["m"] * 3 and [std[f"dr{a}"] for a in "xyz"] == [_ROT_SPREAD] * 3
+    assert [std[f"k_{a}"] for a in "xyz"] == ["N/m"] * 3 and [std[f"k_r{a}"] for a in "xyz"] == ["N·m/rad"] * 3
+    assert [std[f"d_{a}"] for a in "xyz"] == ["m"] * 3 and [std[f"d_r{a}"] for a in "xyz"] == [_ROT_SPREAD] * 3
     assert len(std) == 13
     auth = column_units("authors")
-    assert [auth[f"d{a}"] for a in "xyz"] == ["m^2"] * 3
-    assert [auth[f"dr{a}"] for a in "xyz"] == [f"({_ROT_SPREAD})^2"] * 3
+    assert [auth[f"d_{a}"] for a in "xyz"] == ["m^2"] * 3
+    assert [auth[f"d_r{a}"] for a in "xyz"] == [f"({_ROT_SPREAD})^2"] * 3
     with pytest.raises(ValueError, match=r"stiffness\.variant: expected one of \('std', 'authors'\), got 'var'"):
         column_units("var")
 
@@ -190,5 +190,5 @@ def test_profiles_tolerate_negative_roundoff_on_the_covariance_diagonal():
     Sigma[2, 0, 0] = -1e-19  # eigen-roundoff of a near-singular GMR covariance
     res = {"t": np.arange(n, dtype=float), "Sigma_p": Sigma, "Sigma_u": Sigma.copy()}
     df = stiffness_profiles(res, {"kmin": 200.0, "kmax": 550.0}, {"kmin": 10.0, "kmax": 20.0})
-    assert df["dx"].iloc[2] == 0.0 and df["kx"].iloc[2] == 550.0
+    assert df["d_x"].iloc[2] == 0.0 and df["k_x"].iloc[2] == 550.0
     assert np.all(np.isfinite(df.to_numpy()))

@@ -8,6 +8,8 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from vicdmp.columns import SPREAD, STIFFNESS
+
 __all__ = ["stiffness_indicator", "stiffness_profiles", "validate_bounds", "column_units", "VARIANTS"]
 
 log = logging.getLogger(__name__)
@@ -25,10 +27,10 @@ def column_units(variant: str = "std") -> dict[str, str]:
     sq = "" if variant == "std" else "^2"
     return {
         "t": "s",
-        **{f"k{a}": "N/m" for a in "xyz"},
-        **{f"kr{a}": "N·m/rad" for a in "xyz"},
-        **{f"d{a}": f"m{sq}" for a in "xyz"},
-        **{f"dr{a}": f"({_ROT_SPREAD}){sq}" if sq else _ROT_SPREAD for a in "xyz"},
+        **{k: "N/m" for k in STIFFNESS[:3]},
+        **{k: "N·m/rad" for k in STIFFNESS[3:]},
+        **{d: f"m{sq}" for d in SPREAD[:3]},
+        **{d: f"({_ROT_SPREAD}){sq}" if sq else _ROT_SPREAD for d in SPREAD[3:]},
     }
 
 
@@ -137,8 +139,8 @@ def stiffness_profiles(
     Returns
     -------
     DataFrame
-        Columns t, kx, ky, kz (N/m), krx, kry, krz (N·m/rad), dx, dy, dz,
-        drx, dry, drz (the spread used; units from :func:`column_units`).
+        Columns t, k_x, k_y, k_z (N/m), k_rx, k_ry, k_rz (N·m/rad), d_x, d_y, d_z,
+        d_rx, d_ry, d_rz (the spread used; units from :func:`column_units`; names of :mod:`vicdmp.columns`).
 
     Notes
     -----
@@ -158,7 +160,7 @@ def stiffness_profiles(
     t = np.asarray(gmr_result["t"], dtype=float)
     cols: dict[str, np.ndarray] = {"t": t}
     ks, ds = {}, {}
-    for group, key, (kmin, kmax) in (("", "Sigma_p", kt), ("r", "Sigma_u", kr)):
+    for g, key, (kmin, kmax) in ((0, "Sigma_p", kt), (3, "Sigma_u", kr)):
         Sigma = np.asarray(gmr_result[key], dtype=float)
         if Sigma.shape != (len(t), 3, 3):
             raise ValueError(f"gmr result: expected {key} of shape ({len(t)}, 3, 3), got {Sigma.shape}")
@@ -169,9 +171,9 @@ def stiffness_profiles(
         else:
             d = var
             k = stiffness_indicator(d, kmin, kmax, d_min=d.min(), d_max=d.max())
-        for j, a in enumerate("xyz"):
-            ks[f"k{group}{a}"] = k[:, j]
-            ds[f"d{group}{a}"] = d[:, j]
+        for j in range(3):
+            ks[STIFFNESS[g + j]] = k[:, j]
+            ds[SPREAD[g + j]] = d[:, j]
     cols.update(ks)
     cols.update(ds)
     return pd.DataFrame(cols)

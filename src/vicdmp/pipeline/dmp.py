@@ -13,6 +13,7 @@ import numpy as np
 
 import vicdmp
 from vicdmp.learn.dmp import ExtendedDMP
+from vicdmp.columns import STIFFNESS
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, read_table
 from vicdmp.quaternion import quat_angle
@@ -21,7 +22,7 @@ __all__ = ["run", "reproduction_errors"]
 
 log = logging.getLogger(__name__)
 
-_K_COLS = ["kx", "ky", "kz", "krx", "kry", "krz"]
+_K_COLS = list(STIFFNESS)
 
 
 #: Config keys of the learning stages a skill depends on besides the ``dmp`` section; recorded in its
@@ -38,7 +39,7 @@ def run(gmr_path: str | os.PathLike, stiffness_path: str | os.PathLike, out: str
     gmr_path : path
         gmr.npz with ``t`` (n,), ``mu_p`` (n, 3), ``Q`` (n, 4).
     stiffness_path : path
-        stiffness.parquet with t, kx, ky, kz, krx, kry, krz on the same grid.
+        stiffness.parquet with t, k_x .. k_rz (:data:`vicdmp.columns.STIFFNESS`) on the same grid.
     out : path
         skill.npz (see :meth:`vicdmp.learn.dmp.ExtendedDMP.save`), written atomically.
     params : mapping

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.columns import LOG_UNITS
 from vicdmp.sim.control import resolve_controller
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
@@ -269,7 +270,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     )
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
-            "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
+            "units": LOG_UNITS}
     write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if out_recording is not None:
         from vicdmp.report.recording import record_rollout  # rerun's import only where a recording is written

@@ -6,6 +6,7 @@ import logging
 import os
 from typing import Any, Mapping
 
+from vicdmp.columns import STIFFNESS
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, write_table
 from vicdmp.learn.stiffness import column_units, stiffness_profiles
@@ -35,6 +36,6 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
         "rotation": dict(params["rotation"]),
     }
     write_table(df, out, meta)
-    k = df[["kx", "ky", "kz", "krx", "kry", "krz"]].to_numpy()
+    k = df[list(STIFFNESS)].to_numpy()
     log.info("wrote %s: %d steps, k in [%s] .. [%s]", out, len(df),
              ", ".join(f"{v:.1f}" for v in k.min(0)), ", ".join(f"{v:.1f}" for v in k.max(0)))

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.report.criterion import pour_success
 from vicdmp.quaternion import quat_angle
 from vicdmp.report.stats import bootstrap_ci, wilson_interval
@@ -75,9 +76,9 @@ def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndar
     controller's (possibly noisy) error columns.
     """
     t = log["t"].to_numpy()
-    dp = log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[["p_x", "p_y", "p_z"]].to_numpy()
-    qr = log[["q_ref_w", "q_ref_x", "q_ref_y", "q_ref_z"]].to_numpy()
-    qa = log[["q_w", "q_x", "q_y", "q_z"]].to_numpy()
+    dp = log[list(col.REF_POSITION)].to_numpy() - log[list(col.POSITION)].to_numpy()
+    qr = log[list(col.REF_ORIENTATION)].to_numpy()
+    qa = log[list(col.ORIENTATION)].to_numpy()
     return t, np.linalg.norm(dp, axis=1), quat_angle(qr, qa)
 
 
@@ -149,8 +150,8 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
                 "energy_dissipated_controller_j": 0.0, "power_injected_max_w": 0.0,
                 "tank_needed_j": 0.0, "tank_needed_joint_j": 0.0}
     dt = np.diff(t)
-    E = log[["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]].to_numpy()
-    K = log[["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]].to_numpy()
+    E = log[list(col.ERROR)].to_numpy()
+    K = log[list(col.STIFFNESS)].to_numpy()
     Em = 0.5 * (E[1:] + E[:-1])
     p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
     if "e_inj" in log:  # the controller's own bookkeeping: row i+1 holds ½ eᵀ (K_{i+1} − K_i) e
@@ -182,7 +183,7 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
 def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence],
                     joint_damping: Sequence[float] | None = None, joint_friction: Mapping | None = None) -> dict[str, Any]:
     """One tidy row for a rollout: identity, outcome, tracking errors, torques, contacts, passivity."""
-    tau = log[[f"tau{i}" for i in range(7)]].to_numpy()
+    tau = log[list(col.TORQUES)].to_numpy()
     row: dict[str, Any] = {
         "scenario": outcome["scenario"],
         "experiment": outcome.get("experiment", ""),

@@ -16,6 +16,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 
+from vicdmp.columns import SPREAD, STIFFNESS
 from vicdmp.errors import InputError
 from vicdmp.report.plot_style import AXIS_COLOURS, TIME_LABEL, legend_right, new_figure, save_figure, styled
 
@@ -190,8 +191,8 @@ def plot_stiffness(
     Parameters
     ----------
     stiffness_df : pandas.DataFrame
-        Columns t (s), kx, ky, kz (N/m), krx, kry, krz (N·m/rad), dx, dy, dz
-        (m), drx, dry, drz (rad, tangent coordinates).
+        Columns t (s), k_x, k_y, k_z (N/m), k_rx, k_ry, k_rz (N·m/rad), d_x, d_y, d_z
+        (m), d_rx, d_ry, d_rz (rad, tangent coordinates); :mod:`vicdmp.columns`.
     path : path
         Output image (.png), written atomically.
     translation_bounds, rotation_bounds : (kmin, kmax) or {kmin, kmax}, optional
@@ -204,7 +205,7 @@ def plot_stiffness(
     ValueError
         Bounds that are not (kmin <= kmax).
     """
-    cols = ["t", "kx", "ky", "kz", "krx", "kry", "krz", "dx", "dy", "dz", "drx", "dry", "drz"]
+    cols = ["t", *STIFFNESS, *SPREAD]
     _check_columns(stiffness_df, cols, "stiffness_df")
     b_trans = _bounds(translation_bounds, "translation_bounds")
     b_rot = _bounds(rotation_bounds, "rotation_bounds")
@@ -213,15 +214,15 @@ def plot_stiffness(
     fig = new_figure((12.0, 7.0))
     axes = fig.subplots(2, 2, sharex=True)
     panels = [
-        (axes[0, 0], ["dx", "dy", "dz"], 1e3, "translational spread $d$ (mm)", "mm", None),
-        (axes[0, 1], ["drx", "dry", "drz"], 2.0 * 180.0 / np.pi, "rotational spread $2d_r$ (deg)", "deg", None),
-        (axes[1, 0], ["kx", "ky", "kz"], 1.0, "translational stiffness $k$ (N/m)", "N/m", b_trans),
-        (axes[1, 1], ["krx", "kry", "krz"], 1.0, "rotational stiffness $k_r$ (N·m/rad)", "N·m/rad", b_rot),
+        (axes[0, 0], list(SPREAD[:3]), 1e3, "translational spread $d$ (mm)", "mm", None),
+        (axes[0, 1], list(SPREAD[3:]), 2.0 * 180.0 / np.pi, "rotational spread $2d_r$ (deg)", "deg", None),
+        (axes[1, 0], list(STIFFNESS[:3]), 1.0, "translational stiffness $k$ (N/m)", "N/m", b_trans),
+        (axes[1, 1], list(STIFFNESS[3:]), 1.0, "rotational stiffness $k_r$ (N·m/rad)", "N·m/rad", b_rot),
     ]
     for ax, names, scale, title, unit, bounds in panels:
         for name, colour in zip(names, _DIM_COLOURS):
             ax.plot(t, stiffness_df[name].to_numpy(dtype=float) * scale, color=colour, lw=1.4,
-                    label=f"${name[0]}_{{{name[1:]}}}$")
+                    label=f"${name[0]}_{{{name[2:]}}}$")
         if bounds is not None:
             for value, which in zip(bounds, ("min", "max")):
                 ax.axhline(value, color="0.3", ls="--", lw=1.0)

@@ -27,24 +27,25 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.report.stats import bootstrap_ci
 
 __all__ = ["PUSH_METRICS", "push_metrics", "push_table"]
 
 PUSH_METRICS = ("peak_force_n", "impulse_ns", "work_net_j", "work_abs_j", "peak_error_mm", "peak_deviation_mm",
                 "recovery_s", "spill_due_to_push")
-_P = ["p_x", "p_y", "p_z"]
+_P = list(col.POSITION)
 
 
 def push_metrics(log: pd.DataFrame, base_log: pd.DataFrame | None, onset_s: float, tolerance_m: float) -> dict:
     """The push metrics of one perturbed rollout (module docstring); NaN where the base is missing."""
     t = log["t"].to_numpy()
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    F = log[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy()
+    F = log[list(col.EXTERNAL_FORCE)].to_numpy()
     fn = np.linalg.norm(F, axis=1)
-    w = log["w_ext"].to_numpy()
+    w = log[col.EXTERNAL_WORK].to_numpy()
     after = t >= onset_s
-    err = np.linalg.norm(log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[_P].to_numpy(), axis=1)
+    err = np.linalg.norm(log[list(col.REF_POSITION)].to_numpy() - log[_P].to_numpy(), axis=1)
     out = {
         "peak_force_n": float(fn.max(initial=0.0)),
         "impulse_ns": float(fn.sum() * dt),

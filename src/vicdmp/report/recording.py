@@ -87,6 +87,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path
 from vicdmp.sim.pour import Parcels
@@ -532,8 +533,8 @@ def _side_camera(model: mujoco.MjModel, log_df: pd.DataFrame, target: str | None
             mujoco.mj_kinematics(model, data)
             rim = np.array(data.site_xpos[site])
     mouth, axis = None, None
-    if all(f"mouth_{a}" in log_df for a in _AXES):
-        M = log_df[[f"mouth_{a}" for a in _AXES]].to_numpy(dtype=float)
+    if all(c in log_df for c in col.MOUTH):
+        M = log_df[list(col.MOUTH)].to_numpy(dtype=float)
         tilt = log_df["tilt"].to_numpy(dtype=float) if "tilt" in log_df else np.zeros(len(M))
         ok = np.isfinite(M).all(axis=1) & np.isfinite(tilt)
         if ok.any():
@@ -541,8 +542,8 @@ def _side_camera(model: mujoco.MjModel, log_df: pd.DataFrame, target: str | None
             row = rows[np.argmax(tilt[rows])]
             near = rows[tilt[rows] >= tilt[row] - np.radians(10.0)]  # the pour: within 10° of the largest tilt
             mouth = M[near].mean(axis=0)
-            if all(f"q_{a}" in log_df for a in "wxyz"):
-                q = log_df[[f"q_{a}" for a in "wxyz"]].to_numpy(dtype=float)[row]
+            if all(c in log_df for c in col.ORIENTATION):
+                q = log_df[list(col.ORIENTATION)].to_numpy(dtype=float)[row]
                 axis = matrix_from_quat(q[None])[0][:, 0]  # bottle axis, +x of the TCP frame
     points = [p for p in (mouth, rim) if p is not None]
     if not points:
@@ -627,12 +628,12 @@ def record_rollout(
     ccols = _contact_cols(log_df)
     cols = _LogColumns(log_df, {
         "joints": [jcols],
-        "p_ref": [[f"p_ref_{a}" for a in _AXES]],
-        "p": [[f"p_{a}" for a in _AXES]],
-        "q_ref": [[f"q_ref_{a}" for a in "wxyz"]],
-        "q": [[f"q_{a}" for a in "wxyz"]],
-        "e": [["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]],
-        "k": [["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]],
+        "p_ref": [list(col.REF_POSITION)],
+        "p": [list(col.POSITION)],
+        "q_ref": [list(col.REF_ORIENTATION)],
+        "q": [list(col.ORIENTATION)],
+        "e": [list(col.ERROR)],
+        "k": [list(col.STIFFNESS)],
         "tau": [[f"tau{i}" for i in range(len(jcols))], [f"tau_{i}" for i in range(len(jcols))]],
         "contact": [ccols] if ccols else [],
         "tilt": [["tilt"]],
@@ -663,16 +664,16 @@ def record_rollout(
         series["/plots/liquid"] = (_liquid_percent(parcels, t), ["released", "landed in the target cup"])
     K = cols.frames("k")
     if K is not None:
-        series["/plots/stiffness/translation"] = (K[:, :3], ["k_x", "k_y", "k_z"])
-        series["/plots/stiffness/rotation"] = (K[:, 3:], ["k_rx", "k_ry", "k_rz"])
+        series["/plots/stiffness/translation"] = (K[:, :3], list(col.STIFFNESS[:3]))
+        series["/plots/stiffness/rotation"] = (K[:, 3:], list(col.STIFFNESS[3:]))
     tau = cols.frames("tau")
     if tau is not None:
         series["/plots/torque"] = (tau, [f"joint {i + 1}" for i in range(tau.shape[1])])
     F_contact = cols.frames("contact")
     if F_contact is not None and np.nanmax(np.abs(F_contact), initial=0.0) > 0.0:  # an all-zero panel says nothing
         series["/plots/contact"] = (F_contact, ccols)
-    if _has(log_df, "f_ext_x"):  # the push test (vicdmp.sim.perturbation)
-        f_ext = np.linalg.norm(log_df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float), axis=1)
+    if _has(log_df, col.EXTERNAL_FORCE[0]):  # the push test (vicdmp.sim.perturbation)
+        f_ext = np.linalg.norm(log_df[list(col.EXTERNAL_FORCE)].to_numpy(dtype=float), axis=1)
         series["/plots/push"] = (f_ext[idx], ["|F_ext| (N)"])
     if _has(log_df, "tank"):
         series["/plots/tank"] = (log_df["tank"].to_numpy(dtype=float)[idx], ["tank level (J)"])
@@ -784,23 +785,23 @@ def _send_perturbation(rec: rr.RecordingStream, df: pd.DataFrame, model: mujoco.
                        times: list) -> None:
     """The push test's entities: the external force as an arrow at the TCP (``/world/push/force``),
     and the moving capsule (``/world/push/obstacle``); their time series are in ``series``."""
-    if _has(df, "f_ext_x") and all(c in df.columns for c in ("p_x", "p_y", "p_z")):
-        F = df[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(dtype=float)
+    if _has(df, col.EXTERNAL_FORCE[0]) and all(c in df.columns for c in col.POSITION):
+        F = df[list(col.EXTERNAL_FORCE)].to_numpy(dtype=float)
         # the largest force within each frame's interval, so a short pulse is not skipped between frames
         edges = np.append(idx, len(df))
         Fmax = np.array([F[a + np.argmax(np.linalg.norm(F[a:b], axis=1))] if b > a else F[a]
                          for a, b in zip(edges[:-1], edges[1:])])
-        origins = df[["p_x", "p_y", "p_z"]].to_numpy(dtype=float)[idx]
+        origins = df[list(col.POSITION)].to_numpy(dtype=float)[idx]
         _send_static(rec, "/world/push/force", rr.Arrows3D(vectors=[[0.0, 0.0, 0.0]], colors=[(230, 30, 30)],
                                                            radii=[0.004]))
         rec.send_columns("/world/push/force", indexes=times,
                          columns=rr.Arrows3D.columns(origins=origins, vectors=FORCE_ARROW_SCALE * Fmax))
-    if _has(df, "obst_x"):
+    if _has(df, col.OBSTACLE[0]):
         g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "obstacle")
         radius, half = (float(model.geom_size[g, 0]), float(model.geom_size[g, 1])) if g >= 0 else (0.04, 0.13)
         quat = model.body_quat[model.geom_bodyid[g]] if g >= 0 else np.array([1.0, 0.0, 0.0, 0.0])
         axis = matrix_from_quat(np.asarray(quat, float))[:, 2]
-        centres = df[["obst_x", "obst_y", "obst_z"]].to_numpy(dtype=float)[idx]
+        centres = df[list(col.OBSTACLE)].to_numpy(dtype=float)[idx]
         _send_static(rec, "/world/push/obstacle", rr.Capsules3D(lengths=[2 * half], radii=[radius],
                                                                colors=[(230, 150, 120, 200)]))
         # a capsule's axis is its local +z from its base: place the base half a length behind the centre

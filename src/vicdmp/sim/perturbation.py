@@ -30,6 +30,7 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 
 __all__ = ["PERTURBATION_KINDS", "OBSTACLE", "check_perturbation", "add_obstacle", "Perturbation"]
@@ -209,8 +210,7 @@ class Perturbation:
 
     def log_columns(self, n: int) -> dict[str, np.ndarray]:
         """The log columns of the first n steps (module docstring)."""
-        cols = {"f_ext_x": self.force[:n, 0], "f_ext_y": self.force[:n, 1], "f_ext_z": self.force[:n, 2],
-                "w_ext": self.work[:n]}
+        cols = {**{c: self.force[:n, j] for j, c in enumerate(col.EXTERNAL_FORCE)}, col.EXTERNAL_WORK: self.work[:n]}
         if self.kind == "body":
-            cols.update({"obst_x": self.pos[:n, 0], "obst_y": self.pos[:n, 1], "obst_z": self.pos[:n, 2]})
+            cols.update({c: self.pos[:n, j] for j, c in enumerate(col.OBSTACLE)})
         return cols

@@ -52,6 +52,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.quaternion import matrix_from_quat
 
@@ -72,8 +73,8 @@ log = logging.getLogger(__name__)
 #: m/s², magnitude of gravity (MuJoCo's default ``-9.81`` along z).
 DEFAULT_GRAVITY = 9.81
 
-_POSE_COLS = ["p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"]
-_MOUTH_COLS = ["mouth_x", "mouth_y", "mouth_z"]
+_POSE_COLS = [*col.POSITION, *col.ORIENTATION]
+_MOUTH_COLS = list(col.MOUTH)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.quaternion import make_continuous, qconj, qmul, rotvec_from_quat
 
@@ -46,13 +47,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: Required columns of a reference table (units in the module docstring).
-REFERENCE_COLUMNS = (
-    ["t", "p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z"] + ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
-)
+REFERENCE_COLUMNS = ["t", *col.POSITION, *col.ORIENTATION, *col.STIFFNESS]
 #: Optional columns: the reference twist.
 TWIST_COLUMNS = ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"]
 _ROW_NAMES = ("x", "y", "z", "qx", "qy", "qz", "qw")
-_K_NAMES = ("k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz")
+_K_NAMES = col.STIFFNESS
 
 
 def _twist(P: np.ndarray, Q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -376,7 +375,7 @@ def replay(
     )
     out_dir = Path(out_dir)
     meta = {"scenario": name, "status": status, "outcome": outcome,
-            "units": {"t": "s", "p_*": "m", "e_r*": "rad", "k_x..k_z": "N/m", "k_r*": "N*m/rad", "tau*": "N*m"}}
+            "units": col.LOG_UNITS}
     write_table(log_df, out_dir / "log.parquet", meta)
     if recording:
         record_rollout(out_dir / "recording.rrd", log_df, model, outcome=outcome, stream=parcels,

@@ -51,6 +51,7 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
+from vicdmp.columns import LOG
 from vicdmp.sim.control import (
     _SMALL_ANGLE,
     DAMPED_VELOCITIES,
@@ -77,20 +78,7 @@ log = logging.getLogger(__name__)
 
 STATUSES = ("ok", "diverged_nan", "joint_limit", "runaway_error")
 
-_POSE = ("x", "y", "z")
-LOG_COLUMNS = (
-    ["t"]
-    + [f"p_ref_{a}" for a in _POSE]
-    + [f"q_ref_{a}" for a in ("w", "x", "y", "z")]
-    + [f"p_{a}" for a in _POSE]
-    + [f"q_{a}" for a in ("w", "x", "y", "z")]
-    + ["e_x", "e_y", "e_z", "e_rx", "e_ry", "e_rz"]
-    + ["k_x", "k_y", "k_z", "k_rx", "k_ry", "k_rz"]
-    + [f"q{i}" for i in range(7)]
-    + [f"tau{i}" for i in range(7)]
-    + ["f_contact", "f_cup", "f_table", "mouth_x", "mouth_y", "mouth_z", "tilt", "saturated"]
-    + ["e_inj", "e_diss", "tank"]
-)
+LOG_COLUMNS = list(LOG)  # the one table of the log's columns (vicdmp.columns)
 _N_FLOAT = LOG_COLUMNS.index("saturated")  # columns before the boolean one
 
 _LIMIT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
