@@ -112,6 +112,7 @@ controller:
   tank: {enabled: false, initial: 0.05, max: 0.5, min: 0.001}
 
 scene:
+  gravity: 9.81                # m/s², magnitude of gravity (-z) for the MuJoCo scene, the liquid and the payload stiffness (MuJoCo's default)
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
   cups:                         # m, base centre in the robot base frame: under the authors' TCP goals (vicdmp.sim.scenario.rim_centre_for_goal, plastic bottle)
@@ -127,7 +128,6 @@ scene:
     glass: {mass: 0.90, length: 0.30, radius: 0.040, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], pour_angle_deg: 80.0, fill_ml: 400.0, mouth_radius: 0.00925}
   liquid:                       # pour model of vicdmp.sim.pour (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g h), h = ℓ (cos θ_pour − cos θ) + (V − V_fill)/(2 r L) the head over the mouth, ℓ = |mouth − com|
-    gravity: 9.81               # m/s², as the MuJoCo scene
 
 # ---------------------------------------------------------------- sim-to-real (rule sim_vs_real)
 sim_vs_real:                   # a real execution replayed in the simulator; the rule runs only where dir exists

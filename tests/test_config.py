@@ -55,7 +55,7 @@ def test_the_shipped_config_passes_unchanged_and_is_not_modified():
     ("", "stifness", "stiffness"),                           # ran with the default stiffness
     ("stiffness", "variante", "stiffness.variant"),
     ("align", "TT", "align.T"),
-    ("scene.liquid", "gravty", "scene.liquid.gravity"),
+    ("scene", "gravty", "scene.gravity"),
     ("controller.nullspace", "stifness", "controller.nullspace.stiffness"),
     ("generate.feasibility", "chek", "generate.feasibility.check"),
     ("experiments.scenarios.e2_left", "goal_scalling", "experiments.scenarios.e2_left.goal_scaling"),
@@ -172,14 +172,15 @@ def test_a_cup_on_the_robot_base_is_refused():
 
 def test_defaults_come_from_the_schema_and_fill_what_a_config_leaves_out():
     cfg = copy.deepcopy(CONFIG)
-    del cfg["generate"], cfg["recording"], cfg["align"]["median_window"], cfg["robot"]["integrator"]
+    del cfg["generate"], cfg["recording"], cfg["align"]["median_window"], cfg["robot"]["integrator"], cfg["scene"]["gravity"]
     del cfg["experiments"]["selected"], cfg["experiments"]["variation"]["fill_rel"], cfg["scene"]["liquid"]
     out = vconfig.check(cfg)
     defaults = vconfig.defaults()
     assert out["generate"] == defaults["generate"] and out["recording"] == defaults["recording"]
     assert out["align"]["median_window"] == 0.05 and out["robot"]["integrator"] == "implicitfast"
+    assert out["scene"]["gravity"] == 9.81
     assert out["experiments"]["selected"] is None and out["experiments"]["variation"]["fill_rel"] == 0.0
-    assert out["scene"]["liquid"] == {"exit_speed": None, "gravity": 9.81}
+    assert out["scene"]["liquid"] == {"exit_speed": None}
     # the shipped config states the same values as the defaults of the sections it leaves nothing out of
     assert CONFIG["generate"] == defaults["generate"] and CONFIG["recording"] == defaults["recording"]
 

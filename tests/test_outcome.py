@@ -28,7 +28,7 @@ CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").re
 SCENE = CONFIG["scene"]
 BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
-G = 9.81
+G = SCENE["gravity"]
 SUCCESS = CONFIG["experiments"]["success"]
 
 
@@ -146,7 +146,7 @@ def test_moving_mouth_shifts_the_landing_by_the_ballistic_distance():
     # = 0.142784 s, so the stream lands 0.2·0.142784 = 0.028557 m ahead in x and
     # 0.5·0.142784 = 0.071392 m out in y (computed by hand).
     scene = copy.deepcopy(SCENE)
-    scene["liquid"] = {"exit_speed": 0.5, "gravity": G}
+    scene["liquid"] = {"exit_speed": 0.5}
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 1001)
     mouth = np.stack([c[0] + 0.2 * t, c[1] + 0 * t, z_rim + 0.1 + 0 * t], axis=1)
@@ -178,7 +178,7 @@ def test_torricelli_exit_speed_from_the_geometry_and_the_falling_head():
     np.testing.assert_allclose(parcels.volume[:-1], flow[:-1], rtol=1e-9)
     assert parcels.volume[-1] <= flow[-1] and parcels.volume.sum() == pytest.approx(1e-6 * BOTTLE["fill_ml"], rel=1e-12)
     assert np.all(np.diff(parcels.v_exit) < 0.0)
-    assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1).tolist() == [0.0, 0.0]
+    assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1, G).tolist() == [0.0, 0.0]
 
 
 def test_mouth_from_the_tcp_pose_when_not_logged():
@@ -360,7 +360,7 @@ def test_volume_is_conserved_for_any_tilt_history_and_log_rate(seed, fill_scale,
     tilt = np.clip(np.cumsum(rng.normal(0.0, 0.05, n)) + rng.uniform(1.0, 2.5), 0.0, np.pi)
     fill = 1e-6 * fill_scale * BOTTLE["fill_ml"]
     pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, 1e-6 * BOTTLE["fill_ml"], 0.014,
-                                   np.pi * 0.0109**2)
+                                   np.pi * 0.0109**2, G)
     assert pouring.sum() == v.size == vol.size
     assert np.all(vol > 0.0) and np.all(v > 0.0)
     assert vol.sum() <= fill * (1.0 + 1e-12)

@@ -36,9 +36,9 @@ def _landing(p_goal, q_goal, bottle):
     axis = R[:, 0]
     tilt = np.arccos(np.clip(axis[2], -1, 1))
     lever = np.linalg.norm(np.subtract(bottle["mouth"], bottle["com"]))
-    v = exit_speed(np.array([tilt]), np.deg2rad(bottle["pour_angle_deg"]), lever)[0]
+    v = exit_speed(np.array([tilt]), np.deg2rad(bottle["pour_angle_deg"]), lever, SCENE["gravity"])[0]
     z_rim = SCENE["cups"]["middle"][2] + SCENE["cup"]["height"]
-    _, land = ballistic_landing(mouth[None], (v * axis)[None], z_rim)
+    _, land = ballistic_landing(mouth[None], (v * axis)[None], z_rim, SCENE["gravity"])
     return mouth, land[0]
 
 

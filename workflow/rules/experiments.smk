@@ -58,7 +58,6 @@ rule figures_experiments:
         metrics=f"{REPORTS}/tables/rollouts.parquet",
         summary=f"{REPORTS}/tables/summary.csv",
         logs=rollout_files("log"),
-        skill=f"{INTERIM}/skill.npz",
         code=code_of("figures_experiments"),
     output:
         e1=report(

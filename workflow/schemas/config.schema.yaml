@@ -224,6 +224,7 @@ properties:
   scene:
     type: object
     properties:
+      gravity: {type: number, exclusiveMinimum: 0, default: 9.81}   # m/s², the scene's, the liquid's and the payload's
       table:
         type: object
         properties:
@@ -268,7 +269,6 @@ properties:
         default: {}
         properties:
           exit_speed: {type: [number, "null"], minimum: 0, default: null}
-          gravity: {type: number, exclusiveMinimum: 0, default: 9.81}
         additionalProperties: false
     required: [table, cup, cups, bottles]
     additionalProperties: false

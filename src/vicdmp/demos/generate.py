@@ -56,7 +56,7 @@ import pandas as pd
 from vicdmp import __version__
 from vicdmp.fileio import write_table
 from vicdmp.demos.io import UNITS, pose_table
-from vicdmp.sim.pour import DEFAULT_GRAVITY, ballistic_landing, exit_speed, mouth_for_landing
+from vicdmp.sim.pour import ballistic_landing, exit_speed, mouth_for_landing
 from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
 
 __all__ = [
@@ -224,11 +224,11 @@ def _stream_reach(axis: np.ndarray, height: float, scene: dict, bottle: dict) ->
     flight : ndarray, shape (n,)
         Flight time, s.
     """
-    liquid = scene.get("liquid") or {}
-    gravity = float(liquid.get("gravity", DEFAULT_GRAVITY))
+    liquid = scene["liquid"]
+    gravity = float(scene["gravity"])
     pour_angle = np.radians(float(bottle["pour_angle_deg"]))
     tilt = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
-    if liquid.get("exit_speed") is not None:
+    if liquid["exit_speed"] is not None:
         speed = np.where(tilt > pour_angle, float(liquid["exit_speed"]), 0.0)
     else:
         lever = float(np.linalg.norm(np.asarray(bottle["mouth"], float) - np.asarray(bottle["com"], float)))

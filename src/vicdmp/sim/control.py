@@ -28,7 +28,6 @@ __all__ = [
     "pose_error",
     "pose_error_matrix",
     "damping_matrix",
-    "cartesian_inertia_inv",
     "inertia_damping",
     "vic_torque",
     "DAMPED_VELOCITIES",
@@ -167,11 +166,6 @@ def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
     """Principal square root of a symmetric positive semi-definite matrix (eigen decomposition)."""
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
-
-
-def cartesian_inertia_inv(J: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """Inverse Cartesian inertia ``Λ⁻¹ = J M⁻¹ Jᵀ``, shape (6, 6), from J (6, 7) and M (7, 7)."""
-    return J @ np.linalg.solve(M, J.T)
 
 
 def damping_matrix(K, rule: str, zeta: float = 1.0, Lambda=None, Lambda_inv=None) -> np.ndarray:

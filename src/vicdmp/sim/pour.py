@@ -65,13 +65,10 @@ __all__ = [
     "ballistic_landing",
     "cup_geometry",
     "mouth_for_landing",
-    "DEFAULT_GRAVITY",
 ]
 
 log = logging.getLogger(__name__)
 
-#: m/s², magnitude of gravity (MuJoCo's default ``-9.81`` along z).
-DEFAULT_GRAVITY = 9.81
 
 _POSE_COLS = [*col.POSITION, *col.ORIENTATION]
 _MOUTH_COLS = list(col.MOUTH)
@@ -178,7 +175,7 @@ class Parcels:
         return points, row
 
 
-def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float = DEFAULT_GRAVITY) -> np.ndarray:
+def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float) -> np.ndarray:
     """Torricelli exit speed ``sqrt(2 g ℓ (cos θ_pour − cos θ))``, zero below the pour angle.
 
     Parameters
@@ -202,7 +199,7 @@ def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float
 
 
 def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: float, fill: float, fill_nominal: float,
-                 surface_area: float, mouth_area: float, gravity: float = DEFAULT_GRAVITY,
+                 surface_area: float, mouth_area: float, gravity: float,
                  speed: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which log rows pour, their exit speed and the volume each carries (the module docstring's model).
 
@@ -261,7 +258,7 @@ def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: floa
     return pouring, np.asarray(v_out, dtype=float), np.asarray(vol_out, dtype=float)
 
 
-def ballistic_landing(r0: np.ndarray, v0: np.ndarray, z_plane: float, gravity: float = DEFAULT_GRAVITY):
+def ballistic_landing(r0: np.ndarray, v0: np.ndarray, z_plane: float, gravity: float):
     """Closed-form drag-free flight of point parcels down to the plane ``z = z_plane``.
 
     .. math:: \\tau^* = \\frac{v_z + \\sqrt{v_z^2 + 2 g (z_0 - z_{plane})}}{g}
@@ -338,13 +335,12 @@ def cup_geometry(scene_cfg: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], f
 
 
 def _liquid(scene_cfg: Mapping[str, Any]) -> tuple[float | None, float]:
-    liquid = scene_cfg.get("liquid") or {}
-    speed = liquid.get("exit_speed")
+    speed = _cfg(_cfg(scene_cfg, "liquid", "scene"), "exit_speed", "scene.liquid")
     if speed is not None:
         speed = float(speed)
         if not np.isfinite(speed) or speed < 0.0:
             raise InputError(f"config scene.liquid.exit_speed: expected null or a speed >= 0 m/s, got {speed!r}")
-    gravity = _positive(liquid.get("gravity", DEFAULT_GRAVITY), "scene.liquid.gravity")
+    gravity = _positive(_cfg(scene_cfg, "gravity", "scene"), "scene.gravity")
     return speed, gravity
 
 

@@ -75,7 +75,6 @@ __all__ = [
 ]
 
 STIFFNESS_MODES = ("learned", "constant", "generalized", "payload")
-GRAVITY = 9.81  # m/s²
 
 
 @dataclass
@@ -345,7 +344,7 @@ def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) 
         raise ValueError(f"experiments.payload.sag_fraction: expected > 0, got {sag_fraction}")
     r_in = float(scene_cfg["cup"]["radius"]) - float(scene_cfg["cup"]["wall"])
     tol = sag_fraction * r_in
-    weight = float(bottle["mass"]) * GRAVITY
+    weight = float(bottle["mass"]) * float(scene_cfg["gravity"])
     lever = float(np.linalg.norm(bottle["com"]))
     reach = float(np.linalg.norm(bottle["mouth"]))
     k_t = weight / tol

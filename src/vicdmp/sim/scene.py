@@ -78,7 +78,7 @@ URDF_ADDITIONS: dict[str, str] = {
     "that are adjacent or can never touch); the base link is fused into the world body, "
     "so its pairs refer to 'world'. Welded bodies never collide in MuJoCo.",
     "timestep, gravity, integrator": "{robot.timestep} s (1 kHz, the control rate), "
-    "gravity (0, 0, -9.81) m/s², integrator {robot.integrator} (joint damping implicit).",
+    "gravity (0, 0, -{scene.gravity}) m/s², integrator {robot.integrator} (joint damping implicit).",
     "table": "static box, top at {scene.table.height}, in front of the robot; the cups stand on it.",
     "cups": "static (or free, {scene.cup.free}) hollow cylinders: a ring of "
     "{scene.cup.n_walls} box walls plus a bottom disc, {scene.cup} dimensions.",
@@ -397,7 +397,7 @@ def build_model(
     if not 0 < dt <= 0.01:
         raise ValueError(f"robot.timestep: expected a value in (0, 0.01] s, got {dt}")
     spec.option.timestep = dt
-    spec.option.gravity = [0.0, 0.0, -9.81]
+    spec.option.gravity = [0.0, 0.0, -float(_get(scene_cfg, "gravity", "scene"))]
     integrator = str(robot_cfg.get("integrator", "implicitfast"))
     integrators = {
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
