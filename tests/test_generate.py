@@ -13,7 +13,8 @@ import yaml
 from vicdmp import cli
 from vicdmp.fileio import read_table
 from vicdmp.learn.align import align_demos, detect_motion
-from vicdmp.demos.generate import DEFAULTS, check_feasibility, generate_demos, min_jerk, nominal_goal
+from vicdmp import config as vconfig
+from vicdmp.demos.generate import check_feasibility, generate_demos, min_jerk, nominal_goal
 from vicdmp.quaternion import matrix_from_quat, qconj, qmul, quat_angle, quat_mean, rotvec_from_quat
 from vicdmp.learn.gmr import encode
 from vicdmp.learn.logmap import tangent_table
@@ -27,8 +28,7 @@ IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 @pytest.fixture(scope="module")
 def config() -> dict:
-    with open(CONFIG_PATH, encoding="utf-8") as fh:
-        return yaml.safe_load(fh)
+    return vconfig.load(CONFIG_PATH)
 
 
 @pytest.fixture(scope="module")
@@ -44,15 +44,17 @@ def clean_demos(config, tmp_path_factory):
     """The default set without sensor noise and drift (same motions)."""
     cfg = copy.deepcopy(config)
     cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0, drift_orientation_deg=0.0)
-    cfg["generate"]["feasibility"] = {"check": False}
+    cfg["generate"]["feasibility"]["check"] = False
     out = tmp_path_factory.mktemp("clean")
-    return [read_table(p) for p in generate_demos(out, cfg, config["seed"])]
+    return [read_table(p) for p in generate_demos(out, vconfig.check(cfg), config["seed"])]
 
 
 def _small(config, **generate):
+    """config.yaml at 100 Hz without the IK check, ``generate`` keys replaced, through the config boundary."""
     cfg = copy.deepcopy(config)
-    cfg["generate"].update({"sample_rate": 100.0, "feasibility": {"check": False}, **generate})
-    return cfg
+    cfg["generate"]["feasibility"]["check"] = False
+    cfg["generate"].update({"sample_rate": 100.0, **generate})
+    return vconfig.check(cfg)
 
 
 def _at_phase(df: pd.DataFrame, meta: dict, phase: float) -> tuple[np.ndarray, np.ndarray]:
@@ -346,21 +348,21 @@ def test_infeasible_demo_raises(config, tmp_path):
     kinematics = pytest.importorskip("vicdmp.sim.kinematics")
     kin = kinematics.PandaKinematics()
     q_home = np.asarray(config["robot"]["q_home"])
-    df, _ = read_table(generate_demos(tmp_path, _small(config, n_demos=1), 1)[0])
+    df, _ = read_table(generate_demos(tmp_path, _small(config), 1, n_demos=1)[0])
     far = df.copy()
     far["px"] += 1.0  # 1 m further than the arm reaches
     with pytest.raises(ValueError, match="not reachable by the Panda"):
         check_feasibility(far, kin, q_home, rate=2.0, name="far")
     with pytest.raises(ValueError, match="demo_00: .*not reachable"):
-        generate_demos(tmp_path / "g", _small(config, n_demos=1, feasibility={"check": True, "rate": 2.0},
-                                              start_position=[1.5, 0.0, 0.78]), 1)
+        generate_demos(tmp_path / "g", _small(config, feasibility={"check": True, "rate": 2.0},
+                                              start_position=[1.5, 0.0, 0.78]), 1, n_demos=1)
 
 
 # ---------------------------------------------------------------------- config validation
 def test_bad_config_is_rejected(config, tmp_path):
-    with pytest.raises(ValueError, match="generate: unknown keys"):
+    with pytest.raises(ValueError, match="generate.wobble: unknown key"):
         generate_demos(tmp_path, _small(config, wobble=1), 0)
-    with pytest.raises(ValueError, match="generate.cup: expected one of"):
+    with pytest.raises(ValueError, match="generate.cup: no cup of scene.cups 'teapot'"):
         generate_demos(tmp_path, _small(config, cup="teapot"), 0)
     with pytest.raises(ValueError, match="generate.duration"):
         generate_demos(tmp_path, _small(config, duration=[9.0, 6.0]), 0)
@@ -374,7 +376,7 @@ def test_bad_config_is_rejected(config, tmp_path):
         generate_demos(tmp_path, _small(config, orientation_window=[0.5, 1.2]), 0)
     with pytest.raises(ValueError, match="generate.pour_angle_deg: the bottle axis must tilt"):
         nominal_goal(_small(config, pour_angle_deg=40.0))
-    assert set(config["generate"]) == set(DEFAULTS)
+    assert set(config["generate"]) == set(vconfig.defaults()["generate"])  # every key has its default in the schema
 
 
 def test_min_jerk_profile():

@@ -280,7 +280,7 @@ def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup)
     cfg = copy.deepcopy(CONFIG)
     cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,
                            drift_orientation_deg=0.0, sample_rate=100.0)
-    gen = _section(cfg)
+    gen = _section(cfg)  # cfg: config.yaml as loaded by the config boundary (complete), four keys changed
     df, info = sample_demo(gen, pour_geometry(cfg), np.random.default_rng(cfg["seed"]))
     motion = (df["t"] >= info["motion_start"]) & (df["t"] <= info["motion_end"] + 0.5)
     d = df[motion]

@@ -8,6 +8,11 @@ description: >-
 definitions:
   positive: {type: number, exclusiveMinimum: 0}
   range: {type: array, items: {type: number}, minItems: 2, maxItems: 2, description: "[low, high]"}
+  std3:
+    description: a standard deviation >= 0, one for all axes or one per axis
+    oneOf:
+      - {type: number, minimum: 0}
+      - {type: array, items: {type: number, minimum: 0}, minItems: 3, maxItems: 3}
   # ---- enums (vicdmp.config.enum reads them; the modules' constants come from here)
   demo_format: {enum: [parquet, csv, libfranka]}
   position_interp: {enum: [linear, cubic]}
@@ -309,9 +314,9 @@ properties:
       idle_end: {$ref: "#/definitions/range", default: [0.05, 1.8]}
       start_position: {$ref: "#/definitions/vec3", default: [0.43, 0.0, 0.78]}
       start_quat: {type: array, items: {type: number}, minItems: 4, maxItems: 4, default: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]}
-      start_std: {$ref: "#/definitions/vec3", default: [0.045, 0.015, 0.02]}
-      via_std: {$ref: "#/definitions/vec3", default: [0.05, 0.06, 0.035]}
-      goal_std: {type: number, minimum: 0, default: 0.006}
+      start_std: {$ref: "#/definitions/std3", default: [0.045, 0.015, 0.02]}
+      via_std: {$ref: "#/definitions/std3", default: [0.05, 0.06, 0.035]}
+      goal_std: {$ref: "#/definitions/std3", default: 0.006}
       onset_lead: {type: number, minimum: 0, default: 0.018}     # m
       onset_blend: {type: number, minimum: 0, default: 0.3}    # s
       reach_fraction: {$ref: "#/definitions/range", default: [0.5, 0.55]}

@@ -60,7 +60,6 @@ from vicdmp.sim.pour import ballistic_landing, exit_speed, mouth_for_landing
 from vicdmp.quaternion import make_continuous, matrix_from_quat, qexp, qmul, qnormalize, quat_from_rotvec
 
 __all__ = [
-    "DEFAULTS",
     "generate_demos",
     "sample_demo",
     "nominal_goal",
@@ -73,45 +72,6 @@ log = logging.getLogger(__name__)
 
 #: Joint velocity limits of the Panda (datasheet), rad/s; used if the kinematics has none.
 _PANDA_VELOCITY_LIMIT = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
-
-#: Defaults of the ``generate:`` config section (units as in config.yaml).
-DEFAULTS: dict[str, Any] = {
-    "n_demos": 8,
-    "sample_rate": 500.0,
-    "duration": [6.0, 9.6],
-    "idle_start": [0.05, 0.6],
-    "idle_end": [0.05, 1.8],
-    "start_position": [0.43, 0.0, 0.78],
-    "start_quat": [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
-    "start_std": [0.045, 0.015, 0.02],
-    "via_std": [0.05, 0.06, 0.035],
-    "goal_std": 0.006,
-    "onset_lead": 0.018,
-    "onset_blend": 0.3,
-    "reach_fraction": [0.5, 0.55],
-    "settle_fraction": [0.62, 0.68],
-    "pour_start": [0.62, 0.64],
-    "peak_shift": [0.1, 0.35],
-    "pour_peak_shift": 0.2,
-    "yaw_deg": 6.2,
-    "pitch_deg": 18.3,
-    "pitch_fraction": 0.6,
-    "tilt_reach_deg": 20.0,
-    "tilt_settle_deg": 55.0,
-    "pour_angle_deg": 97.0,
-    "orientation_std_deg": {"start": 1.0, "mid": 5.0, "goal": 0.7},
-    "orientation_window": [0.05, 0.62],
-    "bottle": "plastic",
-    "cup": "middle",
-    "mouth_clearance": 0.07,
-    "noise_position": 0.0001,
-    "noise_orientation_deg": 0.05,
-    "drift_position": 0.0001,
-    "drift_orientation_deg": 0.02,
-    "feasibility": {"check": True, "rate": 20.0, "max_speed_fraction": 1.0, "min_limit_margin": 0.05,
-                    "posture_gain": 0.5, "q_seed": [0.05, -0.7, -0.1, -2.25, -0.85, 3.15, 1.55]},
-}
-
 
 
 # ---------------------------------------------------------------------- helpers
@@ -154,14 +114,9 @@ def _range(cfg: dict, key: str) -> tuple[float, float]:
 
 
 def _section(config: dict) -> dict[str, Any]:
-    """The ``generate:`` section merged over :data:`DEFAULTS`, validated."""
-    user = dict(config.get("generate") or {})
-    unknown = sorted(set(user) - set(DEFAULTS))
-    if unknown:
-        raise ValueError(f"generate: unknown keys {unknown}; expected some of {sorted(DEFAULTS)}")
-    cfg = {**DEFAULTS, **user}
-    cfg["orientation_std_deg"] = {**DEFAULTS["orientation_std_deg"], **(user.get("orientation_std_deg") or {})}
-    cfg["feasibility"] = {**DEFAULTS["feasibility"], **(user.get("feasibility") or {})}
+    """The ``generate:`` section of a checked config (:func:`vicdmp.config.check`: every key present,
+    defaults from the schema), with the checks across its keys."""
+    cfg = config["generate"]
     if int(cfg["n_demos"]) < 1:
         raise ValueError(f"generate.n_demos: expected an integer >= 1, got {cfg['n_demos']!r}")
     if not float(cfg["sample_rate"]) > 0:
@@ -276,8 +231,8 @@ def pour_geometry(config: dict) -> dict[str, Any]:
         its ``pour_angle_deg`` (the tilt at which it starts to pour).
     """
     cfg = _section(config)
-    scene = config.get("scene") or {}
-    cups, bottles = scene.get("cups") or {}, scene.get("bottles") or {}
+    scene = config["scene"]
+    cups, bottles = scene["cups"], scene["bottles"]
     if cfg["cup"] not in cups:
         raise ValueError(f"generate.cup: expected one of scene.cups {sorted(cups)}, got {cfg['cup']!r}")
     if cfg["bottle"] not in bottles:
@@ -296,7 +251,7 @@ def pour_geometry(config: dict) -> dict[str, Any]:
     R_goal = matrix_from_quat(q_goal)
     axis = R_goal[:, 0]  # bottle axis, pointing out of the mouth
     tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
-    onset = float(bottle.get("pour_angle_deg", 0.0))
+    onset = float(bottle["pour_angle_deg"])
     if np.degrees(tilt) <= onset:
         raise ValueError(
             f"generate.pour_angle_deg: the bottle axis must tilt beyond scene.bottles.{cfg['bottle']}"
@@ -304,7 +259,7 @@ def pour_geometry(config: dict) -> dict[str, Any]:
         )
 
     h = float(cfg["mouth_clearance"])
-    radius = float(bottle.get("radius", 0.0))
+    radius = float(bottle["radius"])
     if not h > radius:
         raise ValueError(
             f"generate.mouth_clearance: expected a height above the rim > the bottle radius "
@@ -597,9 +552,9 @@ def generate_demos(
         Folder; created if missing. Files are ``demo_00.parquet``, ...; stale
         ``demo_*.parquet`` files of an earlier, larger set are removed.
     config : dict
-        The whole configuration: sections ``generate`` (see config.yaml; missing
-        keys take :data:`DEFAULTS`), ``scene`` (cup and bottle geometry) and
-        ``robot`` (``ee_frame``, ``q_home`` as IK seed unless ``generate.feasibility.q_seed``).
+        The whole configuration as :func:`vicdmp.config.check` hands it on: sections
+        ``generate`` (see config.yaml), ``scene`` (cup and bottle geometry) and ``robot``
+        (``ee_frame``, ``q_home`` as IK seed unless ``generate.feasibility.q_seed``).
     seed : int
         Root seed; demonstration i draws from the i-th child of
         ``np.random.default_rng(seed)``, so it does not depend on ``n_demos``.
@@ -629,10 +584,10 @@ def generate_demos(
     if feas["check"]:
         from vicdmp.sim.kinematics import PandaKinematics  # pinocchio is imported only there
 
-        robot = config.get("robot") or {}
-        kin = PandaKinematics(ee_frame=robot.get("ee_frame", "panda_hand_tcp"))
-        q_home = np.asarray(robot.get("q_home", 0.5 * (kin.lower + kin.upper)), dtype=float)
-        if feas.get("q_seed") is not None:  # any joint path proves feasibility; it need not start at q_home
+        robot = config["robot"]
+        kin = PandaKinematics(ee_frame=robot["ee_frame"])
+        q_home = np.asarray(robot["q_home"], dtype=float)
+        if feas["q_seed"] is not None:  # any joint path proves feasibility; it need not start at q_home
             q_home = np.asarray(feas["q_seed"], dtype=float)
             if q_home.shape != (7,):
                 raise ValueError(f"generate.feasibility.q_seed: expected 7 joint angles (rad), got {feas['q_seed']!r}")
