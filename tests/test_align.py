@@ -257,8 +257,6 @@ def test_align_run(tmp_path):
     with pytest.raises(InputError, match=r"align\.overrides\.zz"):
         align_rule.run(inp, out2, dict(CFG, overrides={"zz": {"t0": 1.0}}))
     assert not out2.exists()
-    with pytest.raises(InputError, match=r"config align: missing keys \['rate'\]"):
-        align_rule.run(inp, out2, {k: v for k, v in CFG.items() if k != "rate"})
 
 
 def _project_demos(stretch: float = 1.0, which: str = "demo_03") -> pd.DataFrame:

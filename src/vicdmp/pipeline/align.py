@@ -7,43 +7,18 @@ import os
 from typing import Any, Mapping
 
 from vicdmp.learn.align import align_demos
-from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
 from vicdmp.demos.io import UNITS
 
-__all__ = ["run", "align_kwargs", "DEFAULTS"]
+__all__ = ["run", "align_kwargs"]
 
 log = logging.getLogger(__name__)
 
-_REQUIRED = ("T", "hold", "rate", "onset_threshold", "smoothing")
-#: Optional keys of config section ``align`` and their defaults.
-DEFAULTS: dict[str, Any] = {
-    "overrides": {},
-    "median_window": 0.05,
-    "max_gap": 0.5,
-    "outlier_factor": 50.0,
-    "outlier_min_jump": 5e-3,
-    "outlier_min_angle": 0.02,
-    "position_interp": "linear",
-    "min_speed": 5e-3,
-    "min_angular_speed": 0.02,
-    "max_demo_ratio": 3.0,
-}
-
-
-def _with_defaults(params: Mapping[str, Any]) -> dict[str, Any]:
-    missing = [k for k in _REQUIRED if k not in params]
-    if missing:
-        raise InputError(f"config align: missing keys {missing}")
-    return {**DEFAULTS, **{k: v for k, v in params.items() if v is not None}}
-
 
 def align_kwargs(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments of :func:`vicdmp.learn.align.align_demos` from the config section ``align``.
-
-    Raises :class:`InputError` naming the missing keys; optional keys take :data:`DEFAULTS`.
-    """
-    p = _with_defaults(params)
+    """Keyword arguments of :func:`vicdmp.learn.align.align_demos` from the config section ``align``
+    (as :func:`vicdmp.config.check` hands it on: every key present, defaults from the schema)."""
+    p = params
     return dict(
         T=float(p["T"]),
         hold=float(p["hold"]),
@@ -70,10 +45,9 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
     ----------
     inp, out : path-like
     params : mapping
-        The config section ``align`` (T, hold, rate, onset_threshold,
-        smoothing, overrides, and the optional keys of :data:`DEFAULTS`).
+        The checked config section ``align`` (every key of the schema's ``align``).
     """
-    p = _with_defaults(params)
+    p = params
     df, meta_in = read_table(inp)
     aligned, intervals = align_demos(df, **align_kwargs(params))
     report = []
@@ -94,7 +68,7 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
         "rate": float(p["rate"]),
         "intervals": intervals,
         "dropped": {d: iv["dropped"] for d, iv in intervals.items()},
-        "params": {k: p[k] for k in (*_REQUIRED, *DEFAULTS)},
+        "params": dict(p),
         "report": report,
         "ingest": {k: meta_in.get(k) for k in ("source", "format")},
     }
