@@ -84,16 +84,17 @@ def test_payload_stiffness_meets_the_sag_tolerance():
 def test_stiffness_modes():
     k0 = np.array([220, 220, 260, 19, 17, 19.8])
     kg = np.array([550, 550, 550, 12, 19.5, 13])
-    assert stiffness_targets({"mode": "learned"}, k0, kg) == (None, None, None)
+    learned = {"translation": "learned", "rotation": "learned"}  # a scenario's groups as vicdmp.config.scenario fills them
+    assert stiffness_targets({"mode": "learned", **learned}, k0, kg) == (None, None, None)
     _, _, const = stiffness_targets({"mode": "learned", "translation": "learned", "rotation": 20.0}, k0, kg)
     assert np.all(np.isnan(const[:3])) and np.all(const[3:] == 20.0)
     _, _, const = stiffness_targets({"mode": "constant", "translation": 200.0, "rotation": 10.0}, k0, kg)
     np.testing.assert_array_equal(const, [200, 200, 200, 10, 10, 10])
-    s0, sg, _ = stiffness_targets({"mode": "generalized", "start": [600] * 3 + [30] * 3, "goal": [800] * 3 + [40] * 3},
+    s0, sg, _ = stiffness_targets({"mode": "generalized", **learned, "start": [600] * 3 + [30] * 3, "goal": [800] * 3 + [40] * 3},
                                   k0, kg)
     np.testing.assert_array_equal(sg, [800, 800, 800, 40, 40, 40])
     need = np.array([955.0] * 3 + [7.0] * 3)
-    s0, sg, _ = stiffness_targets({"mode": "payload"}, k0, kg, need)
+    s0, sg, _ = stiffness_targets({"mode": "payload", **learned}, k0, kg, need)
     np.testing.assert_allclose(sg[:3], 955.0)
     np.testing.assert_allclose(sg[3:], kg[3:])  # already stiff enough: unchanged
     np.testing.assert_allclose(s0 / k0, sg / kg)  # the profile is scaled, its shape kept

@@ -30,7 +30,7 @@ import yaml
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_yaml
 
-__all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios"]
+__all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios", "scenario"]
 
 #: The workflow's config schema (the package is installed editable from the repository).
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
@@ -78,7 +78,7 @@ def _default(node: Mapping) -> tuple[bool, Any]:
 def _fill(instance: Any, node: Mapping) -> None:
     """Fill the schema's defaults into ``instance`` (in place), recursively."""
     node = _deref(node)
-    if not isinstance(instance, dict):
+    if not isinstance(instance, dict) or node.get("x-fill", True) is False:
         return
     props = node.get("properties", {})
     for key, sub in props.items():
@@ -261,3 +261,24 @@ def selected_scenarios(cfg: Mapping) -> list[str]:
     scenarios = cfg["experiments"]["scenarios"]
     chosen = cfg["experiments"]["selected"]
     return list(scenarios) if chosen is None else [n for n in scenarios if n in chosen]
+
+
+def scenario(cfg: Mapping, name: str) -> dict:
+    """The settings of scenario ``name`` of a checked config, resolved (a new dict).
+
+    A perturbed scenario (one with a ``base``) takes its base's keys under its
+    own; keys still missing take the scenario schema's defaults (``experiment``
+    "", ``goal`` cup, ``goal_scaling`` goal, ``controller`` {}, a stiffness
+    group's value ``learned``), and
+    ``stiffness_scaling`` follows the goal scaling: ``none`` with
+    ``goal_scaling: none``, else ``goal``.
+    """
+    scenarios = cfg["experiments"]["scenarios"]
+    if name not in scenarios:
+        raise InputError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
+    own = scenarios[name]
+    out = copy.deepcopy({**scenarios[own["base"]], **own} if "base" in own else dict(own))
+    _fill(out, schema()["properties"]["experiments"]["properties"]["scenarios"]["additionalProperties"])
+    if "stiffness_scaling" not in out:
+        out["stiffness_scaling"] = "none" if out["goal_scaling"] == "none" else "goal"
+    return out

@@ -418,16 +418,19 @@ properties:
         additionalProperties: false
       scenarios:
         type: object
+        # x-fill false: no default is written into a scenario (a perturbed one takes its base's keys);
+        # vicdmp.config.scenario resolves one: its base's keys, then these defaults, then stiffness_scaling
+        # (none with goal_scaling none, else goal)
+        x-fill: false
         additionalProperties:
           type: object
           properties:
-            # no defaults in a scenario: a perturbed one takes its base's keys (vicdmp.scenario resolves them)
-            experiment: {type: string}
+            experiment: {type: string, default: ""}
             sweep: {$ref: "#/definitions/sweep"}
             cup: {type: string}
             bottle: {type: string}
-            goal: {$ref: "#/definitions/goal"}
-            goal_scaling: {$ref: "#/definitions/goal_scaling"}
+            goal: {$ref: "#/definitions/goal", default: cup}
+            goal_scaling: {$ref: "#/definitions/goal_scaling", default: goal}
             stiffness_scaling: {$ref: "#/definitions/stiffness_scaling"}
             controller:
               type: object
@@ -440,6 +443,7 @@ properties:
                 torque_rate_limit: {$ref: "#/definitions/torque_rate_limit"}
                 nullspace_projector: {$ref: "#/definitions/nullspace_projector"}
                 tank: {$ref: "#/definitions/tank"}
+              default: {}
               additionalProperties: false
             base: {type: string, description: "unperturbed scenario whose settings and trials this one repeats"}
             perturbation: {$ref: "#/definitions/perturbation"}
@@ -447,8 +451,8 @@ properties:
               type: object
               properties:
                 mode: {$ref: "#/definitions/stiffness_mode"}
-                translation: {type: [number, string]}
-                rotation: {type: [number, string]}
+                translation: {anyOf: [{type: number}, {const: learned}], default: learned}   # N/m, or the learned profile
+                rotation: {anyOf: [{type: number}, {const: learned}], default: learned}      # N·m/rad, or the learned profile
                 start: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
                 goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
               required: [mode]

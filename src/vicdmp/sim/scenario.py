@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from vicdmp.learn.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
+from vicdmp.config import scenario as scenario_settings
 from vicdmp.errors import InputError
 from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
@@ -128,11 +129,11 @@ def vary_bottle(bottle: Mapping, variation: Mapping, rng: np.random.Generator) -
     along the bottle axis (+x_ee) by ± ``com_shift`` m and its fill ``fill_ml_trial`` =
     ``fill_ml (1 ± fill_rel)`` (uniform draws, in this order)."""
     out = copy.deepcopy(dict(bottle))
-    out["mass"] = float(bottle["mass"]) * (1.0 + _uniform(rng, variation.get("mass_rel", 0.0)))
+    out["mass"] = float(bottle["mass"]) * (1.0 + _uniform(rng, variation["mass_rel"]))
     com = np.asarray(bottle["com"], dtype=float).copy()
-    com[0] += _uniform(rng, variation.get("com_shift", 0.0))
+    com[0] += _uniform(rng, variation["com_shift"])
     out["com"] = com.tolist()
-    out["fill_ml_trial"] = float(bottle["fill_ml"]) * (1.0 + _uniform(rng, variation.get("fill_rel", 0.0)))
+    out["fill_ml_trial"] = float(bottle["fill_ml"]) * (1.0 + _uniform(rng, variation["fill_rel"]))
     return out
 
 
@@ -149,9 +150,9 @@ def draw_trial(variation: Mapping, rng: np.random.Generator, bottle: Mapping, cu
     shifted = {}
     for name in sorted(cups):
         pos = np.asarray(cups[name], dtype=float).copy()
-        pos[:2] += _uniform(rng, variation.get("cup_shift", 0.0), 2)
+        pos[:2] += _uniform(rng, variation["cup_shift"], 2)
         shifted[name] = pos.tolist()
-    q_off = float(variation.get("q_init_std", 0.0)) * rng.standard_normal(7)
+    q_off = float(variation["q_init_std"]) * rng.standard_normal(7)
     seed = int(rng.integers(2**31 - 1))
     return {"bottle": bottle, "cups": {name: shifted[name] for name in cups}, "q_init_offset": q_off, "seed": seed}
 
@@ -178,21 +179,20 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     scenarios = _require(exp, "scenarios", "experiments")
     if name not in scenarios:
         raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
-    sc = scenarios[name]
     where = f"experiments.scenarios.{name}"
-    base = sc.get("base")
+    base = scenarios[name]["base"] if "base" in scenarios[name] else None
     if base is not None:
         if base not in scenarios:
             raise InputError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
         if "base" in scenarios[base]:
             raise InputError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
-        sc = {**scenarios[base], **sc}
+    sc = scenario_settings(config, name)  # the base's keys under its own, the schema's defaults
     perturbation = None
     if "perturbation" in sc:
         from vicdmp.sim.perturbation import check_perturbation
 
         perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
-    n_trials = int(exp.get("trials", 1))
+    n_trials = int(exp["trials"])
     if not 0 <= int(trial) < n_trials:
         raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
     cups = config["scene"]["cups"]
@@ -204,26 +204,26 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     if bottle_name not in bottles:
         raise ValueError(f"{where}.bottle: expected one of {sorted(bottles)}, got {bottle_name!r}")
     stiff = dict(_require(sc, "stiffness", where))
-    mode = stiff.get("mode")
+    mode = stiff["mode"]
     if mode not in STIFFNESS_MODES:
         raise ValueError(f"{where}.stiffness.mode: expected one of {STIFFNESS_MODES}, got {mode!r}")
-    goal = sc.get("goal", "cup")
+    goal = sc["goal"]
     if goal not in ("cup", "learned"):
         raise ValueError(f"{where}.goal: expected 'cup' or 'learned', got {goal!r}")
-    goal_scaling = sc.get("goal_scaling", "goal")
+    goal_scaling = sc["goal_scaling"]
     if goal_scaling not in GOAL_SCALINGS:
         raise ValueError(f"{where}.goal_scaling: expected one of {GOAL_SCALINGS}, got {goal_scaling!r}")
-    stiffness_scaling = sc.get("stiffness_scaling") or ("none" if goal_scaling == "none" else "goal")
+    stiffness_scaling = sc["stiffness_scaling"]
     if stiffness_scaling not in STIFFNESS_SCALINGS:
         raise ValueError(
             f"{where}.stiffness_scaling: expected one of {STIFFNESS_SCALINGS}, got {stiffness_scaling!r}"
         )
-    variation = exp.get("variation", {})
+    variation = exp["variation"]
     draws = draw_trial(variation, trial_rng(config["seed"], name if base is None else base, trial), bottles[bottle_name], cups)
     return Scenario(
         name=name,
         trial=int(trial),
-        experiment=str(sc.get("experiment", "")),
+        experiment=str(sc["experiment"]),
         cup=cup,
         bottle_name=bottle_name,
         bottle=draws["bottle"],
@@ -232,10 +232,10 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         goal_scaling=goal_scaling,
         stiffness_scaling=stiffness_scaling,
         q_init_offset=draws["q_init_offset"],
-        position_noise=float(variation.get("position_noise", 0.0)),
-        orientation_noise=float(variation.get("orientation_noise", 0.0)),
+        position_noise=float(variation["position_noise"]),
+        orientation_noise=float(variation["orientation_noise"]),
         seed=draws["seed"],
-        controller=dict(sc.get("controller", {})),
+        controller=dict(sc["controller"]),
         cups=draws["cups"],
         base=base,
         perturbation=perturbation,
@@ -376,14 +376,14 @@ def check_k_limits(name: str, stiffness: Mapping, exp_cfg: Mapping) -> None:
     lo, hi = k_bounds_from_config(exp_cfg)
     where = f"experiments.scenarios.{name}.stiffness"
     for group, i in (("translation", 0), ("rotation", 3)):
-        value = stiffness.get(group, "learned")
+        value = stiffness[group]
         if value in ("learned", None):
             continue
         unit = "N/m" if i == 0 else "N·m/rad"
         if not (isinstance(value, (int, float)) and np.isfinite(value) and lo[i] <= value <= hi[i]):
             raise InputError(f"{where}.{group}: {value!r} {unit} is outside experiments.k_limits.{group} "
                              f"[{lo[i]:g}, {hi[i]:g}] {unit}")
-    if stiffness.get("mode") == "generalized":
+    if stiffness["mode"] == "generalized":
         for key in ("start", "goal"):
             k = np.asarray(stiffness.get(key, []), dtype=float)
             if k.shape != (6,):
@@ -410,7 +410,7 @@ def stiffness_targets(
     mode = stiffness["mode"]
     const = np.full(6, np.nan)
     for group, sl in (("translation", slice(0, 3)), ("rotation", slice(3, 6))):
-        value = stiffness.get(group, "learned")
+        value = stiffness[group]
         if mode == "constant" and value == "learned":
             raise ValueError(f"stiffness.{group}: mode constant needs a number, got 'learned'")
         if value != "learned" and value is not None:
