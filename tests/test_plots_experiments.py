@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from vicdmp import config as vconfig
 from vicdmp.report.plot_style import MODE_COLOURS, SCALING_STYLE, TIME_LABEL
 from vicdmp.report.plots_experiments import (
     condition_intervals, plot_e1, plot_e2, plot_e3, stiffness_label, success_criterion,
@@ -38,10 +39,20 @@ def _log(n=300, seed=0, k=500.0):
     return df
 
 
-E1 = {"a": {"sweep": "translation", "stiffness": {"mode": "constant", "translation": 200.0, "rotation": 20.0}},
-      "b": {"sweep": "rotation", "stiffness": {"mode": "learned", "translation": 550.0}}}
-E3 = {f"e3_{cup}_{m}{'_shape' if g == 'none' else ''}": {"cup": cup, "goal_scaling": g, "stiffness": {"mode": m}}
-      for cup in ("left", "middle") for m in ("learned", "payload") for g in ("goal", "none")}
+def _resolved(scenarios: dict) -> dict:
+    """Scenario entries as the figures get them: resolved by the config boundary (vicdmp.config.scenario)."""
+    cfg = {"experiments": {"scenarios": scenarios}}
+    return {name: vconfig.scenario(cfg, name) for name in scenarios}
+
+
+E1 = _resolved({
+    "a": {"cup": "right", "bottle": "plastic", "sweep": "translation",
+          "stiffness": {"mode": "constant", "translation": 200.0, "rotation": 20.0}},
+    "b": {"cup": "right", "bottle": "plastic", "sweep": "rotation", "stiffness": {"mode": "learned", "translation": 550.0}},
+})
+E3 = _resolved({f"e3_{cup}_{m}{'_shape' if g == 'none' else ''}": {"cup": cup, "bottle": "glass", "goal_scaling": g,
+                                                                   "stiffness": {"mode": m}}
+                for cup in ("left", "middle") for m in ("learned", "payload") for g in ("goal", "none")})
 
 
 def _e3_metrics():
@@ -62,15 +73,17 @@ def _e1_metrics():
 
 
 def test_stiffness_labels():
-    assert stiffness_label({"mode": "learned"}) == "learned"
+    learned = {"translation": "learned", "rotation": "learned"}  # the groups' default (vicdmp.config.scenario)
+    assert stiffness_label({"mode": "learned", **learned}) == "learned"
     assert stiffness_label({"mode": "constant", "translation": 200.0, "rotation": 20}) == "trans 200, rot 20"
-    assert stiffness_label({"mode": "learned", "translation": 550.0}) == "trans 550, rot learned"
-    assert stiffness_label({"mode": "payload"}) == "payload-derived"
+    assert stiffness_label({"mode": "learned", **learned, "translation": 550.0}) == "trans 550, rot learned"
+    assert stiffness_label({"mode": "payload", **learned}) == "payload-derived"
 
 
 def test_figures_are_written_and_deterministic(tmp_path):
     logs = {"a": [_log(seed=1), _log(seed=2)], "b": [_log(seed=3)]}
-    e2 = {"l": {"cup": "left", "bottle": "plastic"}, "r": {"cup": "right", "bottle": "plastic", "goal_scaling": "none"}}
+    e2 = _resolved({"l": {"cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}},
+                    "r": {"cup": "right", "bottle": "plastic", "goal_scaling": "none", "stiffness": {"mode": "learned"}}})
     for run in (1, 2):
         plot_e1(E1, logs, tmp_path / f"e1_{run}.png", {"reach": [0.0, 1.0], "pour": [2.0, None]}, _e1_metrics())
         plot_e2(CONFIG["scene"], e2, {"l": _log(seed=4), "r": _log(seed=5)}, tmp_path / f"e2_{run}.png")
@@ -149,7 +162,8 @@ def test_success_criterion_follows_a_graded_config():
 
 
 def test_e2_one_top_view_per_cup_with_the_landing_points(tmp_path):
-    e2 = {"l": {"cup": "left", "bottle": "plastic"}, "r": {"cup": "right", "bottle": "plastic"}}
+    e2 = _resolved({"l": {"cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}},
+                    "r": {"cup": "right", "bottle": "plastic", "stiffness": {"mode": "learned"}}})
     metrics = pd.DataFrame({"scenario": ["l", "l", "r"], "success": [True, False, True]})
     fig = plot_e2(CONFIG["scene"], e2, {"l": _log(seed=4), "r": _log(seed=5)}, tmp_path / "e2.png", metrics)
     tops = [ax for ax in fig.axes if ax.get_ylabel() == "y (m)"]

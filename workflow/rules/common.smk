@@ -9,7 +9,7 @@ from types import SimpleNamespace
 
 sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vicdmp, whatever is installed
 
-from vicdmp.config import check as check_config, selected_scenarios
+from vicdmp.config import check as check_config, scenario as config_scenario, selected_scenarios
 
 # The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
 config.update(check_config(config, source="config (config.yaml and --config)"))
@@ -142,15 +142,15 @@ def push_files(kind):
 
 
 def figure_params(cfg):
-    """The parts of the config the experiment figures read (a narrow job-parameter list in the report)."""
+    """The parts of the config the experiment figures read (a narrow job-parameter list in the report):
+    the E1-E3 scenarios resolved (vicdmp.config.scenario), the scene geometry and liquid, the phases."""
     exp = cfg["experiments"]
-    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles")}}
-    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup") if k in exp}
-    out["experiments"]["scenarios"] = {n: s for n, s in exp["scenarios"].items()
-                                       if s.get("experiment") in ("E1", "E2", "E3")}
+    out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles", "liquid", "gravity")}}
+    out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup")}
+    out["experiments"]["success"] = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+    resolved = {n: config_scenario(cfg, n) for n in exp["scenarios"]}
+    out["experiments"]["scenarios"] = {n: s for n, s in resolved.items() if s["experiment"] in ("E1", "E2", "E3")}
     out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
-    if "outcome" in cfg:
-        out["outcome"] = cfg["outcome"]
     return out
 
 

@@ -42,8 +42,7 @@ def stiffness_label(stiffness: Mapping) -> str:
     """Short label of a scenario's stiffness block, e.g. 'trans 200, rot 20' or 'learned'."""
     mode = stiffness["mode"]
     if mode in ("learned", "constant"):
-        tr = stiffness.get("translation", "learned")
-        ro = stiffness.get("rotation", "learned")
+        tr, ro = stiffness["translation"], stiffness["rotation"]
         if tr == "learned" and ro == "learned":
             return "learned"
         f = lambda v: v if isinstance(v, str) else f"{float(v):g}"  # noqa: E731
@@ -58,21 +57,14 @@ def success_criterion(config: Mapping) -> str:
 
     Reads ``experiments.success`` (the graded criterion of
     :func:`vicdmp.report.criterion.pour_success`: spill tolerance and contact-force
-    threshold) when the config has it, otherwise ``outcome.min_fraction`` or the
-    all-or-nothing criterion; the opening is the cup's ``radius − wall`` of ``scene.cup``.
+    threshold); the opening is the cup's ``radius − wall`` of ``scene.cup``.
     """
     cup = config["scene"]["cup"]
     opening_mm = 1e3 * (float(cup["radius"]) - float(cup["wall"]))
-    success = (config.get("experiments") or {}).get("success")
-    if success is not None:
-        return (f"A pour succeeds when liquid left the bottle, at most {100.0 * float(success['spill_tolerance']):g} % "
-                f"of the poured volume landed outside the target cup's opening (radius {opening_mm:g} mm) and no "
-                f"bottle–cup or bottle–table contact force exceeded {float(success['contact_force_max']):g} N.")
-    graded = (config.get("outcome") or {}).get("min_fraction")
-    liquid = (f"≥ {100.0 * float(graded):g} % of the released liquid" if graded is not None
-              else "every liquid parcel (all or nothing)")
-    return (f"A pour succeeds when liquid left the bottle, {liquid} landed inside the target cup's opening "
-            f"(radius {opening_mm:g} mm) and the bottle touched no cup and not the table.")
+    success = config["experiments"]["success"]
+    return (f"A pour succeeds when liquid left the bottle, at most {100.0 * float(success['spill_tolerance']):g} % "
+            f"of the poured volume landed outside the target cup's opening (radius {opening_mm:g} mm) and no "
+            f"bottle–cup or bottle–table contact force exceeded {float(success['contact_force_max']):g} N.")
 
 
 def condition_intervals(metrics: pd.DataFrame, keys: Sequence[str], values: Sequence[str] = (),
@@ -140,7 +132,7 @@ def _mean_band(logs: list[pd.DataFrame], which: int):
 
 def _e1_colour(sc: Mapping, sweep: str, bounds: Mapping | None) -> str:
     st = sc["stiffness"]
-    value = st.get("translation" if sweep == "translation" else "rotation", "learned")
+    value = st[sweep]
     if isinstance(value, str):
         return mode_colour("learned")
     b = (bounds or {}).get(sweep)
@@ -188,7 +180,7 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
     for name, sc in scenarios.items():
         if name not in logs or not logs[name]:
             continue
-        sweep = sc.get("sweep", "translation")
+        sweep = sc["sweep"]
         ax, which, scale, ylabel = panels[sweep]
         t, mean, lo, hi = _mean_band(logs[name], which)
         colour = _e1_colour(sc, sweep, bounds)
@@ -208,7 +200,7 @@ def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFra
             ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
                       title=titles[sweep])
     axes[1].set_xlabel(TIME_LABEL)
-    cups = ", ".join(dict.fromkeys(str(sc.get("cup", "")) for sc in scenarios.values()))
+    cups = ", ".join(dict.fromkeys(str(sc["cup"]) for sc in scenarios.values()))
     fig.suptitle(f"E1: tracking error of the true TCP pose, {cups} cup, light bottle (mean of the trials)")
     if metrics is not None:
         ax = fig.add_subplot(gs[2])
@@ -279,7 +271,7 @@ def plot_e2(scene_cfg: Mapping, scenarios: Mapping[str, Mapping], logs: Mapping[
         for name, sc in scenarios.items():
             if sc["cup"] != cup or name not in logs:
                 continue
-            gs_ = sc.get("goal_scaling", "goal")
+            gs_ = sc["goal_scaling"]
             st = SCALING_STYLE[gs_]
             df = logs[name]
             for ax, (a, b) in ((top, ("x", "y")), (side, ("x", "z"))):
@@ -287,7 +279,7 @@ def plot_e2(scene_cfg: Mapping, scenarios: Mapping[str, Mapping], logs: Mapping[
                 ax.plot(df[f"p_{a}"], df[f"p_{b}"], color=st["colour"], lw=1.4, ls=st["ls"], zorder=3)
                 if f"mouth_{a}" in df:
                     ax.plot(df[f"mouth_{a}"], df[f"mouth_{b}"], color=st["colour"], lw=0.9, ls=":", zorder=3)
-            land = _landing(df, scene_cfg, scene_cfg.get("bottles", {}).get(sc.get("bottle")), cup)
+            land = _landing(df, scene_cfg, scene_cfg["bottles"][sc["bottle"]], cup)
             if len(land):
                 top.scatter(land[:, 0], land[:, 1], s=4, color=st["colour"], marker="x" if gs_ == "none" else ".",
                             lw=0.6, zorder=4)
@@ -308,7 +300,7 @@ def plot_e2(scene_cfg: Mapping, scenarios: Mapping[str, Mapping], logs: Mapping[
                Line2D([], [], color="0.3", lw=0.9, ls=":", label="bottle mouth"),
                Line2D([], [], color="0.3", marker=".", ls="none", label="liquid landing points"),
                *(Line2D([], [], color=SCALING_STYLE[g]["colour"], ls=SCALING_STYLE[g]["ls"], label=SCALING_NAMES[g])
-                 for g in dict.fromkeys(s.get("goal_scaling", "goal") for s in scenarios.values())),
+                 for g in dict.fromkeys(s["goal_scaling"] for s in scenarios.values())),
                Line2D([], [], color="0.15", lw=1.8, label="target cup (dotted: opening)")]
     legend_below(fig, handles, [h.get_label() for h in handles], ncol=4)
     fig.suptitle("E2: pose goal generalized to each cup (light bottle, learned stiffness; trial 0)")
@@ -340,7 +332,7 @@ def plot_e3(scenarios: Mapping[str, Mapping], logs: Mapping[str, pd.DataFrame], 
     """
     modes = list(dict.fromkeys([*(s["stiffness"]["mode"] for s in scenarios.values()),
                                 *(metrics["mode"] if len(metrics) else [])]))
-    scalings = list(dict.fromkeys([*(s.get("goal_scaling", "goal") for s in scenarios.values()),
+    scalings = list(dict.fromkeys([*(s["goal_scaling"] for s in scenarios.values()),
                                    *(metrics["goal_scaling"] if "goal_scaling" in metrics and len(metrics) else [])]))
     n_top = max(len(modes), 1)
     fig = new_figure((3.6 * max(n_top, len(scalings), 1) + 2.6, 8.6))
@@ -350,7 +342,7 @@ def plot_e3(scenarios: Mapping[str, Mapping], logs: Mapping[str, pd.DataFrame], 
     for ax_k, ax_r, mode in zip(top, mid, modes):
         seen = set()
         for name, sc in scenarios.items():
-            gs_ = sc.get("goal_scaling", "goal")
+            gs_ = sc["goal_scaling"]
             if sc["stiffness"]["mode"] != mode or name not in logs or gs_ in seen:
                 continue
             seen.add(gs_)
