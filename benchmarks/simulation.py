@@ -81,14 +81,18 @@ def _per_call(fn, n: int) -> float:
 
 
 def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float) -> list[dict]:
-    """Cost of the public pieces of a controlled step at a state of the rollout, and what remains.
+    """Cost of the pieces of a controlled step at a state of the rollout, and what remains.
 
-    mj_step, pinocchio's controller terms and M⁻¹ (refreshed every
-    ``controller.dynamics_update_every`` steps) are timed alone; the rest of
-    ``run_episode``'s loop body (the compiled step ``vicdmp._kernels.step``: pose
-    error, refresh of Λ / projector / damping, torque, log row; its call overhead;
-    the Python loop) is the loop's per-step time minus their sum.
+    mj_step, the compiled arm terms (pose, Jacobian, nle) and M⁻¹ (refreshed every
+    ``controller.dynamics_update_every`` steps) are timed alone (the last two from Python:
+    their dispatch, ~0.3 µs, is not paid inside ``vicdmp._kernels.run``); pinocchio's
+    ``controller_terms`` (what the loop used before) is shown for comparison. The rest of
+    the loop body (the control step ``vicdmp._kernels.step``: pose error, refresh of
+    Λ / projector / damping, torque, log row; friction; the returns to Python on contact
+    steps) is the loop's per-step time minus the timed parts.
     """
+    from vicdmp import _kernels
+
     sim = setup(ctx)
     kin = sim["kin"]
     i = len(log_df) // 2
@@ -96,14 +100,19 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
     v = np.zeros(7)
     every = int(ctx.cfg["controller"].get("dynamics_update_every", 1))
     n = 2000 if ctx.quick else 5000
+    dyn = kin.chain_parameters()
+    p, R, J, nle, Mi = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7), np.empty((7, 7))
     parts = {
         "mujoco.mj_step (the bare replay's step above)": bare_per_step,
-        "kin.controller_terms (pinocchio J, pose, nle)": _per_call(lambda: kin.controller_terms(q, v), n),
-        f"kin.mass_matrix_inverse_upper / {every} steps": _per_call(lambda: kin.mass_matrix_inverse_upper(q), n)
-        / every,
+        "compiled arm terms (_kernels.arm_terms: pose, J, nle)": _per_call(
+            lambda: _kernels.arm_terms(q, v, dyn, p, R, J, nle), n),
+        f"compiled M⁻¹ (_kernels.arm_mass_matrix_inverse) / {every} steps": _per_call(
+            lambda: _kernels.arm_mass_matrix_inverse(q, dyn, Mi), n) / every,
     }
     rest = loop_per_step - sum(parts.values())
-    parts["rest of run_episode's loop body (compiled _kernels.step + Python loop)"] = rest
+    parts["rest of the loop body (compiled _kernels.step, friction, contact steps in Python)"] = rest
+    parts["for comparison: pinocchio's kin.controller_terms from Python (not in the loop)"] = _per_call(
+        lambda: kin.controller_terms(q, v), n)
     rows = []
     for name, sec in parts.items():
         rows.append(make_row("simulation", f"  step budget: {name}", "per call" if "rest" not in name else "per step",

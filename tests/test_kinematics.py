@@ -104,6 +104,35 @@ def test_fast_path_equals_reference(kin):
         np.testing.assert_allclose(kin.mass_matrix_inverse(q) @ kin.mass_matrix(q), np.eye(7), atol=1e-9)
 
 
+def test_compiled_dynamics_equal_pinocchio(kin):
+    """The rollout's compiled terms (vicdmp._kernels, from chain_parameters) are pinocchio's to rounding."""
+    from vicdmp import _kernels
+
+    dyn = kin.chain_parameters()
+    p, R, J, nle = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7)
+    M, Minv = np.empty((7, 7)), np.empty((7, 7))
+    rng = np.random.default_rng(5)
+    for q in _random_qs(kin, 8, seed=4):
+        v = rng.uniform(-2.0, 2.0, 7)
+        _kernels.arm_terms(q, v, dyn, p, R, J, nle)
+        p_ref, R_ref = kin.frame_placement(q)
+        np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(R, R_ref, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(J, kin.jacobian(q), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(nle, kin.nonlinear(q, v), rtol=0, atol=1e-12)  # N·m, |nle| ~ 30
+        _kernels.arm_mass_matrix(q, dyn, M)
+        np.testing.assert_allclose(M, kin.mass_matrix(q), rtol=0, atol=1e-13)
+        _kernels.arm_mass_matrix_inverse(q, dyn, Minv)
+        Mi_ref = kin.mass_matrix_inverse(q)
+        np.testing.assert_allclose(Minv, Mi_ref, rtol=0, atol=1e-12 * np.abs(Mi_ref).max())
+    # The armature is the model's: without it M changes by exactly its diagonal.
+    dyn0 = dyn.copy()
+    dyn0[_kernels.D_ARM : _kernels.D_ARM + 7] = 0.0
+    M0 = np.empty((7, 7))
+    _kernels.arm_mass_matrix(q, dyn0, M0)
+    np.testing.assert_allclose(M - M0, np.diag(kin.model.armature), rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("p,quat", [(P_START, Q_START), (P_END, Q_END)], ids=["start", "end"])
 def test_ik_reaches_demo_poses(kin, p, quat):
     q = kin.ik(p, quat, Q_HOME)

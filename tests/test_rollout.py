@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -374,6 +375,46 @@ def test_callback_and_joint_limit_stops_log_the_last_state(kin, q_start):
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q_lim)
     assert status == status_ref == "joint_limit" and not np.isnan(log["mouth_z"].iloc[-1])
     _assert_logs_equal(log, log_ref)
+
+
+def test_compiled_loop_equals_the_per_step_loop_with_contacts(kin, q_start):
+    """kernels.run (MuJoCo's mj_step called from compiled code) gives the per-step loop's log bit for bit.
+
+    A callback that never stops forces the per-step Python loop; the episode pushes the bottle
+    into the table, so the compiled loop returns to Python on every contact step.
+    """
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
+    p_low = np.array([0.60, 0.0, SCENE["table"]["height"] + 0.06])
+    q_low = kin.ik(p_low, q_flat, q_start)
+    ref = hold(400, p=p_low - [0.0, 0.0, 0.06], quat=q_flat)
+    log, status, info = run_episode(model, kin, ref, CTRL, q_low)
+    log_py, status_py, info_py = run_episode(model, kin, ref, CTRL, q_low, callback=lambda i, t, d: False)
+    assert status == status_py == "ok" and log["f_table"].max() > 1.0 and (log["f_table"] == 0).any()
+    pd.testing.assert_frame_equal(log, log_py, check_exact=True)
+    assert info["n_saturated"] == info_py["n_saturated"] and info["warnings"] == info_py["warnings"]
+
+
+def test_native_stepper_reads_mujocos_sizes(kin, q_start):
+    """The view of mjData's ncon / nl the compiled loop reads agrees with the bindings' values."""
+    import mujoco
+
+    from vicdmp import _kernels
+    from vicdmp.rollout import set_arm_state
+
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    data = mujoco.MjData(model)
+    _, sizes = _kernels.native_stepper(model, data)
+    q_low = q_start.copy()
+    q_low[1] += 0.9  # arm bent down: the bottle in the table
+    q_lim = q_start.copy()
+    q_lim[0] = kin.upper[0] + 0.05  # beyond joint 1's limit
+    seen = set()
+    for q in (q_start, q_low, q_lim):
+        set_arm_state(model, data, q)
+        assert sizes.tolist() == [data.ncon, data.ne, data.nf, data.nl, data.nefc]
+        seen.add((data.ncon > 0, data.nl > 0))
+    assert {(False, False), (True, False), (False, True)} <= seen
 
 
 def test_compiled_quaternion_conversion_matches_scipy():

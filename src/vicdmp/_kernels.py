@@ -32,6 +32,9 @@ import warnings
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 from numpy.linalg import LinAlgError
 
 __all__ = ["step", "friction", "quat_from_rows", "N_COLS", "N_WS", "N_IWS"]
@@ -97,7 +100,8 @@ I_NRATE = 7  # counter: steps with a rate-limited torque
 I_KINNULL = 8  # 1: kinematic null-space projector I − Jᵀ(J Jᵀ)⁻¹J (Franka's example), 0: dynamically consistent
 I_TANK = 9  # 1: energy tank on (stiffness increases it cannot pay are refused)
 I_NREFUSED = 10  # counter: steps whose stiffness increase the tank refused
-N_IWS = 11
+I_FRICTION = 11  # 1: apply the joint friction (run() only)
+N_IWS = 12
 
 # Return codes of step().
 OK = 0
@@ -105,6 +109,70 @@ RUNAWAY = 1
 NAN_POSE = 2
 NAN_STIFFNESS = 3
 NAN_TORQUE = 4
+
+
+def pack_episode(P, Rd, V6, K, DV, noise_p, noise_R, c) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The episode table and the two workspaces of :func:`step` / :func:`run`, filled from the episode's inputs.
+
+    Parameters
+    ----------
+    P (n, 3), Rd (n, 9), V6 (n, 6), K (n, 6), DV (n, 6) : ndarray
+        Per control step: desired position, rotation (row-major), twist, stiffness and
+        damping column (layout C_* above).
+    noise_p (n, 3), noise_R (n, 9) : ndarray or None
+        Measurement noise of the TCP pose (None: none).
+    c : mapping
+        The episode's constants: ``q_null``, ``effort_limit``, ``q_lo``, ``q_hi`` (7,), ``k_null``,
+        ``d_null``, ``zeta``, ``max_p``, ``max_o``, ``small``, ``k_lim``, ``dtau`` (N·m per step), ``dt``,
+        ``every``, ``rotvec``, ``inertia``, ``kinematic_null``, ``mouth``, ``friction`` (flags) and
+        ``tank`` (``(initial, max, min)`` J, or None).
+    """
+    n = P.shape[0]
+    tab = np.full((n, N_COLS), np.nan)
+    tab[:, C_PD : C_PD + 3] = P
+    tab[:, C_RD : C_RD + 9] = Rd
+    tab[:, C_V6 : C_V6 + 6] = V6
+    tab[:, C_K : C_K + 6] = K
+    tab[:, C_DV : C_DV + 6] = DV
+    tab[:, C_SAT] = 0.0
+    if noise_p is not None:
+        tab[:, C_NP : C_NP + 3] = noise_p
+        tab[:, C_NR : C_NR + 9] = noise_R
+    ws = np.zeros(N_WS)
+    ws[W_QN : W_QN + 7] = c["q_null"]
+    ws[W_LIM : W_LIM + 7] = c["effort_limit"]
+    ws[W_KN], ws[W_DN], ws[W_ZETA2] = c["k_null"], c["d_null"], 2.0 * c["zeta"]
+    ws[W_MAXP2], ws[W_MAXO2], ws[W_SMALL] = c["max_p"] ** 2, c["max_o"] ** 2, c["small"]
+    ws[W_QLO : W_QLO + 7] = c["q_lo"]
+    ws[W_QHI : W_QHI + 7] = c["q_hi"]
+    ws[W_KLIM], ws[W_DTAU], ws[W_DT] = c["k_lim"], c["dtau"], c["dt"]
+    ws[W_KPREV : W_KPREV + 6] = K[0]
+    iws = np.zeros(N_IWS, dtype=np.int64)
+    iws[I_EVERY] = c["every"]
+    iws[I_ROTVEC], iws[I_INERTIA], iws[I_KINNULL] = c["rotvec"], c["inertia"], c["kinematic_null"]
+    iws[I_NOISY] = noise_p is not None
+    iws[I_MOUTH], iws[I_FRICTION] = c["mouth"], c["friction"]
+    if c["tank"] is not None:
+        iws[I_TANK] = 1
+        ws[W_TANK], ws[W_TMAX], ws[W_TMIN] = c["tank"]
+    return tab, ws, iws
+
+
+def unpack_log(tab: np.ndarray) -> dict:
+    """The logged columns of (the executed rows of) an episode table, as named views."""
+    return {
+        "p": tab[:, C_P : C_P + 3],
+        "e": tab[:, C_E : C_E + 6],
+        "k": tab[:, C_K : C_K + 6],
+        "q": tab[:, C_Q : C_Q + 7],
+        "tau": tab[:, C_TAU : C_TAU + 7],
+        "mouth": tab[:, C_MOUTH : C_MOUTH + 3],
+        "axis_z": tab[:, C_AXZ],
+        "saturated": tab[:, C_SAT] != 0.0,
+        "e_inj": tab[:, C_EINJ],
+        "e_diss": tab[:, C_EDIS],
+        "tank": tab[:, C_TANK],
+    }
 
 
 def _jit(fn):
@@ -583,3 +651,418 @@ def quat_dmp_integrate(qg, q0, eta0, F, dts, ab, a, tau, small, Q, E, Ed):  # pr
             z = pw * qz + px * qy - py * qx + pz * qw
             nq = math.sqrt(w * w + x * x + y * y + z * z)
             qw, qx, qy, qz = w / nq, x / nq, y / nq, z / nq
+
+
+# ---------------------------------------------------------------------- payload-free arm dynamics
+# The controller's model terms (pinocchio's, computed here in compiled code so that the 1 kHz loop
+# needs no Python per step): a serial chain of 7 revolute joints with pinocchio's parameters
+# (PandaKinematics.chain_parameters packs them), forward kinematics of the EE frame, its
+# LOCAL_WORLD_ALIGNED Jacobian, nle = C(q, v) v + g(q) by the recursive Newton-Euler algorithm
+# and M(q)⁻¹ (composite-body M, armature on the diagonal, Cholesky). tests/test_kinematics.py
+# checks each against pinocchio.
+D_R = 0  # 7×9  joint placement rotations (parent from joint frame at q = 0), row-major
+D_P = 63  # 7×3  joint placement translations, m (parent frame)
+D_AX = 84  # 7×3  joint axes (unit, joint frame)
+D_M = 105  # 7    link masses, kg
+D_C = 112  # 7×3  link centres of mass, m (joint frame)
+D_I = 133  # 7×9  link inertias about their centre of mass, kg·m² (joint frame), row-major
+D_ARM = 196  # 7    armature (reflected rotor inertia), kg·m²
+D_FR = 203  # 9    EE frame rotation in the last joint's frame, row-major
+D_FP = 212  # 3    EE frame translation, m
+D_G = 215  # 3    gravity, m/s² (base frame)
+N_DYN = 218
+
+
+@_jit
+def _chain(q, dyn, oR, op):
+    """Joint frames in the base frame: oR (7, 3, 3), op (7, 3) at q."""
+    Rj = np.empty((3, 3))  # rotation about the joint axis by q_i (Rodrigues)
+    for i in range(7):
+        ax, ay, az = dyn[D_AX + 3 * i], dyn[D_AX + 3 * i + 1], dyn[D_AX + 3 * i + 2]
+        c, s = math.cos(q[i]), math.sin(q[i])
+        t = 1.0 - c
+        Rj[0, 0] = c + ax * ax * t
+        Rj[0, 1] = ax * ay * t - az * s
+        Rj[0, 2] = ax * az * t + ay * s
+        Rj[1, 0] = ay * ax * t + az * s
+        Rj[1, 1] = c + ay * ay * t
+        Rj[1, 2] = ay * az * t - ax * s
+        Rj[2, 0] = az * ax * t - ay * s
+        Rj[2, 1] = az * ay * t + ax * s
+        Rj[2, 2] = c + az * az * t
+        for a in range(3):
+            for b in range(3):
+                s2 = 0.0
+                for m in range(3):
+                    pr = dyn[D_R + 9 * i + 3 * a + m]
+                    if i > 0:  # parent rotation times placement rotation
+                        pr = 0.0
+                        for k in range(3):
+                            pr += oR[i - 1, a, k] * dyn[D_R + 9 * i + 3 * k + m]
+                    s2 += pr * Rj[m, b]
+                oR[i, a, b] = s2
+            if i == 0:
+                op[i, a] = dyn[D_P + a]
+            else:
+                s2 = op[i - 1, a]
+                for k in range(3):
+                    s2 += oR[i - 1, a, k] * dyn[D_P + 3 * i + k]
+                op[i, a] = s2
+
+
+@_jit
+def arm_terms(q, v, dyn, p, R, J, nle):
+    """EE pose p (3,), R (3, 3), Jacobian J (6, 7) and nle (7,) of the payload-free arm, written in place.
+
+    The quantities of :meth:`vicdmp.kinematics.PandaKinematics.controller_terms`.
+    """
+    oR = np.empty((7, 3, 3))
+    op = np.empty((7, 3))
+    _chain(q, dyn, oR, op)
+    for a in range(3):  # EE frame
+        s = op[6, a]
+        for k in range(3):
+            s += oR[6, a, k] * dyn[D_FP + k]
+        p[a] = s
+        for b in range(3):
+            s = 0.0
+            for k in range(3):
+                s += oR[6, a, k] * dyn[D_FR + 3 * k + b]
+            R[a, b] = s
+    z = np.empty((7, 3))  # joint axes in the base frame
+    for i in range(7):
+        for a in range(3):
+            z[i, a] = (oR[i, a, 0] * dyn[D_AX + 3 * i] + oR[i, a, 1] * dyn[D_AX + 3 * i + 1]
+                       + oR[i, a, 2] * dyn[D_AX + 3 * i + 2])
+        dx, dy, dz = p[0] - op[i, 0], p[1] - op[i, 1], p[2] - op[i, 2]
+        J[0, i] = z[i, 1] * dz - z[i, 2] * dy
+        J[1, i] = z[i, 2] * dx - z[i, 0] * dz
+        J[2, i] = z[i, 0] * dy - z[i, 1] * dx
+        J[3, i] = z[i, 0]
+        J[4, i] = z[i, 1]
+        J[5, i] = z[i, 2]
+    # Recursive Newton-Euler with zero joint acceleration, in the base frame (spatial vectors at
+    # the base origin): body velocity (vo, w), acceleration (ao, dw) with the base accelerating at −g.
+    w = np.zeros(3)
+    vo = np.zeros(3)
+    dw = np.zeros(3)
+    ao = np.empty(3)
+    for a in range(3):
+        ao[a] = -dyn[D_G + a]
+    fo = np.empty((7, 3))  # force on body i from its parent, and its moment about the base origin
+    no = np.empty((7, 3))
+    c = np.empty(3)
+    Ic = np.empty((3, 3))
+    f_l = np.empty(3)
+    f_n = np.empty(3)
+    for i in range(7):
+        zx, zy, zz = z[i, 0], z[i, 1], z[i, 2]
+        # joint motion S = (z × (0 − o_i), z) at the base origin: linear part o_i × z
+        sx = op[i, 1] * zz - op[i, 2] * zy
+        sy = op[i, 2] * zx - op[i, 0] * zz
+        sz = op[i, 0] * zy - op[i, 1] * zx
+        qd = v[i]
+        # a_i = a_{i−1} + v_i ×m (S qd) (velocity updated first), v_i = v_{i−1} + S qd
+        vo[0] += sx * qd
+        vo[1] += sy * qd
+        vo[2] += sz * qd
+        w[0] += zx * qd
+        w[1] += zy * qd
+        w[2] += zz * qd
+        ao[0] += (w[1] * sz - w[2] * sy + vo[1] * zz - vo[2] * zy) * qd
+        ao[1] += (w[2] * sx - w[0] * sz + vo[2] * zx - vo[0] * zz) * qd
+        ao[2] += (w[0] * sy - w[1] * sx + vo[0] * zy - vo[1] * zx) * qd
+        dw[0] += (w[1] * zz - w[2] * zy) * qd
+        dw[1] += (w[2] * zx - w[0] * zz) * qd
+        dw[2] += (w[0] * zy - w[1] * zx) * qd
+        # the body's inertia at the base origin: mass m, COM c (base frame), I_c = oR I oRᵀ
+        m = dyn[D_M + i]
+        for a in range(3):
+            s = op[i, a]
+            for k in range(3):
+                s += oR[i, a, k] * dyn[D_C + 3 * i + k]
+            c[a] = s
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for k in range(3):
+                    for l in range(3):
+                        s += oR[i, a, k] * dyn[D_I + 9 * i + 3 * k + l] * oR[i, b, l]
+                Ic[a, b] = s
+        # f = I a + v ×* (I v), with I (v_o, w) = (h, L): h = m (v_o + w × c) the linear momentum,
+        # L = I_c w + c × h the angular momentum about the base origin.
+        for k in range(2):
+            lx = vo[0] if k == 0 else ao[0]
+            ly = vo[1] if k == 0 else ao[1]
+            lz = vo[2] if k == 0 else ao[2]
+            ax_ = w[0] if k == 0 else dw[0]
+            ay_ = w[1] if k == 0 else dw[1]
+            az_ = w[2] if k == 0 else dw[2]
+            hx = m * (lx + ay_ * c[2] - az_ * c[1])
+            hy = m * (ly + az_ * c[0] - ax_ * c[2])
+            hz = m * (lz + ax_ * c[1] - ay_ * c[0])
+            Lx = Ic[0, 0] * ax_ + Ic[0, 1] * ay_ + Ic[0, 2] * az_ + c[1] * hz - c[2] * hy
+            Ly = Ic[1, 0] * ax_ + Ic[1, 1] * ay_ + Ic[1, 2] * az_ + c[2] * hx - c[0] * hz
+            Lz = Ic[2, 0] * ax_ + Ic[2, 1] * ay_ + Ic[2, 2] * az_ + c[0] * hy - c[1] * hx
+            if k == 0:  # momentum (h, L): keep for the cross product
+                h0x, h0y, h0z, L0x, L0y, L0z = hx, hy, hz, Lx, Ly, Lz
+            else:
+                f_l[0], f_l[1], f_l[2] = hx, hy, hz
+                f_n[0], f_n[1], f_n[2] = Lx, Ly, Lz
+        # + (v_o, w) ×* (h, L) = (w × h, w × L + v_o × h)
+        fo[i, 0] = f_l[0] + w[1] * h0z - w[2] * h0y
+        fo[i, 1] = f_l[1] + w[2] * h0x - w[0] * h0z
+        fo[i, 2] = f_l[2] + w[0] * h0y - w[1] * h0x
+        no[i, 0] = f_n[0] + w[1] * L0z - w[2] * L0y + vo[1] * h0z - vo[2] * h0y
+        no[i, 1] = f_n[1] + w[2] * L0x - w[0] * L0z + vo[2] * h0x - vo[0] * h0z
+        no[i, 2] = f_n[2] + w[0] * L0y - w[1] * L0x + vo[0] * h0y - vo[1] * h0x
+    for i in range(5, -1, -1):  # accumulate the children's forces (all at the base origin)
+        for a in range(3):
+            fo[i, a] += fo[i + 1, a]
+            no[i, a] += no[i + 1, a]
+    for i in range(7):  # τ_i = Sᵢᵀ f_i = z · (n_o − o_i × f)
+        zx, zy, zz = z[i, 0], z[i, 1], z[i, 2]
+        sx = op[i, 1] * zz - op[i, 2] * zy
+        sy = op[i, 2] * zx - op[i, 0] * zz
+        sz = op[i, 0] * zy - op[i, 1] * zx
+        nle[i] = zx * no[i, 0] + zy * no[i, 1] + zz * no[i, 2] + sx * fo[i, 0] + sy * fo[i, 1] + sz * fo[i, 2]
+
+
+@_jit
+def arm_mass_matrix(q, dyn, M):
+    """Joint-space inertia M(q) (7, 7) of the payload-free arm with its armature, full and symmetric, in place.
+
+    Composite rigid bodies in the base frame: M_ij = S_iᵀ I^c_j S_j for i ≤ j, with I^c_j the
+    inertia of bodies j..7 at the base origin.
+    """
+    oR = np.empty((7, 3, 3))
+    op = np.empty((7, 3))
+    _chain(q, dyn, oR, op)
+    # Composite inertia at the base origin: mass, first moment m c, and the rotational part about the origin.
+    mc = 0.0
+    hc = np.zeros(3)
+    Ico = np.zeros((3, 3))
+    S = np.empty((7, 6))  # joint motions at the base origin (linear o × z, angular z)
+    for i in range(7):
+        zx = oR[i, 0, 0] * dyn[D_AX + 3 * i] + oR[i, 0, 1] * dyn[D_AX + 3 * i + 1] + oR[i, 0, 2] * dyn[D_AX + 3 * i + 2]
+        zy = oR[i, 1, 0] * dyn[D_AX + 3 * i] + oR[i, 1, 1] * dyn[D_AX + 3 * i + 1] + oR[i, 1, 2] * dyn[D_AX + 3 * i + 2]
+        zz = oR[i, 2, 0] * dyn[D_AX + 3 * i] + oR[i, 2, 1] * dyn[D_AX + 3 * i + 1] + oR[i, 2, 2] * dyn[D_AX + 3 * i + 2]
+        S[i, 0] = op[i, 1] * zz - op[i, 2] * zy
+        S[i, 1] = op[i, 2] * zx - op[i, 0] * zz
+        S[i, 2] = op[i, 0] * zy - op[i, 1] * zx
+        S[i, 3], S[i, 4], S[i, 5] = zx, zy, zz
+    c = np.empty(3)
+    for j in range(6, -1, -1):
+        m = dyn[D_M + j]
+        for a in range(3):
+            s = op[j, a]
+            for k in range(3):
+                s += oR[j, a, k] * dyn[D_C + 3 * j + k]
+            c[a] = s
+        mc += m
+        for a in range(3):
+            hc[a] += m * c[a]
+        cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for k in range(3):
+                    for l in range(3):
+                        s += oR[j, a, k] * dyn[D_I + 9 * j + 3 * k + l] * oR[j, b, l]
+                # parallel axis to the base origin: m (|c|² δ − c cᵀ)
+                Ico[a, b] += s + m * ((cc if a == b else 0.0) - c[a] * c[b])
+        # F = I^c S_j, with I^c (v, w) = (m v + w × hc, Ico w + hc × v) at the base origin.
+        vx, vy, vz, wx, wy, wz = S[j, 0], S[j, 1], S[j, 2], S[j, 3], S[j, 4], S[j, 5]
+        fx = mc * vx + wy * hc[2] - wz * hc[1]
+        fy = mc * vy + wz * hc[0] - wx * hc[2]
+        fz = mc * vz + wx * hc[1] - wy * hc[0]
+        nx = Ico[0, 0] * wx + Ico[0, 1] * wy + Ico[0, 2] * wz + hc[1] * vz - hc[2] * vy
+        ny = Ico[1, 0] * wx + Ico[1, 1] * wy + Ico[1, 2] * wz + hc[2] * vx - hc[0] * vz
+        nz = Ico[2, 0] * wx + Ico[2, 1] * wy + Ico[2, 2] * wz + hc[0] * vy - hc[1] * vx
+        for i in range(j + 1):
+            s = S[i, 0] * fx + S[i, 1] * fy + S[i, 2] * fz + S[i, 3] * nx + S[i, 4] * ny + S[i, 5] * nz
+            M[i, j] = s
+            M[j, i] = s
+        M[j, j] += dyn[D_ARM + j]
+
+
+@_jit
+def arm_mass_matrix_inverse(q, dyn, Minv):
+    """M(q)⁻¹ (7, 7) of :func:`arm_mass_matrix`, full and symmetric, in place (Cholesky M = L Lᵀ)."""
+    M = np.empty((7, 7))
+    arm_mass_matrix(q, dyn, M)
+    L = np.zeros((7, 7))
+    for c in range(7):
+        d = M[c, c]
+        for m in range(c):
+            d -= L[c, m] * L[c, m]
+        d = math.sqrt(d)  # M is positive definite (NaN q gives NaN)
+        L[c, c] = d
+        for r in range(c + 1, 7):
+            s = M[r, c]
+            for m in range(c):
+                s -= L[r, m] * L[c, m]
+            L[r, c] = s / d
+    Li = np.zeros((7, 7))  # L⁻¹, lower triangular
+    for c in range(7):
+        Li[c, c] = 1.0 / L[c, c]
+        for r in range(c + 1, 7):
+            s = 0.0
+            for m in range(c, r):
+                s -= L[r, m] * Li[m, c]
+            Li[r, c] = s / L[r, r]
+    for r in range(7):  # M⁻¹ = L⁻ᵀ L⁻¹
+        for c in range(r, 7):
+            s = 0.0
+            for m in range(c, 7):
+                s += Li[m, r] * Li[m, c]
+            Minv[r, c] = s
+            Minv[c, r] = s
+
+
+# ---------------------------------------------------------------------- the compiled loop
+# Return codes of run() besides step()'s: the loop stopped after mj_step of row i because the
+# scene has contacts or active joint limits (Python reads them), or it reached the last row.
+EVENT = 5
+DONE = 6
+
+
+@intrinsic
+def _call_model_data(typingctx, fn, model, data):
+    """Call the C function ``void fn(const mjModel*, mjData*)`` at address ``fn`` (all three int64 addresses)."""
+    if not all(isinstance(t, types.Integer) for t in (fn, model, data)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        f = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [vp, vp]).as_pointer())
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp)])
+        return context.get_dummy_value()
+
+    return types.void(fn, model, data), codegen
+
+
+@_jit
+def control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv):
+    """One control step from the joint state: the arm's model terms, then :func:`step`; returns its code.
+
+    ``Minv`` (7, 7) is refreshed here every ``I_EVERY`` steps (the steps that read it).
+    """
+    p = np.empty(3)
+    R = np.empty((3, 3))
+    J = np.empty((6, 7))
+    nle = np.empty(7)
+    arm_terms(q, v, dyn, p, R, J, nle)
+    if i >= 0 and i % iws[I_EVERY] == 0:
+        arm_mass_matrix_inverse(q, dyn, Minv)
+    return step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws)
+
+
+@_jit
+def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv):
+    """Rows ``i0 .. n − 1`` of the episode without Python: :func:`control`, friction, ``mj_step``.
+
+    Parameters
+    ----------
+    lib : ndarray, shape (3,), int64
+        Addresses of MuJoCo's ``mj_step``, the ``mjModel`` and the ``mjData`` (:func:`native_stepper`).
+    q, v, ctrl, f_arm, mouth_pos, mouth_mat : ndarray
+        Views of the ``mjData``'s arrays (qpos, qvel, ctrl, qfrc_applied of the arm; the mouth site).
+    phi : ndarray, shape (3, 7)
+        Friction parameters (:func:`friction`), applied when ``I_FRICTION`` is set.
+    sizes : ndarray, shape (5,), int32
+        View of the ``mjData``'s ``ncon, ne, nf, nl, nefc``.
+    tab, ws, iws, dyn, Minv
+        As for :func:`control`.
+
+    Returns
+    -------
+    (int, int)
+        The last row executed and a code: ``DONE`` (row n − 1 stepped), ``EVENT`` (row i stepped and
+        the scene has contacts or active joint limits: the caller inspects them and continues at
+        i + 1), or :func:`step`'s stop code (row i not stepped).
+    """
+    for i in range(i0, n):
+        code = control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
+        if code != OK:
+            return i, code
+        if iws[I_FRICTION] != 0:
+            friction(v, phi, f_arm)
+        _call_model_data(lib[0], lib[1], lib[2])
+        if sizes[0] != 0 or sizes[3] != 0:
+            return i, EVENT
+    return n - 1, DONE
+
+
+_SIZES_OFFSET: list[int] = []
+
+
+def _sizes_offset() -> int:
+    """Byte offset of ``ncon`` (followed by ``ne, nf, nl, nefc``) in MuJoCo's ``mjData`` struct.
+
+    Found on a probe scene (three contacts and one active limit, then none), searching only
+    the struct's header before its ``time`` field (located by a marker value), and
+    accepted only if one offset fits both states; the rollout checks it against
+    ``data.ncon`` / ``data.nl`` every time the compiled loop returns.
+    """
+    if _SIZES_OFFSET:
+        return _SIZES_OFFSET[0]
+    import ctypes
+
+    import mujoco
+
+    xml = """<mujoco><worldbody><geom type="plane" size="1 1 0.1"/>
+      <body><joint type="slide" axis="0 0 1" range="-1 1"/>
+        <geom type="sphere" size="0.1" pos="0 0 0"/><geom type="sphere" size="0.1" pos="0.3 0 0"/>
+        <geom type="sphere" size="0.1" pos="0.6 0 0"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    marker = 8191.123456789
+    data.time = marker
+    head = 1 << 20
+    # The time field's offset bounds the search; it is followed by > 1 kB of the struct's pointers,
+    # so reading in 512-byte increments never goes past the struct.
+    limit = None
+    for end in range(512, head + 1, 512):
+        doubles = np.ctypeslib.as_array((ctypes.c_double * (end // 8)).from_address(data._address))
+        hits = np.flatnonzero(doubles == marker)
+        if hits.size:
+            limit = int(hits[0]) * 8
+            break
+    if limit is None:
+        raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
+    candidates = None
+    for z in (-1.5, 0.5):  # contacts and a limit, then neither
+        data.qpos[0] = z
+        mujoco.mj_forward(model, data)
+        want = np.array([data.ncon, data.ne, data.nf, data.nl, data.nefc], dtype=np.int32)
+        ints = np.ctypeslib.as_array((ctypes.c_int32 * (limit // 4)).from_address(data._address))
+        match = np.all(np.lib.stride_tricks.sliding_window_view(ints, 5) == want, axis=1)
+        found = {int(k) for k in np.flatnonzero(match)}
+        candidates = found if candidates is None else candidates & found
+    if not candidates or len(candidates) != 1:
+        raise RuntimeError(f"vicdmp._kernels: mjData's sizes not found unambiguously (candidates {candidates})")
+    _SIZES_OFFSET.append(4 * candidates.pop())
+    return _SIZES_OFFSET[0]
+
+
+def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
+    """Addresses for :func:`run` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
+
+    ``mj_step`` is taken from the libmujoco the ``mujoco`` bindings loaded (the same
+    library, so the same function as ``mujoco.mj_step``); ``model._address`` and
+    ``data._address`` are the bindings' C pointers.
+    """
+    import ctypes
+    import glob
+    import os
+
+    import mujoco
+
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
+    if not libs:
+        raise RuntimeError("vicdmp._kernels: libmujoco not found next to the mujoco bindings")
+    fn = ctypes.cast(ctypes.CDLL(libs[0]).mj_step, ctypes.c_void_p).value
+    lib = np.array([fn, model._address, data._address], dtype=np.int64)
+    sizes = np.ctypeslib.as_array((ctypes.c_int32 * 5).from_address(data._address + _sizes_offset()))
+    return lib, sizes

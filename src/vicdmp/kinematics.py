@@ -216,6 +216,49 @@ class PandaKinematics:
         # The upper triangle mirrored with one np.where (np.triu costs ~4 µs a call).
         return np.where(self._upper, Mi, Mi.T)
 
+    def chain_parameters(self) -> np.ndarray:
+        """The model's parameters packed for the compiled dynamics of :mod:`vicdmp._kernels`, shape (N_DYN,).
+
+        Joint placements and axes, link masses, centres of mass and inertias,
+        armature, the EE frame's placement and gravity, as pinocchio holds them
+        (layout ``D_*`` in :mod:`vicdmp._kernels`). The compiled
+        ``arm_terms`` / ``arm_mass_matrix_inverse`` give :meth:`controller_terms`
+        and :meth:`mass_matrix_inverse` from it (tests/test_kinematics.py).
+        """
+        from vicdmp import _kernels as K
+
+        m = self.model
+        if list(m.parents)[1:] != list(range(m.njoints - 1)) or m.nv != 7:
+            raise ValueError(f"chain_parameters: expected a serial chain of 7 joints, got parents {list(m.parents)}")
+        if np.any(np.asarray(m.rotorInertia) != 0.0):
+            raise ValueError("chain_parameters: rotor inertias are not supported (use the armature)")
+        axes = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+        dyn = np.zeros(K.N_DYN)
+        for i in range(7):
+            jm = m.joints[i + 1]
+            kind = jm.shortname()
+            if kind in axes:
+                axis = axes[kind]
+            elif kind == "JointModelRevoluteUnaligned":
+                axis = np.asarray(jm.extract().axis, dtype=float)
+            else:
+                raise ValueError(f"chain_parameters: joint {m.names[i + 1]} is a {kind}, expected a revolute joint")
+            place, inertia = m.jointPlacements[i + 1], m.inertias[i + 1]
+            dyn[K.D_R + 9 * i : K.D_R + 9 * i + 9] = np.asarray(place.rotation).ravel()
+            dyn[K.D_P + 3 * i : K.D_P + 3 * i + 3] = place.translation
+            dyn[K.D_AX + 3 * i : K.D_AX + 3 * i + 3] = axis
+            dyn[K.D_M + i] = inertia.mass
+            dyn[K.D_C + 3 * i : K.D_C + 3 * i + 3] = inertia.lever
+            dyn[K.D_I + 9 * i : K.D_I + 9 * i + 9] = np.asarray(inertia.inertia).ravel()
+        dyn[K.D_ARM : K.D_ARM + 7] = m.armature
+        frame = m.frames[self.ee_frame_id]
+        if frame.parentJoint != 7:
+            raise ValueError(f"chain_parameters: expected the EE frame on the last joint, got joint {frame.parentJoint}")
+        dyn[K.D_FR : K.D_FR + 9] = np.asarray(frame.placement.rotation).ravel()
+        dyn[K.D_FP : K.D_FP + 3] = frame.placement.translation
+        dyn[K.D_G : K.D_G + 3] = m.gravity.linear
+        return dyn
+
     def mass_matrix_inverse_upper(self, q: np.ndarray) -> np.ndarray:
         """M(q)⁻¹, shape (7, 7), of which only the upper triangle is guaranteed (hot path, no checks).
 

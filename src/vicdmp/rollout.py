@@ -1,11 +1,14 @@
 """Run one episode: the variable impedance controller drives the simulated Panda along a reference at 1 kHz.
 
 Each control step reads the arm's joint state from MuJoCo, computes the
-payload-free kinematics, gravity and Coriolis terms with pinocchio (never
-MuJoCo's ``qfrc_bias``, which would include the bottle), then the impedance torque
-of :mod:`vicdmp.control` in one compiled call (:mod:`vicdmp._kernels`), which also
+payload-free kinematics, gravity and Coriolis terms of pinocchio's model (never
+MuJoCo's ``qfrc_bias``, which would include the bottle; compiled from the model's
+parameters, :meth:`vicdmp.kinematics.PandaKinematics.chain_parameters`, equal to
+pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.control`,
 writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.scene.joint_friction`,
-unknown to the controller) and calls ``mj_step``. Divergence
+unknown to the controller) and calls MuJoCo's ``mj_step``, all in compiled code
+(:func:`vicdmp._kernels.run`) that returns to Python only on steps with contacts or
+active joint limits. Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
 
@@ -346,7 +349,6 @@ def run_episode(
     with np.errstate(invalid="ignore"):
         bad_k = ~(Kref >= 0)  # negative or NaN stiffness
     sqrtK = np.sqrt(np.where(bad_k, np.nan, Kref))
-    inertia_rule = cs["rule"] == "inertia"
 
     if data is None:
         data = mujoco.MjData(model)
@@ -365,116 +367,95 @@ def run_episode(
     if q_null.shape != (7,):
         raise ValueError(f"controller.nullspace.posture: expected 7 joint angles, got {q_null.shape}")
 
-    # The episode table of the compiled step (inputs, then the log; layout in vicdmp._kernels).
-    tab = np.full((n, kernels.N_COLS), np.nan)
-    tab[:, kernels.C_PD : kernels.C_PD + 3] = P
-    tab[:, kernels.C_RD : kernels.C_RD + 9] = matrix_from_quat(Q).reshape(n, 9)
-    tab[:, kernels.C_V6 : kernels.C_V6 + 6] = V6
-    tab[:, kernels.C_K : kernels.C_K + 6] = Kref
-    if cs["rule"] == "sqrt2k":
-        tab[:, kernels.C_DV : kernels.C_DV + 6] = np.sqrt(2.0) * sqrtK
-    elif cs["rule"] == "2sqrtk":
-        tab[:, kernels.C_DV : kernels.C_DV + 6] = 2.0 * sqrtK
-    else:
-        tab[:, kernels.C_DV : kernels.C_DV + 6] = sqrtK
-    tab[:, kernels.C_SAT] = 0.0
-    noisy = False
+    noise_p = noise_R = None
     if measurement_noise:
         sp = float(measurement_noise.get("position", 0.0))
         so = float(measurement_noise.get("orientation", 0.0))
         if sp < 0 or so < 0:
             raise ValueError(f"measurement_noise: expected standard deviations >= 0, got {sp}, {so}")
         if sp > 0 or so > 0:
-            noisy = True
             nrng = np.random.default_rng(measurement_noise.get("seed"))
-            tab[:, kernels.C_NP : kernels.C_NP + 3] = sp * nrng.standard_normal((n, 3))
-            tab[:, kernels.C_NR : kernels.C_NR + 9] = matrix_from_quat(
-                quat_from_rotvec(so * nrng.standard_normal((n, 3)))
-            ).reshape(n, 9)
-    ws = np.zeros(kernels.N_WS)
-    ws[kernels.W_QN : kernels.W_QN + 7] = q_null
-    ws[kernels.W_LIM : kernels.W_LIM + 7] = kin.effort_limit
-    ws[kernels.W_KN] = cs["k_null"]
-    ws[kernels.W_DN] = cs["d_null"]
-    ws[kernels.W_ZETA2] = 2.0 * cs["zeta"]
-    ws[kernels.W_MAXP2] = cs["max_p"] ** 2
-    ws[kernels.W_MAXO2] = cs["max_o"] ** 2
-    ws[kernels.W_SMALL] = _SMALL_ANGLE
-    ws[kernels.W_QLO : kernels.W_QLO + 7] = kin.lower + cs["limit_margin"]
-    ws[kernels.W_QHI : kernels.W_QHI + 7] = kin.upper - cs["limit_margin"]
-    ws[kernels.W_KLIM] = cs["limit_stiffness"]
-    ws[kernels.W_DTAU] = cs["rate"] * dt
-    ws[kernels.W_KPREV : kernels.W_KPREV + 6] = Kref[0]
-    ws[kernels.W_DT] = dt
-    iws = np.zeros(kernels.N_IWS, dtype=np.int64)
-    every = cs["every"]
-    iws[kernels.I_EVERY] = every
-    iws[kernels.I_ROTVEC] = cs["mode"] == "rotvec"
-    iws[kernels.I_INERTIA] = inertia_rule
-    iws[kernels.I_KINNULL] = cs["kinematic_null"]
-    iws[kernels.I_NOISY] = noisy
-    if cs["tank"] is not None:
-        iws[kernels.I_TANK] = 1
-        ws[kernels.W_TANK], ws[kernels.W_TMAX], ws[kernels.W_TMIN] = cs["tank"]
-    has_mouth = mouth_site >= 0
-    iws[kernels.I_MOUTH] = has_mouth
-    buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
-    f6 = np.zeros(6)
-
-    # Hot loop (METHOD.md §6b: interpreter and small-numpy overhead used to be most of a step).
-    # Python keeps the two library calls (pinocchio's terms, mj_step) and the rare branches;
-    # everything between them is one compiled call, _kernels.step. The arm's qpos / qvel /
-    # ctrl and the mouth site are passed as views into MuJoCo's arrays (read and written in
-    # place). tests/test_rollout.py compares the result with a plain reference loop.
-    q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
-    if has_mouth:
-        mouth_pos, mouth_mat = data.site_xpos[mouth_site], data.site_xmat[mouth_site]
-    else:  # no bottle: the kernel ignores them (I_MOUTH = 0)
-        mouth_pos, mouth_mat = np.zeros(3), np.zeros(9)
-    terms, minv = kin.controller_terms, kin.mass_matrix_inverse_upper
+            noise_p = sp * nrng.standard_normal((n, 3))
+            noise_R = matrix_from_quat(quat_from_rotvec(so * nrng.standard_normal((n, 3)))).reshape(n, 9)
     # Joint friction (vicdmp.scene.joint_friction): the sigmoid of each arm joint, parameters in
     # jnt_user, applied as a passive torque from the current velocity before every mj_step.
     # Unknown to the controller, as on the real robot.
     jids = [int(model.dof_jntid[k]) for k in range(da.start, da.stop)]
     phi = np.ascontiguousarray(model.jnt_user[jids, :3].T) if model.nuser_jnt >= 3 else np.zeros((3, 7))
     has_friction = bool(np.any(phi[0] != 0.0))
-    f_arm = data.qfrc_applied[da]  # view
-    friction = kernels.friction
-    friction(v_arm, phi, f_arm)  # compile / load
-    step = kernels.step
-    mj_step = mujoco.mj_step
-    status, reason = "ok", ""
-    max_force = 0.0
-    stopped_by_callback = False
-    p, R, J, nle = terms(q_arm, v_arm)
-    Minv = minv(q_arm)
-    step(-1, p, R, J, nle, Minv, q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws)  # compile / load
+    has_mouth = mouth_site >= 0
+    damping = {"sqrt2k": np.sqrt(2.0) * sqrtK, "2sqrtk": 2.0 * sqrtK}.get(cs["rule"], sqrtK)
+    tab, ws, iws = kernels.pack_episode(
+        P, matrix_from_quat(Q).reshape(n, 9), V6, Kref, damping, noise_p, noise_R,
+        {"q_null": q_null, "effort_limit": kin.effort_limit, "k_null": cs["k_null"], "d_null": cs["d_null"],
+         "zeta": cs["zeta"], "max_p": cs["max_p"], "max_o": cs["max_o"], "small": _SMALL_ANGLE,
+         "q_lo": kin.lower + cs["limit_margin"], "q_hi": kin.upper - cs["limit_margin"],
+         "k_lim": cs["limit_stiffness"], "dtau": cs["rate"] * dt, "dt": dt, "every": cs["every"],
+         "rotvec": cs["mode"] == "rotvec", "inertia": cs["rule"] == "inertia",
+         "kinematic_null": cs["kinematic_null"], "mouth": has_mouth, "friction": has_friction,
+         "tank": cs["tank"]},
+    )
+    buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
+    f6 = np.zeros(6)
 
+    # Hot loop (METHOD.md §6b). Without callback, perturbation or progress bar, kernels.run steps
+    # the episode in compiled code (the arm's model terms, the control step, friction, MuJoCo's
+    # mj_step) and returns to Python only on a step with contacts or active joint limits, or at a
+    # stop. Otherwise this loop calls the same compiled control step and mj_step per row. The
+    # arm's qpos / qvel / ctrl / qfrc_applied and the mouth site are views into MuJoCo's arrays.
+    # tests/test_rollout.py compares the result with a plain reference loop.
+    q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
+    f_arm = data.qfrc_applied[da]  # view
+    if has_mouth:
+        mouth_pos, mouth_mat = data.site_xpos[mouth_site], data.site_xmat[mouth_site]
+    else:  # no bottle: the kernel ignores them (I_MOUTH = 0)
+        mouth_pos, mouth_mat = np.zeros(3), np.zeros(9)
+    dyn = kin.chain_parameters()
+    Minv = np.zeros((7, 7))
+    state = (q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
+    kernels.friction(v_arm, phi, np.zeros(7))  # compile / load
+    kernels.control(-1, *state)
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
+    native = callback is None and perturbation is None and bar is None
+    if native:
+        lib, sizes = kernels.native_stepper(model, data)
+        loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
+        kernels.run(n, n, *loop_args)  # compile / load (no row)
+    friction, control, mj_step = kernels.friction, kernels.control, mujoco.mj_step
+    status, reason = "ok", ""
+    max_force = 0.0
+    stopped_by_callback = False
 
     t_start, cpu_start = time.perf_counter(), time.thread_time()
     n_done = n
     stepped = True  # the last executed row went through mj_step (its mouth state is after it)
-    for i in range(n):
-        p, R, J, nle = terms(q_arm, v_arm)
-        if i % every == 0:
-            Minv = minv(q_arm)
-        code = step(i, p, R, J, nle, Minv, q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws)
-        if code:
+    i = 0
+    while i < n:
+        if native:
+            i, code = kernels.run(i, n, *loop_args)
+            if code == kernels.DONE:
+                break
+            if code == kernels.EVENT and (sizes[0] != data.ncon or sizes[3] != data.nl):
+                raise RuntimeError(f"vicdmp._kernels: mjData sizes read as {sizes.tolist()}, "
+                                   f"the bindings say ncon {data.ncon}, nl {data.nl}")
+        else:
+            code = control(i, *state)
+            if code == kernels.OK:
+                if has_friction:
+                    friction(v_arm, phi, f_arm)
+                if perturbation is not None:
+                    perturbation.before(i, data)
+                mj_step(model, data)
+                if perturbation is not None:
+                    perturbation.after(i, data)
+        if code not in (kernels.OK, kernels.EVENT):
             status, reason = _stop_reason(code, tab[i], t_all[i])
             n_done, stepped = i + 1, False
             break
-        if has_friction:
-            friction(v_arm, phi, f_arm)
-        if perturbation is not None:
-            perturbation.before(i, data)
-        mj_step(model, data)
-        if perturbation is not None:
-            perturbation.after(i, data)
         if data.ncon:
             fc = _bottle_contacts(model, data, bottle, cups, table, f6)
             if fc is not None:
@@ -494,6 +475,7 @@ def run_episode(
             stopped_by_callback = True
             n_done = i + 1
             break
+        i += 1
     wall = time.perf_counter() - t_start
     cpu = time.thread_time() - cpu_start
     if bar is not None:
@@ -503,32 +485,18 @@ def run_episode(
         tab[n_done - 1, kernels.C_AXZ] = mouth_mat[6]
 
     rows = slice(0, n_done)
-    out = tab[rows]
+    out = kernels.unpack_log(tab[rows])
     q_act = np.empty((n_done, 4))
-    kernels.quat_from_rows(out, kernels.C_R, q_act)
+    kernels.quat_from_rows(tab[rows], kernels.C_R, q_act)
     q_act = align_sign(q_act, Q[rows])
     cols = np.concatenate(
-        [
-            t_all[rows, None],
-            P[rows],
-            Q[rows],
-            out[:, kernels.C_P : kernels.C_P + 3],
-            q_act,
-            out[:, kernels.C_E : kernels.C_E + 6],
-            out[:, kernels.C_K : kernels.C_K + 6],
-            out[:, kernels.C_Q : kernels.C_Q + 7],
-            out[:, kernels.C_TAU : kernels.C_TAU + 7],
-            buf_f[rows],
-            out[:, kernels.C_MOUTH : kernels.C_MOUTH + 3],
-            np.arccos(np.clip(out[:, kernels.C_AXZ], -1.0, 1.0))[:, None],
-        ],
+        [t_all[rows, None], P[rows], Q[rows], out["p"], q_act, out["e"], out["k"], out["q"], out["tau"],
+         buf_f[rows], out["mouth"], np.arccos(np.clip(out["axis_z"], -1.0, 1.0))[:, None]],
         axis=1,
     )
     df = pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False)  # cols is fresh: no second copy
-    df["saturated"] = out[:, kernels.C_SAT] != 0.0
-    df["e_inj"] = out[:, kernels.C_EINJ]
-    df["e_diss"] = out[:, kernels.C_EDIS]
-    df["tank"] = out[:, kernels.C_TANK]
+    for name in ("saturated", "e_inj", "e_diss", "tank"):
+        df[name] = out[name]
     if perturbation is not None:
         for name, values in perturbation.log_columns(n_done).items():
             df[name] = values
