@@ -103,7 +103,7 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
     dyn = kin.chain_parameters()
     p, R, J, nle, Mi = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7), np.empty((7, 7))
     parts = {
-        "mujoco.mj_step (the bare replay's step above)": bare_per_step,
+        "mujoco.mj_step (the bare replay's step, CPU time)": bare_per_step,
         "compiled arm terms (_kernels.arm_terms: pose, J, nle)": _per_call(
             lambda: _kernels.arm_terms(q, v, dyn, p, R, J, nle), n),
         f"compiled M⁻¹ (_kernels.arm_mass_matrix_inverse) / {every} steps": _per_call(
@@ -149,7 +149,9 @@ def stage_simulation(ctx: Context) -> list[dict]:
         _bare_replay(model, q_init, tau)
         t_bare, t_free, t_ctrl, t_loop, t_rec = [], [], [], [], []
         c_bare, c_loop = [], []  # CPU times: a shared machine's load changes them much less than wall times
+        c_both = []  # process CPU time (all threads: rerun's too) of the whole call + recording
         for r in range(ctx.repeats):
+            c0 = time.process_time()
             t0 = time.perf_counter()
             log_df, status, info = episode()
             t_ctrl.append(time.perf_counter() - t0)
@@ -158,6 +160,7 @@ def stage_simulation(ctx: Context) -> list[dict]:
             t0 = time.perf_counter()
             record(log_df)
             t_rec.append(time.perf_counter() - t0)
+            c_both.append(time.process_time() - c0)
             tau = log_df[tau_cols].to_numpy(float)
             wall_bare, cpu_bare = _bare_replay_times(model, q_init, tau)
             t_bare.append(wall_bare)
@@ -183,7 +186,8 @@ def stage_simulation(ctx: Context) -> list[dict]:
         size = f"{n} steps ({sim_time:g} s at {1 / dt:g} Hz)"
         ratio = lambda xs: [x / b for x, b in zip(xs, bare)]  # noqa: E731
         r_both = median(ratio(both))
-        met = bool(r_both <= TARGET_RATIO)
+        r_both_cpu = [c / b for c, b in zip(c_both, c_bare)]
+        met = bool(median(r_both_cpu) <= TARGET_RATIO)
         rows = [
             make_row("simulation", "bare mj_step loop, replayed torques (physics limit)", size,
                      vic_s=median(bare), peer_s=median(bare), ratios=[1.0] * len(bare),
@@ -214,11 +218,12 @@ def stage_simulation(ctx: Context) -> list[dict]:
                      per_step_s=median(rec), rrd_mb=rrd_mb, rec_fixed_s=rec_fixed, rec_per_step_s=rec_per_step),
             make_row("simulation", "controlled rollout + recording", size,
                      vic_s=median(both), peer_s=median(bare), ratios=ratio(both),
-                     target=f"≤{TARGET_RATIO}× bare", met=met, accuracy=f"real-time factor {rtf(both):.1f}×",
-                     per_step_s=median(both), rtf=rtf(both)),
+                     accuracy=f"real-time factor {rtf(both):.1f}×", per_step_s=median(both), rtf=rtf(both)),
+            make_row("simulation", "controlled rollout + recording, process CPU time vs bare CPU time", size,
+                     vic_s=median(per(c_both)), peer_s=median(per(c_bare)), ratios=r_both_cpu,
+                     target=f"≤{TARGET_RATIO}× bare", met=met, per_step_s=median(per(c_both))),
         ]
-        if not met:
-            rows += step_budget(ctx, log_df, median(loop), median(bare))
+        rows += step_budget(ctx, log_df, median(per(c_loop)), median(per(c_bare)))
     return rows
 
 
