@@ -1,16 +1,20 @@
-"""Compiled (numba) body of the 1 kHz control step of :func:`vicdmp.rollout.run_episode`.
+"""Compiled (numba) 1 kHz loop of :func:`vicdmp.sim.rollout.run_episode`.
 
-One call per control step does everything between pinocchio's kinematics and
-``mj_step``: the pose error (:func:`vicdmp.control.pose_error_matrix`), the
+:func:`run` steps an episode without Python: per row the payload-free arm's model
+terms (:func:`arm_terms`, :func:`arm_mass_matrix_inverse`: pinocchio's model,
+compiled), the control step, the joint friction and MuJoCo's own ``mj_step``
+(called through its C address, :func:`native_stepper`); it returns to Python on a
+step with contacts or active joint limits, or at a stop. :func:`step` is the
+control step: the pose error (:func:`vicdmp.sim.control.pose_error_matrix`), the
 divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
-inertia-rule damping of :func:`vicdmp.control.inertia_damping`), the impedance,
-feed-forward and null-space torque (:func:`vicdmp.control.vic_torque`), the
+inertia-rule damping of :func:`vicdmp.sim.control.inertia_damping`), the impedance,
+feed-forward and null-space torque (:func:`vicdmp.sim.control.vic_torque`), the
 torque-rate limit, the
 saturation clip, the log row and the write of ``ctrl``, and the energy bookkeeping
 of the stiffness change and the damping with the optional energy tank. The maths is that of
-:mod:`vicdmp.control` (the plain reference); tests/test_rollout.py checks the
-rollout against a loop built from those functions.
+:mod:`vicdmp.sim.control` (the plain reference); tests/test_rollout.py checks the
+rollout against a loop built from those functions and pinocchio's terms.
 
 Why compiled: on 6×7 arrays every numpy call costs ~0.3-1 µs whatever its size,
 so the step was ~17 µs of interpreter and call overhead for < 1 µs of
@@ -543,7 +547,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
 
 @_jit
 def friction(v, phi, out):  # pragma: no cover - compiled
-    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.scene.joint_friction`), into ``out``."""
+    """Passive joint torque −τ_f(v) of the sigmoid friction (:func:`vicdmp.sim.scene.joint_friction`), into ``out``."""
     for j in range(v.shape[0]):
         a, b, c = phi[0, j], phi[1, j], phi[2, j]
         out[j] = a / (1.0 + math.exp(-b * c)) - a / (1.0 + math.exp(-b * (v[j] + c)))
@@ -591,7 +595,7 @@ def quat_from_rows(rows: np.ndarray, c0: int, out: np.ndarray) -> None:  # pragm
 def quat_dmp_integrate(qg, q0, eta0, F, dts, ab, a, tau, small, Q, E, Ed):  # pragma: no cover - compiled
     """Euler / exponential-map integration of the quaternion DMP (Ude 2014) on a grid: fills Q, E, Ed.
 
-    The loop of :meth:`vicdmp.dmp.QuaternionDMP.rollout`, compiled: the same
+    The loop of :meth:`vicdmp.learn.dmp.QuaternionDMP.rollout`, compiled: the same
     expressions in the same order as :func:`vicdmp.quaternion.qlog_mul_conj1`
     and :func:`~vicdmp.quaternion.qexp_mul1` (``small`` = their small-angle
     threshold), so the result equals the interpreted loop's to rounding.
@@ -714,7 +718,7 @@ def _chain(q, dyn, oR, op):
 def arm_terms(q, v, dyn, p, R, J, nle):
     """EE pose p (3,), R (3, 3), Jacobian J (6, 7) and nle (7,) of the payload-free arm, written in place.
 
-    The quantities of :meth:`vicdmp.kinematics.PandaKinematics.controller_terms`.
+    The quantities of :meth:`vicdmp.sim.kinematics.PandaKinematics.controller_terms`.
     """
     oR = np.empty((7, 3, 3))
     op = np.empty((7, 3))

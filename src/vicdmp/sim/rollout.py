@@ -3,9 +3,9 @@
 Each control step reads the arm's joint state from MuJoCo, computes the
 payload-free kinematics, gravity and Coriolis terms of pinocchio's model (never
 MuJoCo's ``qfrc_bias``, which would include the bottle; compiled from the model's
-parameters, :meth:`vicdmp.kinematics.PandaKinematics.chain_parameters`, equal to
-pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.control`,
-writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.scene.joint_friction`,
+parameters, :meth:`vicdmp.sim.kinematics.PandaKinematics.chain_parameters`, equal to
+pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.sim.control`,
+writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.sim.scene.joint_friction`,
 unknown to the controller) and calls MuJoCo's ``mj_step``, all in compiled code
 (:func:`vicdmp._kernels.run`) that returns to Python only on steps with contacts or
 active joint limits. Divergence
@@ -37,7 +37,7 @@ column                                 meaning
 ``e_diss``                             energy the controller's damping dissipated over the step, ėᵀ D ė dt, J
 ``tank``                               energy tank level after the step, J (NaN without the tank)
 ``f_ext_x, f_ext_y, f_ext_z``          only with a perturbation: external force on the robot, N (base frame);
-                                       also ``w_ext`` and ``obst_*`` (:mod:`vicdmp.perturbation`)
+                                       also ``w_ext`` and ``obst_*`` (:mod:`vicdmp.sim.perturbation`)
 =====================================  =============================================
 """
 
@@ -54,7 +54,7 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import _kernels as kernels
-from vicdmp.control import (
+from vicdmp.sim.control import (
     _SMALL_ANGLE,
     DAMPED_VELOCITIES,
     DAMPING_RULES,
@@ -64,7 +64,7 @@ from vicdmp.control import (
 )
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
-from vicdmp.scene import arm_indices, scene_ids
+from vicdmp.sim.scene import arm_indices, scene_ids
 
 __all__ = [
     "LOG_COLUMNS",
@@ -151,7 +151,7 @@ def start_at_pose(model: mujoco.MjModel, data: mujoco.MjData, kin, p, quat, q_se
     Parameters
     ----------
     model, data : mujoco.MjModel, mujoco.MjData
-    kin : vicdmp.kinematics.PandaKinematics
+    kin : vicdmp.sim.kinematics.PandaKinematics
     p : array_like, shape (3,)
         TCP position, m.
     quat : array_like, shape (4,)
@@ -275,8 +275,8 @@ def run_episode(
     Parameters
     ----------
     model : mujoco.MjModel
-        Scene from :func:`vicdmp.scene.build_model`; its timestep is the control period.
-    kin : vicdmp.kinematics.PandaKinematics
+        Scene from :func:`vicdmp.sim.scene.build_model`; its timestep is the control period.
+    kin : vicdmp.sim.kinematics.PandaKinematics
         Payload-free model used by the controller.
     reference : mapping
         ``t`` (n,) s at the control rate, ``P`` (n, 3) m, ``V`` (n, 3) m/s,
@@ -284,7 +284,7 @@ def run_episode(
         ``K`` (n, 6) stiffness (N/m ×3, N·m/rad ×3).
     controller_cfg : mapping
         config.yaml ``controller`` (a ``profile`` of its ``profiles`` applied first,
-        :func:`vicdmp.control.resolve_controller`): damping, zeta, orientation_error,
+        :func:`vicdmp.sim.control.resolve_controller`): damping, zeta, orientation_error,
         damped_velocity (``error`` default | ``absolute``), torque_rate_limit (N·m/s, null: off),
         nullspace_projector (``dynamic`` default | ``kinematic``),
         nullspace {stiffness, damping, posture (optional, default q_init)},
@@ -305,7 +305,7 @@ def run_episode(
         noise on the TCP pose the controller measures, and the ``seed`` of its
         generator. The log keeps the true pose (``p_*``, ``q_*``); its ``e_*``
         columns are the errors the controller saw.
-    perturbation : vicdmp.perturbation.Perturbation, optional
+    perturbation : vicdmp.sim.perturbation.Perturbation, optional
         External push or moving body: ``before(i, data)`` before every ``mj_step``,
         ``after(i, data)`` after it; its ``log_columns(n)`` are appended to the log.
 
@@ -377,7 +377,7 @@ def run_episode(
             nrng = np.random.default_rng(measurement_noise.get("seed"))
             noise_p = sp * nrng.standard_normal((n, 3))
             noise_R = matrix_from_quat(quat_from_rotvec(so * nrng.standard_normal((n, 3)))).reshape(n, 9)
-    # Joint friction (vicdmp.scene.joint_friction): the sigmoid of each arm joint, parameters in
+    # Joint friction (vicdmp.sim.scene.joint_friction): the sigmoid of each arm joint, parameters in
     # jnt_user, applied as a passive torque from the current velocity before every mj_step.
     # Unknown to the controller, as on the real robot.
     jids = [int(model.dof_jntid[k]) for k in range(da.start, da.stop)]
