@@ -968,8 +968,9 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
 
     Parameters
     ----------
-    lib : ndarray, shape (3,), int64
-        Addresses of MuJoCo's ``mj_step``, the ``mjModel`` and the ``mjData`` (:func:`native_stepper`).
+    lib : ndarray, shape (4,), int64
+        Addresses of MuJoCo's ``mj_step`` and ``mj_contactForce``, the ``mjModel`` and the ``mjData``
+        (:func:`native_stepper`).
     q, v, ctrl, f_arm, mouth_pos, mouth_mat : ndarray
         Views of the ``mjData``'s arrays (qpos, qvel, ctrl, qfrc_applied of the arm; the mouth site).
     phi : ndarray, shape (3, 7)
@@ -992,7 +993,7 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
             return i, code
         if iws[I_FRICTION] != 0:
             friction(v, phi, f_arm)
-        _call_model_data(lib[0], lib[1], lib[2])
+        _call_model_data(lib[0], lib[2], lib[3])
         if sizes[0] != 0 or sizes[3] != 0:
             return i, EVENT
     return n - 1, DONE
@@ -1051,9 +1052,10 @@ def _sizes_offset() -> int:
 
 
 def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
-    """Addresses for :func:`run` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
+    """Addresses for :func:`run` / :func:`bottle_contacts` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
 
-    ``mj_step`` is taken from the libmujoco the ``mujoco`` bindings loaded (the same
+    Returns ``lib`` = addresses of ``mj_step``, ``mj_contactForce``, the model and the data
+    (int64), and the sizes view (int32, 5). The functions are taken from the libmujoco the ``mujoco`` bindings loaded (the same
     library, so the same function as ``mujoco.mj_step``); ``model._address`` and
     ``data._address`` are the bindings' C pointers.
     """
@@ -1066,7 +1068,90 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
     libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
     if not libs:
         raise RuntimeError("vicdmp._kernels: libmujoco not found next to the mujoco bindings")
-    fn = ctypes.cast(ctypes.CDLL(libs[0]).mj_step, ctypes.c_void_p).value
-    lib = np.array([fn, model._address, data._address], dtype=np.int64)
+    mj = ctypes.CDLL(libs[0])
+    lib = np.array([ctypes.cast(fn, ctypes.c_void_p).value for fn in (mj.mj_step, mj.mj_contactForce)]
+                   + [model._address, data._address], dtype=np.int64)
     sizes = np.ctypeslib.as_array((ctypes.c_int32 * 5).from_address(data._address + _sizes_offset()))
     return lib, sizes
+
+
+@intrinsic
+def _call_contact_force(typingctx, fn, model, data, j, out):
+    """Call ``void mj_contactForce(const mjModel*, const mjData*, int id, mjtNum result[6])`` at address ``fn``."""
+    if not (all(isinstance(t, types.Integer) for t in (fn, model, data, j)) and isinstance(out, types.Array)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [vp, vp, i32, ir.DoubleType().as_pointer()])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        arr = context.make_array(signature.args[4])(context, builder, args[4])
+        builder.call(f, [builder.inttoptr(args[1], vp), builder.inttoptr(args[2], vp),
+                         builder.trunc(args[3], i32), arr.data])
+        return context.get_dummy_value()
+
+    return types.void(fn, model, data, j, out), codegen
+
+
+@_jit
+def bottle_contacts(lib, geom, frame, kind, out):
+    """Norms of the net contact force on the bottle (all, with cups, with the table), N, into ``out``.
+
+    Parameters
+    ----------
+    lib : ndarray, shape (4,), int64
+        :func:`native_stepper`'s addresses (``mj_contactForce`` is the second).
+    geom : ndarray, shape (ncon, 2), int32
+        The contacts' geom pairs (``data.contact.geom``).
+    frame : ndarray, shape (ncon, 9)
+        Their contact frames (``data.contact.frame``, rows: normal, tangents).
+    kind : ndarray, shape (ngeom,), int64
+        Per geom: 1 bottle, 2 cup, 3 table, 0 anything else.
+
+    Returns
+    -------
+    bool
+        False (and ``out`` untouched) if no contact involves the bottle. The arithmetic is
+        :func:`vicdmp.sim.rollout._bottle_contacts`' (its plain reference).
+    """
+    f6 = np.empty(6)
+    tot = np.zeros(3)
+    cup = np.zeros(3)
+    tab = np.zeros(3)
+    hit = False
+    for j in range(geom.shape[0]):
+        g1, g2 = geom[j, 0], geom[j, 1]
+        if kind[g1] == 1:  # the force acts from geom1 on geom2: on the bottle it is reversed
+            other, sign = g2, -1.0
+        elif kind[g2] == 1:
+            other, sign = g1, 1.0
+        else:
+            continue
+        hit = True
+        _call_contact_force(lib[1], lib[2], lib[3], j, f6)
+        for a in range(3):
+            fa = sign * (frame[j, a] * f6[0] + frame[j, 3 + a] * f6[1] + frame[j, 6 + a] * f6[2])
+            tot[a] += fa
+            if kind[other] == 2:
+                cup[a] += fa
+            elif kind[other] == 3:
+                tab[a] += fa
+    if hit:
+        out[0] = math.sqrt(tot[0] * tot[0] + tot[1] * tot[1] + tot[2] * tot[2])
+        out[1] = math.sqrt(cup[0] * cup[0] + cup[1] * cup[1] + cup[2] * cup[2])
+        out[2] = math.sqrt(tab[0] * tab[0] + tab[1] * tab[1] + tab[2] * tab[2])
+    return hit
+
+
+def load_bottle_contacts(lib: np.ndarray, ngeom: int) -> None:
+    """Compile or load :func:`bottle_contacts` for both layouts of the bindings' contact views.
+
+    ``data.contact.geom`` / ``.frame`` are strided views into MuJoCo's contact structs:
+    contiguous for one contact, not for several (two numba specialisations). Called with
+    no geom marked as the bottle, so MuJoCo is not called.
+    """
+    none = np.zeros(ngeom, dtype=np.int64)
+    out = np.zeros(3)
+    bottle_contacts(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), none, out)
+    bottle_contacts(lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], none, out)

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "qmul",
@@ -223,6 +222,8 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     shape = R.shape[:-2]
+    from scipy.spatial.transform import Rotation  # scipy (~0.25 s to import) only where it is used
+
     q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=True)
     return wxyz_from_xyzw(q).reshape(*shape, 4)
 

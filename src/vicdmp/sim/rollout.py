@@ -358,8 +358,6 @@ def run_episode(
     qa, da, aa = _arm_slice(qa, "qpos addresses"), _arm_slice(da, "dof addresses"), _arm_slice(aa, "actuators")
     set_arm_state(model, data, q_init)
     ids = scene_ids(model)
-    bottle = set(ids["bottle_geoms"].tolist())
-    cups = set(ids["cup_geoms"].tolist())
     table = ids["table_geom"]
     mouth_site = ids["mouth_site"]
 
@@ -396,7 +394,6 @@ def run_episode(
          "tank": cs["tank"]},
     )
     buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
-    f6 = np.zeros(6)
 
     # Hot loop (METHOD.md §6b). Without callback, perturbation or progress bar, kernels.run steps
     # the episode in compiled code (the arm's model terms, the control step, friction, MuJoCo's
@@ -420,9 +417,15 @@ def run_episode(
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
+    lib, sizes = kernels.native_stepper(model, data)
+    kind = np.zeros(model.ngeom, dtype=np.int64)  # for kernels.bottle_contacts
+    kind[ids["cup_geoms"]] = 2
+    if table >= 0:
+        kind[table] = 3
+    kind[ids["bottle_geoms"]] = 1
+    kernels.load_bottle_contacts(lib, model.ngeom)
     native = callback is None and perturbation is None and bar is None
     if native:
-        lib, sizes = kernels.native_stepper(model, data)
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
     friction, control, mj_step = kernels.friction, kernels.control, mujoco.mj_step
@@ -457,10 +460,9 @@ def run_episode(
             n_done, stepped = i + 1, False
             break
         if data.ncon:
-            fc = _bottle_contacts(model, data, bottle, cups, table, f6)
-            if fc is not None:
-                buf_f[i] = fc
-                max_force = max(max_force, fc[0])
+            contact = data.contact
+            if kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i]):
+                max_force = max(max_force, buf_f[i, 0])
         if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
             if limited.any():
@@ -564,7 +566,10 @@ def _arm_slice(idx: np.ndarray, what: str) -> slice:
 
 
 def _bottle_contacts(model, data, bottle: set, cups: set, table: int, f6: np.ndarray):
-    """Norms of the net contact force on the bottle: (all, with cups, with the table), N; None if no contact."""
+    """Norms of the net contact force on the bottle: (all, with cups, with the table), N; None if no contact.
+
+    The plain reference of the compiled :func:`vicdmp._kernels.bottle_contacts` the rollout uses.
+    """
     total = np.zeros(3)
     cup = np.zeros(3)
     tab = np.zeros(3)
