@@ -1,6 +1,6 @@
 """Wall time of the full default workflow on N cores, per rule, per simulate job and per rollout; storage.
 
-    python benchmarks/workflow_time.py [--cores 2] [--trials 20] [--workdir DIR] [--keep]
+    python benchmarks/workflow_time.py [--cores 2] [--trials 20] [--scenarios e1_trans550 ...] [--workdir DIR] [--keep]
 
 Runs `snakemake --cores N` from scratch in a fresh working directory (the
 repository's config.yaml, the project's demonstrations; ``--trials`` and
@@ -50,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--trials", type=int, default=None, help="experiments.trials (default: config.yaml's)")
     ap.add_argument("--max-sim-time", type=float, default=None, help="experiments.max_sim_time, s (default: none)")
+    ap.add_argument("--scenarios", nargs="+", default=None,
+                    help="experiments.selected: run these scenarios only (default: all)")
     ap.add_argument("--workdir", type=Path, default=None, help="where to run (default: a temporary folder)")
     ap.add_argument("--keep", action="store_true", help="keep the working directory")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
@@ -63,8 +65,10 @@ def main(argv: list[str] | None = None) -> int:
         cfg["experiments"]["trials"] = args.trials
     if args.max_sim_time is not None:
         cfg["experiments"]["max_sim_time"] = args.max_sim_time
+    if args.scenarios:
+        cfg["experiments"]["selected"] = list(args.scenarios)
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    n_scenarios = len(cfg["experiments"]["scenarios"])
+    n_scenarios = len(cfg["experiments"].get("selected") or cfg["experiments"]["scenarios"])
     n_rollouts = n_scenarios * cfg["experiments"]["trials"]
     print(f"vicdmp workflow: {n_rollouts} rollouts ({n_scenarios} scenarios × {cfg['experiments']['trials']} trials), "
           f"{args.cores} cores, working directory {wd}")
