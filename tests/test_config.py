@@ -117,7 +117,7 @@ def test_each_enum_is_spelled_once_in_the_schema():
     ("experiments.scenarios.e2_left.goal_scaling", "spacial",
      "expected one of ['goal', 'none', 'spatial'], got 'spacial'; did you mean 'spatial'?"),
     ("controller.profiles.franka.damping", "2sqrt",
-     "controller.profiles.franka.damping: expected one of ['inertia', 'sqrt2k', '2sqrtk'], got '2sqrt'"),
+     "controller.profiles.franka.damping: expected one of ['sqrt2k', '2sqrtk', 'inertia'], got '2sqrt'"),
     ("robot.integrator", "implicit_fast", "did you mean 'implicitfast'?"),
 ])
 def test_a_bad_value_names_its_key_and_what_was_expected(path, value, words):

@@ -94,7 +94,7 @@ def scenario_config(wildcards):
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     scenarios = config["experiments"]["scenarios"]
     exp["scenarios"] = {wildcards.scenario: scenarios[wildcards.scenario]}
-    base = scenarios[wildcards.scenario].get("base")
+    base = scenarios[wildcards.scenario]["base"] if "base" in scenarios[wildcards.scenario] else None
     if base in scenarios:  # a perturbed scenario repeats its base's trials
         exp["scenarios"][base] = scenarios[base]
     # the thresholds of the sensitivity table are the metrics' business: editing them reruns no rollout

@@ -21,7 +21,7 @@ definitions:
   stiffness_variant: {enum: [std, authors]}
   integrator: {enum: [implicitfast, euler, implicit, rk4]}
   self_collision: {enum: [srdf, "off", all]}
-  damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+  damping: {enum: [sqrt2k, 2sqrtk, inertia]}
   orientation_error: {enum: [rotvec, quatvec]}
   damped_velocity: {enum: [error, absolute]}
   nullspace_projector: {enum: [dynamic, kinematic]}

@@ -12,6 +12,7 @@ from typing import Any, Mapping
 import numpy as np
 
 import vicdmp
+from vicdmp.config import enum
 from vicdmp.errors import InputError
 from vicdmp.fileio import load_npz, save_npz
 from vicdmp.quaternion import _SMALL as _SMALL_ANGLE
@@ -24,9 +25,9 @@ log = logging.getLogger(__name__)
 
 #: How a rollout's pose follows new goals (see ExtendedDMP.rollout): the paper's per-axis
 #: forcing-term scaling, none, or spatial (one rotation and one uniform scale).
-GOAL_SCALINGS = ("goal", "none", "spatial")
+GOAL_SCALINGS = enum("goal_scaling")
 #: How the stiffness profile follows new start and goal values (see ExtendedDMP.rollout).
-STIFFNESS_SCALINGS = ("goal", "none", "range")
+STIFFNESS_SCALINGS = enum("stiffness_scaling")
 
 #: Version of the skill.npz layout written by :meth:`ExtendedDMP.save`.
 FORMAT_VERSION = 1

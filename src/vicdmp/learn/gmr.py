@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 from sklearn.mixture import GaussianMixture
 
+from vicdmp.config import enum
 from vicdmp.errors import InputError
 from vicdmp.quaternion import qexp, qmul, qnormalize
 
@@ -17,7 +18,7 @@ __all__ = ["fit_gmm", "gmr", "encode", "GMR_MODES"]
 log = logging.getLogger(__name__)
 
 #: Values of the ``gmr.mode`` config key.
-GMR_MODES = ("joint", "per_dim")
+GMR_MODES = enum("gmr_mode")
 
 _POS_COLS = ("px", "py", "pz")
 _TAN_COLS = ("ux", "uy", "uz")
@@ -232,18 +233,18 @@ def encode(
     back exactly (an affine map of a Gaussian), so every returned array, the
     stored mixtures included, is in the original units (s, m, rad).
     """
-    mode = params.get("mode", "joint")
+    mode = params["mode"]
     if mode not in GMR_MODES:
         raise ValueError(f"gmr.mode: expected one of {GMR_MODES}, got {mode!r}")
-    rate = float(params.get("rate", 1000.0))
+    rate = float(params["rate"])
     if not rate > 0:
         raise ValueError(f"gmr.rate: expected > 0 Hz, got {rate}")
-    n_components = int(params.get("n_components", 6))
+    n_components = int(params["n_components"])
     fit_kw = dict(
         n_components=n_components,
-        reg_covar=float(params.get("reg_covar", 1e-6)),
-        n_init=int(params.get("n_init", 3)),
-        max_iter=int(params.get("max_iter", 500)),
+        reg_covar=float(params["reg_covar"]),
+        n_init=int(params["n_init"]),
+        max_iter=int(params["max_iter"]),
     )
     missing = [c for c in ("t", *_POS_COLS, *_TAN_COLS) if c not in tangent_df.columns]
     if missing:

@@ -14,13 +14,14 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from vicdmp.config import enum
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, make_continuous, qconj, qexp, qlog, qmul, quat_mean
 
 __all__ = ["CHARTS", "reference_orientation", "to_tangent", "from_tangent", "continuous_per_demo", "tangent_table"]
 
 #: Choices of the chart's reference orientation (config logmap.chart).
-CHARTS = ("mean", "first", "identity")
+CHARTS = enum("chart")
 
 _Q = ["qw", "qx", "qy", "qz"]
 

@@ -8,6 +8,7 @@ from typing import Any, Mapping
 import numpy as np
 import pandas as pd
 
+from vicdmp.config import enum
 from vicdmp.columns import SPREAD, STIFFNESS
 
 __all__ = ["stiffness_indicator", "stiffness_profiles", "validate_bounds", "column_units", "VARIANTS"]
@@ -15,7 +16,7 @@ __all__ = ["stiffness_indicator", "stiffness_profiles", "validate_bounds", "colu
 log = logging.getLogger(__name__)
 
 #: Values of the ``stiffness.variant`` config key.
-VARIANTS = ("std", "authors")
+VARIANTS = enum("stiffness_variant")
 
 _ROT_SPREAD = "rad of tangent coords u = log(q * q̄_ref) (half the rotation angle)"
 

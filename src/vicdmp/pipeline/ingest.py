@@ -40,7 +40,7 @@ def run(demo_dir: str | os.PathLike, out: str | os.PathLike, params: Mapping[str
         int(params["min_samples"]),
         float(params["quat_norm_tol"]),
         float(params["rot_orth_tol"]),
-        pattern=params.get("pattern"),
+        pattern=params["pattern"],
     )
     meta = {
         "units": UNITS,

@@ -48,7 +48,7 @@ def scenario_view(config: Mapping, scenario: str) -> dict:
     exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
     scenarios = config["experiments"]["scenarios"]
     exp["scenarios"] = {scenario: scenarios[scenario]}
-    base = scenarios[scenario].get("base")
+    base = scenarios[scenario]["base"] if "base" in scenarios[scenario] else None
     if base in scenarios:  # a perturbed scenario repeats its base's trials
         exp["scenarios"][base] = scenarios[base]
     if "success" in exp:  # the sensitivity grid is the metrics' business
@@ -84,7 +84,7 @@ def check_skill(skill: ExtendedDMP, skill_path: str | os.PathLike, config: Mappi
 
 def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
     """Every phase of experiments.phases must start inside the rollout [0, t_end) s."""
-    for name, (a, _b) in dict(exp.get("phases") or {}).items():
+    for name, (a, _b) in exp["phases"].items():
         if a is not None and float(a) >= t_end:
             raise InputError(
                 f"experiments.phases.{name}: starts at {a} s, but a rollout of {skill_path} ends at {t_end:g} s "
@@ -103,7 +103,7 @@ def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dic
     lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
     mass = np.diag(lam).copy()
     K = np.asarray(reference["K"], dtype=float)
-    D = damping_profile(K, controller["damping"], float(controller.get("zeta", 1.0)), mass)
+    D = damping_profile(K, controller["damping"], float(controller["zeta"]), mass)
     r = kronander_billard(np.asarray(reference["t"], float), K, D, mass)
     return {"ok": r["ok"], "n_violations": int(r["n_violations"].sum()),
             "margin_min": float(np.min(r["margin"])), "alpha_lo": r["alpha_lo"].tolist(),
@@ -124,7 +124,7 @@ class _Job:
         self.kin = PandaKinematics.from_config(config["robot"])
         self.references: dict = {}
         self._models: dict = {}
-        dtype = config["experiments"].get("log_dtype", "float32")
+        dtype = config["experiments"]["log_dtype"]
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
         self.compact = dtype == "float32"
@@ -210,21 +210,21 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     sc = resolve_scenario(config, scenario, trial)
     reference, made = reference_for(job.skill, config, sc, job.references)
     exp = config["experiments"]
-    if exp.get("max_sim_time") is None:
-        _check_phases(exp, float(reference["t"][-1]) + float(exp.get("hold", 0.0)), job.skill_path)
+    if exp["max_sim_time"] is None:
+        _check_phases(exp, float(reference["t"][-1]) + float(exp["hold"]), job.skill_path)
     provenance = {"skill_sha256": job.skill_sha256, "config_sha256": job.config_sha256(scenario)}
     scene = trial_scene(config["scene"], sc)  # the cups where this trial placed them
     pert = sc.perturbation
     obstacle = pert if pert is not None and pert["kind"] == "body" else None
     model = job.model_for(scene, sc.bottle, obstacle)
     # The experiments' IK seed (their start posture, held in the null space), else robot.q_home.
-    seed = config["experiments"].get("q_seed")
+    seed = config["experiments"]["q_seed"]
     q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
     if q_seed.shape != (7,):
         raise InputError(f"experiments.q_seed: expected 7 joint angles in rad or null, got {seed!r}")
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
-    hold = float(exp.get("hold", 0.0)) if exp.get("max_sim_time") is None else 0.0
+    hold = float(exp["hold"]) if exp["max_sim_time"] is None else 0.0
     noise = {
         "position": sc.position_noise,
         "orientation": sc.orientation_noise,
@@ -276,7 +276,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         from vicdmp.report.recording import record_rollout  # rerun's import only where a recording is written
 
         record_rollout(out_recording, log_df, model, outcome=outcome, stream=parcels,
-                       recording_name=f"{scenario}/trial{trial}", **config.get("recording", {}))
+                       recording_name=f"{scenario}/trial{trial}", **config["recording"])
     with atomic_path(out_outcome) as tmp:
         tmp.write_text(json.dumps(outcome, indent=1, sort_keys=True, default=float))
     log.info("%s trial %d: status %s, success %s (%s)", scenario, trial, status, outcome["success"], outcome["reason"])

@@ -27,8 +27,8 @@ def run(inp: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any
     missing = [k for k in ("t", "Sigma_p", "Sigma_u") if k not in gmr_result]
     if missing:
         raise InputError(f"{inp}: missing arrays {missing} (expected the gmr stage's output)")
-    variant = params.get("variant", "std")
-    df = stiffness_profiles(gmr_result, params.get("translation"), params.get("rotation"), variant)
+    variant = params["variant"]
+    df = stiffness_profiles(gmr_result, params["translation"], params["rotation"], variant)
     meta = {
         "units": column_units(variant),
         "variant": variant,

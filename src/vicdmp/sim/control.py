@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from vicdmp.config import enum
 from vicdmp.quaternion import qconj, qmul
 
 __all__ = [
@@ -35,14 +36,14 @@ __all__ = [
     "resolve_controller",
 ]
 
-ORIENTATION_ERRORS = ("rotvec", "quatvec")
-DAMPING_RULES = ("sqrt2k", "2sqrtk", "inertia")
+ORIENTATION_ERRORS = enum("orientation_error")
+DAMPING_RULES = enum("damping")
 #: What the damping acts on: ``error`` the twist error V_d − J q̇, ``absolute`` the
 #: measured twist −J q̇ (Franka's Cartesian impedance example).
-DAMPED_VELOCITIES = ("error", "absolute")
+DAMPED_VELOCITIES = enum("damped_velocity")
 #: Null-space projector of the posture torque: ``dynamic`` I − Jᵀ Λ J M⁻¹ (dynamically
 #: consistent, Khatib 1987), ``kinematic`` I − Jᵀ (J Jᵀ)⁻¹ J (Franka's example).
-NULLSPACE_PROJECTORS = ("dynamic", "kinematic")
+NULLSPACE_PROJECTORS = enum("nullspace_projector")
 
 
 def resolve_controller(cfg) -> dict:

@@ -113,9 +113,9 @@ class PandaKinematics:
     def from_config(cls, robot_cfg) -> "PandaKinematics":
         """Build from config.yaml's ``robot`` section (ee_frame, finger_opening, armature)."""
         return cls(
-            ee_frame=str(robot_cfg.get("ee_frame", "panda_hand_tcp")),
-            finger_opening=float(robot_cfg.get("finger_opening", 0.0)),
-            armature=robot_cfg.get("armature"),
+            ee_frame=str(robot_cfg["ee_frame"]),
+            finger_opening=float(robot_cfg["finger_opening"]),
+            armature=robot_cfg["armature"],
         )
 
     # ------------------------------------------------------------------ helpers

@@ -30,12 +30,13 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
+from vicdmp.config import enum
 from vicdmp import columns as col
 from vicdmp.errors import InputError
 
 __all__ = ["PERTURBATION_KINDS", "OBSTACLE", "check_perturbation", "add_obstacle", "Perturbation"]
 
-PERTURBATION_KINDS = ("force", "body")
+PERTURBATION_KINDS = enum("perturbation_kind")
 OBSTACLE = "obstacle"  # body and geom name of the capsule
 PARKED = (0.0, 0.0, -5.0)  # m, where the capsule waits outside its sweep (under the table: it touches nothing)
 

@@ -336,12 +336,12 @@ def replay(
     from vicdmp.sim.scene import build_model
 
     scene = config["scene"]
-    exp = config.get("experiments", {})
+    exp = config["experiments"]
     if variation is None:
         if bottle not in scene["bottles"]:
             raise InputError(f"--bottle: {bottle!r} is not in scene.bottles (have {sorted(scene['bottles'])})")
         bottle_cfg = scene["bottles"][bottle]
-        cup = cup or exp.get("reference_cup", "middle")
+        cup = cup or exp["reference_cup"]
         offset, noise, ctrl_over = np.zeros(7), None, {}
     else:
         bottle_cfg, bottle, cup = variation.bottle, variation.bottle_name, cup or variation.cup
@@ -354,7 +354,7 @@ def replay(
     kin = PandaKinematics.from_config(config["robot"])
     # A workflow scenario's rollout starts from the experiments' posture (experiments.q_seed), as
     # vicdmp.pipeline.simulate does; a bare reference from robot.q_home.
-    seed = exp.get("q_seed") if variation is not None else None
+    seed = exp["q_seed"] if variation is not None else None
     q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + offset, kin.lower + 1e-3, kin.upper - 1e-3)
@@ -379,7 +379,7 @@ def replay(
     write_table(log_df, out_dir / "log.parquet", meta)
     if recording:
         record_rollout(out_dir / "recording.rrd", log_df, model, outcome=outcome, stream=parcels,
-                       recording_name=name, **config.get("recording", {}))
+                       recording_name=name, **config["recording"])
     with atomic_path(out_dir / "outcome.json") as tmp:
         tmp.write_text(json.dumps(outcome, indent=1, sort_keys=True, default=float))
     log.info("%s: status %s, pour %s (%s)", name, status, "succeeded" if outcome["success"] else "failed", outcome["reason"])

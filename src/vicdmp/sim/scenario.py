@@ -50,8 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from vicdmp.config import enum, scenario as scenario_settings
 from vicdmp.learn.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
-from vicdmp.config import scenario as scenario_settings
 from vicdmp.errors import InputError
 from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
@@ -75,7 +75,7 @@ __all__ = [
     "reference_for",
 ]
 
-STIFFNESS_MODES = ("learned", "constant", "generalized", "payload")
+STIFFNESS_MODES = enum("stiffness_mode")
 
 
 @dataclass

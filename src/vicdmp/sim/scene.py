@@ -134,7 +134,7 @@ def friction_parameters(robot_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(fr, Mapping):
         raise ValueError(f"robot.friction: expected a mapping (phi1, phi2, phi3, frictionloss), got {fr!r}")
     phi = np.stack([_vec(_get(fr, k, "robot.friction"), 7, f"robot.friction.{k}") for k in ("phi1", "phi2", "phi3")])
-    loss = np.asarray(fr.get("frictionloss", 0.0), dtype=float)
+    loss = np.asarray(_get(fr, "frictionloss", "robot.friction"), dtype=float)
     loss = np.broadcast_to(loss, (7,)).copy() if loss.ndim == 0 else _vec(loss, 7, "robot.friction.frictionloss")
     if np.any(phi[:2] < 0) or np.any(loss < 0) or not np.all(np.isfinite(loss)):
         raise ValueError("robot.friction: expected phi1, phi2 and frictionloss >= 0")
@@ -182,7 +182,7 @@ def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
     damping = _vec(_get(robot_cfg, "damping", "robot"), 7, "robot.damping")
     if np.any(armature < 0) or np.any(damping < 0):
         raise ValueError("robot.armature, robot.damping: expected values >= 0")
-    opening = float(robot_cfg.get("finger_opening", 0.0))
+    opening = float(_get(robot_cfg, "finger_opening", "robot"))
     if not 0.0 <= opening <= 0.04:
         raise ValueError(f"robot.finger_opening: expected a value in [0, 0.04] m, got {opening}")
 
@@ -252,9 +252,9 @@ def _cups(spec: mujoco.MjSpec, scene_cfg: Mapping, cup_names: Sequence[str]) -> 
     r = float(_get(cup, "radius", "scene.cup"))
     height = float(_get(cup, "height", "scene.cup"))
     wall = float(_get(cup, "wall", "scene.cup"))
-    mass = float(cup.get("mass", 0.2))
-    n_walls = int(cup.get("n_walls", 16))
-    free = bool(cup.get("free", False))
+    mass = float(_get(cup, "mass", "scene.cup"))
+    n_walls = int(_get(cup, "n_walls", "scene.cup"))
+    free = bool(_get(cup, "free", "scene.cup"))
     if not (0 < wall < r and height > wall and n_walls >= 6):
         raise ValueError(f"scene.cup: expected 0 < wall < radius, height > wall, n_walls >= 6, got {dict(cup)}")
     table_h = float(scene_cfg["table"]["height"])
@@ -398,7 +398,7 @@ def build_model(
         raise ValueError(f"robot.timestep: expected a value in (0, 0.01] s, got {dt}")
     spec.option.timestep = dt
     spec.option.gravity = [0.0, 0.0, -float(_get(scene_cfg, "gravity", "scene"))]
-    integrator = str(robot_cfg.get("integrator", "implicitfast"))
+    integrator = str(_get(robot_cfg, "integrator", "robot"))
     integrators = {
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
         "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
@@ -410,7 +410,7 @@ def build_model(
     spec.option.integrator = integrators[integrator]
 
     _robot(spec, robot_cfg)
-    mode = str(robot_cfg.get("self_collision", "srdf"))
+    mode = str(_get(robot_cfg, "self_collision", "robot"))
     if mode == "srdf":
         _self_collision(spec)
     elif mode == "off":
