@@ -612,18 +612,11 @@ def record_rollout(
         ``path``.
     """
     path = Path(path)
-    if not isinstance(log_df, pd.DataFrame) or "t" not in log_df.columns or len(log_df) < 1:
-        raise InputError("log_df: expected a non-empty DataFrame with a column t")
-    if not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise InputError(f"rate_hz: expected a positive rate in Hz, got {rate_hz!r}")
-    t_all = log_df["t"].to_numpy(dtype=float)
-    if t_all.size > 1 and not np.all(np.diff(t_all) > 0):
-        raise InputError("log_df column t: expected strictly increasing times")
+    t_all = _checked_times(log_df, rate_hz)
     jcols = _joint_columns(log_df)
     qpos_addr = _arm_qpos_addresses(model, len(jcols))
     idx = frame_indices(t_all, rate_hz) if t_all.size > 1 else np.array([0])
     t = t_all[idx]
-    n_frames = t.size
     times = [rr.TimeColumn(TIMELINE, duration=t)]
     ccols = _contact_cols(log_df)
     cols = _LogColumns(log_df, {
@@ -639,19 +632,60 @@ def record_rollout(
         "tilt": [["tilt"]],
     })
     cols.set_frames(idx)
+    parcels = stream if isinstance(stream, Parcels) else None
+    stream, landing_t = _liquid_stream(stream, t)
+    series = _time_series(cols, log_df, idx, t, parcels, ccols)
+    target = (outcome or {}).get("target_cup") or (parcels.target if parcels is not None else None)
+    camera = _side_camera(model, log_df, target)
 
-    # --- liquid: in-flight parcels, landings at the time they land, fractions -----------
-    landing_t = None
-    if isinstance(stream, Parcels):
-        parcels = stream
-        points, lengths = parcels.positions_at(t)
-        landing_t = parcels.t0 + parcels.t_flight
-        stream = {"times": t, "points": points, "lengths": lengths, "landing": parcels.landing,
-                  "landing_in_target": parcels.in_cup[parcels.target]}
-    else:
-        parcels = None
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(app_id, send_properties=True)
+        rec.save(tmp, default_blueprint=_blueprint(series, outcome is not None, camera, stiffness_scale)
+                 if blueprint else None)
+        rec.send_recording_name(recording_name or path.stem)
+        _send_static(rec, "/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+        _send_geometry(rec, model, qpos_addr, cols.frames("joints"), times)
+        _send_tcp(rec, cols, idx, times, stiffness_scale)
+        if stream is not None:
+            _send_liquid(rec, stream, landing_t)
+        for ent, (values, names) in series.items():
+            _send_static(rec, ent, rr.SeriesLines(names=list(names)))
+            rec.send_columns(ent, indexes=times,
+                             columns=rr.Scalars.columns(scalars=np.asarray(values, float).reshape(t.size, -1)))
+        _send_perturbation(rec, log_df, model, idx, times)
+        if outcome is not None:
+            _send_outcome(rec, outcome, t, landing_t)
+        rec.flush()
+        rec.disconnect()
+    log.info("record_rollout: %s, %d frames at %g Hz", path, len(t), rate_hz)
+    return path
 
-    # --- time series: entity -> (values (n_frames, n_series), names) ----------------------
+
+def _checked_times(log_df: pd.DataFrame, rate_hz: float) -> np.ndarray:
+    """The log's time column (s), after checking the log and the viewer rate."""
+    if not isinstance(log_df, pd.DataFrame) or "t" not in log_df.columns or len(log_df) < 1:
+        raise InputError("log_df: expected a non-empty DataFrame with a column t")
+    if not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise InputError(f"rate_hz: expected a positive rate in Hz, got {rate_hz!r}")
+    t_all = log_df["t"].to_numpy(dtype=float)
+    if t_all.size > 1 and not np.all(np.diff(t_all) > 0):
+        raise InputError("log_df column t: expected strictly increasing times")
+    return t_all
+
+
+def _liquid_stream(stream: Parcels | Mapping[str, np.ndarray] | None, t: np.ndarray):
+    """(stream points as :func:`vicdmp.sim.pour.stream_points` gives them or None, landing times or None):
+    parcels are evaluated at the frame times ``t`` and land at ``t0 + t_flight``."""
+    if not isinstance(stream, Parcels):
+        return stream, None
+    points, lengths = stream.positions_at(t)
+    return ({"times": t, "points": points, "lengths": lengths, "landing": stream.landing,
+             "landing_in_target": stream.in_cup[stream.target]}, stream.t0 + stream.t_flight)
+
+
+def _time_series(cols: "_LogColumns", log_df: pd.DataFrame, idx: np.ndarray, t: np.ndarray,
+                 parcels: Parcels | None, ccols: list[str]) -> dict[str, tuple[np.ndarray, list[str]]]:
+    """The plotted time series at the frames: entity -> (values (n_frames, n_series), names)."""
     series: dict[str, tuple[np.ndarray, list[str]]] = {}
     E = cols.frames("e")
     if E is not None:
@@ -677,100 +711,96 @@ def record_rollout(
         series["/plots/push"] = (f_ext[idx], ["|F_ext| (N)"])
     if _has(log_df, "tank"):
         series["/plots/tank"] = (log_df["tank"].to_numpy(dtype=float)[idx], ["tank level (J)"])
-    target = (outcome or {}).get("target_cup") or (parcels.target if parcels is not None else None)
-    camera = _side_camera(model, log_df, target)
+    return series
 
-    with atomic_path(path) as tmp:
-        rec = rr.RecordingStream(app_id, send_properties=True)
-        rec.save(tmp, default_blueprint=_blueprint(series, outcome is not None, camera, stiffness_scale)
-                 if blueprint else None)
-        rec.send_recording_name(recording_name or path.stem)
-        _send_static(rec, "/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
 
-        # --- geometry: static shapes, moving body transforms -------------------------
-        xpos, xquat = _body_poses(model, qpos_addr, cols.frames("joints"))
-        moving = np.ptp(xpos, axis=0).max(axis=1) + np.ptp(xquat, axis=0).max(axis=1) > 0.0
-        moving[0] = False
-        body_names = [_safe(name or f"body{b}") for b, name in enumerate(_names(model, model.name_bodyadr))]
-        mov = np.flatnonzero(moving)
-        if mov.size:  # one columns() call for all bodies, then one send_columns per body
-            body_cols = _column_arrays(rr.Transform3D.columns(
-                translation=xpos[:, mov].transpose(1, 0, 2).reshape(-1, 3),
-                quaternion=xyzw_from_wxyz(xquat[:, mov].transpose(1, 0, 2).reshape(-1, 4))))
-            for j, b in enumerate(mov):
-                rec.send_columns(f"/world/bodies/{body_names[b]}", indexes=times, columns=_rows(body_cols, j * n_frames, n_frames))
-        geom_names = _names(model, model.name_geomadr)
-        groups = _geom_groups(model, geom_names, moving, body_names)
-        if groups:
-            gb = model.geom_bodyid
-            on_moving = moving[gb]
-            # Geom poses in their body (moving bodies) or in the world, with the body's pose at the
-            # first frame (static bodies: world, robot base, cups).
-            pos = np.where(on_moving[:, None], model.geom_pos,
-                           xpos[0, gb] + np.einsum("nij,nj->ni", matrix_from_quat(xquat[0, gb]), model.geom_pos))
-            quat = np.where(on_moving[:, None], model.geom_quat, qmul(xquat[0, gb], model.geom_quat))
-            labels = [name or f"geom{g}" for g, name in enumerate(geom_names)]
-            for (_, ent, _), comps in zip(groups, _group_shapes(model, groups, pos, quat, labels)):
-                rec.send_columns(ent, indexes=[], columns=[_Rows(d, a) for d, a in comps])
+def _send_geometry(rec: rr.RecordingStream, model: mujoco.MjModel, qpos_addr: np.ndarray, Qj: np.ndarray,
+                   times: list) -> None:
+    """Static shapes (in their body, or in the world for bodies that never move) and the moving bodies' poses."""
+    xpos, xquat = _body_poses(model, qpos_addr, Qj)
+    n_frames = xpos.shape[0]
+    moving = np.ptp(xpos, axis=0).max(axis=1) + np.ptp(xquat, axis=0).max(axis=1) > 0.0
+    moving[0] = False
+    body_names = [_safe(name or f"body{b}") for b, name in enumerate(_names(model, model.name_bodyadr))]
+    mov = np.flatnonzero(moving)
+    if mov.size:  # one columns() call for all bodies, then one send_columns per body
+        body_cols = _column_arrays(rr.Transform3D.columns(
+            translation=xpos[:, mov].transpose(1, 0, 2).reshape(-1, 3),
+            quaternion=xyzw_from_wxyz(xquat[:, mov].transpose(1, 0, 2).reshape(-1, 4))))
+        for j, b in enumerate(mov):
+            rec.send_columns(f"/world/bodies/{body_names[b]}", indexes=times, columns=_rows(body_cols, j * n_frames, n_frames))
+    geom_names = _names(model, model.name_geomadr)
+    groups = _geom_groups(model, geom_names, moving, body_names)
+    if not groups:
+        return
+    gb = model.geom_bodyid
+    on_moving = moving[gb]
+    # Geom poses in their body (moving bodies) or in the world, with the body's pose at the
+    # first frame (static bodies: world, robot base, cups).
+    pos = np.where(on_moving[:, None], model.geom_pos,
+                   xpos[0, gb] + np.einsum("nij,nj->ni", matrix_from_quat(xquat[0, gb]), model.geom_pos))
+    quat = np.where(on_moving[:, None], model.geom_quat, qmul(xquat[0, gb], model.geom_quat))
+    labels = [name or f"geom{g}" for g, name in enumerate(geom_names)]
+    for (_, ent, _), comps in zip(groups, _group_shapes(model, groups, pos, quat, labels)):
+        rec.send_columns(ent, indexes=[], columns=[_Rows(d, a) for d, a in comps])
 
-        # --- TCP paths and frames, stiffness ellipsoids ------------------------------
-        P_act = cols.all("p")
-        for name, key, color in (("reference", "p_ref", (80, 160, 255)), ("actual", "p", (255, 140, 0))):
-            P = cols.all(key)
-            if P is None:
-                continue
-            _send_static(rec, f"/world/paths/{name}", rr.LineStrips3D([P], colors=[color], radii=[0.0015]))
-            Q = cols.frames("q_ref" if name == "reference" else "q")
-            if Q is not None:
-                _send_static(rec, f"/world/tcp/{name}", rr.TransformAxes3D(axis_length=0.05))
-                rec.send_columns(f"/world/tcp/{name}", indexes=times,
-                                 columns=rr.Transform3D.columns(translation=P[idx], quaternion=xyzw_from_wxyz(Q)))
-        if K is not None and P_act is not None:
-            # A wireframe over a light fill: readable at its size without hiding the bottle inside it.
-            # Only components that do not change go static: a static component hides the temporal one.
-            _send_static(rec, "/world/stiffness",
-                         rr.Ellipsoids3D.from_fields(colors=[(200, 60, 200, 70)], fill_mode="TransparentFillMajorWireframe",
-                                                     line_radii=[0.0007]))
-            rec.send_columns("/world/stiffness", indexes=times,
-                             columns=rr.Ellipsoids3D.columns(centers=P_act[idx], half_sizes=stiffness_scale * K[:, :3]))
 
-        if stream is not None:
-            lengths = np.asarray(stream["lengths"], dtype=np.int64)
-            s_times = [rr.TimeColumn(TIMELINE, duration=np.asarray(stream["times"], dtype=float))]
-            _send_static(rec, "/world/liquid/stream", rr.Points3D.from_fields(colors=[STREAM_COLOUR], radii=[STREAM_RADIUS]))
-            rec.send_columns("/world/liquid/stream", indexes=s_times,
-                             columns=rr.Points3D.columns(positions=np.asarray(stream["points"], float)).partition(lengths))
-            landing = np.asarray(stream.get("landing", np.zeros((0, 3))), float)
-            if landing.size:
-                inside = np.asarray(stream.get("landing_in_target", np.ones(len(landing), bool)), bool)
-                colors = np.where(inside[:, None], [[40, 200, 40]], [[230, 40, 40]]).astype(np.uint8)
-                if landing_t is None:  # no landing times given: shown throughout
-                    _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[LANDING_RADIUS]))
-                else:  # each parcel from the time it lands (the view keeps the history up to the cursor)
-                    order = np.argsort(landing_t, kind="stable")
-                    _send_static(rec, "/world/liquid/landing", rr.Points3D.from_fields(radii=[LANDING_RADIUS]))
-                    rec.send_columns("/world/liquid/landing", indexes=[rr.TimeColumn(TIMELINE, duration=landing_t[order])],
-                                     columns=rr.Points3D.columns(positions=landing[order], colors=colors[order]))
+def _send_tcp(rec: rr.RecordingStream, cols: "_LogColumns", idx: np.ndarray, times: list,
+              stiffness_scale: float) -> None:
+    """The reference and actual TCP paths and frames, and the translational stiffness ellipsoid at the TCP."""
+    P_act = cols.all("p")
+    for name, key, color in (("reference", "p_ref", (80, 160, 255)), ("actual", "p", (255, 140, 0))):
+        P = cols.all(key)
+        if P is None:
+            continue
+        _send_static(rec, f"/world/paths/{name}", rr.LineStrips3D([P], colors=[color], radii=[0.0015]))
+        Q = cols.frames("q_ref" if name == "reference" else "q")
+        if Q is not None:
+            _send_static(rec, f"/world/tcp/{name}", rr.TransformAxes3D(axis_length=0.05))
+            rec.send_columns(f"/world/tcp/{name}", indexes=times,
+                             columns=rr.Transform3D.columns(translation=P[idx], quaternion=xyzw_from_wxyz(Q)))
+    K = cols.frames("k")
+    if K is not None and P_act is not None:
+        # A wireframe over a light fill: readable at its size without hiding the bottle inside it.
+        # Only components that do not change go static: a static component hides the temporal one.
+        _send_static(rec, "/world/stiffness",
+                     rr.Ellipsoids3D.from_fields(colors=[(200, 60, 200, 70)], fill_mode="TransparentFillMajorWireframe",
+                                                 line_radii=[0.0007]))
+        rec.send_columns("/world/stiffness", indexes=times,
+                         columns=rr.Ellipsoids3D.columns(centers=P_act[idx], half_sizes=stiffness_scale * K[:, :3]))
 
-        # --- time series ----------------------------------------------------------------
-        for ent, (values, names) in series.items():
-            _send_static(rec, ent, rr.SeriesLines(names=list(names)))
-            rec.send_columns(ent, indexes=times,
-                             columns=rr.Scalars.columns(scalars=np.asarray(values, float).reshape(n_frames, -1)))
-        _send_perturbation(rec, log_df, model, idx, times)
-        if outcome is not None:
-            t_known = float(t[-1])
-            if landing_t is not None and landing_t.size:
-                t_known = float(min(max(np.max(landing_t), t[0]), t[-1]))
-            docs = [f"# Pour in progress\n\nThe outcome is known at t = {t_known:.2f} s, when the last liquid "
-                    "parcel has landed (or at the end of the rollout).", _outcome_markdown(outcome)]
-            rec.send_columns("/outcome", indexes=[rr.TimeColumn(TIMELINE, duration=[float(t[0]), t_known])],
-                             columns=rr.TextDocument.columns(text=docs, media_type=[rr.MediaType.MARKDOWN] * 2))
 
-        rec.flush()
-        rec.disconnect()
-    log.info("record_rollout: %s, %d frames at %g Hz", path, len(t), rate_hz)
-    return path
+def _send_liquid(rec: rr.RecordingStream, stream: Mapping[str, np.ndarray], landing_t: np.ndarray | None) -> None:
+    """The in-flight parcels per frame and the landing points (green in the target cup, red elsewhere)."""
+    lengths = np.asarray(stream["lengths"], dtype=np.int64)
+    s_times = [rr.TimeColumn(TIMELINE, duration=np.asarray(stream["times"], dtype=float))]
+    _send_static(rec, "/world/liquid/stream", rr.Points3D.from_fields(colors=[STREAM_COLOUR], radii=[STREAM_RADIUS]))
+    rec.send_columns("/world/liquid/stream", indexes=s_times,
+                     columns=rr.Points3D.columns(positions=np.asarray(stream["points"], float)).partition(lengths))
+    landing = np.asarray(stream["landing"], float) if "landing" in stream else np.zeros((0, 3))
+    if not landing.size:
+        return
+    inside = np.asarray(stream["landing_in_target"], bool) if "landing_in_target" in stream else np.ones(len(landing), bool)
+    colors = np.where(inside[:, None], [[40, 200, 40]], [[230, 40, 40]]).astype(np.uint8)
+    if landing_t is None:  # no landing times given: shown throughout
+        _send_static(rec, "/world/liquid/landing", rr.Points3D(landing, colors=colors, radii=[LANDING_RADIUS]))
+    else:  # each parcel from the time it lands (the view keeps the history up to the cursor)
+        order = np.argsort(landing_t, kind="stable")
+        _send_static(rec, "/world/liquid/landing", rr.Points3D.from_fields(radii=[LANDING_RADIUS]))
+        rec.send_columns("/world/liquid/landing", indexes=[rr.TimeColumn(TIMELINE, duration=landing_t[order])],
+                         columns=rr.Points3D.columns(positions=landing[order], colors=colors[order]))
+
+
+def _send_outcome(rec: rr.RecordingStream, outcome: Mapping[str, Any], t: np.ndarray,
+                  landing_t: np.ndarray | None) -> None:
+    """The outcome as a text document, shown from the time it is known (the last parcel landed)."""
+    t_known = float(t[-1])
+    if landing_t is not None and landing_t.size:
+        t_known = float(min(max(np.max(landing_t), t[0]), t[-1]))
+    docs = [f"# Pour in progress\n\nThe outcome is known at t = {t_known:.2f} s, when the last liquid "
+            "parcel has landed (or at the end of the rollout).", _outcome_markdown(outcome)]
+    rec.send_columns("/outcome", indexes=[rr.TimeColumn(TIMELINE, duration=[float(t[0]), t_known])],
+                     columns=rr.TextDocument.columns(text=docs, media_type=[rr.MediaType.MARKDOWN] * 2))
 
 
 def _has(df: pd.DataFrame, column: str) -> bool:
