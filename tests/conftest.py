@@ -2,18 +2,24 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
+from vicdmp.config import load as load_config
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.quaternion import qexp, qmul
 
 
-#: config.yaml as committed (the tests' default configuration).
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+#: config.yaml as committed, through the config boundary (the tests' default configuration).
+CONFIG = load_config(Path(__file__).resolve().parents[1] / "config.yaml")
+
+
+def config_copy() -> dict:
+    """A copy of :data:`CONFIG` a test module may change freely."""
+    return copy.deepcopy(CONFIG)
 
 
 @pytest.fixture(scope="session")

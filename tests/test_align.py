@@ -7,6 +7,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp.learn.align import align_demos, detect_motion, find_outliers, resample_demo, time_grid
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
@@ -14,7 +16,7 @@ from vicdmp.demos.io import UNITS
 from vicdmp.pipeline import align as align_rule
 from vicdmp.quaternion import qmul, quat_angle, quat_from_rotvec
 
-CFG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())["align"]
+CFG = config_copy()["align"]
 RATE = 1000.0  # Hz, as the Franka recordings
 KW = dict(threshold=CFG["onset_threshold"], smoothing=CFG["smoothing"])
 P_COLS, Q_COLS = ["px", "py", "pz"], ["qw", "qx", "qy", "qz"]

@@ -21,6 +21,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp.report.browser import _scene_fraction, _time_bar, Browser, check_recording, check_report, find_chromium
 from vicdmp.errors import InputError
 
@@ -34,7 +36,7 @@ needs_browser = [pytest.mark.slow,
                                     reason="needs chromium (apt-get install chromium) and websockets")]
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = yaml.safe_load((REPO / "config.yaml").read_text())
+CONFIG = config_copy()
 
 _SNAKEFILE = """
 configfile: "config.yaml"

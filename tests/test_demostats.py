@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.demos.stats import demo_statistics, monotonicity, spread_profile, summarize
 from vicdmp.demos.io import read_demos
@@ -20,7 +21,7 @@ from vicdmp.pipeline.align import align_kwargs
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL = ROOT / ".." / "shared" / "demos" / "franka-pouring"
-CONFIG = yaml.safe_load((ROOT / "config.yaml").read_text())
+CONFIG = config_copy()
 KW = align_kwargs(CONFIG["align"])
 
 

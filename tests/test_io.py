@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
@@ -13,7 +14,7 @@ from vicdmp.demos.io import COLUMNS, POSE_COLUMNS, read_demos
 from vicdmp.pipeline import ingest
 from vicdmp.quaternion import matrix_from_quat, quat_from_rotvec
 
-CFG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())["demos"]
+CFG = config_copy()["demos"]
 KW = dict(sample_rate=100.0, min_samples=20, quat_norm_tol=1e-2, rot_orth_tol=1e-4)
 
 

@@ -5,14 +5,15 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.sim.kinematics import IKError, PandaKinematics
 from vicdmp.quaternion import matrix_from_quat, qmul, quat_from_matrix, quat_from_rotvec
 from vicdmp.sim.robot_assets import package_share_dir, panda_srdf_path, panda_urdf_path
 from vicdmp.sim.scene import arm_indices, build_model
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 ROBOT = CONFIG["robot"]
 Q_HOME = np.array(ROBOT["q_home"])
 # Demonstration start: TCP z along +x of the base, TCP x up (the bottle upright).

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from conftest import config_copy
 
 from vicdmp.errors import InputError
 from vicdmp.report.criterion import contact_columns, pour_outcome, pour_success
@@ -24,7 +25,7 @@ from vicdmp.sim.pour import (
 )
 from vicdmp.quaternion import matrix_from_quat
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°

@@ -4,14 +4,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.sim.perturbation import Perturbation, check_perturbation
 from vicdmp.quaternion import quat_from_matrix
 from vicdmp.sim.rollout import run_episode
 from vicdmp.sim.scene import build_model
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])

@@ -8,7 +8,6 @@ import shutil
 from pathlib import Path
 
 import pytest
-import yaml
 
 from vicdmp.errors import InputError
 from vicdmp.fileio import config_sha256, read_table, write_table
@@ -16,9 +15,9 @@ from vicdmp.pipeline.metrics import run as metrics_run
 from vicdmp.pipeline.simulate import run as simulate_run
 from vicdmp.pipeline.simulate import scenario_view
 
-from conftest import fit_short_skill
+from conftest import fit_short_skill, config_copy
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENARIOS = ("e2_left", "e2_middle")
 
 

@@ -11,6 +11,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import file_sha256, read_table
@@ -18,7 +20,7 @@ from vicdmp.pipeline.simulate import run, run_scenario
 from vicdmp.report.recording import read_back
 from vicdmp.sim.scenario import reference_for, resolve_scenario
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 
 
 def test_simulate_writes_consistent_log_outcome_and_recording(skill_path, tmp_path):

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp import config as vconfig
 from vicdmp.report.plot_style import MODE_COLOURS, SCALING_STYLE, TIME_LABEL
@@ -20,7 +21,7 @@ from vicdmp.report.plots_experiments import (
 )
 from vicdmp.report.stats import bootstrap_ci, wilson_interval
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 
 
 def _log(n=300, seed=0, k=500.0):

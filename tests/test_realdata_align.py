@@ -4,7 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.fileio import read_table
 from vicdmp.pipeline import align as align_rule
@@ -12,7 +13,7 @@ from vicdmp.pipeline import ingest
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared/demos/franka-pouring"
-CFG = yaml.safe_load((ROOT / "config.yaml").read_text())
+CFG = config_copy()
 
 pytestmark = [
     pytest.mark.realdata,

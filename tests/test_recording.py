@@ -8,7 +8,8 @@ import mujoco
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.errors import InputError
 from vicdmp.report.criterion import pour_outcome
@@ -16,7 +17,7 @@ from vicdmp.sim.pour import pour_parcels
 from vicdmp.report.recording import DEFAULT_STIFFNESS_SCALE, frame_indices, read_back, record_rollout
 from vicdmp.sim.scene import build_model
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 BOTTLE = SCENE["bottles"]["plastic"]
 RATE = 50.0

@@ -5,13 +5,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
 from vicdmp.sim.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_steps
 from vicdmp.sim.scene import build_model
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 # The ideal controller (twist-error damping, rotation vector, no rate limit) on the arm without
 # joint friction: these tests check the control law's own properties; friction and the franka

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.sim.pour import ballistic_landing, exit_speed
 from vicdmp.quaternion import matrix_from_quat, qnormalize
@@ -21,7 +22,7 @@ from vicdmp.sim.scenario import (
     trial_scene,
 )
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 GLASS = SCENE["bottles"]["glass"]

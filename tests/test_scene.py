@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp.errors import InputError
 from vicdmp.demos.generate import nominal_goal
 from vicdmp.sim.pour import mouth_for_landing
@@ -15,7 +17,7 @@ from vicdmp.quaternion import align_sign, qconj, qmul, quat_from_matrix, quat_fr
 from vicdmp.sim.rollout import run_episode, set_arm_state
 from vicdmp.sim.scene import URDF_ADDITIONS, arm_indices, build_model, scene_ids, set_bottle_mass, srdf_disabled_pairs
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))

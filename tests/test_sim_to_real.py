@@ -12,6 +12,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp import cli
 from vicdmp.sim.control import pose_error, resolve_controller
 from vicdmp.learn.dmp import ExtendedDMP
@@ -26,7 +28,7 @@ from vicdmp.sim.scene import arm_indices, build_model, friction_parameters, join
 from vicdmp.report.sim_to_real import read_execution, window_errors
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = yaml.safe_load((ROOT / "config.yaml").read_text())
+CONFIG = config_copy()
 ROBOT, SCENE = CONFIG["robot"], CONFIG["scene"]
 EXECUTIONS = ROOT.parent / "shared" / "demos" / "franka-executions"
 DT = ROBOT["timestep"]
