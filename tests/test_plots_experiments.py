@@ -192,3 +192,65 @@ def test_condition_intervals_pooling_scenarios_keep_their_own_interval():
     assert r["success_rate_lo"] < 0.5 < r["success_rate_hi"]
     one = condition_intervals(metrics[metrics["scenario"] == "a"], ["mode", "cup"], summary=summary.iloc[:1])
     assert one.iloc[0]["success_rate_lo"] == 0.72  # a condition that is one summary row takes its interval
+
+
+def test_figures_rule_picks_scenarios_by_experiment_and_the_reference_cups_log(tmp_path, monkeypatch):
+    """Rule `figures_experiments` on a small fixture: each figure gets the scenarios of its experiment that have
+    logs (E1 every trial in trial order, E2 the first trial, E3 one log per mode and scaling, the reference cup's),
+    the metric rows of its experiment, and a metrics table without `goal_scaling` reads as the paper's scaling."""
+    from vicdmp.errors import InputError
+    from vicdmp.fileio import write_table
+    from vicdmp.pipeline import figures_experiments as rule
+
+    scen = {**{n: {**s, "experiment": "E1"} for n, s in E1.items()},
+            "e2_l": {"experiment": "E2", "cup": "left", "bottle": "plastic"},
+            "e2_gone": {"experiment": "E2", "cup": "right", "bottle": "plastic"},  # no logs: left out
+            **{n: {**s, "experiment": "E3"} for n, s in E3.items()}}
+    seeds = {}
+    paths = []
+    for i, n in enumerate(n for n in scen if n != "e2_gone"):
+        for trial in ((2, 0) if n == "a" else (1, 0)):  # written out of order
+            seeds[n, trial] = 10 * i + trial
+            p = tmp_path / "logs" / n / f"trial{trial}.parquet"
+            p.parent.mkdir(parents=True, exist_ok=True)
+            write_table(_log(seed=seeds[n, trial]), p)
+            paths.append(p)
+    m3 = _e3_metrics().drop(columns="goal_scaling")
+    e1 = _e1_metrics().assign(experiment="E1", cup="middle", mode="learned", fraction_in_target=1.0)
+    e2 = pd.DataFrame({"scenario": ["e2_l"] * 2, "experiment": "E2", "cup": "left", "mode": "learned",
+                       "trial": [0, 1], "success": [True, False], "fraction_in_target": [1.0, 0.5]})
+    metrics = pd.concat([e1, e2, m3], ignore_index=True)
+    for c in ("reach_pos_mean_mm", "pour_pos_mean_mm", "reach_ori_mean_deg", "pour_ori_mean_deg"):
+        metrics[c] = metrics[c].fillna(1.0)
+    write_table(metrics, tmp_path / "metrics.parquet")
+
+    seen = {}
+
+    def spy(name, real):
+        def call(*args, **kwargs):
+            seen[name] = (args, kwargs)
+            return real(*args, **kwargs)
+        return call
+
+    for name in ("plot_e1", "plot_e2", "plot_e3"):
+        monkeypatch.setattr(rule, name, spy(name, getattr(rule, name)))
+    cfg = {**CONFIG, "seed": 3, "experiments": {**CONFIG["experiments"], "scenarios": scen, "reference_cup": "middle"}}
+    outs = [tmp_path / "fig" / f"e{i}.png" for i in (1, 2, 3)]
+    rule.run(tmp_path / "metrics.parquet", paths, cfg, *outs)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in outs)
+
+    (sc1, logs1, _, _), k1 = seen["plot_e1"]
+    assert set(sc1) == set(E1) and len(logs1["a"]) == 2
+    np.testing.assert_allclose(logs1["a"][0]["p_x"], _log(seed=seeds["a", 0])["p_x"], rtol=1e-6)  # trial order
+    np.testing.assert_allclose(logs1["a"][1]["p_x"], _log(seed=seeds["a", 2])["p_x"], rtol=1e-6)
+    assert set(k1["metrics"]["scenario"]) == set(E1) and k1["seed"] == 3
+    (_, sc2, logs2, _), k2 = seen["plot_e2"]
+    assert set(sc2) == {"e2_l"} and list(k2["metrics"]["trial"]) == [0, 1]
+    np.testing.assert_allclose(logs2["e2_l"]["p_y"], _log(seed=seeds["e2_l", 0])["p_y"], rtol=1e-6)
+    (sc3, logs3, m, _), k3 = seen["plot_e3"]
+    assert set(sc3) == set(E3) and set(m["experiment"]) == {"E3"} and set(m["goal_scaling"]) == {"goal"}
+    assert sorted(logs3) == sorted(n for n in E3 if n.startswith("e3_middle"))  # one per (mode, scaling)
+    assert "radius" in k3["criterion"]
+
+    with pytest.raises(InputError, match="trial<N>.parquet"):
+        rule.run(tmp_path / "metrics.parquet", [*paths, tmp_path / "logs" / "a" / "first.parquet"], cfg, *outs)

@@ -125,3 +125,31 @@ def test_pushed_scenario_config_errors():
     sc["push_pour_550"] = {"base": "e1_trans550", "perturbation": {"kind": "force", "name": "x"}}
     with pytest.raises(InputError, match=r"push_pour_550\.perturbation: missing \['at', 'magnitude'"):
         resolve_scenario(cfg, "push_pour_550", 0)
+
+
+def test_push_figure_plots_the_table_it_is_given(tmp_path):
+    """One column per push in the order they happen, one row per metric; each bar is the table's mean and its
+    whiskers the table's interval, the x ticks name the profiles."""
+    from vicdmp.plots_push import PANELS, plot_push
+
+    rows = [{"push": p, "base": b, "tank": False, "mode": "learned", "trial": i, "success": True,
+             **{k: float(v + i + (5.0 if p == "late" else 0.0)) for k in PUSH_METRICS}}
+            for p in ("late", "early") for b, v in (("a", 1.0), ("b", 10.0)) for i in range(3)]
+    table = push_table(rows, seed=1)
+    table["label"] = table["base"].map({"a": "stiff", "b": "compliant"})
+    table["onset_s"] = table["push"].map({"early": 1.0, "late": 3.0})
+    fig = plot_push(table, tmp_path / "push.png")
+    assert (tmp_path / "push.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    axes = np.array(fig.axes).reshape(len(PANELS), 2)
+    assert [ax.get_title() for ax in axes[0]] == ["early", "late"]  # by onset, not alphabetically
+    assert [ax.get_ylabel() for ax in axes[:, 0]] == [label for _, label in PANELS]
+    assert [t.get_text() for t in axes[-1, 0].get_xticklabels()] == ["compliant", "stiff"]
+    for c, push in enumerate(("early", "late")):
+        sub = table[table["push"] == push].set_index("label")
+        for r, (metric, _) in enumerate(PANELS):
+            ax = axes[r, c]
+            assert [b.get_height() for b in ax.patches] == pytest.approx([sub.loc[lab, metric] for lab in ("compliant", "stiff")])
+            whiskers = [seg[:, 1] for coll in ax.collections for seg in coll.get_segments()]
+            for lab in ("compliant", "stiff"):
+                lo, hi = sub.loc[lab, f"{metric}_lo"], sub.loc[lab, f"{metric}_hi"]
+                assert any(np.allclose(w, [lo, hi]) for w in whiskers), (push, metric, lab)

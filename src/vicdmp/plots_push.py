@@ -26,11 +26,12 @@ PANELS = (
 )
 
 
-def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> None:
+def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> matplotlib.figure.Figure:
     """Small multiples: one row per metric, one column per push, a bar per profile with its interval.
 
     ``table`` is :func:`vicdmp.push.push_table`'s (columns ``push``, ``label``,
     each metric and its ``_lo`` / ``_hi``; ``onset_s``, if present, orders the columns).
+    Returns the (closed) figure, so its artists can be inspected.
     """
     pushes = list(dict.fromkeys(table.sort_values(["onset_s", "push"])["push"])) if "onset_s" in table else sorted(
         table["push"].unique())  # in the order they happen
@@ -62,3 +63,4 @@ def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
     plt.close(fig)
+    return fig
