@@ -73,12 +73,9 @@ def _results(work: Path, module: str) -> dict:
     meta = work / "mutants" / "src" / "vicdmp" / f"{module}.py.meta"
     codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
     status = {k: (status_by_exit_code[c] if c is not None else "not checked") for k, c in codes.items()}
-    survivors = {}
-    for name, st in sorted(status.items()):
-        if st in ("survived", "no tests"):
-            diff = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work,
-                                  capture_output=True, text=True).stdout
-            survivors[name] = {"status": st, "diff": diff}
+    names = sorted(k for k, st in status.items() if st in ("survived", "no tests"))
+    diffs = _diffs(work, Path("src") / meta.with_suffix("").relative_to(work / "mutants" / "src"), names) if names else {}
+    survivors = {name: {"status": status[name], "diff": diffs.get(name, "")} for name in names}
     counted = [s for s in status.values() if s not in ("not checked", "skipped")]
     killed = sum(s in ("killed", "timeout", "caught by type check", "segfault") for s in counted)
     return {
@@ -89,6 +86,21 @@ def _results(work: Path, module: str) -> dict:
         "by_status": {s: list(status.values()).count(s) for s in sorted(set(status.values()))},
         "survivors": survivors,
     }
+
+
+_DIFFS = """
+import json, sys
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+path, names = sys.argv[1], json.loads(sys.stdin.read())
+print(json.dumps({n: get_diff_for_mutant(n, path=path) for n in names}))
+"""
+
+
+def _diffs(work: Path, mutated: Path, names: list[str]) -> dict[str, str]:
+    """The diff of each mutant, all in one process (``mutmut show`` per mutant costs a second each)."""
+    out = subprocess.run([sys.executable, "-c", _DIFFS, str(mutated)], cwd=work, text=True,
+                         input=json.dumps(names), capture_output=True, check=True).stdout
+    return json.loads(out)
 
 
 def main(argv: list[str] | None = None) -> int:

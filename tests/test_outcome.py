@@ -376,3 +376,235 @@ def test_reason_says_where_the_liquid_fell():
     assert share == pytest.approx(0.23, abs=0.01)  # ~350 parcels of ~0.3 % each, the jump blurs one or two
     assert "most liquid" not in out["reason"]
     assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]
+
+
+def test_ballistic_landing_at_the_edges_of_the_discriminant():
+    # A slow parcel just above the plane (discriminant below 1): the root by hand, and z on the plane.
+    r0, v0 = np.array([[0.1, 0.2, 0.01]]), np.array([[0.3, -0.2, 0.1]])
+    t_f, land = ballistic_landing(r0, v0, 0.0, G)
+    tau = (0.1 + np.sqrt(0.1**2 + 2 * G * 0.01)) / G
+    assert t_f[0] == pytest.approx(tau, rel=1e-12)
+    np.testing.assert_allclose(land[0], [0.1 + 0.3 * tau, 0.2 - 0.2 * tau, 0.0], atol=1e-15)
+    # Thrown up from below to exactly touch the plane (discriminant 0, g = 2): it reaches it at the apex.
+    t_f, land = ballistic_landing(np.array([[0.0, 0.0, 0.0]]), np.array([[0.5, 0.0, 2.0]]), 1.0, 2.0)
+    assert t_f[0] == 1.0 and land[0].tolist() == [0.5, 0.0, 1.0]
+    # Below the plane and moving down: the later root is negative, so it does not fly.
+    t_f, land = ballistic_landing(np.array([[0.3, 0.1, -0.1]]), np.array([[1.0, 0.0, -2.0]]), 0.0, G)
+    assert t_f[0] == 0.0 and land[0, :2].tolist() == [0.3, 0.1]
+
+
+def _parcels(**kw):
+    """Parcels of a still pour, with the fields in ``kw`` replaced."""
+    import dataclasses
+
+    c, z_rim, _ = _rim()
+    base = pour_parcels(_step_pour([c[0], c[1], z_rim + 0.05], n=601), SCENE, BOTTLE, "middle")
+    return dataclasses.replace(base, **kw)
+
+
+def test_parcels_in_flight_follow_the_parabola_in_either_parcel_order():
+    """Three parcels by hand: in flight on [t0, t0 + t_flight] at r0 + v0 τ - g τ²/2 ez; the general path (parcels
+    out of time order) gives the same points as the time-ordered one."""
+    t0 = np.array([0.0, 0.1, 0.2])
+    r0 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]])
+    v0 = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.5], [0.0, 0.0, -1.0]])
+    t_flight = np.array([0.25, 0.25, 0.05])
+    times = np.array([-0.1, 0.0, 0.15, 0.22, 0.3, 1.0])
+
+    def expected(order):
+        pts, lengths = [], []
+        for t in times:
+            tau = t - t0[order]
+            live = (tau >= 0.0) & (tau <= t_flight[order])
+            p = r0[order][live] + v0[order][live] * tau[live, None]
+            p[:, 2] -= 0.5 * 3.0 * tau[live] ** 2
+            pts.append(p)
+            lengths.append(int(live.sum()))
+        return np.concatenate(pts), lengths
+
+    for order in ([0, 1, 2], [2, 0, 1]):  # time-ordered (window search) and not (every pair)
+        p = _parcels(t0=t0[order], r0=r0[order], v0=v0[order], t_flight=t_flight[order], gravity=3.0)
+        points, lengths = p.positions_at(times)
+        want_pts, want_len = expected(order)
+        assert lengths.tolist() == want_len == [0, 1, 2, 3, 1, 0]
+        assert lengths.dtype == np.int64
+        np.testing.assert_allclose(points, want_pts, atol=1e-15)
+    # parcel 1 at t = 0.15 (τ = 0.05) by hand
+    np.testing.assert_allclose(points[2], [1.0, 0.05, 1.0 + 0.025 - 1.5 * 0.05**2])
+    # a non-finite flight time takes the general path too, and that parcel is never in flight
+    p = _parcels(t0=t0, r0=r0, v0=v0, t_flight=np.array([0.25, np.nan, 0.05]), gravity=3.0)
+    assert p.positions_at(times)[1].tolist() == [0, 1, 1, 2, 0, 0]
+    assert p.positions_at(np.zeros(0))[0].shape == (0, 3)
+
+
+def test_pour_outcome_fields_of_a_partial_pour_by_value():
+    """Every field of the outcome of a partial pour (30 % leaves after the bottle moved off the cup) from the
+    parcels it is computed from, and the reason in full."""
+    df = _partial_pour(0.3)
+    df["f_cup"] = 0.0
+    df.loc[10:14, "f_table"] = 0.2  # a light touch: 5 rows of 1 ms, below the threshold
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    out = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+    c, z_rim, r_open = _rim()
+    vol, inside = parcels.volume, parcels.in_cup["middle"]
+    poured, landed = vol.sum(), vol[inside].sum()
+    assert set(out) == {
+        "success", "reason", "target_cup", "n_parcels", "n_in_target", "fill_ml", "poured_ml", "landed_ml",
+        "spilled_ml", "remaining_ml", "volume_per_cup_ml", "fraction_in_target", "parcel_fraction_in_target",
+        "fraction_per_cup", "landed_cup", "first_pour_t", "last_pour_t", "pour_duration", "max_tilt_deg",
+        "pour_angle_deg", "exit_speed_max", "min_landing_distance", "mean_landing_offset", "opening_radius",
+        "rim_height", "touched_cup", "touched_table", "max_contact_force", "max_cup_force", "max_table_force",
+        "peak_contact_force", "contact_duration_s", "spill_tolerance", "contact_force_max"}
+    assert out["target_cup"] == "middle" and out["n_parcels"] == parcels.n and out["n_in_target"] == inside.sum()
+    assert out["remaining_ml"] == pytest.approx(1e6 * (parcels.fill - poured), abs=1e-9)
+    assert out["volume_per_cup_ml"] == pytest.approx({k: 1e6 * vol[m].sum() for k, m in parcels.in_cup.items()})
+    assert out["parcel_fraction_in_target"] == pytest.approx(inside.sum() / parcels.n)
+    assert (out["first_pour_t"], out["last_pour_t"]) == (parcels.t0[0], parcels.t0[-1])
+    assert out["pour_duration"] == pytest.approx(parcels.t0[-1] - parcels.t0[0])
+    assert out["exit_speed_max"] == parcels.v_exit.max() and out["pour_angle_deg"] == 75.0
+    offset = (vol[:, None] * (parcels.landing[:, :2] - c[:2])).sum(axis=0) / poured
+    np.testing.assert_allclose(out["mean_landing_offset"], offset, atol=1e-12)
+    assert out["opening_radius"] == pytest.approx(r_open) and out["rim_height"] == pytest.approx(z_rim)
+    assert (out["max_cup_force"], out["max_table_force"], out["max_contact_force"]) == (0.0, 0.2, 0.2)
+    assert out["touched_table"] and not out["touched_cup"] and out["peak_contact_force"] == 0.2
+    assert (out["spill_tolerance"], out["contact_force_max"]) == (0.05, 0.75)
+    spilled = poured - landed
+    d_min = np.linalg.norm(parcels.landing[:, :2] - c[:2], axis=1).min()
+    frac = landed / poured
+    assert not out["success"]
+    assert out["reason"] == (
+        f"{1e6 * spilled:.1f} of {1e6 * poured:.1f} ml ({100 * spilled / poured:.2f} %, tolerance 5 %) missed cup "
+        f"'middle' (nearest landing {1e3 * d_min:.1f} mm from its centre, opening radius {1e3 * r_open:.1f} mm; "
+        f"fell {100 * frac:.3g} % into cup 'middle', {100 * (1 - frac):.3g} % into no cup)")
+    # The same pour judged with a tolerance above its spill succeeds, and the reason gives the volumes.
+    ok = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.5, contact_force_max=0.75)
+    assert ok["success"] and ok["reason"] == (
+        f"{1e6 * landed:.1f} of {1e6 * poured:.1f} ml landed in cup 'middle' "
+        f"({100 * spilled / poured:.2f} % spilled, peak contact force 0.2 N)")
+    # Two failures at once are both named.
+    hard = df.copy()
+    hard.loc[10:14, ["f_cup", "f_table"]] = 2.0
+    both = pour_outcome(hard, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+    assert both["reason"] == "; ".join([out["reason"], "bottle touched a cup (max force 2 N > 0.75 N)",
+                                        "bottle touched the table (max force 2 N > 0.75 N)"])
+    assert both["max_contact_force"] == 2.0
+
+
+def test_a_spill_exactly_at_the_tolerance_is_a_success_and_the_contact_threshold_is_inclusive():
+    df = _partial_pour(0.2)
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    share = parcels.volume[~parcels.in_cup["middle"]].sum() / parcels.volume.sum()
+    out = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share)
+    assert out["success"] and "missed" not in out["reason"]
+    df.loc[5, "f_cup"] = 0.75
+    touch = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share, contact_force_max=0.75)
+    assert touch["success"] and "touched" not in touch["reason"]
+
+
+def test_nothing_poured_has_zero_fractions_and_no_landing():
+    c, z_rim, _ = _rim()
+    t = np.linspace(0.0, 1.0, 101)
+    out = pour_outcome(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(np.zeros(t.size)), t), SCENE, BOTTLE, "middle")
+    assert out["fraction_in_target"] == 0.0 and out["parcel_fraction_in_target"] == 0.0
+    assert set(out["fraction_per_cup"].values()) == {0.0} and out["landed_cup"] is None
+    assert out["mean_landing_offset"] is None and out["min_landing_distance"] is None
+    assert (out["last_pour_t"], out["pour_duration"], out["exit_speed_max"]) == (None, 0.0, 0.0)
+
+
+def test_contact_forces_from_several_columns_and_a_log_without_a_total():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601).drop(columns=["f_contact"])
+    df["f_cup_left"], df["f_cup_right"] = 0.0, 0.0
+    df.loc[3, "f_cup_right"] = -0.4  # a signed force: its magnitude counts
+    df.loc[4, "f_cup_left"] = np.nan
+    out = pour_outcome(df, SCENE, BOTTLE, "middle")
+    assert out["max_cup_force"] == 0.4 and out["max_contact_force"] == 0.4 and out["max_table_force"] == 0.0
+    assert out["contact_duration_s"] == pytest.approx(0.01)  # one row of the 10 ms log
+    # The last row's contact counts for the previous step's length.
+    df.loc[3, "f_cup_right"] = 0.0
+    df.loc[df.index[-1], "f_table"] = 0.1
+    assert pour_outcome(df, SCENE, BOTTLE, "middle")["contact_duration_s"] == pytest.approx(0.01)
+
+
+def _without(mapping, key):
+    return {k: v for k, v in mapping.items() if k != key}
+
+
+@pytest.mark.parametrize("edit, message", [
+    *[(lambda s, b, k=k: (s, _without(b, k)), f"config bottle.{k}: expected a value, got nothing")
+      for k in ("fill_ml", "radius", "length", "mouth_radius", "pour_angle_deg", "com")],
+    *[(lambda s, b, k=k: (s, {**b, k: 0.0}), f"config bottle.{k}: expected a positive number, got 0.0")
+      for k in ("fill_ml", "fill_ml_trial", "radius", "length", "mouth_radius")],
+    (lambda s, b: (s, {**b, "mouth_radius": 2 * b["radius"]}), "config bottle.mouth_radius: expected at most the"),
+    (lambda s, b: (s, {**b, "pour_angle_deg": 180.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 180"),
+    (lambda s, b: (s, {**b, "pour_angle_deg": 0.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 0"),
+    *[(lambda s, b, k=k: ({**s, "cup": _without(s["cup"], k)}, b), f"config scene.cup.{k}: expected a value")
+      for k in ("radius", "wall", "height")],
+    *[(lambda s, b, k=k: ({**s, "cup": {**s["cup"], k: -1.0}}, b), f"config scene.cup.{k}: expected a positive")
+      for k in ("radius", "height")],
+    (lambda s, b: ({**s, "cup": {**s["cup"], "wall": s["cup"]["radius"]}}, b), "config scene.cup.wall: expected 0 <="),
+    (lambda s, b: ({**s, "cup": {**s["cup"], "wall": -0.001}}, b), "config scene.cup.wall: expected 0 <="),
+    (lambda s, b: (_without(s, "cup"), b), "config scene.cup: expected a value"),
+    (lambda s, b: (_without(s, "cups"), b), "config scene.cups: expected a value"),
+    (lambda s, b: ({**s, "cups": {}}, b), "config scene.cups: expected a mapping name -> [x, y, z], got {}"),
+    (lambda s, b: ({**s, "cups": [1, 2, 3]}, b), "config scene.cups: expected a mapping"),
+    (lambda s, b: ({**s, "cups": {**s["cups"], "middle": [0.5, 0.0]}}, b),
+     "config scene.cups.middle: expected [x, y, z], got [0.5, 0.0]"),
+    (lambda s, b: ({**s, "liquid": {"gravity": 0.0}}, b), "config scene.liquid.gravity: expected a positive number"),
+    (lambda s, b: ({**s, "liquid": {"exit_speed": -0.1}}, b), "config scene.liquid.exit_speed: expected null or a speed"),
+    (lambda s, b: ({**s, "liquid": {"exit_speed": float("nan")}}, b), "config scene.liquid.exit_speed: expected null"),
+])
+def test_each_config_error_names_its_key(edit, message):
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    scene, bottle = edit(copy.deepcopy(SCENE), dict(BOTTLE))
+    with pytest.raises(InputError) as err:
+        pour_outcome(df, scene, bottle, "middle")
+    assert str(err.value).startswith(message), str(err.value)
+
+
+def test_log_errors_name_the_problem():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    cases = [
+        (df.to_numpy(), "log: expected a pandas DataFrame, got ndarray"),
+        (df.iloc[:1], "log: expected at least 2 rows, got 1"),
+        (df.iloc[[0, 2, 1]], "log column t: expected strictly increasing times"),
+        (df.assign(t=0.0), "log column t: expected strictly increasing times"),
+        (df.drop(columns=["mouth_x", "p_x"]), "log: expected mouth_x/y/z or p_x/y/z columns for the bottle mouth"),
+    ]
+    for bad, message in cases:
+        with pytest.raises(InputError) as err:
+            pour_parcels(bad, SCENE, BOTTLE, "middle")
+        assert str(err.value).startswith(message), str(err.value)
+    assert pour_parcels(df.iloc[:2], SCENE, BOTTLE, "middle").tilt.shape == (2,)  # two rows are enough
+    # mouth from the TCP pose needs the bottle's mouth offset
+    with pytest.raises(InputError, match=r"^config bottle\.mouth: expected a value"):
+        pour_parcels(df.drop(columns=["mouth_x"]), SCENE, _without(BOTTLE, "mouth"), "middle")
+    # a log whose quaternions are not unit: normalised before use
+    scaled = df.copy()
+    scaled[["q_w", "q_x", "q_y", "q_z"]] *= 3.0
+    np.testing.assert_allclose(pour_parcels(scaled.drop(columns=["mouth_x"]), SCENE, BOTTLE, "middle").r0,
+                               pour_parcels(df.drop(columns=["mouth_x"]), SCENE, BOTTLE, "middle").r0, atol=1e-12)
+
+
+def test_a_contact_force_column_missing_is_an_error_naming_both():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    for drop in ("f_cup", "f_table"):
+        with pytest.raises(InputError, match=r"^log: expected contact-force columns naming 'cup' and 'table'"):
+            pour_outcome(df.drop(columns=[drop]), SCENE, BOTTLE, "middle")
+
+
+def test_skipped_rows_are_counted_in_the_warning(caplog):
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    df.loc[df.index[-3:], "mouth_z"] = np.inf
+    with caplog.at_level("WARNING"):
+        pour_parcels(df, SCENE, BOTTLE, "middle")
+    assert "pour outcome: 3 of 601 log rows are not finite and were skipped" in caplog.text
+    df.loc[df.index[2:], "mouth_z"] = np.nan  # two finite rows are enough to judge
+    assert pour_parcels(df, SCENE, BOTTLE, "middle").tilt.shape == (2,)
+    df.loc[df.index[1:], "mouth_z"] = np.nan  # one is not
+    with pytest.raises(InputError, match=r"^log: expected at least 2 rows with a finite mouth .*, got 1$"):
+        pour_parcels(df, SCENE, BOTTLE, "middle")
