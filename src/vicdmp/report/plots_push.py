@@ -29,7 +29,7 @@ PANELS = (
 def plot_push(table: pd.DataFrame, path: str | os.PathLike) -> matplotlib.figure.Figure:
     """Small multiples: one row per metric, one column per push, a bar per profile with its interval.
 
-    ``table`` is :func:`vicdmp.push.push_table`'s (columns ``push``, ``label``,
+    ``table`` is :func:`vicdmp.report.push.push_table`'s (columns ``push``, ``label``,
     each metric and its ``_lo`` / ``_hi``; ``onset_s``, if present, orders the columns).
     Returns the (closed) figure, so its artists can be inspected.
     """
