@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -59,6 +60,12 @@ timeout_constant = 5.0
 """
 
 
+# One BLAS/OpenMP thread per mutant: on a shared machine threaded BLAS in the EM fits oversubscribes the cores
+# (tests/test_gmr.py's slowest test: 12 s with the default threads, 0.1 s with one, side by side under load).
+_ENV = {**os.environ, **dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                        "NUMBA_NUM_THREADS"), "1")}
+
+
 def _scratch(module: str) -> Path:
     work = ROOT / "build" / "mutation" / module
     if work.exists():
@@ -78,7 +85,7 @@ def _results(work: Path, module: str) -> dict:
     codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
     status = {k: (status_by_exit_code[c] if c is not None else "not checked") for k, c in codes.items()}
     names = sorted(k for k, st in status.items() if st in ("survived", "no tests"))
-    diffs = _diffs(work, Path("src") / meta.with_suffix("").relative_to(work / "mutants" / "src"), names) if names else {}
+    diffs = _diffs(work, f"src/vicdmp/{PATHS[module]}.py", names) if names else {}
     survivors = {name: {"status": status[name], "diff": diffs.get(name, "")} for name in names}
     counted = [s for s in status.values() if s not in ("not checked", "skipped")]
     killed = sum(s in ("killed", "timeout", "caught by type check", "segfault") for s in counted)
@@ -100,7 +107,7 @@ print(json.dumps({n: get_diff_for_mutant(n, path=path) for n in names}))
 """
 
 
-def _diffs(work: Path, mutated: Path, names: list[str]) -> dict[str, str]:
+def _diffs(work: Path, mutated: str, names: list[str]) -> dict[str, str]:
     """The diff of each mutant, all in one process (``mutmut show`` per mutant costs a second each)."""
     out = subprocess.run([sys.executable, "-c", _DIFFS, str(mutated)], cwd=work, text=True,
                          input=json.dumps(names), capture_output=True, check=True).stdout
@@ -127,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         try:
             subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(args.jobs)], cwd=work,
-                           timeout=60 * args.max_minutes, stdout=subprocess.DEVNULL, check=False)
+                           timeout=60 * args.max_minutes, stdout=subprocess.DEVNULL, check=False, env=_ENV)
             finished = True
         except subprocess.TimeoutExpired:
             finished = False

@@ -130,7 +130,7 @@ def test_pushed_scenario_config_errors():
 def test_push_figure_plots_the_table_it_is_given(tmp_path):
     """One column per push in the order they happen, one row per metric; each bar is the table's mean and its
     whiskers the table's interval, the x ticks name the profiles."""
-    from vicdmp.plots_push import PANELS, plot_push
+    from vicdmp.report.plots_push import PANELS, plot_push
 
     rows = [{"push": p, "base": b, "tank": False, "mode": "learned", "trial": i, "success": True,
              **{k: float(v + i + (5.0 if p == "late" else 0.0)) for k in PUSH_METRICS}}
