@@ -220,3 +220,131 @@ def test_pipeline_run(tmp_path):
     write_table(df, tmp_path / "nometa.parquet", {"chart": "mean"})
     with pytest.raises(InputError, match="q_ref"):
         run(tmp_path / "nometa.parquet", tmp_path / "x.npz", PARAMS, seed=3)
+
+
+def test_fit_gmm_hands_its_settings_to_em_and_its_defaults_are_the_configs():
+    import inspect
+
+    from conftest import CONFIG
+
+    cfg = CONFIG["gmr"]
+    X = np.random.default_rng(0).normal(size=(40, 2))
+    gmm = fit_gmm(X, 2, seed=4, reg_covar=1e-3, n_init=2, max_iter=50)
+    assert {k: gmm.get_params()[k] for k in ("n_components", "covariance_type", "reg_covar", "n_init", "max_iter",
+                                             "init_params", "random_state")} == {
+        "n_components": 2, "covariance_type": "full", "reg_covar": 1e-3, "n_init": 2, "max_iter": 50,
+        "init_params": "kmeans", "random_state": 4}
+    defaults = {k: p.default for k, p in inspect.signature(fit_gmm).parameters.items() if p.default is not p.empty}
+    assert defaults == {k: cfg[k] for k in ("reg_covar", "n_init", "max_iter")}
+
+
+def test_encode_defaults_are_the_configs():
+    from conftest import CONFIG
+
+    cfg = CONFIG["gmr"]
+    df = tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0)
+    quick = {"n_components": 2, "n_init": 1, "max_iter": 20, "rate": 20.0}
+    # each default in turn: leaving the key out is the same as giving config.yaml's value
+    for key in ("mode", "rate", "n_components", "reg_covar", "n_init", "max_iter"):
+        given = {**quick, key: cfg[key]}
+        left_out = {k: v for k, v in given.items() if k != key}
+        a, b = encode(df, [1, 0, 0, 0], given, seed=0), encode(df, [1, 0, 0, 0], left_out, seed=0)
+        np.testing.assert_array_equal(a["t"], b["t"], err_msg=key)
+        assert str(b["mode"]) == cfg["mode"], key
+        np.testing.assert_array_equal(a["gmm_p_means"], b["gmm_p_means"], err_msg=key)
+
+
+def test_em_runs_on_standardised_columns():
+    """reg_covar is in units of each column's variance: millimetre-scale data keep their covariance, and a
+    constant column gets exactly reg_covar (unit scale) instead of a division by zero."""
+    from vicdmp.learn.gmr import _fit_standardised
+
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(0, 1, 400), 1e-4 * rng.normal(size=400), np.full(400, 0.25)])
+    w, m, c = _fit_standardised(X, seed=0, n_components=1, reg_covar=1e-3, n_init=1, max_iter=100)
+    var = X.var(axis=0)
+    assert c[0, 1, 1] == pytest.approx(var[1] * (1 + 1e-3), rel=1e-6)  # not var + 1e-3 (raw units)
+    assert c[0, 2, 2] == pytest.approx(1e-3, rel=1e-9) and m[0, 2] == pytest.approx(0.25, rel=1e-12)
+    np.testing.assert_allclose(m[0, :2], X[:, :2].mean(axis=0), rtol=1e-9, atol=1e-12)
+
+
+def test_em_warns_when_it_does_not_converge(caplog):
+    X = np.random.default_rng(2).normal(size=(200, 2))
+    with caplog.at_level("WARNING"):
+        fit_gmm(X, 4, seed=0, n_init=1, max_iter=1)
+    assert "EM did not converge in max_iter=1 iterations (H=4)" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        fit_gmm(X, 1, seed=0, n_init=1, max_iter=100)
+    assert "did not converge" not in caplog.text
+
+
+def test_fit_gmm_bounds_are_inclusive_and_named():
+    X = np.random.default_rng(0).normal(size=(4, 2))
+    assert fit_gmm(X, 1, seed=0).n_components == 1 and fit_gmm(X, 4, seed=0).n_components == 4
+    assert fit_gmm(X, 1, seed=0, reg_covar=0.0).reg_covar == 0.0
+    with pytest.raises(ValueError, match=r"^n_components: expected 1 <= H <= n_samples=4, got 0$"):
+        fit_gmm(X, 0, seed=0)
+    with pytest.raises(ValueError, match=r"^n_components: expected 1 <= H <= n_samples=4, got 5$"):
+        fit_gmm(X, 5, seed=0)
+    with pytest.raises(ValueError, match=r"^reg_covar: expected >= 0, got -1"):
+        fit_gmm(X, 1, seed=0, reg_covar=-1.0)
+    with pytest.raises(InputError, match=r"^X: expected shape \(n_samples, n_features >= 2\), got \(4, 1\)$"):
+        fit_gmm(X[:, :1], 1, seed=0)
+    with pytest.raises(InputError, match=r"^X: expected shape"):
+        fit_gmm(X[:, 0], 1, seed=0)
+    with pytest.raises(InputError, match=r"^X: expected finite values, got NaN or inf$"):
+        fit_gmm(np.array([[0.0, np.inf], [1.0, 2.0]]), 1, seed=0)
+
+
+def test_gmr_in_dims_checks():
+    w, m, c = random_mixture(np.random.default_rng(0), 2, 3)
+    for bad in ([0, 0], [-1], [3]):
+        with pytest.raises(ValueError, match=r"^in_dims: expected distinct indices in \[0, 3\), got"):
+            gmr(w, m, c, np.zeros(3), in_dims=bad)
+    with pytest.raises(ValueError, match=r"^in_dims: every dimension is an input; nothing to regress$"):
+        gmr(w, m, c, np.zeros((3, 3)), in_dims=(0, 1, 2))
+    mu, _ = gmr(w, m, c, np.zeros(3), in_dims=[2])  # the last dimension as input
+    assert mu.shape == (3, 2)
+
+
+def test_gmr_far_from_every_component_follows_the_nearest():
+    """Responsibilities are normalised per query point (log-sum-exp): a query far outside the data, whose
+    densities all underflow, still gets the nearest component's conditional, and a near one is unaffected."""
+    weights = np.array([0.5, 0.5])
+    means = np.array([[0.0, 1.0], [1.0, 2.0]])
+    covariances = np.array([np.diag([1e-4, 1e-2]), np.diag([1e-4, 1e-2])])
+    mu, Sigma = gmr(weights, means, covariances, np.array([0.0, 30.0, -30.0]))
+    assert np.all(np.isfinite(mu)) and np.all(np.isfinite(Sigma))
+    np.testing.assert_allclose(mu[:, 0], [1.0, 2.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(Sigma[:, 0, 0], 1e-2, rtol=1e-9)
+
+
+def test_encode_checks_name_the_column_and_the_bound():
+    df = tangent_table(np.random.default_rng(0), n_demos=2, T=0.2, rate=20.0)
+    quick = {**PARAMS, "n_components": 2}
+    for col, name in (("t", "t"), ("py", "px/py/pz"), ("uz", "ux/uy/uz")):
+        bad = df.copy()
+        bad.loc[3, col] = np.inf
+        with pytest.raises(InputError, match=rf"^tangent table: column\(s\) {name} not finite at row 3$"):
+            encode(bad, [1, 0, 0, 0], quick, seed=0)
+    with pytest.raises(InputError, match=r"^tangent table: expected t to reach a positive duration, got max t = 0.0$"):
+        encode(df.assign(t=0.0), [1, 0, 0, 0], quick, seed=0)
+    short = df[df["t"] <= 0.5 + 1e-9].assign(t=lambda d: d["t"] * 0.5 / d["t"].max())  # T = 0.5 s < 1 s is fine
+    assert encode(short, [1, 0, 0, 0], {**quick, "rate": 10.0}, seed=0)["t"].tolist() == pytest.approx(
+        [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    for rate in (0.0, -1.0):
+        with pytest.raises(ValueError, match=rf"^gmr.rate: expected > 0 Hz, got {rate}$"):
+            encode(df, [1, 0, 0, 0], {**quick, "rate": rate}, seed=0)
+    assert len(encode(df, [1, 0, 0, 0], {**quick, "rate": 0.5}, seed=0)["t"]) == 1  # any positive rate
+    with pytest.raises(InputError, match=r"^q_ref: expected a unit quaternion"):
+        encode(df, [1.0 + 2e-6, 0, 0, 0], quick, seed=0)
+    assert encode(df, [1.0 + 5e-7, 0, 0, 0], quick, seed=0)["t"].size  # within the 1e-6 tolerance
+
+
+def test_per_dim_fits_are_seeded():
+    df = tangent_table(np.random.default_rng(4), n_demos=2, T=0.4, rate=20.0)
+    params = {**PARAMS, "mode": "per_dim", "n_components": 3, "n_init": 1}
+    a, b = encode(df, [1, 0, 0, 0], params, seed=5), encode(df, [1, 0, 0, 0], params, seed=5)
+    np.testing.assert_array_equal(a["gmm_p_means"], b["gmm_p_means"])
+    np.testing.assert_array_equal(a["gmm_u_covariances"], b["gmm_u_covariances"])
