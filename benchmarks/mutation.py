@@ -78,11 +78,34 @@ def _scratch(module: str) -> Path:
     return work
 
 
-def _results(work: Path, module: str) -> dict:
+def _read_codes(work: Path, module: str) -> dict | None:
+    """mutmut's exit code per mutant so far, or None while the file is being rewritten."""
+    meta = work / "mutants" / "src" / "vicdmp" / f"{PATHS[module]}.py.meta"
+    try:
+        return json.loads(meta.read_text())["exit_code_by_key"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _run_mutmut(work: Path, module: str, jobs: int, timeout_s: float) -> tuple[bool, dict]:
+    """Run mutmut until done or ``timeout_s``; the last readable results (a stopped run may leave the
+    file half-written, so it is read every few seconds while mutmut runs)."""
+    proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work,
+                            stdout=subprocess.DEVNULL, env=_ENV)
+    deadline, last = time.monotonic() + timeout_s, {}
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(5.0)
+        last = _read_codes(work, module) or last
+    finished = proc.poll() is not None
+    if not finished:
+        proc.terminate()
+        proc.wait()
+    return finished, _read_codes(work, module) or last
+
+
+def _results(work: Path, module: str, codes: dict) -> dict:
     from mutmut.stats import status_by_exit_code
 
-    meta = work / "mutants" / "src" / "vicdmp" / f"{PATHS[module]}.py.meta"
-    codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
     status = {k: (status_by_exit_code[c] if c is not None else "not checked") for k, c in codes.items()}
     names = sorted(k for k, st in status.items() if st in ("survived", "no tests"))
     diffs = _diffs(work, f"src/vicdmp/{PATHS[module]}.py", names) if names else {}
@@ -132,13 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     for module in args.modules:
         work = _scratch(module)
         t0 = time.perf_counter()
-        try:
-            subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(args.jobs)], cwd=work,
-                           timeout=60 * args.max_minutes, stdout=subprocess.DEVNULL, check=False, env=_ENV)
-            finished = True
-        except subprocess.TimeoutExpired:
-            finished = False
-        res = _results(work, module)
+        finished, last = _run_mutmut(work, module, args.jobs, 60 * args.max_minutes)
+        res = _results(work, module, last)
         res.update(tests=MODULES[module], finished=finished, wall_s=round(time.perf_counter() - t0, 1))
         report[module] = res
         score = "n/a" if res["score"] is None else f"{100 * res['score']:.1f} %"
