@@ -451,7 +451,7 @@ def test_pour_outcome_fields_of_a_partial_pour_by_value():
     df["f_cup"] = 0.0
     df.loc[10:14, "f_table"] = 0.2  # a light touch: 5 rows of 1 ms, below the threshold
     parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
-    out = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+    out = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
     c, z_rim, r_open = _rim()
     vol, inside = parcels.volume, parcels.in_cup["middle"]
     poured, landed = vol.sum(), vol[inside].sum()
@@ -484,14 +484,14 @@ def test_pour_outcome_fields_of_a_partial_pour_by_value():
         f"'middle' (nearest landing {1e3 * d_min:.1f} mm from its centre, opening radius {1e3 * r_open:.1f} mm; "
         f"fell {100 * frac:.3g} % into cup 'middle', {100 * (1 - frac):.3g} % into no cup)")
     # The same pour judged with a tolerance above its spill succeeds, and the reason gives the volumes.
-    ok = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.5, contact_force_max=0.75)
+    ok = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.5, contact_force_max=0.75)
     assert ok["success"] and ok["reason"] == (
         f"{1e6 * landed:.1f} of {1e6 * poured:.1f} ml landed in cup 'middle' "
         f"({100 * spilled / poured:.2f} % spilled, peak contact force 0.2 N)")
     # Two failures at once are both named.
     hard = df.copy()
     hard.loc[10:14, ["f_cup", "f_table"]] = 2.0
-    both = pour_outcome(hard, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+    both = _judge(hard, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
     assert both["reason"] == "; ".join([out["reason"], "bottle touched a cup (max force 2 N > 0.75 N)",
                                         "bottle touched the table (max force 2 N > 0.75 N)"])
     assert both["max_contact_force"] == 2.0
@@ -501,17 +501,17 @@ def test_a_spill_exactly_at_the_tolerance_is_a_success_and_the_contact_threshold
     df = _partial_pour(0.2)
     parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
     share = parcels.volume[~parcels.in_cup["middle"]].sum() / parcels.volume.sum()
-    out = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share)
+    out = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share)
     assert out["success"] and "missed" not in out["reason"]
     df.loc[5, "f_cup"] = 0.75
-    touch = pour_outcome(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share, contact_force_max=0.75)
+    touch = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share, contact_force_max=0.75)
     assert touch["success"] and "touched" not in touch["reason"]
 
 
 def test_nothing_poured_has_zero_fractions_and_no_landing():
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 101)
-    out = pour_outcome(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(np.zeros(t.size)), t), SCENE, BOTTLE, "middle")
+    out = _judge(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(np.zeros(t.size)), t), SCENE, BOTTLE, "middle")
     assert out["fraction_in_target"] == 0.0 and out["parcel_fraction_in_target"] == 0.0
     assert set(out["fraction_per_cup"].values()) == {0.0} and out["landed_cup"] is None
     assert out["mean_landing_offset"] is None and out["min_landing_distance"] is None
@@ -524,13 +524,13 @@ def test_contact_forces_from_several_columns_and_a_log_without_a_total():
     df["f_cup_left"], df["f_cup_right"] = 0.0, 0.0
     df.loc[3, "f_cup_right"] = -0.4  # a signed force: its magnitude counts
     df.loc[4, "f_cup_left"] = np.nan
-    out = pour_outcome(df, SCENE, BOTTLE, "middle")
+    out = _judge(df, SCENE, BOTTLE, "middle")
     assert out["max_cup_force"] == 0.4 and out["max_contact_force"] == 0.4 and out["max_table_force"] == 0.0
     assert out["contact_duration_s"] == pytest.approx(0.01)  # one row of the 10 ms log
     # The last row's contact counts for the previous step's length.
     df.loc[3, "f_cup_right"] = 0.0
     df.loc[df.index[-1], "f_table"] = 0.1
-    assert pour_outcome(df, SCENE, BOTTLE, "middle")["contact_duration_s"] == pytest.approx(0.01)
+    assert _judge(df, SCENE, BOTTLE, "middle")["contact_duration_s"] == pytest.approx(0.01)
 
 
 def _without(mapping, key):
@@ -566,7 +566,7 @@ def test_each_config_error_names_its_key(edit, message):
     df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
     scene, bottle = edit(copy.deepcopy(SCENE), dict(BOTTLE))
     with pytest.raises(InputError) as err:
-        pour_outcome(df, scene, bottle, "middle")
+        _judge(df, scene, bottle, "middle")
     assert str(err.value).startswith(message), str(err.value)
 
 
@@ -600,7 +600,7 @@ def test_a_contact_force_column_missing_is_an_error_naming_both():
     df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
     for drop in ("f_cup", "f_table"):
         with pytest.raises(InputError, match=r"^log: expected contact-force columns naming 'cup' and 'table'"):
-            pour_outcome(df.drop(columns=[drop]), SCENE, BOTTLE, "middle")
+            _judge(df.drop(columns=[drop]), SCENE, BOTTLE, "middle")
 
 
 def test_skipped_rows_are_counted_in_the_warning(caplog):
