@@ -238,20 +238,21 @@ def test_fit_gmm_hands_its_settings_to_em_and_its_defaults_are_the_configs():
     assert defaults == {k: cfg[k] for k in ("reg_covar", "n_init", "max_iter")}
 
 
-def test_encode_defaults_are_the_configs():
-    from conftest import CONFIG
+def test_every_setting_encode_reads_is_required_by_the_config_boundary():
+    """encode has no defaults of its own (they would be a second copy of config.yaml's): each key it reads
+    is one the config boundary requires, so a config without it stops before the rule, naming it."""
+    from conftest import config_copy
 
-    cfg = CONFIG["gmr"]
-    df = tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0)
-    quick = {"n_components": 2, "n_init": 1, "max_iter": 20, "rate": 20.0}
-    # each default in turn: leaving the key out is the same as giving config.yaml's value
+    from vicdmp.config import check
+    from vicdmp.errors import InputError
+
     for key in ("mode", "rate", "n_components", "reg_covar", "n_init", "max_iter"):
-        given = {**quick, key: cfg[key]}
-        left_out = {k: v for k, v in given.items() if k != key}
-        a, b = encode(df, [1, 0, 0, 0], given, seed=0), encode(df, [1, 0, 0, 0], left_out, seed=0)
-        np.testing.assert_array_equal(a["t"], b["t"], err_msg=key)
-        assert str(b["mode"]) == cfg["mode"], key
-        np.testing.assert_array_equal(a["gmm_p_means"], b["gmm_p_means"], err_msg=key)
+        cfg = config_copy()
+        del cfg["gmr"][key]
+        with pytest.raises(InputError, match=rf"gmr: '{key}' is a required property"):
+            check(cfg)
+        with pytest.raises(KeyError, match=key):
+            encode(tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0), [1, 0, 0, 0], cfg["gmr"], seed=0)
 
 
 def test_em_runs_on_standardised_columns():

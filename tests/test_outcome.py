@@ -558,7 +558,7 @@ def _without(mapping, key):
     (lambda s, b: ({**s, "cups": [1, 2, 3]}, b), "config scene.cups: expected a mapping"),
     (lambda s, b: ({**s, "cups": {**s["cups"], "middle": [0.5, 0.0]}}, b),
      "config scene.cups.middle: expected [x, y, z], got [0.5, 0.0]"),
-    (lambda s, b: ({**s, "liquid": {"gravity": 0.0}}, b), "config scene.liquid.gravity: expected a positive number"),
+    (lambda s, b: ({**s, "gravity": 0.0}, b), "config scene.gravity: expected a positive number"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": -0.1}}, b), "config scene.liquid.exit_speed: expected null or a speed"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": float("nan")}}, b), "config scene.liquid.exit_speed: expected null"),
 ])

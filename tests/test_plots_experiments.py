@@ -218,8 +218,9 @@ def test_figures_rule_picks_scenarios_by_experiment_and_the_reference_cups_log(t
     from vicdmp.pipeline import figures_experiments as rule
 
     scen = {**{n: {**s, "experiment": "E1"} for n, s in E1.items()},
-            "e2_l": {"experiment": "E2", "cup": "left", "bottle": "plastic"},
-            "e2_gone": {"experiment": "E2", "cup": "right", "bottle": "plastic"},  # no logs: left out
+            **_resolved({"e2_l": {"experiment": "E2", "cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}},
+                         # no logs: left out
+                         "e2_gone": {"experiment": "E2", "cup": "right", "bottle": "plastic", "stiffness": {"mode": "learned"}}}),
             **{n: {**s, "experiment": "E3"} for n, s in E3.items()}}
     seeds = {}
     paths = []

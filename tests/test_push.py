@@ -12,6 +12,7 @@ import pytest
 
 from conftest import config_copy
 
+from vicdmp.config import scenario as scenario_settings
 from vicdmp.report.push import PUSH_METRICS, push_metrics, push_table
 
 CONFIG = config_copy()
@@ -95,7 +96,8 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
     oc = json.loads(outcomes[1].read_text())
     assert oc["perturbation"]["base"] == "e2_middle" and oc["perturbation"]["onset_s"] == pytest.approx(0.5)
     assert oc["kronander_billard"]["ok"] in (True, False) and len(oc["kronander_billard"]["alpha_lo"]) == 6
-    params = {"scenarios": cfg["experiments"]["scenarios"], "seed": cfg["seed"], **cfg["experiments"]["push"]}
+    params = {"scenarios": {n: scenario_settings(cfg, n) for n in cfg["experiments"]["scenarios"]}, "seed": cfg["seed"],
+              **cfg["experiments"]["push"]}  # as the rule hands them on: resolved by the config boundary
     csv, per_csv, png = tmp_path / "push.csv", tmp_path / "push_rollouts.csv", tmp_path / "push.png"
     push_run(logs, outcomes, params, csv, per_csv, png)
     per = pd.read_csv(per_csv)

@@ -111,7 +111,7 @@ rule push:
         ),
     params:
         cfg={
-            "scenarios": {n: config["experiments"]["scenarios"][n] for n in push_scenarios()},
+            "scenarios": {n: config_scenario(config, n) for n in push_scenarios()},  # resolved (vicdmp.config.scenario)
             "seed": config["seed"],
             **config["experiments"]["push"],
         },
