@@ -37,7 +37,8 @@ def rollouts(skill_path, tmp_path_factory) -> Path:
 
 
 def _params(cfg: dict) -> dict:
-    return {**cfg["experiments"], "joint_damping": cfg["robot"]["damping"], "timestep": cfg["robot"]["timestep"],
+    return {**cfg["experiments"], "joint_damping": cfg["robot"]["damping"], "joint_friction": cfg["robot"]["friction"],
+            "timestep": cfg["robot"]["timestep"],
             "scenario_sha256": {s: config_sha256(scenario_view(cfg, s)) for s in SCENARIOS}, "seed": cfg["seed"]}
 
 

@@ -38,7 +38,7 @@ rule metrics:
         cfg={
             **{k: v for k, v in config["experiments"].items() if k != "scenarios"},
             "joint_damping": config["robot"]["damping"],
-            "joint_friction": config["robot"].get("friction"),
+            "joint_friction": config["robot"]["friction"] if "friction" in config["robot"] else None,
             "scenario_sha256": scenario_config_sha256(),
             "timestep": config["robot"]["timestep"],
             "seed": config["seed"],

@@ -223,7 +223,7 @@ properties:
         required: [max_position_error, max_orientation_error]
         additionalProperties: false
       dynamics_update_every: {type: integer, minimum: 1, default: 1}
-      tank: {$ref: "#/definitions/tank"}
+      tank: {$ref: "#/definitions/tank", default: {enabled: false}}
     required: [zeta, nullspace, divergence]
     additionalProperties: false
   scene:

@@ -83,19 +83,19 @@ def run(
     if len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
     phases = params["phases"]
-    expected: dict[str, Any] = {"scenario_sha256": params.get("scenario_sha256"), "timestep": params.get("timestep", 1e-3)}
+    expected: dict[str, Any] = {"scenario_sha256": params["scenario_sha256"], "timestep": params["timestep"]}
     if skill_path is not None:
         expected["skill_sha256"] = file_sha256(skill_path)
         T = float(load_npz(skill_path, keys=("T",))["T"])
-        max_t = params.get("max_sim_time")
-        expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params.get("hold", 0.0))
+        max_t = params["max_sim_time"]
+        expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params["hold"])
     rows = []
     for lp, op in zip(log_paths, outcome_paths):
         outcome = read_json(op, keys=_OUTCOME_KEYS)
         df, meta = read_table(lp, columns=("t",))
         t_end = float(df["t"].iloc[-1]) if len(df) else float("nan")
         check_rollout(lp, meta, len(df), t_end, op, outcome, expected)
-        rows.append(rollout_metrics(df, outcome, phases, params.get("joint_damping"), params.get("joint_friction")))
+        rows.append(rollout_metrics(df, outcome, phases, params["joint_damping"], params["joint_friction"]))
     table = metrics_table(rows)
     summary = summary_table(table, seed=int(params["seed"]))
     write_table(table, out_parquet, {"phases": dict(phases), "rows": "one per rollout"})

@@ -232,7 +232,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     }
     controller = resolve_controller({**config["controller"], **sc.controller})
     if "tank" in sc.controller:  # a scenario's tank settings complete the config's
-        controller["tank"] = {**config["controller"].get("tank", {}), **sc.controller["tank"]}
+        controller["tank"] = {**config["controller"]["tank"], **sc.controller["tank"]}
     dt = float(model.opt.timestep)
     n_steps = len(reference["t"]) + int(round(hold / dt))
     perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
@@ -258,7 +258,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         **episode_summary(status, info),
         reference=made,
         **provenance,
-        tank={"enabled": bool(controller.get("tank", {}).get("enabled", False)),
+        tank={"enabled": bool(controller["tank"]["enabled"]),
               "n_refused": int(info["n_tank_refused"]), "final_j": float(info["tank_final_j"])},
         kronander_billard=stability_check(reference, controller, kin, q_init),
         perturbation=None if pert is None else {
