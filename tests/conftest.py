@@ -27,7 +27,7 @@ def kin():
     """The controller's Panda model (pinocchio) from config.yaml's ``robot`` section."""
     from vicdmp.sim.kinematics import PandaKinematics
 
-    return PandaKinematics.from_config(CONFIG["robot"])
+    return PandaKinematics.from_config(CONFIG["robot"], CONFIG["scene"]["gravity"])
 
 
 def fit_short_skill(T: float = 2.0) -> ExtendedDMP:

@@ -93,6 +93,33 @@ def test_dynamics_agree_with_mujoco(kin, mj):
         np.testing.assert_allclose(kin.gravity(q), data.qfrc_bias[da], atol=1e-9)
 
 
+
+def test_scene_gravity_reaches_the_controller_model(kin):
+    """scene.gravity sets the controller's g(q) (pinocchio and the compiled kernel) as it sets MuJoCo's."""
+    from vicdmp import _kernels
+
+    assert CONFIG["scene"]["gravity"] == 9.81 and np.array_equal(kin.model.gravity.linear, [0.0, 0.0, -9.81])
+    assert np.array_equal(kin.chain_parameters(), PandaKinematics(finger_opening=ROBOT["finger_opening"],
+                                                                  armature=ROBOT["armature"]).chain_parameters())
+    scene = {**CONFIG["scene"], "gravity": 3.7}
+    moon = PandaKinematics.from_config(ROBOT, scene["gravity"])
+    model = build_model(ROBOT, scene, None)
+    data = mujoco.MjData(model)
+    qa, da, _ = arm_indices(model)
+    dyn = moon.chain_parameters()
+    p, R, J, nle = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7)
+    for q in _random_qs(kin, 5, seed=7):
+        data.qpos[qa] = q
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        g = moon.gravity(q)
+        np.testing.assert_allclose(g, data.qfrc_bias[da], atol=1e-9)
+        np.testing.assert_allclose(g, kin.gravity(q) * 3.7 / 9.81, atol=1e-9)  # g(q) is linear in gravity
+        _kernels.arm_terms(q, np.zeros(7), dyn, p, R, J, nle)
+        np.testing.assert_allclose(nle, g, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="gravity"):
+        PandaKinematics(gravity=float("nan"))
+
 def test_fast_path_equals_reference(kin):
     for q in _random_qs(kin, 5, seed=3):
         v = np.linspace(-1, 1, 7)

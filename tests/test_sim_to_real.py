@@ -101,7 +101,7 @@ def test_franka_profile_is_the_default_and_scenario_keys_override_it():
 
 
 def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
-    kin = PandaKinematics.from_config(ROBOT)
+    kin = PandaKinematics.from_config(ROBOT, SCENE["gravity"])
     model = build_model(ROBOT, SCENE, None)
     p0 = np.array([0.43, 0.0, 0.78])
     q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])
@@ -124,7 +124,7 @@ def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
 
 def test_kinematic_null_space_projector_of_the_franka_profile():
     """First step at rest on the reference, posture 0.2 rad away: τ = nle + (I − Jᵀ(J Jᵀ)⁻¹J) K_n (q_n − q)."""
-    kin = PandaKinematics.from_config(ROBOT)
+    kin = PandaKinematics.from_config(ROBOT, SCENE["gravity"])
     model = build_model(ROBOT, SCENE, None)
     p0 = np.array([0.43, 0.0, 0.78])
     q0 = np.array([0.0, 0.7071067811865476, 0.0, 0.7071067811865476])

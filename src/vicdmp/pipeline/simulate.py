@@ -121,7 +121,7 @@ class _Job:
         check_skill(self.skill, skill_path, config)
         self.skill_sha256 = file_sha256(skill_path)
         self._config_sha256: dict = {}
-        self.kin = PandaKinematics.from_config(config["robot"])
+        self.kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
         self.references: dict = {}
         self._models: dict = {}
         dtype = config["experiments"]["log_dtype"]

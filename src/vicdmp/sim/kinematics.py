@@ -56,6 +56,10 @@ class PandaKinematics:
         (config ``robot.armature``): it belongs to the robot, not to the
         payload, and with it M, M⁻¹ and the dynamically consistent null-space
         projector match the simulated arm. Gravity and nle do not depend on it.
+    gravity : float, optional
+        Magnitude of gravity (along -z), m/s², for g(q) and nle (config
+        ``scene.gravity``, the value the MuJoCo scene uses); default pinocchio's
+        9.81.
 
     Attributes
     ----------
@@ -72,7 +76,8 @@ class PandaKinematics:
     ee_frame_id : int
     """
 
-    def __init__(self, ee_frame: str = "panda_hand_tcp", finger_opening: float = 0.0, urdf_path=None, armature=None):
+    def __init__(self, ee_frame: str = "panda_hand_tcp", finger_opening: float = 0.0, urdf_path=None, armature=None,
+                 gravity=None):
         if not 0.0 <= float(finger_opening) <= 0.04:
             raise ValueError(f"finger_opening: expected a value in [0, 0.04] m, got {finger_opening!r}")
         path = str(urdf_path) if urdf_path is not None else str(panda_urdf_path())
@@ -96,6 +101,10 @@ class PandaKinematics:
             if arm.shape != (self.model.nv,) or np.any(arm < 0):
                 raise ValueError(f"armature: expected {self.model.nv} values >= 0, got {armature!r}")
             self.model.armature = arm
+        if gravity is not None:
+            if not np.isfinite(gravity) or gravity < 0:
+                raise ValueError(f"gravity: expected a finite magnitude >= 0 in m/s², got {gravity!r}")
+            self.model.gravity.linear = np.array([0.0, 0.0, -float(gravity)])
         self.data = self.model.createData()
         self.ee_frame = ee_frame
         self.ee_frame_id = self.model.getFrameId(ee_frame)
@@ -110,12 +119,13 @@ class PandaKinematics:
         self._upper = np.triu(np.ones((self.nq, self.nq), dtype=bool))
 
     @classmethod
-    def from_config(cls, robot_cfg) -> "PandaKinematics":
-        """Build from config.yaml's ``robot`` section (ee_frame, finger_opening, armature)."""
+    def from_config(cls, robot_cfg, gravity: float) -> "PandaKinematics":
+        """Build from config.yaml's ``robot`` section (ee_frame, finger_opening, armature) and ``scene.gravity``."""
         return cls(
             ee_frame=str(robot_cfg["ee_frame"]),
             finger_opening=float(robot_cfg["finger_opening"]),
             armature=robot_cfg["armature"],
+            gravity=float(gravity),
         )
 
     # ------------------------------------------------------------------ helpers

@@ -351,7 +351,7 @@ def replay(
     if cup not in scene["cups"]:
         raise InputError(f"--cup: {cup!r} is not in scene.cups (have {sorted(scene['cups'])})")
     model = build_model(config["robot"], scene, bottle_cfg)
-    kin = PandaKinematics.from_config(config["robot"])
+    kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
     # A workflow scenario's rollout starts from the experiments' posture (experiments.q_seed), as
     # vicdmp.pipeline.simulate does; a bare reference from robot.q_home.
     seed = exp["q_seed"] if variation is not None else None
