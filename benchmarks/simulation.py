@@ -31,7 +31,7 @@ def setup(ctx: Context) -> dict:
     n = min(len(ro.t), int(round(ctx.sim_seconds / dt)) + 1)
     reference = {"t": ro.t[:n], "P": ro.P[:n], "V": ro.V[:n], "Q": ro.Q[:n], "Omega": ro.Omega[:n], "K": ro.K[:n]}
     model = build_model(robot, scene, scene["bottles"]["plastic"])
-    kin = PandaKinematics.from_config(robot)
+    kin = PandaKinematics.from_config(robot, scene["gravity"])
     q_init = kin.ik(reference["P"][0], reference["Q"][0], np.asarray(robot["q_home"], float))
     sim = {"model": model, "kin": kin, "reference": reference, "q_init": q_init, "n": n, "dt": dt}
     ctx.cache["sim"] = sim

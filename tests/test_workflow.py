@@ -266,6 +266,28 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()
 
 
+
+
+
+@pytest.mark.parametrize("section,key,scheduled", [
+    ("align", "onset_threshold", False),  # read by rule align only
+    ("gmr", "n_init", False),             # read by rule gmr only
+    ("align", "T", True),                 # recorded in the skill's provenance (pipeline.dmp.UPSTREAM_KEYS)
+])
+def test_rule_dmp_takes_only_the_upstream_keys_it_records(workdir: Path, section, key, scheduled):
+    """With only rule dmp in the DAG (its inputs taken as they are), a dry run schedules it
+    only when an upstream key it reads is edited."""
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    edited[section][key] *= 2
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        out = snakemake(workdir, "-n", "--cores", "1", "--quiet", "rules", "--allowed-rules", "dmp",
+                        "--", "data/interim/skill.npz").stdout
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert job_counts(out) == ({"dmp": 1} if scheduled else {}), out
+
 def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
     cfg = tiny_config()
     cfg["experiments"]["trials"] = 2

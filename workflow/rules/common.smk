@@ -10,6 +10,7 @@ from types import SimpleNamespace
 sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vicdmp, whatever is installed
 
 from vicdmp.config import check as check_config, scenario as config_scenario, selected_scenarios
+from vicdmp.pipeline.dmp import UPSTREAM_KEYS as DMP_UPSTREAM_KEYS
 
 # The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
 config.update(check_config(config, source="config (config.yaml and --config)"))

@@ -36,7 +36,9 @@ rule metrics:
         ),
     params:
         cfg={
-            **{k: v for k, v in config["experiments"].items() if k != "scenarios"},
+            # only the experiments keys vicdmp.pipeline.metrics.run reads
+            **{k: config["experiments"][k] for k in ("phases", "hold", "max_sim_time")},
+            "success": {"sensitivity": config["experiments"]["success"]["sensitivity"]},
             "joint_damping": config["robot"]["damping"],
             "joint_friction": config["robot"]["friction"] if "friction" in config["robot"] else None,
             "scenario_sha256": scenario_config_sha256(),

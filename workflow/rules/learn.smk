@@ -103,7 +103,8 @@ rule dmp:
         f"{INTERIM}/skill.npz",
     params:
         cfg=config["dmp"],
-        upstream={"align": config["align"], "gmr": config["gmr"]},
+        # only the upstream keys the skill records (vicdmp.pipeline.dmp.UPSTREAM_KEYS)
+        upstream={s: {k: config[s][k] for k in keys} for s, keys in DMP_UPSTREAM_KEYS.items()},
     conda:
         "../envs/vicdmp.yaml"
     log:
