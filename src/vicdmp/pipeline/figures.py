@@ -32,14 +32,12 @@ def run(
         PNGs to write (atomically, deterministic bytes).
     params : mapping
         The config section ``stiffness``; its ``translation`` and ``rotation``
-        ``{kmin, kmax}`` are drawn as the bounds (N/m, N·m/rad). Missing
-        sections fall back to the bounds in the stiffness table's metadata.
+        ``{kmin, kmax}`` are drawn as the bounds (N/m, N·m/rad).
     """
     tangent, _ = read_table(tangent_path)
     gmr_result = load_npz(gmr_path)
-    stiffness, meta = read_table(stiffness_path)
-    translation = params.get("translation", meta.get("translation"))
-    rotation = params.get("rotation", meta.get("rotation"))
+    stiffness, _ = read_table(stiffness_path)
+    translation, rotation = params["translation"], params["rotation"]
     plot_gmr_encoding(tangent, gmr_result, out_encoding_png)
     log.info("wrote %s", out_encoding_png)
     plot_stiffness(stiffness, out_stiffness_png, translation_bounds=translation, rotation_bounds=rotation)

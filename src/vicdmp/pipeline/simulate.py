@@ -264,8 +264,10 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         perturbation=None if pert is None else {
             "name": str(pert["name"]), "kind": pert["kind"], "base": sc.base,
             "onset_s": float(perturbation.i_on * dt), "end_s": float(perturbation.i_off * dt),
-            "at": str(pert.get("at", "capsule")), "magnitude_n": float(pert.get("magnitude", np.nan)),
-            "speed_m_s": float(pert.get("speed", np.nan)),
+            # the kind's own fields (the schema requires them per kind); the other kind's are absent
+            "at": str(pert["at"]) if pert["kind"] == "force" else "capsule",
+            "magnitude_n": float(pert["magnitude"]) if pert["kind"] == "force" else float("nan"),
+            "speed_m_s": float(pert["speed"]) if pert["kind"] == "body" else float("nan"),
         },
     )
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),

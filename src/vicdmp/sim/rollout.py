@@ -199,13 +199,13 @@ def _controller_settings(cfg: Mapping) -> dict:
     mode = get("orientation_error", "rotvec")
     if mode not in ORIENTATION_ERRORS:
         raise ValueError(f"controller.orientation_error: expected one of {ORIENTATION_ERRORS}, got {mode!r}")
-    ns = get("nullspace", {"stiffness": 10.0, "damping": 2.0})
+    ns = get("nullspace")
     dv = get("divergence")
-    every = int(get("dynamics_update_every", 1))
+    every = int(get("dynamics_update_every"))
     if every < 1:
         raise ValueError(f"controller.dynamics_update_every: expected an integer >= 1, got {every}")
-    tank = get("tank", {"enabled": False})
-    if tank.get("enabled", False):
+    tank = get("tank")
+    if tank["enabled"]:
         missing = [k for k in ("initial", "max", "min") if k not in tank]
         if missing:
             raise InputError(f"controller.tank: missing {missing} (J) with enabled: true")
@@ -231,12 +231,12 @@ def _controller_settings(cfg: Mapping) -> dict:
         "damped": damped,
         "kinematic_null": projector == "kinematic",
         "rule": rule,
-        "zeta": float(get("zeta", 1.0)),
+        "zeta": float(get("zeta")),
         "mode": mode,
         "k_null": float(ns["stiffness"]),
         "d_null": float(ns["damping"]),
-        "limit_margin": float(ns.get("limit_margin", 0.0)),
-        "limit_stiffness": float(ns.get("limit_stiffness", 0.0)),
+        "limit_margin": float(ns["limit_margin"]),
+        "limit_stiffness": float(ns["limit_stiffness"]),
         "posture": ns.get("posture"),
         "max_p": float(dv["max_position_error"]),
         "max_o": float(dv["max_orientation_error"]),
