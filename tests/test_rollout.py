@@ -434,3 +434,27 @@ def test_compiled_quaternion_conversion_matches_scipy():
     ok[5] = False
     np.testing.assert_allclose(out[ok], quat_from_matrix(R[ok].reshape(-1, 3, 3)), atol=1e-15)
     assert np.isnan(out[5]).all()
+
+
+def test_without_native_access_the_episode_steps_through_the_bindings(kin, q_start, monkeypatch, caplog):
+    """Where MuJoCo's C addresses are unavailable the rollout warns and gives the same log (contacts in Python)."""
+    from vicdmp import _kernels
+    from vicdmp.sim import rollout
+
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
+    p_low = np.array([0.60, 0.0, SCENE["table"]["height"] + 0.06])
+    q_low = kin.ik(p_low, q_flat, q_start)
+    ref = hold(200, p=p_low - [0.0, 0.0, 0.06], quat=q_flat)
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_low)
+
+    def unavailable(model, data):
+        raise AttributeError("no _address")
+
+    monkeypatch.setattr(_kernels, "native_stepper", unavailable)
+    monkeypatch.setattr(rollout, "_NATIVE_WARNED", [])
+    with caplog.at_level("WARNING", logger="vicdmp.sim.rollout"):
+        log_py, status_py, _ = run_episode(model, kin, ref, CTRL, q_low)
+    assert "not reachable from compiled code" in caplog.text
+    assert status == status_py == "ok" and log["f_table"].max() > 1.0
+    _assert_logs_equal(log_py, log)

@@ -417,14 +417,17 @@ def run_episode(
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
-    lib, sizes = kernels.native_stepper(model, data)
     kind = np.zeros(model.ngeom, dtype=np.int64)  # for kernels.bottle_contacts
     kind[ids["cup_geoms"]] = 2
     if table >= 0:
         kind[table] = 3
     kind[ids["bottle_geoms"]] = 1
-    kernels.load_bottle_contacts(lib, model.ngeom)
-    native = callback is None and perturbation is None and bar is None
+    lib, sizes = _native_stepper(model, data)
+    if lib is not None:
+        kernels.load_bottle_contacts(lib, model.ngeom)
+    else:
+        bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
+    native = lib is not None and callback is None and perturbation is None and bar is None
     if native:
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
@@ -440,11 +443,11 @@ def run_episode(
     while i < n:
         if native:
             i, code = kernels.run(i, n, *loop_args)
-            if code == kernels.DONE:
-                break
-            if code == kernels.EVENT and (sizes[0] != data.ncon or sizes[3] != data.nl):
+            if code in (kernels.DONE, kernels.EVENT) and (sizes[0] != data.ncon or sizes[3] != data.nl):
                 raise RuntimeError(f"vicdmp._kernels: mjData sizes read as {sizes.tolist()}, "
                                    f"the bindings say ncon {data.ncon}, nl {data.nl}")
+            if code == kernels.DONE:
+                break
         else:
             code = control(i, *state)
             if code == kernels.OK:
@@ -460,8 +463,15 @@ def run_episode(
             n_done, stepped = i + 1, False
             break
         if data.ncon:
-            contact = data.contact
-            if kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i]):
+            if lib is not None:
+                contact = data.contact
+                hit = kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i])
+            else:  # no native access: the plain reference
+                fc = _bottle_contacts(model, data, bottle_set, cup_set, table, np.zeros(6))
+                hit = fc is not None
+                if hit:
+                    buf_f[i] = fc
+            if hit:
                 max_force = max(max_force, buf_f[i, 0])
         if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
@@ -541,6 +551,22 @@ def episode_summary(status: str, info: Mapping) -> dict:
         "cpu_time_s": float(info.get("cpu_time_s", np.nan)),
         "step_cost_s": float(info.get("step_cost_s", np.nan)),
     }
+
+
+_NATIVE_WARNED: list = []
+
+
+def _native_stepper(model, data):
+    """:func:`vicdmp._kernels.native_stepper`, or (None, None) with a warning (once) where MuJoCo's C
+    addresses are not available: the episode then steps row by row through the bindings."""
+    try:
+        return kernels.native_stepper(model, data)
+    except (AttributeError, OSError, RuntimeError) as exc:
+        if not _NATIVE_WARNED:
+            _NATIVE_WARNED.append(exc)
+            log.warning("run_episode: MuJoCo's C functions are not reachable from compiled code (%s); "
+                        "stepping through the Python bindings (same results, slower)", exc)
+        return None, None
 
 
 def _stop_reason(code: int, row: np.ndarray, t: float) -> tuple[str, str]:
