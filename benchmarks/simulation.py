@@ -80,44 +80,71 @@ def _per_call(fn, n: int) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float) -> list[dict]:
-    """Cost of the pieces of a controlled step at a state of the rollout, and what remains.
+def _cpu_per_call(fn, n: int) -> float:
+    """Mean CPU time (this thread's) of ``fn()`` over ``n`` calls after one warm-up call, s."""
+    fn()
+    t0 = time.thread_time()
+    for _ in range(n):
+        fn()
+    return (time.thread_time() - t0) / n
 
-    mj_step, the compiled arm terms (pose, Jacobian, nle) and M⁻¹ (refreshed every
-    ``controller.dynamics_update_every`` steps) are timed alone (the last two from Python:
-    their dispatch, ~0.3 µs, is not paid inside ``vicdmp._kernels.run``); pinocchio's
-    ``controller_terms`` (what the loop used before) is shown for comparison. The rest of
-    the loop body (the control step ``vicdmp._kernels.step``: pose error, refresh of
-    Λ / projector / damping, torque, log row; friction; the returns to Python on contact
-    steps) is the loop's per-step time minus the timed parts.
-    """
+
+def _compiled_repeats():
+    """The arm-term kernels called ``n`` times from compiled code (no dispatch per call, as in the loop)."""
+    import numba
+
     from vicdmp import _kernels
 
+    @numba.njit(cache=False)
+    def terms(n, q, v, dyn, p, R, J, nle):
+        for _ in range(n):
+            _kernels.arm_terms(q, v, dyn, p, R, J, nle)
+
+    @numba.njit(cache=False)
+    def minv(n, q, dyn, Mi):
+        for _ in range(n):
+            _kernels.arm_mass_matrix_inverse(q, dyn, Mi)
+
+    return terms, minv
+
+
+def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float) -> list[dict]:
+    """CPU cost of the pieces of a controlled step at a state of the rollout, and what remains.
+
+    ``loop_per_step`` and ``bare_per_step`` are the loop's and the bare replay's CPU time per
+    step. The compiled arm terms (pose, Jacobian, nle) and M⁻¹ (refreshed every
+    ``controller.dynamics_update_every`` steps) are timed in a compiled loop of 10 000 calls,
+    as ``vicdmp._kernels.run`` calls them; pinocchio's ``controller_terms`` from Python (what
+    the loop used before) is shown for comparison. The rest (the control step
+    ``vicdmp._kernels.step``: pose error, refresh of Λ / projector / damping, torque, log row;
+    friction; the returns to Python on contact steps) is the loop's time minus the timed parts.
+    """
     sim = setup(ctx)
     kin = sim["kin"]
     i = len(log_df) // 2
     q = log_df[[f"q{j}" for j in range(7)]].to_numpy(float)[i]
-    v = np.zeros(7)
+    v = np.full(7, 0.1)
     every = int(ctx.cfg["controller"].get("dynamics_update_every", 1))
-    n = 2000 if ctx.quick else 5000
+    n = 10000
     dyn = kin.chain_parameters()
     p, R, J, nle, Mi = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7), np.empty((7, 7))
+    terms, minv = _compiled_repeats()
     parts = {
         "mujoco.mj_step (the bare replay's step, CPU time)": bare_per_step,
-        "compiled arm terms (_kernels.arm_terms: pose, J, nle)": _per_call(
-            lambda: _kernels.arm_terms(q, v, dyn, p, R, J, nle), n),
-        f"compiled M⁻¹ (_kernels.arm_mass_matrix_inverse) / {every} steps": _per_call(
-            lambda: _kernels.arm_mass_matrix_inverse(q, dyn, Mi), n) / every,
+        "compiled arm terms (_kernels.arm_terms: pose, J, nle)": _cpu_per_call(
+            lambda: terms(n, q, v, dyn, p, R, J, nle), 3) / n,
+        f"compiled M⁻¹ (_kernels.arm_mass_matrix_inverse) / {every} steps": _cpu_per_call(
+            lambda: minv(n, q, dyn, Mi), 3) / n / every,
     }
     rest = loop_per_step - sum(parts.values())
     parts["rest of the loop body (compiled _kernels.step, friction, contact steps in Python)"] = rest
-    parts["for comparison: pinocchio's kin.controller_terms from Python (not in the loop)"] = _per_call(
-        lambda: kin.controller_terms(q, v), n)
+    parts["for comparison: pinocchio's kin.controller_terms from Python (not in the loop)"] = _cpu_per_call(
+        lambda: kin.controller_terms(q, v), 5000)
     rows = []
     for name, sec in parts.items():
         rows.append(make_row("simulation", f"  step budget: {name}", "per call" if "rest" not in name else "per step",
                              vic_s=sec, peer_s=bare_per_step, ratios=[sec / bare_per_step],
-                             accuracy=f"{100 * sec / loop_per_step:.0f} % of the controlled loop's step",
+                             accuracy=f"{100 * sec / loop_per_step:.0f} % of the controlled loop's step (CPU)",
                              us_per_step=1e6 * sec))
     return rows
 
