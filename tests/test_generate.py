@@ -212,14 +212,18 @@ def test_sensor_noise_level(demos, config):
                           "from the tilt only); vicdmp.sim.pour's head also falls as the bottle empties (fill_ml), so "
                           "up to ~30 % of a generated pour lands short", strict=False)
 def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
-    outcome = pytest.importorskip("vicdmp.sim.pour")
+    from vicdmp.report.criterion import pour_outcome
+    from vicdmp.sim.pour import pour_parcels
+
     scene = config["scene"]
     bottle = scene["bottles"][config["generate"]["bottle"]]
     for df, _ in clean_demos:
         log = df.rename(columns={"px": "p_x", "py": "p_y", "pz": "p_z", "qw": "q_w", "qx": "q_x", "qy": "q_y", "qz": "q_z"})
         log["f_bottle_cup"] = 0.0
         log["f_bottle_table"] = 0.0
-        result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
+        parcels = pour_parcels(log, scene, bottle, config["generate"]["cup"])
+        criterion = {k: config["experiments"]["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+        result = pour_outcome(log, parcels, scene, bottle, **criterion)
         # The teacher of vicdmp.demos.generate aims the stream of a full bottle; the outcome model's head
         # also falls as the bottle empties (fill_ml), so the end of the pour lands a little short:
         # at most 20 % of the liquid outside the cup, no contact (known gap, to align the two models).
@@ -307,7 +311,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
     t = k["t"].to_numpy()
     lo, hi = s["translation"]["kmin"], s["translation"]["kmax"]
     reach, pour = t <= 4.0, t >= 7.0
-    for c in ("kx", "ky", "kz"):
+    for c in ("k_x", "k_y", "k_z"):
         kc = k[c].to_numpy()
         assert kc[reach].max() < lo + 0.35 * (hi - lo), c  # compliant while reaching, the start included
         assert kc[reach].mean() < lo + 0.15 * (hi - lo), c
@@ -317,7 +321,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
         assert kc[pour].mean() > lo + 0.7 * (hi - lo), c
         assert kc[-1] > lo + 0.7 * (hi - lo), c
     lo, hi = s["rotation"]["kmin"], s["rotation"]["kmax"]
-    for c in ("krx", "kry", "krz"):
+    for c in ("k_rx", "k_ry", "k_rz"):
         kc = k[c].to_numpy()
         assert kc[0] > lo + 0.5 * (hi - lo), c  # high at the start
         assert kc[(t >= 3.0) & (t <= 6.0)].min() < lo + 0.2 * (hi - lo), c  # the dip in the middle
