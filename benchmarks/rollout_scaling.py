@@ -46,6 +46,35 @@ def snakemake(wd: Path, cores: int, *args: str) -> float:
     return time.perf_counter() - t0
 
 
+_WARM = r"""
+import sys, time, numpy as np, yaml
+from vicdmp.sim.kinematics import PandaKinematics
+from vicdmp.sim.rollout import run_episode
+from vicdmp.sim.scene import build_model
+cfg = yaml.safe_load(open(sys.argv[1]))
+robot, scene = cfg["robot"], cfg["scene"]
+model = build_model(robot, scene, next(iter(scene["bottles"].values())))
+kin = PandaKinematics.from_config(robot)
+q = np.asarray(robot["q_home"], float)
+p, quat = kin.fk(q)
+n = 20
+ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
+       "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
+run_episode(model, kin, ref, cfg["controller"], q)
+print(time.process_time())
+"""
+
+
+def _warm_numba_cache(wd: Path, cfg: dict) -> float:
+    """Compile the rollout's kernels into ``wd``'s project-local numba cache (as the first job would); CPU s."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str((wd / cfg["paths"]["interim"] / "numba_cache").resolve()))
+    proc = subprocess.run([sys.executable, "-c", _WARM, str(wd / "config.yaml")], capture_output=True, text=True,
+                          env=env, cwd=wd)
+    if proc.returncode != 0:
+        raise RuntimeError(f"warming the numba cache failed:\n{proc.stderr[-3000:]}")
+    return float(proc.stdout.split()[-1])
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 2000])
@@ -68,6 +97,9 @@ def main(argv: list[str] | None = None) -> int:
     interim = wd / cfg["paths"]["interim"]
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     snakemake(wd, args.cores, "--until", "dmp")  # the learning stages, once
+    warm = _warm_numba_cache(wd, cfg)
+    print(f"numba cache of {wd} filled by one short episode: {warm:.1f} s CPU (paid once by a fresh "
+          f"checkout's first simulate jobs, not counted below)")
     rows = []
     print(f"rollout scaling: {n_sc} scenarios, {args.cores} cores, episodes of "
           f"{args.max_sim_time or 'full'} s, working directory {wd}")
