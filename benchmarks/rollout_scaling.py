@@ -75,6 +75,31 @@ def _warm_numba_cache(wd: Path, cfg: dict) -> float:
     return float(proc.stdout.split()[-1])
 
 
+def _write(table: pd.DataFrame, args) -> None:
+    """reports/benchmarks/rollout_scaling.csv and .png of the sizes measured so far."""
+    args.out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(args.out / "rollout_scaling.csv", index=False, float_format="%.5g")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 3.8))
+    ax.plot(table["rollouts"], table["wall_per_rollout_s"], "o-", label=f"whole simulate step, wall / rollout ({args.cores} cores)")
+    ax.plot(table["rollouts"], table["job_cpu_per_rollout_s"], "s-", label="simulate jobs' CPU time / rollout")
+    ax.plot(table["rollouts"], table["loop_cpu_per_rollout_s"], "^-", label="episode's controlled loop, CPU / rollout")
+    ax.set_xscale("log")
+    ax.set_ylim(0, None)
+    ax.set_xlabel("rollouts in the run")
+    ax.set_ylabel("s per rollout")
+    ax.set_title(f"Cost per rollout ({args.max_sim_time or 'full'} s episodes)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "rollout_scaling.png", dpi=120)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 2000])
@@ -125,27 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(f"{n:>9} {trials:>6} {wall:>8.1f} {wall / n:>15.4f} {job_cpu / n:>14.4f} {loop_cpu / n:>15.4f} "
               f"{job_cpu / loop_cpu:>9.2f}")
-    table = pd.DataFrame(rows)
-    args.out.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.out / "rollout_scaling.csv", index=False, float_format="%.5g")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.0, 3.8))
-    ax.plot(table["rollouts"], table["wall_per_rollout_s"], "o-", label=f"whole simulate step, wall / rollout ({args.cores} cores)")
-    ax.plot(table["rollouts"], table["job_cpu_per_rollout_s"], "s-", label="simulate jobs' CPU time / rollout")
-    ax.plot(table["rollouts"], table["loop_cpu_per_rollout_s"], "^-", label="episode's controlled loop, CPU / rollout")
-    ax.set_xscale("log")
-    ax.set_ylim(0, None)
-    ax.set_xlabel("rollouts in the run")
-    ax.set_ylabel("s per rollout")
-    ax.set_title(f"Cost per rollout ({args.max_sim_time or 'full'} s episodes)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out / "rollout_scaling.png", dpi=120)
+        _write(pd.DataFrame(rows), args)  # after every size: a long run stopped early keeps what it measured
     print(f"wrote {args.out / 'rollout_scaling.csv'} and {args.out / 'rollout_scaling.png'}")
     return 0
 
