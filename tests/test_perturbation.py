@@ -118,3 +118,30 @@ def test_push_on_a_link_does_work_and_is_released(kin, q_start):
     assert not data.xfrc_applied.any()  # released after the pulse
     e = np.linalg.norm(log[["e_x", "e_y", "e_z"]].to_numpy(), axis=1)
     assert e[200:700].max() > 1e-4 and e[-1] < e[200:700].max()  # it disturbs the TCP, which comes back
+
+
+@pytest.mark.parametrize("kind", ["force", "body"])
+def test_compiled_loop_outside_the_perturbation_equals_the_per_row_loop(kin, q_start, kind):
+    """Rows outside the perturbation's window run in compiled code; the log is the per-row loop's, bit for bit."""
+    import pandas as pd
+
+    if kind == "force":
+        cfg = check_perturbation({"kind": "force", "name": "elbow", "at": "panda_link4", "magnitude": 30.0,
+                                  "direction": [0.0, 1.0, 0.0], "start": 0.2, "duration": 0.1}, "perturbation")
+        model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"])
+    else:
+        cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
+                                  "direction": [0, -1, 0], "speed": 0.5, "time": 0.3, "travel": 0.2,
+                                  "offset": [0.0, 0.0, 0.0]}, "perturbation")
+        model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
+    n = 600
+    ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
+    pert = Perturbation(model, cfg, n, DT, ref["P"])
+    first, last = pert.active_rows()
+    assert 0 < first < last < n - 1  # compiled rows before and after the window
+    log, status, _ = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert)
+    pert_py = Perturbation(model, cfg, n, DT, ref["P"])
+    log_py, status_py, _ = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert_py,
+                                       callback=lambda i, t, d: False)  # a callback: every row in Python
+    assert status == status_py == "ok" and np.abs(log["f_ext_y"]).max() > 1.0
+    pd.testing.assert_frame_equal(log, log_py, check_exact=True)

@@ -166,6 +166,17 @@ class Perturbation:
         s = min(max(s, -self.half), self.half)
         return self.centre + s * self.v / np.linalg.norm(self.v)
 
+    def active_rows(self) -> tuple[int, int]:
+        """The first and last row at which :meth:`before` / :meth:`after` act; on the others :meth:`skip` does their work."""
+        return self.i_on, self.i_off
+
+    def skip(self, i0: int, i1: int, data: mujoco.MjData) -> None:
+        """What :meth:`before` and :meth:`after` do on rows ``i0 .. i1 − 1`` outside :meth:`active_rows`
+        (the capsule parked; the pulse nothing), at once: the rollout steps those rows in compiled code."""
+        if self.kind == "body":
+            data.mocap_pos[self.mocap] = PARKED
+            self.pos[i0:i1] = PARKED
+
     def before(self, i: int, data: mujoco.MjData) -> None:
         """Set the push (``xfrc_applied``) or the capsule's position for step i."""
         if self.kind == "force":

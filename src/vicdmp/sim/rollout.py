@@ -383,11 +383,12 @@ def run_episode(
     )
     buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
 
-    # Hot loop (METHOD.md §6b). Without callback, perturbation or progress bar, kernels.run steps
-    # the episode in compiled code (the arm's model terms, the control step, friction, MuJoCo's
-    # mj_step) and returns to Python only on a step with contacts or active joint limits, or at a
-    # stop. Otherwise this loop calls the same compiled control step and mj_step per row. The
-    # arm's qpos / qvel / ctrl / qfrc_applied and the mouth site are views into MuJoCo's arrays.
+    # Hot loop (METHOD.md §6b). Without callback or progress bar, kernels.run steps the episode
+    # in compiled code (the arm's model terms, the control step, friction, MuJoCo's mj_step) and
+    # returns to Python only on a step with contacts or active joint limits, at a stop, or where a
+    # perturbation acts. There (and with a callback or a bar) this loop calls the same compiled
+    # control step and mj_step per row. The arm's qpos / qvel / ctrl / qfrc_applied and the
+    # mouth site are views into MuJoCo's arrays.
     # tests/test_rollout.py compares the result with a plain reference loop.
     q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
     f_arm = data.qfrc_applied[da]  # view
@@ -415,7 +416,8 @@ def run_episode(
         kernels.load_bottle_contacts(lib, model.ngeom)
     else:
         bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
-    native = lib is not None and callback is None and perturbation is None and bar is None
+    native = lib is not None and callback is None and bar is None
+    busy = (n, n) if perturbation is None else perturbation.active_rows()  # rows the perturbation acts on
     if native:
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
@@ -429,13 +431,17 @@ def run_episode(
     stepped = True  # the last executed row went through mj_step (its mouth state is after it)
     i = 0
     while i < n:
-        if native:
-            i, code = kernels.run(i, n, *loop_args)
+        if native and not busy[0] <= i <= busy[1]:
+            stop = busy[0] if i < busy[0] else n
+            if perturbation is not None:
+                perturbation.skip(i, stop, data)
+            i, code = kernels.run(i, stop, *loop_args)
             if code in (kernels.DONE, kernels.EVENT) and (sizes[0] != data.ncon or sizes[3] != data.nl):
                 raise RuntimeError(f"vicdmp._kernels: mjData sizes read as {sizes.tolist()}, "
                                    f"the bindings say ncon {data.ncon}, nl {data.nl}")
             if code == kernels.DONE:
-                break
+                i += 1
+                continue
         else:
             code = control(i, *state)
             if code == kernels.OK:
