@@ -8,7 +8,9 @@ pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.sim.contro
 writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.sim.scene.joint_friction`,
 unknown to the controller) and calls MuJoCo's ``mj_step``, all in compiled code
 (:func:`vicdmp._kernels.run`) that returns to Python only on steps with contacts or
-active joint limits. Divergence
+active joint limits. (MuJoCo's fatal errors, e.g. an arena too small for the contacts,
+end the process there instead of raising ``mujoco.FatalError``: raise ``<size memory>``.)
+Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
 
