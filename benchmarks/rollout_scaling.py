@@ -92,7 +92,8 @@ def _write(table: pd.DataFrame, args) -> None:
     ax.set_ylim(0, None)
     ax.set_xlabel("rollouts in the run")
     ax.set_ylabel("s per rollout")
-    ax.set_title(f"Cost per rollout ({args.max_sim_time or 'full'} s episodes)")
+    episodes = f"{args.max_sim_time:g} s episodes" if args.max_sim_time else "whole episodes"
+    ax.set_title(f"Cost per rollout ({episodes})")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
