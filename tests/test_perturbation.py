@@ -145,3 +145,18 @@ def test_compiled_loop_outside_the_perturbation_equals_the_per_row_loop(kin, q_s
                                        callback=lambda i, t, d: False)  # a callback: every row in Python
     assert status == status_py == "ok" and np.abs(log["f_ext_y"]).max() > 1.0
     pd.testing.assert_frame_equal(log, log_py, check_exact=True)
+
+
+def test_an_episode_cut_before_the_perturbation_is_compiled_to_its_end(kin, q_start):
+    """A window that starts after the last row (an episode cut short): every row stepped, nothing perturbed."""
+    cfg = check_perturbation({"kind": "force", "name": "late", "at": "tcp", "magnitude": 30.0,
+                              "direction": [0.0, 1.0, 0.0], "start": 1.0, "duration": 0.1}, "perturbation")
+    model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"])
+    n = 300
+    ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
+    pert = Perturbation(model, cfg, n, DT, ref["P"])
+    assert pert.active_rows()[0] > n
+    log, status, info = run_episode(model, kin, ref, CTRL, q_start, perturbation=pert)
+    plain, _, _ = run_episode(model, kin, ref, CTRL, q_start)
+    assert status == "ok" and info["n_steps"] == n and not log["f_ext_y"].any()
+    np.testing.assert_array_equal(log[plain.columns].to_numpy(float), plain.to_numpy(float))

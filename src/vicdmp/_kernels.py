@@ -987,6 +987,7 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         the scene has contacts or active joint limits: the caller inspects them and continues at
         i + 1), or :func:`step`'s stop code (row i not stepped).
     """
+    n = min(n, tab.shape[0])  # never past the table (numba does not check bounds)
     for i in range(i0, n):
         code = control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
         if code != OK:

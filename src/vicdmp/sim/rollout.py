@@ -434,7 +434,7 @@ def run_episode(
     i = 0
     while i < n:
         if native and not busy[0] <= i <= busy[1]:
-            stop = busy[0] if i < busy[0] else n
+            stop = min(busy[0], n) if i < busy[0] else n
             if perturbation is not None:
                 perturbation.skip(i, stop, data)
             i, code = kernels.run(i, stop, *loop_args)
