@@ -615,3 +615,54 @@ def test_skipped_rows_are_counted_in_the_warning(caplog):
     df.loc[df.index[1:], "mouth_z"] = np.nan  # one is not
     with pytest.raises(InputError, match=r"^log: expected at least 2 rows with a finite mouth .*, got 1$"):
         pour_parcels(df, SCENE, BOTTLE, "middle")
+
+
+def test_each_reason_is_named_only_past_its_threshold():
+    """A spill exactly at the tolerance is not named when a hard touch fails the pour, and a touch exactly at the
+    force threshold is not named when the spill fails it."""
+    df = _partial_pour(0.2)
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    share = parcels.volume[~parcels.in_cup["middle"]].sum() / parcels.volume.sum()
+    hard = df.assign(f_cup=0.0)
+    hard.loc[5, "f_cup"] = 2.0
+    out = _judge(hard, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share, contact_force_max=0.75)
+    assert not out["success"] and out["reason"] == "bottle touched a cup (max force 2 N > 0.75 N)"
+    for what in ("cup", "table"):
+        at = df.assign(f_cup=0.0, f_table=0.0)
+        at.loc[5, f"f_{what}"] = 0.75
+        out = _judge(at, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+        assert not out["success"] and "touched" not in out["reason"]
+        assert "missed cup 'middle'" in out["reason"]
+
+
+def test_volumes_and_times_of_an_unfinished_pour():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], t0=2.0, t1=2.1)  # upside down for 0.1 s: part of the fill leaves
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    out = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels)
+    assert out["remaining_ml"] == 1e6 * (parcels.fill - parcels.volume.sum()) and out["remaining_ml"] > 10.0
+    assert out["pour_duration"] == parcels.t0[-1] - parcels.t0[0] == pytest.approx(0.099, abs=1.5e-3)
+    assert out["first_pour_t"] == pytest.approx(2.0, abs=1e-3)
+    still = _judge(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(np.zeros(11)), np.linspace(0, 1, 11)), SCENE,
+                   BOTTLE, "middle")
+    assert still["remaining_ml"] == still["fill_ml"] == pytest.approx(BOTTLE["fill_ml"], rel=1e-12)
+
+
+def test_contact_forces_total_column_nan_rows_and_the_last_step():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    df["f_cup"], df["f_table"], df["f_contact"] = 0.0, 0.0, 0.0
+    df.loc[7, "f_contact"] = 0.5  # a contact with neither cup nor table still counts in the total
+    df.loc[8, "f_cup"] = np.nan   # a row without a reading is no force
+    out = _judge(df, SCENE, BOTTLE, "middle")
+    assert out["max_contact_force"] == 0.5 and out["max_cup_force"] == 0.0 and not out["touched_cup"]
+    # uneven log steps: the last row's contact counts for the last step's length
+    uneven = df.iloc[:4].copy()
+    uneven["t"] = [0.0, 0.01, 0.02, 0.05]
+    uneven["f_table"] = [0.0, 0.0, 0.0, 0.1]
+    assert _judge(uneven, SCENE, BOTTLE, "middle")["contact_duration_s"] == pytest.approx(0.03, abs=1e-12)
+
+
+def test_pour_success_of_scalars_is_a_python_bool():
+    assert type(pour_success(100.0, 0.0, 0.0, 0.05, 0.75)) is bool
+    assert type(pour_success(100.0, 50.0, 0.0, 0.05, 0.75)) is bool
