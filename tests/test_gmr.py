@@ -236,14 +236,32 @@ def test_fit_gmm_hands_its_settings_to_em_and_its_defaults_are_the_configs():
         "init_params": "kmeans", "random_state": 4}
     defaults = {k: p.default for k, p in inspect.signature(fit_gmm).parameters.items() if p.default is not p.empty}
     assert defaults == {k: cfg[k] for k in ("reg_covar", "n_init", "max_iter")}
+    fitted = fit_gmm(X, 2, seed=4).get_params()  # the defaults as EM receives them
+    assert {k: fitted[k] for k in defaults} == defaults
 
 
-def test_encode_defaults_are_the_configs():
+def test_encode_defaults_are_the_configs(monkeypatch):
     from conftest import CONFIG
 
     cfg = CONFIG["gmr"]
     df = tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0)
     quick = {"n_components": 2, "n_init": 1, "max_iter": 20, "rate": 20.0}
+    # EM receives config.yaml's settings when the keys are left out
+    import vicdmp.learn.gmr as gmr_module
+
+    seen = []
+    real = gmr_module.fit_gmm
+
+    def spy(X, n_components, seed, **kw):
+        seen.append({"n_components": n_components, **kw})
+        return real(X, n_components, seed, **kw)
+
+    monkeypatch.setattr(gmr_module, "fit_gmm", spy)
+    encode(df, [1, 0, 0, 0], {"rate": 20.0, "n_init": 1, "max_iter": 20, "n_components": 2}, seed=0)
+    encode(df, [1, 0, 0, 0], {"rate": 20.0}, seed=0)
+    assert seen[-1] == {k: cfg[k] for k in ("n_components", "reg_covar", "n_init", "max_iter")}
+    assert seen[0] == {"n_components": 2, "reg_covar": cfg["reg_covar"], "n_init": 1, "max_iter": 20}
+    monkeypatch.undo()
     # each default in turn: leaving the key out is the same as giving config.yaml's value
     for key in ("mode", "rate", "n_components", "reg_covar", "n_init", "max_iter"):
         given = {**quick, key: cfg[key]}
@@ -272,7 +290,7 @@ def test_em_warns_when_it_does_not_converge(caplog):
     X = np.random.default_rng(2).normal(size=(200, 2))
     with caplog.at_level("WARNING"):
         fit_gmm(X, 4, seed=0, n_init=1, max_iter=1)
-    assert "EM did not converge in max_iter=1 iterations (H=4)" in caplog.text
+    assert "EM did not converge in max_iter=1 iterations (H=4)" in caplog.messages
     caplog.clear()
     with caplog.at_level("WARNING"):
         fit_gmm(X, 1, seed=0, n_init=1, max_iter=100)
