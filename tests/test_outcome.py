@@ -666,3 +666,61 @@ def test_contact_forces_total_column_nan_rows_and_the_last_step():
 def test_pour_success_of_scalars_is_a_python_bool():
     assert type(pour_success(100.0, 0.0, 0.0, 0.05, 0.75)) is bool
     assert type(pour_success(100.0, 50.0, 0.0, 0.05, 0.75)) is bool
+
+
+def test_mouth_for_landing_in_closed_form():
+    """Configured exit speed and gravity, a non-unit axis: the mouth is the target raised by the height and moved
+    back by the horizontal flight, τ = sqrt(2 h / g) for a horizontal stream."""
+    scene = {**copy.deepcopy(SCENE), "liquid": {"exit_speed": 0.5, "gravity": 5.0}}
+    target, h = np.array([0.6, 0.1, 0.2]), 0.05
+    tau = np.sqrt(2 * h / 5.0)
+    mouth = mouth_for_landing(target, np.array([0.0, 2.0, 0.0]), h, scene, BOTTLE)
+    np.testing.assert_allclose(mouth, [0.6, 0.1 - 0.5 * tau, 0.25], atol=1e-15)
+    # Without a configured speed, Torricelli's at the axis' tilt and the scene's gravity (tilted 120°, below it).
+    scene["liquid"] = {"exit_speed": None, "gravity": 5.0}
+    tilt = np.deg2rad(120.0)
+    axis = 3.0 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
+    v = float(exit_speed(np.array([tilt]), np.deg2rad(75.0), lever, 5.0)[0])
+    vx, vz = v * np.sin(tilt), v * np.cos(tilt)
+    tau = (vz + np.sqrt(vz**2 + 2 * 5.0 * h)) / 5.0
+    np.testing.assert_allclose(mouth_for_landing(target, axis, h, scene, BOTTLE), [0.6 - vx * tau, 0.1, 0.25],
+                               atol=1e-14)
+
+
+def test_parcels_general_path_in_blocks_equals_the_ordered_path():
+    """Over a million (time, parcel) pairs the general path works in blocks of times: the same points as the
+    time-ordered path, and a parcel exactly at its landing time is still in flight."""
+    rng = np.random.default_rng(0)
+    n = 1100
+    t0 = np.sort(rng.uniform(0.0, 1.0, n))
+    r0 = rng.normal(size=(n, 3))
+    v0 = rng.normal(size=(n, 3))
+    t_flight = rng.uniform(0.0, 0.1, n)
+    times = np.linspace(0.0, 1.1, 1000)
+    ordered = _parcels(t0=t0, r0=r0, v0=v0, t_flight=t_flight, gravity=G)
+    shuffle = rng.permutation(n)
+    general = _parcels(t0=t0[shuffle], r0=r0[shuffle], v0=v0[shuffle], t_flight=t_flight[shuffle], gravity=G)
+    (pa, la), (pb, lb) = ordered.positions_at(times), general.positions_at(times)
+    np.testing.assert_array_equal(la, lb)
+    starts = np.concatenate([[0], np.cumsum(la)[:-1]])
+    for i in range(0, times.size, 97):  # the same set of points at each time (in parcel order within it)
+        a = pa[starts[i] : starts[i] + la[i]]
+        b = pb[starts[i] : starts[i] + lb[i]]
+        np.testing.assert_allclose(a[np.lexsort(a.T)], b[np.lexsort(b.T)], atol=1e-12)
+    edge = _parcels(t0=np.array([0.0]), r0=np.zeros((1, 3)), v0=np.zeros((1, 3)), t_flight=np.array([0.25]),
+                    gravity=2.0)
+    assert edge.positions_at(np.array([0.25]))[1].tolist() == [1]
+    np.testing.assert_allclose(edge.positions_at(np.array([0.25]))[0], [[0.0, 0.0, -0.0625]])
+    # the first time of the general path has parcels in flight too
+    two = _parcels(t0=np.array([0.1, 0.0]), r0=np.zeros((2, 3)), v0=np.zeros((2, 3)), t_flight=np.array([1.0, 1.0]),
+                   gravity=2.0)
+    assert two.positions_at(np.array([0.05, 0.5]))[1].tolist() == [1, 2]
+
+
+def test_stream_points_returns_its_times():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    s = stream_points(df, SCENE, BOTTLE, "middle", times=[[1.0, 2.05]])
+    np.testing.assert_array_equal(s["times"], [1.0, 2.05])
+    assert s["times"].dtype == float and s["lengths"].shape == (2,)
