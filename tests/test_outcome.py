@@ -543,6 +543,7 @@ def _without(mapping, key):
     *[(lambda s, b, k=k: (s, {**b, k: 0.0}), f"config bottle.{k}: expected a positive number, got 0.0")
       for k in ("fill_ml", "fill_ml_trial", "radius", "length", "mouth_radius")],
     (lambda s, b: (s, {**b, "mouth_radius": 2 * b["radius"]}), "config bottle.mouth_radius: expected at most the"),
+    (lambda s, b: (s, {**b, "radius": "wide"}), "config bottle.radius: expected a positive number, got 'wide'"),
     (lambda s, b: (s, {**b, "pour_angle_deg": 180.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 180"),
     (lambda s, b: (s, {**b, "pour_angle_deg": 0.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 0"),
     *[(lambda s, b, k=k: ({**s, "cup": _without(s["cup"], k)}, b), f"config scene.cup.{k}: expected a value")
@@ -609,7 +610,7 @@ def test_skipped_rows_are_counted_in_the_warning(caplog):
     df.loc[df.index[-3:], "mouth_z"] = np.inf
     with caplog.at_level("WARNING"):
         pour_parcels(df, SCENE, BOTTLE, "middle")
-    assert "pour outcome: 3 of 601 log rows are not finite and were skipped" in caplog.text
+    assert "pour outcome: 3 of 601 log rows are not finite and were skipped" in caplog.messages
     df.loc[df.index[2:], "mouth_z"] = np.nan  # two finite rows are enough to judge
     assert pour_parcels(df, SCENE, BOTTLE, "middle").tilt.shape == (2,)
     df.loc[df.index[1:], "mouth_z"] = np.nan  # one is not
@@ -724,3 +725,40 @@ def test_stream_points_returns_its_times():
     s = stream_points(df, SCENE, BOTTLE, "middle", times=[[1.0, 2.05]])
     np.testing.assert_array_equal(s["times"], [1.0, 2.05])
     assert s["times"].dtype == float and s["lengths"].shape == (2,)
+
+
+def test_config_values_at_the_edges_of_their_ranges_are_accepted():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    scene = copy.deepcopy(SCENE)
+    scene["cup"]["wall"] = 0.0  # a cup without wall thickness
+    scene["liquid"] = {"exit_speed": 0.0}  # no flow through the mouth; gravity defaults to 9.81
+    p = pour_parcels(df, scene, {**BOTTLE, "mouth_radius": BOTTLE["radius"], "pour_angle_deg": 45.0}, "middle")
+    assert p.gravity == 9.81 and p.n == 0 and p.volume.sum() == 0.0
+
+
+def test_a_fuller_bottle_starts_pouring_where_its_raised_surface_reaches_the_mouth():
+    """The surface of a bottle filled Δ above the nominal fill stands Δ / (2 r L) higher along the axis, so the
+    liquid leaves when ℓ (cos θ_p − cos θ) + Δ / (2 r L) > 0."""
+    c, z_rim, _ = _rim()
+    t = np.linspace(0.0, 3.0, 30001)
+    tilt = np.deg2rad(60.0 + 30.0 * t / t[-1])
+    df = _log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(tilt), t)
+    lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
+    for scale in (0.9, 1.1):
+        delta = 1e-6 * (scale - 1.0) * BOTTLE["fill_ml"]
+        rise = delta / (2 * BOTTLE["radius"] * BOTTLE["length"])
+        start = np.arccos(np.cos(np.deg2rad(75.0)) + rise / lever)
+        p = pour_parcels(df, SCENE, {**BOTTLE, "fill_ml_trial": scale * BOTTLE["fill_ml"]}, "middle")
+        assert np.interp(p.t0[0], t, tilt) == pytest.approx(start, abs=2e-5)
+
+
+def test_a_bottle_tilted_back_and_again_pours_twice_and_one_sample_pours_nothing():
+    t = np.linspace(0.0, 3.0, 301)
+    tilt = np.where((t < 0.05) | (t >= 2.0), np.deg2rad(100.0), 0.0)  # past the pour angle, upright, past again
+    fill = 1e-6 * BOTTLE["fill_ml"]
+    area, mouth = 2 * BOTTLE["radius"] * BOTTLE["length"], np.pi * BOTTLE["mouth_radius"] ** 2
+    pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, fill, area, mouth)
+    assert pouring[t < 0.05].any() and pouring[t >= 2.0].any() and not pouring[(t >= 0.05) & (t < 2.0)].any()
+    one = pour_volumes(np.array([0.0]), np.array([np.pi]), np.deg2rad(75.0), 0.1, fill, fill, area, mouth)
+    assert one[2].sum() == 0.0
