@@ -156,3 +156,143 @@ def test_limit_avoidance_pushes_out_of_the_band_only():
     tau = limit_avoidance(q, lo, hi, margin=0.1, stiffness=20.0)
     np.testing.assert_allclose(tau, [20 * 0.05, 0, 0, 0.0, -20 * 0.05, -20 * 0.1, 0], atol=1e-12)
     np.testing.assert_array_equal(limit_avoidance(q, lo, hi, margin=0.0, stiffness=20.0), np.zeros(7))
+
+
+# ------------------------------------------------ contracts pinned down by mutation testing (benchmarks/mutation.py)
+
+def _spd6(seed: int, scale: float = 100.0) -> np.ndarray:
+    A = np.random.default_rng(seed).normal(size=(6, 6))
+    return scale * (A @ A.T + 0.5 * np.eye(6))
+
+
+def test_fixed_rules_of_a_full_stiffness_matrix():
+    """For a full (6, 6) K: D = sqrt(2K) and D = 2 sqrt(K) as principal matrix square roots."""
+    K = _spd6(0)
+    D1, D2 = damping_matrix(K, "sqrt2k"), damping_matrix(K, "2sqrtk")
+    np.testing.assert_allclose(D1 @ D1, 2.0 * K, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(D2 @ D2, 4.0 * K, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(D1, scipy.linalg.sqrtm(2.0 * K).real, rtol=1e-9, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(D1) > 0)
+    # a positive semi-definite K (one zero mode) keeps a real root
+    w, V = np.linalg.eigh(K)
+    w[0] = 0.0
+    K0 = (V * w) @ V.T
+    D0 = damping_matrix(0.5 * (K0 + K0.T), "sqrt2k")
+    assert np.all(np.isfinite(D0))
+    np.testing.assert_allclose(D0 @ D0, K0 + K0, atol=1e-8)
+
+
+def test_inertia_rule_of_a_full_stiffness_and_inertia_is_modal_critical_damping():
+    """D = 2ζ S C^{-1/2} S: in the modes of K φ = ω² Λ φ, Φᵀ D Φ = diag(2 ζ ω) (Φᵀ Λ Φ = I)."""
+    K, Lam = _spd6(1), _spd6(2, scale=1.0)
+    for zeta in (0.7, 1.0):
+        D = damping_matrix(K, "inertia", zeta=zeta, Lambda=Lam)
+        w2, Phi = scipy.linalg.eigh(K, Lam)
+        np.testing.assert_allclose(Phi.T @ D @ Phi, np.diag(2 * zeta * np.sqrt(w2)), rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(damping_matrix(K, "inertia", zeta=zeta, Lambda_inv=np.linalg.inv(Lam)), D,
+                                   rtol=1e-10, atol=1e-10)
+    assert np.all(damping_matrix(K, "inertia", zeta=0.0, Lambda=Lam) == 0.0)  # ζ = 0 is allowed: no damping
+    assert damping_matrix(np.diag(np.arange(6.0)), "2sqrtk")[0, 0] == 0.0  # a zero diagonal entry of a matrix K
+
+
+def test_inertia_rule_with_a_zero_stiffness_direction_stays_finite():
+    K = np.array([0.0, 300.0, 300.0, 10.0, 10.0, 10.0])
+    Lam = _spd6(3, scale=1.0)
+    D = damping_matrix(K, "inertia", Lambda=Lam)
+    assert np.all(np.isfinite(D))
+    assert np.abs(D[0]).max() < 1e-3 * np.abs(D).max()  # no damping along the free direction
+    w2, Phi = scipy.linalg.eigh(np.diag(K), Lam)
+    np.testing.assert_allclose(np.diag(Phi.T @ D @ Phi)[1:], 2 * np.sqrt(w2[1:]), rtol=1e-6)
+
+
+def test_damping_checks_name_the_problem():
+    with pytest.raises(ValueError, match=r"^K: expected a symmetric \(6, 6\) matrix$"):
+        damping_matrix(np.triu(_spd6(0)), "sqrt2k")
+    sym = _spd6(0)
+    nearly = sym.copy()
+    nearly[0, 1] += 1e-12 * np.abs(sym).max()  # within round-off of symmetric
+    assert np.all(np.isfinite(damping_matrix(nearly, "sqrt2k")))
+    big = sym * 1e6
+    off = big.copy()
+    off[0, 1] += 1e-6 * np.abs(big).max()  # asymmetric far beyond round-off, even for large K
+    with pytest.raises(ValueError, match="symmetric"):
+        damping_matrix(off, "sqrt2k")
+    small = np.eye(6) * 1e-3
+    small[0, 1] = 5e-9  # absolute asymmetry 5e-9 (> 1e-9 · max(1, |K|)): refused
+    with pytest.raises(ValueError, match="symmetric"):
+        damping_matrix(small, "sqrt2k")
+    with pytest.raises(ValueError, match=r"^K: expected shape \(6,\) or \(6, 6\), got \(3,\)$"):
+        damping_matrix(np.ones(3), "sqrt2k")
+    assert damping_matrix(np.zeros(6), "sqrt2k").sum() == 0.0 and damping_matrix(np.full(6, 0.5), "2sqrtk")[0, 0] \
+        == pytest.approx(2 * np.sqrt(0.5))  # zero and below-one stiffness are valid
+    with pytest.raises(ValueError, match=r"^zeta: expected a value >= 0, got -0.1$"):
+        damping_matrix(np.ones(6), "inertia", zeta=-0.1, Lambda=np.eye(6))
+    with pytest.raises(ValueError, match=r"^Lambda: the 'inertia' rule needs Lambda or Lambda_inv, got neither$"):
+        damping_matrix(np.ones(6), "inertia")
+    with pytest.raises(ValueError, match=r"^Lambda: expected shape \(6, 6\), got \(3, 3\)$"):
+        damping_matrix(np.ones(6), "inertia", Lambda=np.eye(3))
+    with pytest.raises(ValueError, match=r"^Lambda_inv: expected shape \(6, 6\), got \(3, 3\)$"):
+        damping_matrix(np.ones(6), "inertia", Lambda_inv=np.eye(3))
+    import inspect
+    assert inspect.signature(damping_matrix).parameters["zeta"].default == 1.0  # critical unless told otherwise
+    np.testing.assert_allclose(damping_matrix(np.full(6, 4.0), "inertia", Lambda=np.eye(6)), 4.0 * np.eye(6))
+
+
+def test_nullspace_damping_and_the_limit_torque_enter_with_their_signs():
+    """With J = 0 (no task) the torque is the null-space term itself: k (q_null − q) − d v + τ_limit + τ_ff."""
+    rng = np.random.default_rng(4)
+    J = np.zeros((6, 7))
+    J[:, :6] = np.eye(6)  # a task on joints 0-5 only; joint 6 is pure null space
+    M = np.eye(7)
+    q, v = rng.normal(size=7), rng.normal(size=7)
+    q_null, lim = rng.normal(size=7), rng.normal(size=7)
+    tau, n = vic_torque(J, M, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros((6, 6)), np.zeros(7), q, v, q_null,
+                        2.0, 0.5, np.full(7, 1e3), tau_limit=lim)
+    assert n == 0
+    assert tau[6] == pytest.approx(2.0 * (q_null[6] - q[6]) - 0.5 * v[6] + lim[6], rel=1e-12)
+    np.testing.assert_allclose(tau[:6], 0.0, atol=1e-12)  # projected out of the task joints
+    # at exactly the effort limit a torque is not counted as saturated
+    tau_at, n_at = vic_torque(J, M, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros((6, 6)), np.zeros(7), q, v,
+                              q_null, 2.0, 0.5, np.abs(tau) + (np.abs(tau) == 0), tau_limit=lim)
+    assert n_at == 0 and np.array_equal(tau_at, tau)
+
+
+def test_resolve_controller_applies_the_named_profile_under_the_given_keys():
+    from vicdmp.sim.control import resolve_controller
+
+    cfg = {"profile": "franka", "damping": "inertia",
+           "profiles": {"franka": {"damping": "2sqrtk", "null_stiffness": 10.0}, "paper": {"damping": "sqrt2k"}}}
+    assert resolve_controller(cfg) == {"damping": "inertia", "null_stiffness": 10.0}
+    assert resolve_controller({**cfg, "profile": "paper"}) == {"damping": "inertia"}  # the given key wins
+    assert resolve_controller({"damping": "sqrt2k", "profiles": {"a": {}}}) == {"damping": "sqrt2k"}
+    assert resolve_controller({"damping": "sqrt2k"}) == {"damping": "sqrt2k"}
+    assert "profile" in cfg and "profiles" in cfg  # the caller's mapping is left as it was
+    with pytest.raises(ValueError, match=r"^controller.profile: 'kuka' is not in controller.profiles \(have \['franka', 'paper'\]\)$"):
+        resolve_controller({**cfg, "profile": "kuka"})
+    with pytest.raises(ValueError, match=r"have \[\]"):
+        resolve_controller({"profile": "franka"})
+
+
+def test_small_angle_series_match_the_closed_forms():
+    """Just below the series threshold the series give the closed forms' values (to their O(θ⁴) error)."""
+    p = np.zeros(3)
+    for theta in (5e-7, 2e-6):
+        q_d = quat_from_rotvec(np.array([theta, 0.0, 0.0]))
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        e = pose_error(p, q, p, q_d, "rotvec")
+        assert e[3] == pytest.approx(theta, rel=1e-12) and e[4] == e[5] == 0.0
+        em = pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d), "rotvec")
+        assert em[3] == pytest.approx(theta, rel=1e-9)
+    # the sign of the error quaternion is chosen for the short way, also for w exactly 0 (a half turn)
+    half = pose_error(p, np.array([1.0, 0.0, 0.0, 0.0]), p, np.array([0.0, 0.0, 1.0, 0.0]), "rotvec")
+    assert np.abs(half[3:]).tolist() == pytest.approx([0.0, np.pi, 0.0])
+    with pytest.raises(ValueError, match=r"^p: expected shape \(3,\)"):
+        pose_error(np.zeros(2), q, p, q_d)
+    for bad, name in (((p, q, np.zeros(2), q_d), "p_d"), ((p, np.zeros(3), p, q_d), "q"),
+                      ((p, q, p, np.zeros(3)), "q_d")):
+        with pytest.raises(ValueError, match=rf"^{name}: expected shape"):
+            pose_error(*bad)
+    out = np.full(6, np.nan)
+    assert pose_error_matrix(p, np.eye(3), p, np.eye(3), out=out) is out and np.all(out == 0.0)
+    assert np.array_equal(pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d)),
+                          pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d), "rotvec"))
