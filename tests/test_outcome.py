@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
+from conftest import config_copy
 
 from vicdmp.errors import InputError
 from vicdmp.report.criterion import contact_columns, pour_outcome, pour_success
@@ -24,11 +25,11 @@ from vicdmp.sim.pour import (
 )
 from vicdmp.quaternion import matrix_from_quat
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
-G = 9.81
+G = SCENE["gravity"]
 SUCCESS = CONFIG["experiments"]["success"]
 
 
@@ -146,7 +147,7 @@ def test_moving_mouth_shifts_the_landing_by_the_ballistic_distance():
     # = 0.142784 s, so the stream lands 0.2·0.142784 = 0.028557 m ahead in x and
     # 0.5·0.142784 = 0.071392 m out in y (computed by hand).
     scene = copy.deepcopy(SCENE)
-    scene["liquid"] = {"exit_speed": 0.5, "gravity": G}
+    scene["liquid"] = {"exit_speed": 0.5}
     c, z_rim, _ = _rim()
     t = np.linspace(0.0, 1.0, 1001)
     mouth = np.stack([c[0] + 0.2 * t, c[1] + 0 * t, z_rim + 0.1 + 0 * t], axis=1)
@@ -178,7 +179,7 @@ def test_torricelli_exit_speed_from_the_geometry_and_the_falling_head():
     np.testing.assert_allclose(parcels.volume[:-1], flow[:-1], rtol=1e-9)
     assert parcels.volume[-1] <= flow[-1] and parcels.volume.sum() == pytest.approx(1e-6 * BOTTLE["fill_ml"], rel=1e-12)
     assert np.all(np.diff(parcels.v_exit) < 0.0)
-    assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1).tolist() == [0.0, 0.0]
+    assert exit_speed(np.deg2rad([70.0, 75.0]), np.deg2rad(75.0), 0.1, G).tolist() == [0.0, 0.0]
 
 
 def test_mouth_from_the_tcp_pose_when_not_logged():
@@ -360,7 +361,7 @@ def test_volume_is_conserved_for_any_tilt_history_and_log_rate(seed, fill_scale,
     tilt = np.clip(np.cumsum(rng.normal(0.0, 0.05, n)) + rng.uniform(1.0, 2.5), 0.0, np.pi)
     fill = 1e-6 * fill_scale * BOTTLE["fill_ml"]
     pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, 1e-6 * BOTTLE["fill_ml"], 0.014,
-                                   np.pi * 0.0109**2)
+                                   np.pi * 0.0109**2, G)
     assert pouring.sum() == v.size == vol.size
     assert np.all(vol > 0.0) and np.all(v > 0.0)
     assert vol.sum() <= fill * (1.0 + 1e-12)
@@ -558,7 +559,7 @@ def _without(mapping, key):
     (lambda s, b: ({**s, "cups": [1, 2, 3]}, b), "config scene.cups: expected a mapping"),
     (lambda s, b: ({**s, "cups": {**s["cups"], "middle": [0.5, 0.0]}}, b),
      "config scene.cups.middle: expected [x, y, z], got [0.5, 0.0]"),
-    (lambda s, b: ({**s, "liquid": {"gravity": 0.0}}, b), "config scene.liquid.gravity: expected a positive number"),
+    (lambda s, b: ({**s, "gravity": 0.0}, b), "config scene.gravity: expected a positive number"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": -0.1}}, b), "config scene.liquid.exit_speed: expected null or a speed"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": float("nan")}}, b), "config scene.liquid.exit_speed: expected null"),
 ])
@@ -672,13 +673,13 @@ def test_pour_success_of_scalars_is_a_python_bool():
 def test_mouth_for_landing_in_closed_form():
     """Configured exit speed and gravity, a non-unit axis: the mouth is the target raised by the height and moved
     back by the horizontal flight, τ = sqrt(2 h / g) for a horizontal stream."""
-    scene = {**copy.deepcopy(SCENE), "liquid": {"exit_speed": 0.5, "gravity": 5.0}}
+    scene = {**copy.deepcopy(SCENE), "liquid": {"exit_speed": 0.5}, "gravity": 5.0}
     target, h = np.array([0.6, 0.1, 0.2]), 0.05
     tau = np.sqrt(2 * h / 5.0)
     mouth = mouth_for_landing(target, np.array([0.0, 2.0, 0.0]), h, scene, BOTTLE)
     np.testing.assert_allclose(mouth, [0.6, 0.1 - 0.5 * tau, 0.25], atol=1e-15)
     # Without a configured speed, Torricelli's at the axis' tilt and the scene's gravity (tilted 120°, below it).
-    scene["liquid"] = {"exit_speed": None, "gravity": 5.0}
+    scene["liquid"] = {"exit_speed": None}
     tilt = np.deg2rad(120.0)
     axis = 3.0 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
     lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
@@ -732,9 +733,9 @@ def test_config_values_at_the_edges_of_their_ranges_are_accepted():
     df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
     scene = copy.deepcopy(SCENE)
     scene["cup"]["wall"] = 0.0  # a cup without wall thickness
-    scene["liquid"] = {"exit_speed": 0.0}  # no flow through the mouth; gravity defaults to 9.81
+    scene["liquid"] = {"exit_speed": 0.0}  # no flow through the mouth
     p = pour_parcels(df, scene, {**BOTTLE, "mouth_radius": BOTTLE["radius"], "pour_angle_deg": 45.0}, "middle")
-    assert p.gravity == 9.81 and p.n == 0 and p.volume.sum() == 0.0
+    assert p.gravity == SCENE["gravity"] and p.n == 0 and p.volume.sum() == 0.0
 
 
 def test_a_fuller_bottle_starts_pouring_where_its_raised_surface_reaches_the_mouth():
@@ -758,7 +759,7 @@ def test_a_bottle_tilted_back_and_again_pours_twice_and_one_sample_pours_nothing
     tilt = np.where((t < 0.05) | (t >= 2.0), np.deg2rad(100.0), 0.0)  # past the pour angle, upright, past again
     fill = 1e-6 * BOTTLE["fill_ml"]
     area, mouth = 2 * BOTTLE["radius"] * BOTTLE["length"], np.pi * BOTTLE["mouth_radius"] ** 2
-    pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, fill, area, mouth)
+    pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, fill, area, mouth, G)
     assert pouring[t < 0.05].any() and pouring[t >= 2.0].any() and not pouring[(t >= 0.05) & (t < 2.0)].any()
-    one = pour_volumes(np.array([0.0]), np.array([np.pi]), np.deg2rad(75.0), 0.1, fill, fill, area, mouth)
+    one = pour_volumes(np.array([0.0]), np.array([np.pi]), np.deg2rad(75.0), 0.1, fill, fill, area, mouth, G)
     assert one[2].sum() == 0.0

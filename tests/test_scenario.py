@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
+
+from conftest import config_copy
 
 from vicdmp.sim.pour import ballistic_landing, exit_speed
 from vicdmp.quaternion import matrix_from_quat, qnormalize
@@ -21,7 +22,7 @@ from vicdmp.sim.scenario import (
     trial_scene,
 )
 
-CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
+CONFIG = config_copy()
 SCENE = CONFIG["scene"]
 PLASTIC = SCENE["bottles"]["plastic"]
 GLASS = SCENE["bottles"]["glass"]
@@ -36,9 +37,9 @@ def _landing(p_goal, q_goal, bottle):
     axis = R[:, 0]
     tilt = np.arccos(np.clip(axis[2], -1, 1))
     lever = np.linalg.norm(np.subtract(bottle["mouth"], bottle["com"]))
-    v = exit_speed(np.array([tilt]), np.deg2rad(bottle["pour_angle_deg"]), lever)[0]
+    v = exit_speed(np.array([tilt]), np.deg2rad(bottle["pour_angle_deg"]), lever, SCENE["gravity"])[0]
     z_rim = SCENE["cups"]["middle"][2] + SCENE["cup"]["height"]
-    _, land = ballistic_landing(mouth[None], (v * axis)[None], z_rim)
+    _, land = ballistic_landing(mouth[None], (v * axis)[None], z_rim, SCENE["gravity"])
     return mouth, land[0]
 
 
@@ -84,16 +85,17 @@ def test_payload_stiffness_meets_the_sag_tolerance():
 def test_stiffness_modes():
     k0 = np.array([220, 220, 260, 19, 17, 19.8])
     kg = np.array([550, 550, 550, 12, 19.5, 13])
-    assert stiffness_targets({"mode": "learned"}, k0, kg) == (None, None, None)
+    learned = {"translation": "learned", "rotation": "learned"}  # a scenario's groups as vicdmp.config.scenario fills them
+    assert stiffness_targets({"mode": "learned", **learned}, k0, kg) == (None, None, None)
     _, _, const = stiffness_targets({"mode": "learned", "translation": "learned", "rotation": 20.0}, k0, kg)
     assert np.all(np.isnan(const[:3])) and np.all(const[3:] == 20.0)
     _, _, const = stiffness_targets({"mode": "constant", "translation": 200.0, "rotation": 10.0}, k0, kg)
     np.testing.assert_array_equal(const, [200, 200, 200, 10, 10, 10])
-    s0, sg, _ = stiffness_targets({"mode": "generalized", "start": [600] * 3 + [30] * 3, "goal": [800] * 3 + [40] * 3},
+    s0, sg, _ = stiffness_targets({"mode": "generalized", **learned, "start": [600] * 3 + [30] * 3, "goal": [800] * 3 + [40] * 3},
                                   k0, kg)
     np.testing.assert_array_equal(sg, [800, 800, 800, 40, 40, 40])
     need = np.array([955.0] * 3 + [7.0] * 3)
-    s0, sg, _ = stiffness_targets({"mode": "payload"}, k0, kg, need)
+    s0, sg, _ = stiffness_targets({"mode": "payload", **learned}, k0, kg, need)
     np.testing.assert_allclose(sg[:3], 955.0)
     np.testing.assert_allclose(sg[3:], kg[3:])  # already stiff enough: unchanged
     np.testing.assert_allclose(s0 / k0, sg / kg)  # the profile is scaled, its shape kept
@@ -280,7 +282,7 @@ def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup)
     cfg = copy.deepcopy(CONFIG)
     cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,
                            drift_orientation_deg=0.0, sample_rate=100.0)
-    gen = _section(cfg)
+    gen = _section(cfg)  # cfg: config.yaml as loaded by the config boundary (complete), four keys changed
     df, info = sample_demo(gen, pour_geometry(cfg), np.random.default_rng(cfg["seed"]))
     motion = (df["t"] >= info["motion_start"]) & (df["t"] <= info["motion_end"] + 0.5)
     d = df[motion]

@@ -8,6 +8,11 @@ description: >-
 definitions:
   positive: {type: number, exclusiveMinimum: 0}
   range: {type: array, items: {type: number}, minItems: 2, maxItems: 2, description: "[low, high]"}
+  std3:
+    description: a standard deviation >= 0, one for all axes or one per axis
+    oneOf:
+      - {type: number, minimum: 0}
+      - {type: array, items: {type: number, minimum: 0}, minItems: 3, maxItems: 3}
   # ---- enums (vicdmp.config.enum reads them; the modules' constants come from here)
   demo_format: {enum: [parquet, csv, libfranka]}
   position_interp: {enum: [linear, cubic]}
@@ -16,7 +21,7 @@ definitions:
   stiffness_variant: {enum: [std, authors]}
   integrator: {enum: [implicitfast, euler, implicit, rk4]}
   self_collision: {enum: [srdf, "off", all]}
-  damping: {enum: [inertia, sqrt2k, 2sqrtk]}
+  damping: {enum: [sqrt2k, 2sqrtk, inertia]}
   orientation_error: {enum: [rotvec, quatvec]}
   damped_velocity: {enum: [error, absolute]}
   nullspace_projector: {enum: [dynamic, kinematic]}
@@ -224,6 +229,7 @@ properties:
   scene:
     type: object
     properties:
+      gravity: {type: number, exclusiveMinimum: 0, default: 9.81}   # m/s², the scene's, the liquid's and the payload's
       table:
         type: object
         properties:
@@ -268,7 +274,6 @@ properties:
         default: {}
         properties:
           exit_speed: {type: [number, "null"], minimum: 0, default: null}
-          gravity: {type: number, exclusiveMinimum: 0, default: 9.81}
         additionalProperties: false
     required: [table, cup, cups, bottles]
     additionalProperties: false
@@ -309,9 +314,9 @@ properties:
       idle_end: {$ref: "#/definitions/range", default: [0.05, 1.8]}
       start_position: {$ref: "#/definitions/vec3", default: [0.43, 0.0, 0.78]}
       start_quat: {type: array, items: {type: number}, minItems: 4, maxItems: 4, default: [0.0, 0.7071067811865476, 0.0, 0.7071067811865476]}
-      start_std: {$ref: "#/definitions/vec3", default: [0.045, 0.015, 0.02]}
-      via_std: {$ref: "#/definitions/vec3", default: [0.05, 0.06, 0.035]}
-      goal_std: {type: number, minimum: 0, default: 0.006}
+      start_std: {$ref: "#/definitions/std3", default: [0.045, 0.015, 0.02]}
+      via_std: {$ref: "#/definitions/std3", default: [0.05, 0.06, 0.035]}
+      goal_std: {$ref: "#/definitions/std3", default: 0.006}
       onset_lead: {type: number, minimum: 0, default: 0.018}     # m
       onset_blend: {type: number, minimum: 0, default: 0.3}    # s
       reach_fraction: {$ref: "#/definitions/range", default: [0.5, 0.55]}
@@ -413,16 +418,19 @@ properties:
         additionalProperties: false
       scenarios:
         type: object
+        # x-fill false: no default is written into a scenario (a perturbed one takes its base's keys);
+        # vicdmp.config.scenario resolves one: its base's keys, then these defaults, then stiffness_scaling
+        # (none with goal_scaling none, else goal)
+        x-fill: false
         additionalProperties:
           type: object
           properties:
-            # no defaults in a scenario: a perturbed one takes its base's keys (vicdmp.scenario resolves them)
-            experiment: {type: string}
+            experiment: {type: string, default: ""}
             sweep: {$ref: "#/definitions/sweep"}
             cup: {type: string}
             bottle: {type: string}
-            goal: {$ref: "#/definitions/goal"}
-            goal_scaling: {$ref: "#/definitions/goal_scaling"}
+            goal: {$ref: "#/definitions/goal", default: cup}
+            goal_scaling: {$ref: "#/definitions/goal_scaling", default: goal}
             stiffness_scaling: {$ref: "#/definitions/stiffness_scaling"}
             controller:
               type: object
@@ -435,6 +443,7 @@ properties:
                 torque_rate_limit: {$ref: "#/definitions/torque_rate_limit"}
                 nullspace_projector: {$ref: "#/definitions/nullspace_projector"}
                 tank: {$ref: "#/definitions/tank"}
+              default: {}
               additionalProperties: false
             base: {type: string, description: "unperturbed scenario whose settings and trials this one repeats"}
             perturbation: {$ref: "#/definitions/perturbation"}
@@ -442,8 +451,8 @@ properties:
               type: object
               properties:
                 mode: {$ref: "#/definitions/stiffness_mode"}
-                translation: {type: [number, string]}
-                rotation: {type: [number, string]}
+                translation: {anyOf: [{type: number}, {const: learned}], default: learned}   # N/m, or the learned profile
+                rotation: {anyOf: [{type: number}, {const: learned}], default: learned}      # N·m/rad, or the learned profile
                 start: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
                 goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
               required: [mode]

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from vicdmp.config import enum
 from vicdmp.quaternion import qconj, qmul
 
 __all__ = [
@@ -28,7 +29,6 @@ __all__ = [
     "pose_error",
     "pose_error_matrix",
     "damping_matrix",
-    "cartesian_inertia_inv",
     "inertia_damping",
     "vic_torque",
     "DAMPED_VELOCITIES",
@@ -36,14 +36,14 @@ __all__ = [
     "resolve_controller",
 ]
 
-ORIENTATION_ERRORS = ("rotvec", "quatvec")
-DAMPING_RULES = ("sqrt2k", "2sqrtk", "inertia")
+ORIENTATION_ERRORS = enum("orientation_error")
+DAMPING_RULES = enum("damping")
 #: What the damping acts on: ``error`` the twist error V_d − J q̇, ``absolute`` the
 #: measured twist −J q̇ (Franka's Cartesian impedance example).
-DAMPED_VELOCITIES = ("error", "absolute")
+DAMPED_VELOCITIES = enum("damped_velocity")
 #: Null-space projector of the posture torque: ``dynamic`` I − Jᵀ Λ J M⁻¹ (dynamically
 #: consistent, Khatib 1987), ``kinematic`` I − Jᵀ (J Jᵀ)⁻¹ J (Franka's example).
-NULLSPACE_PROJECTORS = ("dynamic", "kinematic")
+NULLSPACE_PROJECTORS = enum("nullspace_projector")
 
 
 def resolve_controller(cfg) -> dict:
@@ -167,11 +167,6 @@ def _sqrtm_spd(A: np.ndarray) -> np.ndarray:
     """Principal square root of a symmetric positive semi-definite matrix (eigen decomposition)."""
     w, V = np.linalg.eigh(0.5 * (A + A.T))
     return (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T
-
-
-def cartesian_inertia_inv(J: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """Inverse Cartesian inertia ``Λ⁻¹ = J M⁻¹ Jᵀ``, shape (6, 6), from J (6, 7) and M (7, 7)."""
-    return J @ np.linalg.solve(M, J.T)
 
 
 def damping_matrix(K, rule: str, zeta: float = 1.0, Lambda=None, Lambda_inv=None) -> np.ndarray:
