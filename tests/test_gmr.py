@@ -236,6 +236,8 @@ def test_fit_gmm_hands_its_settings_to_em_and_its_defaults_are_the_configs():
         "init_params": "kmeans", "random_state": 4}
     defaults = {k: p.default for k, p in inspect.signature(fit_gmm).parameters.items() if p.default is not p.empty}
     assert defaults == {k: cfg[k] for k in ("reg_covar", "n_init", "max_iter")}
+    fitted = fit_gmm(X, 2, seed=4).get_params()  # the defaults as EM receives them
+    assert {k: fitted[k] for k in defaults} == defaults
 
 
 def test_every_setting_encode_reads_is_required_by_the_config_boundary():
@@ -273,7 +275,7 @@ def test_em_warns_when_it_does_not_converge(caplog):
     X = np.random.default_rng(2).normal(size=(200, 2))
     with caplog.at_level("WARNING"):
         fit_gmm(X, 4, seed=0, n_init=1, max_iter=1)
-    assert "EM did not converge in max_iter=1 iterations (H=4)" in caplog.text
+    assert "EM did not converge in max_iter=1 iterations (H=4)" in caplog.messages
     caplog.clear()
     with caplog.at_level("WARNING"):
         fit_gmm(X, 1, seed=0, n_init=1, max_iter=100)
@@ -349,3 +351,19 @@ def test_per_dim_fits_are_seeded():
     a, b = encode(df, [1, 0, 0, 0], params, seed=5), encode(df, [1, 0, 0, 0], params, seed=5)
     np.testing.assert_array_equal(a["gmm_p_means"], b["gmm_p_means"])
     np.testing.assert_array_equal(a["gmm_u_covariances"], b["gmm_u_covariances"])
+
+
+def test_encode_hands_em_its_settings(monkeypatch):
+    import vicdmp.learn.gmr as gmr_module
+
+    seen = []
+    real = gmr_module.fit_gmm
+
+    def spy(X, n_components, seed, **kw):
+        seen.append({"n_components": n_components, **kw})
+        return real(X, n_components, seed, **kw)
+
+    monkeypatch.setattr(gmr_module, "fit_gmm", spy)
+    params = {"mode": "joint", "rate": 20.0, "n_components": 2, "reg_covar": 1e-5, "n_init": 1, "max_iter": 20}
+    encode(tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0), [1, 0, 0, 0], params, seed=0)
+    assert seen == [{"n_components": 2, "reg_covar": 1e-5, "n_init": 1, "max_iter": 20}] * 2  # positions, tangent

@@ -8,7 +8,9 @@ pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.sim.contro
 writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.sim.scene.joint_friction`,
 unknown to the controller) and calls MuJoCo's ``mj_step``, all in compiled code
 (:func:`vicdmp._kernels.run`) that returns to Python only on steps with contacts or
-active joint limits. Divergence
+active joint limits. (MuJoCo's fatal errors, e.g. an arena too small for the contacts,
+end the process there instead of raising ``mujoco.FatalError``: raise ``<size memory>``.)
+Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
 instead of an exception.
 
@@ -383,11 +385,12 @@ def run_episode(
     )
     buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
 
-    # Hot loop (METHOD.md §6b). Without callback, perturbation or progress bar, kernels.run steps
-    # the episode in compiled code (the arm's model terms, the control step, friction, MuJoCo's
-    # mj_step) and returns to Python only on a step with contacts or active joint limits, or at a
-    # stop. Otherwise this loop calls the same compiled control step and mj_step per row. The
-    # arm's qpos / qvel / ctrl / qfrc_applied and the mouth site are views into MuJoCo's arrays.
+    # Hot loop (METHOD.md §6b). Without callback or progress bar, kernels.run steps the episode
+    # in compiled code (the arm's model terms, the control step, friction, MuJoCo's mj_step) and
+    # returns to Python only on a step with contacts or active joint limits, at a stop, or where a
+    # perturbation acts. There (and with a callback or a bar) this loop calls the same compiled
+    # control step and mj_step per row. The arm's qpos / qvel / ctrl / qfrc_applied and the
+    # mouth site are views into MuJoCo's arrays.
     # tests/test_rollout.py compares the result with a plain reference loop.
     q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
     f_arm = data.qfrc_applied[da]  # view
@@ -405,14 +408,18 @@ def run_episode(
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
-    lib, sizes = kernels.native_stepper(model, data)
     kind = np.zeros(model.ngeom, dtype=np.int64)  # for kernels.bottle_contacts
     kind[ids["cup_geoms"]] = 2
     if table >= 0:
         kind[table] = 3
     kind[ids["bottle_geoms"]] = 1
-    kernels.load_bottle_contacts(lib, model.ngeom)
-    native = callback is None and perturbation is None and bar is None
+    lib, sizes = _native_stepper(model, data)
+    if lib is not None:
+        kernels.load_bottle_contacts(lib, model.ngeom)
+    else:
+        bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
+    native = lib is not None and callback is None and bar is None
+    busy = (n, n) if perturbation is None else perturbation.active_rows()  # rows the perturbation acts on
     if native:
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
@@ -426,13 +433,17 @@ def run_episode(
     stepped = True  # the last executed row went through mj_step (its mouth state is after it)
     i = 0
     while i < n:
-        if native:
-            i, code = kernels.run(i, n, *loop_args)
-            if code == kernels.DONE:
-                break
-            if code == kernels.EVENT and (sizes[0] != data.ncon or sizes[3] != data.nl):
+        if native and not busy[0] <= i <= busy[1]:
+            stop = min(busy[0], n) if i < busy[0] else n
+            if perturbation is not None:
+                perturbation.skip(i, stop, data)
+            i, code = kernels.run(i, stop, *loop_args)
+            if code in (kernels.DONE, kernels.EVENT) and (sizes[0] != data.ncon or sizes[3] != data.nl):
                 raise RuntimeError(f"vicdmp._kernels: mjData sizes read as {sizes.tolist()}, "
                                    f"the bindings say ncon {data.ncon}, nl {data.nl}")
+            if code == kernels.DONE:
+                i += 1
+                continue
         else:
             code = control(i, *state)
             if code == kernels.OK:
@@ -448,8 +459,15 @@ def run_episode(
             n_done, stepped = i + 1, False
             break
         if data.ncon:
-            contact = data.contact
-            if kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i]):
+            if lib is not None:
+                contact = data.contact
+                hit = kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i])
+            else:  # no native access: the plain reference
+                fc = _bottle_contacts(model, data, bottle_set, cup_set, table, np.zeros(6))
+                hit = fc is not None
+                if hit:
+                    buf_f[i] = fc
+            if hit:
                 max_force = max(max_force, buf_f[i, 0])
         if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
@@ -529,6 +547,22 @@ def episode_summary(status: str, info: Mapping) -> dict:
         "cpu_time_s": float(info.get("cpu_time_s", np.nan)),
         "step_cost_s": float(info.get("step_cost_s", np.nan)),
     }
+
+
+_NATIVE_WARNED: list = []
+
+
+def _native_stepper(model, data):
+    """:func:`vicdmp._kernels.native_stepper`, or (None, None) with a warning (once) where MuJoCo's C
+    addresses are not available: the episode then steps row by row through the bindings."""
+    try:
+        return kernels.native_stepper(model, data)
+    except (AttributeError, OSError, RuntimeError) as exc:
+        if not _NATIVE_WARNED:
+            _NATIVE_WARNED.append(exc)
+            log.warning("run_episode: MuJoCo's C functions are not reachable from compiled code (%s); "
+                        "stepping through the Python bindings (same results, slower)", exc)
+        return None, None
 
 
 def _stop_reason(code: int, row: np.ndarray, t: float) -> tuple[str, str]:
