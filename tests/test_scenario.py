@@ -10,6 +10,9 @@ import pytest
 
 from conftest import config_copy
 
+from vicdmp.config import check as check_config
+from vicdmp.errors import InputError
+
 from vicdmp.sim.pour import ballistic_landing, exit_speed
 from vicdmp.quaternion import matrix_from_quat, qnormalize
 from vicdmp.sim.scenario import (
@@ -154,9 +157,9 @@ def test_bad_scenarios_name_the_key():
     cfg = copy.deepcopy(CONFIG)
     with pytest.raises(ValueError, match="experiments.scenarios: no scenario 'nope'"):
         resolve_scenario(cfg, "nope", 0)
-    cfg["experiments"]["scenarios"]["e2_left"]["cup"] = "kitchen"
-    with pytest.raises(ValueError, match=r"experiments.scenarios.e2_left.cup: expected one of"):
-        resolve_scenario(cfg, "e2_left", 0)
+    cfg["experiments"]["scenarios"]["e2_left"]["cup"] = "kitchen"  # caught at the boundary, before any rollout
+    with pytest.raises(InputError, match=r"experiments.scenarios.e2_left.cup: no cup of scene.cups 'kitchen'"):
+        check_config(cfg)
     with pytest.raises(ValueError, match="trial 99 out of range"):
         resolve_scenario(CONFIG, "e2_right", 99)
 
@@ -262,12 +265,12 @@ def test_generalization_modes_are_scenario_options():
     sc["z"] = {"experiment": "E2", "cup": "left", "bottle": "plastic", "stiffness": {"mode": "learned"}}
     assert (resolve_scenario(cfg, "z", 0).goal_scaling, resolve_scenario(cfg, "z", 0).stiffness_scaling) == (
         "goal", "goal")
-    sc["bad"] = {**sc["x"], "stiffness_scaling": "spatial"}
-    with pytest.raises(ValueError, match="experiments.scenarios.bad.stiffness_scaling"):
-        resolve_scenario(cfg, "bad", 0)
-    sc["bad2"] = {**sc["x"], "goal_scaling": "range"}
-    with pytest.raises(ValueError, match="experiments.scenarios.bad2.goal_scaling"):
-        resolve_scenario(cfg, "bad2", 0)
+    sc["bad"] = {**sc["x"], "stiffness_scaling": "spatial"}  # the boundary checks the enums
+    with pytest.raises(InputError, match="experiments.scenarios.bad.stiffness_scaling: expected one of"):
+        check_config(cfg)
+    sc["bad"] = {**sc["x"], "goal_scaling": "range"}
+    with pytest.raises(InputError, match="experiments.scenarios.bad.goal_scaling: expected one of"):
+        check_config(cfg)
 
 
 @pytest.mark.parametrize("cup", ["right", "middle", "left"])

@@ -51,7 +51,6 @@ from typing import Any
 import numpy as np
 
 from vicdmp.config import enum, scenario as scenario_settings
-from vicdmp.learn.dmp import GOAL_SCALINGS, STIFFNESS_SCALINGS
 from vicdmp.errors import InputError
 from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
@@ -172,20 +171,17 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     Raises
     ------
     ValueError
-        Naming the config key when the scenario, its cup, bottle or stiffness
-        mode is unknown, or the trial is out of range.
+        Naming the config key when the scenario is unknown or the trial is out
+        of range. ``config`` is a checked one (:func:`vicdmp.config.check`: its
+        cups, bottles, bases and enums are valid).
     """
     exp = _require(config, "experiments", "config")
     scenarios = _require(exp, "scenarios", "experiments")
     if name not in scenarios:
         raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
     where = f"experiments.scenarios.{name}"
+    # names, enums and bases are checked by the config boundary (vicdmp.config.check)
     base = scenarios[name]["base"] if "base" in scenarios[name] else None
-    if base is not None:
-        if base not in scenarios:
-            raise InputError(f"{where}.base: no scenario {base!r} (have {sorted(scenarios)})")
-        if "base" in scenarios[base]:
-            raise InputError(f"{where}.base: {base!r} has a base itself; expected an unperturbed scenario")
     sc = scenario_settings(config, name)  # the base's keys under its own, the schema's defaults
     perturbation = None
     if "perturbation" in sc:
@@ -195,29 +191,9 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
     n_trials = int(exp["trials"])
     if not 0 <= int(trial) < n_trials:
         raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
-    cups = config["scene"]["cups"]
-    cup = _require(sc, "cup", where)
-    if cup not in cups:
-        raise ValueError(f"{where}.cup: expected one of {sorted(cups)}, got {cup!r}")
-    bottles = config["scene"]["bottles"]
-    bottle_name = _require(sc, "bottle", where)
-    if bottle_name not in bottles:
-        raise ValueError(f"{where}.bottle: expected one of {sorted(bottles)}, got {bottle_name!r}")
-    stiff = dict(_require(sc, "stiffness", where))
-    mode = stiff["mode"]
-    if mode not in STIFFNESS_MODES:
-        raise ValueError(f"{where}.stiffness.mode: expected one of {STIFFNESS_MODES}, got {mode!r}")
-    goal = sc["goal"]
-    if goal not in ("cup", "learned"):
-        raise ValueError(f"{where}.goal: expected 'cup' or 'learned', got {goal!r}")
-    goal_scaling = sc["goal_scaling"]
-    if goal_scaling not in GOAL_SCALINGS:
-        raise ValueError(f"{where}.goal_scaling: expected one of {GOAL_SCALINGS}, got {goal_scaling!r}")
-    stiffness_scaling = sc["stiffness_scaling"]
-    if stiffness_scaling not in STIFFNESS_SCALINGS:
-        raise ValueError(
-            f"{where}.stiffness_scaling: expected one of {STIFFNESS_SCALINGS}, got {stiffness_scaling!r}"
-        )
+    cups, bottles = config["scene"]["cups"], config["scene"]["bottles"]
+    cup, bottle_name, stiff = sc["cup"], sc["bottle"], dict(sc["stiffness"])
+    goal, goal_scaling, stiffness_scaling = sc["goal"], sc["goal_scaling"], sc["stiffness_scaling"]
     variation = exp["variation"]
     draws = draw_trial(variation, trial_rng(config["seed"], name if base is None else base, trial), bottles[bottle_name], cups)
     return Scenario(
