@@ -109,6 +109,7 @@ def test_pushed_scenario_repeats_its_base_trial_then_the_push_rule(tmp_path):
 
 
 def test_pushed_scenario_config_errors():
+    from vicdmp.config import check as check_config
     from vicdmp.errors import InputError
     from vicdmp.sim.scenario import resolve_scenario
 
@@ -119,15 +120,16 @@ def test_pushed_scenario_config_errors():
     assert r.base == "e1_trans550" and r.experiment == "push" and r.stiffness == base.stiffness
     assert r.seed == base.seed and r.bottle == base.bottle  # the base's trial variations
     assert r.perturbation["kind"] == "force" and r.perturbation["direction"].tolist() == [1.0, 0.0, 0.0]
+    # the config boundary checks bases and perturbations before any rollout
     sc["push_pour_550"] = {**sc["push_pour_550"], "base": "nope"}
     with pytest.raises(InputError, match=r"experiments\.scenarios\.push_pour_550\.base: no scenario 'nope'"):
-        resolve_scenario(cfg, "push_pour_550", 0)
+        check_config(cfg)
     sc["push_pour_550"] = {**sc["push_pour_550"], "base": "push_pour_200"}
     with pytest.raises(InputError, match="has a base itself"):
-        resolve_scenario(cfg, "push_pour_550", 0)
+        check_config(cfg)
     sc["push_pour_550"] = {"base": "e1_trans550", "perturbation": {"kind": "force", "name": "x"}}
-    with pytest.raises(InputError, match=r"push_pour_550\.perturbation: missing \['at', 'magnitude'"):
-        resolve_scenario(cfg, "push_pour_550", 0)
+    with pytest.raises(InputError, match=r"push_pour_550\.perturbation: 'at' is a required property"):
+        check_config(cfg)
 
 
 def test_push_figure_plots_the_table_it_is_given(tmp_path):
