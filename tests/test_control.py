@@ -274,15 +274,16 @@ def test_resolve_controller_applies_the_named_profile_under_the_given_keys():
 
 
 def test_small_angle_series_match_the_closed_forms():
-    """Just below the series threshold the series give the closed forms' values (to their O(θ⁴) error)."""
+    """Just below the series threshold the series give the angle to double precision (their second-order terms,
+    ~1e-13 relative there, are checked by this tolerance)."""
     p = np.zeros(3)
-    for theta in (5e-7, 2e-6):
+    for theta in (5e-7, 9e-7, 2e-6):
         q_d = quat_from_rotvec(np.array([theta, 0.0, 0.0]))
         q = np.array([1.0, 0.0, 0.0, 0.0])
         e = pose_error(p, q, p, q_d, "rotvec")
-        assert e[3] == pytest.approx(theta, rel=1e-12) and e[4] == e[5] == 0.0
+        assert e[3] == pytest.approx(theta, rel=1e-15) and e[4] == e[5] == 0.0
         em = pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d), "rotvec")
-        assert em[3] == pytest.approx(theta, rel=1e-9)
+        assert em[3] == pytest.approx(theta, rel=1e-15)
     # the sign of the error quaternion is chosen for the short way, also for w exactly 0 (a half turn)
     half = pose_error(p, np.array([1.0, 0.0, 0.0, 0.0]), p, np.array([0.0, 0.0, 1.0, 0.0]), "rotvec")
     assert np.abs(half[3:]).tolist() == pytest.approx([0.0, np.pi, 0.0])
