@@ -281,9 +281,9 @@ def test_small_angle_series_match_the_closed_forms():
         q_d = quat_from_rotvec(np.array([theta, 0.0, 0.0]))
         q = np.array([1.0, 0.0, 0.0, 0.0])
         e = pose_error(p, q, p, q_d, "rotvec")
-        assert e[3] == pytest.approx(theta, rel=1e-15) and e[4] == e[5] == 0.0
+        assert e[3] == pytest.approx(theta, rel=1e-15, abs=0.0) and e[4] == e[5] == 0.0
         em = pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d), "rotvec")
-        assert em[3] == pytest.approx(theta, rel=1e-15)
+        assert em[3] == pytest.approx(theta, rel=1e-15, abs=0.0)
     # the sign of the error quaternion is chosen for the short way, also for w exactly 0 (a half turn)
     half = pose_error(p, np.array([1.0, 0.0, 0.0, 0.0]), p, np.array([0.0, 0.0, 1.0, 0.0]), "rotvec")
     assert np.abs(half[3:]).tolist() == pytest.approx([0.0, np.pi, 0.0])
