@@ -46,6 +46,61 @@ def snakemake(wd: Path, cores: int, *args: str) -> float:
     return time.perf_counter() - t0
 
 
+_WARM = r"""
+import sys, time, numpy as np, yaml
+from vicdmp.sim.kinematics import PandaKinematics
+from vicdmp.sim.rollout import run_episode
+from vicdmp.sim.scene import build_model
+cfg = yaml.safe_load(open(sys.argv[1]))
+robot, scene = cfg["robot"], cfg["scene"]
+model = build_model(robot, scene, next(iter(scene["bottles"].values())))
+kin = PandaKinematics.from_config(robot)
+q = np.asarray(robot["q_home"], float)
+p, quat = kin.fk(q)
+n = 20
+ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
+       "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
+run_episode(model, kin, ref, cfg["controller"], q)
+print(time.process_time())
+"""
+
+
+def _warm_numba_cache(wd: Path, cfg: dict) -> float:
+    """Compile the rollout's kernels into ``wd``'s project-local numba cache (as the first job would); CPU s."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str((wd / cfg["paths"]["interim"] / "numba_cache").resolve()))
+    proc = subprocess.run([sys.executable, "-c", _WARM, str(wd / "config.yaml")], capture_output=True, text=True,
+                          env=env, cwd=wd)
+    if proc.returncode != 0:
+        raise RuntimeError(f"warming the numba cache failed:\n{proc.stderr[-3000:]}")
+    return float(proc.stdout.split()[-1])
+
+
+def _write(table: pd.DataFrame, args) -> None:
+    """reports/benchmarks/rollout_scaling.csv and .png of the sizes measured so far."""
+    args.out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(args.out / "rollout_scaling.csv", index=False, float_format="%.5g")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 3.8))
+    ax.plot(table["rollouts"], table["wall_per_rollout_s"], "o-", label=f"whole simulate step, wall / rollout ({args.cores} cores)")
+    ax.plot(table["rollouts"], table["job_cpu_per_rollout_s"], "s-", label="simulate jobs' CPU time / rollout")
+    ax.plot(table["rollouts"], table["loop_cpu_per_rollout_s"], "^-", label="episode's controlled loop, CPU / rollout")
+    ax.set_xscale("log")
+    ax.set_ylim(0, None)
+    ax.set_xlabel("rollouts in the run")
+    ax.set_ylabel("s per rollout")
+    episodes = f"{args.max_sim_time:g} s episodes" if args.max_sim_time else "whole episodes"
+    ax.set_title(f"Cost per rollout ({episodes})")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "rollout_scaling.png", dpi=120)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 2000])
@@ -68,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     interim = wd / cfg["paths"]["interim"]
     (wd / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     snakemake(wd, args.cores, "--until", "dmp")  # the learning stages, once
+    warm = _warm_numba_cache(wd, cfg)
+    print(f"numba cache of {wd} filled by one short episode: {warm:.1f} s CPU (paid once by a fresh "
+          f"checkout's first simulate jobs, not counted below)")
     rows = []
     print(f"rollout scaling: {n_sc} scenarios, {args.cores} cores, episodes of "
           f"{args.max_sim_time or 'full'} s, working directory {wd}")
@@ -93,27 +151,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(row)
         print(f"{n:>9} {trials:>6} {wall:>8.1f} {wall / n:>15.4f} {job_cpu / n:>14.4f} {loop_cpu / n:>15.4f} "
               f"{job_cpu / loop_cpu:>9.2f}")
-    table = pd.DataFrame(rows)
-    args.out.mkdir(parents=True, exist_ok=True)
-    table.to_csv(args.out / "rollout_scaling.csv", index=False, float_format="%.5g")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.0, 3.8))
-    ax.plot(table["rollouts"], table["wall_per_rollout_s"], "o-", label=f"whole simulate step, wall / rollout ({args.cores} cores)")
-    ax.plot(table["rollouts"], table["job_cpu_per_rollout_s"], "s-", label="simulate jobs' CPU time / rollout")
-    ax.plot(table["rollouts"], table["loop_cpu_per_rollout_s"], "^-", label="episode's controlled loop, CPU / rollout")
-    ax.set_xscale("log")
-    ax.set_ylim(0, None)
-    ax.set_xlabel("rollouts in the run")
-    ax.set_ylabel("s per rollout")
-    ax.set_title(f"Cost per rollout ({args.max_sim_time or 'full'} s episodes)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out / "rollout_scaling.png", dpi=120)
+        _write(pd.DataFrame(rows), args)  # after every size: a long run stopped early keeps what it measured
     print(f"wrote {args.out / 'rollout_scaling.csv'} and {args.out / 'rollout_scaling.png'}")
     return 0
 
