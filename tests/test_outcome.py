@@ -28,7 +28,7 @@ from vicdmp.quaternion import matrix_from_quat
 
 CONFIG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
 SCENE = CONFIG["scene"]
-BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0}  # a fixed test bottle: the numbers below are worked out at 75°
+BOTTLE = {**SCENE["bottles"]["plastic"], "pour_angle_deg": 75.0, "fill_ml": 200.0, "radius": 0.035}  # a fixed test bottle: the numbers below are worked out at 75°, 200 ml
 BOTTLE75 = {**BOTTLE, "pour_angle_deg": 75.0}  # the exit-speed test works out the numbers at 75°
 G = 9.81
 
@@ -259,7 +259,8 @@ def test_a_mouth_aimed_with_mouth_for_landing_pours_into_the_cup():
     assert mouth[2] == pytest.approx(z_rim + 0.05) and mouth[0] < c[0] - r_open
     aimed = pour_outcome(_log(mouth, q, t), SCENE, BOTTLE, "middle")
     assert aimed["success"], aimed["reason"]
-    assert aimed["min_landing_distance"] == pytest.approx(0.0, abs=1e-9)
+    # aimed at the liquid's mean landing point: the stream sweeps across the centre as the head falls
+    assert aimed["min_landing_distance"] == pytest.approx(0.0, abs=1e-3)
 
 
 def _partial_pour(fraction_out: float, n: int = 4001):
@@ -376,3 +377,78 @@ def test_reason_says_where_the_liquid_fell():
     assert share == pytest.approx(0.23, abs=0.01)  # ~350 parcels of ~0.3 % each, the jump blurs one or two
     assert "most liquid" not in out["reason"]
     assert f"fell {100 * (1 - share):.3g} % into no cup, {100 * share:.3g} % into cup 'middle'" in out["reason"]
+
+
+# ---------------------------------------------------------------------- the bottle's pour angle and mean stream
+def test_pour_angle_of_a_half_full_bottle_is_90_degrees_and_grows_as_it_empties():
+    from vicdmp.sim.pour import pour_angle
+
+    r, cap = 0.03, 400e-6
+    assert np.degrees(pour_angle(r, cap, 0.5 * cap)) == pytest.approx(90.0, abs=0.01)
+    angles = [np.degrees(pour_angle(r, cap, f * cap)) for f in (0.9, 0.7, 0.5, 0.3, 0.1)]
+    assert np.all(np.diff(angles) > 0.0)  # less liquid: tilt further before it reaches the mouth
+    assert angles[0] < 90.0 < angles[-1]
+    # symmetric: the air of a fill f reaches the mouth tilted upward as the liquid of 1 - f downward
+    assert np.degrees(pour_angle(r, cap, 0.2 * cap)) + np.degrees(pour_angle(r, cap, 0.8 * cap)) == pytest.approx(180.0, abs=0.01)
+    with pytest.raises(InputError, match="0 < fill < capacity"):
+        pour_angle(r, cap, cap)
+
+
+def test_pour_angle_volume_against_monte_carlo():
+    """The volume below the mouth's plane at the computed angle is the fill (independent sampling check)."""
+    from vicdmp.sim.pour import pour_angle
+
+    r, cap, fill = 0.0325, 500e-6, 230e-6
+    th = pour_angle(r, cap, fill)
+    L = cap / (np.pi * r**2)
+    rng = np.random.default_rng(0)
+    n = 400_000
+    s = -L * rng.random(n)  # along the axis behind the mouth
+    rho, ang = r * np.sqrt(rng.random(n)), 2 * np.pi * rng.random(n)
+    u = rho * np.cos(ang)  # in the vertical plane, perpendicular to the axis
+    z = s * np.cos(th) - u * np.sin(th)  # height above the mouth
+    assert np.mean(z < 0.0) * cap == pytest.approx(fill, rel=0.01)
+
+
+def test_config_pour_angles_are_the_geometric_ones():
+    from vicdmp.sim.pour import pour_angle
+
+    for name, b in SCENE["bottles"].items():
+        computed = np.degrees(pour_angle(b["radius"], 1e-6 * b["capacity_ml"], 1e-6 * b["fill_ml"]))
+        assert b["pour_angle_deg"] == pytest.approx(computed, abs=0.01), name
+
+
+def test_mean_exit_speed_is_the_volume_mean_of_a_draining_still_bottle():
+    from vicdmp.sim.pour import mean_exit_speed
+
+    # the bottle empties with the head still positive: the mean over the head's linear fall
+    h0, drain = 0.02, 0.015
+    hs = np.linspace(h0 - drain, h0, 200_001)
+    assert mean_exit_speed(h0, drain, G) == pytest.approx(np.mean(np.sqrt(2 * G * hs)), rel=1e-6)
+    # the flow stops with liquid left: 2/3 of the first stream's speed
+    assert mean_exit_speed(h0, 1.0, G) == pytest.approx(2.0 / 3.0 * np.sqrt(2 * G * h0), rel=1e-12)
+    assert mean_exit_speed(-0.01, 1.0, G) == 0.0
+
+
+def test_still_pour_lands_around_the_aim_of_mouth_for_landing():
+    """A bottle held still where mouth_for_landing aims it puts the volume-weighted mean landing near the target."""
+    bottle = dict(SCENE["bottles"]["plastic"])
+    tilt = np.radians(bottle["pour_angle_deg"] + 6.0)
+    axis = np.array([0.0, np.sin(tilt), np.cos(tilt)])
+    target = np.array([0.75, 0.27, 0.497])
+    mouth = mouth_for_landing(target, axis, 0.07, SCENE, bottle)
+    n = 6000
+    t = np.arange(n) * 1e-3
+    from vicdmp.quaternion import quat_from_matrix
+
+    Rm = np.column_stack([axis, np.cross(np.array([1.0, 0, 0]), axis), [1.0, 0, 0]])
+    q = quat_from_matrix(Rm)
+    log = pd.DataFrame({"t": t, "q_w": q[0], "q_x": q[1], "q_y": q[2], "q_z": q[3],
+                        "mouth_x": mouth[0], "mouth_y": mouth[1], "mouth_z": mouth[2], "f_cup": 0.0, "f_table": 0.0})
+    scene = {**SCENE, "cups": {"c": (target - [0, 0, SCENE["cup"]["height"]]).tolist()}}
+    P = pour_parcels(log, scene, bottle, "c")
+    w = P.volume / P.volume.sum()
+    mean = w @ P.landing[:, :2]
+    full = ballistic_landing(P.r0[:1], P.v0[:1], target[2])[1][0, :2]
+    assert np.linalg.norm(mean - target[:2]) < 0.005  # the liquid's mean on the target, within 5 mm
+    assert np.linalg.norm(full - target[:2]) > 0.01  # while the first, fastest stream overshoots it

@@ -219,6 +219,7 @@ properties:
             mouth: {$ref: "#/definitions/vec3"}
             pour_angle_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
             fill_ml: {$ref: "#/definitions/positive"}
+            capacity_ml: {$ref: "#/definitions/positive"}   # ml, volume the bottle holds (sets pour_angle_deg)
             mouth_radius: {$ref: "#/definitions/positive"}
           required: [mass, length, radius, com, mouth, pour_angle_deg, fill_ml, mouth_radius]
           additionalProperties: false

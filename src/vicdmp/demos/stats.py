@@ -145,3 +145,49 @@ def summarize(stats: pd.DataFrame, spread: pd.DataFrame) -> dict[str, float]:
     out["ori_spread_reach"] = float(spread["orientation_spread_deg"][(s > 0.0) & (s <= 0.5)].mean())
     out["ori_spread_goal"] = float(spread["orientation_spread_deg"][s >= 0.9].mean())
     return out
+
+
+def pour_landing(df: pd.DataFrame, scene_cfg: Mapping[str, Any], bottle_cfg: Mapping[str, Any],
+                 rim_height: float) -> dict[str, Any]:
+    """Where the liquid of a recorded pour lands, by the pour model of :mod:`vicdmp.sim.pour`.
+
+    A kinesthetic demonstration or a real execution is a pour that happened: its logged pose is
+    the one the bottle actually had. The stream that pose releases (Torricelli head of the
+    bottle's fill, falling as it empties; ballistic parcels) lands around the point where the cup
+    stood. Used to lay the scene's cups out where the real pours went.
+
+    Parameters
+    ----------
+    df : DataFrame
+        Pose table with ``t`` (s), ``px, py, pz`` (m) and ``qw, qx, qy, qz`` (as read by
+        :func:`vicdmp.demos.io.read_demos`).
+    scene_cfg, bottle_cfg : mapping
+        config ``scene`` and one of its ``bottles``.
+    rim_height : float
+        Height of the cup's rim plane, m.
+
+    Returns
+    -------
+    dict
+        ``landing`` (ndarray (2,), volume-weighted mean landing point, m; None if nothing poured),
+        ``poured_ml``, ``first_pour_t`` (s or None), ``spread`` (m, volume-weighted RMS distance of
+        the landing points from their mean), ``final_position`` (ndarray (3,), m), ``final_tilt_deg``.
+    """
+    from vicdmp.sim.pour import pour_parcels
+
+    log = pd.DataFrame({"t": df["t"].to_numpy(float)})
+    for src, dst in zip(("px", "py", "pz", "qw", "qx", "qy", "qz"), ("p_x", "p_y", "p_z", "q_w", "q_x", "q_y", "q_z")):
+        log[dst] = df[src].to_numpy(float)
+    scene = {**scene_cfg, "cups": {"_": [0.0, 0.0, float(rim_height) - float(scene_cfg["cup"]["height"])]}}
+    parcels = pour_parcels(log, scene, bottle_cfg, "_")
+    q_end = log[["q_w", "q_x", "q_y", "q_z"]].to_numpy(float)[-1]
+    w, x, y, z = q_end / np.linalg.norm(q_end)
+    tilt = float(np.degrees(np.arccos(np.clip(2.0 * (x * z - w * y), -1.0, 1.0))))  # z of the bottle axis R e_x
+    out = {"landing": None, "poured_ml": 1e6 * float(parcels.volume.sum()), "first_pour_t": None, "spread": None,
+           "final_position": log[["p_x", "p_y", "p_z"]].to_numpy(float)[-1], "final_tilt_deg": tilt}
+    if parcels.n and parcels.volume.sum() > 0.0:
+        weight = parcels.volume / parcels.volume.sum()
+        mean = weight @ parcels.landing[:, :2]
+        out.update(landing=mean, first_pour_t=float(parcels.t0[0]),
+                   spread=float(np.sqrt(weight @ np.sum((parcels.landing[:, :2] - mean) ** 2, axis=1))))
+    return out

@@ -73,6 +73,8 @@ __all__ = [
     "ballistic_landing",
     "contact_columns",
     "mouth_for_landing",
+    "mean_exit_speed",
+    "pour_angle",
     "DEFAULT_GRAVITY",
 ]
 
@@ -210,6 +212,75 @@ def exit_speed(tilt: np.ndarray, pour_angle: float, lever: float, gravity: float
     """
     head = lever * (np.cos(pour_angle) - np.cos(np.asarray(tilt, dtype=float)))
     return np.sqrt(2.0 * gravity * np.clip(head, 0.0, None))
+
+
+def _volume_below_mouth(tilt: float, radius: float, length: float, n: int = 4001) -> float:
+    """Volume of a cylinder (radius, length; the mouth at the centre of one end face) below the
+    horizontal plane through the mouth, the cylinder's axis tilted ``tilt`` from the upward vertical, m³.
+
+    A cross-section at distance ``s`` behind the mouth along the axis is a disc; the part of it below
+    the plane is the circular segment beyond the chord at ``c = -s cot(tilt)`` from its centre (measured
+    along the disc's diameter in the vertical plane), of area ``r² acos(c/r) − c sqrt(r² − c²)``.
+    """
+    s = np.linspace(0.0, length, n)
+    c = np.clip(-s * np.cos(tilt) / np.sin(tilt), -radius, radius)
+    area = radius**2 * np.arccos(c / radius) - c * np.sqrt(radius**2 - c**2)
+    return float(np.sum(0.5 * (area[1:] + area[:-1]) * np.diff(s)))
+
+
+def pour_angle(radius: float, capacity: float, fill: float) -> float:
+    """Tilt at which the free surface of ``fill`` reaches the mouth of a bottle, rad.
+
+    The bottle is a cylinder of ``radius`` and of the length that holds ``capacity``
+    (``capacity / (π r²)``: shoulder and neck are folded into the body), its mouth on the axis at
+    one end. Tilted by θ from the upward vertical, the liquid stands below the horizontal plane
+    through the mouth; it reaches the mouth at the θ where the volume below that plane equals the
+    fill (90° for a half-full bottle, beyond 90° for less: the mouth must point below the horizontal).
+
+    Parameters
+    ----------
+    radius : float
+        Inner radius of the body, m.
+    capacity, fill : float
+        Volume the bottle holds and the liquid in it, m³ (0 < fill < capacity).
+
+    Returns
+    -------
+    float
+        θ_pour in (0, π), rad.
+    """
+    from scipy.optimize import brentq
+
+    radius, capacity, fill = float(radius), float(capacity), float(fill)
+    if not (radius > 0.0 and 0.0 < fill < capacity):
+        raise InputError(f"pour_angle: expected radius > 0 and 0 < fill < capacity, got radius {radius} m, "
+                         f"fill {fill} m³, capacity {capacity} m³")
+    length = capacity / (np.pi * radius**2)
+    return float(brentq(lambda th: _volume_below_mouth(th, radius, length) - fill, 1e-6, np.pi - 1e-6, xtol=1e-10))
+
+
+def mean_exit_speed(head: float, drain_head: float, gravity: float = DEFAULT_GRAVITY) -> float:
+    """Volume-weighted mean Torricelli exit speed of a still bottle draining from ``head`` to ``head − drain_head``.
+
+    With the bottle held still, the head falls linearly with the volume that left (``dh = dV / A_s``),
+    so the mean of ``sqrt(2 g h)`` over the volume is
+    ``(2/3) sqrt(2g) (h0^{3/2} − h1^{3/2}) / (h0 − h1)``, ``h1 = max(0, h0 − drain_head)``:
+    ``2/3`` of the first stream's speed when the flow stops with liquid left (h1 = 0).
+
+    Parameters
+    ----------
+    head : float
+        h0, the head over the mouth at the start, m (≤ 0: no flow, speed 0).
+    drain_head : float
+        The fall of the head if all the liquid left, ``V / A_s``, m.
+    gravity : float
+        m/s².
+    """
+    h0 = float(head)
+    if h0 <= 0.0:
+        return 0.0
+    h1 = max(0.0, h0 - float(drain_head))
+    return float((2.0 / 3.0) * np.sqrt(2.0 * gravity) * (h0**1.5 - h1**1.5) / (h0 - h1))
 
 
 def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: float, fill: float, fill_nominal: float,
@@ -706,8 +777,10 @@ def mouth_for_landing(target: np.ndarray, axis: np.ndarray, height: float, scene
     target : ndarray, shape (3,)
         Landing point, m (e.g. a cup's rim centre: base + [0, 0, height]).
     axis : ndarray, shape (3,)
-        Bottle axis in the base frame (TCP ``+x``); its tilt sets the exit speed (that of the
-        nominal fill, before the head falls: the goal aims the first, fastest stream).
+        Bottle axis in the base frame (TCP ``+x``); its tilt sets the exit speed: the
+        volume-weighted mean of a still bottle of the nominal fill draining at that tilt
+        (:func:`mean_exit_speed`; the head falls as it empties), so that the liquid's mean landing
+        point, not the first and fastest stream, is on ``target``.
     height : float
         Height of the mouth above ``target``, m (>= 0).
     scene_cfg, bottle_cfg
@@ -726,7 +799,11 @@ def mouth_for_landing(target: np.ndarray, axis: np.ndarray, height: float, scene
     pour_angle = np.deg2rad(float(_cfg(bottle_cfg, "pour_angle_deg", "bottle")))
     lever = float(np.linalg.norm(np.asarray(bottle_cfg["mouth"], float) - np.asarray(bottle_cfg["com"], float)))
     tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
-    v = speed_cfg if speed_cfg is not None else float(exit_speed(np.array([tilt]), pour_angle, lever, gravity)[0])
+    if speed_cfg is not None:
+        v = speed_cfg
+    else:
+        fill_nominal, _, surface_area, _ = _bottle_liquid(bottle_cfg)
+        v = mean_exit_speed(lever * (np.cos(pour_angle) - np.cos(tilt)), fill_nominal / surface_area, gravity)
     r0 = target + np.array([0.0, 0.0, float(height)])
     _, landing = ballistic_landing(r0[None], (v * axis)[None], float(target[2]), gravity)
     mouth = r0.copy()
