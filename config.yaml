@@ -286,7 +286,6 @@ generate:
   start_std: [0.045, 0.015, 0.02]  # m, per-axis std of the start position (the teacher picks the bottle up anywhere)
   via_std: [0.05, 0.06, 0.035]  # m, per-axis std of the via deviation mid-reach (spread while reaching)
   goal_std: 0.006              # m, per-axis std of the teacher's aim point on the cup (spread at the cup)
-  onset_lead: 0.018            # m, the mouth is held this far short of the cup's centre (along the stream) when the bottle starts to pour
   onset_blend: 0.3             # s, hand-led to mouth-led blend after the pour onset
   reach_fraction: [0.50, 0.55] # share of the motion's duration taken by the reach's yaw and first tilt
   settle_fraction: [0.62, 0.68]  # share of the motion by which the hand has arrived where it holds the bottle at the pour onset
@@ -308,4 +307,4 @@ generate:
   noise_orientation_deg: 0.05  # deg, std of white orientation noise per axis
   drift_position: 1.0e-4       # m/√s, Brownian drift of the position (visible while idle)
   drift_orientation_deg: 0.02  # deg/√s, Brownian drift of the orientation
-  feasibility: {check: true, rate: 20.0, max_speed_fraction: 1.0, min_limit_margin: 0.05, posture_gain: 0.5, q_seed: [0.05, -0.7, -0.1, -2.25, -0.85, 3.15, 1.55]}  # IK check: Hz, share of joint velocity limits, rad, null-space pull toward the start posture per iteration, IK seed of the first pose (rad; null = robot.q_home)
+  feasibility: {check: true, rate: 20.0, max_speed_fraction: 1.0, min_limit_margin: 0.05, posture_gain: 0.5, q_seed: null}  # IK check: Hz, share of joint velocity limits, rad, null-space pull toward the start posture per iteration, IK seed of the first pose (rad; null = robot.q_home, the posture the experiments start from)

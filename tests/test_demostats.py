@@ -57,13 +57,12 @@ def test_start_and_end_pose_descent_and_rotation(both):
 
 
 def test_x_and_y_paths_go_the_net_way(both):
-    """x is monotone as in the recordings. y draws back a few cm in the pour (the stream of the
-    project's pour model, falling 7 cm, lands 6-7 cm ahead of the mouth; its first trickle must
-    fall into the cup): tolerance 0.3 on the mean share of the travel that goes the net way."""
+    """x and y go the net way as in the recordings (share of the travel that does: real 0.99 / 0.81,
+    the least monotone real y 0.56): tolerance 0.1 on the means."""
     (own, s), (real, r) = both
     assert s["mono_x"] == pytest.approx(r["mono_x"], abs=0.1)
-    assert s["mono_y"] > r["mono_y"] - 0.3
-    assert own["mono_y"].min() > 0.4  # at most ~6 cm back on a 13 cm net y motion
+    assert s["mono_y"] == pytest.approx(r["mono_y"], abs=0.1)
+    assert own["mono_y"].min() > r["mono_y"].min() - 0.1
 
 
 def test_speed_durations_and_idle_periods(both):

@@ -208,9 +208,6 @@ def test_sensor_noise_level(demos, config):
         assert 0.6 * gen["noise_orientation_deg"] < sigma_r < 1.5 * gen["noise_orientation_deg"]
 
 
-@pytest.mark.xfail(reason="known gap: vicdmp.demos.generate's teacher aims the stream of a full bottle (Torricelli head "
-                          "from the tilt only); vicdmp.sim.pour's head also falls as the bottle empties (fill_ml), so "
-                          "up to ~30 % of a generated pour lands short", strict=False)
 def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
     outcome = pytest.importorskip("vicdmp.sim.pour")
     scene = config["scene"]
@@ -220,13 +217,13 @@ def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
         log["f_bottle_cup"] = 0.0
         log["f_bottle_table"] = 0.0
         result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
-        # The teacher of vicdmp.demos.generate aims the stream of a full bottle; the outcome model's head
-        # also falls as the bottle empties (fill_ml), so the end of the pour lands a little short:
-        # at most 20 % of the liquid outside the cup, no contact (known gap, to align the two models).
-        assert result["fraction_in_target"] > 0.8, result["reason"]
-        assert result["max_contact_force"] == 0.0
-    # the mouth of the nominal final pose is a few cm above the rim, where the full stream of
-    # the final tilt lands on the cup's centre (the goal vicdmp.sim.scenario computes for a cup)
+        # The teacher holds the mouth where the liquid's mean landing point is the cup's centre (the
+        # head falls as the bottle empties): every generated pour succeeds by the project's criterion.
+        assert result["success"], result["reason"]
+        assert result["fraction_in_target"] > 0.99, result["reason"]
+        assert result["poured_ml"] > 0.2 * bottle["fill_ml"] and result["max_contact_force"] == 0.0
+    # the mouth of the nominal final pose is a few cm above the rim, where the mean stream of the
+    # final tilt lands on the cup's centre (the goal vicdmp.sim.scenario computes for a cup)
     p, q = nominal_goal(config)
     R = matrix_from_quat(q)
     mouth = p + R @ np.asarray(bottle["mouth"])
@@ -251,16 +248,26 @@ def test_mouth_settles_over_the_cup_before_the_pour(clean_demos, config):
         tilt = np.degrees(np.arccos(np.clip(R[:, 2, 0], -1, 1)))
         k = int(np.argmax(tilt > bottle["pour_angle_deg"]))
         phase = (t[k] - g["motion_start"]) / g["motion_duration"]
-        assert g["settle_fraction"] < phase < 0.9  # settled by ~75 % of the motion, then the pour
-        # the first trickle falls inside the opening, about generate.onset_lead short of the centre
-        # (plus the teacher's aim, generate.goal_std)
-        assert np.linalg.norm(mouth[k, :2] - centre) < r_open - 0.003
-        assert tilt[-1] > bottle["pour_angle_deg"] + 5.0  # a full pour, not a trickle at the threshold (real: 3-19° past 85°)
+        # settled by ~65 % of the motion, then the pour; the final tilt is only ~4° past the pour angle,
+        # so the liquid reaches the mouth in the last part of the slow pouring rotation
+        assert g["settle_fraction"] < phase < 0.95
+        # the first trickle (exit speed ~0) falls at the mouth's foot, inside the opening: the mouth is
+        # held where the liquid's mean lands on the centre, ~3 cm back (plus the aim, generate.goal_std)
+        assert np.linalg.norm(mouth[k, :2] - centre) < r_open
+        # and it stays there through the pour: the hand does not draw back (moves < 1 cm horizontally)
+        assert np.linalg.norm(mouth[k:, :2] - mouth[k, :2], axis=1).max() < 0.01
+        # past the pour angle: the real recordings end at 94.7° on average (84.5-99.9°), 3° past
+        # the computed 91.55° of the plastic bottle's 0.23 l
+        assert tilt[-1] > bottle["pour_angle_deg"] + 2.0
 
 
 def test_bottle_clears_cups_and_table(clean_demos, config):
+    """The bottle clears the table and the cup it pours into. (Not the E1 cup: standing where the real E1
+    execution's liquid landed, 0.26 m from the middle cup, it is in the path of the real recordings'
+    bottle too, 2-3 cm into its footprint below its rim: it did not stand there while they were recorded.)"""
     scene = config["scene"]
     bottle = scene["bottles"][config["generate"]["bottle"]]
+    scene = {**scene, "cups": {k: v for k, v in scene["cups"].items() if k == config["generate"]["cup"]}}
     s = np.linspace(bottle["mouth"][0] - bottle["length"], bottle["mouth"][0], 21)
     for df, _ in clean_demos:
         P = df[["px", "py", "pz"]].to_numpy()[::10]
@@ -362,8 +369,6 @@ def test_bad_config_is_rejected(config, tmp_path):
         generate_demos(tmp_path, _small(config, duration=[9.0, 6.0]), 0)
     with pytest.raises(ValueError, match="generate.pour_peak_shift"):
         generate_demos(tmp_path, _small(config, pour_peak_shift=1.5), 0)
-    with pytest.raises(ValueError, match="generate.onset_lead"):
-        generate_demos(tmp_path, _small(config, onset_lead=-0.1), 0)
     with pytest.raises(ValueError, match="generate.start_std"):
         generate_demos(tmp_path, _small(config, start_std=[0.01, 0.01]), 0)
     with pytest.raises(ValueError, match="generate.orientation_window"):

@@ -185,3 +185,24 @@ def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
     scene["cups"]["left"] = [pos[0], pos[1], scene["table"]["height"]]  # on the table's height, not below it
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
         build_model(CONFIG["robot"], scene)
+
+
+def test_cups_stand_where_the_real_pours_landed():
+    """config scene.cups are benchmarks/real_pours.py's values: the real pours' landing points (mm)."""
+    shared = Path(__file__).resolve().parents[1].parent / "shared"
+    if not (shared / "demos" / "franka-pouring").is_dir() or not (shared / "demos" / "franka-executions").is_dir():
+        pytest.skip("../shared/demos not present")
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "real_pours.py"
+    spec = importlib.util.spec_from_file_location("real_pours", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.cups_from_real_pours(CONFIG, shared)
+    for name, c in out["cups"].items():
+        np.testing.assert_allclose(SCENE["cups"][name], c, atol=1.5e-3, err_msg=name)
+    # the demonstrations' pours land within a few cm of each other: a 37 mm opening catches them all
+    landings = np.array([d["landing"] for _, d in out["demos"] if d["landing"] is not None])
+    assert len(landings) >= 6
+    r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
+    assert np.linalg.norm(landings - np.asarray(SCENE["cups"]["middle"][:2]), axis=1).max() < r_open

@@ -259,7 +259,6 @@ properties:
       sample_rate: {$ref: "#/definitions/positive"}
       bottle: {type: string}
       cup: {type: string}
-      onset_lead: {type: number, minimum: 0}     # m
       onset_blend: {type: number, minimum: 0}    # s
       feasibility:
         type: object

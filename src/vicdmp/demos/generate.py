@@ -20,27 +20,21 @@ rotation, 6-9 s of motion at a peak TCP speed of ~0.2 m/s:
   ``tilt_settle_deg``) about the hand, so the mouth swings onto its pouring spot;
 - the POUR rotation (about the TCP z axis, to ``pour_angle_deg``) carries the
   bottle axis past the bottle's pour angle with the mouth ``mouth_clearance``
-  above the cup's rim and ``onset_lead`` short of its centre (along the stream),
-  so the first trickle falls inside the opening; as the tilt deepens the stream
-  lengthens and the teacher draws the mouth back just enough that it keeps
-  landing on the centre: at the final tilt the full stream of
-  :mod:`vicdmp.sim.pour`'s pour model (Torricelli exit speed along the axis,
-  ballistic fall) lands on the cup's centre
-  (:func:`vicdmp.sim.pour.mouth_for_landing`), the pose that
-  :mod:`vicdmp.sim.scenario` computes for a cup; the mouth sinks as the bottle tips
-  so that the hand keeps its height;
+  above the cup's rim, held still where the liquid's mean landing point is the
+  cup's centre (:func:`vicdmp.sim.pour.mouth_for_landing`: the mean stream of a
+  still bottle draining at the final tilt in :mod:`vicdmp.sim.pour`'s model,
+  the pose that :mod:`vicdmp.sim.scenario` computes for a cup): the first
+  trickle falls a little short of the centre, the fastest stream a little
+  beyond, all inside the opening; the mouth sinks as the bottle tips so that
+  the hand keeps its height;
 - the spread across demonstrations is large while reaching and about a
   centimetre at the cup (``goal_std``); orientation deviations are small at the
   start and the end and larger in between (``orientation_window``), so a GMM
   fitted to the aligned demonstrations has a low spread (high stiffness) at the
   cup and a large one (low stiffness) while reaching.
 
-The y path is not fully monotone as in the recordings: the stream falling
-``mouth_clearance`` lands 6-7 cm ahead of the mouth, so the mouth, which is
-over the opening when the first trickle leaves, draws back ~5 cm during the pour.
-
-Every demonstration is checked for kinematic feasibility on the Panda (IK
-along the path, warm-started, inside the joint limits, no jumps).
+The hand never draws back during the pour, so x and y are monotone as in the
+recordings.
 """
 
 from __future__ import annotations
@@ -86,7 +80,6 @@ DEFAULTS: dict[str, Any] = {
     "start_std": [0.045, 0.015, 0.02],
     "via_std": [0.05, 0.06, 0.035],
     "goal_std": 0.006,
-    "onset_lead": 0.018,
     "onset_blend": 0.3,
     "reach_fraction": [0.5, 0.55],
     "settle_fraction": [0.62, 0.68],
@@ -177,8 +170,6 @@ def _section(config: dict) -> dict[str, Any]:
     kappa = float(cfg["pour_peak_shift"])
     if not -1.0 < kappa < 1.0:
         raise ValueError(f"generate.pour_peak_shift: expected a value in (-1, 1), got {cfg['pour_peak_shift']!r}")
-    if not float(cfg["onset_lead"]) >= 0.0:
-        raise ValueError(f"generate.onset_lead: expected a distance >= 0 m, got {cfg['onset_lead']!r}")
     if not float(cfg["onset_blend"]) >= 0.0:
         raise ValueError(f"generate.onset_blend: expected a duration >= 0 s, got {cfg['onset_blend']!r}")
     for key in ("start_std", "via_std", "goal_std"):
@@ -249,10 +240,9 @@ def pour_geometry(config: dict) -> dict[str, Any]:
     it toward a cup on the table), ψ = ``yaw_deg`` (about the TCP x axis, the
     vertical at the start), θ = ``pour_angle_deg`` (about the TCP z axis; the
     bottle, along +x_ee, tips toward +y of the base), ``m_ee`` the mouth in
-    the TCP frame. The mouth at the pour onset is ``m_0 = c + h e_z`` (c the
-    rim centre of the cup, h = ``mouth_clearance``): the first trickle (exit
-    speed 0) falls onto c. At the final tilt the mouth is
-    ``m_g = mouth_for_landing(c, R_g e_x, h)``: the full stream lands on c.
+    the TCP frame. The mouth, ``h = mouth_clearance`` above the rim centre c of
+    the cup, is ``m_g = mouth_for_landing(c, R_g e_x, h)`` through the pour:
+    the liquid's mean landing point is c.
 
     Parameters
     ----------
@@ -263,8 +253,7 @@ def pour_geometry(config: dict) -> dict[str, Any]:
     -------
     dict
         ``p_goal`` (3,) m and ``q_goal`` (4,) (w, x, y, z): final TCP pose;
-        ``mouth_onset`` (3,) and ``mouth_goal`` (3,) m: the mouth at the pour
-        onset and at the final pose; ``mouth_ee`` (3,) m; ``rim_centre`` (3,)
+        ``mouth_goal`` (3,) m: the mouth through the pour; ``mouth_ee`` (3,) m; ``rim_centre`` (3,)
         m; ``pour_angle`` (rad, the bottle's) and ``final_tilt`` (rad, of the
         bottle axis from the upward vertical at the final pose).
 
@@ -311,12 +300,10 @@ def pour_geometry(config: dict) -> dict[str, Any]:
             f"scene.bottles.{cfg['bottle']}.radius = {radius} m (the bottle body reaches the mouth), got {h!r}"
         )
     rim_centre = cup_base + np.array([0.0, 0.0, cup_height])
-    mouth_onset = rim_centre + np.array([0.0, 0.0, h])
     mouth_goal = mouth_for_landing(rim_centre, axis, h, scene, bottle)
     return {
         "p_goal": mouth_goal - R_goal @ mouth_ee,
         "q_goal": q_goal,
-        "mouth_onset": mouth_onset,
         "mouth_goal": mouth_goal,
         "mouth_ee": mouth_ee,
         "rim_centre": rim_centre,
@@ -387,7 +374,7 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     q0 = qnormalize(np.asarray(cfg["start_quat"], float))
     p_start = np.asarray(cfg["start_position"], float) + rng.normal(0.0, cfg["start_std"], 3)
     aim = rng.normal(0.0, cfg["goal_std"], 3)  # the teacher's aim point on the cup, this demo
-    m_onset = np.asarray(geometry["mouth_onset"], float) + aim
+    m_onset = np.asarray(geometry["mouth_goal"], float) + aim
     via = rng.normal(0.0, 1.0, 3) * np.asarray(cfg["via_std"], float)
     sd = {k: np.radians(float(v)) for k, v in cfg["orientation_std_deg"].items()}
     rot_start, rot_mid, rot_end = (rng.normal(0.0, sd[k], 3) for k in ("start", "mid", "goal"))
@@ -422,14 +409,12 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     )
     Q = qmul(quat_from_rotvec(deviation), Q_nominal)
 
-    # The pour: from the tilt at which the bottle starts to pour the teacher holds the mouth
-    # `onset_lead` short of the cup's centre (along the stream's horizontal direction) until the
-    # stream reaches that far, then draws it back so the stream keeps landing on the centre c:
-    # the landing point of a parcel, m + (ṁ + v_e a) τ, stays on c, i.e. τ ṁ = (c − v_e a τ) − m,
-    # the mouth follows the still-mouth aim point with a lag of one flight time τ. It is blended
-    # onto the final aim point over the last 0.4 s of the motion, so the arm comes to rest.
+    # The pour: the teacher holds the mouth still where the liquid's mean landing point is the cup's
+    # centre (mouth_for_landing, the mean stream of a still bottle draining at the final tilt): the
+    # first trickle falls a little short of the centre, the fastest stream a little beyond it, all
+    # inside the opening, and the hand never draws back (the recordings' x and y are monotone).
     axis = matrix_from_quat(Q)[:, :, 0]  # as the bottle is actually held
-    travel, flight = _stream_reach(axis, float(geometry["height"]), geometry["scene"], geometry["bottle"])
+    travel, _ = _stream_reach(axis, float(geometry["height"]), geometry["scene"], geometry["bottle"])
     pouring = np.flatnonzero(np.any(travel != 0.0, axis=1))
     if not pouring.size:
         raise ValueError("generate.pour_angle_deg: the demonstration never tilts the bottle past its pour angle")
@@ -439,18 +424,7 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
             f"generate.settle_fraction: the bottle starts to pour at {tm[k0] / duration:.2f} of the motion, "
             f"before the hand has settled ({f_settle:.2f}); expected the settle to end first"
         )
-    lead_dir = -travel[-1] / np.linalg.norm(travel[-1])  # horizontal, from the cup's centre back to the mouth
-    lead = float(cfg["onset_lead"])
-    along = travel @ -lead_dir
-    aim_xy = m_onset[:2] - travel - np.outer(np.maximum(0.0, lead - along), -lead_dir)
-    M = np.tile(m_onset + np.r_[lead * lead_dir, 0.0], (n, 1))
-    dt = 1.0 / rate
-    m_xy = M[k0, :2].copy()
-    for k in range(k0, n):
-        M[k, :2] = m_xy
-        m_xy = m_xy + dt / max(flight[k], dt) * (aim_xy[k] - m_xy)
-    w = min_jerk((tm - (duration - 0.4)) / 0.4)
-    M[:, :2] = (1.0 - w)[:, None] * M[:, :2] + np.outer(w, aim_xy[-1])
+    M = np.tile(m_onset, (n, 1))
     # The mouth sinks to `mouth_clearance` as the bottle tips, so that the hand keeps its height
     # (the mouth pivots about the hand, as in the recordings: no dip and rise of the TCP).
     lift = (R_nominal @ mouth_ee)[:, 2] - (R_nominal[-1] @ mouth_ee)[2]
