@@ -62,7 +62,7 @@ def test_x_and_y_paths_go_the_net_way(both):
     (own, s), (real, r) = both
     assert s["mono_x"] == pytest.approx(r["mono_x"], abs=0.1)
     assert s["mono_y"] == pytest.approx(r["mono_y"], abs=0.1)
-    assert own["mono_y"].min() > r["mono_y"].min() - 0.1
+    assert own["mono_y"].min() > real["mono_y"].min() - 0.1
 
 
 def test_speed_durations_and_idle_periods(both):
