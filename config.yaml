@@ -115,18 +115,20 @@ scene:
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
   cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
   cups:                         # m, base centre in the robot base frame: where the real pours' liquid landed (benchmarks/real_pours.py, the pour model below on the recorded poses; tests/test_scene.py)
-    left: [0.619, 0.504, 0.397]    # the demonstrations' mean pour moved to the authors' E2 goal (0.706, 0.374, 0.585) less the E1 execution's lag at rest
-    middle: [0.752, 0.27, 0.397]   # mean landing of the kinesthetic demonstrations (mean goal (0.769, 0.132, 0.577))
-    right: [0.79, 0.007, 0.397]    # mean landing of the real E1 execution (commanded goal (0.796, -0.129, 0.561), achieved (0.771, -0.125, 0.553))
+    left: [0.613, 0.519, 0.397]    # the demonstrations' mean pour moved to the authors' E2 goal (0.706, 0.374, 0.585) less the E1 execution's lag at rest
+    middle: [0.748, 0.286, 0.397]   # mean landing of the kinesthetic demonstrations (mean goal (0.769, 0.132, 0.577))
+    right: [0.797, 0.027, 0.397]    # mean landing of the real E1 execution (commanded goal (0.796, -0.129, 0.561), achieved (0.771, -0.125, 0.553))
   bottles:                      # geometry in the end-effector (TCP) frame; bottle axis along +x_ee
     # kg, m, m, m, m; mass: bottle and liquid (the paper's 0.25 kg plastic and 0.9 kg glass bottles); radius: of the body;
     # capacity_ml / fill_ml: volume the bottle holds / ml of liquid at the start; pour_angle_deg: tilt from upright at
     # which the surface of fill_ml reaches the mouth, COMPUTED (vicdmp.sim.pour.pour_angle: a cylinder of the radius
     # holding capacity_ml, the mouth on its axis; tests/test_outcome.py checks these values), not chosen; mouth_radius:
-    # m, inner radius of the neck. The paper gives the masses only: plastic = a 0.5 l PET water bottle (65 mm body,
-    # PET 28 mm PCO 1881 finish, bore 21.7 mm) with 0.23 l of water (0.25 kg less ~20 g of PET); glass = a 0.75 l
-    # wine bottle (75 mm body, ~0.5 kg of glass, 18.5 mm bore of the CETIE cork-mouth standard) with 0.4 l (0.9 kg).
-    plastic: {mass: 0.25, length: 0.20, radius: 0.0325, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], capacity_ml: 500.0, fill_ml: 230.0, pour_angle_deg: 91.55, mouth_radius: 0.0109}
+    # m, inner radius of the neck. The paper gives the masses only. plastic: a 0.33 l PET bottle (58 mm body; PET 28 mm
+    # PCO 1881 finish, bore 21.7 mm) with 0.23 l of water (0.25 kg less ~20 g of PET); of the standard sizes the largest in
+    # which 0.23 l reaches the mouth at the lowest tilt a real demonstration held while pouring (84.5°, demo 0; 0.4 l: 86.4°,
+    # 0.5 l: 91.6°). glass: a 0.75 l wine bottle (75 mm body, ~0.5 kg of glass, 18.5 mm bore of the CETIE cork-mouth
+    # standard) with 0.4 l (0.9 kg).
+    plastic: {mass: 0.25, length: 0.20, radius: 0.029, com: [0.02, 0.0, 0.0], mouth: [0.12, 0.0, 0.0], capacity_ml: 330.0, fill_ml: 230.0, pour_angle_deg: 81.52, mouth_radius: 0.0109}
     glass: {mass: 0.90, length: 0.30, radius: 0.0375, com: [0.04, 0.0, 0.0], mouth: [0.19, 0.0, 0.0], capacity_ml: 750.0, fill_ml: 400.0, pour_angle_deg: 88.67, mouth_radius: 0.00925}
   liquid:                       # pour model of vicdmp.sim.pour (ballistic parcels from the mouth, no drag)
     exit_speed: null            # m/s along the bottle axis; null = Torricelli sqrt(2 g h), h = ℓ (cos θ_pour − cos θ) + (V − V_fill)/(2 r L) the head over the mouth, ℓ = |mouth − com|

@@ -339,6 +339,23 @@ def nominal_goal(config: dict) -> tuple[np.ndarray, np.ndarray]:
     return geo["p_goal"], geo["q_goal"]
 
 
+def _mean_landing(t: np.ndarray, P: np.ndarray, Q: np.ndarray, geometry: dict[str, Any]) -> np.ndarray:
+    """Volume-weighted mean landing point (x, y) on the rim plane of the liquid a motion pours (m)."""
+    import pandas as pd
+
+    from vicdmp.sim.pour import pour_parcels
+
+    scene = geometry["scene"]
+    rim = np.asarray(geometry["rim_centre"], float)
+    log = pd.DataFrame({"t": t, "p_x": P[:, 0], "p_y": P[:, 1], "p_z": P[:, 2],
+                        "q_w": Q[:, 0], "q_x": Q[:, 1], "q_y": Q[:, 2], "q_z": Q[:, 3]})
+    cups = {"_": [rim[0], rim[1], rim[2] - float(scene["cup"]["height"])]}
+    parcels = pour_parcels(log, {**scene, "cups": cups}, geometry["bottle"], "_")
+    if not parcels.n or parcels.volume.sum() <= 0.0:
+        raise ValueError("generate.pour_angle_deg: the demonstration pours no liquid")
+    return parcels.volume @ parcels.landing[:, :2] / parcels.volume.sum()
+
+
 # ---------------------------------------------------------------------- one demo
 def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Generator):
     """Draw one demonstration.
@@ -410,9 +427,8 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
     Q = qmul(quat_from_rotvec(deviation), Q_nominal)
 
     # The pour: the teacher holds the mouth still where the liquid's mean landing point is the cup's
-    # centre (mouth_for_landing, the mean stream of a still bottle draining at the final tilt): the
-    # first trickle falls a little short of the centre, the fastest stream a little beyond it, all
-    # inside the opening, and the hand never draws back (the recordings' x and y are monotone).
+    # centre: the first trickle falls short of the centre, the fastest stream beyond it, and the hand
+    # never draws back (the recordings' x and y are monotone).
     axis = matrix_from_quat(Q)[:, :, 0]  # as the bottle is actually held
     travel, _ = _stream_reach(axis, float(geometry["height"]), geometry["scene"], geometry["bottle"])
     pouring = np.flatnonzero(np.any(travel != 0.0, axis=1))
@@ -424,22 +440,30 @@ def sample_demo(cfg: dict[str, Any], geometry: dict[str, Any], rng: np.random.Ge
             f"generate.settle_fraction: the bottle starts to pour at {tm[k0] / duration:.2f} of the motion, "
             f"before the hand has settled ({f_settle:.2f}); expected the settle to end first"
         )
-    M = np.tile(m_onset, (n, 1))
-    # The mouth sinks to `mouth_clearance` as the bottle tips, so that the hand keeps its height
-    # (the mouth pivots about the hand, as in the recordings: no dip and rise of the TCP).
-    lift = (R_nominal @ mouth_ee)[:, 2] - (R_nominal[-1] @ mouth_ee)[2]
-    M[:, 2] += np.maximum(lift, 0.0)
-    # The hand (TCP) leads until the pour: one reach from the start, bent by the via point, to
-    # where the hand holds the bottle at the pour onset, done by `settle_fraction` of the motion;
-    # the bottle meanwhile tips about the hand, so the mouth swings onto its pouring spot. From the
-    # onset on the mouth leads (p = m − R m_ee), blended in over `onset_blend`.
-    P_mouth = M - R_nominal @ mouth_ee
-    s_hand = _submovement(tm, 0.0, T_settle, kappa_reach)
-    P_hand = p_start + np.outer(s_hand, P_mouth[k0] - p_start) + np.outer(_bump(s_hand), via)
-    blend = float(cfg["onset_blend"])
-    b = min_jerk((tm - tm[k0]) / blend) if blend > 0 else (tm >= tm[k0]).astype(float)
-    P = (1.0 - b)[:, None] * P_hand + b[:, None] * P_mouth
-
+    # The teacher aims the pour as it happens: the pour model run on this motion (the liquid leaves
+    # while the bottle still tips, with a shorter stream than a still bottle's), the mouth shifted by
+    # the miss of the liquid's mean landing point; the stream follows the shift one to one, so three
+    # passes leave a sub-millimetre miss.
+    target = np.asarray(geometry["rim_centre"], float)[:2] + aim[:2]
+    m_onset = m_onset.copy()
+    for _ in range(3):
+        M = np.tile(m_onset, (n, 1))
+        # The mouth sinks to `mouth_clearance` as the bottle tips, so that the hand keeps its height
+        # (the mouth pivots about the hand, as in the recordings: no dip and rise of the TCP).
+        lift = (R_nominal @ mouth_ee)[:, 2] - (R_nominal[-1] @ mouth_ee)[2]
+        M[:, 2] += np.maximum(lift, 0.0)
+        # The hand (TCP) leads until the pour: one reach from the start, bent by the via point, to
+        # where the hand holds the bottle at the pour onset, done by `settle_fraction` of the motion;
+        # the bottle meanwhile tips about the hand, so the mouth swings onto its pouring spot. From the
+        # onset on the mouth leads (p = m − R m_ee), blended in over `onset_blend`.
+        P_mouth = M - R_nominal @ mouth_ee
+        s_hand = _submovement(tm, 0.0, T_settle, kappa_reach)
+        P_hand = p_start + np.outer(s_hand, P_mouth[k0] - p_start) + np.outer(_bump(s_hand), via)
+        blend = float(cfg["onset_blend"])
+        b = min_jerk((tm - tm[k0]) / blend) if blend > 0 else (tm >= tm[k0]).astype(float)
+        P = (1.0 - b)[:, None] * P_hand + b[:, None] * P_mouth
+        miss = _mean_landing(t, P, Q, geometry) - target
+        m_onset[:2] -= miss
     p_final = P[-1].copy()
 
     # Sensor: slow Brownian drift (visible while idle) plus white noise.
