@@ -113,7 +113,7 @@ controller:
 
 scene:
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
-  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints (else static)
+  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: true}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: cups on free joints, standing on the table (a bottle pushed into one shoves or tips it, as a real glass, instead of meeting an immovable wall: with static cups a forearm pushing the bottle against one squeezed the arm into a joint limit); false: static
   cups:                         # m, base centre in the robot base frame: where the real pours' liquid landed (benchmarks/real_pours.py, the pour model below on the recorded poses; tests/test_scene.py)
     left: [0.613, 0.519, 0.397]    # the demonstrations' mean pour moved to the authors' E2 goal (0.706, 0.374, 0.585) less the E1 execution's lag at rest
     middle: [0.748, 0.286, 0.397]   # mean landing of the kinesthetic demonstrations (mean goal (0.769, 0.132, 0.577))
@@ -176,7 +176,7 @@ experiments:
     # ../shared/demos/franka-executions (12-15 s, minus a 51 ms moving mean): 0.6-1.9 µm, 4-16 µrad per axis.
     position_noise: 2.0e-6     # m
     orientation_noise: 2.0e-5  # rad
-  success:                     # graded criterion of a pour (vicdmp.sim.pour.pour_success; README "When a pour succeeds")
+  success:                     # graded criterion of a pour (vicdmp.report.criterion.pour_success; README "When a pour succeeds")
     spill_tolerance: 0.05      # largest share of the poured volume outside the target cup that still succeeds
     contact_force_max: 0.75    # N, largest bottle-cup or bottle-table force that still succeeds: below the push at the
                                # rim, m g r / h = 0.2 kg * 9.81 * 0.04 m / 0.10 m = 0.78 N, that tips an empty scene.cup

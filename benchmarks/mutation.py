@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -36,6 +37,7 @@ MODULES: dict[str, list[str]] = {
     "align": ["tests/test_align.py"],
     "control": ["tests/test_control.py"],
     "outcome": ["tests/test_outcome.py"],
+    "criterion": ["tests/test_outcome.py"],
     "dmp": ["tests/test_dmp.py"],
     "scenario": ["tests/test_scenario.py"],
     "metrics": ["tests/test_metrics.py", "tests/test_pipeline_metrics.py"],
@@ -45,7 +47,7 @@ MODULES: dict[str, list[str]] = {
 NOT_MUTATED = ["_kernels"]
 # module -> its source file under src/vicdmp
 PATHS = {"stiffness": "learn/stiffness", "logmap": "learn/logmap", "quaternion": "quaternion", "gmr": "learn/gmr",
-         "align": "learn/align", "control": "sim/control", "outcome": "sim/pour", "dmp": "learn/dmp",
+         "align": "learn/align", "control": "sim/control", "outcome": "sim/pour", "criterion": "report/criterion", "dmp": "learn/dmp",
          "scenario": "sim/scenario", "metrics": "report/metrics"}
 
 CONFIG = """[tool.mutmut]
@@ -57,6 +59,12 @@ pytest_add_cli_args_test_selection = {tests}
 timeout_multiplier = 5.0
 timeout_constant = 5.0
 """
+
+
+# One BLAS/OpenMP thread per mutant: on a shared machine threaded BLAS in the EM fits oversubscribes the cores
+# (tests/test_gmr.py's slowest test: 12 s with the default threads, 0.1 s with one, side by side under load).
+_ENV = {**os.environ, **dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                                        "NUMBA_NUM_THREADS"), "1")}
 
 
 def _scratch(module: str) -> Path:
@@ -71,18 +79,38 @@ def _scratch(module: str) -> Path:
     return work
 
 
-def _results(work: Path, module: str) -> dict:
+def _read_codes(work: Path, module: str) -> dict | None:
+    """mutmut's exit code per mutant so far, or None while the file is being rewritten."""
+    meta = work / "mutants" / "src" / "vicdmp" / f"{PATHS[module]}.py.meta"
+    try:
+        return json.loads(meta.read_text())["exit_code_by_key"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _run_mutmut(work: Path, module: str, jobs: int, timeout_s: float) -> tuple[bool, dict]:
+    """Run mutmut until done or ``timeout_s``; the last readable results (a stopped run may leave the
+    file half-written, so it is read every few seconds while mutmut runs)."""
+    proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work,
+                            stdout=subprocess.DEVNULL, env=_ENV)
+    deadline, last = time.monotonic() + timeout_s, {}
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(5.0)
+        last = _read_codes(work, module) or last
+    finished = proc.poll() is not None
+    if not finished:
+        proc.terminate()
+        proc.wait()
+    return finished, _read_codes(work, module) or last
+
+
+def _results(work: Path, module: str, codes: dict) -> dict:
     from mutmut.stats import status_by_exit_code
 
-    meta = work / "mutants" / "src" / "vicdmp" / f"{PATHS[module]}.py.meta"
-    codes = json.loads(meta.read_text())["exit_code_by_key"] if meta.exists() else {}
     status = {k: (status_by_exit_code[c] if c is not None else "not checked") for k, c in codes.items()}
-    survivors = {}
-    for name, st in sorted(status.items()):
-        if st in ("survived", "no tests"):
-            diff = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work,
-                                  capture_output=True, text=True).stdout
-            survivors[name] = {"status": st, "diff": diff}
+    names = sorted(k for k, st in status.items() if st in ("survived", "no tests"))
+    diffs = _diffs(work, f"src/vicdmp/{PATHS[module]}.py", names) if names else {}
+    survivors = {name: {"status": status[name], "diff": diffs.get(name, "")} for name in names}
     counted = [s for s in status.values() if s not in ("not checked", "skipped")]
     killed = sum(s in ("killed", "timeout", "caught by type check", "segfault") for s in counted)
     return {
@@ -93,6 +121,21 @@ def _results(work: Path, module: str) -> dict:
         "by_status": {s: list(status.values()).count(s) for s in sorted(set(status.values()))},
         "survivors": survivors,
     }
+
+
+_DIFFS = """
+import json, sys
+from mutmut.mutation.diff_apply import get_diff_for_mutant
+path, names = sys.argv[1], json.loads(sys.stdin.read())
+print(json.dumps({n: get_diff_for_mutant(n, path=path) for n in names}))
+"""
+
+
+def _diffs(work: Path, mutated: str, names: list[str]) -> dict[str, str]:
+    """The diff of each mutant, all in one process (``mutmut show`` per mutant costs a second each)."""
+    out = subprocess.run([sys.executable, "-c", _DIFFS, str(mutated)], cwd=work, text=True,
+                         input=json.dumps(names), capture_output=True, check=True).stdout
+    return json.loads(out)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -113,13 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     for module in args.modules:
         work = _scratch(module)
         t0 = time.perf_counter()
-        try:
-            subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(args.jobs)], cwd=work,
-                           timeout=60 * args.max_minutes, stdout=subprocess.DEVNULL, check=False)
-            finished = True
-        except subprocess.TimeoutExpired:
-            finished = False
-        res = _results(work, module)
+        finished, last = _run_mutmut(work, module, args.jobs, 60 * args.max_minutes)
+        res = _results(work, module, last)
         res.update(tests=MODULES[module], finished=finished, wall_s=round(time.perf_counter() - t0, 1))
         report[module] = res
         score = "n/a" if res["score"] is None else f"{100 * res['score']:.1f} %"

@@ -209,14 +209,18 @@ def test_sensor_noise_level(demos, config):
 
 
 def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
-    outcome = pytest.importorskip("vicdmp.sim.pour")
+    from vicdmp.report.criterion import pour_outcome
+    from vicdmp.sim.pour import mouth_for_landing, pour_parcels
+
     scene = config["scene"]
     bottle = scene["bottles"][config["generate"]["bottle"]]
     for df, _ in clean_demos:
         log = df.rename(columns={"px": "p_x", "py": "p_y", "pz": "p_z", "qw": "q_w", "qx": "q_x", "qy": "q_y", "qz": "q_z"})
         log["f_bottle_cup"] = 0.0
         log["f_bottle_table"] = 0.0
-        result = outcome.pour_outcome(log, scene, bottle, config["generate"]["cup"])
+        parcels = pour_parcels(log, scene, bottle, config["generate"]["cup"])
+        criterion = {k: config["experiments"]["success"][k] for k in ("spill_tolerance", "contact_force_max")}
+        result = pour_outcome(log, parcels, scene, bottle, **criterion)
         # The teacher holds the mouth where the liquid's mean landing point is the cup's centre (the
         # head falls as the bottle empties): every generated pour succeeds by the project's criterion.
         assert result["success"], result["reason"]
@@ -229,7 +233,7 @@ def test_final_pose_pours_into_the_middle_cup(clean_demos, config):
     mouth = p + R @ np.asarray(bottle["mouth"])
     centre = np.asarray(scene["cups"]["middle"], dtype=float) + np.array([0.0, 0.0, scene["cup"]["height"]])
     assert bottle["radius"] + 0.02 < mouth[2] - centre[2] < 0.1
-    np.testing.assert_allclose(mouth, outcome.mouth_for_landing(centre, R[:, 0], mouth[2] - centre[2], scene, bottle),
+    np.testing.assert_allclose(mouth, mouth_for_landing(centre, R[:, 0], mouth[2] - centre[2], scene, bottle),
                                atol=1e-9)
 
 
@@ -315,7 +319,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
     t = k["t"].to_numpy()
     lo, hi = s["translation"]["kmin"], s["translation"]["kmax"]
     reach, pour = t <= 4.0, t >= 7.0
-    for c in ("kx", "ky", "kz"):
+    for c in ("k_x", "k_y", "k_z"):
         kc = k[c].to_numpy()
         assert kc[reach].max() < lo + 0.35 * (hi - lo), c  # compliant while reaching, the start included
         assert kc[reach].mean() < lo + 0.15 * (hi - lo), c
@@ -325,7 +329,7 @@ def test_learned_stiffness_of_the_committed_demos_has_the_shape_of_the_method(co
         assert kc[pour].mean() > lo + 0.7 * (hi - lo), c
         assert kc[-1] > lo + 0.7 * (hi - lo), c
     lo, hi = s["rotation"]["kmin"], s["rotation"]["kmax"]
-    for c in ("krx", "kry", "krz"):
+    for c in ("k_rx", "k_ry", "k_rz"):
         kc = k[c].to_numpy()
         assert kc[0] > lo + 0.5 * (hi - lo), c  # high at the start
         assert kc[(t >= 3.0) & (t <= 6.0)].min() < lo + 0.2 * (hi - lo), c  # the dip in the middle

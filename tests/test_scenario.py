@@ -310,12 +310,13 @@ def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup)
     rim = np.asarray(SCENE["cups"][cup], float) + [0, 0, SCENE["cup"]["height"]]
     r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
     assert mouth[k, 2] - rim[2] > PLASTIC["radius"]  # above the rim
-    from vicdmp.sim.pour import pour_outcome
+    from vicdmp.report.criterion import pour_outcome
+    from vicdmp.sim.pour import pour_parcels
 
     log = pd.DataFrame({"t": 0.01 * np.arange(len(ro.P)), "p_x": ro.P[:, 0], "p_y": ro.P[:, 1], "p_z": ro.P[:, 2],
                         "q_w": ro.Q[:, 0], "q_x": ro.Q[:, 1], "q_y": ro.Q[:, 2], "q_z": ro.Q[:, 3],
                         "f_cup": 0.0, "f_table": 0.0})
-    out = pour_outcome(log, SCENE, PLASTIC, cup)
+    out = pour_outcome(log, pour_parcels(log, SCENE, PLASTIC, cup), SCENE, PLASTIC, spill_tolerance=0.05, contact_force_max=0.75)
     assert out["poured_ml"] > 0.5 * PLASTIC["fill_ml"] and out["fraction_in_target"] > 0.95, out["reason"]
     _, land = _landing(ro.P[-1], ro.Q[-1], PLASTIC)
     assert np.linalg.norm(land[:2] - rim[:2]) < 0.005

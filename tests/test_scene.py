@@ -28,7 +28,8 @@ def model():
 
 
 def test_model_contents(model):
-    assert model.nq == 7 and model.nv == 7 and model.nu == 7
+    n_free = len(SCENE["cups"]) if SCENE["cup"].get("free") else 0  # a free joint per cup: 7 qpos, 6 dofs
+    assert model.nq == 7 + 7 * n_free and model.nv == 7 + 6 * n_free and model.nu == 7
     assert model.opt.timestep == ROBOT["timestep"]
     np.testing.assert_allclose(model.opt.gravity, [0, 0, -9.81])
     np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], [87, 87, 87, 87, 12, 12, 12])
