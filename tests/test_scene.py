@@ -71,6 +71,12 @@ def test_bottle_frame(model, kin):
     np.testing.assert_allclose(data.xipos[b], data.site_xpos[tcp] + R @ PLASTIC["com"], atol=1e-12)
 
 
+def _only_cups_on_the_table(m, data, ids) -> bool:
+    """Every contact is a cup standing on the table (free cups rest on it; static ones touch nothing)."""
+    return all(ids["table_geom"] in (c.geom1, c.geom2) and m.body(int(m.geom_bodyid[c.geom1 if c.geom2 == ids["table_geom"] else c.geom2])).name.startswith("cup")
+               for c in data.contact[: data.ncon])
+
+
 @pytest.mark.parametrize("bottle", ["plastic", "glass"])
 def test_demo_poses_geometry(kin, bottle):
     cfg = SCENE["bottles"][bottle]
@@ -82,7 +88,7 @@ def test_demo_poses_geometry(kin, bottle):
     # Start: upright bottle touches nothing (in particular not the table).
     set_arm_state(m, data, kin.ik(P_START, Q_START, np.array(ROBOT["q_home"])))
     assert not any({c.geom1, c.geom2} & bottle_geoms for c in data.contact[: data.ncon])
-    assert data.ncon == 0
+    assert _only_cups_on_the_table(m, data, ids)
     # End (the demonstrations' nominal pouring pose into the middle cup): nothing in contact,
     # the mouth above the rim, and its full stream lands in the cup with the plastic bottle (the
     # longer glass bottle overshoots at this pose: experiment E3 needs new goals).
@@ -93,7 +99,7 @@ def test_demo_poses_geometry(kin, bottle):
     for s in np.linspace(0.1, 1.0, 10):
         q = kin.ik(P_START + s * (p_end - P_START), qmul(quat_from_rotvec(s * d), align_sign(Q_START, q_end)), q)
     set_arm_state(m, data, q)
-    assert data.ncon == 0
+    assert _only_cups_on_the_table(m, data, ids)
     cup = np.asarray(SCENE["cups"]["middle"])
     rim = cup[2] + SCENE["cup"]["height"]
     p_mouth = data.site_xpos[mouth].copy()
