@@ -200,10 +200,12 @@ def _check_geoms_where_mujoco_puts_them(rb: dict, model: mujoco.MjModel, qpos: n
     for g, (pos, R, key) in poses.items():
         np.testing.assert_allclose(pos, data.geom_xpos[g], atol=1e-5, err_msg=key)
         np.testing.assert_allclose(R, data.geom_xmat[g].reshape(3, 3), atol=1e-5, err_msg=key)
-        # Geoms below a joint move with their body; the others are placed in the world.
+        # Geoms below a logged (arm) joint move with their body; the others are placed in the world (a free
+        # cup too: the log holds the arm's joints only, so a cup is drawn where it stands at the start).
         b, below_joint = int(model.geom_bodyid[g]), False
         while b > 0:
-            below_joint |= bool(model.body_jntnum[b])
+            j0, nj = int(model.body_jntadr[b]), int(model.body_jntnum[b])
+            below_joint |= any(int(model.jnt_type[j]) != int(mujoco.mjtJoint.mjJNT_FREE) for j in range(j0, j0 + nj))
             b = int(model.body_parentid[b])
         assert key.startswith("/world/bodies/" if below_joint else "/world/scene/"), key
     return len(poses)
