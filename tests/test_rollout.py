@@ -402,7 +402,8 @@ def test_native_stepper_reads_mujocos_sizes(kin, q_start):
     from vicdmp import _kernels
     from vicdmp.sim.rollout import set_arm_state
 
-    model = build_model(ROBOT, SCENE, PLASTIC)
+    # static cups: free ones stand on the table, always in contact
+    model = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC)
     data = mujoco.MjData(model)
     _, sizes = _kernels.native_stepper(model, data)
     q_low = q_start.copy()
