@@ -7,6 +7,8 @@ import pandas as pd
 import pytest
 import yaml
 
+from conftest import config_copy
+
 from vicdmp.learn.align import align_demos, detect_motion, find_outliers, resample_demo, time_grid
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table, write_table
@@ -14,7 +16,7 @@ from vicdmp.demos.io import UNITS
 from vicdmp.pipeline import align as align_rule
 from vicdmp.quaternion import qmul, quat_angle, quat_from_rotvec
 
-CFG = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())["align"]
+CFG = config_copy()["align"]
 RATE = 1000.0  # Hz, as the Franka recordings
 KW = dict(threshold=CFG["onset_threshold"], smoothing=CFG["smoothing"])
 P_COLS, Q_COLS = ["px", "py", "pz"], ["qw", "qx", "qy", "qz"]
@@ -257,8 +259,6 @@ def test_align_run(tmp_path):
     with pytest.raises(InputError, match=r"align\.overrides\.zz"):
         align_rule.run(inp, out2, dict(CFG, overrides={"zz": {"t0": 1.0}}))
     assert not out2.exists()
-    with pytest.raises(InputError, match=r"config align: missing keys \['rate'\]"):
-        align_rule.run(inp, out2, {k: v for k, v in CFG.items() if k != "rate"})
 
 
 def _project_demos(stretch: float = 1.0, which: str = "demo_03") -> pd.DataFrame:

@@ -58,7 +58,6 @@ rule figures_experiments:
         metrics=f"{REPORTS}/tables/rollouts.parquet",
         summary=f"{REPORTS}/tables/summary.csv",
         logs=rollout_files("log"),
-        skill=f"{INTERIM}/skill.npz",
         code=code_of("figures_experiments"),
     output:
         e1=report(
@@ -112,7 +111,7 @@ rule push:
         ),
     params:
         cfg={
-            "scenarios": {n: config["experiments"]["scenarios"][n] for n in push_scenarios()},
+            "scenarios": {n: config_scenario(config, n) for n in push_scenarios()},  # resolved (vicdmp.config.scenario)
             "seed": config["seed"],
             **config["experiments"]["push"],
         },
