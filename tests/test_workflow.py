@@ -313,3 +313,16 @@ def test_rule_code_inputs_cover_every_module_the_script_imports(script):
     loaded = {Path(p).resolve() for p in json.loads(out.stdout)}
     assert loaded, "the script imports no vicdmp module"
     assert loaded <= code, f"modules loaded but not inputs of the rule: {sorted(map(str, loaded - code))}"
+
+
+def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path: Path):
+    """One compile_kernels job per run, its stamp an input of every simulate job (none compiles on its
+    own, none in parallel with another), its inputs the kernels' source (editing them recompiles)."""
+    cfg = tiny_config()
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    jobs = planned_jobs(tmp_path)
+    assert jobs.get("compile_kernels") == 1 and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    assert str(REPO / "src" / "vicdmp" / "_kernels.py") in _code_of()("compile_kernels")
+    stamp = workdir / yaml.safe_load((workdir / "config.yaml").read_text())["paths"]["interim"] / "numba_cache"
+    expected = os.environ.get("NUMBA_CACHE_DIR") or str(stamp.resolve())  # the workflow's folder unless set
+    assert json.loads((stamp / "compiled.json").read_text())["cache_dir"] == expected

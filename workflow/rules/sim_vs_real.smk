@@ -6,6 +6,7 @@ rule sim_vs_real:
     input:
         reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
         executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
+        kernels=rules.compile_kernels.output.stamp,
         code=code_of("sim_vs_real"),
     output:
         table=report(

@@ -5,9 +5,34 @@
 # a cluster: one SLURM job per scenario.
 
 
+# The numba kernels compiled once into the shared cache (NUMBA_CACHE, common.smk) before any
+# rollout job, instead of by each of the first jobs at once; their source is the input, so
+# editing them recompiles. Its stamp is an input of every job that runs an episode.
+rule compile_kernels:
+    input:
+        code=code_of("compile_kernels"),
+    output:
+        stamp=f"{NUMBA_CACHE}/compiled.json",
+    params:
+        cfg={k: config[k] for k in ("robot", "controller", "scene")},
+    threads: 1
+    resources:
+        mem_mb=1500,
+        runtime=10,
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/compile_kernels.log",
+    benchmark:
+        f"{LOGS}/benchmarks/compile_kernels.tsv"
+    script:
+        "../scripts/compile_kernels.py"
+
+
 rule simulate:
     input:
         skill=f"{INTERIM}/skill.npz",
+        kernels=rules.compile_kernels.output.stamp,
         code=code_of("simulate"),
     output:
         logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
