@@ -51,20 +51,22 @@ def test_start_and_end_pose_descent_and_rotation(both):
     (own, s), (real, r) = both
     for c in "xyz":
         assert s[f"p0_{c}"] == pytest.approx(r[f"p0_{c}"], abs=0.03)  # m, mean start
-        assert s[f"p1_{c}"] == pytest.approx(r[f"p1_{c}"], abs=0.01)  # m, mean end
+        # m, mean end; y within 1.5 cm: both put the liquid's mean on the middle cup, but three of the real
+        # recordings stop while their teacher still tips and pours (mean stream 37 mm long against the
+        # generated teachers' 48 mm, who hold the final tilt), so the generated hand stands further back
+        assert s[f"p1_{c}"] == pytest.approx(r[f"p1_{c}"], abs=0.015 if c == "y" else 0.01)
     assert s["descent"] == pytest.approx(r["descent"], abs=0.03)  # m (real 0.20: z 0.78 -> 0.58)
     assert s["rotation_deg"] == pytest.approx(r["rotation_deg"], abs=5.0)  # deg (real ~99)
     assert own["rotation_deg"].between(85.0, 105.0).all()  # the real range is 88-104°
 
 
 def test_x_and_y_paths_go_the_net_way(both):
-    """x is monotone as in the recordings. y draws back a few cm in the pour (the stream of the
-    project's pour model, falling 7 cm, lands 6-7 cm ahead of the mouth; its first trickle must
-    fall into the cup): tolerance 0.3 on the mean share of the travel that goes the net way."""
+    """x and y go the net way as in the recordings (share of the travel that does: real 0.99 / 0.81,
+    the least monotone real y 0.56): tolerance 0.1 on the means."""
     (own, s), (real, r) = both
     assert s["mono_x"] == pytest.approx(r["mono_x"], abs=0.1)
-    assert s["mono_y"] > r["mono_y"] - 0.3
-    assert own["mono_y"].min() > 0.4  # at most ~6 cm back on a 13 cm net y motion
+    assert s["mono_y"] == pytest.approx(r["mono_y"], abs=0.1)
+    assert own["mono_y"].min() > real["mono_y"].min() - 0.1
 
 
 def test_speed_durations_and_idle_periods(both):
