@@ -54,7 +54,7 @@ from vicdmp.sim.scene import build_model
 cfg = yaml.safe_load(open(sys.argv[1]))
 robot, scene = cfg["robot"], cfg["scene"]
 model = build_model(robot, scene, next(iter(scene["bottles"].values())))
-kin = PandaKinematics.from_config(robot)
+kin = PandaKinematics.from_config(robot, scene["gravity"])
 q = np.asarray(robot["q_home"], float)
 p, quat = kin.fk(q)
 n = 20

@@ -39,7 +39,7 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
 
     robot, scene = config["robot"], config["scene"]
     model = build_model(robot, scene, next(iter(scene["bottles"].values())))
-    kin = PandaKinematics.from_config(robot)
+    kin = PandaKinematics.from_config(robot, scene["gravity"])
     q = np.asarray(robot["q_home"], float)
     p, quat = kin.fk(q)
     n = 20
