@@ -545,6 +545,7 @@ def _without(mapping, key):
     *[(lambda s, b, k=k: (s, {**b, k: 0.0}), f"config bottle.{k}: expected a positive number, got 0.0")
       for k in ("fill_ml", "fill_ml_trial", "radius", "length", "mouth_radius")],
     (lambda s, b: (s, {**b, "mouth_radius": 2 * b["radius"]}), "config bottle.mouth_radius: expected at most the"),
+    (lambda s, b: (s, {**b, "radius": "wide"}), "config bottle.radius: expected a positive number, got 'wide'"),
     (lambda s, b: (s, {**b, "pour_angle_deg": 180.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 180"),
     (lambda s, b: (s, {**b, "pour_angle_deg": 0.0}), "config bottle.pour_angle_deg: expected in (0, 180), got 0"),
     *[(lambda s, b, k=k: ({**s, "cup": _without(s["cup"], k)}, b), f"config scene.cup.{k}: expected a value")
@@ -611,12 +612,161 @@ def test_skipped_rows_are_counted_in_the_warning(caplog):
     df.loc[df.index[-3:], "mouth_z"] = np.inf
     with caplog.at_level("WARNING"):
         pour_parcels(df, SCENE, BOTTLE, "middle")
-    assert "pour outcome: 3 of 601 log rows are not finite and were skipped" in caplog.text
+    assert "pour outcome: 3 of 601 log rows are not finite and were skipped" in caplog.messages
     df.loc[df.index[2:], "mouth_z"] = np.nan  # two finite rows are enough to judge
     assert pour_parcels(df, SCENE, BOTTLE, "middle").tilt.shape == (2,)
     df.loc[df.index[1:], "mouth_z"] = np.nan  # one is not
     with pytest.raises(InputError, match=r"^log: expected at least 2 rows with a finite mouth .*, got 1$"):
         pour_parcels(df, SCENE, BOTTLE, "middle")
+
+
+def test_each_reason_is_named_only_past_its_threshold():
+    """A spill exactly at the tolerance is not named when a hard touch fails the pour, and a touch exactly at the
+    force threshold is not named when the spill fails it."""
+    df = _partial_pour(0.2)
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    share = parcels.volume[~parcels.in_cup["middle"]].sum() / parcels.volume.sum()
+    hard = df.assign(f_cup=0.0)
+    hard.loc[5, "f_cup"] = 2.0
+    out = _judge(hard, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=share, contact_force_max=0.75)
+    assert not out["success"] and out["reason"] == "bottle touched a cup (max force 2 N > 0.75 N)"
+    for what in ("cup", "table"):
+        at = df.assign(f_cup=0.0, f_table=0.0)
+        at.loc[5, f"f_{what}"] = 0.75
+        out = _judge(at, SCENE, BOTTLE, "middle", parcels=parcels, spill_tolerance=0.05, contact_force_max=0.75)
+        assert not out["success"] and "touched" not in out["reason"]
+        assert "missed cup 'middle'" in out["reason"]
+
+
+def test_volumes_and_times_of_an_unfinished_pour():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], t0=2.0, t1=2.1)  # upside down for 0.1 s: part of the fill leaves
+    parcels = pour_parcels(df, SCENE, BOTTLE, "middle")
+    out = _judge(df, SCENE, BOTTLE, "middle", parcels=parcels)
+    assert out["remaining_ml"] == 1e6 * (parcels.fill - parcels.volume.sum()) and out["remaining_ml"] > 10.0
+    assert out["pour_duration"] == parcels.t0[-1] - parcels.t0[0] == pytest.approx(0.099, abs=1.5e-3)
+    assert out["first_pour_t"] == pytest.approx(2.0, abs=1e-3)
+    still = _judge(_log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(np.zeros(11)), np.linspace(0, 1, 11)), SCENE,
+                   BOTTLE, "middle")
+    assert still["remaining_ml"] == still["fill_ml"] == pytest.approx(BOTTLE["fill_ml"], rel=1e-12)
+
+
+def test_contact_forces_total_column_nan_rows_and_the_last_step():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    df["f_cup"], df["f_table"], df["f_contact"] = 0.0, 0.0, 0.0
+    df.loc[7, "f_contact"] = 0.5  # a contact with neither cup nor table still counts in the total
+    df.loc[8, "f_cup"] = np.nan   # a row without a reading is no force
+    out = _judge(df, SCENE, BOTTLE, "middle")
+    assert out["max_contact_force"] == 0.5 and out["max_cup_force"] == 0.0 and not out["touched_cup"]
+    # uneven log steps: the last row's contact counts for the last step's length
+    uneven = df.iloc[:4].copy()
+    uneven["t"] = [0.0, 0.01, 0.02, 0.05]
+    uneven["f_table"] = [0.0, 0.0, 0.0, 0.1]
+    assert _judge(uneven, SCENE, BOTTLE, "middle")["contact_duration_s"] == pytest.approx(0.03, abs=1e-12)
+
+
+def test_pour_success_of_scalars_is_a_python_bool():
+    assert type(pour_success(100.0, 0.0, 0.0, 0.05, 0.75)) is bool
+    assert type(pour_success(100.0, 50.0, 0.0, 0.05, 0.75)) is bool
+
+
+def test_mouth_for_landing_in_closed_form():
+    """Configured exit speed and gravity, a non-unit axis: the mouth is the target raised by the height and moved
+    back by the horizontal flight, τ = sqrt(2 h / g) for a horizontal stream."""
+    scene = {**copy.deepcopy(SCENE), "liquid": {"exit_speed": 0.5}, "gravity": 5.0}
+    target, h = np.array([0.6, 0.1, 0.2]), 0.05
+    tau = np.sqrt(2 * h / 5.0)
+    mouth = mouth_for_landing(target, np.array([0.0, 2.0, 0.0]), h, scene, BOTTLE)
+    np.testing.assert_allclose(mouth, [0.6, 0.1 - 0.5 * tau, 0.25], atol=1e-15)
+    # Without a configured speed, the volume-mean Torricelli speed of the nominal fill draining at the axis' tilt,
+    # with the scene's gravity (tilted 120°, below it): (2/3) sqrt(2 g) (h0^1.5 - h1^1.5) / (h0 - h1).
+    scene["liquid"] = {"exit_speed": None}
+    tilt = np.deg2rad(120.0)
+    axis = 3.0 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
+    h0 = lever * (np.cos(np.deg2rad(75.0)) - np.cos(tilt))
+    h1 = max(0.0, h0 - 1e-6 * BOTTLE["fill_ml"] / (2 * BOTTLE["radius"] * BOTTLE["length"]))
+    v = (2.0 / 3.0) * np.sqrt(2 * 5.0) * (h0**1.5 - h1**1.5) / (h0 - h1)
+    vx, vz = v * np.sin(tilt), v * np.cos(tilt)
+    tau = (vz + np.sqrt(vz**2 + 2 * 5.0 * h)) / 5.0
+    np.testing.assert_allclose(mouth_for_landing(target, axis, h, scene, BOTTLE), [0.6 - vx * tau, 0.1, 0.25],
+                               atol=1e-14)
+
+
+def test_parcels_general_path_in_blocks_equals_the_ordered_path():
+    """Over a million (time, parcel) pairs the general path works in blocks of times: the same points as the
+    time-ordered path, and a parcel exactly at its landing time is still in flight."""
+    rng = np.random.default_rng(0)
+    n = 1100
+    t0 = np.sort(rng.uniform(0.0, 1.0, n))
+    r0 = rng.normal(size=(n, 3))
+    v0 = rng.normal(size=(n, 3))
+    t_flight = rng.uniform(0.0, 0.1, n)
+    times = np.linspace(0.0, 1.1, 1000)
+    ordered = _parcels(t0=t0, r0=r0, v0=v0, t_flight=t_flight, gravity=G)
+    shuffle = rng.permutation(n)
+    general = _parcels(t0=t0[shuffle], r0=r0[shuffle], v0=v0[shuffle], t_flight=t_flight[shuffle], gravity=G)
+    (pa, la), (pb, lb) = ordered.positions_at(times), general.positions_at(times)
+    np.testing.assert_array_equal(la, lb)
+    starts = np.concatenate([[0], np.cumsum(la)[:-1]])
+    for i in range(0, times.size, 97):  # the same set of points at each time (in parcel order within it)
+        a = pa[starts[i] : starts[i] + la[i]]
+        b = pb[starts[i] : starts[i] + lb[i]]
+        np.testing.assert_allclose(a[np.lexsort(a.T)], b[np.lexsort(b.T)], atol=1e-12)
+    edge = _parcels(t0=np.array([0.0]), r0=np.zeros((1, 3)), v0=np.zeros((1, 3)), t_flight=np.array([0.25]),
+                    gravity=2.0)
+    assert edge.positions_at(np.array([0.25]))[1].tolist() == [1]
+    np.testing.assert_allclose(edge.positions_at(np.array([0.25]))[0], [[0.0, 0.0, -0.0625]])
+    # the first time of the general path has parcels in flight too
+    two = _parcels(t0=np.array([0.1, 0.0]), r0=np.zeros((2, 3)), v0=np.zeros((2, 3)), t_flight=np.array([1.0, 1.0]),
+                   gravity=2.0)
+    assert two.positions_at(np.array([0.05, 0.5]))[1].tolist() == [1, 2]
+
+
+def test_stream_points_returns_its_times():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    s = stream_points(df, SCENE, BOTTLE, "middle", times=[[1.0, 2.05]])
+    np.testing.assert_array_equal(s["times"], [1.0, 2.05])
+    assert s["times"].dtype == float and s["lengths"].shape == (2,)
+
+
+def test_config_values_at_the_edges_of_their_ranges_are_accepted():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    scene = copy.deepcopy(SCENE)
+    scene["cup"]["wall"] = 0.0  # a cup without wall thickness
+    scene["liquid"] = {"exit_speed": 0.0}  # no flow through the mouth
+    p = pour_parcels(df, scene, {**BOTTLE, "mouth_radius": BOTTLE["radius"], "pour_angle_deg": 45.0}, "middle")
+    assert p.gravity == SCENE["gravity"] and p.n == 0 and p.volume.sum() == 0.0
+
+
+def test_a_fuller_bottle_starts_pouring_where_its_raised_surface_reaches_the_mouth():
+    """The surface of a bottle filled Δ above the nominal fill stands Δ / (2 r L) higher along the axis, so the
+    liquid leaves when ℓ (cos θ_p − cos θ) + Δ / (2 r L) > 0."""
+    c, z_rim, _ = _rim()
+    t = np.linspace(0.0, 3.0, 30001)
+    tilt = np.deg2rad(60.0 + 30.0 * t / t[-1])
+    df = _log([c[0], c[1], z_rim + 0.05], _quat_tilt_x(tilt), t)
+    lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
+    for scale in (0.9, 1.1):
+        delta = 1e-6 * (scale - 1.0) * BOTTLE["fill_ml"]
+        rise = delta / (2 * BOTTLE["radius"] * BOTTLE["length"])
+        start = np.arccos(np.cos(np.deg2rad(75.0)) + rise / lever)
+        p = pour_parcels(df, SCENE, {**BOTTLE, "fill_ml_trial": scale * BOTTLE["fill_ml"]}, "middle")
+        assert np.interp(p.t0[0], t, tilt) == pytest.approx(start, abs=2e-5)
+
+
+def test_a_bottle_tilted_back_and_again_pours_twice_and_one_sample_pours_nothing():
+    t = np.linspace(0.0, 3.0, 301)
+    tilt = np.where((t < 0.05) | (t >= 2.0), np.deg2rad(100.0), 0.0)  # past the pour angle, upright, past again
+    fill = 1e-6 * BOTTLE["fill_ml"]
+    area, mouth = 2 * BOTTLE["radius"] * BOTTLE["length"], np.pi * BOTTLE["mouth_radius"] ** 2
+    pouring, v, vol = pour_volumes(t, tilt, np.deg2rad(75.0), 0.1, fill, fill, area, mouth, G)
+    assert pouring[t < 0.05].any() and pouring[t >= 2.0].any() and not pouring[(t >= 0.05) & (t < 2.0)].any()
+    one = pour_volumes(np.array([0.0]), np.array([np.pi]), np.deg2rad(75.0), 0.1, fill, fill, area, mouth, G)
+    assert one[2].sum() == 0.0
 
 
 # ---------------------------------------------------------------------- the bottle's pour angle and mean stream
