@@ -679,15 +679,15 @@ def test_mouth_for_landing_in_closed_form():
     tau = np.sqrt(2 * h / 5.0)
     mouth = mouth_for_landing(target, np.array([0.0, 2.0, 0.0]), h, scene, BOTTLE)
     np.testing.assert_allclose(mouth, [0.6, 0.1 - 0.5 * tau, 0.25], atol=1e-15)
-    # Without a configured speed, the volume-mean Torricelli speed of the nominal fill draining at the axis' tilt,
-    # with the scene's gravity (tilted 120°, below it): (2/3) sqrt(2 g) (h0^1.5 - h1^1.5) / (h0 - h1).
+    # Without a configured speed: the volume-weighted mean Torricelli speed of the nominal fill draining at the
+    # axis' tilt, under the scene's gravity (tilted 120°, below it): (2/3) sqrt(2g) (h0^1.5 - h1^1.5) / (h0 - h1).
     scene["liquid"] = {"exit_speed": None}
     tilt = np.deg2rad(120.0)
     axis = 3.0 * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
     lever = np.linalg.norm(np.subtract(BOTTLE["mouth"], BOTTLE["com"]))
     h0 = lever * (np.cos(np.deg2rad(75.0)) - np.cos(tilt))
-    h1 = max(0.0, h0 - 1e-6 * BOTTLE["fill_ml"] / (2 * BOTTLE["radius"] * BOTTLE["length"]))
-    v = (2.0 / 3.0) * np.sqrt(2 * 5.0) * (h0**1.5 - h1**1.5) / (h0 - h1)
+    h1 = max(0.0, h0 - 1e-6 * BOTTLE["fill_ml"] / (2.0 * BOTTLE["radius"] * BOTTLE["length"]))
+    v = 2.0 / 3.0 * np.sqrt(2.0 * 5.0) * (h0**1.5 - h1**1.5) / (h0 - h1)
     vx, vz = v * np.sin(tilt), v * np.cos(tilt)
     tau = (vz + np.sqrt(vz**2 + 2 * 5.0 * h)) / 5.0
     np.testing.assert_allclose(mouth_for_landing(target, axis, h, scene, BOTTLE), [0.6 - vx * tau, 0.1, 0.25],
@@ -767,7 +767,6 @@ def test_a_bottle_tilted_back_and_again_pours_twice_and_one_sample_pours_nothing
     assert pouring[t < 0.05].any() and pouring[t >= 2.0].any() and not pouring[(t >= 0.05) & (t < 2.0)].any()
     one = pour_volumes(np.array([0.0]), np.array([np.pi]), np.deg2rad(75.0), 0.1, fill, fill, area, mouth, G)
     assert one[2].sum() == 0.0
-
 
 # ---------------------------------------------------------------------- the bottle's pour angle and mean stream
 def test_pour_angle_of_a_half_full_bottle_is_90_degrees_and_grows_as_it_empties():
