@@ -53,7 +53,7 @@ PATHS = {"stiffness": "learn/stiffness", "logmap": "learn/logmap", "quaternion":
 CONFIG = """[tool.mutmut]
 source_paths = ["src/vicdmp"]
 only_mutate = ["src/vicdmp/{path}.py"]
-also_copy = ["config.yaml", "workflow"]
+also_copy = ["config.yaml", "workflow", "data/demos"]
 pytest_add_cli_args = ["-q", "-x", "-p", "no:cacheprovider", "-m", "not slow and not realdata"]
 pytest_add_cli_args_test_selection = {tests}
 timeout_multiplier = 5.0
@@ -75,6 +75,7 @@ def _scratch(module: str) -> Path:
     for name in ("src", "tests", "workflow"):
         shutil.copytree(ROOT / name, work / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     shutil.copy2(ROOT / "config.yaml", work / "config.yaml")
+    shutil.copytree(ROOT / "data" / "demos", work / "data" / "demos")  # tests/test_align.py reads the project's demos
     (work / "pyproject.toml").write_text(CONFIG.format(path=PATHS[module], tests=json.dumps(MODULES[module])))
     return work
 

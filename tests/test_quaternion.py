@@ -182,3 +182,70 @@ def test_single_quaternion_helpers_round_trip():
     _, U = _cases_for_single_helpers()
     for u in U[np.linalg.norm(U, axis=1) < np.pi]:
         np.testing.assert_allclose(qt.qlog1(qt.qexp1(tuple(u.tolist()))), u, atol=1e-12)
+
+
+def _small_rotation(nv, axis=(0.6, -0.48, 0.64)):
+    """Unit quaternion with vector part of norm ``nv`` (< _SMALL: the series branches) along ``axis``."""
+    v = nv * np.asarray(axis) / np.linalg.norm(axis)
+    return np.concatenate([[np.sqrt(1.0 - nv**2)], v])
+
+
+@pytest.mark.parametrize("nv", [1e-9, 3e-7, 9.9e-7])
+def test_small_angle_series_keep_full_relative_precision(nv):
+    """Below _SMALL the log and exp series must agree with atan2(|v|, w)/|v| and sin|u|/|u| to a few ulp
+    RELATIVE to the tiny vector part (the absolute tolerances above cannot see the series' second term)."""
+    q = _small_rotation(nv)
+    u_ref = q[1:] * np.arctan2(nv, q[0]) / nv
+    one = (1.0, 0.0, 0.0, 0.0)
+    tol = dict(rtol=4e-16, atol=0)
+    np.testing.assert_allclose(qt.qlog(q), u_ref, **tol)
+    np.testing.assert_allclose(qt.qlog1(tuple(q.tolist())), u_ref, **tol)
+    # q * identity-conjugate is exact, so the fused form sees exactly q (and its inverse for swapped arguments).
+    np.testing.assert_allclose(qt.qlog_mul_conj1(tuple(q.tolist()), one), u_ref, **tol)
+    np.testing.assert_allclose(qt.qlog_mul_conj1(one, tuple(q.tolist())), -u_ref, **tol)
+    u = u_ref
+    nu = np.linalg.norm(u)
+    v_ref = u * np.sin(nu) / nu
+    np.testing.assert_allclose(qt.qexp(u)[1:], v_ref, **tol)
+    np.testing.assert_allclose(qt.qexp1(tuple(u.tolist()))[1:], v_ref, **tol)
+    np.testing.assert_allclose(qt.qexp_mul1(tuple(u.tolist()), one)[1:], v_ref, **tol)
+
+
+def test_make_continuous_short_sequences_and_copy():
+    q = qt.quat_from_rotvec([0.2, -0.1, 0.3])
+    np.testing.assert_array_equal(qt.make_continuous(np.stack([q, -q])), np.stack([q, q]))  # two samples flip too
+    one = q[None, :].copy()
+    out = qt.make_continuous(one)
+    out[0, 0] = 7.0
+    assert one[0, 0] == q[0]  # a copy even when nothing is flipped
+
+
+def test_batch_shapes_of_matrix_and_order_conversions():
+    rng = np.random.default_rng(3)
+    Q = qt.qnormalize(rng.normal(size=(2, 5, 4)))
+    Q[..., 0] = np.abs(Q[..., 0])
+    R = qt.matrix_from_quat(Q)
+    assert R.shape == (2, 5, 3, 3)
+    Qr = qt.quat_from_matrix(R)
+    assert Qr.shape == (2, 5, 4)
+    np.testing.assert_allclose(Qr, Q, atol=1e-12)
+    X = qt.xyzw_from_wxyz(Q)
+    assert X.shape == (2, 5, 4)
+    np.testing.assert_array_equal(X[..., 3], Q[..., 0])
+    np.testing.assert_array_equal(X[..., :3], Q[..., 1:])
+    np.testing.assert_array_equal(qt.wxyz_from_xyzw(X), Q)
+
+
+def test_align_sign_keeps_orthogonal_quaternions_unchanged():
+    ref = np.array([1.0, 0.0, 0.0, 0.0])
+    Q = np.array([[0.0, 0.6, 0.0, 0.8], [-0.6, 0.0, 0.8, 0.0]])  # q · ref = 0 and < 0
+    np.testing.assert_array_equal(qt.align_sign(Q, ref), [[0.0, 0.6, 0.0, 0.8], [0.6, -0.0, -0.8, -0.0]])
+
+
+def test_exp_step_renormalises_a_drifted_quaternion():
+    """qexp_mul1 is the integrator step: it must remove norm drift of its input, component by component."""
+    q = qt.qnormalize(np.array([0.3, -0.5, 0.7, 0.4]))
+    u = (0.01, -0.02, 0.005)
+    out = qt.qexp_mul1(u, tuple((1.001 * q).tolist()))
+    assert abs(np.linalg.norm(out) - 1.0) < 1e-15
+    np.testing.assert_allclose(out, qt.qmul(qt.qexp(np.array(u)), q), rtol=0, atol=1e-15)
