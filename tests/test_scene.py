@@ -30,7 +30,8 @@ def model():
 
 
 def test_model_contents(model):
-    assert model.nq == 7 and model.nv == 7 and model.nu == 7
+    n_free = len(SCENE["cups"]) if SCENE["cup"].get("free") else 0  # a free joint per cup: 7 qpos, 6 dofs
+    assert model.nq == 7 + 7 * n_free and model.nv == 7 + 6 * n_free and model.nu == 7
     assert model.opt.timestep == ROBOT["timestep"]
     np.testing.assert_allclose(model.opt.gravity, [0, 0, -9.81])
     np.testing.assert_allclose(model.actuator_ctrlrange[:, 1], [87, 87, 87, 87, 12, 12, 12])
@@ -72,6 +73,12 @@ def test_bottle_frame(model, kin):
     np.testing.assert_allclose(data.xipos[b], data.site_xpos[tcp] + R @ PLASTIC["com"], atol=1e-12)
 
 
+def _only_cups_on_the_table(m, data, ids) -> bool:
+    """Every contact is a cup standing on the table (free cups rest on it; static ones touch nothing)."""
+    return all(ids["table_geom"] in (c.geom1, c.geom2) and m.body(int(m.geom_bodyid[c.geom1 if c.geom2 == ids["table_geom"] else c.geom2])).name.startswith("cup")
+               for c in data.contact[: data.ncon])
+
+
 @pytest.mark.parametrize("bottle", ["plastic", "glass"])
 def test_demo_poses_geometry(kin, bottle):
     cfg = SCENE["bottles"][bottle]
@@ -83,7 +90,7 @@ def test_demo_poses_geometry(kin, bottle):
     # Start: upright bottle touches nothing (in particular not the table).
     set_arm_state(m, data, kin.ik(P_START, Q_START, np.array(ROBOT["q_home"])))
     assert not any({c.geom1, c.geom2} & bottle_geoms for c in data.contact[: data.ncon])
-    assert data.ncon == 0
+    assert _only_cups_on_the_table(m, data, ids)
     # End (the demonstrations' nominal pouring pose into the middle cup): nothing in contact,
     # the mouth above the rim, and its full stream lands in the cup with the plastic bottle (the
     # longer glass bottle overshoots at this pose: experiment E3 needs new goals).
@@ -94,7 +101,7 @@ def test_demo_poses_geometry(kin, bottle):
     for s in np.linspace(0.1, 1.0, 10):
         q = kin.ik(P_START + s * (p_end - P_START), qmul(quat_from_rotvec(s * d), align_sign(Q_START, q_end)), q)
     set_arm_state(m, data, q)
-    assert data.ncon == 0
+    assert _only_cups_on_the_table(m, data, ids)
     cup = np.asarray(SCENE["cups"]["middle"])
     rim = cup[2] + SCENE["cup"]["height"]
     p_mouth = data.site_xpos[mouth].copy()
@@ -187,3 +194,26 @@ def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
     scene["cups"]["left"] = [pos[0], pos[1], scene["table"]["height"]]  # on the table's height, not below it
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
         build_model(CONFIG["robot"], scene)
+
+
+def test_cups_stand_where_the_real_pours_landed():
+    """config scene.cups are benchmarks/real_pours.py's values: the real pours' landing points (mm)."""
+    shared = Path(__file__).resolve().parents[1].parent / "shared"
+    if not (shared / "demos" / "franka-pouring").is_dir() or not (shared / "demos" / "franka-executions").is_dir():
+        pytest.skip("../shared/demos not present")
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "real_pours.py"
+    spec = importlib.util.spec_from_file_location("real_pours", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.cups_from_real_pours(CONFIG, shared)
+    for name, c in out["cups"].items():
+        np.testing.assert_allclose(SCENE["cups"][name], c, atol=1.5e-3, err_msg=name)
+    # every demonstration pours, and their liquid lands within a few cm of each other: the mean landing of 7 of
+    # the 8 lies inside the 37 mm opening of the middle cup, the eighth's 2 mm beyond its edge
+    landings = np.array([d["landing"] for _, d in out["demos"] if d["landing"] is not None])
+    assert len(landings) == 8
+    r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
+    dist = np.linalg.norm(landings - np.asarray(SCENE["cups"]["middle"][:2]), axis=1)
+    assert np.sum(dist < r_open) >= 7 and dist.max() < r_open + 0.005

@@ -266,6 +266,7 @@ properties:
             mouth: {$ref: "#/definitions/vec3"}
             pour_angle_deg: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 180}
             fill_ml: {$ref: "#/definitions/positive"}
+            capacity_ml: {$ref: "#/definitions/positive"}   # ml, volume the bottle holds (sets pour_angle_deg)
             mouth_radius: {$ref: "#/definitions/positive"}
           required: [mass, length, radius, com, mouth, pour_angle_deg, fill_ml, mouth_radius]
           additionalProperties: false
@@ -317,7 +318,6 @@ properties:
       start_std: {$ref: "#/definitions/std3", default: [0.045, 0.015, 0.02]}
       via_std: {$ref: "#/definitions/std3", default: [0.05, 0.06, 0.035]}
       goal_std: {$ref: "#/definitions/std3", default: 0.006}
-      onset_lead: {type: number, minimum: 0, default: 0.018}     # m
       onset_blend: {type: number, minimum: 0, default: 0.3}    # s
       reach_fraction: {$ref: "#/definitions/range", default: [0.5, 0.55]}
       settle_fraction: {$ref: "#/definitions/range", default: [0.62, 0.68]}
@@ -355,7 +355,7 @@ properties:
           max_speed_fraction: {type: number, exclusiveMinimum: 0, default: 1.0}
           min_limit_margin: {type: number, minimum: 0, default: 0.05}
           posture_gain: {type: number, minimum: 0, default: 0.5}
-          q_seed: {$ref: "#/definitions/q_seed", default: [0.05, -0.7, -0.1, -2.25, -0.85, 3.15, 1.55]}
+          q_seed: {$ref: "#/definitions/q_seed", default: null}
         additionalProperties: false
     additionalProperties: false
   experiments:
