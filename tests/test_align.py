@@ -300,3 +300,17 @@ def test_a_slow_demo_with_its_interval_given_aligns_with_a_warning(caplog):
     assert "demonstration 'demo_03'" in caplog.text and "kept, as align.overrides gives its motion interval" in caplog.text
     assert intervals["demo_03"]["outlier"]
     assert _final_spread(aligned, "demo_03") < 0.01
+
+
+def test_orientations_between_sparse_samples_follow_the_slerp_exactly():
+    """At 10 Hz a constant-rate rotation about one axis is reproduced exactly by slerping neighbours;
+    a wrong neighbour or interpolation parameter shows (at 1 kHz one step is below the 1e-3 rad above)."""
+    t = np.arange(81) / 10.0
+    axis = np.array([0.0, 0.6, 0.8])
+    q0 = quat_from_rotvec([0.3, 0.0, 0.1])
+    Q = qmul(quat_from_rotvec(0.4 * t[:, None] * axis), q0)
+    P = 0.05 * t[:, None] * np.array([1.0, -0.5, 0.2])
+    grid, Pg, Qg = resample_demo(t, P, Q, 2.03, 6.07, 11.0, 1.0, 100.0)
+    t_raw = 2.03 + np.clip(grid / 10.0, 0, 1) * 4.04
+    assert quat_angle(Qg, qmul(quat_from_rotvec(0.4 * t_raw[:, None] * axis), q0)).max() < 1e-7
+    np.testing.assert_allclose(Pg, 0.05 * t_raw[:, None] * np.array([1.0, -0.5, 0.2]), atol=1e-12)
