@@ -47,28 +47,17 @@ def snakemake(wd: Path, cores: int, *args: str) -> float:
 
 
 _WARM = r"""
-import sys, time, numpy as np, yaml
-from vicdmp.sim.kinematics import PandaKinematics
-from vicdmp.sim.rollout import run_episode
-from vicdmp.sim.scene import build_model
-cfg = yaml.safe_load(open(sys.argv[1]))
-robot, scene = cfg["robot"], cfg["scene"]
-model = build_model(robot, scene, next(iter(scene["bottles"].values())))
-kin = PandaKinematics.from_config(robot, scene["gravity"])
-q = np.asarray(robot["q_home"], float)
-p, quat = kin.fk(q)
-n = 20
-ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
-       "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
-run_episode(model, kin, ref, cfg["controller"], q)
-print(time.process_time())
+import sys, yaml
+from vicdmp.pipeline.compile_kernels import compile_kernels
+print(compile_kernels(yaml.safe_load(open(sys.argv[1])), sys.argv[2])["cpu_s"])
 """
 
 
 def _warm_numba_cache(wd: Path, cfg: dict) -> float:
-    """Compile the rollout's kernels into ``wd``'s project-local numba cache (as the first job would); CPU s."""
+    """Compile the rollout's kernels into ``wd``'s project-local numba cache (the compile_kernels rule's
+    function, before the timed runs); its CPU s."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str((wd / cfg["paths"]["interim"] / "numba_cache").resolve()))
-    proc = subprocess.run([sys.executable, "-c", _WARM, str(wd / "config.yaml")], capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-c", _WARM, str(wd / "config.yaml"), str(wd / "warm_stamp.json")], capture_output=True, text=True,
                           env=env, cwd=wd)
     if proc.returncode != 0:
         raise RuntimeError(f"warming the numba cache failed:\n{proc.stderr[-3000:]}")
