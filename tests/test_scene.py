@@ -5,6 +5,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -217,3 +218,65 @@ def test_cups_stand_where_the_real_pours_landed():
     r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
     dist = np.linalg.norm(landings - np.asarray(SCENE["cups"]["middle"][:2]), axis=1)
     assert np.sum(dist < r_open) >= 7 and dist.max() < r_open + 0.005
+
+
+def _pair_masks(m):
+    """(ngeom, ngeom) bool: the pairs MuJoCo's contype / conaffinity test lets through."""
+    ct, ca = m.geom_contype.astype(np.int64), m.geom_conaffinity.astype(np.int64)
+    return ((ct[:, None] & ca[None, :]) | (ct[None, :] & ca[:, None])) != 0
+
+
+def _unfiltered_model(monkeypatch, *args, **kwargs):
+    """build_model without the reach filter of collision pairs and with MuJoCo's island solver on."""
+    import vicdmp.sim.scene as scene_mod
+
+    with monkeypatch.context() as mp:
+        mp.setattr(scene_mod, "_filter_unreachable_pairs", lambda model: [])
+        m = build_model(*args, **kwargs)
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    return m
+
+
+@pytest.mark.parametrize("self_collision", ["srdf", "off"])
+def test_collision_filter_drops_only_pairs_that_cannot_touch(kin, monkeypatch, self_collision):
+    """The reach filter removes arm-body / table-or-cup pairs only, and those never touch in any configuration."""
+    robot = {**ROBOT, "self_collision": self_collision}
+    m = build_model(robot, SCENE, PLASTIC)
+    full = _unfiltered_model(monkeypatch, robot, SCENE, PLASTIC)
+    dropped = np.argwhere(np.triu(_pair_masks(full) & ~_pair_masks(m)))
+    assert not (_pair_masks(m) & ~_pair_masks(full)).any()  # no pair added
+    ids = scene_ids(m)
+    scene = set(ids["cup_geoms"].tolist()) | {ids["table_geom"]}
+    assert len(dropped) and all((a in scene) != (b in scene) for a, b in dropped)
+    bodies = {m.body(int(m.geom_bodyid[b if a in scene else a])).name for a, b in dropped}
+    assert bodies == {"panda_link1", "panda_link2"}  # the shoulder links cannot reach the table
+    data = mujoco.MjData(m)
+    qs = np.random.default_rng(1).uniform(kin.lower, kin.upper, size=(300, 7))
+    qs[:, 1] = np.linspace(kin.lower[1], kin.upper[1], len(qs))  # the shoulder swept down to its limits
+    closest = np.inf
+    for q in qs:
+        set_arm_state(m, data, q)
+        for a, b in dropped:
+            closest = min(closest, mujoco.mj_geomDistance(m, data, int(a), int(b), 10.0, None))
+    assert closest > 0.05
+
+
+def test_collision_filter_and_solver_setting_change_no_contact(kin, monkeypatch):
+    """A rollout pressing the bottle into the table: the same log bit for bit with and without them."""
+    q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
+    p_low = np.array([0.60, 0.0, SCENE["table"]["height"] + 0.06])
+    q_low = kin.ik(p_low, q_flat, np.array(ROBOT["q_home"]))
+    n = 400
+    ref = {"t": np.arange(n) * ROBOT["timestep"], "P": np.tile(p_low - [0.0, 0.0, 0.06], (n, 1)),
+           "V": np.zeros((n, 3)), "Q": np.tile(q_flat, (n, 1)), "Omega": np.zeros((n, 3)),
+           "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
+    m = build_model(ROBOT, SCENE, PLASTIC)
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q_low)
+    full = _unfiltered_model(monkeypatch, ROBOT, SCENE, PLASTIC)
+    log_full, status_full, _ = run_episode(full, kin, ref, CONFIG["controller"], q_low)
+    assert status == status_full == "ok" and log["f_table"].max() > 1.0
+    pd.testing.assert_frame_equal(log, log_full, check_exact=True)
+    # free cups: several kinematic trees, MuJoCo's islands stay on
+    free = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": True}}, PLASTIC)
+    assert not free.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND

@@ -77,8 +77,12 @@ URDF_ADDITIONS: dict[str, str] = {
     "self-collision": "the SRDF's disabled pairs become contact excludes (pairs of links "
     "that are adjacent or can never touch); the base link is fused into the world body, "
     "so its pairs refer to 'world'. Welded bodies never collide in MuJoCo.",
+    "unreachable pairs": "an arm body whose reach from its first joint stays clear of the table and "
+    "the static cups in every configuration (panda_link1, panda_link2) is not paired with them "
+    "(contype/conaffinity, see _filter_unreachable_pairs): no contact lost, less collision work.",
     "timestep, gravity, integrator": "{robot.timestep} s (1 kHz, the control rate), "
-    "gravity (0, 0, -{scene.gravity}) m/s², integrator {robot.integrator} (joint damping implicit).",
+    "gravity (0, 0, -{scene.gravity}) m/s², integrator {robot.integrator} (joint damping implicit); "
+    "MuJoCo's island decomposition off where the arm is the only tree with dofs (one island).",
     "table": "static box, top at {scene.table.height}, in front of the robot; the cups stand on it.",
     "cups": "static (or free, {scene.cup.free}) hollow cylinders: a ring of "
     "{scene.cup.n_walls} box walls plus a bottom disc, {scene.cup} dimensions.",
@@ -441,8 +445,92 @@ def build_model(
             effort = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)[i]  # Franka datasheet
         model.actuator_ctrlrange[i] = (-effort, effort)
         model.actuator_ctrllimited[i] = 1
+    _filter_unreachable_pairs(model)
+    if model.ntree <= 1:
+        # One kinematic tree with dofs (the arm; static cups, the bottle and a mocap obstacle add
+        # none): a single island, so MuJoCo's island decomposition only adds bookkeeping to each
+        # constraint solve. Same constraints, same solve: results identical bit for bit
+        # (tests/test_scene.py), about 4 % less mj_step time on the default scene.
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
     log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
     return model
+
+
+#: contype / conaffinity bit that takes over bit 1 (MuJoCo's default) on every moving geom: a body
+#: that can never reach the table or the static cups loses bit 1, so it no longer pairs with them
+#: and pairs with everything else exactly as before (:func:`_filter_unreachable_pairs`).
+_MOVING_BIT = 4
+
+
+def _reach(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[np.ndarray, float] | None:
+    """A fixed point and a radius about it containing the body's geoms in every joint configuration.
+
+    The point is the anchor of the body's first joint; the radius adds the (rigid) distances
+    between consecutive joint anchors of its chain and the farthest reach of its geoms (bounding
+    spheres) from its last joint's anchor (triangle inequality). None unless every joint of the
+    chain is a hinge (a slide or free joint can carry it anywhere).
+    """
+    joints = []
+    b = body
+    while b > 0:
+        joints = list(range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])) + joints
+        b = model.body_parentid[b]
+    if not joints or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
+        return None
+    anchors = data.xanchor[joints]
+    geoms = np.flatnonzero(model.geom_bodyid == body)
+    reach = max(np.linalg.norm(data.geom_xpos[g] - anchors[-1]) + model.geom_rbound[g] for g in geoms)
+    return anchors[0], float(np.sum(np.linalg.norm(np.diff(anchors, axis=0), axis=1)) + reach)
+
+
+def _distance_to_geom(model: mujoco.MjModel, data: mujoco.MjData, p: np.ndarray, g: int) -> float:
+    """A lower bound on the distance from ``p`` to static geom ``g``: exact for a box, else its bounding sphere's."""
+    if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+        local = data.geom_xmat[g].reshape(3, 3).T @ (p - data.geom_xpos[g])
+        return float(np.linalg.norm(local - np.clip(local, -model.geom_size[g], model.geom_size[g])))
+    return float(np.linalg.norm(p - data.geom_xpos[g]) - model.geom_rbound[g])
+
+
+def _filter_unreachable_pairs(model: mujoco.MjModel, clearance: float = 0.01) -> list[str]:
+    """Drop from collision detection the pairs of an arm body and a static table / cup geom that can never touch.
+
+    A body whose reach sphere (:func:`_reach`, plus ``clearance`` m and the geoms' margins)
+    stays clear of every static scene geom (the table, cups without free joint) in any joint
+    configuration moves contype / conaffinity bit 1 to :data:`_MOVING_BIT`; every other moving
+    geom gets that bit beside bit 1 (its pairs unchanged). MuJoCo then skips the impossible pairs
+    in its broadphase; a pair that cannot touch produces no contact, so the physics is unchanged
+    (on the default scene: panda_link1 and panda_link2, about 2 % of mj_step). Returns the bodies filtered.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    static = model.body_weldid[model.geom_bodyid] == 0
+    scene = [g for g in range(model.ngeom) if static[g] and (names[g] == "table" or names[g].startswith("cup_"))]
+    if not scene:
+        return []
+    margin = float(np.max(model.geom_margin[scene]))
+    others = np.setdiff1d(np.arange(model.ngeom), scene)
+    for attr in ("geom_contype", "geom_conaffinity"):  # bit 1 mirrored on every geom but the scene's
+        arr = getattr(model, attr)
+        arr[others] |= np.where(arr[others] & 1, _MOVING_BIT, 0).astype(arr.dtype)
+    far = []
+    for b in range(1, model.nbody):
+        geoms = np.flatnonzero(model.geom_bodyid == b)
+        bound = None if model.body_weldid[b] == 0 or not geoms.size else _reach(model, data, b)
+        if bound is None:
+            continue
+        centre, radius = bound
+        reach = radius + clearance + margin + float(np.max(model.geom_margin[geoms]))
+        if min(_distance_to_geom(model, data, centre, g) for g in scene) > reach:
+            model.geom_contype[geoms] &= ~1
+            model.geom_conaffinity[geoms] &= ~1
+            far.append(model.body(b).name)
+    for b in range(model.nbody):  # the broadphase's per-body masks: the union of the body's geoms'
+        geoms = np.flatnonzero(model.geom_bodyid == b)
+        if geoms.size:
+            model.body_contype[b] = np.bitwise_or.reduce(model.geom_contype[geoms])
+            model.body_conaffinity[b] = np.bitwise_or.reduce(model.geom_conaffinity[geoms])
+    return far
 
 
 def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
