@@ -280,3 +280,20 @@ def test_collision_filter_and_solver_setting_change_no_contact(kin, monkeypatch)
     # free cups: several kinematic trees, MuJoCo's islands stay on
     free = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": True}}, PLASTIC)
     assert not free.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+
+
+def test_convex_hull_equals_scipys():
+    """The numpy hull of the base check gives scipy's ConvexHull vertices, counter-clockwise."""
+    from scipy.spatial import ConvexHull
+
+    from vicdmp.sim.scene import convex_hull_2d
+
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 10, 100, 1000):
+        p = rng.normal(size=(n, 2)) * [1.0, 0.3]
+        ours, ref = convex_hull_2d(p), p[ConvexHull(p).vertices]
+        assert len(ours) == len(ref)
+        k = int(np.flatnonzero((ref == ours[0]).all(axis=1))[0])  # same cycle, maybe another start
+        np.testing.assert_array_equal(np.roll(ref, -k, axis=0), ours)
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0], [0.5, 0.5], [0, 0]], float)
+    np.testing.assert_array_equal(convex_hull_2d(square), [[0, 0], [1, 0], [1, 1], [0, 1]])

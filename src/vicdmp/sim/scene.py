@@ -483,12 +483,14 @@ def _reach(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[np.nd
     return anchors[0], float(np.sum(np.linalg.norm(np.diff(anchors, axis=0), axis=1)) + reach)
 
 
-def _distance_to_geom(model: mujoco.MjModel, data: mujoco.MjData, p: np.ndarray, g: int) -> float:
-    """A lower bound on the distance from ``p`` to static geom ``g``: exact for a box, else its bounding sphere's."""
-    if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
-        local = data.geom_xmat[g].reshape(3, 3).T @ (p - data.geom_xpos[g])
-        return float(np.linalg.norm(local - np.clip(local, -model.geom_size[g], model.geom_size[g])))
-    return float(np.linalg.norm(p - data.geom_xpos[g]) - model.geom_rbound[g])
+def _distance_to_geoms(model: mujoco.MjModel, data: mujoco.MjData, p: np.ndarray, geoms: np.ndarray) -> float:
+    """A lower bound on the distance from ``p`` to the nearest of the static ``geoms``: exact for boxes,
+    else their bounding spheres'."""
+    local = np.einsum("gji,gj->gi", data.geom_xmat[geoms].reshape(-1, 3, 3), p - data.geom_xpos[geoms])
+    half = model.geom_size[geoms]
+    box = np.linalg.norm(local - np.clip(local, -half, half), axis=1)
+    sphere = np.linalg.norm(p - data.geom_xpos[geoms], axis=1) - model.geom_rbound[geoms]
+    return float(np.min(np.where(model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_BOX, box, sphere)))
 
 
 def _filter_unreachable_pairs(model: mujoco.MjModel, clearance: float = 0.01) -> list[str]:
@@ -503,17 +505,17 @@ def _filter_unreachable_pairs(model: mujoco.MjModel, clearance: float = 0.01) ->
     """
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    names = [model.geom(g).name for g in range(model.ngeom)]
     static = model.body_weldid[model.geom_bodyid] == 0
-    scene = [g for g in range(model.ngeom) if static[g] and (names[g] == "table" or names[g].startswith("cup_"))]
-    if not scene:
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom)]
+    scene = np.array([g for g in np.flatnonzero(static) if names[g] == "table" or names[g].startswith("cup_")], int)
+    if not scene.size:
         return []
     margin = float(np.max(model.geom_margin[scene]))
     others = np.setdiff1d(np.arange(model.ngeom), scene)
     for attr in ("geom_contype", "geom_conaffinity"):  # bit 1 mirrored on every geom but the scene's
         arr = getattr(model, attr)
         arr[others] |= np.where(arr[others] & 1, _MOVING_BIT, 0).astype(arr.dtype)
-    far = []
+    far, clear = [], {}  # clear: the distance from a reach centre to the nearest scene geom
     for b in range(1, model.nbody):
         geoms = np.flatnonzero(model.geom_bodyid == b)
         bound = None if model.body_weldid[b] == 0 or not geoms.size else _reach(model, data, b)
@@ -521,7 +523,10 @@ def _filter_unreachable_pairs(model: mujoco.MjModel, clearance: float = 0.01) ->
             continue
         centre, radius = bound
         reach = radius + clearance + margin + float(np.max(model.geom_margin[geoms]))
-        if min(_distance_to_geom(model, data, centre, g) for g in scene) > reach:
+        key = tuple(centre)
+        if key not in clear:
+            clear[key] = _distance_to_geoms(model, data, centre, scene)
+        if clear[key] > reach:
             model.geom_contype[geoms] &= ~1
             model.geom_conaffinity[geoms] &= ~1
             far.append(model.body(b).name)
@@ -541,8 +546,6 @@ def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_nam
 
 def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
     """Counter-clockwise convex hull (n, 2) of the world body's meshes (panda_link0) projected onto the table."""
-    from scipy.spatial import ConvexHull
-
     pts = []
     for g in np.flatnonzero((model.geom_bodyid == 0) & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
         mid = model.geom_dataid[g]
@@ -552,8 +555,30 @@ def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
         pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
     if not pts:
         return None
-    xy = np.concatenate(pts)
-    return xy[ConvexHull(xy).vertices]
+    return convex_hull_2d(np.concatenate(pts))
+
+
+def convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Vertices (n, 2) of the convex hull of 2-D ``points``, counter-clockwise, without collinear points.
+
+    Andrew's monotone chain (Andrew 1979): numpy alone, where scipy.spatial's import would cost a
+    rollout job more than the whole hull (tests/test_scene.py compares it with scipy's ConvexHull).
+    """
+    pts = np.unique(np.asarray(points, dtype=float), axis=0)  # sorted by x, then y
+    if len(pts) < 3:
+        return pts
+
+    def chain(seq):
+        out: list = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = chain(pts), chain(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
 
 
 @functools.cache
