@@ -144,3 +144,31 @@ def test_every_rule_script_sets_up_its_log_first():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith(("#", '"""', "from", "import"))]
         assert code[0].startswith("setup_rule_log(snakemake.log[0])"), script.name
+
+
+def test_float32_bit_deltas_round_trip_every_pattern():
+    """The compact log's storage of float32 values is lossless: NaN, infinities, -0.0, subnormals, jumps."""
+    from vicdmp.fileio import float32_bit_deltas, float32_from_bit_deltas
+
+    rng = np.random.default_rng(0)
+    a = rng.integers(-(2**31), 2**31, size=5000, dtype=np.int64).astype(np.int32).view(np.float32)
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-45, -1e-45, 3.4e38, -3.4e38], np.float32)
+    smooth = (2.0 + np.sin(np.linspace(0, 20, 5000))).astype(np.float32)
+    for x in (a, special, smooth, special[:1], special[:0]):
+        back = float32_from_bit_deltas(float32_bit_deltas(x))
+        assert back.dtype == np.float64
+        nan = np.isnan(x)
+        assert (np.isnan(back) == nan).all()  # NaN stays NaN (float64 has no signalling float32 payloads)
+        np.testing.assert_array_equal(back[~nan].astype(np.float32).view(np.int32), x[~nan].view(np.int32))
+    assert np.abs(float32_bit_deltas(smooth)[1:]).max() < 2**16  # small integers: what the delta encoding packs
+
+
+def test_compact_table_reads_back_the_float32_values(tmp_path):
+    df = pd.DataFrame({"t": np.arange(300) * 1e-3, "x": np.cos(np.arange(300) * 0.01), "flag": np.arange(300) % 7 == 0})
+    df.loc[5, "x"] = np.nan
+    write_table(df, tmp_path / "c.parquet", {"a": 1}, compact=True, keep_float64=("t",))
+    back, meta = read_table(tmp_path / "c.parquet")
+    assert meta == {"a": 1} and list(back.columns) == ["t", "x", "flag"]
+    np.testing.assert_array_equal(back["t"].to_numpy(), df["t"].to_numpy())
+    np.testing.assert_array_equal(back["x"].to_numpy(), df["x"].to_numpy().astype(np.float32).astype(np.float64))
+    assert back["flag"].dtype == bool and (back["flag"] == df["flag"]).all()

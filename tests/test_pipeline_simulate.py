@@ -137,14 +137,16 @@ def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
         run(skill_path, cfg, "e2_left", 0, tmp_path / f"{dtype}.parquet", tmp_path / f"{dtype}.json")
         sizes[dtype] = (tmp_path / f"{dtype}.parquet").stat().st_size
     schema = pq.read_schema(tmp_path / "float32.parquet")
-    assert str(schema.field("t").type) == "double" and str(schema.field("p_x").type) == "float"
+    # float32 values stored as the differences of their bit patterns (vicdmp.fileio.float32_bit_deltas)
+    assert str(schema.field("t").type) == "double" and str(schema.field("p_x").type) == "int32"
     small, _ = read_table(tmp_path / "float32.parquet")
     full, _ = read_table(tmp_path / "float64.parquet")
     assert (small.dtypes.drop("saturated") == np.float64).all()
     np.testing.assert_array_equal(small["t"].to_numpy(), full["t"].to_numpy())
-    floats = full.columns.drop("saturated")
-    np.testing.assert_allclose(small[floats].to_numpy(), full[floats].to_numpy(), rtol=1e-6, atol=1e-9)
-    assert sizes["float32"] < 0.5 * sizes["float64"], sizes
+    floats = full.columns.drop(["saturated", "t"])
+    # exactly the float32 rounding of the full log, NaN where it has NaN
+    np.testing.assert_array_equal(small[floats].to_numpy(), full[floats].to_numpy().astype(np.float32).astype(np.float64))
+    assert sizes["float32"] < 0.3 * sizes["float64"], sizes
     # the outcome is computed from the full-precision log, whatever is stored (the config hash sees log_dtype)
     a, b = (json.loads((tmp_path / f"{d}.json").read_text()) for d in ("float32", "float64"))
     skip = ("wall_time_s", "cpu_time_s", "step_cost_s", "config_sha256")

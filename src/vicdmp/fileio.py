@@ -58,6 +58,28 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 #: Key of the list of float64 columns that :func:`write_table` stored as float32 (``compact``).
 FLOAT32_KEY = b"vicdmp_float32"
+#: Key of the list of float32 columns stored as the first differences of their bit patterns (``compact``).
+BITDELTA_KEY = b"vicdmp_float32_bitdelta"
+
+
+def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
+    """The first differences (int32, wrapping) of the bit patterns of float32 values; row 0 keeps its pattern.
+
+    Lossless (:func:`float32_from_bit_deltas` gives the same bits back, NaN and -0.0 included). A smooth
+    signal's consecutive float32 values share sign and exponent, so their patterns differ by small
+    integers, which Parquet's DELTA_BINARY_PACKED encoding and zstd store in a few bits each.
+    """
+    bits = np.ascontiguousarray(a, dtype=np.float32).view(np.int32)
+    out = np.empty_like(bits)
+    if bits.size:
+        out[0] = bits[0]
+        np.subtract(bits[1:], bits[:-1], out=out[1:])  # int32 arithmetic wraps: exact modulo 2**32
+    return out
+
+
+def float32_from_bit_deltas(d: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`float32_bit_deltas`: the float32 values, as float64."""
+    return np.cumsum(np.asarray(d, dtype=np.int32), dtype=np.int32).view(np.float32).astype(np.float64)
 
 
 def write_table(
@@ -70,9 +92,12 @@ def write_table(
     """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata.
 
     ``compact`` stores the float64 columns (except ``keep_float64``) as float32
-    (7 significant digits) with byte-stream-split encoding and zstd compression,
-    about a quarter of the plain size for smooth signals such as a rollout's
-    log; :func:`read_table` returns them as float64 again.
+    (7 significant digits), each as the int32 differences of consecutive values'
+    bit patterns (:func:`float32_bit_deltas`, lossless) in Parquet's delta encoding
+    with zstd: a rollout's log in about a fifth of its float32 size (half of
+    float32 with byte-stream-split and zstd). :func:`read_table` returns them as
+    float64 again; other readers see int32 columns (listed in the schema metadata
+    under ``vicdmp_float32_bitdelta``).
     """
     narrowed: list[str] = []
     if compact:  # column by column in numpy (pandas' astype and pyarrow's threaded conversion cost more)
@@ -80,7 +105,7 @@ def write_table(
         for c in df.columns:
             a = df[c].to_numpy()
             if a.dtype == np.float64 and c not in keep_float64:
-                a = a.astype(np.float32)
+                a = float32_bit_deltas(a.astype(np.float32))
                 narrowed.append(c)
             columns[str(c)] = a
         table = pa.table(columns)
@@ -90,11 +115,13 @@ def write_table(
     meta[METADATA_KEY] = json.dumps(metadata or {}, sort_keys=True, default=_json_default).encode()
     if narrowed:
         meta[FLOAT32_KEY] = json.dumps(narrowed).encode()
+        meta[BITDELTA_KEY] = meta[FLOAT32_KEY]
     table = table.replace_schema_metadata(meta)
     with atomic_path(path) as tmp:
         if compact:
-            floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
-            pq.write_table(table, tmp, compression="zstd", use_dictionary=False, use_byte_stream_split=floats)
+            encoding = {f.name: "BYTE_STREAM_SPLIT" for f in table.schema if pa.types.is_floating(f.type)}
+            encoding.update({c: "DELTA_BINARY_PACKED" for c in narrowed})
+            pq.write_table(table, tmp, compression="zstd", use_dictionary=False, column_encoding=encoding)
         else:
             pq.write_table(table, tmp)
 
@@ -107,19 +134,31 @@ def read_table(path: str | os.PathLike, columns: Any = None) -> tuple[pd.DataFra
     """
     _exists(path, "Parquet table")
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, use_threads=False)  # a rule job owns one core: threads only add CPU
     except Exception as exc:  # pyarrow raises several types for broken files
         raise InputError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc})") from exc
     schema_meta = table.schema.metadata or {}
     raw = schema_meta.get(METADATA_KEY, b"{}")
     try:
         meta = json.loads(raw)
-        narrowed = json.loads(schema_meta.get(FLOAT32_KEY, b"[]"))
+        narrowed = set(json.loads(schema_meta.get(FLOAT32_KEY, b"[]")))
+        deltas = set(json.loads(schema_meta.get(BITDELTA_KEY, b"[]")))
     except ValueError as exc:
         raise InputError(f"{path}: the vicdmp metadata of the Parquet schema is not valid JSON ({exc})") from exc
-    df = table.to_pandas()
-    if narrowed:
-        df = df.astype({c: np.float64 for c in narrowed if c in df.columns})
+    if narrowed or deltas:  # column by column in numpy (pandas' astype costs more)
+        columns_out = {}
+        for name, column in zip(table.column_names, table.columns):
+            a = column.to_numpy()
+            if name in deltas:
+                if a.dtype != np.int32:
+                    raise InputError(f"{path}: column {name!r} is listed as float32 bit deltas but is {a.dtype}")
+                a = float32_from_bit_deltas(a)
+            elif name in narrowed:
+                a = a.astype(np.float64)
+            columns_out[name] = a
+        df = pd.DataFrame(columns_out)
+    else:
+        df = table.to_pandas()
     missing = [c for c in (columns or ()) if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing columns {missing}")
