@@ -27,6 +27,7 @@ import os
 import shutil
 import subprocess
 import sys
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -74,9 +75,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.cores} cores, working directory {wd}")
     cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(REPO / "Snakefile"), "--directory", str(wd),
            "--cores", str(args.cores), "--quiet", "all"]
-    t0 = time.perf_counter()
+    children0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0, epoch0 = time.perf_counter(), time.time()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg"))
     wall = time.perf_counter() - t0
+    children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    all_cpu = (children1.ru_utime + children1.ru_stime) - (children0.ru_utime + children0.ru_stime)
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-5000:], sep="\n")
         return proc.returncode
@@ -122,8 +126,20 @@ def main(argv: list[str] | None = None) -> int:
           f"{per_rollout_cpu / per_rollout_loop_cpu:.2f}× CPU   target {TARGET_ROLLOUT_OVER_LOOP}×")
     print(f"  storage: data/interim {storage['data/interim'] / 1e6:.0f} MB, recordings "
           f"{storage['recordings'] / 1e6:.0f} MB, total {gb:.2f} GB   target {TARGET_STORAGE_GB} GB")
+    # The serial parts: before the first rollout (learning, compile_kernels) and after the last (metrics,
+    # figures, report), from the outputs' modification times; and Snakemake's own CPU (the CPU of every
+    # process the run started, less what the jobs' benchmark files measured).
+    logs = sorted((interim / "rollouts").rglob("trial*.parquet"), key=lambda p: p.stat().st_mtime)
+    stamp = interim / "numba_cache" / "compiled.json"
+    head = max((interim / "skill.npz").stat().st_mtime, stamp.stat().st_mtime if stamp.exists() else 0.0) - epoch0
+    tail = wall - (logs[-1].stat().st_mtime - epoch0) if logs else float("nan")
+    own = all_cpu - jobs["cpu_s"].sum()
+    print(f"  serial: {head:.1f} s before the first rollout job could start (skill, compiled kernels), "
+          f"{tail:.1f} s after the last log (metrics, figures, report)")
+    print(f"  CPU of every process {all_cpu:.1f} s: jobs {jobs['cpu_s'].sum():.1f} s, Snakemake itself and the "
+          f"jobs' start-up outside their benchmark {own:.1f} s ({own / max(len(jobs), 1):.2f} s per job)")
     args.out.mkdir(parents=True, exist_ok=True)
-    table.assign(wall_s=wall, cores=args.cores, rollouts=n_rollouts, wall_per_rollout_s=per_rollout_wall,
+    table.assign(head_s=head, tail_s=tail, snakemake_cpu_s=own, wall_s=wall, cores=args.cores, rollouts=n_rollouts, wall_per_rollout_s=per_rollout_wall,
                  cpu_wall_per_rollout_s=idle_wall, job_per_rollout_s=per_rollout_job,
                  job_cpu_per_rollout_s=per_rollout_cpu, loop_per_rollout_s=per_rollout_loop,
                  loop_cpu_per_rollout_s=per_rollout_loop_cpu, storage_gb=gb, load_average=load).to_csv(args.out / "workflow.csv", index=False, float_format="%.4g")

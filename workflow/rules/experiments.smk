@@ -45,6 +45,9 @@ rule metrics:
             "timestep": config["robot"]["timestep"],
             "seed": config["seed"],
         },
+    # the rollouts are read by this many processes: after the last rollout this rule is the
+    # critical path (snakemake --cores 1 gives it one)
+    threads: 2
     conda:
         "../envs/vicdmp.yaml"
     log:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -58,6 +59,38 @@ def check_rollout(log_path, log_meta: Mapping, n_rows: int, t_end: float, outcom
                          "(skill T + experiments.hold, or max_sim_time); the log is truncated or stale")
 
 
+def _rollout_row(lp, op, expected: Mapping[str, Any], params: Mapping) -> dict:
+    """Check one rollout (:func:`check_rollout`) and compute its row of the metrics table."""
+    outcome = read_json(op, keys=_OUTCOME_KEYS)
+    df, meta = read_table(lp, columns=("t",))
+    t_end = float(df["t"].iloc[-1]) if len(df) else float("nan")
+    check_rollout(lp, meta, len(df), t_end, op, outcome, expected)
+    return rollout_metrics(df, outcome, params["phases"], params["joint_damping"], params["joint_friction"])
+
+
+def _rows_chunk(args) -> list[dict]:
+    pairs, expected, params = args
+    return [_rollout_row(lp, op, expected, params) for lp, op in pairs]
+
+
+def rollout_rows(log_paths: Sequence, outcome_paths: Sequence, expected: Mapping[str, Any], params: Mapping,
+                 workers: int = 1) -> list[dict]:
+    """The metrics rows of every rollout, in order; with ``workers`` > 1 in that many forked processes.
+
+    Each row is computed by the same function from the same files whatever the number of
+    workers, so the table is the same; the first error (an :class:`InputError` naming the file)
+    is raised as in the serial loop.
+    """
+    pairs = list(zip(log_paths, outcome_paths))
+    workers = max(1, min(int(workers), len(pairs)))
+    if workers == 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return _rows_chunk((pairs, expected, params))
+    size = -(-len(pairs) // (4 * workers))  # a few chunks per worker: even loads, little pickling
+    chunks = [(pairs[i:i + size], expected, params) for i in range(0, len(pairs), size)]
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        return [row for rows in pool.map(_rows_chunk, chunks) for row in rows]
+
+
 def run(
     log_paths: Sequence[str | os.PathLike],
     outcome_paths: Sequence[str | os.PathLike],
@@ -68,6 +101,7 @@ def run(
     params: Mapping,
     skill_path: str | os.PathLike | None = None,
     out_sensitivity: str | os.PathLike | None = None,
+    workers: int = 1,
 ) -> None:
     """Read every rollout's log and outcome; write the metrics (Parquet, CSV), the summary and the
     damping-rule table (CSV; every rollout grouped by damping rule and bottle).
@@ -79,6 +113,7 @@ def run(
     ``success.sensitivity`` (lists of ``spill_tolerance`` and ``contact_force_max``) for
     ``out_sensitivity``, the success rate of every scenario under every pair of thresholds (CSV).
     With ``skill_path`` every log must come from that skill and last its full duration.
+    ``workers``: processes reading the rollouts (the rule's threads; :func:`rollout_rows`).
     """
     if len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
@@ -89,13 +124,7 @@ def run(
         T = float(load_npz(skill_path, keys=("T",))["T"])
         max_t = params["max_sim_time"]
         expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params["hold"])
-    rows = []
-    for lp, op in zip(log_paths, outcome_paths):
-        outcome = read_json(op, keys=_OUTCOME_KEYS)
-        df, meta = read_table(lp, columns=("t",))
-        t_end = float(df["t"].iloc[-1]) if len(df) else float("nan")
-        check_rollout(lp, meta, len(df), t_end, op, outcome, expected)
-        rows.append(rollout_metrics(df, outcome, phases, params["joint_damping"], params["joint_friction"]))
+    rows = rollout_rows(log_paths, outcome_paths, expected, params, workers)
     table = metrics_table(rows)
     summary = summary_table(table, seed=int(params["seed"]))
     write_table(table, out_parquet, {"phases": dict(phases), "rows": "one per rollout"})
