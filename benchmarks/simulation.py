@@ -10,6 +10,7 @@ import numpy as np
 
 from benchmarks.common import Context, make_row, median
 from benchmarks.learning import prepare
+from vicdmp.config import controller
 
 #: Targets of the controlled rollout with recording and of the controlled loop alone, in units of the bare step.
 TARGET_RATIO = 2.0
@@ -161,7 +162,7 @@ def stage_simulation(ctx: Context) -> list[dict]:
     tau_cols = [f"tau{i}" for i in range(7)]
 
     def episode():
-        return run_episode(model, kin, ref, cfg["controller"], q_init)
+        return run_episode(model, kin, ref, controller(cfg), q_init)
 
     with tempfile.TemporaryDirectory(prefix="vicdmp-bench-") as tmp:
         rrd = Path(tmp) / "rollout.rrd"
@@ -262,7 +263,7 @@ def profile_target(ctx: Context):
     sim = setup(ctx)
 
     def whole():
-        log_df, _, _ = run_episode(sim["model"], sim["kin"], sim["reference"], ctx.cfg["controller"], sim["q_init"])
+        log_df, _, _ = run_episode(sim["model"], sim["kin"], sim["reference"], controller(ctx.cfg), sim["q_init"])
         with tempfile.TemporaryDirectory(prefix="vicdmp-bench-") as tmp:
             record_rollout(Path(tmp) / "profile.rrd", log_df, sim["model"], **ctx.cfg.get("recording", {}))
 

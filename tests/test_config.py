@@ -4,6 +4,7 @@ naming its key path before anything runs; defaults come from the schema alone.""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import re
 import subprocess
@@ -217,3 +218,50 @@ def test_the_workflow_refuses_a_misspelt_key_before_planning_any_job(tmp_path):
     assert proc.returncode != 0
     assert "experiments.selectd: unknown key; did you mean experiments.selected?" in proc.stdout + proc.stderr
     assert "simulate" not in proc.stdout
+
+
+def test_the_controller_fields_are_the_schema_keys():
+    """vicdmp.config.Controller holds every key of config ``controller`` but the profile's names, and
+    every key a profile or a scenario may set: the dataclass and the schema cannot drift apart."""
+    props = vconfig.schema()["properties"]["controller"]["properties"]
+    fields = {f.name for f in dataclasses.fields(vconfig.Controller)}
+    assert fields == set(props) - {"profile", "profiles"}
+    assert set(vconfig.schema()["definitions"]["controller_settings"]["properties"]) <= fields
+    scenario = vconfig.schema()["properties"]["experiments"]["properties"]["scenarios"]["additionalProperties"]
+    assert set(scenario["properties"]["controller"]["properties"]) - {"profile"} <= fields
+
+
+def test_the_controller_takes_its_profile_under_the_section_and_the_scenario():
+    franka = CONFIG["controller"]["profiles"]["franka"]
+    ctrl = vconfig.controller(CONFIG)
+    assert isinstance(ctrl, vconfig.Controller)
+    assert {k: getattr(ctrl, k) for k in franka} == franka
+    assert ctrl.zeta == CONFIG["controller"]["zeta"] and ctrl.tank == CONFIG["controller"]["tank"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ctrl.damping = "inertia"
+    # a scenario's key wins over the profile; its profile replaces the section's
+    over = vconfig.controller(CONFIG, {"damping": "inertia"})
+    assert over.damping == "inertia" and over.orientation_error == franka["orientation_error"]
+    ideal = vconfig.controller(CONFIG, {"profile": "ideal"})
+    assert ideal.as_dict() == {**ctrl.as_dict(), **CONFIG["controller"]["profiles"]["ideal"]}
+    # a key set in the section wins over any profile, the scenario's too
+    cfg = _edited("controller.damping", "sqrt2k")
+    assert vconfig.controller(cfg, {"profile": "ideal"}).damping == "sqrt2k"
+    # a scenario's tank completes the section's
+    tank = vconfig.controller(CONFIG, {"tank": {"enabled": True}}).tank
+    assert tank == {**CONFIG["controller"]["tank"], "enabled": True} and CONFIG["controller"]["tank"]["enabled"] is False
+    with pytest.raises(InputError, match=r"controller.profile: 'kuka' is not in controller.profiles \(have \['franka', 'ideal'\]\)"):
+        vconfig.controller(CONFIG, {"profile": "kuka"})
+
+
+def test_a_controller_missing_a_setting_that_no_profile_gives_is_refused():
+    cfg = _edited("controller.profile", None, delete=True)
+    assert "controller: missing ['damping', 'orientation_error', 'damped_velocity', 'torque_rate_limit', " \
+           "'nullspace_projector']" in _problems(cfg)
+    cfg = copy.deepcopy(CONFIG)
+    cfg["controller"]["profiles"]["partial"] = {"damping": "inertia"}
+    cfg["experiments"]["scenarios"]["e2_left"]["controller"] = {"profile": "partial"}
+    text = _problems(cfg)
+    assert "experiments.scenarios.e2_left.controller: missing ['orientation_error', 'damped_velocity', " \
+           "'torque_rate_limit', 'nullspace_projector'] with its profile" in text
+    assert text.count("missing") == 1  # the other scenarios take the section's profile, which is complete

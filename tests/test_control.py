@@ -257,22 +257,6 @@ def test_nullspace_damping_and_the_limit_torque_enter_with_their_signs():
     assert n_at == 0 and np.array_equal(tau_at, tau)
 
 
-def test_resolve_controller_applies_the_named_profile_under_the_given_keys():
-    from vicdmp.sim.control import resolve_controller
-
-    cfg = {"profile": "franka", "damping": "inertia",
-           "profiles": {"franka": {"damping": "2sqrtk", "null_stiffness": 10.0}, "paper": {"damping": "sqrt2k"}}}
-    assert resolve_controller(cfg) == {"damping": "inertia", "null_stiffness": 10.0}
-    assert resolve_controller({**cfg, "profile": "paper"}) == {"damping": "inertia"}  # the given key wins
-    assert resolve_controller({"damping": "sqrt2k", "profiles": {"a": {}}}) == {"damping": "sqrt2k"}
-    assert resolve_controller({"damping": "sqrt2k"}) == {"damping": "sqrt2k"}
-    assert "profile" in cfg and "profiles" in cfg  # the caller's mapping is left as it was
-    with pytest.raises(ValueError, match=r"^controller.profile: 'kuka' is not in controller.profiles \(have \['franka', 'paper'\]\)$"):
-        resolve_controller({**cfg, "profile": "kuka"})
-    with pytest.raises(ValueError, match=r"have \[\]"):
-        resolve_controller({"profile": "franka"})
-
-
 def test_small_angle_series_match_the_closed_forms():
     """Just below the series threshold the series give the angle to double precision (their second-order terms,
     ~1e-13 relative there, are checked by this tolerance)."""

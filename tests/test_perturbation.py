@@ -7,13 +7,15 @@ import pytest
 
 from conftest import config_copy
 
+from vicdmp.config import controller
+
 from vicdmp.sim.perturbation import Perturbation, check_perturbation
 from vicdmp.quaternion import quat_from_matrix
 from vicdmp.sim.rollout import run_episode
 from vicdmp.sim.scene import build_model
 
 CONFIG = config_copy()
-ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], CONFIG["controller"]
+ROBOT, SCENE, CTRL = CONFIG["robot"], CONFIG["scene"], controller(CONFIG).as_dict()
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])
 DT = ROBOT["timestep"]

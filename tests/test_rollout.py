@@ -8,6 +8,8 @@ import pytest
 
 from conftest import config_copy
 
+from vicdmp.config import controller
+
 from vicdmp.quaternion import qmul, quat_from_matrix, quat_from_rotvec
 from vicdmp.sim.rollout import LOG_COLUMNS, run_episode, start_at_pose, time_bare_steps
 from vicdmp.sim.scene import build_model
@@ -18,7 +20,7 @@ SCENE = CONFIG["scene"]
 # joint friction: these tests check the control law's own properties; friction and the franka
 # profile are tested in test_sim_to_real.py.
 ROBOT = {k: v for k, v in CONFIG["robot"].items() if k != "friction"}
-CTRL = {**CONFIG["controller"], "profile": "ideal"}
+CTRL = controller(CONFIG, {"profile": "ideal"}).as_dict()  # resolved settings, keys replaceable
 PLASTIC = SCENE["bottles"]["plastic"]
 Q_START = quat_from_matrix(np.column_stack([[0, 0, 1], [0, -1, 0], [1, 0, 0]]))
 P_START = np.array([0.43, 0.0, 0.78])

@@ -170,6 +170,25 @@ def test_bad_scenarios_name_the_key():
         resolve_scenario(CONFIG, "e2_right", 99)
 
 
+def test_a_scenario_carries_its_resolved_controller_and_perturbation():
+    """The controller with the profile and the scenario's overrides (its tank completing the section's), the
+    perturbation with the schema's default offset: what the rollout runs, resolved once."""
+    from vicdmp.config import Controller, controller
+
+    tank = resolve_scenario(CONFIG, "push_reach_learned_tank", 1)
+    assert isinstance(tank.controller, Controller)
+    assert tank.controller.tank == {**CONFIG["controller"]["tank"], "enabled": True}
+    assert tank.controller == controller(CONFIG, {"tank": {"enabled": True}})
+    damp = resolve_scenario(CONFIG, "damp_inertia_glass", 0).controller
+    assert damp.damping == "inertia" and damp.orientation_error == CONFIG["controller"]["profiles"]["franka"]["orientation_error"]
+    assert resolve_scenario(CONFIG, "e2_left", 0).controller == controller(CONFIG)
+    cfg = copy.deepcopy(CONFIG)
+    del cfg["experiments"]["scenarios"]["arm_reach_learned"]["perturbation"]["offset"]
+    pert = resolve_scenario(check_config(cfg), "arm_reach_learned", 0).perturbation
+    assert np.array_equal(pert["offset"], np.zeros(3))
+    assert np.array_equal(resolve_scenario(CONFIG, "arm_reach_learned", 0).perturbation["offset"], [0.0, 0.0, 0.2])
+
+
 def test_k_bounds_from_config():
     lo, hi = k_bounds_from_config(CONFIG["experiments"])
     assert lo.shape == hi.shape == (6,) and np.all(lo < hi)

@@ -10,6 +10,7 @@ import yaml
 
 from conftest import config_copy
 
+from vicdmp.config import controller
 from vicdmp.errors import InputError
 from vicdmp.demos.generate import nominal_goal
 from vicdmp.sim.pour import mouth_for_landing
@@ -124,7 +125,7 @@ def test_steps_without_warnings_holding_a_pose(model, kin):
         "Omega": np.zeros((n, 3)),
         "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1)),
     }
-    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q)
+    log, status, info = run_episode(model, kin, ref, controller(CONFIG), q)
     assert status == "ok" and info["n_warnings"] == 0 and len(log) == n
     assert np.all(np.isfinite(log[["p_x", "p_y", "p_z", "tau0", "tau6"]].to_numpy()))
 

@@ -15,7 +15,8 @@ import yaml
 from conftest import config_copy
 
 from vicdmp import cli
-from vicdmp.sim.control import pose_error, resolve_controller
+from vicdmp.config import controller
+from vicdmp.sim.control import pose_error
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
@@ -89,15 +90,15 @@ def test_joint_at_rest_under_a_torque_below_its_dry_friction_stays_put():
 
 # ---------------------------------------------------------------------- franka profile
 def test_franka_profile_is_the_default_and_scenario_keys_override_it():
-    ctrl = resolve_controller(CONFIG["controller"])
+    ctrl = controller(CONFIG).as_dict()
     assert CONFIG["controller"]["profile"] == "franka"
     assert ctrl["damping"] == "2sqrtk" and ctrl["orientation_error"] == "quatvec"
     assert ctrl["damped_velocity"] == "absolute" and ctrl["torque_rate_limit"] == 1000.0
     assert ctrl["nullspace_projector"] == "kinematic"
-    over = resolve_controller({**CONFIG["controller"], "damping": "inertia"})
+    over = controller(CONFIG, {"damping": "inertia"}).as_dict()
     assert over["damping"] == "inertia" and over["orientation_error"] == "quatvec"
     with pytest.raises(ValueError, match="controller.profile"):
-        resolve_controller({**CONFIG["controller"], "profile": "nope"})
+        controller(CONFIG, {"profile": "nope"})
 
 
 def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
@@ -112,12 +113,12 @@ def test_torque_rate_limit_bounds_the_change_of_the_commanded_torque():
     ref = {"t": np.arange(n) * DT, "P": P, "V": np.zeros((n, 3)),
            "Q": np.tile(q0, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([2000.0] * 3 + [50.0] * 3, (n, 1))}
     cols = [f"tau{j}" for j in range(7)]
-    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q_init)
+    log, status, info = run_episode(model, kin, ref, controller(CONFIG), q_init)
     rate = np.abs(np.diff(log[cols].to_numpy(), axis=0)).max()
     assert status == "ok" and info["n_rate_limited"] > 0
     assert rate <= 1000.0 * DT + 1e-9  # 1 N·m per ms
     # without the limit the 3 cm step at 2000 N/m asks for a jump of several N·m
-    log2, _, info2 = run_episode(model, kin, ref, {**CONFIG["controller"], "torque_rate_limit": None}, q_init)
+    log2, _, info2 = run_episode(model, kin, ref, {**controller(CONFIG).as_dict(), "torque_rate_limit": None}, q_init)
     assert info2["n_rate_limited"] == 0
     assert np.abs(np.diff(log2[cols].to_numpy(), axis=0)).max() > 5 * 1000.0 * DT
 
@@ -136,8 +137,8 @@ def test_kinematic_null_space_projector_of_the_franka_profile():
     ref = {"t": np.arange(n) * DT, "P": np.tile(p_act, (n, 1)), "V": np.zeros((n, 3)),
            "Q": np.tile(quat_from_matrix(R), (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0] * 3 + [20.0] * 3, (n, 1))}
     ns = {**CONFIG["controller"]["nullspace"], "posture": (q_init + 0.2).tolist(), "limit_stiffness": 0.0}
-    ctrl = {**CONFIG["controller"], "nullspace": ns}
-    assert resolve_controller(ctrl)["nullspace_projector"] == "kinematic"
+    ctrl = {**controller(CONFIG).as_dict(), "nullspace": ns}
+    assert ctrl["nullspace_projector"] == "kinematic"
     tau = {}
     for proj in ("kinematic", "dynamic"):
         log, status, _ = run_episode(model, kin, ref, {**ctrl, "nullspace_projector": proj}, q_init)

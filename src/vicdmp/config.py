@@ -20,6 +20,7 @@ path, what was expected and what came; all the errors found are reported at once
 from __future__ import annotations
 
 import copy
+import dataclasses
 import difflib
 import functools
 from pathlib import Path
@@ -30,7 +31,8 @@ import yaml
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_yaml
 
-__all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios", "scenario"]
+__all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios", "scenario",
+           "Controller", "controller"]
 
 #: The workflow's config schema (the package is installed editable from the repository).
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
@@ -206,6 +208,20 @@ def _reference_errors(cfg: Mapping) -> Iterator[str]:
             yield from _named(f"experiments.selected[{i}]", name, scenarios, "scenario")
 
 
+def _controller_errors(cfg: Mapping) -> Iterator[str]:
+    """A controller (the section's, or a scenario's with its overrides) that lacks a setting its profile did not fill."""
+    missing = _missing_settings(_controller_settings(cfg, {}))
+    if missing:
+        yield (f"controller: missing {missing}; expected them in controller or in its profile "
+               f"(controller.profiles.{cfg['controller'].get('profile')})")
+        return
+    for name in cfg["experiments"]["scenarios"]:
+        missing = _missing_settings(_controller_settings(cfg, scenario(cfg, name)["controller"]))
+        if missing:
+            yield (f"experiments.scenarios.{name}.controller: missing {missing} with its profile; expected them "
+                   "in the scenario's controller, in controller or in the profile")
+
+
 def _cup_base_errors(cfg: Mapping) -> Iterator[str]:
     """A cup whose footprint overlaps the robot base (vicdmp.sim.scene.cups_on_base)."""
     from vicdmp.sim.scene import cups_on_base
@@ -242,7 +258,7 @@ def check(cfg: Mapping, source: str = "config") -> dict:
         _fill(out, schema())
         problems = [*_bounds_errors(out), *_reference_errors(out)]
     if not problems:
-        problems = list(_cup_base_errors(out))
+        problems = [*_controller_errors(out), *_cup_base_errors(out)]
     if problems:
         shown = problems[:_MAX_ERRORS]
         more = f"\n  ... and {len(problems) - len(shown)} more" if len(problems) > len(shown) else ""
@@ -282,3 +298,72 @@ def scenario(cfg: Mapping, name: str) -> dict:
     if "stiffness_scaling" not in out:
         out["stiffness_scaling"] = "none" if out["goal_scaling"] == "none" else "goal"
     return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """The variable impedance controller's settings for a rollout, resolved by :func:`controller`.
+
+    The fields are the keys of config ``controller`` less ``profile`` and
+    ``profiles`` (tests/test_config.py holds them to the schema); units and
+    meanings in config.yaml. ``nullspace.posture`` is optional (absent: the
+    initial configuration); ``tank`` has ``initial``, ``max`` and ``min`` when enabled.
+    """
+
+    damping: str
+    zeta: float
+    orientation_error: str
+    damped_velocity: str
+    torque_rate_limit: float | None
+    nullspace_projector: str
+    nullspace: Mapping
+    divergence: Mapping
+    dynamics_update_every: int
+    tank: Mapping
+
+    def as_dict(self) -> dict:
+        """The settings as a plain mapping (for an outcome's JSON)."""
+        return dataclasses.asdict(self)
+
+
+def _controller_settings(cfg: Mapping, overrides: Mapping) -> dict:
+    """Config ``controller`` under ``overrides`` (a scenario's), its ``tank`` completed by theirs, and the
+    named profile's keys where neither sets one."""
+    section = cfg["controller"]
+    merged = {**section, **overrides}
+    if "tank" in overrides:
+        merged["tank"] = {**section["tank"], **overrides["tank"]}
+    name = merged.pop("profile", None)
+    profiles = merged.pop("profiles", {})
+    if name is None:
+        return merged
+    if name not in profiles:
+        raise InputError(f"controller.profile: {name!r} is not in controller.profiles (have {sorted(profiles)})")
+    return {**profiles[name], **merged}
+
+
+def _missing_settings(settings: Mapping) -> list[str]:
+    return [f.name for f in dataclasses.fields(Controller) if f.name not in settings]
+
+
+def controller(cfg: Mapping, overrides: Mapping | None = None) -> Controller:
+    """The controller settings of a checked config, resolved once for a rollout.
+
+    Parameters
+    ----------
+    cfg : mapping
+        A checked config (:func:`check`); its ``controller`` section is read.
+    overrides : mapping, optional
+        A scenario's ``controller`` block: its keys win over the section's, its
+        ``tank`` keys complete the section's ``tank``, its ``profile`` replaces the
+        section's.
+
+    The named profile (``controller.profiles.<profile>``) supplies every
+    setting that neither the section nor the overrides give; the result has
+    every field of :class:`Controller` (:func:`check` has made sure of that).
+    """
+    settings = _controller_settings(cfg, dict(overrides or {}))
+    missing = _missing_settings(settings)
+    if missing:
+        raise InputError(f"controller: missing {missing}; expected them in controller, its profile or the scenario")
+    return Controller(**{f.name: settings[f.name] for f in dataclasses.fields(Controller)})

@@ -72,7 +72,7 @@ definitions:
       speed: {$ref: "#/definitions/positive"}
       time: {type: number, minimum: 0}
       travel: {$ref: "#/definitions/positive"}
-      offset: {$ref: "#/definitions/vec3"}
+      offset: {$ref: "#/definitions/vec3", default: [0.0, 0.0, 0.0]}   # m, kind body: the sweep passes the reference TCP + offset
     required: [kind, name, direction]
     allOf:
       - if: {properties: {kind: {const: force}}}

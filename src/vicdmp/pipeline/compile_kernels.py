@@ -33,6 +33,7 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
     import numba
 
     from vicdmp import _kernels
+    from vicdmp.config import controller
     from vicdmp.sim.kinematics import PandaKinematics
     from vicdmp.sim.rollout import run_episode
     from vicdmp.sim.scene import build_model
@@ -45,7 +46,7 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
     n = 20
     ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
            "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
-    run_episode(model, kin, ref, config["controller"], q)
+    run_episode(model, kin, ref, controller(config), q)
     unit = np.array([1.0, 0.0, 0.0, 0.0])
     _kernels.quat_dmp_integrate(unit, unit.copy(), np.zeros(3), np.zeros((3, 3)), np.full(2, 1e-3),
                                 25.0, 5.0, 1.0, 1e-12, np.empty((3, 4)), np.empty((3, 3)), np.empty((3, 3)))

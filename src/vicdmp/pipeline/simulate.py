@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vicdmp.columns import LOG_UNITS
-from vicdmp.sim.control import resolve_controller
+from vicdmp.config import Controller
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
@@ -92,7 +92,7 @@ def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
             )
 
 
-def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dict:
+def stability_check(reference: Mapping, controller: Controller, kin, q_init) -> dict:
     """The Kronander–Billard condition along the commanded stiffness and the damping its rule gives.
 
     The constant mass per direction is the diagonal of the Cartesian inertia
@@ -103,7 +103,7 @@ def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dic
     lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
     mass = np.diag(lam).copy()
     K = np.asarray(reference["K"], dtype=float)
-    D = damping_profile(K, controller["damping"], float(controller["zeta"]), mass)
+    D = damping_profile(K, controller.damping, float(controller.zeta), mass)
     r = kronander_billard(np.asarray(reference["t"], float), K, D, mass)
     return {"ok": r["ok"], "n_violations": int(r["n_violations"].sum()),
             "margin_min": float(np.min(r["margin"])), "alpha_lo": r["alpha_lo"].tolist(),
@@ -230,9 +230,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         "orientation": sc.orientation_noise,
         "seed": sc.seed,
     }
-    controller = resolve_controller({**config["controller"], **sc.controller})
-    if "tank" in sc.controller:  # a scenario's tank settings complete the config's
-        controller["tank"] = {**config["controller"]["tank"], **sc.controller["tank"]}
+    controller = sc.controller
     dt = float(model.opt.timestep)
     n_steps = len(reference["t"]) + int(round(hold / dt))
     perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
@@ -254,11 +252,11 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         cups=sc.cups,
         q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness_mode,
-        damping_rule=controller["damping"],
+        damping_rule=controller.damping,
         **episode_summary(status, info),
         reference=made,
         **provenance,
-        tank={"enabled": bool(controller["tank"]["enabled"]),
+        tank={"enabled": bool(controller.tank["enabled"]),
               "n_refused": int(info["n_tank_refused"]), "final_j": float(info["tank_final_j"])},
         kronander_billard=stability_check(reference, controller, kin, q_init),
         perturbation=None if pert is None else {

@@ -33,7 +33,6 @@ __all__ = [
     "vic_torque",
     "DAMPED_VELOCITIES",
     "NULLSPACE_PROJECTORS",
-    "resolve_controller",
 ]
 
 ORIENTATION_ERRORS = enum("orientation_error")
@@ -45,23 +44,6 @@ DAMPED_VELOCITIES = enum("damped_velocity")
 #: consistent, Khatib 1987), ``kinematic`` I − Jᵀ (J Jᵀ)⁻¹ J (Franka's example).
 NULLSPACE_PROJECTORS = enum("nullspace_projector")
 
-
-def resolve_controller(cfg) -> dict:
-    """The controller settings of config ``controller`` with its named profile applied.
-
-    ``profile`` names an entry of ``profiles`` (a set of conventions, e.g.
-    ``franka``: Franka's Cartesian impedance example); its keys are the
-    defaults, and every other key of ``cfg`` (e.g. a scenario's ``damping``
-    override) takes precedence. Without ``profile`` the mapping is used as it is.
-    """
-    cfg = dict(cfg)
-    name = cfg.pop("profile", None)
-    profiles = cfg.pop("profiles", None) or {}
-    if name is None:
-        return cfg
-    if name not in profiles:
-        raise ValueError(f"controller.profile: {name!r} is not in controller.profiles (have {sorted(profiles)})")
-    return {**profiles[name], **cfg}
 
 #: Below this rotation angle (rad) the factors θ/sin θ and 1/(2cos(θ/2)) use
 #: their series; the first neglected term is O(θ⁴) ≈ 1e-24.

@@ -59,7 +59,7 @@ def check_perturbation(cfg: Mapping, where: str) -> dict:
     if kind not in PERTURBATION_KINDS:
         raise InputError(f"{where}.kind: expected one of {PERTURBATION_KINDS}, got {kind!r}")
     need = {"force": ("name", "at", "magnitude", "direction", "start", "duration"),
-            "body": ("name", "radius", "length", "axis", "direction", "speed", "time", "travel")}[kind]
+            "body": ("name", "radius", "length", "axis", "direction", "speed", "time", "travel", "offset")}[kind]
     missing = [k for k in need if k not in cfg]
     if missing:
         raise InputError(f"{where}: missing {missing} for kind {kind!r}")
@@ -75,9 +75,9 @@ def check_perturbation(cfg: Mapping, where: str) -> dict:
                              f"{cfg['magnitude']!r}, {cfg['start']!r}")
     else:
         out["axis"] = _unit(cfg["axis"], f"{where}.axis")
-        out["offset"] = np.asarray(cfg.get("offset", [0.0, 0.0, 0.0]), dtype=float)
+        out["offset"] = np.asarray(cfg["offset"], dtype=float)  # the schema's default [0, 0, 0] filled by vicdmp.config.scenario
         if out["offset"].shape != (3,):
-            raise InputError(f"{where}.offset: expected 3 values (m), got {cfg.get('offset')!r}")
+            raise InputError(f"{where}.offset: expected 3 values (m), got {cfg['offset']!r}")
     return out
 
 

@@ -323,10 +323,10 @@ def replay(
     hold : float
         Seconds to hold the last sample after the reference ends.
     variation : vicdmp.sim.scenario.Scenario, optional
-        A resolved scenario trial: its bottle, cup, controller overrides, initial
+        A resolved scenario trial: its bottle, cup, resolved controller, initial
         joint offset and measurement noise are used (the workflow's rollout of it).
     """
-    from vicdmp.sim.control import resolve_controller
+    from vicdmp.config import controller as resolved_controller
     from vicdmp.fileio import atomic_path, write_table
     from vicdmp.sim.kinematics import PandaKinematics
     from vicdmp.report.criterion import pour_outcome
@@ -342,12 +342,12 @@ def replay(
             raise InputError(f"--bottle: {bottle!r} is not in scene.bottles (have {sorted(scene['bottles'])})")
         bottle_cfg = scene["bottles"][bottle]
         cup = cup or exp["reference_cup"]
-        offset, noise, ctrl_over = np.zeros(7), None, {}
+        offset, noise, controller = np.zeros(7), None, resolved_controller(config)
     else:
         bottle_cfg, bottle, cup = variation.bottle, variation.bottle_name, cup or variation.cup
         offset = variation.q_init_offset
         noise = {"position": variation.position_noise, "orientation": variation.orientation_noise, "seed": variation.seed}
-        ctrl_over = variation.controller
+        controller = variation.controller
     if cup not in scene["cups"]:
         raise InputError(f"--cup: {cup!r} is not in scene.cups (have {sorted(scene['cups'])})")
     model = build_model(config["robot"], scene, bottle_cfg)
@@ -358,7 +358,6 @@ def replay(
     q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
     q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + offset, kin.lower + 1e-3, kin.upper - 1e-3)
-    controller = resolve_controller({**config["controller"], **ctrl_over})
     log_df, status, info = run_episode(model, kin, reference, controller, q_init, extra_hold_s=hold,
                                        progress=progress, measurement_noise=noise)
     parcels = pour_parcels(log_df, scene, bottle_cfg, cup)  # once: for the outcome and the recording
@@ -369,8 +368,8 @@ def replay(
         bottle=bottle,
         cup=cup,
         bottle_mass=bottle_cfg["mass"],
-        damping_rule=controller["damping"],
-        controller=controller,
+        damping_rule=controller.damping,
+        controller=controller.as_dict(),
         **episode_summary(status, info),
     )
     out_dir = Path(out_dir)

@@ -45,6 +45,7 @@ column                                 meaning
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import sys
@@ -63,8 +64,8 @@ from vicdmp.sim.control import (
     DAMPING_RULES,
     NULLSPACE_PROJECTORS,
     ORIENTATION_ERRORS,
-    resolve_controller,
 )
+from vicdmp.config import Controller
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
 from vicdmp.sim.scene import arm_indices, scene_ids
@@ -185,28 +186,26 @@ def time_bare_steps(model: mujoco.MjModel, n: int = 5000, q=None) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def _controller_settings(cfg: Mapping) -> dict:
-    cfg = resolve_controller(cfg)
-
-    def get(key, default=None):
-        if key in cfg:
-            return cfg[key]
-        if default is None:
-            raise ValueError(f"controller.{key}: missing from the configuration")
-        return default
-
-    rule = get("damping")
+def _controller_settings(cfg: Controller | Mapping) -> dict:
+    """The kernel's view of resolved controller settings (a mapping must have exactly :class:`Controller`'s keys)."""
+    if not isinstance(cfg, Controller):
+        names = [f.name for f in dataclasses.fields(Controller)]
+        if sorted(cfg) != sorted(names):
+            raise InputError(f"controller: expected the resolved settings {names} (vicdmp.config.controller), "
+                             f"missing {sorted(set(names) - set(cfg))}, unknown {sorted(set(cfg) - set(names))}")
+        cfg = Controller(**cfg)
+    rule = cfg.damping
     if rule not in DAMPING_RULES:
         raise ValueError(f"controller.damping: expected one of {DAMPING_RULES}, got {rule!r}")
-    mode = get("orientation_error", "rotvec")
+    mode = cfg.orientation_error
     if mode not in ORIENTATION_ERRORS:
         raise ValueError(f"controller.orientation_error: expected one of {ORIENTATION_ERRORS}, got {mode!r}")
-    ns = get("nullspace")
-    dv = get("divergence")
-    every = int(get("dynamics_update_every"))
+    ns = cfg.nullspace
+    dv = cfg.divergence
+    every = int(cfg.dynamics_update_every)
     if every < 1:
         raise ValueError(f"controller.dynamics_update_every: expected an integer >= 1, got {every}")
-    tank = get("tank")
+    tank = cfg.tank
     if tank["enabled"]:
         missing = [k for k in ("initial", "max", "min") if k not in tank]
         if missing:
@@ -217,14 +216,13 @@ def _controller_settings(cfg: Mapping) -> dict:
                              f"min {level[2]}, initial {level[0]}, max {level[1]}")
     else:
         level = None
-    rate = cfg.get("torque_rate_limit")
-    rate = 0.0 if rate is None else float(rate)
+    rate = 0.0 if cfg.torque_rate_limit is None else float(cfg.torque_rate_limit)
     if not rate >= 0:
         raise ValueError(f"controller.torque_rate_limit: expected a value >= 0 N·m/s or null, got {rate}")
-    projector = cfg.get("nullspace_projector", "dynamic")
+    projector = cfg.nullspace_projector
     if projector not in NULLSPACE_PROJECTORS:
         raise ValueError(f"controller.nullspace_projector: expected one of {NULLSPACE_PROJECTORS}, got {projector!r}")
-    damped = cfg.get("damped_velocity", "error")
+    damped = cfg.damped_velocity
     if damped not in DAMPED_VELOCITIES:
         raise ValueError(f"controller.damped_velocity: expected one of {DAMPED_VELOCITIES}, got {damped!r}")
     return {
@@ -233,13 +231,13 @@ def _controller_settings(cfg: Mapping) -> dict:
         "damped": damped,
         "kinematic_null": projector == "kinematic",
         "rule": rule,
-        "zeta": float(get("zeta")),
+        "zeta": float(cfg.zeta),
         "mode": mode,
         "k_null": float(ns["stiffness"]),
         "d_null": float(ns["damping"]),
         "limit_margin": float(ns["limit_margin"]),
         "limit_stiffness": float(ns["limit_stiffness"]),
-        "posture": ns.get("posture"),
+        "posture": ns["posture"] if "posture" in ns else None,  # optional: absent holds the initial configuration
         "max_p": float(dv["max_position_error"]),
         "max_o": float(dv["max_orientation_error"]),
         "every": every,
@@ -251,7 +249,7 @@ def run_episode(
     model: mujoco.MjModel,
     kin,
     reference: Mapping,
-    controller_cfg: Mapping,
+    controller_cfg: Controller | Mapping,
     q_init,
     extra_hold_s: float = 0.0,
     progress: bool = False,
@@ -272,14 +270,13 @@ def run_episode(
         ``t`` (n,) s at the control rate, ``P`` (n, 3) m, ``V`` (n, 3) m/s,
         ``Q`` (n, 4) (w, x, y, z), ``Omega`` (n, 3) rad/s (base axes),
         ``K`` (n, 6) stiffness (N/m ×3, N·m/rad ×3).
-    controller_cfg : mapping
-        config.yaml ``controller`` (a ``profile`` of its ``profiles`` applied first,
-        :func:`vicdmp.sim.control.resolve_controller`): damping, zeta, orientation_error,
-        damped_velocity (``error`` default | ``absolute``), torque_rate_limit (N·m/s, null: off),
-        nullspace_projector (``dynamic`` default | ``kinematic``),
-        nullspace {stiffness, damping, posture (optional, default q_init)},
-        divergence {max_position_error, max_orientation_error},
-        dynamics_update_every (optional, default 1).
+    controller_cfg : vicdmp.config.Controller or mapping
+        The resolved controller settings (:func:`vicdmp.config.controller`: config.yaml
+        ``controller`` with its profile and a scenario's overrides applied), or a
+        mapping with exactly its keys: damping, zeta, orientation_error, damped_velocity,
+        torque_rate_limit (N·m/s, null: off), nullspace_projector,
+        nullspace {stiffness, damping, limit_margin, limit_stiffness, posture (optional, absent: q_init)},
+        divergence {max_position_error, max_orientation_error}, dynamics_update_every, tank.
     q_init : array_like, shape (7,)
         Initial arm configuration (at rest), e.g. ``kin.ik(P[0], Q[0], q_home)``.
     extra_hold_s : float

@@ -46,11 +46,10 @@ import copy
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from vicdmp.config import enum, scenario as scenario_settings
+from vicdmp.config import Controller, controller as resolved_controller, enum, scenario as scenario_settings
 from vicdmp.errors import InputError
 from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
@@ -95,7 +94,7 @@ class Scenario:
     position_noise: float  # m
     orientation_noise: float  # rad
     seed: int
-    controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
+    controller: Controller  # config ``controller`` with its profile and this scenario's overrides applied
     cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
     base: str | None = None  # the unperturbed scenario whose trials this one repeats
     perturbation: dict | None = None  # resolved by vicdmp.sim.perturbation.check_perturbation
@@ -109,12 +108,6 @@ class Scenario:
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
     """Generator for one trial, seeded by (config seed, CRC-32 of the scenario name, trial)."""
     return np.random.default_rng([int(seed), zlib.crc32(scenario.encode()), int(trial)])
-
-
-def _require(mapping: Mapping, key: str, where: str) -> Any:
-    if key not in mapping:
-        raise ValueError(f"{where}.{key}: missing (expected it in config.yaml)")
-    return mapping[key]
 
 
 def _uniform(rng: np.random.Generator, half_width: float, size=None):
@@ -166,23 +159,27 @@ def trial_scene(scene_cfg: Mapping, sc: "Scenario") -> dict:
 
 
 def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
-    """Look up ``experiments.scenarios.<name>`` and draw the trial's variations.
+    """Scenario ``name`` of a checked config (:func:`vicdmp.config.check`) with the variations of ``trial`` drawn.
+
+    Its settings come resolved from the config boundary: :func:`vicdmp.config.scenario`
+    (the base's keys under its own, the schema's defaults, the stiffness scaling) and
+    :func:`vicdmp.config.controller` (the controller with its profile and the scenario's
+    overrides); the cups, bottles, bases, enums and ranges are the schema's and the
+    boundary's to check. What remains here is what a schema cannot state:
+
+    - ``trial`` lies in ``[0, experiments.trials)`` (an argument, not a config value);
+    - a perturbation's ``direction`` and ``axis`` are nonzero vectors (normalised by
+      :func:`vicdmp.sim.perturbation.check_perturbation`).
 
     Raises
     ------
-    ValueError
-        Naming the config key when the scenario is unknown or the trial is out
-        of range. ``config`` is a checked one (:func:`vicdmp.config.check`: its
-        cups, bottles, bases and enums are valid).
+    InputError
+        Naming the config key (an unknown ``name`` too).
     """
-    exp = _require(config, "experiments", "config")
-    scenarios = _require(exp, "scenarios", "experiments")
-    if name not in scenarios:
-        raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
+    exp = config["experiments"]
     where = f"experiments.scenarios.{name}"
-    # names, enums and bases are checked by the config boundary (vicdmp.config.check)
-    base = scenarios[name]["base"] if "base" in scenarios[name] else None
     sc = scenario_settings(config, name)  # the base's keys under its own, the schema's defaults
+    base = sc["base"] if "base" in sc else None
     perturbation = None
     if "perturbation" in sc:
         from vicdmp.sim.perturbation import check_perturbation
@@ -190,7 +187,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
     n_trials = int(exp["trials"])
     if not 0 <= int(trial) < n_trials:
-        raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
+        raise InputError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
     cups, bottles = config["scene"]["cups"], config["scene"]["bottles"]
     cup, bottle_name, stiff = sc["cup"], sc["bottle"], dict(sc["stiffness"])
     goal, goal_scaling, stiffness_scaling = sc["goal"], sc["goal_scaling"], sc["stiffness_scaling"]
@@ -211,7 +208,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         position_noise=float(variation["position_noise"]),
         orientation_noise=float(variation["orientation_noise"]),
         seed=draws["seed"],
-        controller=dict(sc["controller"]),
+        controller=resolved_controller(config, sc["controller"]),
         cups=draws["cups"],
         base=base,
         perturbation=perturbation,
