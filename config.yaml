@@ -114,7 +114,12 @@ controller:
 scene:
   gravity: 9.81                # m/s², magnitude of gravity (-z) for the MuJoCo scene, the liquid and the payload stiffness (MuJoCo's default)
   table: {height: 0.397, size: [0.5, 0.9, 0.04], position: [0.75, 0.32]}  # m: top height, full extents, centre x, y (a table in front of the robot; the cups' rims 0.07 m below the mouth at the authors' TCP goals)
-  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: false}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring; free: true puts the cups on free joints, standing on the table (a bottle pushed into one shoves or tips it, as a real glass, instead of meeting an immovable wall: with static cups a forearm pushing the bottle against one can squeeze the arm into a joint limit), but their standing contacts send every step of the compiled loop back to Python (about 12x the CPU of a rollout); false: static, the default
+  cup: {radius: 0.04, height: 0.10, wall: 0.003, mass: 0.2, n_walls: 16, free: true, sleep_tolerance: 1.0e-3}  # m, m, m, kg (a 0.3 l drinking glass); wall boxes in the ring
+  # free: true puts the cups on free joints, standing on the table: a bottle or arm pushed into one shoves or tips it, as a
+  # real glass (a static cup is an immovable wall: a forearm pushing the bottle against it can squeeze the arm into a joint
+  # limit); false: static (fused into the world). sleep_tolerance: m/s, a free cup whose velocities stay below it for 10
+  # steps sleeps (MuJoCo's sleeping islands: out of the pipeline with its table contacts, woken by any touch), so a resting
+  # free cup costs about what a static one does (README, The scene); null: never sleeps (its table contacts every step)
   cups:                         # m, base centre in the robot base frame: where the real pours' liquid landed (benchmarks/real_pours.py, the pour model below on the recorded poses; tests/test_scene.py)
     left: [0.613, 0.519, 0.397]    # the demonstrations' mean pour moved to the authors' E2 goal (0.706, 0.374, 0.585) less the E1 execution's lag at rest
     middle: [0.748, 0.286, 0.397]   # mean landing of the kinesthetic demonstrations (mean goal (0.769, 0.132, 0.577))

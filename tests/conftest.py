@@ -48,3 +48,21 @@ def skill_path(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("skill") / "skill.npz"
     fit_short_skill().save(path, {"made_by": "test"})
     return path
+
+
+def sweep_into_cup(kin, cup_xy):
+    """(reference, start configuration) of a minimum-jerk slide of the TCP, 22 cm along +y in 1 s (then
+    0.5 s at rest), the bottle held level 7.3 cm above the table, through a cup standing at ``cup_xy``."""
+    q_flat = np.array([0.0, 1.0, 0.0, 0.0])  # TCP z down, the bottle axis (x_ee) along +x
+    pa = np.array([cup_xy[0] - 0.04, cup_xy[1] - 0.12, CONFIG["scene"]["table"]["height"] + 0.073])
+    n, T = 1500, 1.0
+    t = np.arange(n) * CONFIG["robot"]["timestep"]
+    s = np.clip(t / T, 0.0, 1.0)
+    ds = (30 * s**2 - 60 * s**3 + 30 * s**4) / T
+    s = 10 * s**3 - 15 * s**4 + 6 * s**5
+    delta = np.array([0.0, 0.22, 0.0])
+    ref = {"t": t, "P": pa + s[:, None] * delta, "V": ds[:, None] * delta, "Q": np.tile(q_flat, (n, 1)),
+           "Omega": np.zeros((n, 3)), "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
+    q_up = kin.ik([0.43, 0.0, 0.78], [0.0, 0.7071067811865476, 0.0, 0.7071067811865476],
+                  np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]))  # the ready pose
+    return ref, kin.ik(pa, q_flat, q_up)

@@ -270,8 +270,8 @@ def _moving(n, k=(550.0, 550, 550, 200, 200, 200)):
     return ref
 
 
-def _assert_logs_equal(log, log_ref):
-    """Every column equal to 1e-12 of its scale (NaN where the reference has NaN)."""
+def _assert_logs_equal(log, log_ref, tol=1e-12):
+    """Every column equal to ``tol`` of its scale (NaN where the reference has NaN)."""
     assert list(log.columns) == list(log_ref.columns) and len(log) == len(log_ref)
     a, b = log.to_numpy(float), log_ref.to_numpy(float)
     nan = np.isnan(b)
@@ -279,7 +279,7 @@ def _assert_logs_equal(log, log_ref):
     a, b = np.where(nan, 0.0, a), np.where(nan, 0.0, b)
     err = np.max(np.abs(a - b), axis=0) / np.maximum(1.0, np.max(np.abs(b), axis=0))
     worst = int(np.argmax(err))
-    assert err[worst] < 1e-12, f"column {log.columns[worst]}: relative difference {err[worst]:.2e}"
+    assert err[worst] < tol, f"column {log.columns[worst]}: relative difference {err[worst]:.2e}"
 
 
 @pytest.mark.parametrize(
@@ -460,3 +460,23 @@ def test_without_native_access_the_episode_steps_through_the_bindings(kin, q_sta
     assert "not reachable from compiled code" in caplog.text
     assert status == status_py == "ok" and log["f_table"].max() > 1.0
     _assert_logs_equal(log_py, log)
+
+
+def test_compiled_loop_equals_the_per_step_and_plain_loops_with_free_cups(kin, q_start):
+    """Free cups (asleep on the table, woken and shoved by the bottle): the compiled loop gives the per-step
+    loop's log bit for bit and the plain reference loop's to 1e-10 (the impact on a free body amplifies
+    the 1e-15 differences of numpy's arithmetic; the contact into the static table above stays within 1e-12)."""
+    from conftest import sweep_into_cup
+
+    cup = [0.64, 0.10, SCENE["table"]["height"]]
+    scene = {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 1.0e-3}, "cups": {"middle": cup}}
+    model = build_model(ROBOT, scene, PLASTIC)
+    ref, q0 = sweep_into_cup(kin, cup)
+    log, status, info = run_episode(model, kin, ref, CTRL, q0)
+    log_py, status_py, info_py = run_episode(model, kin, ref, CTRL, q0, callback=lambda i, t, d: False)
+    assert status == status_py == "ok" and log["f_cup"].max() > 1.0
+    pd.testing.assert_frame_equal(log, log_py, check_exact=True)
+    assert info["n_saturated"] == info_py["n_saturated"] and info["warnings"] == info_py["warnings"]
+    log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q0)
+    assert status_ref == "ok"
+    _assert_logs_equal(log, log_ref, tol=1e-10)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import config_copy
+from conftest import config_copy, sweep_into_cup
 
 from vicdmp.errors import InputError
 from vicdmp.demos.generate import nominal_goal
@@ -217,3 +217,58 @@ def test_cups_stand_where_the_real_pours_landed():
     r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
     dist = np.linalg.norm(landings - np.asarray(SCENE["cups"]["middle"][:2]), axis=1)
     assert np.sum(dist < r_open) >= 7 and dist.max() < r_open + 0.005
+
+
+def _free_cup_scene(cups):
+    return {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 1.0e-3}, "cups": cups}
+
+
+def test_a_bad_sleep_tolerance_is_a_config_error():
+    with pytest.raises(InputError, match="scene.cup.sleep_tolerance"):
+        build_model(ROBOT, _free_cup_scene(SCENE["cups"]) | {"cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 0.0}})
+    never = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": None}})
+    assert not never.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+
+
+def test_a_resting_free_cup_stays_put_and_falls_asleep(kin):
+    """Free cups settle on the table (< 1 mm), then sleep: their table contacts leave the pipeline."""
+    m = build_model(ROBOT, _free_cup_scene(SCENE["cups"]), PLASTIC)
+    assert m.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    data = mujoco.MjData(m)
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    n = 1500
+    ref = {"t": np.arange(n) * m.opt.timestep, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
+           "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
+    contacts = []
+    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q, data=data,
+                                 callback=lambda i, t, d: contacts.append(d.ncon) and False)
+    assert status == "ok" and contacts[0] > 0 and contacts[-1] == 0  # standing contacts at first, none asleep
+    cups = [m.body(f"cup_{c}").id for c in SCENE["cups"]]
+    np.testing.assert_allclose(data.xpos[cups], np.array(list(SCENE["cups"].values())), atol=1e-3)
+    assert np.all(data.tree_asleep[m.body_treeid[cups]] >= 0)  # asleep
+    assert np.all(data.tree_asleep[m.body_treeid[m.body("panda_link7").id]] < 0)  # the actuated arm never sleeps
+
+
+def test_a_bottle_pushed_into_a_free_cup_shoves_it(kin):
+    """The sleeping cup wakes when the bottle touches it and is shoved along; a static cup is a wall."""
+    cup = [0.64, 0.10, SCENE["table"]["height"]]
+    ref, q0 = sweep_into_cup(kin, cup)
+    m = build_model(ROBOT, _free_cup_scene({"middle": cup}), PLASTIC)
+    data = mujoco.MjData(m)
+    tree = m.body_treeid[m.body("cup_middle").id]
+    table = scene_ids(m)["table_geom"]
+    asleep, touched = [], []
+
+    def watch(i, t, d):
+        asleep.append(d.tree_asleep[tree] >= 0)
+        touched.append(any(table not in (c.geom1, c.geom2) for c in d.contact[: d.ncon]))  # the robot at the cup
+
+    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q0, data=data, callback=watch)
+    touch = touched.index(True)
+    assert status == "ok" and all(asleep[100:touch]) and not asleep[touch]  # asleep until the robot came
+    assert log["f_cup"].max() > 1.0  # then the bottle pushed it
+    moved = data.xpos[m.body("cup_middle").id] - cup
+    assert moved[1] > 0.03 and log["f_cup"].max() < 100.0
+    static = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}, "cups": {"middle": cup}}, PLASTIC)
+    log_s, status_s, _ = run_episode(static, kin, ref, CONFIG["controller"], q0)
+    assert log_s["f_cup"].max() > 3 * log["f_cup"].max()

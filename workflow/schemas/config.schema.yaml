@@ -247,6 +247,7 @@ properties:
           mass: {$ref: "#/definitions/positive"}
           n_walls: {type: integer, minimum: 6, default: 16}
           free: {type: boolean, default: false}
+          sleep_tolerance: {type: [number, "null"], exclusiveMinimum: 0, default: 1.0e-3}
         required: [radius, height, wall, mass]
         additionalProperties: false
       cups:

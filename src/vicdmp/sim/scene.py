@@ -255,6 +255,15 @@ def _cups(spec: mujoco.MjSpec, scene_cfg: Mapping, cup_names: Sequence[str]) -> 
     mass = float(_get(cup, "mass", "scene.cup"))
     n_walls = int(_get(cup, "n_walls", "scene.cup"))
     free = bool(_get(cup, "free", "scene.cup"))
+    tol = cup.get("sleep_tolerance", 1.0e-3)
+    if free and tol is not None:
+        # MuJoCo's sleeping islands: a free cup at rest (all its velocities below tol, m/s, for 10 steps)
+        # is taken out of the pipeline with its contacts on the table, and woken by any awake body that
+        # touches it (MuJoCo docs, Computation, "Sleeping islands"). The arm (actuated) never sleeps.
+        if not float(tol) > 0:
+            raise InputError(f"scene.cup.sleep_tolerance: expected a velocity > 0 m/s or null, got {tol!r}")
+        spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+        spec.option.sleep_tolerance = float(tol)
     if not (0 < wall < r and height > wall and n_walls >= 6):
         raise ValueError(f"scene.cup: expected 0 < wall < radius, height > wall, n_walls >= 6, got {dict(cup)}")
     table_h = float(scene_cfg["table"]["height"])
