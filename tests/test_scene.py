@@ -9,8 +9,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from conftest import config_copy
+from conftest import config_copy, sweep_into_cup
 
+from vicdmp.config import controller
 from vicdmp.errors import InputError
 from vicdmp.demos.generate import nominal_goal
 from vicdmp.sim.pour import mouth_for_landing
@@ -125,7 +126,7 @@ def test_steps_without_warnings_holding_a_pose(model, kin):
         "Omega": np.zeros((n, 3)),
         "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1)),
     }
-    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q)
+    log, status, info = run_episode(model, kin, ref, controller(CONFIG), q)
     assert status == "ok" and info["n_warnings"] == 0 and len(log) == n
     assert np.all(np.isfinite(log[["p_x", "p_y", "p_z", "tau0", "tau6"]].to_numpy()))
 
@@ -237,18 +238,19 @@ def _unfiltered_model(monkeypatch, *args, **kwargs):
     return m
 
 
-@pytest.mark.parametrize("self_collision", ["srdf", "off"])
-def test_collision_filter_drops_only_pairs_that_cannot_touch(kin, monkeypatch, self_collision):
+@pytest.mark.parametrize("self_collision,free", [("srdf", False), ("off", False), ("srdf", True)])
+def test_collision_filter_drops_only_pairs_that_cannot_touch(kin, monkeypatch, self_collision, free):
     """The reach filter removes arm-body / table-or-cup pairs only, and those never touch in any configuration."""
     robot = {**ROBOT, "self_collision": self_collision}
-    m = build_model(robot, SCENE, PLASTIC)
-    full = _unfiltered_model(monkeypatch, robot, SCENE, PLASTIC)
+    scene = {**SCENE, "cup": {**SCENE["cup"], "free": free}}
+    m = build_model(robot, scene, PLASTIC)
+    full = _unfiltered_model(monkeypatch, robot, scene, PLASTIC)
     dropped = np.argwhere(np.triu(_pair_masks(full) & ~_pair_masks(m)))
     assert not (_pair_masks(m) & ~_pair_masks(full)).any()  # no pair added
     ids = scene_ids(m)
-    scene = set(ids["cup_geoms"].tolist()) | {ids["table_geom"]}
-    assert len(dropped) and all((a in scene) != (b in scene) for a, b in dropped)
-    bodies = {m.body(int(m.geom_bodyid[b if a in scene else a])).name for a, b in dropped}
+    static = {ids["table_geom"]} | (set() if free else set(ids["cup_geoms"].tolist()))  # free cups can go anywhere
+    assert len(dropped) and all((a in static) != (b in static) for a, b in dropped)
+    bodies = {m.body(int(m.geom_bodyid[b if a in static else a])).name for a, b in dropped}
     assert bodies == {"panda_link1", "panda_link2"}  # the shoulder links cannot reach the table
     data = mujoco.MjData(m)
     qs = np.random.default_rng(1).uniform(kin.lower, kin.upper, size=(300, 7))
@@ -270,16 +272,22 @@ def test_collision_filter_and_solver_setting_change_no_contact(kin, monkeypatch)
     ref = {"t": np.arange(n) * ROBOT["timestep"], "P": np.tile(p_low - [0.0, 0.0, 0.06], (n, 1)),
            "V": np.zeros((n, 3)), "Q": np.tile(q_flat, (n, 1)), "Omega": np.zeros((n, 3)),
            "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
-    m = build_model(ROBOT, SCENE, PLASTIC)
-    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
-    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q_low)
-    full = _unfiltered_model(monkeypatch, ROBOT, SCENE, PLASTIC)
-    log_full, status_full, _ = run_episode(full, kin, ref, CONFIG["controller"], q_low)
+    static = {**SCENE, "cup": {**SCENE["cup"], "free": False}}
+    m = build_model(ROBOT, static, PLASTIC)
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND  # static cups: the arm is the one tree
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q_low)
+    full = _unfiltered_model(monkeypatch, ROBOT, static, PLASTIC)
+    log_full, status_full, _ = run_episode(full, kin, ref, controller(CONFIG), q_low)
     assert status == status_full == "ok" and log["f_table"].max() > 1.0
     pd.testing.assert_frame_equal(log, log_full, check_exact=True)
-    # free cups: several kinematic trees, MuJoCo's islands stay on
-    free = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": True}}, PLASTIC)
-    assert not free.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    # free cups: several kinematic trees, MuJoCo's islands stay on (their sleeping needs them)
+    free = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    m = build_model(ROBOT, free, PLASTIC)
+    assert not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q_low)
+    log_full, _, _ = run_episode(_unfiltered_model(monkeypatch, ROBOT, free, PLASTIC), kin, ref, controller(CONFIG), q_low)
+    assert status == "ok" and log["f_table"].max() > 1.0
+    pd.testing.assert_frame_equal(log, log_full, check_exact=True)
 
 
 def test_convex_hull_equals_scipys():
@@ -297,3 +305,58 @@ def test_convex_hull_equals_scipys():
         np.testing.assert_array_equal(np.roll(ref, -k, axis=0), ours)
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0], [0.5, 0.5], [0, 0]], float)
     np.testing.assert_array_equal(convex_hull_2d(square), [[0, 0], [1, 0], [1, 1], [0, 1]])
+
+
+def _free_cup_scene(cups):
+    return {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 1.0e-3}, "cups": cups}
+
+
+def test_a_bad_sleep_tolerance_is_a_config_error():
+    with pytest.raises(InputError, match="scene.cup.sleep_tolerance"):
+        build_model(ROBOT, _free_cup_scene(SCENE["cups"]) | {"cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 0.0}})
+    never = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": None}})
+    assert not never.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+
+
+def test_a_resting_free_cup_stays_put_and_falls_asleep(kin):
+    """Free cups settle on the table (< 1 mm), then sleep: their table contacts leave the pipeline."""
+    m = build_model(ROBOT, _free_cup_scene(SCENE["cups"]), PLASTIC)
+    assert m.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    data = mujoco.MjData(m)
+    q = kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
+    n = 1500
+    ref = {"t": np.arange(n) * m.opt.timestep, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
+           "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
+    contacts = []
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q, data=data,
+                                 callback=lambda i, t, d: contacts.append(d.ncon) and False)
+    assert status == "ok" and contacts[0] > 0 and contacts[-1] == 0  # standing contacts at first, none asleep
+    cups = [m.body(f"cup_{c}").id for c in SCENE["cups"]]
+    np.testing.assert_allclose(data.xpos[cups], np.array(list(SCENE["cups"].values())), atol=1e-3)
+    assert np.all(data.tree_asleep[m.body_treeid[cups]] >= 0)  # asleep
+    assert np.all(data.tree_asleep[m.body_treeid[m.body("panda_link7").id]] < 0)  # the actuated arm never sleeps
+
+
+def test_a_bottle_pushed_into_a_free_cup_shoves_it(kin):
+    """The sleeping cup wakes when the bottle touches it and is shoved along; a static cup is a wall."""
+    cup = [0.64, 0.10, SCENE["table"]["height"]]
+    ref, q0 = sweep_into_cup(kin, cup)
+    m = build_model(ROBOT, _free_cup_scene({"middle": cup}), PLASTIC)
+    data = mujoco.MjData(m)
+    tree = m.body_treeid[m.body("cup_middle").id]
+    table = scene_ids(m)["table_geom"]
+    asleep, touched = [], []
+
+    def watch(i, t, d):
+        asleep.append(d.tree_asleep[tree] >= 0)
+        touched.append(any(table not in (c.geom1, c.geom2) for c in d.contact[: d.ncon]))  # the robot at the cup
+
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q0, data=data, callback=watch)
+    touch = touched.index(True)
+    assert status == "ok" and all(asleep[100:touch]) and not asleep[touch]  # asleep until the robot came
+    assert log["f_cup"].max() > 1.0  # then the bottle pushed it
+    moved = data.xpos[m.body("cup_middle").id] - cup
+    assert moved[1] > 0.03 and log["f_cup"].max() < 100.0
+    static = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}, "cups": {"middle": cup}}, PLASTIC)
+    log_s, status_s, _ = run_episode(static, kin, ref, controller(CONFIG), q0)
+    assert log_s["f_cup"].max() > 3 * log["f_cup"].max()
