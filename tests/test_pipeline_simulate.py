@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+
+from vicdmp.sim.scene import build_model
 import yaml
 
 from conftest import config_copy
@@ -80,16 +82,24 @@ def test_cli_simulate_by_hand(skill_path, tmp_path):
     assert not (tmp_path / "e2_middle_trial1.rrd").exists()
 
 
-def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
+def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path, monkeypatch):
     """run_scenario (the rule's one job per scenario) gives each trial what run gives it alone."""
+    from vicdmp.pipeline import simulate
+
     cfg = copy.deepcopy(CONFIG)
     cfg["experiments"]["max_sim_time"] = 0.3
     cfg["experiments"]["log_dtype"] = "float64"
+    assert cfg["scene"]["cup"]["free"] and cfg["experiments"]["variation"]["cup_shift"] > 0
+    builds = []
+    monkeypatch.setattr(simulate, "build_model", lambda *a, **k: builds.append(1) or build_model(*a, **k))
     for scenario in ("e2_left", "e3_left_payload"):  # a shared reference; one per trial (bottle mass)
         job = tmp_path / scenario
         trials = [0, 1, 2]
+        builds.clear()
         outcomes = run_scenario(skill_path, cfg, scenario, [job / f"{t}.parquet" for t in trials],
                                 [job / f"{t}.json" for t in trials], {0: job / "0.rrd"}, trials=trials)
+        assert len(builds) == 1  # each trial shifts the free cups: moved in place (scene.place_cups)
+        assert len({json.dumps(o["cups"]) for o in outcomes}) == 3
         assert (job / "0.rrd").stat().st_size > 0
         assert not (job / "1.rrd").exists() and not (job / "2.rrd").exists()
         for t, outcome in zip(trials, outcomes):
@@ -97,7 +107,8 @@ def test_one_job_for_all_trials_matches_one_run_per_trial(skill_path, tmp_path):
             together, _ = read_table(job / f"{t}.parquet")
             single, _ = read_table(tmp_path / "a.parquet")
             assert list(together.columns) == list(single.columns)
-            # the job's scene is compiled once and its bottle reweighted per trial (scene.set_bottle_mass)
+            # the job's scene is compiled once, its cups moved and its bottle reweighted per trial
+            # (scene.place_cups, scene.set_bottle_mass)
             pd.testing.assert_frame_equal(together, single, check_exact=True)
             timing = ("wall_time_s", "cpu_time_s", "step_cost_s")
             # compared as JSON, as they are written (NaN fields, e.g. a disabled tank's level, compare equal)

@@ -360,3 +360,26 @@ def test_a_bottle_pushed_into_a_free_cup_shoves_it(kin):
     static = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}, "cups": {"middle": cup}}, PLASTIC)
     log_s, status_s, _ = run_episode(static, kin, ref, controller(CONFIG), q0)
     assert log_s["f_cup"].max() > 3 * log["f_cup"].max()
+
+
+def test_moving_free_cups_equals_a_fresh_build():
+    """place_cups (a trial's cup shift on a compiled scene) gives the freshly built model; static cups refuse."""
+    free = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    shifted = {**free, "cups": {k: (np.asarray(v) + [0.007, -0.004, 0.0]).tolist() for k, v in free["cups"].items()}}
+    from vicdmp.sim.scene import place_cups
+
+    model, fresh = build_model(ROBOT, free, PLASTIC), build_model(ROBOT, shifted, PLASTIC)
+    place_cups(model, shifted)
+    compared = 0
+    for name in dir(fresh):
+        value = getattr(fresh, name, None)
+        if name.startswith("_") or not isinstance(value, np.ndarray):
+            continue
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
+        compared += 1
+    assert compared > 100 and np.array_equal(model.body("cup_left").pos, shifted["cups"]["left"])
+    assert model.stat.meaninertia == fresh.stat.meaninertia and np.array_equal(model.stat.center, fresh.stat.center)
+    with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius .* overlaps the robot base"):
+        place_cups(model, {**free, "cups": {**free["cups"], "left": [0.05, 0.0, SCENE["table"]["height"]]}})
+    with pytest.raises(ValueError, match="not a free cup"):
+        place_cups(build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC), shifted)

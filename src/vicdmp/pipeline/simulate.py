@@ -31,12 +31,16 @@ from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.sim.perturbation import Perturbation
 from vicdmp.sim.rollout import episode_summary, run_episode
 from vicdmp.sim.scenario import reference_for, resolve_scenario, trial_scene
-from vicdmp.sim.scene import build_model, set_bottle_mass
+from vicdmp.sim.scene import build_model, place_cups, set_bottle_mass
 
 log = logging.getLogger(__name__)
 
 #: Log columns written in float64 whatever ``experiments.log_dtype`` says (time is a key for joins).
 _FLOAT64_COLUMNS = ("t",)
+
+#: The bottle fields the compiled scene depends on besides mass and centre of mass (set in place):
+#: those :func:`vicdmp.sim.scene.build_model` reads (its fill and capacity are the pour model's).
+_BOTTLE_GEOMETRY = ("length", "radius", "mouth")
 
 #: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
 #: workflow/rules/common.smk: the config hash in a log's metadata is over these).
@@ -137,15 +141,21 @@ class _Job:
 
     def model_for(self, scene: Mapping, bottle: Mapping, obstacle: Mapping | None = None) -> Any:
         """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
-        then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`;
-        equal to a fresh build). Trials that move the cups each compile their own."""
-        key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}, obstacle],
+        then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`)
+        and free cups moved to the trial's positions (:func:`vicdmp.sim.scene.place_cups`), each equal
+        to a fresh build. Static cups are part of the world body: trials that move them each compile their own."""
+        free = bool(scene["cup"].get("free", False))
+        shape = {**scene, "cups": sorted(scene["cups"])} if free else scene  # free cups: positions set in place
+        geometry = {k: bottle[k] for k in _BOTTLE_GEOMETRY if k in bottle}  # the liquid is not in the model
+        key = json.dumps([shape, geometry, obstacle],
                          sort_keys=True, default=lambda o: np.asarray(o, dtype=float).tolist())
         model = self._models.get(key)
         if model is None:
             self._models.clear()  # one scene at a time: a job whose trials move the cups keeps no stale models
             model = self._models[key] = build_model(self.config["robot"], scene, bottle, obstacle=obstacle)
         else:
+            if free:
+                place_cups(model, scene)
             set_bottle_mass(model, bottle)
         return model
 

@@ -342,6 +342,31 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
     model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
 
 
+def place_cups(model: mujoco.MjModel, scene_cfg: Mapping) -> None:
+    """Move the free cups of a compiled scene to the positions of ``scene_cfg['cups']``, in place.
+
+    A trial's cup shift without compiling the scene again: each cup body's position and its free
+    joint's reference and spring positions (``qpos0``, ``qpos_spring``), the base-overlap check of
+    :func:`build_model`, then ``mj_setConst`` (the constants at qpos0). Equal to a fresh build
+    (tests/test_scene.py). Static cups belong to the world body: a scene with them is built anew.
+    """
+    cups = _get(scene_cfg, "cups", "scene")
+    table_h = float(scene_cfg["table"]["height"])
+    for name, value in cups.items():
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"cup_{name}")
+        if b < 0 or model.body_jntnum[b] != 1 or model.jnt_type[model.body_jntadr[b]] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"place_cups: cup {name!r} is not a free cup of this model (build the scene anew)")
+        pos = _vec(value, 3, f"scene.cups.{name}")
+        if pos[2] < table_h - 1e-9:
+            raise ValueError(f"scene.cups.{name}: base z {pos[2]} is below the table top {table_h}")
+        adr = model.jnt_qposadr[model.body_jntadr[b]]
+        model.body_pos[b] = pos
+        model.qpos0[adr : adr + 3] = pos
+        model.qpos_spring[adr : adr + 3] = pos
+    _check_cups_clear_of_base(model, scene_cfg, list(cups))
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
 def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
     m = float(_get(bottle_cfg, "mass", "bottle"))
     L = float(_get(bottle_cfg, "length", "bottle"))
