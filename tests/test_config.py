@@ -125,6 +125,18 @@ def test_a_bad_value_names_its_key_and_what_was_expected(path, value, words):
     assert words in _problems(_edited(path, value))
 
 
+@pytest.mark.parametrize("stiffness, words", [
+    ({"mode": "constant", "translation": 550.0},
+     "experiments.scenarios.e1_trans200.stiffness: 'rotation' is a required property"),
+    ({"mode": "constant", "translation": 550.0, "rotation": "learned"},
+     "experiments.scenarios.e1_trans200.stiffness.rotation: 'learned' is not of type 'number'"),
+    ({"mode": "generalized", "start": [600, 600, 800, 30, 20, 20]},
+     "experiments.scenarios.e1_trans200.stiffness: 'goal' is a required property"),
+])
+def test_each_stiffness_mode_gets_the_values_it_needs(stiffness, words):
+    assert words in _problems(_edited("experiments.scenarios.e1_trans200.stiffness", stiffness))
+
+
 def test_a_missing_required_key_is_named():
     assert "align: 'T' is a required property" in _problems(_edited("align.T", None, delete=True))
 
@@ -160,6 +172,14 @@ def test_every_problem_is_reported_at_once():
     ("generate.bottle", "can", "generate.bottle: no bottle of scene.bottles 'can'"),
     ("sim_vs_real.bottle", "can", "sim_vs_real.bottle: no bottle of scene.bottles 'can'"),
     ("controller.profile", "frank", "controller.profile: no entry of controller.profiles 'frank'"),
+    # stiffness set by hand inside experiments.k_limits (caught at rollout time before)
+    ("experiments.scenarios.e1_trans200.stiffness", {"mode": "constant", "translation": 1.0e6, "rotation": 20.0},
+     "experiments.scenarios.e1_trans200.stiffness.translation: 1000000.0 N/m is outside experiments.k_limits.translation "
+     "[50, 3000] N/m"),
+    ("experiments.scenarios.e1_trans200.stiffness", {"mode": "learned", "translation": "learned", "rotation": 0.5},
+     "experiments.scenarios.e1_trans200.stiffness.rotation: 0.5 N·m/rad is outside experiments.k_limits.rotation [2, 300]"),
+    ("experiments.scenarios.e3_left_authors.stiffness.goal", [800, 800, 5000, 40, 30, 30],
+     "experiments.scenarios.e3_left_authors.stiffness.goal[2]: 5000 is outside experiments.k_limits.translation [50, 3000]"),
 ])
 def test_cross_field_errors_are_caught_before_any_job(path, value, words):
     assert words in _problems(_edited(path, value))

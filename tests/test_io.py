@@ -298,8 +298,6 @@ def test_ingest_run_writes_nothing_on_error(tmp_path):
         ingest.run(demo_dir, out, dict(CFG, format="csv"))
     assert not out.exists()
     assert not (tmp_path / "interim").exists() or not any((tmp_path / "interim").iterdir())  # no temp files
-    with pytest.raises(InputError, match=r"config demos: missing keys \['sample_rate'\]"):
-        ingest.run(demo_dir, out, {k: v for k, v in CFG.items() if k != "sample_rate"})
 
 
 def test_compact_table_narrows_floats_and_reads_back_float64(tmp_path):

@@ -199,23 +199,6 @@ def test_a_phase_beyond_the_rollout_is_refused(skill_path, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("stiffness, match", [
-    ({"mode": "constant", "translation": 1.0e6, "rotation": 20.0},
-     r"experiments\.scenarios\.e1_trans200\.stiffness\.translation: 1000000\.0 N/m is outside experiments\.k_limits\.translation \[50, 3000\]"),
-    ({"mode": "learned", "translation": "learned", "rotation": 0.5},
-     r"stiffness\.rotation: 0\.5 N·m/rad is outside experiments\.k_limits\.rotation \[2, 300\]"),
-    ({"mode": "generalized", "start": [600, 600, 800, 30, 20, 20], "goal": [800, 800, 5000, 40, 30, 30]},
-     r"stiffness\.goal\[2\]: 5000 is outside experiments\.k_limits\.translation \[50, 3000\]"),
-])
-def test_stiffness_set_by_hand_respects_k_limits(skill_path, tmp_path, stiffness, match):
-    cfg = copy.deepcopy(CONFIG)
-    cfg["experiments"]["max_sim_time"] = 0.2
-    cfg["experiments"]["scenarios"]["e1_trans200"]["stiffness"] = stiffness
-    with pytest.raises(InputError, match=match):
-        run(skill_path, cfg, "e1_trans200", 0, tmp_path / "log.parquet", tmp_path / "o.json")
-    assert list(tmp_path.iterdir()) == []
-
-
 def test_a_job_with_a_moving_body_compiles_its_scene_once(skill_path, tmp_path):
     """A scenario whose perturbation is a moving body: the job's scene cache keys on the body too."""
     cfg = copy.deepcopy(CONFIG)

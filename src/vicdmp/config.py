@@ -9,7 +9,8 @@ Every entry point goes through here before it reads a config value: the Snakefil
   level): a misspelt key is an error naming its path and the nearest valid key.
 * **Defaults** live in the schema only (its ``default`` keywords); :func:`check`
   fills them in, so a key with a default is present in the config it hands on.
-* **Cross-field checks** the schema cannot state: kmin < kmax, the cups, bottles,
+* **Cross-field checks** the schema cannot state: kmin < kmax, scenario stiffness
+  inside ``experiments.k_limits``, complete controller settings, the cups, bottles,
   base scenarios and controller profiles that entries name exist, a non-empty
   ``experiments.selected`` of known scenarios, ordered phase windows and bounds.
 
@@ -23,6 +24,7 @@ import copy
 import dataclasses
 import difflib
 import functools
+import math
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -163,6 +165,27 @@ def _bounds_errors(cfg: Mapping) -> Iterator[str]:
         yield f"align.hold: expected less than align.T = {align['T']} s, got {align['hold']} s"
 
 
+def _k_limit_errors(cfg: Mapping) -> Iterator[str]:
+    """Stiffness a scenario sets by hand (constant groups, ``generalized`` start and goal) inside
+    ``experiments.k_limits``; the profile a DMP generates between them is clamped to the limits instead."""
+    lim = cfg["experiments"]["k_limits"]
+    for name, sc in cfg["experiments"]["scenarios"].items():
+        if "stiffness" not in sc:
+            continue  # a perturbed scenario's is its base's
+        st, where = sc["stiffness"], f"experiments.scenarios.{name}.stiffness"
+        for group, unit in (("translation", "N/m"), ("rotation", "N·m/rad")):
+            lo, hi = lim[group]
+            value = st[group] if group in st else "learned"  # absent: the learned profile
+            if value != "learned" and not (math.isfinite(value) and lo <= value <= hi):
+                yield f"{where}.{group}: {value!r} {unit} is outside experiments.k_limits.{group} [{lo:g}, {hi:g}] {unit}"
+        for key in ("start", "goal") if st["mode"] == "generalized" else ():  # the schema requires both there
+            for j, k in enumerate(st[key]):
+                group = "translation" if j < 3 else "rotation"
+                lo, hi = lim[group]
+                if not (math.isfinite(k) and lo <= k <= hi):
+                    yield f"{where}.{key}[{j}]: {k:g} is outside experiments.k_limits.{group} [{lo:g}, {hi:g}]"
+
+
 def _named(where: str, value: Any, have: Mapping, what: str) -> Iterator[str]:
     if value is not None and value not in have:
         near = difflib.get_close_matches(str(value), list(have), n=1, cutoff=0.6)
@@ -256,7 +279,7 @@ def check(cfg: Mapping, source: str = "config") -> dict:
     problems = _schema_errors(out)
     if not problems:
         _fill(out, schema())
-        problems = [*_bounds_errors(out), *_reference_errors(out)]
+        problems = [*_bounds_errors(out), *_k_limit_errors(out), *_reference_errors(out)]
     if not problems:
         problems = [*_controller_errors(out), *_cup_base_errors(out)]
     if problems:

@@ -456,6 +456,11 @@ properties:
                 start: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
                 goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
               required: [mode]
+              allOf:   # what each mode needs; the values' k_limits are checked by vicdmp.config
+                - if: {properties: {mode: {const: constant}}}
+                  then: {required: [translation, rotation], properties: {translation: {type: number}, rotation: {type: number}}}
+                - if: {properties: {mode: {const: generalized}}}
+                  then: {required: [start, goal]}
               additionalProperties: false
           description: "a scenario with cup, bottle and stiffness, or one with a base (the scenario it perturbs)"
           anyOf:

@@ -6,16 +6,12 @@ import logging
 import os
 from typing import Any, Mapping
 
-from vicdmp.errors import InputError
 from vicdmp.fileio import write_table
 from vicdmp.demos.io import UNITS, read_demos
 
 __all__ = ["run"]
 
 log = logging.getLogger(__name__)
-
-_KEYS = ("format", "sample_rate", "min_samples", "quat_norm_tol", "rot_orth_tol")
-
 
 def run(demo_dir: str | os.PathLike, out: str | os.PathLike, params: Mapping[str, Any]) -> None:
     """Read, validate and write the canonical demonstrations table.
@@ -27,12 +23,9 @@ def run(demo_dir: str | os.PathLike, out: str | os.PathLike, params: Mapping[str
     out : path-like
         demos.parquet to write (atomically; nothing is written on an error).
     params : mapping
-        The config section ``demos``: format, pattern (optional), sample_rate,
-        min_samples, quat_norm_tol, rot_orth_tol.
+        The config section ``demos`` of a checked config (:func:`vicdmp.config.check`):
+        format, pattern, sample_rate, min_samples, quat_norm_tol, rot_orth_tol.
     """
-    missing = [k for k in _KEYS if k not in params]
-    if missing:
-        raise InputError(f"config demos: missing keys {missing}")
     df, report = read_demos(
         demo_dir,
         params["format"],

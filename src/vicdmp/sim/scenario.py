@@ -68,7 +68,6 @@ __all__ = [
     "draw_trial",
     "trial_scene",
     "k_bounds_from_config",
-    "check_k_limits",
     "goal_pose",
     "reference_for",
 ]
@@ -333,42 +332,6 @@ def k_bounds_from_config(exp_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     return np.array([lo_t] * 3 + [lo_r] * 3, float), np.array([hi_t] * 3 + [hi_r] * 3, float)
 
 
-def check_k_limits(name: str, stiffness: Mapping, exp_cfg: Mapping) -> None:
-    """Stiffness values a scenario sets by hand must lie within ``experiments.k_limits``.
-
-    The constant groups (``translation`` / ``rotation`` numbers) and the
-    ``start`` / ``goal`` of mode ``generalized`` are checked; the profile the
-    DMP generates between them is clamped to the limits and the clamped samples
-    counted (``n_clamped`` of the outcome's reference).
-
-    Raises
-    ------
-    InputError
-        Naming the scenario's key, the value and the limits.
-    """
-    lo, hi = k_bounds_from_config(exp_cfg)
-    where = f"experiments.scenarios.{name}.stiffness"
-    for group, i in (("translation", 0), ("rotation", 3)):
-        value = stiffness[group]
-        if value in ("learned", None):
-            continue
-        unit = "N/m" if i == 0 else "N·m/rad"
-        if not (isinstance(value, (int, float)) and np.isfinite(value) and lo[i] <= value <= hi[i]):
-            raise InputError(f"{where}.{group}: {value!r} {unit} is outside experiments.k_limits.{group} "
-                             f"[{lo[i]:g}, {hi[i]:g}] {unit}")
-    if stiffness["mode"] == "generalized":
-        for key in ("start", "goal"):
-            k = np.asarray(stiffness.get(key, []), dtype=float)
-            if k.shape != (6,):
-                raise InputError(f"{where}.{key}: expected 6 values (N/m ×3, N·m/rad ×3), got {stiffness.get(key)!r}")
-            bad = np.flatnonzero(~((k >= lo) & (k <= hi)))
-            if bad.size:
-                j = int(bad[0])
-                group = "translation" if j < 3 else "rotation"
-                raise InputError(f"{where}.{key}[{j}]: {k[j]:g} is outside experiments.k_limits.{group} "
-                                 f"[{lo[j]:g}, {hi[j]:g}]")
-
-
 def stiffness_targets(
     stiffness: Mapping, k0_learned: np.ndarray, kg_learned: np.ndarray, payload_min: np.ndarray | None = None
 ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
@@ -426,8 +389,9 @@ def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = Non
     """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario trial.
 
     ``skill`` is the :class:`vicdmp.learn.dmp.ExtendedDMP`; the pose goes to
-    :func:`goal_pose`, the stiffness to :func:`stiffness_targets` (checked against
-    ``experiments.k_limits`` and clamped to them), the scenario's goal and stiffness
+    :func:`goal_pose`, the stiffness to :func:`stiffness_targets` (the values set by hand
+    are inside ``experiments.k_limits``, :func:`vicdmp.config.check`; the DMP's profile is
+    clamped to them), the scenario's goal and stiffness
     scalings apply, and ``experiments.max_sim_time`` truncates it.
 
     Returns the reference and a dict describing how it was made (goal, stiffness
@@ -441,7 +405,6 @@ def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = Non
     dt = float(config["robot"]["timestep"])
     p_goal, q_goal = goal_pose(skill, config, sc)
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
-    check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
     q_goal_arg = q_goal if sc.goal == "cup" else None
     key = None

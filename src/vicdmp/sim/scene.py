@@ -89,13 +89,6 @@ URDF_ADDITIONS: dict[str, str] = {
 
 
 # ---------------------------------------------------------------------- helpers
-def _get(cfg: Mapping, key: str, section: str):
-    try:
-        return cfg[key]
-    except (KeyError, TypeError):
-        raise ValueError(f"{section}.{key}: missing from the configuration") from None
-
-
 def _vec(value, n: int, key: str) -> np.ndarray:
     a = np.asarray(value, dtype=float)
     if a.shape != (n,) or not np.all(np.isfinite(a)):
@@ -133,8 +126,8 @@ def friction_parameters(robot_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((3, 7)), np.zeros(7)
     if not isinstance(fr, Mapping):
         raise ValueError(f"robot.friction: expected a mapping (phi1, phi2, phi3, frictionloss), got {fr!r}")
-    phi = np.stack([_vec(_get(fr, k, "robot.friction"), 7, f"robot.friction.{k}") for k in ("phi1", "phi2", "phi3")])
-    loss = np.asarray(_get(fr, "frictionloss", "robot.friction"), dtype=float)
+    phi = np.stack([_vec(fr[k], 7, f"robot.friction.{k}") for k in ("phi1", "phi2", "phi3")])
+    loss = np.asarray(fr["frictionloss"], dtype=float)
     loss = np.broadcast_to(loss, (7,)).copy() if loss.ndim == 0 else _vec(loss, 7, "robot.friction.frictionloss")
     if np.any(phi[:2] < 0) or np.any(loss < 0) or not np.all(np.isfinite(loss)):
         raise ValueError("robot.friction: expected phi1, phi2 and frictionloss >= 0")
@@ -178,11 +171,11 @@ def joint_friction(v, phi, out=None) -> np.ndarray:
 
 # ---------------------------------------------------------------------- pieces
 def _robot(spec: mujoco.MjSpec, robot_cfg: Mapping) -> None:
-    armature = _vec(_get(robot_cfg, "armature", "robot"), 7, "robot.armature")
-    damping = _vec(_get(robot_cfg, "damping", "robot"), 7, "robot.damping")
+    armature = _vec(robot_cfg["armature"], 7, "robot.armature")
+    damping = _vec(robot_cfg["damping"], 7, "robot.damping")
     if np.any(armature < 0) or np.any(damping < 0):
         raise ValueError("robot.armature, robot.damping: expected values >= 0")
-    opening = float(_get(robot_cfg, "finger_opening", "robot"))
+    opening = float(robot_cfg["finger_opening"])
     if not 0.0 <= opening <= 0.04:
         raise ValueError(f"robot.finger_opening: expected a value in [0, 0.04] m, got {opening}")
 
@@ -233,10 +226,10 @@ def _self_collision(spec: mujoco.MjSpec) -> None:
 
 
 def _table(spec: mujoco.MjSpec, scene_cfg: Mapping) -> None:
-    table = _get(scene_cfg, "table", "scene")
-    size = _vec(_get(table, "size", "scene.table"), 3, "scene.table.size")
-    xy = _vec(_get(table, "position", "scene.table"), 2, "scene.table.position")
-    h = float(_get(table, "height", "scene.table"))
+    table = scene_cfg["table"]
+    size = _vec(table["size"], 3, "scene.table.size")
+    xy = _vec(table["position"], 2, "scene.table.position")
+    h = float(table["height"])
     spec.worldbody.add_geom(
         name="table",
         type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -247,14 +240,14 @@ def _table(spec: mujoco.MjSpec, scene_cfg: Mapping) -> None:
 
 
 def _cups(spec: mujoco.MjSpec, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
-    cup = _get(scene_cfg, "cup", "scene")
-    cups = _get(scene_cfg, "cups", "scene")
-    r = float(_get(cup, "radius", "scene.cup"))
-    height = float(_get(cup, "height", "scene.cup"))
-    wall = float(_get(cup, "wall", "scene.cup"))
-    mass = float(_get(cup, "mass", "scene.cup"))
-    n_walls = int(_get(cup, "n_walls", "scene.cup"))
-    free = bool(_get(cup, "free", "scene.cup"))
+    cup = scene_cfg["cup"]
+    cups = scene_cfg["cups"]
+    r = float(cup["radius"])
+    height = float(cup["height"])
+    wall = float(cup["wall"])
+    mass = float(cup["mass"])
+    n_walls = int(cup["n_walls"])
+    free = bool(cup["free"])
     if not (0 < wall < r and height > wall and n_walls >= 6):
         raise ValueError(f"scene.cup: expected 0 < wall < radius, height > wall, n_walls >= 6, got {dict(cup)}")
     table_h = float(scene_cfg["table"]["height"])
@@ -313,13 +306,13 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
     b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "bottle")
     if b < 0:
         raise ValueError("set_bottle_mass: the model has no bottle body")
-    m = float(_get(bottle_cfg, "mass", "bottle"))
+    m = float(bottle_cfg["mass"])
     if not m > 0:
         raise ValueError(f"bottle.mass: expected a value > 0, got {m}")
     model.body_mass[b] = m
-    model.body_ipos[b] = _vec(_get(bottle_cfg, "com", "bottle"), 3, "bottle.com")
-    model.body_inertia[b] = _bottle_inertia(m, float(_get(bottle_cfg, "length", "bottle")),
-                                            float(_get(bottle_cfg, "radius", "bottle")))
+    model.body_ipos[b] = _vec(bottle_cfg["com"], 3, "bottle.com")
+    model.body_inertia[b] = _bottle_inertia(m, float(bottle_cfg["length"]),
+                                            float(bottle_cfg["radius"]))
     data = mujoco.MjData(model)
     mujoco.mj_setConst(model, data)
     mujoco.mj_forward(model, data)
@@ -330,11 +323,11 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
 
 
 def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
-    m = float(_get(bottle_cfg, "mass", "bottle"))
-    L = float(_get(bottle_cfg, "length", "bottle"))
-    r = float(_get(bottle_cfg, "radius", "bottle"))
-    com = _vec(_get(bottle_cfg, "com", "bottle"), 3, "bottle.com")
-    mouth = _vec(_get(bottle_cfg, "mouth", "bottle"), 3, "bottle.mouth")
+    m = float(bottle_cfg["mass"])
+    L = float(bottle_cfg["length"])
+    r = float(bottle_cfg["radius"])
+    com = _vec(bottle_cfg["com"], 3, "bottle.com")
+    mouth = _vec(bottle_cfg["mouth"], 3, "bottle.mouth")
     if not (m > 0 and L > 0 and r > 0):
         raise ValueError(f"bottle: expected mass, length, radius > 0, got {dict(bottle_cfg)}")
     tcp = spec.body("panda_hand_tcp")
@@ -393,12 +386,12 @@ def build_model(
         raise ValueError("build_model: robot_cfg and scene_cfg must be mappings (config sections)")
     spec = mujoco.MjSpec.from_string(_urdf_text())
     spec.modelname = "vicdmp_pouring"
-    dt = float(_get(robot_cfg, "timestep", "robot"))
+    dt = float(robot_cfg["timestep"])
     if not 0 < dt <= 0.01:
         raise ValueError(f"robot.timestep: expected a value in (0, 0.01] s, got {dt}")
     spec.option.timestep = dt
-    spec.option.gravity = [0.0, 0.0, -float(_get(scene_cfg, "gravity", "scene"))]
-    integrator = str(_get(robot_cfg, "integrator", "robot"))
+    spec.option.gravity = [0.0, 0.0, -float(scene_cfg["gravity"])]
+    integrator = str(robot_cfg["integrator"])
     integrators = {
         "euler": mujoco.mjtIntegrator.mjINT_EULER,
         "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
@@ -410,7 +403,7 @@ def build_model(
     spec.option.integrator = integrators[integrator]
 
     _robot(spec, robot_cfg)
-    mode = str(_get(robot_cfg, "self_collision", "robot"))
+    mode = str(robot_cfg["self_collision"])
     if mode == "srdf":
         _self_collision(spec)
     elif mode == "off":
