@@ -143,10 +143,10 @@ def preload() -> None:
 
 # ---------------------------------------------------------------------- data
 def load_config() -> dict:
-    import yaml
+    """config.yaml through the config boundary (checked, its defaults filled)."""
+    from vicdmp.config import load
 
-    with open(ROOT / "config.yaml") as fh:
-        return yaml.safe_load(fh)
+    return load(ROOT / "config.yaml")
 
 
 def demo_source(cfg: Mapping) -> tuple[Path, str, float, str | None, str]:
@@ -160,7 +160,7 @@ def demo_source(cfg: Mapping) -> tuple[Path, str, float, str | None, str]:
         return SHARED_DEMOS, "libfranka", 1000.0, None, f"real recordings {SHARED_DEMOS} (libfranka O_T_EE, 1000 Hz)"
     note = (f"{SHARED_DEMOS} NOT FOUND: falling back to the project's own {PROJECT_DEMOS} "
             f"({d['format']}); numbers are not comparable with runs on the real recordings")
-    return PROJECT_DEMOS, d["format"], float(d["sample_rate"]), d.get("pattern"), note
+    return PROJECT_DEMOS, d["format"], float(d["sample_rate"]), d["pattern"], note
 
 
 def load_aligned(cfg: Mapping) -> tuple[Any, str]:

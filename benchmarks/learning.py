@@ -36,7 +36,7 @@ def prepare(ctx: Context) -> dict[str, Any]:
     tangent, q_ref = tangent_table(ctx.aligned, cfg["logmap"]["chart"])
     ref = encode(tangent, q_ref, ctx.gmr_params, seed=int(cfg["seed"]))
     st = cfg["stiffness"]
-    K = stiffness_profiles(ref, st["translation"], st["rotation"], st.get("variant", "std"))[_K].to_numpy(float)
+    K = stiffness_profiles(ref, st["translation"], st["rotation"], st["variant"])[_K].to_numpy(float)
     skill = ExtendedDMP.from_config(cfg["dmp"]).fit(ref["t"], ref["mu_p"], ref["Q"], K)
     ctx.cache.update(tangent=tangent, q_ref=q_ref, ref=ref, K=K, skill=skill)
     return ctx.cache
@@ -365,7 +365,7 @@ def learn_vicdmp(ctx: Context, path: Path, gmr_params: dict | None = None) -> di
     st = cfg["stiffness"]
     tangent, q_ref = tangent_table(ctx.aligned, cfg["logmap"]["chart"])
     ref = encode(tangent, q_ref, gmr_params or ctx.gmr_params, seed=int(cfg["seed"]))
-    K = stiffness_profiles(ref, st["translation"], st["rotation"], st.get("variant", "std"))[_K].to_numpy(float)
+    K = stiffness_profiles(ref, st["translation"], st["rotation"], st["variant"])[_K].to_numpy(float)
     skill = ExtendedDMP.from_config(cfg["dmp"]).fit(ref["t"], ref["mu_p"], ref["Q"], K)
     skill.save(path, provenance={"benchmark": "learning"})
     return {"t": ref["t"], "P": ref["mu_p"], "Q": ref["Q"], "K": K, "skill": skill}

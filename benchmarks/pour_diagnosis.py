@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vicdmp.fileio import read_json, read_table, read_yaml
+from vicdmp.config import load as load_config
+from vicdmp.fileio import read_json, read_table
 from vicdmp.quaternion import matrix_from_quat
 from vicdmp.sim.pour import pour_parcels
 
@@ -98,7 +99,7 @@ def main(argv=None) -> None:
     ap.add_argument("--rollout", required=True, type=Path)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    diagnose(read_yaml(args.config), args.rollout, args.out)
+    diagnose(load_config(args.config), args.rollout, args.out)
 
 
 if __name__ == "__main__":

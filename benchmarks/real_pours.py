@@ -27,7 +27,7 @@ import pandas as pd
 
 from vicdmp.demos.io import read_demo
 from vicdmp.demos.stats import pour_landing
-from vicdmp.fileio import read_yaml
+from vicdmp.config import load as load_config
 
 #: The authors' E2 TCP goal, m (METHOD.md §8).
 E2_GOAL = np.array([0.706, 0.374, 0.585])
@@ -70,7 +70,7 @@ def main(argv=None) -> None:
     ap.add_argument("--config", default="config.yaml")
     ap.add_argument("--shared", default="../shared")
     args = ap.parse_args(argv)
-    config = read_yaml(args.config)
+    config = load_config(args.config)
     out = cups_from_real_pours(config, Path(args.shared))
     bottle = config["scene"]["bottles"][config["experiments"]["reference_bottle"]]
     print(f"bottle {config['experiments']['reference_bottle']}: pour angle {bottle['pour_angle_deg']}°, fill {bottle['fill_ml']} ml")

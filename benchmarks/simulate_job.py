@@ -29,10 +29,10 @@ TARGET = 2.0
 
 _CHILD = r"""
 import json, sys, time
-import yaml
+from vicdmp.config import load
 from vicdmp.pipeline.simulate import run_scenario
 skill, config, scenario, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
-cfg = yaml.safe_load(open(config))
+cfg = load(config)
 cfg["experiments"]["trials"] = n
 outcomes = run_scenario(skill, cfg, scenario, [f"{out}/trial{t}.parquet" for t in range(n)],
                         [f"{out}/trial{t}.json" for t in range(n)], {0: f"{out}/trial0.rrd"})

@@ -125,7 +125,7 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
     i = len(log_df) // 2
     q = log_df[[f"q{j}" for j in range(7)]].to_numpy(float)[i]
     v = np.full(7, 0.1)
-    every = int(ctx.cfg["controller"].get("dynamics_update_every", 1))
+    every = controller(ctx.cfg).dynamics_update_every
     n = 10000
     dyn = kin.chain_parameters()
     p, R, J, nle, Mi = np.empty(3), np.empty((3, 3)), np.empty((6, 7)), np.empty(7), np.empty((7, 7))
@@ -158,7 +158,7 @@ def stage_simulation(ctx: Context) -> list[dict]:
     cfg = ctx.cfg
     sim = setup(ctx)
     model, kin, ref, q_init, dt = sim["model"], sim["kin"], sim["reference"], sim["q_init"], sim["dt"]
-    rec_cfg = cfg.get("recording", {})
+    rec_cfg = cfg["recording"]
     tau_cols = [f"tau{i}" for i in range(7)]
 
     def episode():
@@ -265,7 +265,7 @@ def profile_target(ctx: Context):
     def whole():
         log_df, _, _ = run_episode(sim["model"], sim["kin"], sim["reference"], controller(ctx.cfg), sim["q_init"])
         with tempfile.TemporaryDirectory(prefix="vicdmp-bench-") as tmp:
-            record_rollout(Path(tmp) / "profile.rrd", log_df, sim["model"], **ctx.cfg.get("recording", {}))
+            record_rollout(Path(tmp) / "profile.rrd", log_df, sim["model"], **ctx.cfg["recording"])
 
     return f"controlled rollout + recording, {sim['n']} steps", whole
 

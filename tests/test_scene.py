@@ -241,7 +241,7 @@ def test_a_resting_free_cup_stays_put_and_falls_asleep(kin):
     ref = {"t": np.arange(n) * m.opt.timestep, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
            "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
     contacts = []
-    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q, data=data,
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q, data=data,
                                  callback=lambda i, t, d: contacts.append(d.ncon) and False)
     assert status == "ok" and contacts[0] > 0 and contacts[-1] == 0  # standing contacts at first, none asleep
     cups = [m.body(f"cup_{c}").id for c in SCENE["cups"]]
@@ -264,12 +264,12 @@ def test_a_bottle_pushed_into_a_free_cup_shoves_it(kin):
         asleep.append(d.tree_asleep[tree] >= 0)
         touched.append(any(table not in (c.geom1, c.geom2) for c in d.contact[: d.ncon]))  # the robot at the cup
 
-    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q0, data=data, callback=watch)
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q0, data=data, callback=watch)
     touch = touched.index(True)
     assert status == "ok" and all(asleep[100:touch]) and not asleep[touch]  # asleep until the robot came
     assert log["f_cup"].max() > 1.0  # then the bottle pushed it
     moved = data.xpos[m.body("cup_middle").id] - cup
     assert moved[1] > 0.03 and log["f_cup"].max() < 100.0
     static = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}, "cups": {"middle": cup}}, PLASTIC)
-    log_s, status_s, _ = run_episode(static, kin, ref, CONFIG["controller"], q0)
+    log_s, status_s, _ = run_episode(static, kin, ref, controller(CONFIG), q0)
     assert log_s["f_cup"].max() > 3 * log["f_cup"].max()

@@ -354,12 +354,15 @@ def run_episode(
 
     noise_p = noise_R = None
     if measurement_noise:
-        sp = float(measurement_noise.get("position", 0.0))
-        so = float(measurement_noise.get("orientation", 0.0))
+        missing = [k for k in ("position", "orientation", "seed") if k not in measurement_noise]
+        if missing:
+            raise InputError(f"measurement_noise: missing {missing} (m, rad, the generator's seed)")
+        sp = float(measurement_noise["position"])
+        so = float(measurement_noise["orientation"])
         if sp < 0 or so < 0:
             raise ValueError(f"measurement_noise: expected standard deviations >= 0, got {sp}, {so}")
         if sp > 0 or so > 0:
-            nrng = np.random.default_rng(measurement_noise.get("seed"))
+            nrng = np.random.default_rng(measurement_noise["seed"])
             noise_p = sp * nrng.standard_normal((n, 3))
             noise_R = matrix_from_quat(quat_from_rotvec(so * nrng.standard_normal((n, 3)))).reshape(n, 9)
     # Joint friction (vicdmp.sim.scene.joint_friction): the sigmoid of each arm joint, parameters in
