@@ -137,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  serial: {head:.1f} s before the first rollout job could start (skill, compiled kernels), "
           f"{tail:.1f} s after the last log (metrics, figures, report)")
     print(f"  CPU of every process {all_cpu:.1f} s: jobs {jobs['cpu_s'].sum():.1f} s, Snakemake itself and the "
-          f"jobs' start-up outside their benchmark {own:.1f} s ({own / max(len(jobs), 1):.2f} s per job)")
+          f"jobs' CPU their benchmark files missed (sampled) {own:.1f} s ({own / max(len(jobs), 1):.2f} s per job)")
     args.out.mkdir(parents=True, exist_ok=True)
     table.assign(head_s=head, tail_s=tail, snakemake_cpu_s=own, wall_s=wall, cores=args.cores, rollouts=n_rollouts, wall_per_rollout_s=per_rollout_wall,
                  cpu_wall_per_rollout_s=idle_wall, job_per_rollout_s=per_rollout_job,

@@ -1,5 +1,6 @@
 # Config validation, paths and input functions shared by every rule.
 import ast
+import functools
 import glob
 import hashlib
 import json
@@ -38,8 +39,14 @@ def _module_file(name):
     return source if os.path.isfile(source) else None
 
 
+@functools.cache
 def _imported(path):
-    """Every vicdmp module a file imports, at the top or inside a function (absolute or relative)."""
+    """Every vicdmp module a file imports, at the top or inside a function (absolute or relative);
+    each file parsed once for all the rules (a tuple, cached)."""
+    return tuple(_imports_of(path))
+
+
+def _imports_of(path):
     package = os.path.relpath(os.path.dirname(path), SRC).split(os.sep)
     tree = ast.parse(open(path, encoding="utf-8").read(), filename=path)
     for node in ast.walk(tree):
