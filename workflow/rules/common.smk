@@ -1,6 +1,5 @@
 # Config validation, paths and input functions shared by every rule.
 import ast
-import functools
 import glob
 import hashlib
 import json
@@ -39,27 +38,29 @@ def _module_file(name):
     return source if os.path.isfile(source) else None
 
 
-@functools.cache
 def _imported(path):
-    """Every vicdmp module a file imports, at the top or inside a function (absolute or relative);
-    each file parsed once for all the rules (a tuple, cached)."""
-    return tuple(_imports_of(path))
+    """Every vicdmp module a file imports, at the top or inside a function (absolute or relative).
 
-
-def _imports_of(path):
+    Each file is parsed once for all the rules' code_of (kept in the function's ``cache``)."""
+    cache = _imported.__dict__.setdefault("cache", {})
+    if path in cache:
+        return cache[path]
     package = os.path.relpath(os.path.dirname(path), SRC).split(os.sep)
     tree = ast.parse(open(path, encoding="utf-8").read(), filename=path)
+    names = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            yield from (alias.name for alias in node.names)
+            names.extend(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # relative: resolved against the importing file's package
                 base = ".".join(package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
             else:
                 base = node.module
-            yield base
+            names.append(base)
             # `from vicdmp.sim import scene` imports the module vicdmp.sim.scene
-            yield from (f"{base}.{alias.name}" for alias in node.names)
+            names.extend(f"{base}.{alias.name}" for alias in node.names)
+    cache[path] = tuple(names)
+    return cache[path]
 
 
 def code_of(script):
