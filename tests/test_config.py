@@ -172,6 +172,9 @@ def test_every_problem_is_reported_at_once():
     ("generate.bottle", "can", "generate.bottle: no bottle of scene.bottles 'can'"),
     ("sim_vs_real.bottle", "can", "sim_vs_real.bottle: no bottle of scene.bottles 'can'"),
     ("controller.profile", "frank", "controller.profile: no entry of controller.profiles 'frank'"),
+    ("scene.cup.wall", 0.05, "scene.cup.wall: expected less than the radius 0.04 m and the height 0.1 m, got 0.05 m"),
+    ("scene.bottles.glass.mouth_radius", 0.05,
+     "scene.bottles.glass.mouth_radius: expected at most the bottle's radius 0.0375 m, got 0.05 m"),
     # stiffness set by hand inside experiments.k_limits (caught at rollout time before)
     ("experiments.scenarios.e1_trans200.stiffness", {"mode": "constant", "translation": 1.0e6, "rotation": 20.0},
      "experiments.scenarios.e1_trans200.stiffness.translation: 1000000.0 N/m is outside experiments.k_limits.translation "

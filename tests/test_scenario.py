@@ -189,6 +189,22 @@ def test_a_scenario_carries_its_resolved_controller_and_perturbation():
     assert np.array_equal(resolve_scenario(CONFIG, "arm_reach_learned", 0).perturbation["offset"], [0.0, 0.0, 0.2])
 
 
+def test_a_scenario_has_a_field_for_each_scenario_key_of_the_schema():
+    """The resolved Scenario and the schema's scenario entry cannot drift apart."""
+    import dataclasses
+
+    from vicdmp.config import schema
+    from vicdmp.sim.scenario import Scenario
+
+    keys = schema()["properties"]["experiments"]["properties"]["scenarios"]["additionalProperties"]["properties"]
+    fields = {f.name for f in dataclasses.fields(Scenario)}
+    renamed = {"bottle": "bottle_name"}
+    assert {renamed.get(k, k) for k in keys} - {"sweep"} <= fields
+    sc = resolve_scenario(CONFIG, "e2_left", 0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.cup = "right"
+
+
 def test_k_bounds_from_config():
     lo, hi = k_bounds_from_config(CONFIG["experiments"])
     assert lo.shape == hi.shape == (6,) and np.all(lo < hi)

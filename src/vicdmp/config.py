@@ -12,7 +12,8 @@ Every entry point goes through here before it reads a config value: the Snakefil
 * **Cross-field checks** the schema cannot state: kmin < kmax, scenario stiffness
   inside ``experiments.k_limits``, complete controller settings, the cups, bottles,
   base scenarios and controller profiles that entries name exist, a non-empty
-  ``experiments.selected`` of known scenarios, ordered phase windows and bounds.
+  ``experiments.selected`` of known scenarios, ordered phase windows and bounds, a
+  cup wall thinner than the cup, a bottle's mouth no wider than the bottle.
 
 Every failure is an :class:`~vicdmp.errors.InputError` naming the source, the key
 path, what was expected and what came; all the errors found are reported at once.
@@ -160,6 +161,14 @@ def _bounds_errors(cfg: Mapping) -> Iterator[str]:
     for name, (a, b) in cfg["experiments"]["phases"].items():
         if a is not None and b is not None and not a < b:
             yield f"experiments.phases.{name}: expected [start, end] with start < end (s), got {[a, b]}"
+    cup = cfg["scene"]["cup"]
+    if not (cup["wall"] < cup["radius"] and cup["wall"] < cup["height"]):
+        yield (f"scene.cup.wall: expected less than the radius {cup['radius']} m and the height "
+               f"{cup['height']} m, got {cup['wall']} m")
+    for name, bottle in cfg["scene"]["bottles"].items():
+        if not bottle["mouth_radius"] <= bottle["radius"]:
+            yield (f"scene.bottles.{name}.mouth_radius: expected at most the bottle's radius {bottle['radius']} m, "
+                   f"got {bottle['mouth_radius']} m")
     align = cfg["align"]
     if not align["hold"] < align["T"]:
         yield f"align.hold: expected less than align.T = {align['T']} s, got {align['hold']} s"

@@ -75,9 +75,13 @@ __all__ = [
 STIFFNESS_MODES = enum("stiffness_mode")
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
-    """Everything a rollout of one scenario and trial needs, resolved from the config."""
+    """Everything a rollout of one scenario and trial needs, resolved from the config (:func:`resolve_scenario`).
+
+    One field a key of a scenario's config (``bottle`` is ``bottle_name`` here, ``bottle`` the
+    trial's varied bottle; ``sweep`` labels figures only), plus the trial's draws.
+    """
 
     name: str
     trial: int
