@@ -1,0 +1,148 @@
+"""Clearance of the held bottle from the cups and the table, for TCP poses (a goal, a logged rollout).
+
+The bottle is the scene's cylinder (:func:`vicdmp.sim.scene.build_model`): radius ``r``, length
+``L``, its axis the TCP's ``+x``, the mouth the ``+x`` end at ``mouth`` in the TCP frame. A cup is
+its outer hull, a solid vertical cylinder from its base to its rim whose radius is that of the
+corners of the scene's ring of ``n_walls`` wall boxes, ``radius / cos(π / n_walls)`` (0.8 mm more
+than ``scene.cup.radius`` for 16 walls: a clearance from the hull is never more than from the
+walls). The clearance from a cup is MuJoCo's signed distance of the two convex geoms
+(``mj_geomDistance``, the collision code the simulation runs): positive a gap, negative a
+penetration depth. The table's is exact: the height of the cylinder's lowest point above the
+table top.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import mujoco
+import numpy as np
+
+from vicdmp.quaternion import matrix_from_quat, qmul, quat_from_rotvec
+
+__all__ = ["BottleClearance", "bottle_clearances", "tipping_poses"]
+
+_FAR = 1.0  # m: distances beyond this are reported as this (mj_geomDistance's distmax)
+
+
+class BottleClearance:
+    """The bottle and the cups' hulls in a small MuJoCo model, for distances at many TCP poses.
+
+    Parameters
+    ----------
+    bottle : mapping
+        A ``scene.bottles`` entry (``radius``, ``length``, ``mouth`` in the TCP frame, m).
+    scene_cfg : mapping
+        config ``scene``: ``cups`` (base centres, m), ``cup`` (``radius``, ``height``, ``n_walls``),
+        ``table`` (``height``).
+    """
+
+    def __init__(self, bottle: Mapping, scene_cfg: Mapping):
+        r, L = float(bottle["radius"]), float(bottle["length"])
+        mouth = np.asarray(bottle["mouth"], dtype=float)
+        cup = scene_cfg["cup"]
+        r_cup = float(cup["radius"]) / np.cos(np.pi / int(cup["n_walls"]))
+        h_cup = float(cup["height"])
+        if not (r > 0 and L > 0 and r_cup > 0 and h_cup > 0):
+            raise ValueError(f"BottleClearance: expected bottle radius, length and cup radius, height > 0, "
+                             f"got {r}, {L}, {r_cup}, {h_cup}")
+        self.cups = list(scene_cfg["cups"])
+        self.table_height = float(scene_cfg["table"]["height"])
+        self.radius, self.length, self.mouth = r, L, mouth
+        centre = mouth - [L / 2, 0.0, 0.0]
+
+        def num(*values) -> str:
+            return " ".join(f"{float(v):.17g}" for v in values)
+
+        geoms = "".join(
+            f'<geom name="cup_{name}" type="cylinder" size="{num(r_cup, h_cup / 2)}" '
+            f'pos="{num(base[0], base[1], float(base[2]) + h_cup / 2)}"/>'
+            for name, base in scene_cfg["cups"].items())
+        xml = (f'<mujoco><worldbody><body name="tcp" mocap="true"><geom name="bottle" type="cylinder" '
+               f'size="{num(r, L / 2)}" pos="{num(*centre)}" quat="{num(np.sqrt(0.5), 0, np.sqrt(0.5), 0)}"/>'
+               f'</body>{geoms}</worldbody></mujoco>')
+        self._model = mujoco.MjModel.from_xml_string(xml)
+        self._data = mujoco.MjData(self._model)
+        self._ids = [mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, f"cup_{n}") for n in self.cups]
+        self._bottle = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, "bottle")
+        self._fromto = np.zeros(6)
+
+    def __call__(self, P: np.ndarray, Q: np.ndarray, where: bool = False) -> dict[str, np.ndarray]:
+        """Clearances at TCP poses.
+
+        Parameters
+        ----------
+        P : ndarray, shape (n, 3) or (3,)
+            TCP positions in the robot base frame, m.
+        Q : ndarray, shape (n, 4) or (4,)
+            TCP orientations, unit quaternions (w, x, y, z).
+
+        where : bool
+            Also return, per cup, where on the bottle its nearest (or deepest) point lies:
+            ``"<cup>_along"``, its distance from the mouth along the axis, m (0 the mouth, ``L``
+            the base end).
+
+        Returns
+        -------
+        dict
+            ``{cup name: ndarray (n,)}`` and ``"table"``: the clearances, m (floats for one pose;
+            gaps beyond 1 m are reported as 1 m).
+        """
+        P, Q = np.asarray(P, dtype=float), np.asarray(Q, dtype=float)
+        one = P.ndim == 1
+        P, Q = P.reshape(-1, 3), Q.reshape(-1, 4)
+        m, d, b = self._model, self._data, self._bottle
+        out = {name: np.empty(len(P)) for name in self.cups}
+        along = {f"{name}_along": np.empty(len(P)) for name in self.cups}
+        lowest = np.empty(len(P))
+        for i in range(len(P)):
+            d.mocap_pos[0], d.mocap_quat[0] = P[i], Q[i]
+            mujoco.mj_kinematics(m, d)
+            mouth = d.geom_xpos[b] + 0.5 * self.length * d.geom_xmat[b, 2::3]  # the +z end of the cylinder
+            for name, g in zip(self.cups, self._ids):
+                out[name][i] = mujoco.mj_geomDistance(m, d, b, g, _FAR, self._fromto)
+                along[f"{name}_along"][i] = (mouth - self._fromto[:3]) @ d.geom_xmat[b, 2::3]
+            # the lowest point of the cylinder: the lower end of its axis less r times the sine of its tilt
+            a_z = d.geom_xmat[b, 8]  # the cylinder's axis (its local z) in the world, z component
+            lowest[i] = d.geom_xpos[b, 2] - 0.5 * self.length * abs(a_z) - self.radius * np.sqrt(max(0.0, 1.0 - a_z**2))
+        out["table"] = lowest - self.table_height
+        if where:
+            out.update(along)
+        if one:
+            return {k: float(v[0]) for k, v in out.items()}
+        return out
+
+
+def bottle_clearances(P: np.ndarray, Q: np.ndarray, bottle: Mapping, scene_cfg: Mapping) -> dict:
+    """:class:`BottleClearance` of ``bottle`` in ``scene_cfg`` at the TCP poses ``P`` (n, 3), ``Q`` (n, 4)."""
+    return BottleClearance(bottle, scene_cfg)(P, Q)
+
+
+def tipping_poses(p_goal: np.ndarray, q_goal: np.ndarray, step_deg: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The poses of a bottle tipping into a goal pose: the TCP at the goal position, the goal
+    orientation turned back about the horizontal axis normal to the bottle axis, from the upright
+    (tilt 0) to the goal tilt, in steps of at most ``step_deg``.
+
+    The skill's reference reaches the goal position first and tips the bottle there (the default
+    skill's commanded TCP is within 12 mm of its goal from a tilt of 40° on, README "The world and
+    the goal poses"); below that tilt the hand is still higher, so the sweep is conservative there.
+
+    Returns
+    -------
+    P : ndarray, shape (n, 3)
+    Q : ndarray, shape (n, 4)
+        TCP poses, (w, x, y, z).
+    tilt : ndarray, shape (n,)
+        The bottle axis' tilt from the upward vertical at each, rad.
+    """
+    q_goal = np.asarray(q_goal, dtype=float)
+    axis = matrix_from_quat(q_goal)[:, 0]
+    tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
+    normal = np.cross([0.0, 0.0, 1.0], axis)  # a rotation about it by +angle tilts the axis further
+    if np.linalg.norm(normal) < 1e-9:
+        return np.asarray(p_goal, float)[None], q_goal[None], np.array([tilt])
+    normal /= np.linalg.norm(normal)
+    n = max(2, int(np.ceil(np.degrees(tilt) / step_deg)) + 1)
+    back = np.linspace(tilt, 0.0, n)  # turn back by this much: tilt 0 at the first pose, the goal at the last
+    Q = qmul(quat_from_rotvec(-back[:, None] * normal), q_goal)
+    return np.tile(np.asarray(p_goal, float), (n, 1)), Q, tilt - back
