@@ -1,5 +1,5 @@
 """One rollout's pour, step by step: commanded vs actual bottle tilt, the mouth over the cup, when the
-liquid flows, where it lands relative to the cup's opening.
+liquid flows, where it lands relative to the cup's opening, and what the bottle touches.
 
     .venv/bin/python benchmarks/pour_diagnosis.py --config config.yaml \\
         --rollout data/interim/rollouts/e1_trans550/trial0 [--out reports/diagnosis/e1_trans550.png]
@@ -7,7 +7,11 @@ liquid flows, where it lands relative to the cup's opening.
 ``--rollout`` is the path of a rollout's log and outcome without extension (``.parquet``, ``.json``,
 as written by the simulate rule or ``vicdmp simulate``). Prints a table at a few times and the pour's
 summary; writes a figure with the tilts (and the bottle's pour angle), the head over the mouth and the
-landing points on the rim plane around the target cup's opening.
+landing points on the rim plane around the target cup's opening. The contacts: when the bottle first
+and last touched a cup (the log's ``f_cup``), which cup (the nearest to the bottle's surface then,
+:mod:`vicdmp.sim.clearance`), where on the bottle (distance from the mouth along its axis), how
+deep, at which commanded and actual tilt, and the clearance from every cup and the table of the
+commanded goal pose (the reference's last pose) against the actual, lagging, final pose.
 """
 
 from __future__ import annotations
@@ -19,7 +23,99 @@ import numpy as np
 
 from vicdmp.fileio import read_json, read_table, read_yaml
 from vicdmp.quaternion import matrix_from_quat
+from vicdmp.sim.clearance import BottleClearance
 from vicdmp.sim.pour import pour_parcels
+
+_P, _Q = ["p_x", "p_y", "p_z"], ["q_w", "q_x", "q_y", "q_z"]
+_P_REF, _Q_REF = ["p_ref_x", "p_ref_y", "p_ref_z"], ["q_ref_w", "q_ref_x", "q_ref_y", "q_ref_z"]
+
+
+def _tilt_deg(Q: np.ndarray) -> np.ndarray:
+    """Tilt of the bottle axis (+x of the TCP) from the upward vertical, °."""
+    return np.degrees(np.arccos(np.clip(matrix_from_quat(Q)[..., 2, 0], -1.0, 1.0)))
+
+
+def contacts(log, scene: dict, bottle: dict, stride: int = 10) -> dict:
+    """What the bottle touched in a rollout log and how close it came to every cup and the table.
+
+    Parameters
+    ----------
+    log : DataFrame
+        A rollout log (``t``, the actual and commanded TCP poses, ``f_cup``, ``f_table``).
+    scene : dict
+        config ``scene`` with the trial's cup placement.
+    bottle : dict
+        The ``scene.bottles`` entry held.
+    stride : int
+        Clearances along the path are computed every ``stride`` rows (and at every contact row).
+
+    Returns
+    -------
+    dict
+        ``first_contact_t``, ``last_contact_t`` (s, None without contact), ``contact_s`` (s of rows
+        with f_cup > 0), ``peak_cup_force`` (N) and ``peak_t``; at the first contact and at the peak
+        (``at_first``, ``at_peak``): ``cup`` (the nearest cup), ``clearance_mm`` (negative: depth),
+        ``along_mm`` (where on the bottle, from the mouth), ``tilt_deg`` and ``tilt_ref_deg``,
+        ``tcp_to_goal_mm`` (the TCP's distance from the commanded goal position);
+        ``goal`` and ``final``: clearances (mm) of the commanded goal pose and of the actual last pose
+        from every cup and the table; ``min_path`` / ``min_path_ref``: {cup or table: (mm, t)} the
+        smallest clearance along the actual and the commanded path.
+    """
+    clear = BottleClearance(bottle, scene)
+    t = log["t"].to_numpy(float)
+    P, Q = log[_P].to_numpy(float), log[_Q].to_numpy(float)
+    P_ref, Q_ref = log[_P_REF].to_numpy(float), log[_Q_REF].to_numpy(float)
+    f_cup = log["f_cup"].to_numpy(float)
+    hit = np.flatnonzero(f_cup > 0)
+    rows = np.union1d(np.arange(0, len(t), stride), [len(t) - 1, *hit])
+    path = clear(P[rows], Q[rows], where=True)
+    path_ref = clear(P_ref[rows], Q_ref[rows])
+    names = [*scene["cups"], "table"]
+    mm = lambda c: {k: 1e3 * float(c[k]) for k in names}  # noqa: E731
+    out = {"goal": mm(clear(P_ref[-1], Q_ref[-1])), "final": mm(clear(P[-1], Q[-1])),
+           "min_path": {k: (1e3 * float(path[k].min()), float(t[rows][np.argmin(path[k])])) for k in names},
+           "min_path_ref": {k: (1e3 * float(path_ref[k].min()), float(t[rows][np.argmin(path_ref[k])]))
+                            for k in names},
+           "first_contact_t": None, "last_contact_t": None, "contact_s": 0.0, "peak_cup_force": 0.0,
+           "peak_t": None, "at_first": None, "at_peak": None}
+    if not hit.size:
+        return out
+    dt = float(np.median(np.diff(t)))
+    tilt, tilt_ref = _tilt_deg(Q), _tilt_deg(Q_ref)
+
+    def at(i: int) -> dict:
+        j = int(np.searchsorted(rows, i))
+        cup = min(scene["cups"], key=lambda c: path[c][j])
+        return {"t": float(t[i]), "cup": cup, "clearance_mm": 1e3 * float(path[cup][j]),
+                "along_mm": 1e3 * float(path[f"{cup}_along"][j]), "f_cup": float(f_cup[i]),
+                "tilt_deg": float(tilt[i]), "tilt_ref_deg": float(tilt_ref[i]),
+                "tcp_to_goal_mm": 1e3 * float(np.linalg.norm(P[i] - P_ref[-1]))}
+
+    k = int(hit[np.argmax(f_cup[hit])])
+    out.update(first_contact_t=float(t[hit[0]]), last_contact_t=float(t[hit[-1]]), contact_s=hit.size * dt,
+               peak_cup_force=float(f_cup[k]), peak_t=float(t[k]), at_first=at(int(hit[0])), at_peak=at(k))
+    return out
+
+
+def _print_contacts(c: dict, bottle: dict) -> None:
+    names = list(c["goal"])
+    print("  clearance of the bottle (mm; negative: depth)  " + "  ".join(f"{n:>8}" for n in names))
+    for label, key in (("commanded goal pose", "goal"), ("actual final pose", "final")):
+        print(f"    {label:<44}" + "  ".join(f"{c[key][n]:8.1f}" for n in names))
+    for label, key in (("smallest along the commanded path", "min_path_ref"), ("smallest along the actual path", "min_path")):
+        print(f"    {label:<44}" + "  ".join(f"{c[key][n][0]:8.1f}" for n in names))
+        print(f"    {'  at t (s)':<44}" + "  ".join(f"{c[key][n][1]:8.2f}" for n in names))
+    if c["first_contact_t"] is None:
+        print("  no bottle-cup contact")
+        return
+    L = 1e3 * float(bottle["length"])
+    print(f"  bottle-cup contact from {c['first_contact_t']:.3f} to {c['last_contact_t']:.3f} s "
+          f"({c['contact_s']:.3f} s in contact), peak {c['peak_cup_force']:.1f} N at {c['peak_t']:.3f} s")
+    for label, key in (("first touch", "at_first"), ("peak", "at_peak")):
+        a = c[key]
+        print(f"    {label}: cup {a['cup']}, {a['clearance_mm']:.1f} mm, at {a['along_mm']:.0f} of {L:.0f} mm from "
+              f"the mouth, tilt {a['tilt_deg']:.1f}° (commanded {a['tilt_ref_deg']:.1f}°), TCP "
+              f"{a['tcp_to_goal_mm']:.0f} mm from the commanded goal")
 
 
 def diagnose(config: dict, rollout: Path, out: Path | None = None) -> dict:
@@ -62,6 +158,8 @@ def diagnose(config: dict, rollout: Path, out: Path | None = None) -> dict:
         print(f"  no liquid left: max tilt {outcome['max_tilt_deg']:.1f}° < pour angle {bottle['pour_angle_deg']}°")
     print(f"  at the end: tilt {tilt[-1]:.1f}° for a commanded {tilt_ref[-1]:.1f}° (lag {summary['final_tilt_lag_deg']:.1f}°),"
           f" orientation error {err[-1]:.1f}°")
+    summary["contacts"] = contacts(log, scene, config["scene"]["bottles"][outcome["bottle"]])
+    _print_contacts(summary["contacts"], bottle)
     if out is not None:
         import matplotlib
 
