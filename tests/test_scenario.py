@@ -326,3 +326,76 @@ def test_spatially_scaled_skill_starts_to_pour_over_the_opening_of_each_cup(cup)
     assert out["poured_ml"] > 0.5 * PLASTIC["fill_ml"] and out["fraction_in_target"] > 0.95, out["reason"]
     _, land = _landing(ro.P[-1], ro.Q[-1], PLASTIC)
     assert np.linalg.norm(land[:2] - rim[:2]) < 0.005
+
+
+def _goal_for(cup, bottle_name, margin=None):
+    """The goal pose goal_pose computes for a cup and bottle from the nominal learned goal."""
+    from vicdmp.sim.scenario import clear_goal_pose, cup_goal_orientation
+
+    exp = CONFIG["experiments"]
+    p_learned, q_learned = _nominal_goal()
+    q0 = cup_goal_orientation(q_learned, SCENE, cup, exp["reference_cup"])
+    taught = cup == exp["reference_cup"] and bottle_name == exp["reference_bottle"]
+    q, p, yaw = clear_goal_pose(q0, p_learned, SCENE, SCENE["bottles"][bottle_name], cup, exp["reference_cup"],
+                                SCENE["bottles"][exp["reference_bottle"]],
+                                exp["goal_clearance"] if margin is None else margin, taught)
+    return q, p, yaw, q0, taught
+
+
+@pytest.mark.parametrize("cup", ["right", "middle", "left"])
+@pytest.mark.parametrize("bottle_name", ["plastic", "glass"])
+def test_goal_pose_keeps_the_tipping_bottle_clear_of_the_other_cups_and_the_table(cup, bottle_name):
+    """Every cup's goal pose: past the pour angle; at the pour angle the mouth above the target's rim by
+    more than the bottle's radius, the cup ahead of it along the bottle axis and no farther than the goal
+    mouth (4-6 cm, the mean stream's travel: the stream arcs into the opening); the bottle tipping into the pose (upright to the goal tilt about the TCP at the goal) stays
+    experiments.goal_clearance clear of every cup and the table; the taught pose (the demonstrations'
+    cup and bottle) is kept as taught."""
+    from vicdmp.sim.clearance import tipping_poses
+    from vicdmp.sim.scenario import goal_sweep_clearance
+
+    bottle = SCENE["bottles"][bottle_name]
+    margin = CONFIG["experiments"]["goal_clearance"]
+    assert margin >= CONFIG["experiments"]["variation"]["cup_shift"]  # covers a cup's unannounced shift
+    q, p, yaw, q0, taught = _goal_for(cup, bottle_name)
+    R = matrix_from_quat(q)
+    assert np.degrees(np.arccos(R[2, 0])) > bottle["pour_angle_deg"]
+    rim = np.asarray(SCENE["cups"][cup], float) + [0, 0, SCENE["cup"]["height"]]
+    r_open = SCENE["cup"]["radius"] - SCENE["cup"]["wall"]
+    P, Q, tilt = tipping_poses(p, q, step_deg=0.1)
+    k = int(np.argmax(np.degrees(tilt) >= bottle["pour_angle_deg"]))
+    mouth = P[k] + matrix_from_quat(Q[k]) @ np.asarray(bottle["mouth"], float)
+    goal_mouth = p + R @ np.asarray(bottle["mouth"], float)
+    assert np.linalg.norm(mouth[:2] - rim[:2]) <= np.linalg.norm(goal_mouth[:2] - rim[:2]) + 1e-3
+    assert (rim - mouth)[:2] @ R[:2, 0] > r_open  # the cup lies ahead, where the stream goes
+    assert mouth[2] - rim[2] > bottle["radius"]
+    np.testing.assert_allclose(_landing(p, q, bottle)[1][:2], rim[:2], atol=1e-6)  # the mean stream on the centre
+    clear = goal_sweep_clearance(p, q, SCENE, bottle, cup)
+    if taught:
+        assert yaw == 0.0 and abs(q @ q0) == pytest.approx(1.0)
+        assert min(clear.values()) > 0.0  # the teacher's pose, 7.7 mm from the right cup at its closest
+    else:
+        assert min(clear.values()) >= margin, clear
+    assert clear["table"] >= margin and clear[cup] >= margin
+
+
+@pytest.mark.parametrize("cup", ["middle", "left"])
+def test_the_glass_bottle_poured_along_the_row_would_dip_into_the_neighbouring_cup(cup):
+    """The goal pose turned by the cup's azimuth only (the pose before clear_goal_pose): the long bottle's
+    base end swings down 2-3 cm into the neighbouring cup on the robot's side while it tips; the computed
+    goal turns 10-30° further about the vertical and clears it."""
+    from vicdmp.sim.scenario import goal_sweep_clearance
+
+    glass = SCENE["bottles"]["glass"]
+    q, p, yaw, q0, _ = _goal_for(cup, "glass")
+    p0 = cup_goal_position(q0, _nominal_goal()[0], SCENE, glass, cup, "middle", PLASTIC)
+    neighbour = {"middle": "right", "left": "middle"}[cup]
+    assert goal_sweep_clearance(p0, q0, SCENE, glass, cup)[neighbour] < -0.01
+    assert goal_sweep_clearance(p, q, SCENE, glass, cup)[neighbour] >= CONFIG["experiments"]["goal_clearance"]
+    assert 10.0 <= abs(np.degrees(yaw)) <= 30.0
+    # the turn is about the vertical: the tilt stays the learned one
+    assert matrix_from_quat(q)[2, 0] == pytest.approx(matrix_from_quat(q0)[2, 0], abs=1e-12)
+
+
+def test_a_scene_where_no_turn_clears_is_an_error_naming_the_key():
+    with pytest.raises(ValueError, match=r"experiments.goal_clearance: no goal pose for cup 'middle'"):
+        _goal_for("middle", "glass", margin=0.5)

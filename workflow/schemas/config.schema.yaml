@@ -370,6 +370,7 @@ properties:
       reference_cup: {type: string, default: middle}
       q_seed: {$ref: "#/definitions/q_seed", default: null}
       reference_bottle: {type: string, default: plastic}
+      goal_clearance: {type: number, minimum: 0, default: 0.01}
       phases:
         type: object
         additionalProperties:

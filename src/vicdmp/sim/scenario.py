@@ -62,6 +62,8 @@ __all__ = [
     "resolve_scenario",
     "cup_goal_position",
     "cup_goal_orientation",
+    "goal_sweep_clearance",
+    "clear_goal_pose",
     "rim_centre_for_goal",
     "payload_stiffness",
     "stiffness_targets",
@@ -308,6 +310,74 @@ def cup_goal_orientation(q_goal: np.ndarray, scene_cfg: Mapping, cup: str, refer
     return qmul(turn, np.asarray(q_goal, dtype=float))
 
 
+#: Largest turn about the vertical :func:`clear_goal_pose` tries, °, and its step.
+MAX_YAW_DEG, YAW_STEP_DEG = 60, 1
+
+
+def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping,
+                         cup: str) -> dict[str, float]:
+    """Smallest clearance of the bottle (m) from every cup and the table while it tips into a goal pose.
+
+    The poses are :func:`vicdmp.sim.clearance.tipping_poses` (the TCP at the goal, tilts from the
+    upright to the goal's); the clearances :class:`vicdmp.sim.clearance.BottleClearance`. Returns
+    ``{cup name: m, "table": m}``; the target ``cup`` is included (the bottle's body must clear its rim).
+    """
+    from vicdmp.sim.clearance import BottleClearance, tipping_poses
+
+    P, Q, _ = tipping_poses(p_goal, q_goal)
+    c = BottleClearance(bottle, scene_cfg)(P, Q)
+    return {k: float(np.min(v)) for k, v in c.items()}
+
+
+def clear_goal_pose(q_goal: np.ndarray, learned_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping, cup: str,
+                    reference_cup: str, reference_bottle: Mapping, margin: float, taught: bool = False,
+                    where: str = "experiments.goal_clearance") -> tuple[np.ndarray, np.ndarray, float]:
+    """The goal pose for ``cup`` nearest the azimuth-turned one that keeps the bottle clear by ``margin``.
+
+    ``q_goal`` (:func:`cup_goal_orientation`) is turned about the vertical by ψ = 0, ±1°, ±2°, … up
+    to :data:`MAX_YAW_DEG` (the position follows, :func:`cup_goal_position`: the mean stream still
+    lands on the cup's centre, the mouth at the learned height) until the bottle, tipping into the
+    pose (:func:`goal_sweep_clearance`), stays at least ``margin`` from every cup and the table; of
+    the two turns of one |ψ| the one with the larger clearance. A long bottle lies over the
+    neighbouring cup when it pours along the row of cups; turned, its base swings down beside it.
+    ``taught``: the cup and bottle of the demonstrations, whose goal the teacher held there: it is
+    kept as taught (turn 0).
+
+    Returns
+    -------
+    q : ndarray (4,), p : ndarray (3,)
+        The goal orientation (w, x, y, z) and TCP position, m.
+    yaw : float
+        ψ, rad.
+
+    Raises
+    ------
+    ValueError
+        When no turn within ±:data:`MAX_YAW_DEG` clears by ``margin``, naming ``where``, the cup and
+        the best clearance found.
+    """
+    if taught:
+        q = np.asarray(q_goal, float)
+        return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
+    best = (-np.inf, None)
+    for k in range(0, MAX_YAW_DEG // YAW_STEP_DEG + 1):
+        found = []
+        for sign in ((1,) if k == 0 else (1, -1)):
+            psi = np.radians(sign * k * YAW_STEP_DEG)
+            q = qmul(np.array([np.cos(0.5 * psi), 0.0, 0.0, np.sin(0.5 * psi)]), np.asarray(q_goal, float))
+            p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle)
+            c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup).values())
+            best = max(best, (c, psi), key=lambda b: b[0])
+            if c >= margin:
+                found.append((c, q, p, psi))
+        if found:
+            c, q, p, psi = max(found, key=lambda f: f[0])
+            return q, p, float(psi)
+    raise ValueError(f"{where}: no goal pose for cup {cup!r} within ±{MAX_YAW_DEG}° of turn keeps the bottle "
+                     f"{margin:g} m clear of the cups and the table (best {best[0]:.4f} m at "
+                     f"{np.degrees(best[1]):.0f}°); expected a scene where the bottle fits")
+
+
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
     """Minimum stiffness (6,) so that the unmodelled bottle's static sag stays within tolerance.
 
@@ -422,7 +492,10 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
     ref_cup = exp["reference_cup"]
     ref_bottle = scene["bottles"][exp["reference_bottle"]]
     q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
-    return cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle), q_goal
+    taught = sc.cup == ref_cup and sc.bottle_name == exp["reference_bottle"]
+    q_goal, p_goal, _ = clear_goal_pose(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle,
+                                        float(exp["goal_clearance"]), taught)
+    return p_goal, q_goal
 
 
 def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = None) -> tuple[dict, dict]:
