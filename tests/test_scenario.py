@@ -15,7 +15,7 @@ from vicdmp.config import check as check_config
 from vicdmp.errors import InputError
 
 from vicdmp.sim.pour import ballistic_landing, exit_speed
-from vicdmp.quaternion import matrix_from_quat, qnormalize
+from vicdmp.quaternion import matrix_from_quat, qmul, qnormalize
 from vicdmp.sim.scenario import (
     cup_goal_position,
     k_bounds_from_config,
@@ -396,6 +396,16 @@ def test_the_glass_bottle_poured_along_the_row_would_dip_into_the_neighbouring_c
     assert matrix_from_quat(q)[2, 0] == pytest.approx(matrix_from_quat(q0)[2, 0], abs=1e-12)
 
 
-def test_a_scene_where_no_turn_clears_is_an_error_naming_the_key():
-    with pytest.raises(ValueError, match=r"experiments.goal_clearance: no goal pose for cup 'middle'"):
-        _goal_for("middle", "glass", margin=0.5)
+def test_where_no_turn_clears_the_clearest_turn_is_used_with_a_warning(caplog):
+    from vicdmp.sim.scenario import goal_sweep_clearance
+
+    with caplog.at_level("WARNING", logger="vicdmp.sim.scenario"):
+        q, p, yaw, _, _ = _goal_for("middle", "glass", margin=0.5)
+    assert "experiments.goal_clearance: no goal pose for cup 'middle'" in caplog.text
+    best = min(goal_sweep_clearance(p, q, SCENE, GLASS, "middle").values())
+    assert 0.01 < best < 0.5
+    for d in (-1.0, 1.0):  # no neighbouring turn clears more
+        _, p2, _, _, _ = _goal_for("middle", "glass")
+        q2 = qmul(np.array([np.cos(np.radians(d) / 2), 0, 0, np.sin(np.radians(d) / 2)]), q)
+        p2 = cup_goal_position(q2, _nominal_goal()[0], SCENE, GLASS, "middle", "middle", PLASTIC)
+        assert min(goal_sweep_clearance(p2, q2, SCENE, GLASS, "middle").values()) <= best + 1e-9

@@ -124,8 +124,8 @@ def tipping_poses(p_goal: np.ndarray, q_goal: np.ndarray, step_deg: float = 1.0)
     (tilt 0) to the goal tilt, in steps of at most ``step_deg``.
 
     The skill's reference reaches the goal position first and tips the bottle there (the default
-    skill's commanded TCP is within 12 mm of its goal from a tilt of 40° on, README "The world and
-    the goal poses"); below that tilt the hand is still higher, so the sweep is conservative there.
+    skill's commanded TCP is within 12 mm of its goal from a tilt of 40° on, README "The scene");
+    below that tilt the hand is still higher, so the sweep is conservative there.
 
     Returns
     -------

@@ -43,6 +43,7 @@ reference a rollout tracks:
 from __future__ import annotations
 
 import copy
+import logging
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -77,6 +78,8 @@ __all__ = [
 ]
 
 STIFFNESS_MODES = enum("stiffness_mode")
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -315,17 +318,18 @@ MAX_YAW_DEG, YAW_STEP_DEG = 60, 1
 
 
 def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping,
-                         cup: str) -> dict[str, float]:
+                         cup: str, clearance=None) -> dict[str, float]:
     """Smallest clearance of the bottle (m) from every cup and the table while it tips into a goal pose.
 
     The poses are :func:`vicdmp.sim.clearance.tipping_poses` (the TCP at the goal, tilts from the
-    upright to the goal's); the clearances :class:`vicdmp.sim.clearance.BottleClearance`. Returns
-    ``{cup name: m, "table": m}``; the target ``cup`` is included (the bottle's body must clear its rim).
+    upright to the goal's); the clearances :class:`vicdmp.sim.clearance.BottleClearance` (``clearance``:
+    one built for ``bottle`` and ``scene_cfg`` already). Returns ``{cup name: m, "table": m}``; the
+    target ``cup`` is included (the bottle's body must clear its rim).
     """
     from vicdmp.sim.clearance import BottleClearance, tipping_poses
 
     P, Q, _ = tipping_poses(p_goal, q_goal)
-    c = BottleClearance(bottle, scene_cfg)(P, Q)
+    c = (clearance or BottleClearance(bottle, scene_cfg))(P, Q)
     return {k: float(np.min(v)) for k, v in c.items()}
 
 
@@ -350,32 +354,36 @@ def clear_goal_pose(q_goal: np.ndarray, learned_goal: np.ndarray, scene_cfg: Map
     yaw : float
         ψ, rad.
 
-    Raises
-    ------
-    ValueError
-        When no turn within ±:data:`MAX_YAW_DEG` clears by ``margin``, naming ``where``, the cup and
-        the best clearance found.
+    When no turn within ±:data:`MAX_YAW_DEG` clears by ``margin`` (a skill whose goal is no pouring
+    pose, a scene where the bottle does not fit), the turn with the largest clearance is returned and
+    a warning names ``where``, the cup and that clearance.
     """
     if taught:
         q = np.asarray(q_goal, float)
         return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
-    best = (-np.inf, None)
+    from vicdmp.sim.clearance import BottleClearance
+
+    clearance = BottleClearance(bottle, scene_cfg)
+    best = None
     for k in range(0, MAX_YAW_DEG // YAW_STEP_DEG + 1):
         found = []
         for sign in ((1,) if k == 0 else (1, -1)):
             psi = np.radians(sign * k * YAW_STEP_DEG)
             q = qmul(np.array([np.cos(0.5 * psi), 0.0, 0.0, np.sin(0.5 * psi)]), np.asarray(q_goal, float))
             p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle)
-            c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup).values())
-            best = max(best, (c, psi), key=lambda b: b[0])
+            c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup, clearance).values())
+            if best is None or c > best[0]:
+                best = (c, q, p, psi)
             if c >= margin:
                 found.append((c, q, p, psi))
         if found:
             c, q, p, psi = max(found, key=lambda f: f[0])
             return q, p, float(psi)
-    raise ValueError(f"{where}: no goal pose for cup {cup!r} within ±{MAX_YAW_DEG}° of turn keeps the bottle "
-                     f"{margin:g} m clear of the cups and the table (best {best[0]:.4f} m at "
-                     f"{np.degrees(best[1]):.0f}°); expected a scene where the bottle fits")
+    c, q, p, psi = best
+    log.warning("%s: no goal pose for cup %r within ±%d° of turn keeps the bottle %g m clear of the cups and the "
+                "table; using the turn %.0f° with the largest clearance, %.4f m", where, cup, MAX_YAW_DEG, margin,
+                np.degrees(psi), c)
+    return q, p, float(psi)
 
 
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
