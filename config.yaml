@@ -189,7 +189,7 @@ experiments:
   log_dtype: float32           # float32 | float64: stored precision of the per-rollout logs' float columns (t stays float64); outcomes use the full float64 log
   reference_cup: middle        # the cup the demonstrations poured into (sets the mouth height of the goal)
   reference_bottle: plastic    # the bottle held in the demonstrations
-  goal_clearance: 0.01         # m, least clearance of the bottle tipping into a cup's goal pose from every cup and the table (vicdmp.sim.scenario.clear_goal_pose): a cup's unannounced shift, variation.cup_shift; the taught pose (reference_cup, reference_bottle) is kept as taught
+  goal_clearance: 0.01         # m, least clearance of the bottle tipping into a cup's goal pose from every cup and the table; the mouth is lifted above the learned height until it holds (vicdmp.sim.scenario.clear_goal_pose): a cup's unannounced shift, variation.cup_shift; the taught pose (reference_cup, reference_bottle) is kept as taught
   phases:                      # s on the skill's timeline; METHOD.md §7: compliant reach ~first 4 s, stiff pour later
     reach: [0.0, 4.0]
     pour: [7.0, null]

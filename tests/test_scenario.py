@@ -336,10 +336,10 @@ def _goal_for(cup, bottle_name, margin=None):
     p_learned, q_learned = _nominal_goal()
     q0 = cup_goal_orientation(q_learned, SCENE, cup, exp["reference_cup"])
     taught = cup == exp["reference_cup"] and bottle_name == exp["reference_bottle"]
-    q, p, yaw = clear_goal_pose(q0, p_learned, SCENE, SCENE["bottles"][bottle_name], cup, exp["reference_cup"],
-                                SCENE["bottles"][exp["reference_bottle"]],
-                                exp["goal_clearance"] if margin is None else margin, taught)
-    return q, p, yaw, q0, taught
+    q, p, lift = clear_goal_pose(q0, p_learned, SCENE, SCENE["bottles"][bottle_name], cup, exp["reference_cup"],
+                                 SCENE["bottles"][exp["reference_bottle"]],
+                                 exp["goal_clearance"] if margin is None else margin, taught)
+    return q, p, lift, q0, taught
 
 
 @pytest.mark.parametrize("cup", ["right", "middle", "left"])
@@ -347,16 +347,17 @@ def _goal_for(cup, bottle_name, margin=None):
 def test_goal_pose_keeps_the_tipping_bottle_clear_of_the_other_cups_and_the_table(cup, bottle_name):
     """Every cup's goal pose: past the pour angle; at the pour angle the mouth above the target's rim by
     more than the bottle's radius, the cup ahead of it along the bottle axis and no farther than the goal
-    mouth (4-6 cm, the mean stream's travel: the stream arcs into the opening); the bottle tipping into the pose (upright to the goal tilt about the TCP at the goal) stays
-    experiments.goal_clearance clear of every cup and the table; the taught pose (the demonstrations'
-    cup and bottle) is kept as taught."""
+    mouth (4-6 cm, the mean stream's travel: the stream arcs into the opening); the bottle tipping into
+    the pose (upright to the goal tilt about the TCP at the goal) stays experiments.goal_clearance clear
+    of every cup and the table; the taught pose (the demonstrations' cup and bottle) is kept as taught."""
     from vicdmp.sim.clearance import tipping_poses
     from vicdmp.sim.scenario import goal_sweep_clearance
 
     bottle = SCENE["bottles"][bottle_name]
     margin = CONFIG["experiments"]["goal_clearance"]
     assert margin >= CONFIG["experiments"]["variation"]["cup_shift"]  # covers a cup's unannounced shift
-    q, p, yaw, q0, taught = _goal_for(cup, bottle_name)
+    q, p, lift, q0, taught = _goal_for(cup, bottle_name)
+    np.testing.assert_array_equal(q, q0)  # the orientation is the azimuth-turned learned one
     R = matrix_from_quat(q)
     assert np.degrees(np.arccos(R[2, 0])) > bottle["pour_angle_deg"]
     rim = np.asarray(SCENE["cups"][cup], float) + [0, 0, SCENE["cup"]["height"]]
@@ -371,41 +372,43 @@ def test_goal_pose_keeps_the_tipping_bottle_clear_of_the_other_cups_and_the_tabl
     np.testing.assert_allclose(_landing(p, q, bottle)[1][:2], rim[:2], atol=1e-6)  # the mean stream on the centre
     clear = goal_sweep_clearance(p, q, SCENE, bottle, cup)
     if taught:
-        assert yaw == 0.0 and abs(q @ q0) == pytest.approx(1.0)
+        assert lift == 0.0
         assert min(clear.values()) > 0.0  # the teacher's pose, 7.7 mm from the right cup at its closest
     else:
         assert min(clear.values()) >= margin, clear
     assert clear["table"] >= margin and clear[cup] >= margin
+    if bottle_name == "plastic":  # the plastic goals are the learned mouth height's
+        assert lift == 0.0
 
 
 @pytest.mark.parametrize("cup", ["middle", "left"])
-def test_the_glass_bottle_poured_along_the_row_would_dip_into_the_neighbouring_cup(cup):
-    """The goal pose turned by the cup's azimuth only (the pose before clear_goal_pose): the long bottle's
-    base end swings down 2-3 cm into the neighbouring cup on the robot's side while it tips; the computed
-    goal turns 10-30° further about the vertical and clears it."""
+def test_the_glass_bottle_at_the_learned_mouth_height_would_dip_into_the_neighbouring_cup(cup):
+    """The goal pose at the learned mouth height (the pose before clear_goal_pose): the long bottle's base
+    end swings down 2-3 cm into the neighbouring cup on the robot's side while it tips; the computed goal
+    lifts the mouth 2-8 cm and clears it, the stream still on the cup's centre."""
     from vicdmp.sim.scenario import goal_sweep_clearance
 
     glass = SCENE["bottles"]["glass"]
-    q, p, yaw, q0, _ = _goal_for(cup, "glass")
+    q, p, lift, q0, _ = _goal_for(cup, "glass")
     p0 = cup_goal_position(q0, _nominal_goal()[0], SCENE, glass, cup, "middle", PLASTIC)
     neighbour = {"middle": "right", "left": "middle"}[cup]
     assert goal_sweep_clearance(p0, q0, SCENE, glass, cup)[neighbour] < -0.01
     assert goal_sweep_clearance(p, q, SCENE, glass, cup)[neighbour] >= CONFIG["experiments"]["goal_clearance"]
-    assert 10.0 <= abs(np.degrees(yaw)) <= 30.0
-    # the turn is about the vertical: the tilt stays the learned one
-    assert matrix_from_quat(q)[2, 0] == pytest.approx(matrix_from_quat(q0)[2, 0], abs=1e-12)
+    assert 0.02 <= lift <= 0.08
+    mouth0, mouth = (x + matrix_from_quat(q) @ np.asarray(glass["mouth"], float) for x in (p0, p))
+    assert mouth[2] - mouth0[2] == pytest.approx(lift, abs=1e-12)
+    np.testing.assert_allclose(_landing(p, q, glass)[1][:2], SCENE["cups"][cup][:2], atol=1e-6)
 
 
-def test_where_no_turn_clears_the_clearest_turn_is_used_with_a_warning(caplog):
-    from vicdmp.sim.scenario import goal_sweep_clearance
+def test_where_no_lift_clears_the_clearest_one_is_used_with_a_warning(caplog):
+    from vicdmp.sim.scenario import LIFT_STEP, MAX_LIFT, goal_sweep_clearance
 
     with caplog.at_level("WARNING", logger="vicdmp.sim.scenario"):
-        q, p, yaw, _, _ = _goal_for("middle", "glass", margin=0.5)
+        q, p, lift, _, _ = _goal_for("middle", "glass", margin=0.5)
     assert "experiments.goal_clearance: no goal pose for cup 'middle'" in caplog.text
     best = min(goal_sweep_clearance(p, q, SCENE, GLASS, "middle").values())
     assert 0.01 < best < 0.5
-    for d in (-1.0, 1.0):  # no neighbouring turn clears more
-        _, p2, _, _, _ = _goal_for("middle", "glass")
-        q2 = qmul(np.array([np.cos(np.radians(d) / 2), 0, 0, np.sin(np.radians(d) / 2)]), q)
-        p2 = cup_goal_position(q2, _nominal_goal()[0], SCENE, GLASS, "middle", "middle", PLASTIC)
-        assert min(goal_sweep_clearance(p2, q2, SCENE, GLASS, "middle").values()) <= best + 1e-9
+    for d in (-LIFT_STEP, LIFT_STEP):  # no neighbouring lift within the range clears more
+        if 0.0 <= lift + d <= MAX_LIFT + 1e-12:
+            p2 = cup_goal_position(q, _nominal_goal()[0], SCENE, GLASS, "middle", "middle", PLASTIC, lift + d)
+            assert min(goal_sweep_clearance(p2, q, SCENE, GLASS, "middle").values()) <= best + 1e-9

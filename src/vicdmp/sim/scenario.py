@@ -11,7 +11,9 @@ reference a rollout tracks:
   lands on the target cup's rim centre (:func:`vicdmp.sim.pour.mouth_for_landing`),
   at the same height above the rim as the learned skill holds its mouth over the
   cup it was taught on (``experiments.reference_cup``, with the bottle
-  ``experiments.reference_bottle``). The TCP goal is then
+  ``experiments.reference_bottle``), lifted where the bottle tipping into the pose would come closer
+  than ``experiments.goal_clearance`` to a cup or the table, as little as clears it
+  (:func:`clear_goal_pose`). The TCP goal is then
   ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
   frame. ``goal: learned`` runs the skill's own goal unchanged.
   ``goal_scaling`` picks how the DMP follows the new goals:
@@ -236,6 +238,7 @@ def cup_goal_position(
     cup: str,
     reference_cup: str,
     reference_bottle: Mapping,
+    lift: float = 0.0,
 ) -> np.ndarray:
     """TCP goal position that puts the mouth of ``bottle`` where its stream lands in ``cup``.
 
@@ -252,6 +255,8 @@ def cup_goal_position(
         Bottle configs (mouth offset in the TCP frame, com, pour_angle_deg).
     cup, reference_cup : str
         Target cup and the cup of the demonstrations.
+    lift : float
+        m, raises the mouth this much above the learned height (:func:`clear_goal_pose`).
 
     Returns
     -------
@@ -267,7 +272,7 @@ def cup_goal_position(
             f"scene.cups.{reference_cup}: the learned goal holds the mouth {height:.3f} m above the rim; "
             "expected it above the rim (check experiments.reference_cup and the demonstrations)"
         )
-    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height, scene_cfg, bottle)
+    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height + float(lift), scene_cfg, bottle)
     return mouth - R @ np.asarray(bottle["mouth"], float)
 
 
@@ -313,8 +318,8 @@ def cup_goal_orientation(q_goal: np.ndarray, scene_cfg: Mapping, cup: str, refer
     return qmul(turn, np.asarray(q_goal, dtype=float))
 
 
-#: Largest turn about the vertical :func:`clear_goal_pose` tries, °, and its step.
-MAX_YAW_DEG, YAW_STEP_DEG = 60, 1
+#: Highest lift of the mouth :func:`clear_goal_pose` tries, m, and its step.
+MAX_LIFT, LIFT_STEP = 0.15, 0.005
 
 
 def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping,
@@ -336,54 +341,47 @@ def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapp
 def clear_goal_pose(q_goal: np.ndarray, learned_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping, cup: str,
                     reference_cup: str, reference_bottle: Mapping, margin: float, taught: bool = False,
                     where: str = "experiments.goal_clearance") -> tuple[np.ndarray, np.ndarray, float]:
-    """The goal pose for ``cup`` nearest the azimuth-turned one that keeps the bottle clear by ``margin``.
+    """The goal position for ``cup`` nearest the learned mouth height that keeps the bottle clear by ``margin``.
 
-    ``q_goal`` (:func:`cup_goal_orientation`) is turned about the vertical by ψ = 0, ±1°, ±2°, … up
-    to :data:`MAX_YAW_DEG` (the position follows, :func:`cup_goal_position`: the mean stream still
-    lands on the cup's centre, the mouth at the learned height) until the bottle, tipping into the
-    pose (:func:`goal_sweep_clearance`), stays at least ``margin`` from every cup and the table; of
-    the two turns of one |ψ| the one with the larger clearance. A long bottle lies over the
-    neighbouring cup when it pours along the row of cups; turned, its base swings down beside it.
-    ``taught``: the cup and bottle of the demonstrations, whose goal the teacher held there: it is
-    kept as taught (turn 0).
+    The mouth is lifted above the learned height (:func:`cup_goal_position`'s ``lift``: the mean
+    stream still lands on the cup's centre, the orientation stays ``q_goal``) by 0, 5 mm, 10 mm, …
+    up to :data:`MAX_LIFT` until the bottle, tipping into the pose (:func:`goal_sweep_clearance`),
+    stays at least ``margin`` from every cup and the table. A long bottle poured along the row of
+    cups lies over the neighbouring cup; its base end, swinging down as it tips, must pass above that
+    cup's rim. ``taught``: the cup and bottle of the demonstrations, whose goal the teacher held
+    there: it is kept as taught (lift 0).
 
     Returns
     -------
     q : ndarray (4,), p : ndarray (3,)
-        The goal orientation (w, x, y, z) and TCP position, m.
-    yaw : float
-        ψ, rad.
+        The goal orientation (``q_goal``) and TCP position, m.
+    lift : float
+        m.
 
-    When no turn within ±:data:`MAX_YAW_DEG` clears by ``margin`` (a skill whose goal is no pouring
-    pose, a scene where the bottle does not fit), the turn with the largest clearance is returned and
-    a warning names ``where``, the cup and that clearance.
+    When no lift up to :data:`MAX_LIFT` clears by ``margin`` (a skill whose goal is no pouring pose,
+    a scene where the bottle does not fit), the lift with the largest clearance is returned and a
+    warning names ``where``, the cup and that clearance.
     """
-    if taught:
-        q = np.asarray(q_goal, float)
-        return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
     from vicdmp.sim.clearance import BottleClearance
 
+    q = np.asarray(q_goal, float)
+    if taught:
+        return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
     clearance = BottleClearance(bottle, scene_cfg)
     best = None
-    for k in range(0, MAX_YAW_DEG // YAW_STEP_DEG + 1):
-        found = []
-        for sign in ((1,) if k == 0 else (1, -1)):
-            psi = np.radians(sign * k * YAW_STEP_DEG)
-            q = qmul(np.array([np.cos(0.5 * psi), 0.0, 0.0, np.sin(0.5 * psi)]), np.asarray(q_goal, float))
-            p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle)
-            c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup, clearance).values())
-            if best is None or c > best[0]:
-                best = (c, q, p, psi)
-            if c >= margin:
-                found.append((c, q, p, psi))
-        if found:
-            c, q, p, psi = max(found, key=lambda f: f[0])
-            return q, p, float(psi)
-    c, q, p, psi = best
-    log.warning("%s: no goal pose for cup %r within ±%d° of turn keeps the bottle %g m clear of the cups and the "
-                "table; using the turn %.0f° with the largest clearance, %.4f m", where, cup, MAX_YAW_DEG, margin,
-                np.degrees(psi), c)
-    return q, p, float(psi)
+    for k in range(int(round(MAX_LIFT / LIFT_STEP)) + 1):
+        lift = k * LIFT_STEP
+        p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle, lift)
+        c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup, clearance).values())
+        if c >= margin:
+            return q, p, lift
+        if best is None or c > best[0]:
+            best = (c, p, lift)
+    c, p, lift = best
+    log.warning("%s: no goal pose for cup %r with the mouth up to %g m above the learned height keeps the bottle "
+                "%g m clear of the cups and the table; using the lift %.3f m with the largest clearance, %.4f m",
+                where, cup, MAX_LIFT, margin, lift, c)
+    return q, p, lift
 
 
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
@@ -489,8 +487,10 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
 
     With ``goal: cup`` the learned goal orientation is turned toward the trial's
     cup about the vertical (keeping the mouth's height over the taught cup,
-    ``experiments.reference_cup`` / ``reference_bottle``) and the position puts
-    the stream onto the cup (:func:`cup_goal_position`); with ``goal: learned``
+    ``experiments.reference_cup`` / ``reference_bottle``), the position puts the
+    stream onto the cup (:func:`cup_goal_position`) with the mouth lifted as little
+    as keeps the bottle tipping into the pose ``experiments.goal_clearance`` clear
+    of every cup and the table (:func:`clear_goal_pose`); with ``goal: learned``
     the skill's own goal stays.
     """
     q_goal = skill.orientation.goal
