@@ -29,6 +29,7 @@ def _config() -> dict:
     cfg["experiments"]["max_sim_time"] = 1.0
     cfg["experiments"]["variation"]["cup_shift"] = 0.0  # the cups stand where the config puts them
     cfg["experiments"]["scenarios"][SCENARIO]["goal"] = "learned"  # the short skill's own goal: no cup goal
+    cfg["scene"]["cup"]["free"] = False  # static cups: the one moved into the bottle's way stays there
     return cfg
 
 
