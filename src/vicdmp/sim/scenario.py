@@ -11,7 +11,9 @@ reference a rollout tracks:
   lands on the target cup's rim centre (:func:`vicdmp.sim.pour.mouth_for_landing`),
   at the same height above the rim as the learned skill holds its mouth over the
   cup it was taught on (``experiments.reference_cup``, with the bottle
-  ``experiments.reference_bottle``). The TCP goal is then
+  ``experiments.reference_bottle``), lifted where the bottle tipping into the pose would come closer
+  than ``experiments.goal_clearance`` to a cup or the table, as little as clears it
+  (:func:`clear_goal_pose`). The TCP goal is then
   ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
   frame. ``goal: learned`` runs the skill's own goal unchanged.
   ``goal_scaling`` picks how the DMP follows the new goals:
@@ -43,6 +45,7 @@ reference a rollout tracks:
 from __future__ import annotations
 
 import copy
+import logging
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -61,6 +64,8 @@ __all__ = [
     "resolve_scenario",
     "cup_goal_position",
     "cup_goal_orientation",
+    "goal_sweep_clearance",
+    "clear_goal_pose",
     "rim_centre_for_goal",
     "payload_stiffness",
     "stiffness_targets",
@@ -74,10 +79,16 @@ __all__ = [
 
 STIFFNESS_MODES = enum("stiffness_mode")
 
+log = logging.getLogger(__name__)
 
-@dataclass
+
+@dataclass(frozen=True)
 class Scenario:
-    """Everything a rollout of one scenario and trial needs, resolved from the config."""
+    """Everything a rollout of one scenario and trial needs, resolved from the config (:func:`resolve_scenario`).
+
+    One field a key of a scenario's config (``bottle`` is ``bottle_name`` here, ``bottle`` the
+    trial's varied bottle; ``sweep`` labels figures only), plus the trial's draws.
+    """
 
     name: str
     trial: int
@@ -227,6 +238,7 @@ def cup_goal_position(
     cup: str,
     reference_cup: str,
     reference_bottle: Mapping,
+    lift: float = 0.0,
 ) -> np.ndarray:
     """TCP goal position that puts the mouth of ``bottle`` where its stream lands in ``cup``.
 
@@ -243,6 +255,8 @@ def cup_goal_position(
         Bottle configs (mouth offset in the TCP frame, com, pour_angle_deg).
     cup, reference_cup : str
         Target cup and the cup of the demonstrations.
+    lift : float
+        m, raises the mouth this much above the learned height (:func:`clear_goal_pose`).
 
     Returns
     -------
@@ -258,7 +272,7 @@ def cup_goal_position(
             f"scene.cups.{reference_cup}: the learned goal holds the mouth {height:.3f} m above the rim; "
             "expected it above the rim (check experiments.reference_cup and the demonstrations)"
         )
-    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height, scene_cfg, bottle)
+    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height + float(lift), scene_cfg, bottle)
     return mouth - R @ np.asarray(bottle["mouth"], float)
 
 
@@ -302,6 +316,72 @@ def cup_goal_orientation(q_goal: np.ndarray, scene_cfg: Mapping, cup: str, refer
     phi = float(np.arctan2(cups[cup][1], cups[cup][0]) - np.arctan2(cups[reference_cup][1], cups[reference_cup][0]))
     turn = np.array([np.cos(0.5 * phi), 0.0, 0.0, np.sin(0.5 * phi)])
     return qmul(turn, np.asarray(q_goal, dtype=float))
+
+
+#: Highest lift of the mouth :func:`clear_goal_pose` tries, m, and its step.
+MAX_LIFT, LIFT_STEP = 0.15, 0.005
+
+
+def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping,
+                         cup: str, clearance=None) -> dict[str, float]:
+    """Smallest clearance of the bottle (m) from every cup and the table while it tips into a goal pose.
+
+    The poses are :func:`vicdmp.sim.clearance.tipping_poses` (the TCP at the goal, tilts from the
+    upright to the goal's); the clearances :class:`vicdmp.sim.clearance.BottleClearance` (``clearance``:
+    one built for ``bottle`` and ``scene_cfg`` already). Returns ``{cup name: m, "table": m}``; the
+    target ``cup`` is included (the bottle's body must clear its rim).
+    """
+    from vicdmp.sim.clearance import BottleClearance, tipping_poses
+
+    P, Q, _ = tipping_poses(p_goal, q_goal)
+    c = (clearance or BottleClearance(bottle, scene_cfg))(P, Q)
+    return {k: float(np.min(v)) for k, v in c.items()}
+
+
+def clear_goal_pose(q_goal: np.ndarray, learned_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping, cup: str,
+                    reference_cup: str, reference_bottle: Mapping, margin: float, taught: bool = False,
+                    where: str = "experiments.goal_clearance") -> tuple[np.ndarray, np.ndarray, float]:
+    """The goal position for ``cup`` nearest the learned mouth height that keeps the bottle clear by ``margin``.
+
+    The mouth is lifted above the learned height (:func:`cup_goal_position`'s ``lift``: the mean
+    stream still lands on the cup's centre, the orientation stays ``q_goal``) by 0, 5 mm, 10 mm, …
+    up to :data:`MAX_LIFT` until the bottle, tipping into the pose (:func:`goal_sweep_clearance`),
+    stays at least ``margin`` from every cup and the table. A long bottle poured along the row of
+    cups lies over the neighbouring cup; its base end, swinging down as it tips, must pass above that
+    cup's rim. ``taught``: the cup and bottle of the demonstrations, whose goal the teacher held
+    there: it is kept as taught (lift 0).
+
+    Returns
+    -------
+    q : ndarray (4,), p : ndarray (3,)
+        The goal orientation (``q_goal``) and TCP position, m.
+    lift : float
+        m.
+
+    When no lift up to :data:`MAX_LIFT` clears by ``margin`` (a skill whose goal is no pouring pose,
+    a scene where the bottle does not fit), the lift with the largest clearance is returned and a
+    warning names ``where``, the cup and that clearance.
+    """
+    from vicdmp.sim.clearance import BottleClearance
+
+    q = np.asarray(q_goal, float)
+    if taught:
+        return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
+    clearance = BottleClearance(bottle, scene_cfg)
+    best = None
+    for k in range(int(round(MAX_LIFT / LIFT_STEP)) + 1):
+        lift = k * LIFT_STEP
+        p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle, lift)
+        c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup, clearance).values())
+        if c >= margin:
+            return q, p, lift
+        if best is None or c > best[0]:
+            best = (c, p, lift)
+    c, p, lift = best
+    log.warning("%s: no goal pose for cup %r with the mouth up to %g m above the learned height keeps the bottle "
+                "%g m clear of the cups and the table; using the lift %.3f m with the largest clearance, %.4f m",
+                where, cup, MAX_LIFT, margin, lift, c)
+    return q, p, lift
 
 
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
@@ -371,8 +451,10 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
 
     With ``goal: cup`` the learned goal orientation is turned toward the trial's
     cup about the vertical (keeping the mouth's height over the taught cup,
-    ``experiments.reference_cup`` / ``reference_bottle``) and the position puts
-    the stream onto the cup (:func:`cup_goal_position`); with ``goal: learned``
+    ``experiments.reference_cup`` / ``reference_bottle``), the position puts the
+    stream onto the cup (:func:`cup_goal_position`) with the mouth lifted as little
+    as keeps the bottle tipping into the pose ``experiments.goal_clearance`` clear
+    of every cup and the table (:func:`clear_goal_pose`); with ``goal: learned``
     the skill's own goal stays.
     """
     q_goal = skill.orientation.goal
@@ -382,7 +464,10 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
     ref_cup = exp["reference_cup"]
     ref_bottle = scene["bottles"][exp["reference_bottle"]]
     q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
-    return cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle), q_goal
+    taught = sc.cup == ref_cup and sc.bottle_name == exp["reference_bottle"]
+    q_goal, p_goal, _ = clear_goal_pose(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle,
+                                        float(exp["goal_clearance"]), taught)
+    return p_goal, q_goal
 
 
 def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = None) -> tuple[dict, dict]:
