@@ -77,8 +77,12 @@ URDF_ADDITIONS: dict[str, str] = {
     "self-collision": "the SRDF's disabled pairs become contact excludes (pairs of links "
     "that are adjacent or can never touch); the base link is fused into the world body, "
     "so its pairs refer to 'world'. Welded bodies never collide in MuJoCo.",
+    "unreachable pairs": "an arm body whose reach from its first joint stays clear of the table and "
+    "the static cups in every configuration (panda_link1, panda_link2) is not paired with them "
+    "(contype/conaffinity, see _filter_unreachable_pairs): no contact lost, less collision work.",
     "timestep, gravity, integrator": "{robot.timestep} s (1 kHz, the control rate), "
-    "gravity (0, 0, -{scene.gravity}) m/s², integrator {robot.integrator} (joint damping implicit).",
+    "gravity (0, 0, -{scene.gravity}) m/s², integrator {robot.integrator} (joint damping implicit); "
+    "MuJoCo's island decomposition off where the arm is the only tree with dofs (one island).",
     "table": "static box, top at {scene.table.height}, in front of the robot; the cups stand on it.",
     "cups": "static (or free, {scene.cup.free}) hollow cylinders: a ring of "
     "{scene.cup.n_walls} box walls plus a bottom disc, {scene.cup} dimensions.",
@@ -331,6 +335,31 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
     model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
 
 
+def place_cups(model: mujoco.MjModel, scene_cfg: Mapping) -> None:
+    """Move the free cups of a compiled scene to the positions of ``scene_cfg['cups']``, in place.
+
+    A trial's cup shift without compiling the scene again: each cup body's position and its free
+    joint's reference and spring positions (``qpos0``, ``qpos_spring``), the base-overlap check of
+    :func:`build_model`, then ``mj_setConst`` (the constants at qpos0). Equal to a fresh build
+    (tests/test_scene.py). Static cups belong to the world body: a scene with them is built anew.
+    """
+    cups = _get(scene_cfg, "cups", "scene")
+    table_h = float(scene_cfg["table"]["height"])
+    for name, value in cups.items():
+        b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"cup_{name}")
+        if b < 0 or model.body_jntnum[b] != 1 or model.jnt_type[model.body_jntadr[b]] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"place_cups: cup {name!r} is not a free cup of this model (build the scene anew)")
+        pos = _vec(value, 3, f"scene.cups.{name}")
+        if pos[2] < table_h - 1e-9:
+            raise ValueError(f"scene.cups.{name}: base z {pos[2]} is below the table top {table_h}")
+        adr = model.jnt_qposadr[model.body_jntadr[b]]
+        model.body_pos[b] = pos
+        model.qpos0[adr : adr + 3] = pos
+        model.qpos_spring[adr : adr + 3] = pos
+    _check_cups_clear_of_base(model, scene_cfg, list(cups))
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+
+
 def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
     m = float(bottle_cfg["mass"])
     L = float(bottle_cfg["length"])
@@ -443,8 +472,97 @@ def build_model(
             effort = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)[i]  # Franka datasheet
         model.actuator_ctrlrange[i] = (-effort, effort)
         model.actuator_ctrllimited[i] = 1
+    _filter_unreachable_pairs(model)
+    if model.ntree <= 1:
+        # One kinematic tree with dofs (the arm; static cups, the bottle and a mocap obstacle add
+        # none): a single island, so MuJoCo's island decomposition only adds bookkeeping to each
+        # constraint solve. Same constraints, same solve: results identical bit for bit
+        # (tests/test_scene.py), about 4 % less mj_step time on the default scene.
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
     log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
     return model
+
+
+#: contype / conaffinity bit that takes over bit 1 (MuJoCo's default) on every moving geom: a body
+#: that can never reach the table or the static cups loses bit 1, so it no longer pairs with them
+#: and pairs with everything else exactly as before (:func:`_filter_unreachable_pairs`).
+_MOVING_BIT = 4
+
+
+def _reach(model: mujoco.MjModel, data: mujoco.MjData, body: int) -> tuple[np.ndarray, float] | None:
+    """A fixed point and a radius about it containing the body's geoms in every joint configuration.
+
+    The point is the anchor of the body's first joint; the radius adds the (rigid) distances
+    between consecutive joint anchors of its chain and the farthest reach of its geoms (bounding
+    spheres) from its last joint's anchor (triangle inequality). None unless every joint of the
+    chain is a hinge (a slide or free joint can carry it anywhere).
+    """
+    joints = []
+    b = body
+    while b > 0:
+        joints = list(range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b])) + joints
+        b = model.body_parentid[b]
+    if not joints or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
+        return None
+    anchors = data.xanchor[joints]
+    geoms = np.flatnonzero(model.geom_bodyid == body)
+    reach = max(np.linalg.norm(data.geom_xpos[g] - anchors[-1]) + model.geom_rbound[g] for g in geoms)
+    return anchors[0], float(np.sum(np.linalg.norm(np.diff(anchors, axis=0), axis=1)) + reach)
+
+
+def _distance_to_geoms(model: mujoco.MjModel, data: mujoco.MjData, p: np.ndarray, geoms: np.ndarray) -> float:
+    """A lower bound on the distance from ``p`` to the nearest of the static ``geoms``: exact for boxes,
+    else their bounding spheres'."""
+    local = np.einsum("gji,gj->gi", data.geom_xmat[geoms].reshape(-1, 3, 3), p - data.geom_xpos[geoms])
+    half = model.geom_size[geoms]
+    box = np.linalg.norm(local - np.clip(local, -half, half), axis=1)
+    sphere = np.linalg.norm(p - data.geom_xpos[geoms], axis=1) - model.geom_rbound[geoms]
+    return float(np.min(np.where(model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_BOX, box, sphere)))
+
+
+def _filter_unreachable_pairs(model: mujoco.MjModel, clearance: float = 0.01) -> list[str]:
+    """Drop from collision detection the pairs of an arm body and a static table / cup geom that can never touch.
+
+    A body whose reach sphere (:func:`_reach`, plus ``clearance`` m and the geoms' margins)
+    stays clear of every static scene geom (the table, cups without free joint) in any joint
+    configuration moves contype / conaffinity bit 1 to :data:`_MOVING_BIT`; every other moving
+    geom gets that bit beside bit 1 (its pairs unchanged). MuJoCo then skips the impossible pairs
+    in its broadphase; a pair that cannot touch produces no contact, so the physics is unchanged
+    (on the default scene: panda_link1 and panda_link2, about 2 % of mj_step). Returns the bodies filtered.
+    """
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    static = model.body_weldid[model.geom_bodyid] == 0
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom)]
+    scene = np.array([g for g in np.flatnonzero(static) if names[g] == "table" or names[g].startswith("cup_")], int)
+    if not scene.size:
+        return []
+    margin = float(np.max(model.geom_margin[scene]))
+    others = np.setdiff1d(np.arange(model.ngeom), scene)
+    for attr in ("geom_contype", "geom_conaffinity"):  # bit 1 mirrored on every geom but the scene's
+        arr = getattr(model, attr)
+        arr[others] |= np.where(arr[others] & 1, _MOVING_BIT, 0).astype(arr.dtype)
+    far, clear = [], {}  # clear: the distance from a reach centre to the nearest scene geom
+    for b in range(1, model.nbody):
+        geoms = np.flatnonzero(model.geom_bodyid == b)
+        bound = None if model.body_weldid[b] == 0 or not geoms.size else _reach(model, data, b)
+        if bound is None:
+            continue
+        centre, radius = bound
+        reach = radius + clearance + margin + float(np.max(model.geom_margin[geoms]))
+        key = tuple(centre)
+        if key not in clear:
+            clear[key] = _distance_to_geoms(model, data, centre, scene)
+        if clear[key] > reach:
+            model.geom_contype[geoms] &= ~1
+            model.geom_conaffinity[geoms] &= ~1
+            far.append(model.body(b).name)
+    for b in range(model.nbody):  # the broadphase's per-body masks: the union of the body's geoms'
+        geoms = np.flatnonzero(model.geom_bodyid == b)
+        if geoms.size:
+            model.body_contype[b] = np.bitwise_or.reduce(model.geom_contype[geoms])
+            model.body_conaffinity[b] = np.bitwise_or.reduce(model.geom_conaffinity[geoms])
+    return far
 
 
 def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_names: Sequence[str]) -> None:
@@ -455,8 +573,6 @@ def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_nam
 
 def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
     """Counter-clockwise convex hull (n, 2) of the world body's meshes (panda_link0) projected onto the table."""
-    from scipy.spatial import ConvexHull
-
     pts = []
     for g in np.flatnonzero((model.geom_bodyid == 0) & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
         mid = model.geom_dataid[g]
@@ -466,8 +582,30 @@ def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
         pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
     if not pts:
         return None
-    xy = np.concatenate(pts)
-    return xy[ConvexHull(xy).vertices]
+    return convex_hull_2d(np.concatenate(pts))
+
+
+def convex_hull_2d(points: np.ndarray) -> np.ndarray:
+    """Vertices (n, 2) of the convex hull of 2-D ``points``, counter-clockwise, without collinear points.
+
+    Andrew's monotone chain (Andrew 1979): numpy alone, where scipy.spatial's import would cost a
+    rollout job more than the whole hull (tests/test_scene.py compares it with scipy's ConvexHull).
+    """
+    pts = np.unique(np.asarray(points, dtype=float), axis=0)  # sorted by x, then y
+    if len(pts) < 3:
+        return pts
+
+    def chain(seq):
+        out: list = []
+        for p in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (p[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = chain(pts), chain(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
 
 
 @functools.cache
