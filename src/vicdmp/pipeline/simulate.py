@@ -144,7 +144,7 @@ class _Job:
         then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`)
         and free cups moved to the trial's positions (:func:`vicdmp.sim.scene.place_cups`), each equal
         to a fresh build. Static cups are part of the world body: trials that move them each compile their own."""
-        free = bool(scene["cup"].get("free", False))
+        free = bool(scene["cup"]["free"])
         shape = {**scene, "cups": sorted(scene["cups"])} if free else scene  # free cups: positions set in place
         geometry = {k: bottle[k] for k in _BOTTLE_GEOMETRY if k in bottle}  # the liquid is not in the model
         key = json.dumps([shape, geometry, obstacle],

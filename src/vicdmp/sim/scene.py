@@ -343,7 +343,7 @@ def place_cups(model: mujoco.MjModel, scene_cfg: Mapping) -> None:
     :func:`build_model`, then ``mj_setConst`` (the constants at qpos0). Equal to a fresh build
     (tests/test_scene.py). Static cups belong to the world body: a scene with them is built anew.
     """
-    cups = _get(scene_cfg, "cups", "scene")
+    cups = scene_cfg["cups"]
     table_h = float(scene_cfg["table"]["height"])
     for name, value in cups.items():
         b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"cup_{name}")
