@@ -4,6 +4,7 @@ naming its key path before anything runs; defaults come from the schema alone.""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import re
 import subprocess
@@ -124,6 +125,18 @@ def test_a_bad_value_names_its_key_and_what_was_expected(path, value, words):
     assert words in _problems(_edited(path, value))
 
 
+@pytest.mark.parametrize("stiffness, words", [
+    ({"mode": "constant", "translation": 550.0},
+     "experiments.scenarios.e1_trans200.stiffness: 'rotation' is a required property"),
+    ({"mode": "constant", "translation": 550.0, "rotation": "learned"},
+     "experiments.scenarios.e1_trans200.stiffness.rotation: 'learned' is not of type 'number'"),
+    ({"mode": "generalized", "start": [600, 600, 800, 30, 20, 20]},
+     "experiments.scenarios.e1_trans200.stiffness: 'goal' is a required property"),
+])
+def test_each_stiffness_mode_gets_the_values_it_needs(stiffness, words):
+    assert words in _problems(_edited("experiments.scenarios.e1_trans200.stiffness", stiffness))
+
+
 def test_a_missing_required_key_is_named():
     assert "align: 'T' is a required property" in _problems(_edited("align.T", None, delete=True))
 
@@ -159,6 +172,17 @@ def test_every_problem_is_reported_at_once():
     ("generate.bottle", "can", "generate.bottle: no bottle of scene.bottles 'can'"),
     ("sim_vs_real.bottle", "can", "sim_vs_real.bottle: no bottle of scene.bottles 'can'"),
     ("controller.profile", "frank", "controller.profile: no entry of controller.profiles 'frank'"),
+    ("scene.cup.wall", 0.05, "scene.cup.wall: expected less than the radius 0.04 m and the height 0.1 m, got 0.05 m"),
+    ("scene.bottles.glass.mouth_radius", 0.05,
+     "scene.bottles.glass.mouth_radius: expected at most the bottle's radius 0.0375 m, got 0.05 m"),
+    # stiffness set by hand inside experiments.k_limits (caught at rollout time before)
+    ("experiments.scenarios.e1_trans200.stiffness", {"mode": "constant", "translation": 1.0e6, "rotation": 20.0},
+     "experiments.scenarios.e1_trans200.stiffness.translation: 1000000.0 N/m is outside experiments.k_limits.translation "
+     "[50, 3000] N/m"),
+    ("experiments.scenarios.e1_trans200.stiffness", {"mode": "learned", "translation": "learned", "rotation": 0.5},
+     "experiments.scenarios.e1_trans200.stiffness.rotation: 0.5 N·m/rad is outside experiments.k_limits.rotation [2, 300]"),
+    ("experiments.scenarios.e3_left_authors.stiffness.goal", [800, 800, 5000, 40, 30, 30],
+     "experiments.scenarios.e3_left_authors.stiffness.goal[2]: 5000 is outside experiments.k_limits.translation [50, 3000]"),
 ])
 def test_cross_field_errors_are_caught_before_any_job(path, value, words):
     assert words in _problems(_edited(path, value))
@@ -217,3 +241,50 @@ def test_the_workflow_refuses_a_misspelt_key_before_planning_any_job(tmp_path):
     assert proc.returncode != 0
     assert "experiments.selectd: unknown key; did you mean experiments.selected?" in proc.stdout + proc.stderr
     assert "simulate" not in proc.stdout
+
+
+def test_the_controller_fields_are_the_schema_keys():
+    """vicdmp.config.Controller holds every key of config ``controller`` but the profile's names, and
+    every key a profile or a scenario may set: the dataclass and the schema cannot drift apart."""
+    props = vconfig.schema()["properties"]["controller"]["properties"]
+    fields = {f.name for f in dataclasses.fields(vconfig.Controller)}
+    assert fields == set(props) - {"profile", "profiles"}
+    assert set(vconfig.schema()["definitions"]["controller_settings"]["properties"]) <= fields
+    scenario = vconfig.schema()["properties"]["experiments"]["properties"]["scenarios"]["additionalProperties"]
+    assert set(scenario["properties"]["controller"]["properties"]) - {"profile"} <= fields
+
+
+def test_the_controller_takes_its_profile_under_the_section_and_the_scenario():
+    franka = CONFIG["controller"]["profiles"]["franka"]
+    ctrl = vconfig.controller(CONFIG)
+    assert isinstance(ctrl, vconfig.Controller)
+    assert {k: getattr(ctrl, k) for k in franka} == franka
+    assert ctrl.zeta == CONFIG["controller"]["zeta"] and ctrl.tank == CONFIG["controller"]["tank"]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        ctrl.damping = "inertia"
+    # a scenario's key wins over the profile; its profile replaces the section's
+    over = vconfig.controller(CONFIG, {"damping": "inertia"})
+    assert over.damping == "inertia" and over.orientation_error == franka["orientation_error"]
+    ideal = vconfig.controller(CONFIG, {"profile": "ideal"})
+    assert ideal.as_dict() == {**ctrl.as_dict(), **CONFIG["controller"]["profiles"]["ideal"]}
+    # a key set in the section wins over any profile, the scenario's too
+    cfg = _edited("controller.damping", "sqrt2k")
+    assert vconfig.controller(cfg, {"profile": "ideal"}).damping == "sqrt2k"
+    # a scenario's tank completes the section's
+    tank = vconfig.controller(CONFIG, {"tank": {"enabled": True}}).tank
+    assert tank == {**CONFIG["controller"]["tank"], "enabled": True} and CONFIG["controller"]["tank"]["enabled"] is False
+    with pytest.raises(InputError, match=r"controller.profile: 'kuka' is not in controller.profiles \(have \['franka', 'ideal'\]\)"):
+        vconfig.controller(CONFIG, {"profile": "kuka"})
+
+
+def test_a_controller_missing_a_setting_that_no_profile_gives_is_refused():
+    cfg = _edited("controller.profile", None, delete=True)
+    assert "controller: missing ['damping', 'orientation_error', 'damped_velocity', 'torque_rate_limit', " \
+           "'nullspace_projector']" in _problems(cfg)
+    cfg = copy.deepcopy(CONFIG)
+    cfg["controller"]["profiles"]["partial"] = {"damping": "inertia"}
+    cfg["experiments"]["scenarios"]["e2_left"]["controller"] = {"profile": "partial"}
+    text = _problems(cfg)
+    assert "experiments.scenarios.e2_left.controller: missing ['orientation_error', 'damped_velocity', " \
+           "'torque_rate_limit', 'nullspace_projector'] with its profile" in text
+    assert text.count("missing") == 1  # the other scenarios take the section's profile, which is complete

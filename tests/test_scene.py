@@ -5,11 +5,13 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
 from conftest import config_copy, sweep_into_cup
 
+from vicdmp.config import controller
 from vicdmp.errors import InputError
 from vicdmp.demos.generate import nominal_goal
 from vicdmp.sim.pour import mouth_for_landing
@@ -124,7 +126,7 @@ def test_steps_without_warnings_holding_a_pose(model, kin):
         "Omega": np.zeros((n, 3)),
         "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1)),
     }
-    log, status, info = run_episode(model, kin, ref, CONFIG["controller"], q)
+    log, status, info = run_episode(model, kin, ref, controller(CONFIG), q)
     assert status == "ok" and info["n_warnings"] == 0 and len(log) == n
     assert np.all(np.isfinite(log[["p_x", "p_y", "p_z", "tau0", "tau6"]].to_numpy()))
 
@@ -219,6 +221,92 @@ def test_cups_stand_where_the_real_pours_landed():
     assert np.sum(dist < r_open) >= 7 and dist.max() < r_open + 0.005
 
 
+def _pair_masks(m):
+    """(ngeom, ngeom) bool: the pairs MuJoCo's contype / conaffinity test lets through."""
+    ct, ca = m.geom_contype.astype(np.int64), m.geom_conaffinity.astype(np.int64)
+    return ((ct[:, None] & ca[None, :]) | (ct[None, :] & ca[:, None])) != 0
+
+
+def _unfiltered_model(monkeypatch, *args, **kwargs):
+    """build_model without the reach filter of collision pairs and with MuJoCo's island solver on."""
+    import vicdmp.sim.scene as scene_mod
+
+    with monkeypatch.context() as mp:
+        mp.setattr(scene_mod, "_filter_unreachable_pairs", lambda model: [])
+        m = build_model(*args, **kwargs)
+    m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    return m
+
+
+@pytest.mark.parametrize("self_collision,free", [("srdf", False), ("off", False), ("srdf", True)])
+def test_collision_filter_drops_only_pairs_that_cannot_touch(kin, monkeypatch, self_collision, free):
+    """The reach filter removes arm-body / table-or-cup pairs only, and those never touch in any configuration."""
+    robot = {**ROBOT, "self_collision": self_collision}
+    scene = {**SCENE, "cup": {**SCENE["cup"], "free": free}}
+    m = build_model(robot, scene, PLASTIC)
+    full = _unfiltered_model(monkeypatch, robot, scene, PLASTIC)
+    dropped = np.argwhere(np.triu(_pair_masks(full) & ~_pair_masks(m)))
+    assert not (_pair_masks(m) & ~_pair_masks(full)).any()  # no pair added
+    ids = scene_ids(m)
+    static = {ids["table_geom"]} | (set() if free else set(ids["cup_geoms"].tolist()))  # free cups can go anywhere
+    assert len(dropped) and all((a in static) != (b in static) for a, b in dropped)
+    bodies = {m.body(int(m.geom_bodyid[b if a in static else a])).name for a, b in dropped}
+    assert bodies == {"panda_link1", "panda_link2"}  # the shoulder links cannot reach the table
+    data = mujoco.MjData(m)
+    qs = np.random.default_rng(1).uniform(kin.lower, kin.upper, size=(300, 7))
+    qs[:, 1] = np.linspace(kin.lower[1], kin.upper[1], len(qs))  # the shoulder swept down to its limits
+    closest = np.inf
+    for q in qs:
+        set_arm_state(m, data, q)
+        for a, b in dropped:
+            closest = min(closest, mujoco.mj_geomDistance(m, data, int(a), int(b), 10.0, None))
+    assert closest > 0.05
+
+
+def test_collision_filter_and_solver_setting_change_no_contact(kin, monkeypatch):
+    """A rollout pressing the bottle into the table: the same log bit for bit with and without them."""
+    q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
+    p_low = np.array([0.60, 0.0, SCENE["table"]["height"] + 0.06])
+    q_low = kin.ik(p_low, q_flat, np.array(ROBOT["q_home"]))
+    n = 400
+    ref = {"t": np.arange(n) * ROBOT["timestep"], "P": np.tile(p_low - [0.0, 0.0, 0.06], (n, 1)),
+           "V": np.zeros((n, 3)), "Q": np.tile(q_flat, (n, 1)), "Omega": np.zeros((n, 3)),
+           "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
+    static = {**SCENE, "cup": {**SCENE["cup"], "free": False}}
+    m = build_model(ROBOT, static, PLASTIC)
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND  # static cups: the arm is the one tree
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q_low)
+    full = _unfiltered_model(monkeypatch, ROBOT, static, PLASTIC)
+    log_full, status_full, _ = run_episode(full, kin, ref, controller(CONFIG), q_low)
+    assert status == status_full == "ok" and log["f_table"].max() > 1.0
+    pd.testing.assert_frame_equal(log, log_full, check_exact=True)
+    # free cups: several kinematic trees, MuJoCo's islands stay on (their sleeping needs them)
+    free = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    m = build_model(ROBOT, free, PLASTIC)
+    assert not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ISLAND
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q_low)
+    log_full, _, _ = run_episode(_unfiltered_model(monkeypatch, ROBOT, free, PLASTIC), kin, ref, controller(CONFIG), q_low)
+    assert status == "ok" and log["f_table"].max() > 1.0
+    pd.testing.assert_frame_equal(log, log_full, check_exact=True)
+
+
+def test_convex_hull_equals_scipys():
+    """The numpy hull of the base check gives scipy's ConvexHull vertices, counter-clockwise."""
+    from scipy.spatial import ConvexHull
+
+    from vicdmp.sim.scene import convex_hull_2d
+
+    rng = np.random.default_rng(0)
+    for n in (3, 4, 10, 100, 1000):
+        p = rng.normal(size=(n, 2)) * [1.0, 0.3]
+        ours, ref = convex_hull_2d(p), p[ConvexHull(p).vertices]
+        assert len(ours) == len(ref)
+        k = int(np.flatnonzero((ref == ours[0]).all(axis=1))[0])  # same cycle, maybe another start
+        np.testing.assert_array_equal(np.roll(ref, -k, axis=0), ours)
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0], [0.5, 0.5], [0, 0]], float)
+    np.testing.assert_array_equal(convex_hull_2d(square), [[0, 0], [1, 0], [1, 1], [0, 1]])
+
+
 def _free_cup_scene(cups):
     return {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": 1.0e-3}, "cups": cups}
 
@@ -240,7 +328,7 @@ def test_a_resting_free_cup_stays_put_and_falls_asleep(kin):
     ref = {"t": np.arange(n) * m.opt.timestep, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
            "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([550.0, 550, 550, 20, 20, 20], (n, 1))}
     contacts = []
-    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q, data=data,
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q, data=data,
                                  callback=lambda i, t, d: contacts.append(d.ncon) and False)
     assert status == "ok" and contacts[0] > 0 and contacts[-1] == 0  # standing contacts at first, none asleep
     cups = [m.body(f"cup_{c}").id for c in SCENE["cups"]]
@@ -263,12 +351,35 @@ def test_a_bottle_pushed_into_a_free_cup_shoves_it(kin):
         asleep.append(d.tree_asleep[tree] >= 0)
         touched.append(any(table not in (c.geom1, c.geom2) for c in d.contact[: d.ncon]))  # the robot at the cup
 
-    log, status, _ = run_episode(m, kin, ref, CONFIG["controller"], q0, data=data, callback=watch)
+    log, status, _ = run_episode(m, kin, ref, controller(CONFIG), q0, data=data, callback=watch)
     touch = touched.index(True)
     assert status == "ok" and all(asleep[100:touch]) and not asleep[touch]  # asleep until the robot came
     assert log["f_cup"].max() > 1.0  # then the bottle pushed it
     moved = data.xpos[m.body("cup_middle").id] - cup
     assert moved[1] > 0.03 and log["f_cup"].max() < 100.0
     static = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}, "cups": {"middle": cup}}, PLASTIC)
-    log_s, status_s, _ = run_episode(static, kin, ref, CONFIG["controller"], q0)
+    log_s, status_s, _ = run_episode(static, kin, ref, controller(CONFIG), q0)
     assert log_s["f_cup"].max() > 3 * log["f_cup"].max()
+
+
+def test_moving_free_cups_equals_a_fresh_build():
+    """place_cups (a trial's cup shift on a compiled scene) gives the freshly built model; static cups refuse."""
+    free = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    shifted = {**free, "cups": {k: (np.asarray(v) + [0.007, -0.004, 0.0]).tolist() for k, v in free["cups"].items()}}
+    from vicdmp.sim.scene import place_cups
+
+    model, fresh = build_model(ROBOT, free, PLASTIC), build_model(ROBOT, shifted, PLASTIC)
+    place_cups(model, shifted)
+    compared = 0
+    for name in dir(fresh):
+        value = getattr(fresh, name, None)
+        if name.startswith("_") or not isinstance(value, np.ndarray):
+            continue
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
+        compared += 1
+    assert compared > 100 and np.array_equal(model.body("cup_left").pos, shifted["cups"]["left"])
+    assert model.stat.meaninertia == fresh.stat.meaninertia and np.array_equal(model.stat.center, fresh.stat.center)
+    with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius .* overlaps the robot base"):
+        place_cups(model, {**free, "cups": {**free["cups"], "left": [0.05, 0.0, SCENE["table"]["height"]]}})
+    with pytest.raises(ValueError, match="not a free cup"):
+        place_cups(build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC), shifted)

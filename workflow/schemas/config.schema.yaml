@@ -72,7 +72,7 @@ definitions:
       speed: {$ref: "#/definitions/positive"}
       time: {type: number, minimum: 0}
       travel: {$ref: "#/definitions/positive"}
-      offset: {$ref: "#/definitions/vec3"}
+      offset: {$ref: "#/definitions/vec3", default: [0.0, 0.0, 0.0]}   # m, kind body: the sweep passes the reference TCP + offset
     required: [kind, name, direction]
     allOf:
       - if: {properties: {kind: {const: force}}}
@@ -371,6 +371,7 @@ properties:
       reference_cup: {type: string, default: middle}
       q_seed: {$ref: "#/definitions/q_seed", default: null}
       reference_bottle: {type: string, default: plastic}
+      goal_clearance: {type: number, minimum: 0, default: 0.01}
       phases:
         type: object
         additionalProperties:
@@ -457,6 +458,11 @@ properties:
                 start: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
                 goal: {type: array, items: {type: number}, minItems: 6, maxItems: 6}
               required: [mode]
+              allOf:   # what each mode needs; the values' k_limits are checked by vicdmp.config
+                - if: {properties: {mode: {const: constant}}}
+                  then: {required: [translation, rotation], properties: {translation: {type: number}, rotation: {type: number}}}
+                - if: {properties: {mode: {const: generalized}}}
+                  then: {required: [start, goal]}
               additionalProperties: false
           description: "a scenario with cup, bottle and stiffness, or one with a base (the scenario it perturbs)"
           anyOf:

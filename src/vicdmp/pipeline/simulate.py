@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vicdmp.columns import LOG_UNITS
-from vicdmp.sim.control import resolve_controller
+from vicdmp.config import Controller
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
@@ -31,12 +31,16 @@ from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.sim.perturbation import Perturbation
 from vicdmp.sim.rollout import episode_summary, run_episode
 from vicdmp.sim.scenario import reference_for, resolve_scenario, trial_scene
-from vicdmp.sim.scene import build_model, set_bottle_mass
+from vicdmp.sim.scene import build_model, place_cups, set_bottle_mass
 
 log = logging.getLogger(__name__)
 
 #: Log columns written in float64 whatever ``experiments.log_dtype`` says (time is a key for joins).
 _FLOAT64_COLUMNS = ("t",)
+
+#: The bottle fields the compiled scene depends on besides mass and centre of mass (set in place):
+#: those :func:`vicdmp.sim.scene.build_model` reads (its fill and capacity are the pour model's).
+_BOTTLE_GEOMETRY = ("length", "radius", "mouth")
 
 #: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
 #: workflow/rules/common.smk: the config hash in a log's metadata is over these).
@@ -92,7 +96,7 @@ def _check_phases(exp: Mapping, t_end: float, skill_path) -> None:
             )
 
 
-def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dict:
+def stability_check(reference: Mapping, controller: Controller, kin, q_init) -> dict:
     """The Kronander–Billard condition along the commanded stiffness and the damping its rule gives.
 
     The constant mass per direction is the diagonal of the Cartesian inertia
@@ -103,7 +107,7 @@ def stability_check(reference: Mapping, controller: Mapping, kin, q_init) -> dic
     lam = np.linalg.inv(J @ np.linalg.inv(kin.mass_matrix(q_init)) @ J.T)
     mass = np.diag(lam).copy()
     K = np.asarray(reference["K"], dtype=float)
-    D = damping_profile(K, controller["damping"], float(controller["zeta"]), mass)
+    D = damping_profile(K, controller.damping, float(controller.zeta), mass)
     r = kronander_billard(np.asarray(reference["t"], float), K, D, mass)
     return {"ok": r["ok"], "n_violations": int(r["n_violations"].sum()),
             "margin_min": float(np.min(r["margin"])), "alpha_lo": r["alpha_lo"].tolist(),
@@ -137,15 +141,21 @@ class _Job:
 
     def model_for(self, scene: Mapping, bottle: Mapping, obstacle: Mapping | None = None) -> Any:
         """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
-        then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`;
-        equal to a fresh build). Trials that move the cups each compile their own."""
-        key = json.dumps([scene, {k: v for k, v in bottle.items() if k not in ("mass", "com")}, obstacle],
+        then the bottle's mass and centre of mass set in place (:func:`vicdmp.sim.scene.set_bottle_mass`)
+        and free cups moved to the trial's positions (:func:`vicdmp.sim.scene.place_cups`), each equal
+        to a fresh build. Static cups are part of the world body: trials that move them each compile their own."""
+        free = bool(scene["cup"].get("free", False))
+        shape = {**scene, "cups": sorted(scene["cups"])} if free else scene  # free cups: positions set in place
+        geometry = {k: bottle[k] for k in _BOTTLE_GEOMETRY if k in bottle}  # the liquid is not in the model
+        key = json.dumps([shape, geometry, obstacle],
                          sort_keys=True, default=lambda o: np.asarray(o, dtype=float).tolist())
         model = self._models.get(key)
         if model is None:
             self._models.clear()  # one scene at a time: a job whose trials move the cups keeps no stale models
             model = self._models[key] = build_model(self.config["robot"], scene, bottle, obstacle=obstacle)
         else:
+            if free:
+                place_cups(model, scene)
             set_bottle_mass(model, bottle)
         return model
 
@@ -230,9 +240,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         "orientation": sc.orientation_noise,
         "seed": sc.seed,
     }
-    controller = resolve_controller({**config["controller"], **sc.controller})
-    if "tank" in sc.controller:  # a scenario's tank settings complete the config's
-        controller["tank"] = {**config["controller"]["tank"], **sc.controller["tank"]}
+    controller = sc.controller
     dt = float(model.opt.timestep)
     n_steps = len(reference["t"]) + int(round(hold / dt))
     perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
@@ -254,11 +262,11 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
         cups=sc.cups,
         q_init_offset=np.asarray(sc.q_init_offset).tolist(),
         stiffness_mode=sc.stiffness_mode,
-        damping_rule=controller["damping"],
+        damping_rule=controller.damping,
         **episode_summary(status, info),
         reference=made,
         **provenance,
-        tank={"enabled": bool(controller["tank"]["enabled"]),
+        tank={"enabled": bool(controller.tank["enabled"]),
               "n_refused": int(info["n_tank_refused"]), "final_j": float(info["tank_final_j"])},
         kronander_billard=stability_check(reference, controller, kin, q_init),
         perturbation=None if pert is None else {

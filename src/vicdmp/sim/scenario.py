@@ -11,7 +11,9 @@ reference a rollout tracks:
   lands on the target cup's rim centre (:func:`vicdmp.sim.pour.mouth_for_landing`),
   at the same height above the rim as the learned skill holds its mouth over the
   cup it was taught on (``experiments.reference_cup``, with the bottle
-  ``experiments.reference_bottle``). The TCP goal is then
+  ``experiments.reference_bottle``), lifted where the bottle tipping into the pose would come closer
+  than ``experiments.goal_clearance`` to a cup or the table, as little as clears it
+  (:func:`clear_goal_pose`). The TCP goal is then
   ``p_g = mouth − R(q_g) m_ee`` with ``m_ee`` the bottle's mouth offset in the TCP
   frame. ``goal: learned`` runs the skill's own goal unchanged.
   ``goal_scaling`` picks how the DMP follows the new goals:
@@ -43,14 +45,14 @@ reference a rollout tracks:
 from __future__ import annotations
 
 import copy
+import logging
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
-from vicdmp.config import enum, scenario as scenario_settings
+from vicdmp.config import Controller, controller as resolved_controller, enum, scenario as scenario_settings
 from vicdmp.errors import InputError
 from vicdmp.sim.pour import mouth_for_landing
 from vicdmp.quaternion import matrix_from_quat, qmul
@@ -62,6 +64,8 @@ __all__ = [
     "resolve_scenario",
     "cup_goal_position",
     "cup_goal_orientation",
+    "goal_sweep_clearance",
+    "clear_goal_pose",
     "rim_centre_for_goal",
     "payload_stiffness",
     "stiffness_targets",
@@ -69,17 +73,22 @@ __all__ = [
     "draw_trial",
     "trial_scene",
     "k_bounds_from_config",
-    "check_k_limits",
     "goal_pose",
     "reference_for",
 ]
 
 STIFFNESS_MODES = enum("stiffness_mode")
 
+log = logging.getLogger(__name__)
 
-@dataclass
+
+@dataclass(frozen=True)
 class Scenario:
-    """Everything a rollout of one scenario and trial needs, resolved from the config."""
+    """Everything a rollout of one scenario and trial needs, resolved from the config (:func:`resolve_scenario`).
+
+    One field a key of a scenario's config (``bottle`` is ``bottle_name`` here, ``bottle`` the
+    trial's varied bottle; ``sweep`` labels figures only), plus the trial's draws.
+    """
 
     name: str
     trial: int
@@ -95,7 +104,7 @@ class Scenario:
     position_noise: float  # m
     orientation_noise: float  # rad
     seed: int
-    controller: dict = field(default_factory=dict)  # overrides of config ``controller`` for this scenario
+    controller: Controller  # config ``controller`` with its profile and this scenario's overrides applied
     cups: dict = field(default_factory=dict)  # this trial's cup base centres {name: [x, y, z]}, m (empty: the config's)
     base: str | None = None  # the unperturbed scenario whose trials this one repeats
     perturbation: dict | None = None  # resolved by vicdmp.sim.perturbation.check_perturbation
@@ -109,12 +118,6 @@ class Scenario:
 def trial_rng(seed: int, scenario: str, trial: int) -> np.random.Generator:
     """Generator for one trial, seeded by (config seed, CRC-32 of the scenario name, trial)."""
     return np.random.default_rng([int(seed), zlib.crc32(scenario.encode()), int(trial)])
-
-
-def _require(mapping: Mapping, key: str, where: str) -> Any:
-    if key not in mapping:
-        raise ValueError(f"{where}.{key}: missing (expected it in config.yaml)")
-    return mapping[key]
 
 
 def _uniform(rng: np.random.Generator, half_width: float, size=None):
@@ -166,23 +169,27 @@ def trial_scene(scene_cfg: Mapping, sc: "Scenario") -> dict:
 
 
 def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
-    """Look up ``experiments.scenarios.<name>`` and draw the trial's variations.
+    """Scenario ``name`` of a checked config (:func:`vicdmp.config.check`) with the variations of ``trial`` drawn.
+
+    Its settings come resolved from the config boundary: :func:`vicdmp.config.scenario`
+    (the base's keys under its own, the schema's defaults, the stiffness scaling) and
+    :func:`vicdmp.config.controller` (the controller with its profile and the scenario's
+    overrides); the cups, bottles, bases, enums and ranges are the schema's and the
+    boundary's to check. What remains here is what a schema cannot state:
+
+    - ``trial`` lies in ``[0, experiments.trials)`` (an argument, not a config value);
+    - a perturbation's ``direction`` and ``axis`` are nonzero vectors (normalised by
+      :func:`vicdmp.sim.perturbation.check_perturbation`).
 
     Raises
     ------
-    ValueError
-        Naming the config key when the scenario is unknown or the trial is out
-        of range. ``config`` is a checked one (:func:`vicdmp.config.check`: its
-        cups, bottles, bases and enums are valid).
+    InputError
+        Naming the config key (an unknown ``name`` too).
     """
-    exp = _require(config, "experiments", "config")
-    scenarios = _require(exp, "scenarios", "experiments")
-    if name not in scenarios:
-        raise ValueError(f"experiments.scenarios: no scenario {name!r} (have {sorted(scenarios)})")
+    exp = config["experiments"]
     where = f"experiments.scenarios.{name}"
-    # names, enums and bases are checked by the config boundary (vicdmp.config.check)
-    base = scenarios[name]["base"] if "base" in scenarios[name] else None
     sc = scenario_settings(config, name)  # the base's keys under its own, the schema's defaults
+    base = sc["base"] if "base" in sc else None
     perturbation = None
     if "perturbation" in sc:
         from vicdmp.sim.perturbation import check_perturbation
@@ -190,7 +197,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         perturbation = check_perturbation(sc["perturbation"], f"{where}.perturbation")
     n_trials = int(exp["trials"])
     if not 0 <= int(trial) < n_trials:
-        raise ValueError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
+        raise InputError(f"{where}: trial {trial} out of range, experiments.trials = {n_trials}")
     cups, bottles = config["scene"]["cups"], config["scene"]["bottles"]
     cup, bottle_name, stiff = sc["cup"], sc["bottle"], dict(sc["stiffness"])
     goal, goal_scaling, stiffness_scaling = sc["goal"], sc["goal_scaling"], sc["stiffness_scaling"]
@@ -211,7 +218,7 @@ def resolve_scenario(config: Mapping, name: str, trial: int) -> Scenario:
         position_noise=float(variation["position_noise"]),
         orientation_noise=float(variation["orientation_noise"]),
         seed=draws["seed"],
-        controller=dict(sc["controller"]),
+        controller=resolved_controller(config, sc["controller"]),
         cups=draws["cups"],
         base=base,
         perturbation=perturbation,
@@ -231,6 +238,7 @@ def cup_goal_position(
     cup: str,
     reference_cup: str,
     reference_bottle: Mapping,
+    lift: float = 0.0,
 ) -> np.ndarray:
     """TCP goal position that puts the mouth of ``bottle`` where its stream lands in ``cup``.
 
@@ -247,6 +255,8 @@ def cup_goal_position(
         Bottle configs (mouth offset in the TCP frame, com, pour_angle_deg).
     cup, reference_cup : str
         Target cup and the cup of the demonstrations.
+    lift : float
+        m, raises the mouth this much above the learned height (:func:`clear_goal_pose`).
 
     Returns
     -------
@@ -262,7 +272,7 @@ def cup_goal_position(
             f"scene.cups.{reference_cup}: the learned goal holds the mouth {height:.3f} m above the rim; "
             "expected it above the rim (check experiments.reference_cup and the demonstrations)"
         )
-    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height, scene_cfg, bottle)
+    mouth = mouth_for_landing(_rim_centre(scene_cfg, cup), axis, height + float(lift), scene_cfg, bottle)
     return mouth - R @ np.asarray(bottle["mouth"], float)
 
 
@@ -308,6 +318,72 @@ def cup_goal_orientation(q_goal: np.ndarray, scene_cfg: Mapping, cup: str, refer
     return qmul(turn, np.asarray(q_goal, dtype=float))
 
 
+#: Highest lift of the mouth :func:`clear_goal_pose` tries, m, and its step.
+MAX_LIFT, LIFT_STEP = 0.15, 0.005
+
+
+def goal_sweep_clearance(p_goal: np.ndarray, q_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping,
+                         cup: str, clearance=None) -> dict[str, float]:
+    """Smallest clearance of the bottle (m) from every cup and the table while it tips into a goal pose.
+
+    The poses are :func:`vicdmp.sim.clearance.tipping_poses` (the TCP at the goal, tilts from the
+    upright to the goal's); the clearances :class:`vicdmp.sim.clearance.BottleClearance` (``clearance``:
+    one built for ``bottle`` and ``scene_cfg`` already). Returns ``{cup name: m, "table": m}``; the
+    target ``cup`` is included (the bottle's body must clear its rim).
+    """
+    from vicdmp.sim.clearance import BottleClearance, tipping_poses
+
+    P, Q, _ = tipping_poses(p_goal, q_goal)
+    c = (clearance or BottleClearance(bottle, scene_cfg))(P, Q)
+    return {k: float(np.min(v)) for k, v in c.items()}
+
+
+def clear_goal_pose(q_goal: np.ndarray, learned_goal: np.ndarray, scene_cfg: Mapping, bottle: Mapping, cup: str,
+                    reference_cup: str, reference_bottle: Mapping, margin: float, taught: bool = False,
+                    where: str = "experiments.goal_clearance") -> tuple[np.ndarray, np.ndarray, float]:
+    """The goal position for ``cup`` nearest the learned mouth height that keeps the bottle clear by ``margin``.
+
+    The mouth is lifted above the learned height (:func:`cup_goal_position`'s ``lift``: the mean
+    stream still lands on the cup's centre, the orientation stays ``q_goal``) by 0, 5 mm, 10 mm, …
+    up to :data:`MAX_LIFT` until the bottle, tipping into the pose (:func:`goal_sweep_clearance`),
+    stays at least ``margin`` from every cup and the table. A long bottle poured along the row of
+    cups lies over the neighbouring cup; its base end, swinging down as it tips, must pass above that
+    cup's rim. ``taught``: the cup and bottle of the demonstrations, whose goal the teacher held
+    there: it is kept as taught (lift 0).
+
+    Returns
+    -------
+    q : ndarray (4,), p : ndarray (3,)
+        The goal orientation (``q_goal``) and TCP position, m.
+    lift : float
+        m.
+
+    When no lift up to :data:`MAX_LIFT` clears by ``margin`` (a skill whose goal is no pouring pose,
+    a scene where the bottle does not fit), the lift with the largest clearance is returned and a
+    warning names ``where``, the cup and that clearance.
+    """
+    from vicdmp.sim.clearance import BottleClearance
+
+    q = np.asarray(q_goal, float)
+    if taught:
+        return q, cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle), 0.0
+    clearance = BottleClearance(bottle, scene_cfg)
+    best = None
+    for k in range(int(round(MAX_LIFT / LIFT_STEP)) + 1):
+        lift = k * LIFT_STEP
+        p = cup_goal_position(q, learned_goal, scene_cfg, bottle, cup, reference_cup, reference_bottle, lift)
+        c = min(goal_sweep_clearance(p, q, scene_cfg, bottle, cup, clearance).values())
+        if c >= margin:
+            return q, p, lift
+        if best is None or c > best[0]:
+            best = (c, p, lift)
+    c, p, lift = best
+    log.warning("%s: no goal pose for cup %r with the mouth up to %g m above the learned height keeps the bottle "
+                "%g m clear of the cups and the table; using the lift %.3f m with the largest clearance, %.4f m",
+                where, cup, MAX_LIFT, margin, lift, c)
+    return q, p, lift
+
+
 def payload_stiffness(bottle: Mapping, scene_cfg: Mapping, sag_fraction: float) -> np.ndarray:
     """Minimum stiffness (6,) so that the unmodelled bottle's static sag stays within tolerance.
 
@@ -334,42 +410,6 @@ def k_bounds_from_config(exp_cfg: Mapping) -> tuple[np.ndarray, np.ndarray]:
     lo_t, hi_t = lim["translation"]
     lo_r, hi_r = lim["rotation"]
     return np.array([lo_t] * 3 + [lo_r] * 3, float), np.array([hi_t] * 3 + [hi_r] * 3, float)
-
-
-def check_k_limits(name: str, stiffness: Mapping, exp_cfg: Mapping) -> None:
-    """Stiffness values a scenario sets by hand must lie within ``experiments.k_limits``.
-
-    The constant groups (``translation`` / ``rotation`` numbers) and the
-    ``start`` / ``goal`` of mode ``generalized`` are checked; the profile the
-    DMP generates between them is clamped to the limits and the clamped samples
-    counted (``n_clamped`` of the outcome's reference).
-
-    Raises
-    ------
-    InputError
-        Naming the scenario's key, the value and the limits.
-    """
-    lo, hi = k_bounds_from_config(exp_cfg)
-    where = f"experiments.scenarios.{name}.stiffness"
-    for group, i in (("translation", 0), ("rotation", 3)):
-        value = stiffness[group]
-        if value in ("learned", None):
-            continue
-        unit = "N/m" if i == 0 else "N·m/rad"
-        if not (isinstance(value, (int, float)) and np.isfinite(value) and lo[i] <= value <= hi[i]):
-            raise InputError(f"{where}.{group}: {value!r} {unit} is outside experiments.k_limits.{group} "
-                             f"[{lo[i]:g}, {hi[i]:g}] {unit}")
-    if stiffness["mode"] == "generalized":
-        for key in ("start", "goal"):
-            k = np.asarray(stiffness.get(key, []), dtype=float)
-            if k.shape != (6,):
-                raise InputError(f"{where}.{key}: expected 6 values (N/m ×3, N·m/rad ×3), got {stiffness.get(key)!r}")
-            bad = np.flatnonzero(~((k >= lo) & (k <= hi)))
-            if bad.size:
-                j = int(bad[0])
-                group = "translation" if j < 3 else "rotation"
-                raise InputError(f"{where}.{key}[{j}]: {k[j]:g} is outside experiments.k_limits.{group} "
-                                 f"[{lo[j]:g}, {hi[j]:g}]")
 
 
 def stiffness_targets(
@@ -411,8 +451,10 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
 
     With ``goal: cup`` the learned goal orientation is turned toward the trial's
     cup about the vertical (keeping the mouth's height over the taught cup,
-    ``experiments.reference_cup`` / ``reference_bottle``) and the position puts
-    the stream onto the cup (:func:`cup_goal_position`); with ``goal: learned``
+    ``experiments.reference_cup`` / ``reference_bottle``), the position puts the
+    stream onto the cup (:func:`cup_goal_position`) with the mouth lifted as little
+    as keeps the bottle tipping into the pose ``experiments.goal_clearance`` clear
+    of every cup and the table (:func:`clear_goal_pose`); with ``goal: learned``
     the skill's own goal stays.
     """
     q_goal = skill.orientation.goal
@@ -422,15 +464,19 @@ def goal_pose(skill, config: Mapping, sc: Scenario) -> tuple[np.ndarray | None, 
     ref_cup = exp["reference_cup"]
     ref_bottle = scene["bottles"][exp["reference_bottle"]]
     q_goal = cup_goal_orientation(q_goal, scene, sc.cup, ref_cup)
-    return cup_goal_position(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle), q_goal
+    taught = sc.cup == ref_cup and sc.bottle_name == exp["reference_bottle"]
+    q_goal, p_goal, _ = clear_goal_pose(q_goal, skill.position.goal, scene, sc.bottle, sc.cup, ref_cup, ref_bottle,
+                                        float(exp["goal_clearance"]), taught)
+    return p_goal, q_goal
 
 
 def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = None) -> tuple[dict, dict]:
     """The DMP reference (t, P, V, Q, Omega, K at the control rate) of a resolved scenario trial.
 
     ``skill`` is the :class:`vicdmp.learn.dmp.ExtendedDMP`; the pose goes to
-    :func:`goal_pose`, the stiffness to :func:`stiffness_targets` (checked against
-    ``experiments.k_limits`` and clamped to them), the scenario's goal and stiffness
+    :func:`goal_pose`, the stiffness to :func:`stiffness_targets` (the values set by hand
+    are inside ``experiments.k_limits``, :func:`vicdmp.config.check`; the DMP's profile is
+    clamped to them), the scenario's goal and stiffness
     scalings apply, and ``experiments.max_sim_time`` truncates it.
 
     Returns the reference and a dict describing how it was made (goal, stiffness
@@ -444,7 +490,6 @@ def reference_for(skill, config: Mapping, sc: Scenario, cache: dict | None = Non
     dt = float(config["robot"]["timestep"])
     p_goal, q_goal = goal_pose(skill, config, sc)
     payload_min = payload_stiffness(sc.bottle, scene, float(exp["payload"]["sag_fraction"]))
-    check_k_limits(sc.name, sc.stiffness, exp)
     k0, k_goal, constant = stiffness_targets(sc.stiffness, skill.stiffness.y0, skill.stiffness.goal, payload_min)
     q_goal_arg = q_goal if sc.goal == "cup" else None
     key = None
