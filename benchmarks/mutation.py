@@ -5,12 +5,18 @@ Usage (from the repository root, dev extra installed)::
     python benchmarks/mutation.py                 # every module below
     python benchmarks/mutation.py gmr stiffness   # some of them
     python benchmarks/mutation.py --jobs 2 --max-minutes 20
+    python benchmarks/mutation.py --survivors metrics dmp   # only the last run's survivors, again
 
 Each module is mutated in its own scratch copy of the repository (``build/mutation/<module>``, a
 ``[tool.mutmut]`` written for that module only), so one run exercises only the tests that
 matter and takes minutes. The score and every surviving mutant (with its diff) go to
 ``reports/quality/mutation.md`` and ``reports/quality/mutation.json`` (generated, not in git).
 Survivors judged equivalent are listed with their reason in ``tests/mutation_equivalents.md``.
+
+``--survivors`` runs again only the survivors of the module's last run recorded in
+``mutation.json`` (after tests were added: a mutant killed before stays killed, so the new score is
+(killed before + killed now) / checked before). It refuses a module whose source changed since that
+run (a mutant whose diff is no longer the recorded one): then run the module completely.
 
 Not part of ``python -m pytest``: mutation runs take far longer than the test suite.
 """
@@ -38,9 +44,9 @@ MODULES: dict[str, list[str]] = {
     "control": ["tests/test_control.py"],
     "outcome": ["tests/test_outcome.py"],
     "criterion": ["tests/test_outcome.py"],
-    "dmp": ["tests/test_dmp.py"],
-    "scenario": ["tests/test_scenario.py"],
-    "metrics": ["tests/test_metrics.py", "tests/test_pipeline_metrics.py"],
+    "dmp": ["tests/test_dmp.py", "tests/test_dmp_values.py"],
+    "scenario": ["tests/test_scenario.py", "tests/test_scenario_values.py"],
+    "metrics": ["tests/test_metrics.py", "tests/test_metrics_values.py", "tests/test_pipeline_metrics.py"],
 }
 # numba-compiled: mutmut's trampolines cannot run inside @njit code; the compiled loop is checked
 # against a numpy reference episode in tests/test_rollout.py instead.
@@ -89,10 +95,10 @@ def _read_codes(work: Path, module: str) -> dict | None:
         return None
 
 
-def _run_mutmut(work: Path, module: str, jobs: int, timeout_s: float) -> tuple[bool, dict]:
-    """Run mutmut until done or ``timeout_s``; the last readable results (a stopped run may leave the
-    file half-written, so it is read every few seconds while mutmut runs)."""
-    proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)], cwd=work,
+def _run_mutmut(work: Path, module: str, jobs: int, timeout_s: float, names: list[str] = ()) -> tuple[bool, dict]:
+    """Run mutmut (on ``names`` only, if given) until done or ``timeout_s``; the last readable results
+    (a stopped run may leave the file half-written, so it is read every few seconds while mutmut runs)."""
+    proc = subprocess.Popen([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs), *names], cwd=work,
                             stdout=subprocess.DEVNULL, env=_ENV)
     deadline, last = time.monotonic() + timeout_s, {}
     while proc.poll() is None and time.monotonic() < deadline:
@@ -124,6 +130,37 @@ def _results(work: Path, module: str, codes: dict) -> dict:
     }
 
 
+def _merge_rerun(work: Path, module: str, before: dict, codes: dict, names: list[str]) -> dict:
+    """The module's score after a survivors-only run: the mutants killed before stay killed; a survivor
+    killed now counts as killed; one not checked now (the run stopped) keeps its recorded entry."""
+    from mutmut.stats import status_by_exit_code
+
+    try:
+        diffs = _diffs(work, f"src/vicdmp/{PATHS[module]}.py", names)
+    except subprocess.CalledProcessError:
+        diffs = {}
+    changed = [n for n in names if diffs.get(n) != before["survivors"][n]["diff"]]
+    if changed:
+        raise SystemExit(f"{module}: the source changed since the recorded run ({changed[:3]} ...); "
+                         "run the module completely instead of --survivors")
+    status = {n: status_by_exit_code[codes.get(n)] for n in names}
+    killed_now = [n for n in names if status[n] in ("killed", "timeout", "caught by type check", "segfault")]
+    survivors = {n: ({"status": status[n], "diff": diffs[n]} if status[n] in ("survived", "no tests")
+                     else before["survivors"][n]) for n in names if n not in killed_now}
+    killed = before["killed"] + len(killed_now)
+    return {
+        "mutants": before["mutants"],
+        "checked": before["checked"],
+        "killed": killed,
+        "score": killed / before["checked"] if before["checked"] else None,
+        "by_status": {"killed before": before["killed"],
+                      **{f"{st} now": list(status.values()).count(st) for st in sorted(set(status.values()))}},
+        "survivors": survivors,
+        "run": f"survivors only: the {len(names)} survivors of the previous run checked again, {len(killed_now)} killed",
+        "previous": {k: before.get(k) for k in ("mutants", "checked", "killed", "score", "run")},
+    }
+
+
 _DIFFS = """
 import json, sys
 from mutmut.mutation.diff_apply import get_diff_for_mutant
@@ -144,38 +181,48 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("modules", nargs="*", default=list(MODULES), help=f"some of {list(MODULES)}")
     ap.add_argument("--jobs", type=int, default=2, help="mutants tested in parallel")
     ap.add_argument("--max-minutes", type=float, default=30.0, help="stop a module's run after this long")
+    ap.add_argument("--survivors", action="store_true", help="run only the survivors of the last recorded run")
     args = ap.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         ap.error(f"unknown module(s) {unknown}; expected some of {list(MODULES)}")
     out_dir = ROOT / "reports" / "quality"
     out_dir.mkdir(parents=True, exist_ok=True)
-    report = {}
     json_path = out_dir / "mutation.json"
-    if json_path.exists():
-        report = json.loads(json_path.read_text())
     for module in args.modules:
+        report = json.loads(json_path.read_text()) if json_path.exists() else {}
+        before = report.get(module) if args.survivors else None
+        if args.survivors and not before:
+            ap.error(f"--survivors: no recorded run of {module} in {json_path}")
+        names = sorted(before["survivors"]) if before else []
+        if args.survivors and not names:
+            print(f"{module}: no survivors to run again")
+            continue
         work = _scratch(module)
         t0 = time.perf_counter()
-        finished, last = _run_mutmut(work, module, args.jobs, 60 * args.max_minutes)
-        res = _results(work, module, last)
+        finished, last = _run_mutmut(work, module, args.jobs, 60 * args.max_minutes, names)
+        res = _merge_rerun(work, module, before, last, names) if before else _results(work, module, last)
         res.update(tests=MODULES[module], finished=finished, wall_s=round(time.perf_counter() - t0, 1))
-        report[module] = res
         score = "n/a" if res["score"] is None else f"{100 * res['score']:.1f} %"
         print(f"{module}: {res['killed']}/{res['checked']} killed ({score}), {len(res['survivors'])} survivors, "
               f"{res['wall_s']} s{'' if finished else ' (stopped at --max-minutes)'}")
-        _write(out_dir, report)  # after each module: a long run can be stopped without losing the done ones
+        _write(out_dir, module, res)  # after each module: a long run can be stopped without losing the done ones
     return 0
 
 
-def _write(out_dir: Path, report: dict) -> None:
-    (out_dir / "mutation.json").write_text(json.dumps(report, indent=1))
+def _write(out_dir: Path, module: str, result: dict) -> None:
+    """Record one module's result; the file is read again first, so runs of other modules meanwhile are kept."""
+    path = out_dir / "mutation.json"
+    report = json.loads(path.read_text()) if path.exists() else {}
+    report[module] = result
+    path.write_text(json.dumps(report, indent=1))
     lines = ["# Mutation testing (mutmut)", "", f"Modules not mutated: {NOT_MUTATED} (numba-compiled).", "",
-             "| module | mutants | checked | killed | score | survivors | finished |", "|---|---|---|---|---|---|---|"]
+             "| module | mutants | checked | killed | score | survivors | finished | run |",
+             "|---|---|---|---|---|---|---|---|"]
     for m, r in report.items():
         score = "n/a" if r["score"] is None else f"{100 * r['score']:.1f} %"
         lines.append(f"| {m} | {r['mutants']} | {r['checked']} | {r['killed']} | {score} | {len(r['survivors'])} "
-                     f"| {r['finished']} |")
+                     f"| {r['finished']} | {r.get('run', 'complete')} |")
     for m, r in report.items():
         for name, s in r["survivors"].items():
             lines += ["", f"## {name} ({s['status']})", "", "```diff", s["diff"].strip(), "```"]

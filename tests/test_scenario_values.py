@@ -1,0 +1,283 @@
+"""vicdmp.sim.scenario by value: the reference a trial tracks, the k-limit checks, the draws of a trial."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from conftest import config_copy
+
+from vicdmp.errors import InputError
+from vicdmp.sim.scenario import (
+    check_k_limits,
+    cup_goal_orientation,
+    cup_goal_position,
+    draw_trial,
+    goal_pose,
+    k_bounds_from_config,
+    payload_stiffness,
+    reference_for,
+    resolve_scenario,
+    rim_centre_for_goal,
+    stiffness_targets,
+    trial_rng,
+    vary_bottle,
+)
+
+CONFIG = config_copy()
+SCENE = CONFIG["scene"]
+EXP = CONFIG["experiments"]
+
+
+@pytest.fixture(scope="module")
+def skill():
+    """The extended DMP of one noise-free demonstration, its stiffness rising from 250 to 600 N/m (20 to 12 N·m/rad)."""
+    from vicdmp.demos.generate import _section, pour_geometry, sample_demo
+    from vicdmp.learn.dmp import ExtendedDMP
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,
+                           drift_orientation_deg=0.0, sample_rate=100.0)
+    df, info = sample_demo(_section(cfg), pour_geometry(cfg), np.random.default_rng(cfg["seed"]))
+    d = df[(df["t"] >= info["motion_start"]) & (df["t"] <= info["motion_end"] + 0.5)]
+    t = d["t"].to_numpy() - d["t"].iloc[0]
+    s = t / t[-1]
+    K = np.column_stack([250.0 + 350.0 * s] * 3 + [20.0 - 8.0 * s] * 3)
+    return ExtendedDMP(n_basis=30).fit(t, d[["px", "py", "pz"]].to_numpy(), d[["qw", "qx", "qy", "qz"]].to_numpy(), K)
+
+
+def _cfg(max_sim_time=None, **scenario):
+    cfg = config_copy()
+    cfg["robot"]["timestep"] = 0.002
+    cfg["experiments"]["max_sim_time"] = max_sim_time
+    if scenario:
+        cfg["experiments"]["scenarios"]["x"] = {"experiment": "E2", "cup": "left", "bottle": "glass", **scenario}
+    return cfg
+
+
+def test_reference_is_the_skills_rollout_to_the_scenarios_goals(skill):
+    cfg = _cfg(stiffness={"mode": "learned"}, goal_scaling="none", stiffness_scaling="range")
+    sc = resolve_scenario(cfg, "x", 1)
+    ref, made = reference_for(skill, cfg, sc)
+    p, q = goal_pose(skill, cfg, sc)
+    ro = skill.rollout(dt=0.002, p_goal=p, q_goal=q, k0=None, k_goal=None, k_bounds=k_bounds_from_config(cfg["experiments"]),
+                       goal_scaling="none", stiffness_scaling="range")
+    for key, value in {"t": ro.t, "P": ro.P, "V": ro.V, "Q": ro.Q, "Omega": ro.Omega, "K": ro.K}.items():
+        np.testing.assert_array_equal(ref[key], value, err_msg=key)
+    assert made["p_goal"] == p.tolist() and made["q_goal"] == q.tolist()
+    assert made["k0"] == ro.K[0].tolist() and made["k_goal"] == ro.K[-1].tolist()
+    assert (made["goal_scaling"], made["stiffness_scaling"], made["n_clamped"]) == ("none", "range", ro.n_clamped)
+    assert made["payload_min_stiffness"] == payload_stiffness(sc.bottle, cfg["scene"], 0.25).tolist()
+    np.testing.assert_allclose(made["k_rate_max"], np.abs(np.diff(ro.K, axis=0)).max(axis=0) / 0.002)
+    assert made["k_rate_max"][0] > 0 and set(made) == {"p_goal", "q_goal", "k0", "k_goal", "n_clamped", "goal_scaling",
+                                                     "stiffness_scaling", "payload_min_stiffness", "k_rate_max"}
+    assert ref["t"][-1] > 3.0  # max_sim_time null: the whole skill
+
+
+def test_reference_of_the_learned_goal_constant_groups_and_truncation(skill):
+    cfg = _cfg(max_sim_time=0.5, goal="learned", stiffness={"mode": "learned", "rotation": 30.0})
+    sc = resolve_scenario(cfg, "x", 0)
+    ref, made = reference_for(skill, cfg, sc)
+    assert all(len(v) == 251 for v in ref.values())  # round(0.5 / 0.002) + 1 samples
+    ro = skill.rollout(dt=0.002, k_bounds=k_bounds_from_config(cfg["experiments"]))
+    np.testing.assert_array_equal(ref["P"], ro.P[:251])
+    np.testing.assert_array_equal(ref["K"][:, :3], ro.K[:251, :3])
+    assert np.all(ref["K"][:, 3:] == 30.0)
+    assert made["p_goal"] == skill.position.goal.tolist() and made["q_goal"] == skill.orientation.goal.tolist()
+    assert made["k0"] == ref["K"][0].tolist() and made["k0"][3:] == [30.0] * 3
+    # a truncation longer than the skill keeps the whole skill
+    cfg["experiments"]["max_sim_time"] = 1e3
+    assert len(reference_for(skill, cfg, sc)[0]["t"]) == len(ro.t)
+
+
+def test_reference_stiffness_of_the_generalized_and_payload_modes(skill):
+    start, goal = [600.0] * 3 + [30.0] * 3, [800.0] * 3 + [40.0] * 3
+    cfg = _cfg(stiffness={"mode": "generalized", "start": start, "goal": goal})
+    ref, made = reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
+    np.testing.assert_allclose(ref["K"][0], start)
+    np.testing.assert_allclose(ref["K"][-1], goal, rtol=1e-3)
+    cfg = _cfg(stiffness={"mode": "payload"})
+    sc = resolve_scenario(cfg, "x", 0)
+    need = payload_stiffness(sc.bottle, cfg["scene"], 0.25)
+    ref, made = reference_for(skill, cfg, sc)
+    assert np.all(ref["K"][-1] >= np.minimum(need, 3000.0) * (1 - 1e-3))
+    # a value set by hand outside the k limits is refused before any rollout
+    cfg = _cfg(stiffness={"mode": "constant", "translation": 5000.0, "rotation": 10.0})
+    with pytest.raises(InputError, match=r"experiments.scenarios.x.stiffness.translation: 5000.0 N/m"):
+        reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
+
+
+def test_reference_cache_reuses_equal_inputs_only(skill):
+    cfg = _cfg(max_sim_time=0.2, stiffness={"mode": "learned"})
+    sc = resolve_scenario(cfg, "x", 0)
+    cache = {}
+    ref1, made1 = reference_for(skill, cfg, sc, cache)
+    ref2, made2 = reference_for(skill, cfg, sc, cache)
+    assert len(cache) == 1 and all(ref2[k] is ref1[k] for k in ref1) and made2 == made1
+    assert not ref1["P"].flags.writeable
+    made2["p_goal"] = None  # the caller's copy, not the cache's
+    assert reference_for(skill, cfg, sc, cache)[1]["p_goal"] == made1["p_goal"]
+    other = copy.deepcopy(sc)
+    other.stiffness = {"mode": "learned", "translation": 400.0, "rotation": "learned"}
+    ref3, _ = reference_for(skill, cfg, other, cache)
+    assert len(cache) == 2 and np.all(ref3["K"][:, :3] == 400.0)
+    other.goal_scaling = "none"
+    reference_for(skill, cfg, other, cache)
+    assert len(cache) == 3
+    # without a cache the arrays are the caller's to change
+    assert reference_for(skill, cfg, sc)[0]["P"].flags.writeable
+
+
+def test_goal_pose_turns_the_learned_goal_to_the_cup_and_keeps_the_reference_bottles_height(skill):
+    cfg = _cfg(stiffness={"mode": "learned"})
+    sc = resolve_scenario(cfg, "x", 0)
+    p, q = goal_pose(skill, cfg, sc)
+    q_expected = cup_goal_orientation(skill.orientation.goal, SCENE, "left", "middle")
+    np.testing.assert_array_equal(q, q_expected)
+    expected = cup_goal_position(q_expected, skill.position.goal, SCENE, sc.bottle, "left", "middle",
+                                 SCENE["bottles"]["plastic"])
+    np.testing.assert_array_equal(p, expected)
+    cfg["experiments"]["reference_bottle"] = "glass"  # the reference bottle sets the mouth height kept
+    assert not np.allclose(goal_pose(skill, cfg, sc)[0], p)
+    sc.goal = "learned"
+    p2, q2 = goal_pose(skill, cfg, sc)
+    assert p2 is None and q2 is skill.orientation.goal
+
+
+def test_check_k_limits_bounds_are_inclusive_and_errors_name_key_value_and_limits():
+    ok = [{"mode": "constant", "translation": 50.0, "rotation": 300.0},
+          {"mode": "constant", "translation": 3000, "rotation": 2},
+          {"mode": "learned", "translation": "learned", "rotation": None},
+          {"mode": "generalized", "translation": "learned", "rotation": "learned",
+           "start": [50.0] * 3 + [2.0] * 3, "goal": [3000.0] * 3 + [300.0] * 3}]
+    for stiffness in ok:
+        check_k_limits("s", stiffness, EXP)
+    bad = [({"mode": "constant", "translation": 49.9, "rotation": 10.0},
+            r"^experiments.scenarios.s.stiffness.translation: 49.9 N/m is outside experiments.k_limits.translation "
+            r"\[50, 3000\] N/m$"),
+           ({"mode": "constant", "translation": 100.0, "rotation": 300.5},
+            r"^experiments.scenarios.s.stiffness.rotation: 300.5 N·m/rad is outside experiments.k_limits.rotation "
+            r"\[2, 300\] N·m/rad$"),
+           ({"mode": "constant", "translation": float("nan"), "rotation": 10.0}, "stiffness.translation: nan"),
+           ({"mode": "constant", "translation": "stiff", "rotation": 10.0}, "stiffness.translation: 'stiff'"),
+           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 5,
+             "goal": [100.0] * 6}, r"^experiments.scenarios.s.stiffness.start: expected 6 values \(N/m ×3, N·m/rad ×3\), "
+                                   r"got \[100.0, 100.0, 100.0, 100.0, 100.0\]$"),
+           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 6},
+            r"stiffness.goal: expected 6 values .*got None$"),
+           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 6,
+             "goal": [100.0] * 4 + [301.0, 1.0]},
+            r"^experiments.scenarios.s.stiffness.goal\[4\]: 301 is outside experiments.k_limits.rotation \[2, 300\]$"),
+           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [40.0] + [100.0] * 5,
+             "goal": [100.0] * 6},
+            r"^experiments.scenarios.s.stiffness.start\[0\]: 40 is outside experiments.k_limits.translation \[50, 3000\]$")]
+    for stiffness, match in bad:
+        with pytest.raises(InputError, match=match):
+            check_k_limits("s", stiffness, EXP)
+    # learned groups of a generalized block are not checked as numbers, its start and goal are
+    lo, hi = k_bounds_from_config(EXP)
+    assert lo.tolist() == [50.0] * 3 + [2.0] * 3 and hi.tolist() == [3000.0] * 3 + [300.0] * 3
+    assert lo.dtype == hi.dtype == np.float64
+    ints = k_bounds_from_config({"k_limits": {"translation": [50, 3000], "rotation": [2, 300]}})
+    assert ints[0].dtype == ints[1].dtype == np.float64
+
+
+def test_stiffness_targets_by_group_and_their_errors():
+    k0, kg = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 6.0]), np.array([10.0, 20.0, 30.0, 40.0, 50.0, 60.0])
+    _, _, const = stiffness_targets({"mode": "learned", "translation": 7.0, "rotation": "learned"}, k0, kg)
+    assert np.array_equal(const[:3], [7.0] * 3) and np.isnan(const[3:]).all()
+    _, _, const = stiffness_targets({"mode": "learned", "translation": None, "rotation": 8}, k0, kg)
+    assert np.isnan(const[:3]).all() and np.array_equal(const[3:], [8.0] * 3)
+    g = {"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [1] * 6, "goal": [2] * 6}
+    s0, sg, const = stiffness_targets(g, k0, kg)
+    assert s0.dtype == sg.dtype == np.float64 and const is None
+    s0, sg, const = stiffness_targets(g | {"rotation": 9.0}, k0, kg)
+    assert np.isnan(const[:3]).all() and np.array_equal(const[3:], [9.0] * 3)
+    for start, goal in (([1] * 5, [2] * 6), ([1] * 6, [2] * 7)):
+        with pytest.raises(ValueError, match=r"^stiffness.start/goal: expected 6 values \(N/m ×3, N·m/rad ×3\)$"):
+            stiffness_targets(g | {"start": start, "goal": goal}, k0, kg)
+    p = {"mode": "payload", "translation": "learned", "rotation": "learned"}
+    with pytest.raises(ValueError, match="^stiffness mode payload: payload_min is required$"):
+        stiffness_targets(p, k0, kg)
+    s0, sg, const = stiffness_targets(p, k0.astype(int), kg.astype(int), np.array([100, 10, 10, 400, 10, 10]))
+    np.testing.assert_allclose(sg, [100.0, 20.0, 30.0, 400.0, 50.0, 60.0])
+    np.testing.assert_allclose(s0, [10.0, 2.0, 3.0, 40.0, 5.0, 6.0])
+    assert const is None
+
+
+def test_trial_draws_by_value_in_their_documented_order():
+    var = {"mass_rel": 0.1, "com_shift": 0.01, "fill_rel": 0.2, "cup_shift": 0.02, "q_init_std": 0.03}
+    bottle = {"mass": 1, "com": [0, 0, 1], "fill_ml": 200, "mouth": [0.1, 0.0, 0.0], "nested": {"a": 1}}
+    cups = {"right": [1, -1, 0], "left": [1, 1, 0]}
+    d = draw_trial(var, np.random.default_rng(5), bottle, cups)
+    r = np.random.default_rng(5)
+    u = [r.uniform(-1, 1) for _ in range(3)]
+    shifts = {name: r.uniform(-1, 1, 2) for name in ("left", "right")}  # cups in name order
+    q_off = 0.03 * r.standard_normal(7)
+    seed = int(r.integers(2**31 - 1))
+    assert d["bottle"]["mass"] == pytest.approx(1 + 0.1 * u[0])
+    assert d["bottle"]["com"] == pytest.approx([0.01 * u[1], 0.0, 1.0])
+    assert d["bottle"]["fill_ml_trial"] == pytest.approx(200 * (1 + 0.2 * u[2]))
+    assert list(d["cups"]) == ["right", "left"]  # the config's order kept
+    for name, pos in cups.items():
+        assert d["cups"][name] == pytest.approx([pos[0] + 0.02 * shifts[name][0], pos[1] + 0.02 * shifts[name][1], 0.0])
+    np.testing.assert_allclose(d["q_init_offset"], q_off)
+    assert d["seed"] == seed
+    d["bottle"]["nested"]["a"] = 2
+    assert bottle["nested"]["a"] == 1 and bottle["com"] == [0, 0, 1]  # the config is left alone
+    assert vary_bottle(bottle, var, np.random.default_rng(5)) == {**bottle, "mass": d["bottle"]["mass"],
+                                                                  "com": d["bottle"]["com"],
+                                                                  "fill_ml_trial": d["bottle"]["fill_ml_trial"]}
+
+
+def test_resolve_scenario_fields_and_a_perturbed_scenario_repeats_its_base():
+    cfg = config_copy()
+    sc = resolve_scenario(cfg, "e3_left_authors", 2)
+    raw = cfg["experiments"]["scenarios"]["e3_left_authors"]
+    draws = draw_trial(cfg["experiments"]["variation"], trial_rng(cfg["seed"], "e3_left_authors", 2),
+                       SCENE["bottles"]["glass"], SCENE["cups"])
+    assert (sc.name, sc.trial, sc.experiment, sc.cup, sc.bottle_name, sc.goal) == \
+        ("e3_left_authors", 2, "E3", "left", "glass", "cup")
+    assert sc.stiffness["mode"] == raw["stiffness"]["mode"] == "generalized"
+    assert sc.stiffness["start"] == raw["stiffness"]["start"]
+    assert sc.bottle == draws["bottle"] and sc.cups == draws["cups"] and sc.seed == draws["seed"]
+    np.testing.assert_array_equal(sc.q_init_offset, draws["q_init_offset"])
+    assert (sc.position_noise, sc.orientation_noise) == (2.0e-6, 2.0e-5)
+    assert isinstance(sc.controller, dict) and sc.base is None and sc.perturbation is None
+    push = resolve_scenario(cfg, "push_reach_learned", 2)
+    base = resolve_scenario(cfg, "e2_middle", 2)
+    assert push.base == "e2_middle" and push.experiment == "push" and push.cup == base.cup
+    assert push.bottle == base.bottle and push.seed == base.seed and push.cups == base.cups
+    assert push.perturbation["magnitude"] == 30.0 and push.perturbation["start"] == 2.0
+    last = int(cfg["experiments"]["trials"]) - 1
+    assert resolve_scenario(cfg, "e2_middle", last).trial == last
+    with pytest.raises(ValueError, match=rf"^experiments.scenarios.e2_middle: trial {last + 1} out of range"):
+        resolve_scenario(cfg, "e2_middle", last + 1)
+    with pytest.raises(ValueError, match=r"^config.experiments: missing \(expected it in config.yaml\)$"):
+        resolve_scenario({}, "e2_middle", 0)
+    with pytest.raises(ValueError, match=r"^experiments.scenarios: missing"):
+        resolve_scenario({"experiments": {}}, "e2_middle", 0)
+
+
+def test_goal_geometry_edges_and_errors():
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    bottle = SCENE["bottles"]["plastic"]
+    rim_z = SCENE["cups"]["middle"][2] + SCENE["cup"]["height"]
+    mouth = np.asarray(bottle["mouth"], float)
+    # the mouth exactly on the rim plane is refused, in both directions
+    with pytest.raises(ValueError, match=r"^rim_height: the mouth is 0.000 m above the rim plane; expected it above$"):
+        rim_centre_for_goal(np.array([0.5, 0.0, rim_z]) - mouth, q, rim_z, SCENE, bottle)
+    with pytest.raises(ValueError, match=r"expected it above the rim \(check experiments.reference_cup and the demo"):
+        cup_goal_position(q, np.array([0.5, 0.0, rim_z]) - mouth, SCENE, bottle, "left", "middle", bottle)
+    # the rim centre found for a goal lies on the rim plane, and the goal for it is the goal again
+    q_pour = np.array([0.409, 0.5126, 0.6272, 0.4203]) / np.linalg.norm([0.409, 0.5126, 0.6272, 0.4203])
+    p = np.array([0.70, 0.10, rim_z + 0.10])
+    c = rim_centre_for_goal(p, q_pour, rim_z, SCENE, bottle)
+    assert c[2] == rim_z
+    scene = copy.deepcopy(SCENE)
+    scene["cups"]["x"] = [c[0], c[1], rim_z - SCENE["cup"]["height"]]
+    np.testing.assert_allclose(cup_goal_position(q_pour, p, scene, bottle, "x", "x", bottle), p, atol=1e-9)
+    with pytest.raises(ValueError, match="^experiments.payload.sag_fraction: expected > 0, got 0.0$"):
+        payload_stiffness(bottle, SCENE, 0.0)
