@@ -40,7 +40,7 @@ MODULES: dict[str, list[str]] = {
     "logmap": ["tests/test_logmap.py"],
     "quaternion": ["tests/test_quaternion.py", "tests/test_logmap.py"],
     "gmr": ["tests/test_gmr.py"],
-    "align": ["tests/test_align.py"],
+    "align": ["tests/test_align.py", "tests/test_align_values.py"],
     "control": ["tests/test_control.py"],
     "outcome": ["tests/test_outcome.py"],
     "criterion": ["tests/test_outcome.py"],

@@ -53,7 +53,7 @@ def _outcome(**extra):
             "n_saturated": 17, "max_contact_force": 3.25, "step_cost_s": 2.5e-5,
             "reference": {"k_rate_max": [1.0, 2.0, 3.0, 9.0, 5.0, 4.0], "goal_scaling": "none",
                           "stiffness_scaling": "off"},
-            "kronander_billard": {"ok": False, "n_violations": 6, "margin_min": -0.75},
+            "kronander_billard": {"ok": True, "n_violations": 6, "margin_min": -0.75},
             "tank": {"enabled": True, "n_refused": 11, "final_j": 0.125}} | extra
 
 
@@ -68,7 +68,7 @@ def test_a_row_holds_every_field_of_the_outcome_and_log():
                 "k_rate_max_trans": 3.0, "k_rate_max_rot": 9.0, "sim_time_s": pytest.approx(1.0),
                 "step_cost_us": pytest.approx(25.0),
                 "peak_torque_nm": np.abs(log[[f"tau{i}" for i in range(7)]].to_numpy()).max(),
-                "kb_ok": False, "kb_violations": 6, "kb_margin_min": -0.75,
+                "kb_ok": True, "kb_violations": 6, "kb_margin_min": -0.75,
                 "tank_enabled": True, "tank_refused": 11, "tank_final_j": 0.125,
                 **tracking_errors(log, PHASES), **passivity(log, [0.1] * 7, FRICTION)}
     assert row.keys() == expected.keys()
@@ -185,17 +185,19 @@ def test_summary_columns_by_value():
     m = _metrics([{"scenario": "b", "status": "ok", "tank_needed_j": 0.5, "kb_ok": True, "spilled_ml": 1.0},
                   {"scenario": "b", "status": "diverged", "success": False, "tank_needed_j": 2.0, "kb_ok": False,
                    "spilled_ml": 5.0, "trial": 1},
+                  {"scenario": "b", "status": "ok", "success": False, "tank_needed_j": 0.0, "kb_ok": True,
+                   "spilled_ml": 3.0, "trial": 2},
                   {"scenario": "a", "cup": "left", "status": "ok", "tank_needed_j": 0.0, "kb_ok": True}])
     s = summary_table(m, seed=3, confidence=0.8)
     assert list(s["scenario"]) == ["a", "b"]  # sorted by the group keys (cup left before right)
     b = s.set_index("scenario").loc["b"]
-    assert (b["trials"], b["successes"], b["statuses_ok"]) == (2, 1, 1)
+    assert (b["trials"], b["successes"], b["statuses_ok"]) == (3, 1, 2)
     assert (b["tank_needed_j"], bool(b["kb_ok"])) == (2.0, False)
-    assert (b["success_rate_lo"], b["success_rate_hi"]) == pytest.approx(wilson_interval(1, 2, 0.8))
+    assert (b["success_rate_lo"], b["success_rate_hi"]) == pytest.approx(wilson_interval(1, 3, 0.8))
     from vicdmp.report.metrics import _bootstrap_seed
 
     seed = _bootstrap_seed(3, "b", "spilled_ml")
-    assert (b["spilled_ml_lo"], b["spilled_ml_hi"]) == pytest.approx(bootstrap_ci(np.array([1.0, 5.0]), seed, 0.8))
+    assert (b["spilled_ml_lo"], b["spilled_ml_hi"]) == pytest.approx(bootstrap_ci(np.array([1.0, 5.0, 3.0]), seed, 0.8))
     assert seed == int(np.random.SeedSequence([3, __import__("zlib").crc32(b"b"),
                                                __import__("zlib").crc32(b"spilled_ml")]).generate_state(1)[0])
     many = _metrics([{"scenario": "c", "trial": i, "spilled_ml": float(i * i)} for i in range(8)])
@@ -235,11 +237,12 @@ def test_damping_table_by_value():
     m = _metrics([{"scenario": "a", "damping": "sqrt2k", "reach_pos_max_mm": 7.0, "peak_torque_nm": 9.0},
                   {"scenario": "a", "damping": "sqrt2k", "trial": 1, "status": "diverged", "success": False,
                    "n_saturated": 5, "pour_pos_max_mm": 8.0, "pour_ori_max_deg": 6.0},
+                  {"scenario": "a", "damping": "sqrt2k", "trial": 2, "success": False, "n_saturated": 0},
                   {"scenario": "b", "damping": "inertia"}])
     d = damping_table(m)
     assert list(d["damping"]) == ["inertia", "sqrt2k"]
     r = d.set_index("damping").loc["sqrt2k"]
-    assert (r["rollouts"], r["status_ok"], r["diverged"], r["successes"], r["n_saturated"]) == (2, 1, 1, 1, 6)
+    assert (r["rollouts"], r["status_ok"], r["diverged"], r["successes"], r["n_saturated"]) == (3, 2, 1, 1, 6)
     assert (r["reach_pos_max_mm"], r["pour_pos_max_mm"], r["pour_ori_max_deg"], r["peak_torque_nm"]) == (7.0, 8.0, 6.0, 9.0)
     assert not r["stable"] and d.set_index("damping").loc["inertia", "stable"]
 
