@@ -13,10 +13,10 @@ matter and takes minutes. The score and every surviving mutant (with its diff) g
 ``reports/quality/mutation.md`` and ``reports/quality/mutation.json`` (generated, not in git).
 Survivors judged equivalent are listed with their reason in ``tests/mutation_equivalents.md``.
 
-``--survivors`` runs again only the survivors of the module's last run recorded in
-``mutation.json`` (after tests were added: a mutant killed before stays killed, so the new score is
-(killed before + killed now) / checked before). It refuses a module whose source changed since that
-run (a mutant whose diff is no longer the recorded one): then run the module completely.
+``--survivors`` runs again only the survivors and the unchecked mutants (of a stopped run) of the
+module's last run recorded in ``mutation.json``: after tests were only added, a mutant killed before
+stays killed, so the new score is (killed before + killed now) / checked. It refuses a module whose
+source changed since that run: then run the module completely.
 
 Not part of ``python -m pytest``: mutation runs take far longer than the test suite.
 """
@@ -24,6 +24,7 @@ Not part of ``python -m pytest``: mutation runs take far longer than the test su
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import shutil
@@ -127,36 +128,57 @@ def _results(work: Path, module: str, codes: dict) -> dict:
         "score": killed / len(counted) if counted else None,
         "by_status": {s: list(status.values()).count(s) for s in sorted(set(status.values()))},
         "survivors": survivors,
+        "unchecked": sorted(k for k, st in status.items() if st == "not checked"),
+        "source_sha256": _source_hash(module),
     }
 
 
+def _source_hash(module: str) -> str:
+    return hashlib.sha256((ROOT / "src" / "vicdmp" / f"{PATHS[module]}.py").read_bytes()).hexdigest()
+
+
 def _merge_rerun(work: Path, module: str, before: dict, codes: dict, names: list[str]) -> dict:
-    """The module's score after a survivors-only run: the mutants killed before stay killed; a survivor
-    killed now counts as killed; one not checked now (the run stopped) keeps its recorded entry."""
+    """The module's score after a run of its recorded survivors and unchecked mutants only: the mutants
+    killed before stay killed; one killed now counts as killed; one not checked now (the run stopped)
+    keeps its recorded state."""
     from mutmut.stats import status_by_exit_code
 
     try:
         diffs = _diffs(work, f"src/vicdmp/{PATHS[module]}.py", names)
     except subprocess.CalledProcessError:
         diffs = {}
-    changed = [n for n in names if diffs.get(n) != before["survivors"][n]["diff"]]
+    if "source_sha256" in before:
+        changed = [] if before["source_sha256"] == _source_hash(module) else names
+    else:  # a record without the source's hash: its survivors' diffs must be the same
+        changed = [n for n in before["survivors"] if diffs.get(n) != before["survivors"][n]["diff"]]
     if changed:
-        raise SystemExit(f"{module}: the source changed since the recorded run ({changed[:3]} ...); "
-                         "run the module completely instead of --survivors")
+        raise SystemExit(f"{module}: the source changed since the recorded run; run the module completely "
+                         "instead of --survivors")
     status = {n: status_by_exit_code[codes.get(n)] for n in names}
-    killed_now = [n for n in names if status[n] in ("killed", "timeout", "caught by type check", "segfault")]
-    survivors = {n: ({"status": status[n], "diff": diffs[n]} if status[n] in ("survived", "no tests")
-                     else before["survivors"][n]) for n in names if n not in killed_now}
-    killed = before["killed"] + len(killed_now)
+    killed = {"killed", "timeout", "caught by type check", "segfault"}
+    killed_now = [n for n in names if status[n] in killed]
+    was_unchecked = set(before.get("unchecked", []))
+    survivors = {}
+    for n in names:
+        if status[n] in ("survived", "no tests"):
+            survivors[n] = {"status": status[n], "diff": diffs.get(n, "")}
+        elif status[n] == "not checked" and n in before["survivors"]:
+            survivors[n] = before["survivors"][n]
+    unchecked = sorted(n for n in was_unchecked if status[n] in ("not checked", "skipped"))
+    checked = before["checked"] + len(was_unchecked) - len(unchecked)
+    n_killed = before["killed"] + len(killed_now)
     return {
         "mutants": before["mutants"],
-        "checked": before["checked"],
-        "killed": killed,
-        "score": killed / before["checked"] if before["checked"] else None,
+        "checked": checked,
+        "killed": n_killed,
+        "score": n_killed / checked if checked else None,
         "by_status": {"killed before": before["killed"],
                       **{f"{st} now": list(status.values()).count(st) for st in sorted(set(status.values()))}},
         "survivors": survivors,
-        "run": f"survivors only: the {len(names)} survivors of the previous run checked again, {len(killed_now)} killed",
+        "unchecked": unchecked,
+        "source_sha256": _source_hash(module),
+        "run": (f"rerun of the previous run's {len(before['survivors'])} survivors and {len(was_unchecked)} unchecked "
+                f"mutants: {len(killed_now)} killed"),
         "previous": {k: before.get(k) for k in ("mutants", "checked", "killed", "score", "run")},
     }
 
@@ -181,7 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("modules", nargs="*", default=list(MODULES), help=f"some of {list(MODULES)}")
     ap.add_argument("--jobs", type=int, default=2, help="mutants tested in parallel")
     ap.add_argument("--max-minutes", type=float, default=30.0, help="stop a module's run after this long")
-    ap.add_argument("--survivors", action="store_true", help="run only the survivors of the last recorded run")
+    ap.add_argument("--survivors", action="store_true",
+                    help="run only the survivors and unchecked mutants of the last recorded run")
     args = ap.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
@@ -194,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         before = report.get(module) if args.survivors else None
         if args.survivors and not before:
             ap.error(f"--survivors: no recorded run of {module} in {json_path}")
-        names = sorted(before["survivors"]) if before else []
+        names = sorted([*before["survivors"], *before.get("unchecked", [])]) if before else []
         if args.survivors and not names:
             print(f"{module}: no survivors to run again")
             continue
