@@ -72,7 +72,7 @@ definitions:
       speed: {$ref: "#/definitions/positive"}
       time: {type: number, minimum: 0}
       travel: {$ref: "#/definitions/positive"}
-      offset: {$ref: "#/definitions/vec3"}
+      offset: {$ref: "#/definitions/vec3", default: [0.0, 0.0, 0.0]}   # m, kind body: the sweep passes the reference TCP + offset
     required: [kind, name, direction]
     allOf:
       - if: {properties: {kind: {const: force}}}
@@ -247,6 +247,7 @@ properties:
           mass: {$ref: "#/definitions/positive"}
           n_walls: {type: integer, minimum: 6, default: 16}
           free: {type: boolean, default: false}
+          sleep_tolerance: {type: [number, "null"], exclusiveMinimum: 0, default: 1.0e-3}
         required: [radius, height, wall, mass]
         additionalProperties: false
       cups:
