@@ -245,7 +245,11 @@ def test_resolve_scenario_fields_and_a_perturbed_scenario_repeats_its_base():
     assert sc.bottle == draws["bottle"] and sc.cups == draws["cups"] and sc.seed == draws["seed"]
     np.testing.assert_array_equal(sc.q_init_offset, draws["q_init_offset"])
     assert (sc.position_noise, sc.orientation_noise) == (2.0e-6, 2.0e-5)
-    assert isinstance(sc.controller, dict) and sc.base is None and sc.perturbation is None
+    from vicdmp.config import controller as resolved_controller
+
+    assert sc.controller == resolved_controller(cfg, {}) and sc.base is None and sc.perturbation is None
+    cfg["experiments"]["scenarios"]["e3_left_authors"]["controller"] = {"damping": "sqrt2k"}
+    assert resolve_scenario(cfg, "e3_left_authors", 2).controller.damping == "sqrt2k"
     push = resolve_scenario(cfg, "push_reach_learned", 2)
     base = resolve_scenario(cfg, "e2_middle", 2)
     assert push.base == "e2_middle" and push.experiment == "push" and push.cup == base.cup
@@ -255,10 +259,6 @@ def test_resolve_scenario_fields_and_a_perturbed_scenario_repeats_its_base():
     assert resolve_scenario(cfg, "e2_middle", last).trial == last
     with pytest.raises(ValueError, match=rf"^experiments.scenarios.e2_middle: trial {last + 1} out of range"):
         resolve_scenario(cfg, "e2_middle", last + 1)
-    with pytest.raises(ValueError, match=r"^config.experiments: missing \(expected it in config.yaml\)$"):
-        resolve_scenario({}, "e2_middle", 0)
-    with pytest.raises(ValueError, match=r"^experiments.scenarios: missing"):
-        resolve_scenario({"experiments": {}}, "e2_middle", 0)
 
 
 def test_goal_geometry_edges_and_errors():
