@@ -213,3 +213,105 @@ def test_skill_file_keeps_every_parameter_and_refuses_foreign_files(tmp_path):
     np.savez(tmp_path / "old.npz", **no_version)
     with pytest.raises(InputError, match=r"got -1$"):
         ExtendedDMP.load(tmp_path / "old.npz")
+
+
+def test_fixed_dimensions_are_logged_and_judged_on_their_own_range(caplog):
+    from vicdmp.learn.dmp import QuaternionDMP
+
+    t = np.linspace(0.0, 1.0, 101)
+    s = np.sin(np.pi * t)
+    Y = np.column_stack([s, 0.005 * t + 0.002 * s, 0.3 * t])  # dim 0 returns to its start; dim 1 moves a little
+    with caplog.at_level(logging.INFO, logger="vicdmp.learn.dmp"):
+        d = DMP(3, CanonicalSystem(n_basis=10), 25.0, None, 1e-8, 0.1).fit(t, Y)
+    assert d.fixed.tolist() == [True, False, False]  # dim 1: |g - y0| = 0.005 above 0.1 x its own range (0.0055)
+    assert caplog.messages == ["DMP: dimensions [0] have goal ~ start; fixed amplitude scaling"]
+    assert QuaternionDMP(CanonicalSystem(n_basis=3), 10.0, 3.0, 0.0, 0.0).beta == 3.0
+    with pytest.raises(RuntimeError, match=r"^QuaternionDMP: call fit\(\) before rollout\(\)$"):
+        QuaternionDMP(CanonicalSystem(n_basis=3), 10.0, None, 0.0, 0.0).rollout(t, 1.0)
+
+
+def test_clamping_is_logged_and_zero_stiffness_counted(caplog):
+    t, P, Q, K = _demo()
+    s = ExtendedDMP(n_basis=10).fit(t, P, Q, K)
+    with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
+        ro = s.rollout(k_bounds=(0.0, 300.0))
+    n = int(np.count_nonzero(ro.K == 300.0))
+    assert n > 0 and ro.n_clamped == n
+    assert caplog.messages[0].startswith(f"stiffness clamped to its bounds at {n} of {ro.K.size} entries (raw range ")
+    caplog.clear()
+    K0 = K.copy()
+    K0[:3, 1] = 0.0  # zero, not negative
+    with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
+        ExtendedDMP(n_basis=10).fit(t, P, Q, K0)
+    assert caplog.messages == ["demonstrated stiffness has 3 non-positive entries"]
+
+
+def test_grid_checks_edges():
+    d = DMP(1, CanonicalSystem(n_basis=3), 10.0, None, 0.0, 0.0)
+    Y = np.zeros((5, 1))
+    with pytest.raises(InputError, match=r"^t: expected a uniform, increasing grid, got steps in \[0.0, 0.0\] s$"):
+        d.fit(np.ones(5), Y)
+    d.fit(np.arange(5.0), Y + np.arange(5.0)[:, None])  # exactly uniform steps
+    jitter = np.arange(5) * 0.01 + np.array([0, 1e-6, 0, 0, 0])
+    with pytest.raises(InputError, match=r"^t: expected a uniform, increasing grid, got steps in \[0.00999"):
+        d.fit(jitter, Y)
+    t = np.array([0.0, 0.1, 0.15, 0.3])
+    with pytest.raises(InputError, match=r"^t: expected a uniform, increasing grid, got steps in "
+                                         r"\[0.04999\d*, 0.15\d*\] s$"):
+        d.fit(t, np.zeros((4, 1)))
+    nq = _demo()[2].copy()
+    nq[7] *= 1.0 - 2e-6  # a norm below one: the row named is that row
+    with pytest.raises(InputError, match=r"at row 7$"):
+        ExtendedDMP(n_basis=5).fit(_demo()[0], _demo()[1], nq, _demo()[3])
+
+
+def test_a_single_sample_rollout_and_a_nonuniform_grid():
+    t, P, Q, K = _demo()
+    s = ExtendedDMP(n_basis=10).fit(t, P, Q, K)
+    Y, V, A = s.position.rollout(np.array([0.0]), 2.0)
+    assert Y.tolist() == [P[0].tolist()]
+    grid = np.sort(np.concatenate([np.linspace(0.0, 2.0, 201), [0.0051, 1.0049]]))
+    Yn, _, _ = s.position.rollout(grid, 2.0)
+    Yu, _, _ = s.position.rollout(np.linspace(0.0, 2.0, 201), 2.0)
+    np.testing.assert_allclose(Yn[-1], Yu[-1], atol=1e-3)
+
+
+def test_basis_features_stay_finite_between_narrow_far_apart_centres_and_are_cached_read_only():
+    from vicdmp.learn.dmp import _grid_features
+
+    c = CanonicalSystem(alpha_x=4.0, n_basis=2, width_factor=0.02)
+    x = np.linspace(c.centres[-1], 1.0, 7)
+    F = c.features(x)
+    assert np.all(np.isfinite(F))
+    np.testing.assert_allclose(F.sum(axis=1), x)
+    t = np.linspace(0.0, 1.0, 11)
+    a = _grid_features(c, t, 1.0)
+    assert _grid_features(c, t, 1.0) is a and not a.flags.writeable
+    assert _grid_features(c, t, 2.0) is not a
+
+
+def test_range_map_of_constant_and_narrow_directions():
+    from vicdmp.learn.dmp import range_map
+
+    K = np.column_stack([np.linspace(10.0, 10.5, 5), np.full(5, 7.0)])
+    out = range_map(K, np.array([100.0, 30.0]), np.array([200.0, 20.0]))
+    np.testing.assert_allclose(out[:, 0], np.linspace(100.0, 200.0, 5))
+    assert out[:, 1].tolist() == [20.0] * 5
+
+
+def test_spatial_map_of_an_opposite_goal_and_the_range_rule_without_a_new_goal():
+    from vicdmp.learn.dmp import spatial_map
+
+    a = np.array([2.0, 0.0, 0.0])
+    R, s = spatial_map(a, np.array([-1.0, 0.0, 0.0]))
+    assert s == 0.5
+    np.testing.assert_allclose(s * R @ a, [-1.0, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    t, P, Q, K = _demo()
+    sk = ExtendedDMP(n_basis=20).fit(t, P, Q, K)
+    k0 = K[0] * 0.5
+    ro = sk.rollout(k0=k0, stiffness_scaling="range")
+    assert np.all(np.isfinite(ro.K))
+    np.testing.assert_allclose(ro.K[0], k0, rtol=1e-6)
+    np.testing.assert_allclose(ro.K[-1], sk.stiffness.goal, rtol=1e-3)
