@@ -281,3 +281,18 @@ def test_goal_geometry_edges_and_errors():
     np.testing.assert_allclose(cup_goal_position(q_pour, p, scene, bottle, "x", "x", bottle), p, atol=1e-9)
     with pytest.raises(ValueError, match="^experiments.payload.sag_fraction: expected > 0, got 0.0$"):
         payload_stiffness(bottle, SCENE, 0.0)
+
+
+def test_reference_is_clamped_to_the_k_limits_and_follows_the_stiffness_scaling(skill):
+    cfg = _cfg(max_sim_time=1.0, stiffness={"mode": "learned"})
+    cfg["experiments"]["k_limits"]["translation"] = [50.0, 270.0]  # the learned profile passes 290 N/m within 1 s
+    ref, made = reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
+    assert ref["K"][:, :3].max() == 270.0 and made["n_clamped"] > 0
+    start, goal = [300.0] * 3 + [30.0] * 3, [200.0] * 3 + [10.0] * 3
+    for scaling in ("goal", "range"):
+        cfg = _cfg(stiffness={"mode": "generalized", "start": start, "goal": goal}, stiffness_scaling=scaling)
+        ref, _ = reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
+        ro = skill.rollout(dt=0.002, k0=start, k_goal=goal, k_bounds=k_bounds_from_config(cfg["experiments"]),
+                           stiffness_scaling=scaling)
+        np.testing.assert_array_equal(ref["K"], ro.K)
+    assert not np.allclose(ref["K"], skill.rollout(dt=0.002, k0=start, k_goal=goal, stiffness_scaling="goal").K)
