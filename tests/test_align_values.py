@@ -227,3 +227,49 @@ def test_resample_edges():
     grid, Pl, Ql = resample_demo(t, P, Q, 0.0, 1.0, 1.0, 0.0, 10.0)
     np.testing.assert_allclose(Pl, P, atol=1e-12)
     np.testing.assert_allclose(Ql, Q, atol=1e-12)
+
+
+def test_intervals_log_lines_and_index_of_an_aligned_table(caplog):
+    df = _table({"a": _demo(), "b": _demo(seed=1)})
+    with caplog.at_level(logging.INFO, logger="vicdmp.learn.align"):
+        aligned, iv = _align(df)
+    a = iv["a"]
+    assert (a["detected_t0"], a["detected_t1"]) == (a["t0"], a["t1"])
+    assert (a["source_t0"], a["source_t1"]) == ("detected", "detected")
+    assert f"a: motion [{a['t0']:.3f}, {a['t1']:.3f}] s (detected/detected)" in caplog.messages
+    assert list(aligned.index) == list(range(len(aligned)))
+    # a recording moving from its first to its last sample says so; the overrides' edges are inclusive
+    t, P, Q = _demo(t_on=-1.0, t_off=9.0)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="vicdmp.learn.align"):
+        iv = _align(_table({"m": (t, P, Q), "b": _demo(seed=1)}), overrides={"m": {"t0": t[0], "t1": t[-1]}},
+                    max_demo_ratio=None)[1]
+    assert (iv["m"]["t0"], iv["m"]["t1"], iv["m"]["source_t1"]) == (t[0], t[-1], "override")
+    assert (f"m: motion [{t[0]:.3f}, {t[-1]:.3f}] s (override/override), already moving at the first sample, "
+            "still moving at the last sample") in caplog.messages
+    with pytest.raises(InputError, match=r"^align.overrides.a: expected t0 < t1, got t0 = "):
+        _align(df, overrides={"a": {"t1": _align(df)[1]["a"]["t0"]}})
+
+
+def test_interpolation_speeds_and_channels_reach_the_alignment():
+    df = _table({"a": _demo(), "b": _demo(seed=1)})
+    lin, iv = _align(df)
+    cub = _align(df, position_interp="cubic")[0]
+    assert not np.array_equal(lin[P_COLS].to_numpy(), cub[P_COLS].to_numpy())
+    assert iv["a"]["peak_speed"] == pytest.approx(0.1, rel=0.05)  # m/s of the demonstration
+    assert iv["a"]["peak_angular_speed"] == pytest.approx(0.3, rel=0.05)  # rad/s
+    # a rotation-only recording aligns with the default floors
+    rot = _table({"a": _demo(speed=0.0), "b": _demo(speed=0.0, seed=1)})
+    assert _align(rot)[1]["a"]["t0"] > 1.9
+    # the default outlier factor, 50 median steps, on a recording that moves most of the time
+    t, P, Q = _demo(t_on=0.3, t_off=7.7)
+    P[400, 1] += 0.0505  # 50.5 steps of 1 mm
+    df = _table({"a": (t, P, Q), "b": _demo(t_on=0.3, t_off=7.7, seed=1)})
+    assert _align(df)[1]["a"]["dropped"] == [400]
+    assert _align(df, outlier_factor=51.0)[1]["a"]["dropped"] == []
+
+
+def test_a_channel_still_in_every_other_demonstration_is_not_compared():
+    ivs = {"a": _iv(1.0, wspeed=0.0), "b": _iv(1.0, wspeed=0.0), "c": _iv(1.0, wspeed=1.0)}
+    _check_outlier_demos(ivs, 3.0, {})
+    assert "outlier" not in ivs["c"]
