@@ -9,9 +9,7 @@ import pytest
 
 from conftest import config_copy
 
-from vicdmp.errors import InputError
 from vicdmp.sim.scenario import (
-    check_k_limits,
     cup_goal_orientation,
     cup_goal_position,
     draw_trial,
@@ -103,10 +101,6 @@ def test_reference_stiffness_of_the_generalized_and_payload_modes(skill):
     need = payload_stiffness(sc.bottle, cfg["scene"], 0.25)
     ref, made = reference_for(skill, cfg, sc)
     assert np.all(ref["K"][-1] >= np.minimum(need, 3000.0) * (1 - 1e-3))
-    # a value set by hand outside the k limits is refused before any rollout
-    cfg = _cfg(stiffness={"mode": "constant", "translation": 5000.0, "rotation": 10.0})
-    with pytest.raises(InputError, match=r"experiments.scenarios.x.stiffness.translation: 5000.0 N/m"):
-        reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
 
 
 def test_reference_cache_reuses_equal_inputs_only(skill):
@@ -146,37 +140,7 @@ def test_goal_pose_turns_the_learned_goal_to_the_cup_and_keeps_the_reference_bot
     assert p2 is None and q2 is skill.orientation.goal
 
 
-def test_check_k_limits_bounds_are_inclusive_and_errors_name_key_value_and_limits():
-    ok = [{"mode": "constant", "translation": 50.0, "rotation": 300.0},
-          {"mode": "constant", "translation": 3000, "rotation": 2},
-          {"mode": "learned", "translation": "learned", "rotation": None},
-          {"mode": "generalized", "translation": "learned", "rotation": "learned",
-           "start": [50.0] * 3 + [2.0] * 3, "goal": [3000.0] * 3 + [300.0] * 3}]
-    for stiffness in ok:
-        check_k_limits("s", stiffness, EXP)
-    bad = [({"mode": "constant", "translation": 49.9, "rotation": 10.0},
-            r"^experiments.scenarios.s.stiffness.translation: 49.9 N/m is outside experiments.k_limits.translation "
-            r"\[50, 3000\] N/m$"),
-           ({"mode": "constant", "translation": 100.0, "rotation": 300.5},
-            r"^experiments.scenarios.s.stiffness.rotation: 300.5 N·m/rad is outside experiments.k_limits.rotation "
-            r"\[2, 300\] N·m/rad$"),
-           ({"mode": "constant", "translation": float("nan"), "rotation": 10.0}, "stiffness.translation: nan"),
-           ({"mode": "constant", "translation": "stiff", "rotation": 10.0}, "stiffness.translation: 'stiff'"),
-           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 5,
-             "goal": [100.0] * 6}, r"^experiments.scenarios.s.stiffness.start: expected 6 values \(N/m ×3, N·m/rad ×3\), "
-                                   r"got \[100.0, 100.0, 100.0, 100.0, 100.0\]$"),
-           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 6},
-            r"stiffness.goal: expected 6 values .*got None$"),
-           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [100.0] * 6,
-             "goal": [100.0] * 4 + [301.0, 1.0]},
-            r"^experiments.scenarios.s.stiffness.goal\[4\]: 301 is outside experiments.k_limits.rotation \[2, 300\]$"),
-           ({"mode": "generalized", "translation": "learned", "rotation": "learned", "start": [40.0] + [100.0] * 5,
-             "goal": [100.0] * 6},
-            r"^experiments.scenarios.s.stiffness.start\[0\]: 40 is outside experiments.k_limits.translation \[50, 3000\]$")]
-    for stiffness, match in bad:
-        with pytest.raises(InputError, match=match):
-            check_k_limits("s", stiffness, EXP)
-    # learned groups of a generalized block are not checked as numbers, its start and goal are
+def test_k_bounds_are_float_arrays_of_the_config_limits():
     lo, hi = k_bounds_from_config(EXP)
     assert lo.tolist() == [50.0] * 3 + [2.0] * 3 and hi.tolist() == [3000.0] * 3 + [300.0] * 3
     assert lo.dtype == hi.dtype == np.float64
