@@ -48,7 +48,7 @@ def skill():
 
 def _cfg(max_sim_time=None, **scenario):
     cfg = config_copy()
-    cfg["robot"]["timestep"] = 0.002
+    cfg["robot"]["timestep"] = 0.01
     cfg["experiments"]["max_sim_time"] = max_sim_time
     if scenario:
         cfg["experiments"]["scenarios"]["x"] = {"experiment": "E2", "cup": "left", "bottle": "glass", **scenario}
@@ -60,7 +60,7 @@ def test_reference_is_the_skills_rollout_to_the_scenarios_goals(skill):
     sc = resolve_scenario(cfg, "x", 1)
     ref, made = reference_for(skill, cfg, sc)
     p, q = goal_pose(skill, cfg, sc)
-    ro = skill.rollout(dt=0.002, p_goal=p, q_goal=q, k0=None, k_goal=None, k_bounds=k_bounds_from_config(cfg["experiments"]),
+    ro = skill.rollout(dt=0.01, p_goal=p, q_goal=q, k0=None, k_goal=None, k_bounds=k_bounds_from_config(cfg["experiments"]),
                        goal_scaling="none", stiffness_scaling="range")
     for key, value in {"t": ro.t, "P": ro.P, "V": ro.V, "Q": ro.Q, "Omega": ro.Omega, "K": ro.K}.items():
         np.testing.assert_array_equal(ref[key], value, err_msg=key)
@@ -68,7 +68,7 @@ def test_reference_is_the_skills_rollout_to_the_scenarios_goals(skill):
     assert made["k0"] == ro.K[0].tolist() and made["k_goal"] == ro.K[-1].tolist()
     assert (made["goal_scaling"], made["stiffness_scaling"], made["n_clamped"]) == ("none", "range", ro.n_clamped)
     assert made["payload_min_stiffness"] == payload_stiffness(sc.bottle, cfg["scene"], 0.25).tolist()
-    np.testing.assert_allclose(made["k_rate_max"], np.abs(np.diff(ro.K, axis=0)).max(axis=0) / 0.002)
+    np.testing.assert_allclose(made["k_rate_max"], np.abs(np.diff(ro.K, axis=0)).max(axis=0) / 0.01)
     assert made["k_rate_max"][0] > 0 and set(made) == {"p_goal", "q_goal", "k0", "k_goal", "n_clamped", "goal_scaling",
                                                      "stiffness_scaling", "payload_min_stiffness", "k_rate_max"}
     assert ref["t"][-1] > 3.0  # max_sim_time null: the whole skill
@@ -78,10 +78,10 @@ def test_reference_of_the_learned_goal_constant_groups_and_truncation(skill):
     cfg = _cfg(max_sim_time=0.5, goal="learned", stiffness={"mode": "learned", "rotation": 30.0})
     sc = resolve_scenario(cfg, "x", 0)
     ref, made = reference_for(skill, cfg, sc)
-    assert all(len(v) == 251 for v in ref.values())  # round(0.5 / 0.002) + 1 samples
-    ro = skill.rollout(dt=0.002, k_bounds=k_bounds_from_config(cfg["experiments"]))
-    np.testing.assert_array_equal(ref["P"], ro.P[:251])
-    np.testing.assert_array_equal(ref["K"][:, :3], ro.K[:251, :3])
+    assert all(len(v) == 51 for v in ref.values())  # round(0.5 / 0.01) + 1 samples
+    ro = skill.rollout(dt=0.01, k_bounds=k_bounds_from_config(cfg["experiments"]))
+    np.testing.assert_array_equal(ref["P"], ro.P[:51])
+    np.testing.assert_array_equal(ref["K"][:, :3], ro.K[:51, :3])
     assert np.all(ref["K"][:, 3:] == 30.0)
     assert made["p_goal"] == skill.position.goal.tolist() and made["q_goal"] == skill.orientation.goal.tolist()
     assert made["k0"] == ref["K"][0].tolist() and made["k0"][3:] == [30.0] * 3
@@ -256,7 +256,7 @@ def test_reference_is_clamped_to_the_k_limits_and_follows_the_stiffness_scaling(
     for scaling in ("goal", "range"):
         cfg = _cfg(stiffness={"mode": "generalized", "start": start, "goal": goal}, stiffness_scaling=scaling)
         ref, _ = reference_for(skill, cfg, resolve_scenario(cfg, "x", 0))
-        ro = skill.rollout(dt=0.002, k0=start, k_goal=goal, k_bounds=k_bounds_from_config(cfg["experiments"]),
+        ro = skill.rollout(dt=0.01, k0=start, k_goal=goal, k_bounds=k_bounds_from_config(cfg["experiments"]),
                            stiffness_scaling=scaling)
         np.testing.assert_array_equal(ref["K"], ro.K)
-    assert not np.allclose(ref["K"], skill.rollout(dt=0.002, k0=start, k_goal=goal, stiffness_scaling="goal").K)
+    assert not np.allclose(ref["K"], skill.rollout(dt=0.01, k0=start, k_goal=goal, stiffness_scaling="goal").K)
