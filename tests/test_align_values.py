@@ -209,7 +209,7 @@ def test_outlier_demonstrations_messages_and_edges(caplog):
     with caplog.at_level(logging.WARNING, logger="vicdmp.learn.align"):
         ivs = {"a": _iv(1.0), "b": _iv(1.0), "c": _iv(10.0, speed=0.05), "d": _iv(1.0)}
         _check_outlier_demos(ivs, 3.0, {"c": {"t0": 1.0}})
-    assert caplog.messages == [
+    assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == [
         "demonstration 'c': motion duration 10 s, 10.00× the median 1 s of the others; peak speed 0.05 m/s, 0.05× "
         "the median 1 m/s of the others (beyond align.max_demo_ratio = 3); kept, as align.overrides gives its "
         "motion interval"]

@@ -22,6 +22,10 @@ def _demo(n=201, T=2.0, t0=0.0):
     return t, P, Q, K
 
 
+def _warnings(caplog):
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+
+
 def test_defaults_are_the_documented_ones():
     c = CanonicalSystem()
     assert (c.alpha_x, c.n_basis, c.width_factor) == (4.0, 100, 1.5)
@@ -147,13 +151,13 @@ def test_nonpositive_demonstrated_stiffness_is_counted_in_a_warning(caplog):
     t, P, Q, K = _demo()
     with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
         ExtendedDMP(n_basis=10).fit(t, P, Q, np.full_like(K, 0.5))
-    assert not caplog.records
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
     K2 = K.copy()
     K2[:4, 0] = 0.0
     K2[10, 5] = -1.0
     with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
         ExtendedDMP(n_basis=10).fit(t, P, Q, K2)
-    assert [r.getMessage() for r in caplog.records] == ["demonstrated stiffness has 5 non-positive entries"]
+    assert _warnings(caplog) == ["demonstrated stiffness has 5 non-positive entries"]
 
 
 def test_rollout_starts_where_told_and_reports_its_derivatives():
@@ -224,7 +228,8 @@ def test_fixed_dimensions_are_logged_and_judged_on_their_own_range(caplog):
     with caplog.at_level(logging.INFO, logger="vicdmp.learn.dmp"):
         d = DMP(3, CanonicalSystem(n_basis=10), 25.0, None, 1e-8, 0.1).fit(t, Y)
     assert d.fixed.tolist() == [True, False, False]  # dim 1: |g - y0| = 0.005 above 0.1 x its own range (0.0055)
-    assert caplog.messages == ["DMP: dimensions [0] have goal ~ start; fixed amplitude scaling"]
+    assert [r.getMessage() for r in caplog.records if r.name == "vicdmp.learn.dmp"] == [
+        "DMP: dimensions [0] have goal ~ start; fixed amplitude scaling"]
     assert QuaternionDMP(CanonicalSystem(n_basis=3), 10.0, 3.0, 0.0, 0.0).beta == 3.0
     with pytest.raises(RuntimeError, match=r"^QuaternionDMP: call fit\(\) before rollout\(\)$"):
         QuaternionDMP(CanonicalSystem(n_basis=3), 10.0, None, 0.0, 0.0).rollout(t, 1.0)
@@ -237,13 +242,13 @@ def test_clamping_is_logged_and_zero_stiffness_counted(caplog):
         ro = s.rollout(k_bounds=(0.0, 300.0))
     n = int(np.count_nonzero(ro.K == 300.0))
     assert n > 0 and ro.n_clamped == n
-    assert caplog.messages[0].startswith(f"stiffness clamped to its bounds at {n} of {ro.K.size} entries (raw range ")
+    assert _warnings(caplog)[0].startswith(f"stiffness clamped to its bounds at {n} of {ro.K.size} entries (raw range ")
     caplog.clear()
     K0 = K.copy()
     K0[:3, 1] = 0.0  # zero, not negative
     with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
         ExtendedDMP(n_basis=10).fit(t, P, Q, K0)
-    assert caplog.messages == ["demonstrated stiffness has 3 non-positive entries"]
+    assert _warnings(caplog) == ["demonstrated stiffness has 3 non-positive entries"]
 
 
 def test_grid_checks_edges():
