@@ -246,6 +246,7 @@ def test_clamping_is_logged_and_zero_stiffness_counted(caplog):
     caplog.clear()
     K0 = K.copy()
     K0[:3, 1] = 0.0  # zero, not negative
+    K0[5, 2] = 0.5  # positive, below 1
     with caplog.at_level(logging.WARNING, logger="vicdmp.learn.dmp"):
         ExtendedDMP(n_basis=10).fit(t, P, Q, K0)
     assert _warnings(caplog) == ["demonstrated stiffness has 3 non-positive entries"]
@@ -307,10 +308,10 @@ def test_range_map_of_constant_and_narrow_directions():
 def test_spatial_map_of_an_opposite_goal_and_the_range_rule_without_a_new_goal():
     from vicdmp.learn.dmp import spatial_map
 
-    a = np.array([2.0, 0.0, 0.0])
-    R, s = spatial_map(a, np.array([-1.0, 0.0, 0.0]))
+    a = np.array([2.0, 1.0, 0.5])  # off the axes: the normal the half turn is about is normalised
+    R, s = spatial_map(a, -0.5 * a)
     assert s == 0.5
-    np.testing.assert_allclose(s * R @ a, [-1.0, 0.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(s * R @ a, -0.5 * a, atol=1e-15)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-15)
     assert np.linalg.det(R) == pytest.approx(1.0)
     t, P, Q, K = _demo()
