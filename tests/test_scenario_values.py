@@ -37,7 +37,7 @@ def skill():
 
     cfg = copy.deepcopy(CONFIG)
     cfg["generate"].update(noise_position=0.0, noise_orientation_deg=0.0, drift_position=0.0,
-                           drift_orientation_deg=0.0, sample_rate=100.0)
+                           drift_orientation_deg=0.0, sample_rate=50.0)  # 20 ms: not the 10 ms step the tests run at
     df, info = sample_demo(_section(cfg), pour_geometry(cfg), np.random.default_rng(cfg["seed"]))
     d = df[(df["t"] >= info["motion_start"]) & (df["t"] <= info["motion_end"] + 0.5)]
     t = d["t"].to_numpy() - d["t"].iloc[0]
@@ -117,9 +117,12 @@ def test_reference_cache_reuses_equal_inputs_only(skill):
     other.stiffness = {"mode": "learned", "translation": 400.0, "rotation": "learned"}
     ref3, _ = reference_for(skill, cfg, other, cache)
     assert len(cache) == 2 and np.all(ref3["K"][:, :3] == 400.0)
+    third = copy.deepcopy(other)
+    third.stiffness = {"mode": "learned", "translation": 500.0, "rotation": "learned"}
+    assert np.all(reference_for(skill, cfg, third, cache)[0]["K"][:, :3] == 500.0) and len(cache) == 3
     other.goal_scaling = "none"
     reference_for(skill, cfg, other, cache)
-    assert len(cache) == 3
+    assert len(cache) == 4
     # without a cache the arrays are the caller's to change
     assert reference_for(skill, cfg, sc)[0]["P"].flags.writeable
 
@@ -219,6 +222,10 @@ def test_resolve_scenario_fields_and_a_perturbed_scenario_repeats_its_base():
     assert push.base == "e2_middle" and push.experiment == "push" and push.cup == base.cup
     assert push.bottle == base.bottle and push.seed == base.seed and push.cups == base.cups
     assert push.perturbation["magnitude"] == 30.0 and push.perturbation["start"] == 2.0
+    cfg["experiments"]["scenarios"]["push_reach_learned"]["perturbation"] = {
+        **cfg["experiments"]["scenarios"]["push_reach_learned"]["perturbation"], "direction": [0.0, 0.0, 0.0]}
+    with pytest.raises(ValueError, match=r"^experiments.scenarios.push_reach_learned.perturbation.direction"):
+        resolve_scenario(cfg, "push_reach_learned", 0)
     last = int(cfg["experiments"]["trials"]) - 1
     assert resolve_scenario(cfg, "e2_middle", last).trial == last
     with pytest.raises(ValueError, match=rf"^experiments.scenarios.e2_middle: trial {last + 1} out of range"):
