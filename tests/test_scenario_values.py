@@ -240,7 +240,8 @@ def test_goal_geometry_edges_and_errors():
     # the mouth exactly on the rim plane is refused, in both directions
     with pytest.raises(ValueError, match=r"^rim_height: the mouth is 0.000 m above the rim plane; expected it above$"):
         rim_centre_for_goal(np.array([0.5, 0.0, rim_z]) - mouth, q, rim_z, SCENE, bottle)
-    with pytest.raises(ValueError, match=r"expected it above the rim \(check experiments.reference_cup and the demo"):
+    with pytest.raises(ValueError, match=r"m above the rim; expected it above the rim \(check experiments.reference_cup "
+                                         r"and the demonstrations\)$"):
         cup_goal_position(q, np.array([0.5, 0.0, rim_z]) - mouth, SCENE, bottle, "left", "middle", bottle)
     # the rim centre found for a goal lies on the rim plane, and the goal for it is the goal again
     q_pour = np.array([0.409, 0.5126, 0.6272, 0.4203]) / np.linalg.norm([0.409, 0.5126, 0.6272, 0.4203])
