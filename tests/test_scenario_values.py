@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -113,15 +114,12 @@ def test_reference_cache_reuses_equal_inputs_only(skill):
     assert not ref1["P"].flags.writeable
     made2["p_goal"] = None  # the caller's copy, not the cache's
     assert reference_for(skill, cfg, sc, cache)[1]["p_goal"] == made1["p_goal"]
-    other = copy.deepcopy(sc)
-    other.stiffness = {"mode": "learned", "translation": 400.0, "rotation": "learned"}
+    other = dataclasses.replace(sc, stiffness={"mode": "learned", "translation": 400.0, "rotation": "learned"})
     ref3, _ = reference_for(skill, cfg, other, cache)
     assert len(cache) == 2 and np.all(ref3["K"][:, :3] == 400.0)
-    third = copy.deepcopy(other)
-    third.stiffness = {"mode": "learned", "translation": 500.0, "rotation": "learned"}
+    third = dataclasses.replace(other, stiffness={"mode": "learned", "translation": 500.0, "rotation": "learned"})
     assert np.all(reference_for(skill, cfg, third, cache)[0]["K"][:, :3] == 500.0) and len(cache) == 3
-    other.goal_scaling = "none"
-    reference_for(skill, cfg, other, cache)
+    reference_for(skill, cfg, dataclasses.replace(other, goal_scaling="none"), cache)
     assert len(cache) == 4
     # without a cache the arrays are the caller's to change
     assert reference_for(skill, cfg, sc)[0]["P"].flags.writeable
@@ -138,8 +136,7 @@ def test_goal_pose_turns_the_learned_goal_to_the_cup_and_keeps_the_reference_bot
     np.testing.assert_array_equal(p, expected)
     cfg["experiments"]["reference_bottle"] = "glass"  # the reference bottle sets the mouth height kept
     assert not np.allclose(goal_pose(skill, cfg, sc)[0], p)
-    sc.goal = "learned"
-    p2, q2 = goal_pose(skill, cfg, sc)
+    p2, q2 = goal_pose(skill, cfg, dataclasses.replace(sc, goal="learned"))
     assert p2 is None and q2 is skill.orientation.goal
 
 
