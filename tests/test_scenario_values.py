@@ -11,6 +11,7 @@ import pytest
 from conftest import config_copy
 
 from vicdmp.sim.scenario import (
+    clear_goal_pose,
     cup_goal_orientation,
     cup_goal_position,
     draw_trial,
@@ -131,9 +132,13 @@ def test_goal_pose_turns_the_learned_goal_to_the_cup_and_keeps_the_reference_bot
     p, q = goal_pose(skill, cfg, sc)
     q_expected = cup_goal_orientation(skill.orientation.goal, SCENE, "left", "middle")
     np.testing.assert_array_equal(q, q_expected)
+    q_clear, p_clear, lift = clear_goal_pose(q_expected, skill.position.goal, SCENE, sc.bottle, "left", "middle",
+                                             SCENE["bottles"]["plastic"], float(EXP["goal_clearance"]))
+    np.testing.assert_array_equal(q_clear, q_expected)  # the clearance lifts the mouth, never turns it
     expected = cup_goal_position(q_expected, skill.position.goal, SCENE, sc.bottle, "left", "middle",
-                                 SCENE["bottles"]["plastic"])
+                                 SCENE["bottles"]["plastic"], lift=lift)
     np.testing.assert_array_equal(p, expected)
+    np.testing.assert_array_equal(p, p_clear)
     cfg["experiments"]["reference_bottle"] = "glass"  # the reference bottle sets the mouth height kept
     assert not np.allclose(goal_pose(skill, cfg, sc)[0], p)
     p2, q2 = goal_pose(skill, cfg, dataclasses.replace(sc, goal="learned"))
