@@ -167,6 +167,18 @@ def test_srdf_exclusions_remove_the_disabled_pairs(kin):
     assert not any(p & disabled for p in pairs_srdf)
 
 
+def _assert_model_arrays_equal(model, fresh) -> int:
+    """Every array field of two compiled models equal; returns how many were compared."""
+    compared = 0
+    for name in dir(fresh):
+        value = getattr(fresh, name, None)
+        if name.startswith("_") or not isinstance(value, np.ndarray):
+            continue
+        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
+        compared += 1
+    return compared
+
+
 def test_reweighting_the_bottle_equals_a_fresh_build():
     """set_bottle_mass (a trial's bottle mass and COM on a compiled scene) gives the freshly built model."""
     cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "config.yaml").read_text())
@@ -175,13 +187,7 @@ def test_reweighting_the_bottle_equals_a_fresh_build():
     model = build_model(cfg["robot"], cfg["scene"], glass)
     fresh = build_model(cfg["robot"], cfg["scene"], heavier)
     set_bottle_mass(model, heavier)
-    compared = 0
-    for name in dir(fresh):
-        value = getattr(fresh, name, None)
-        if name.startswith("_") or not isinstance(value, np.ndarray):
-            continue
-        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
-        compared += 1
+    compared = _assert_model_arrays_equal(model, fresh)
     assert compared > 100 and model.body("bottle").mass[0] == heavier["mass"]
     assert model.stat.meaninertia == fresh.stat.meaninertia  # the solver's tolerance scale
     with pytest.raises(ValueError, match="bottle.mass"):
@@ -370,13 +376,7 @@ def test_moving_free_cups_equals_a_fresh_build():
 
     model, fresh = build_model(ROBOT, free, PLASTIC), build_model(ROBOT, shifted, PLASTIC)
     place_cups(model, shifted)
-    compared = 0
-    for name in dir(fresh):
-        value = getattr(fresh, name, None)
-        if name.startswith("_") or not isinstance(value, np.ndarray):
-            continue
-        np.testing.assert_array_equal(getattr(model, name), value, err_msg=name)
-        compared += 1
+    compared = _assert_model_arrays_equal(model, fresh)
     assert compared > 100 and np.array_equal(model.body("cup_left").pos, shifted["cups"]["left"])
     assert model.stat.meaninertia == fresh.stat.meaninertia and np.array_equal(model.stat.center, fresh.stat.center)
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius .* overlaps the robot base"):
