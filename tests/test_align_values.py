@@ -273,3 +273,206 @@ def test_a_channel_still_in_every_other_demonstration_is_not_compared():
     ivs = {"a": _iv(1.0, wspeed=0.0), "b": _iv(1.0, wspeed=0.0), "c": _iv(1.0, wspeed=1.0)}
     _check_outlier_demos(ivs, 3.0, {})
     assert "outlier" not in ivs["c"]
+
+
+# --- the detection's logic on given speeds (``motion_speeds`` replaced), indices at 10 ms -------------------------
+DT, N = 0.01, 101
+DKW = dict(threshold=0.2, smoothing=0.05, median_window=0.03, max_gap=0.1, min_speed=5e-3, min_angular_speed=0.02)
+# margin = round(0.5 (0.05 + 0.03) / 0.01) = 4 samples, reach = round(0.05 / 0.01) = 5 samples
+
+
+def _speeds(*segments, base=0.0, n=N):
+    """A speed profile: ``base`` with ``(start, stop, value)`` segments (inclusive) written over it in order."""
+    s = np.full(n, base)
+    for a, b, value in segments:
+        s[a : b + 1] = value
+    return s
+
+
+def _on_speeds(monkeypatch, v=None, w=None, v_short=None, w_short=None, t=None, **kw):
+    """``_detect`` on the given smoothed (and short-window) speeds: (i0, i1, info, the calls of motion_speeds)."""
+    import vicdmp.learn.align as align
+
+    n = len(v if v is not None else w)
+    v = np.zeros(n) if v is None else v
+    w = np.zeros(n) if w is None else w
+    t = np.arange(n) * DT if t is None else t
+    calls = []
+
+    def fake(t_, P, Q, smoothing, median_window=0.05):
+        calls.append((smoothing, median_window))
+        return (v if v_short is None else v_short), (w if w_short is None else w_short), v, w
+
+    monkeypatch.setattr(align, "motion_speeds", fake)
+    info = align._detect(t, np.zeros((n, 3)), np.tile([1.0, 0, 0, 0], (n, 1)), **{**DKW, **kw})
+    return int(np.searchsorted(t, info["t0"])), int(np.searchsorted(t, info["t1"])), info, calls
+
+
+def test_detection_passes_its_windows_on_and_checks_its_parameters(monkeypatch):
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0))
+    i0, i1, info, calls = _on_speeds(monkeypatch, v)
+    assert (i0, i1) == (30, 70) and calls == [(0.05, 0.03)]
+    assert info["peak_speed"] == 2.0 and info["peak_angular_speed"] == 0.0
+    for bad in (0.0, 1.0):
+        with pytest.raises(InputError, match=rf"^align.onset_threshold: expected a fraction in \(0, 1\), got {bad}$"):
+            _on_speeds(monkeypatch, v, threshold=bad)
+    i0, i1, _, _ = _on_speeds(monkeypatch, np.array([0.0, 1.0, 2.0]), threshold=0.4, smoothing=0.01, median_window=0.0)
+    assert (i0, i1) == (1, 2)  # three samples are enough
+    with pytest.raises(InputError, match="^detect_motion: expected at least 3 samples, got 2$"):
+        _on_speeds(monkeypatch, np.array([0.0, 1.0]))
+    # a peak exactly at a channel's floor is no motion
+    for kw in (dict(v=_speeds((30, 70, 5e-3))), dict(w=_speeds((30, 70, 0.02)))):
+        with pytest.raises(InputError, match="does not move"):
+            _on_speeds(monkeypatch, **kw)
+    # one moving sample is no interval
+    with pytest.raises(InputError, match="^detect_motion: no motion interval of positive length found$"):
+        _on_speeds(monkeypatch, _speeds((50, 50, 1.0)))
+
+
+def test_a_recording_shorter_than_the_filters_is_refused_with_an_input_error():
+    t = np.arange(4) * 0.01
+    P = np.zeros((4, 3))
+    P[:, 0] = 0.01 * np.arange(4) ** 2
+    with pytest.raises(InputError, match=r"no sample rises above its threshold; the recording \(4 samples, 0.03 s\) "
+                                         r"is too short for the filters \(align.smoothing \+ align.median_window = "
+                                         r"0.06 s\)"):
+        detect_motion(t, P, np.tile([1.0, 0, 0, 0], (4, 1)), threshold=0.2, smoothing=0.05, median_window=0.01)
+
+
+def test_thresholds_are_strict_and_rise_from_each_sides_baseline(monkeypatch):
+    thr = 0.2 * 2.0  # the level with a zero baseline and the peak 2
+    # a sample exactly at the level is still, in the detection and in the edge refinement
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0), (29, 29, thr))
+    assert _on_speeds(monkeypatch, v, v_short=_speeds((29, 70, 1.0)))[:2] == (30, 70)
+    assert _on_speeds(monkeypatch, w=v, w_short=_speeds((29, 70, 1.0)))[:2] == (30, 70)
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0))
+    assert _on_speeds(monkeypatch, v, v_short=_speeds((30, 70, 1.0), (32, 32, thr)))[:2] == (33, 70)
+    assert _on_speeds(monkeypatch, w=v, w_short=_speeds((30, 70, 1.0), (32, 32, thr)))[:2] == (33, 70)
+    # baselines 0.3 on both sides: the level is 0.3 + 0.2 (2 - 0.3) = 0.64
+    v = _speeds((30, 35, 0.7), (36, 64, 1.0), (50, 50, 2.0), (65, 70, 0.7), base=0.3)
+    assert _on_speeds(monkeypatch, v)[:2] == (30, 70)
+    # the onset baseline starts `margin` samples in: a still sample there lowers it, one before it does not
+    for still, edges in [(6, (0, 70)), (13, (0, 70)), (2, (30, 70))]:  # 0.5 is above the level 0.4, not above 0.8
+        v = _speeds((0, 29, 0.5), (30, 70, 1.0), (50, 50, 2.0), (still, still, 0.0))
+        assert _on_speeds(monkeypatch, v)[:2] == edges
+    # ... and ends at the peak: the sample just before it counts, the one just after does not
+    v = _speeds((0, 48, 0.5), (49, 49, 0.0), (50, 50, 2.0), (51, 70, 1.0))
+    assert _on_speeds(monkeypatch, v)[:2] == (0, 70)
+    v = _speeds((0, 49, 0.5), (50, 50, 2.0), (51, 51, 0.0), (52, 70, 1.0))
+    assert _on_speeds(monkeypatch, v)[:2] == (52, 70)  # the run [50, 70] bridged over 51, refined past it
+    # the offset baseline runs from the peak to `margin` samples before the end
+    v = _speeds((30, 49, 1.0), (50, 50, 2.0), (51, 100, 0.5), (99, 99, 0.0))
+    assert _on_speeds(monkeypatch, v)[:2] == (30, 50)
+    # a peak at the last sample: the offset side has no baseline below it, the peak sample is moving
+    v = _speeds((60, 99, 1.0), (100, 100, 2.0))
+    assert _on_speeds(monkeypatch, v)[:2] == (60, 100)
+    # a peak inside the last `margin` samples: the offset side's level is the peak
+    v = _speeds((60, 96, 1.0), (97, 97, 2.0), (99, 100, 1.0))
+    assert _on_speeds(monkeypatch, v)[:2] == (60, 97)
+
+
+def test_edge_refinement_on_the_short_speeds(monkeypatch):
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0))
+
+    def edges(still, v=v, **kw):
+        v_short = v.copy()
+        v_short[list(still)] = 0.0
+        return _on_speeds(monkeypatch, v, v_short=v_short, **kw)[:2]
+
+    # the onset: just after the last still sample within `reach` (5) samples, unless that is the last of them
+    assert edges([30, 31, 32]) == (33, 70)
+    assert edges([30, 34]) == (35, 70)
+    assert edges([35]) == (30, 70)
+    assert edges([31, 36]) == (32, 70)
+    assert edges([31], smoothing=0.01, median_window=0.01) == (30, 70)  # reach 1: the window is [30, 31]
+    # the offset: just before the first still sample within `reach`, unless that is the first of them
+    assert edges([68]) == (30, 67)
+    assert edges([69]) == (30, 68)
+    assert edges([65]) == (30, 70)
+    assert edges([65, 68]) == (30, 70)
+    # a motion touching the recording's first or last sample keeps that edge
+    v0 = _speeds((0, 8, 1.0), (10, 70, 1.0), (40, 40, 2.0))  # the still sample 9 is bridged
+    assert edges([2], v=v0) == (0, 70)
+    v1 = _speeds((1, 8, 1.0), (10, 70, 1.0), (40, 40, 2.0))
+    assert edges([2], v=v1) == (3, 70)
+    v_end = _speeds((30, 89, 1.0), (91, 100, 1.0), (50, 50, 2.0))
+    assert edges([98], v=v_end) == (30, 100)
+    v_end = _speeds((30, 89, 1.0), (91, 99, 1.0), (50, 50, 2.0))
+    assert edges([97], v=v_end) == (30, 96)
+
+
+def test_the_run_with_the_largest_normalised_path_wins(monkeypatch):
+    # still spells shorter than max_gap are bridged; one exactly max_gap long is not
+    v = _speeds((10, 30, 1.0), (40, 60, 0.9), (20, 20, 2.0))
+    t = np.arange(N) * DT
+    assert _on_speeds(monkeypatch, v, max_gap=t[40] - t[30] + 1e-9)[:2] == (10, 60)
+    assert _on_speeds(monkeypatch, v, max_gap=t[40] - t[30])[:2] == (10, 30)
+    # the path is summed over the whole run, inclusive
+    v = _speeds((10, 20, 1.0), (19, 20, 3.0), (40, 51, 1.21), (52, 52, 0.59))
+    assert _on_speeds(monkeypatch, v)[:2] == (10, 20)
+    # each channel counts normalised by its own peak: the first run, 15 w samples at the w peak 2, against the second,
+    # 10 v samples at the v peak 0.5, and the other way round
+    w = _speeds((10, 24, 2.0))
+    assert _on_speeds(monkeypatch, _speeds((60, 69, 0.5)), w)[:2] == (10, 24)
+    assert _on_speeds(monkeypatch, _speeds((60, 74, 0.5)), _speeds((10, 19, 2.0)))[:2] == (60, 74)
+    assert _on_speeds(monkeypatch, _speeds((10, 24, 0.5)), _speeds((60, 69, 2.0)))[:2] == (10, 24)
+    assert _on_speeds(monkeypatch, _speeds((10, 19, 0.5)), _speeds((60, 74, 2.0)))[:2] == (60, 74)
+    # a channel at or below its floor is ignored: it does not tip the choice toward its run
+    main = _speeds((20, 40, 0.5), (60, 80, 0.5), (70, 70, 0.51))
+    assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.02)))[:2] == (60, 80)
+    assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.02)))[:2] == (60, 80)
+    assert _on_speeds(monkeypatch, _speeds((20, 40, 5e-3)), main)[:2] == (60, 80)
+    # ... but a channel above its floor does
+    assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.021)))[:2] == (20, 40)
+    assert _on_speeds(monkeypatch, _speeds((20, 40, 0.0051)), main)[:2] == (20, 40)
+    # the path is an integral over time: with samples twice as far apart, the same speeds cover twice the path
+    t = np.concatenate([np.arange(51) * DT, 0.5 + np.arange(1, 51) * 2 * DT])
+    t[50:] += 0.0  # keep it strictly increasing
+    v = _speeds((10, 20, 1.0), (70, 80, 1.0), (15, 15, 1.5), (75, 75, 1.5))
+    assert _on_speeds(monkeypatch, v, t=t)[:2] == (70, 80)
+
+
+def test_starts_and_ends_moving_look_margin_samples_inside(monkeypatch):
+    thr = 0.2 * 2.0
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0), (96, 96, 1.0), (4, 4, thr))
+    info = _on_speeds(monkeypatch, v)[2]
+    assert not info["starts_moving"] and info["ends_moving"]  # sample 4 exactly at the level; sample 96 above it
+    v = _speeds((30, 70, 1.0), (50, 50, 2.0), (4, 4, 1.0))
+    info = _on_speeds(monkeypatch, v)[2]
+    assert info["starts_moving"] and not info["ends_moving"]
+
+
+def test_runs_are_inclusive_index_pairs():
+    from vicdmp.learn.align import _runs
+
+    assert _runs(np.array([False, True, True, False, True])) == [(1, 2), (4, 4)]
+    assert _runs(np.array([True, False, False, True, True, True, False])) == [(0, 0), (3, 5)]
+    assert _runs(np.zeros(3, bool)) == []
+
+
+def test_motion_speeds_by_value_with_one_sample_windows():
+    from vicdmp.learn.align import motion_speeds
+    from vicdmp.quaternion import qconj, qlog
+
+    rng = np.random.default_rng(3)
+    t = np.arange(40) * DT
+    P = rng.normal(0.0, 0.01, (40, 3))
+    Q = quat_from_rotvec(np.outer(t**2, [0.3, -0.2, 0.5]) + rng.normal(0, 1e-3, (40, 3)))
+    v_short, w_short, v_s, w_s = motion_speeds(t, P, Q, smoothing=DT, median_window=DT)  # no filter at all
+    np.testing.assert_allclose(v_short, np.linalg.norm(np.gradient(P, t, axis=0), axis=1), rtol=1e-12)
+    np.testing.assert_array_equal(v_short, v_s)
+    i = np.arange(1, 39)
+    w = 2.0 * np.linalg.norm(qlog(qmul(Q[i + 1], qconj(Q[i - 1]))), axis=1) / (t[i + 1] - t[i - 1])
+    np.testing.assert_allclose(w_short[1:-1], w, rtol=1e-9)
+    np.testing.assert_array_equal(w_short, w_s)
+    # the median window defaults to the documented 50 ms
+    got, want = motion_speeds(t, P, Q, 0.1), motion_speeds(t, P, Q, 0.1, 0.05)
+    assert all(np.array_equal(a, b) for a, b in zip(got, want))
+    assert not np.array_equal(got[0], motion_speeds(t, P, Q, 0.1, 0.03)[0])
+
+
+def test_align_passes_the_angular_floor_on():
+    df = _table({"a": _demo(speed=0.0), "b": _demo(speed=0.0, seed=1)})  # rotation only, 0.3 rad/s
+    _align(df)
+    with pytest.raises(InputError, match="does not move"):
+        _align(df, min_angular_speed=1.0)

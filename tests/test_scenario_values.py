@@ -14,6 +14,7 @@ from vicdmp.sim.scenario import (
     clear_goal_pose,
     cup_goal_orientation,
     cup_goal_position,
+    goal_sweep_clearance,
     draw_trial,
     goal_pose,
     k_bounds_from_config,
@@ -270,3 +271,54 @@ def test_reference_is_clamped_to_the_k_limits_and_follows_the_stiffness_scaling(
                            stiffness_scaling=scaling)
         np.testing.assert_array_equal(ref["K"], ro.K)
     assert not np.allclose(ref["K"], skill.rollout(dt=0.01, k0=start, k_goal=goal, stiffness_scaling="goal").K)
+
+
+def _lift0(skill, cup, bottle):
+    """The goal orientation for ``cup``, the goal position at the learned mouth height and its clearance."""
+    q = cup_goal_orientation(skill.orientation.goal, SCENE, cup, "middle")
+    p = cup_goal_position(q, skill.position.goal, SCENE, bottle, cup, "middle", SCENE["bottles"]["plastic"])
+    return q, p, min(goal_sweep_clearance(p, q, SCENE, bottle, cup).values())
+
+
+def test_only_the_taught_cup_and_bottle_keep_the_goal_as_taught(skill):
+    margin = float(EXP["goal_clearance"])
+    for cup, bottle in [("middle", "plastic"), ("middle", "glass"), ("left", "plastic")]:
+        sc = resolve_scenario(_cfg(stiffness={"mode": "learned"}, cup=cup, bottle=bottle), "x", 0)
+        q, p0, c0 = _lift0(skill, cup, sc.bottle)
+        assert c0 < margin  # at the learned height none of these clears by the margin
+        p, _ = goal_pose(skill, _cfg(), sc)
+        if (cup, bottle) == ("middle", "plastic"):  # the demonstrations' pose, kept as taught
+            np.testing.assert_array_equal(p, p0)
+            assert clear_goal_pose(q, skill.position.goal, SCENE, sc.bottle, cup, "middle", SCENE["bottles"]["plastic"],
+                                   margin, taught=True)[2] == 0.0
+        else:
+            _, p_clear, lift = clear_goal_pose(q, skill.position.goal, SCENE, sc.bottle, cup, "middle",
+                                               SCENE["bottles"]["plastic"], margin)
+            assert lift > 0.0
+            np.testing.assert_array_equal(p, p_clear)
+
+
+def test_the_lowest_lift_that_clears_by_the_margin_and_the_best_one_when_none_does(skill, caplog, monkeypatch):
+    import vicdmp.sim.scenario as scenario
+
+    bottle, ref = SCENE["bottles"]["plastic"], SCENE["bottles"]["plastic"]
+    q, p0, c0 = _lift0(skill, "left", bottle)
+    # a clearance equal to the margin is enough: no lift
+    out = clear_goal_pose(q, skill.position.goal, SCENE, bottle, "left", "middle", ref, c0)
+    assert out[2] == 0.0 and np.array_equal(out[1], p0) and np.array_equal(out[0], q)
+    # no lift up to MAX_LIFT clears 1 m: the lift of the largest clearance among 0, 5 mm, ..., MAX_LIFT, with a warning
+    lifts = [k * scenario.LIFT_STEP for k in range(int(round(scenario.MAX_LIFT / scenario.LIFT_STEP)) + 1)]
+    cs = [min(goal_sweep_clearance(cup_goal_position(q, skill.position.goal, SCENE, bottle, "left", "middle", ref, lift),
+                                   q, SCENE, bottle, "left").values()) for lift in lifts]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="vicdmp.sim.scenario"):
+        _, p, lift = clear_goal_pose(q, skill.position.goal, SCENE, bottle, "left", "middle", ref, 1.0, where="here")
+    assert lift == lifts[int(np.argmax(cs))] == lifts[-1] == scenario.MAX_LIFT  # the clearance grows with the lift
+    np.testing.assert_array_equal(p, cup_goal_position(q, skill.position.goal, SCENE, bottle, "left", "middle", ref,
+                                                       lift))
+    assert [r.getMessage() for r in caplog.records] == [
+        f"here: no goal pose for cup 'left' with the mouth up to 0.15 m above the learned height keeps the bottle 1 m "
+        f"clear of the cups and the table; using the lift 0.150 m with the largest clearance, {max(cs):.4f} m"]
+    # equal clearances at every lift: the lowest lift is kept
+    monkeypatch.setattr(scenario, "goal_sweep_clearance", lambda *a, **k: {"table": 0.0})
+    assert clear_goal_pose(q, skill.position.goal, SCENE, bottle, "left", "middle", ref, 0.01)[2] == 0.0

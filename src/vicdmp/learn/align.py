@@ -273,6 +273,11 @@ def _detect(
     v_thr, w_thr = level(v_s, min_speed), level(w_s, min_angular_speed)
     moving = (v_s > v_thr) | (w_s > w_thr)
     runs = _runs(moving)
+    if not runs:  # every baseline is the peak: the filters' edges cover the whole recording
+        raise InputError(
+            f"detect_motion: no sample rises above its threshold; the recording ({n} samples, {t[-1] - t[0]:.3g} s) "
+            f"is too short for the filters (align.smoothing + align.median_window = {smoothing + median_window:.3g} s)"
+        )
     # Bridge short still spells.
     merged = [runs[0]]
     for a, b in runs[1:]:
@@ -301,7 +306,7 @@ def _detect(
         still = np.flatnonzero(~fast[lo : i1 + 1])
         if still.size and lo + still[0] > lo:
             i1 = lo + int(still[0]) - 1
-    if i1 <= i0:  # pragma: no cover - a run always has positive path
+    if i1 <= i0:  # a single moving sample
         raise InputError("detect_motion: no motion interval of positive length found")
     def naive(i: int) -> bool:
         # Would a plain "threshold x peak" test call sample i moving? Evaluated
