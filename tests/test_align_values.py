@@ -330,12 +330,13 @@ def test_detection_passes_its_windows_on_and_checks_its_parameters(monkeypatch):
 
 
 def test_a_recording_shorter_than_the_filters_is_refused_with_an_input_error():
-    t = np.arange(4) * 0.01
+    t = 2.0 + np.arange(4) * 0.01
     P = np.zeros((4, 3))
     P[:, 0] = 0.01 * np.arange(4) ** 2
-    with pytest.raises(InputError, match=r"no sample rises above its threshold; the recording \(4 samples, 0.03 s\) "
+    with pytest.raises(InputError, match=r"^detect_motion: no sample rises above its threshold; the recording \(4 samples, "
+                                         r"0.03 s\) "
                                          r"is too short for the filters \(align.smoothing \+ align.median_window = "
-                                         r"0.06 s\)"):
+                                         r"0.06 s\)$"):
         detect_motion(t, P, np.tile([1.0, 0, 0, 0], (4, 1)), threshold=0.2, smoothing=0.05, median_window=0.01)
 
 
@@ -420,14 +421,12 @@ def test_the_run_with_the_largest_normalised_path_wins(monkeypatch):
     # a channel at or below its floor is ignored: it does not tip the choice toward its run
     main = _speeds((20, 40, 0.5), (60, 80, 0.5), (70, 70, 0.51))
     assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.02)))[:2] == (60, 80)
-    assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.02)))[:2] == (60, 80)
     assert _on_speeds(monkeypatch, _speeds((20, 40, 5e-3)), main)[:2] == (60, 80)
     # ... but a channel above its floor does
     assert _on_speeds(monkeypatch, main, _speeds((20, 40, 0.021)))[:2] == (20, 40)
     assert _on_speeds(monkeypatch, _speeds((20, 40, 0.0051)), main)[:2] == (20, 40)
     # the path is an integral over time: with samples twice as far apart, the same speeds cover twice the path
     t = np.concatenate([np.arange(51) * DT, 0.5 + np.arange(1, 51) * 2 * DT])
-    t[50:] += 0.0  # keep it strictly increasing
     v = _speeds((10, 20, 1.0), (70, 80, 1.0), (15, 15, 1.5), (75, 75, 1.5))
     assert _on_speeds(monkeypatch, v, t=t)[:2] == (70, 80)
 
