@@ -6,6 +6,7 @@ Usage (from the repository root, dev extra installed)::
     python benchmarks/mutation.py gmr stiffness   # some of them
     python benchmarks/mutation.py --jobs 2 --max-minutes 20
     python benchmarks/mutation.py --survivors metrics dmp   # only the last run's survivors, again
+    python benchmarks/mutation.py --unjudged dmp quaternion # survivors neither killed nor listed as equivalent
 
 Each module is mutated in its own scratch copy of the repository (``build/mutation/<module>``, a
 ``[tool.mutmut]`` written for that module only), so one run exercises only the tests that
@@ -18,6 +19,11 @@ module's last run recorded in ``mutation.json``: after tests were only added, a 
 stays killed, so the new score is (killed before + killed now) / checked. It refuses a module whose
 source changed since that run: then run the module completely.
 
+``--unjudged`` runs nothing: it prints, per module, the survivors of the recorded run that no table of
+``tests/mutation_equivalents.md`` lists as equivalent (rows ``x_<function> 3, 5, 52-54; x_<other> 7``
+in a table with a "why equivalent" column, under the module's ``## <module>`` heading), and exits with 1
+if there are any.
+
 Not part of ``python -m pytest``: mutation runs take far longer than the test suite.
 """
 
@@ -27,6 +33,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -198,6 +205,76 @@ def _diffs(work: Path, mutated: str, names: list[str]) -> dict[str, str]:
     return json.loads(out)
 
 
+EQUIVALENTS = ROOT / "tests" / "mutation_equivalents.md"
+_GROUP = re.compile(r"^`?(x\S+?)`?\s+(\d[\d\s,\-\u2013]*)$")
+
+
+def listed_equivalents(text: str) -> dict[str, set[str]]:
+    """Per module (the first word of a ``## `` heading), the mutants its "why equivalent" tables list, as
+    ``x_<function>__mutmut_<n>``. Rows of other tables (e.g. "why not killed") do not count."""
+    listed: dict[str, set[str]] = {}
+    module, equivalent_table = None, False
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("## "):
+            module, equivalent_table = re.split(r"[\s:(]", line[3:].strip(), maxsplit=1)[0], False
+            listed.setdefault(module, set())
+            continue
+        if module is None or not line.startswith("|"):
+            equivalent_table = False
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if i + 1 < len(lines) and re.fullmatch(r"\|?(\s*:?-+:?\s*\|)+\s*:?-*:?\s*", lines[i + 1]):  # a header
+            equivalent_table = any(re.match(r"why equivalent", c, re.I) for c in cells)
+            continue
+        if not equivalent_table or set(line) <= set("|-: "):
+            continue
+        for group in cells[0].split(";"):
+            m = _GROUP.match(group.strip())
+            if not m:
+                raise SystemExit(f"{EQUIVALENTS.name}: section {module!r}: cannot read the mutant group "
+                                 f"{group.strip()!r}; expected 'x_<function> 3, 5, 52-54'")
+            for part in m.group(2).split(","):
+                lo, _, hi = part.strip().replace("\u2013", "-").partition("-")
+                for n in range(int(lo), int(hi or lo) + 1):
+                    listed[module].add(f"{m.group(1)}__mutmut_{n}")
+    return listed
+
+
+def unjudged(record: dict, listed: set[str]) -> list[str]:
+    """The survivors of one module's recorded run that ``listed`` (short names) does not hold."""
+    return sorted((n for n in record["survivors"] if n.rsplit(".", 1)[-1] not in listed), key=_mutant_order)
+
+
+def _mutant_order(name: str) -> tuple[str, int]:
+    func, _, n = name.rsplit(".", 1)[-1].rpartition("__mutmut_")
+    return func, int(n) if n.isdigit() else 0
+
+
+def _print_unjudged(modules: list[str], report: dict, text: str) -> int:
+    listed, total = listed_equivalents(text), 0
+    for module in modules:
+        if module not in report:
+            print(f"{module}: no recorded run in reports/quality/mutation.json")
+            continue
+        rec = report[module]
+        names = unjudged(rec, listed.get(module, set()))
+        total += len(names)
+        survivors = {n.rsplit(".", 1)[-1] for n in rec["survivors"]}
+        stale = len(listed.get(module, set()) - survivors)
+        print(f"{module}: {len(rec['survivors'])} survivors in the recorded run "
+              f"({rec.get('run', 'complete')}), {len(names)} unjudged"
+              + (f", {len(rec.get('unchecked', []))} unchecked" if rec.get("unchecked") else "")
+              + (f"; {stale} listed mutants are not survivors of that run" if stale else ""))
+        by_func: dict[str, list[int]] = {}
+        for n in names:
+            func, num = _mutant_order(n)
+            by_func.setdefault(func, []).append(num)
+        for func, nums in by_func.items():
+            print(f"  {func} {', '.join(map(str, nums))}")
+    return 1 if total else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("modules", nargs="*", default=list(MODULES), help=f"some of {list(MODULES)}")
@@ -205,11 +282,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-minutes", type=float, default=30.0, help="stop a module's run after this long")
     ap.add_argument("--survivors", action="store_true",
                     help="run only the survivors and unchecked mutants of the last recorded run")
+    ap.add_argument("--unjudged", action="store_true",
+                    help=f"run nothing; print the recorded survivors that {EQUIVALENTS.name} does not list")
     args = ap.parse_args(argv)
     unknown = [m for m in args.modules if m not in MODULES]
     if unknown:
         ap.error(f"unknown module(s) {unknown}; expected some of {list(MODULES)}")
     out_dir = ROOT / "reports" / "quality"
+    if args.unjudged:
+        path = out_dir / "mutation.json"
+        report = json.loads(path.read_text()) if path.exists() else {}
+        return _print_unjudged(args.modules, report, EQUIVALENTS.read_text())
     out_dir.mkdir(parents=True, exist_ok=True)
     json_path = out_dir / "mutation.json"
     for module in args.modules:

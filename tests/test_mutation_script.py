@@ -51,3 +51,68 @@ def test_a_rerun_refuses_a_changed_source(monkeypatch):
                                                                        "m.x_f__mutmut_3": "changed"})
     with pytest.raises(SystemExit):
         mutation._merge_rerun(Path("."), "stiffness", old, {}, sorted(old["survivors"]))
+
+
+_EQUIVALENTS = """# Surviving mutants judged equivalent
+
+## stiffness
+
+| mutant | change | why equivalent |
+|---|---|---|
+| x_f 1, 3-5; `x_g` 7 | `dtype` dropped | same values |
+| xǁCǁm 2 | a method's mutant | same values |
+
+Not equivalent, not killed:
+
+| mutant | change | why not killed |
+|---|---|---|
+| x_f 9 | a first-order difference | below the tolerance |
+
+## outcome: the liquid's physics (`vicdmp.sim.pour`)
+
+| mutant | change | why equivalent |
+|---|---|---|
+| x_f 9 | same name, another module | same values |
+"""
+
+
+def test_the_equivalents_tables_are_read_per_module_with_ranges_and_only_when_judged_equivalent():
+    listed = mutation.listed_equivalents(_EQUIVALENTS)
+    assert listed == {"stiffness": {"x_f__mutmut_1", "x_f__mutmut_3", "x_f__mutmut_4", "x_f__mutmut_5",
+                                    "x_g__mutmut_7", "xǁCǁm__mutmut_2"},
+                      "outcome": {"x_f__mutmut_9"}}
+    with pytest.raises(SystemExit, match=r"section 'stiffness'.*'x_h three'"):
+        mutation.listed_equivalents(_EQUIVALENTS.replace("xǁCǁm 2", "x_h three"))
+
+
+def test_the_project_equivalents_file_is_readable_and_names_mutants():
+    listed = mutation.listed_equivalents(mutation.EQUIVALENTS.read_text())
+    assert {"dmp", "metrics", "quaternion"} <= set(listed)
+    assert set(listed) <= set(mutation.MODULES)
+    assert "x_tracking_errors__mutmut_23" in listed["metrics"]
+    assert all("__mutmut_" in n and n.startswith("x") for names in listed.values() for n in names)
+
+
+def test_unjudged_prints_the_recorded_survivors_not_listed(monkeypatch, tmp_path, capsys):
+    quality = tmp_path / "reports" / "quality"
+    quality.mkdir(parents=True)
+    survivors = {f"vicdmp.learn.stiffness.{n}": {"status": "survived", "diff": ""}
+                 for n in ("x_f__mutmut_10", "x_f__mutmut_3", "x_f__mutmut_9", "xǁCǁm__mutmut_2", "x_h__mutmut_1")}
+    record = {"mutants": 20, "checked": 20, "killed": 15, "score": 0.75, "survivors": survivors, "unchecked": []}
+    (quality / "mutation.json").write_text(mutation.json.dumps({"stiffness": record}))
+    (tmp_path / "equivalents.md").write_text(_EQUIVALENTS)
+    monkeypatch.setattr(mutation, "ROOT", tmp_path)
+    monkeypatch.setattr(mutation, "EQUIVALENTS", tmp_path / "equivalents.md")
+    assert mutation.unjudged(record, mutation.listed_equivalents(_EQUIVALENTS)["stiffness"]) == [
+        "vicdmp.learn.stiffness.x_f__mutmut_9", "vicdmp.learn.stiffness.x_f__mutmut_10",
+        "vicdmp.learn.stiffness.x_h__mutmut_1"]
+    assert mutation.main(["--unjudged", "stiffness", "logmap"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("stiffness: 5 survivors in the recorded run (complete), 3 unjudged; "
+                             "4 listed mutants are not survivors")
+    assert out[1:] == ["  x_f 9, 10", "  x_h 1", "logmap: no recorded run in reports/quality/mutation.json"]
+    # all judged: exit code 0
+    for n in ("x_f__mutmut_10", "x_f__mutmut_9", "x_h__mutmut_1"):
+        del survivors[f"vicdmp.learn.stiffness.{n}"]
+    (quality / "mutation.json").write_text(mutation.json.dumps({"stiffness": record}))
+    assert mutation.main(["--unjudged", "stiffness"]) == 0
