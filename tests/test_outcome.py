@@ -563,6 +563,9 @@ def _without(mapping, key):
     (lambda s, b: ({**s, "gravity": 0.0}, b), "config scene.gravity: expected a positive number"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": -0.1}}, b), "config scene.liquid.exit_speed: expected null or a speed"),
     (lambda s, b: ({**s, "liquid": {"exit_speed": float("nan")}}, b), "config scene.liquid.exit_speed: expected null"),
+    (lambda s, b: (_without(s, "liquid"), b), "config scene.liquid: expected a value, got nothing"),
+    (lambda s, b: ({**s, "liquid": {}}, b), "config scene.liquid.exit_speed: expected a value, got nothing"),
+    (lambda s, b: (_without(s, "gravity"), b), "config scene.gravity: expected a value, got nothing"),
 ])
 def test_each_config_error_names_its_key(edit, message):
     c, z_rim, _ = _rim()
@@ -841,3 +844,202 @@ def test_still_pour_lands_around_the_aim_of_mouth_for_landing():
     full = ballistic_landing(P.r0[:1], P.v0[:1], target[2], G)[1][0, :2]
     assert np.linalg.norm(mean - target[:2]) < 0.005  # the liquid's mean on the target, within 5 mm
     assert np.linalg.norm(full - target[:2]) > 0.01  # while the first, fastest stream overshoots it
+
+
+# ---------------------------------------------------------------------- edges of the liquid's physics, by value
+def test_exit_speed_and_mean_exit_speed_by_value():
+    tilt = np.array([np.pi, 2.0, np.deg2rad(75.0), 0.3])
+    head = 0.1 * (np.cos(np.deg2rad(75.0)) - np.cos(tilt))
+    expected = np.sqrt(2.0 * G * np.maximum(head, 0.0))  # Torricelli, zero at and below the pour angle
+    np.testing.assert_allclose(exit_speed(tilt, np.deg2rad(75.0), 0.1, G), expected, rtol=1e-15, atol=0.0)
+    assert expected[0] > 1.0 and expected[2] == expected[3] == 0.0
+    from vicdmp.sim.pour import mean_exit_speed
+
+    assert mean_exit_speed(0.0, 0.01, G) == 0.0  # the surface exactly at the mouth: no stream (not 0/0)
+
+
+def test_pour_angle_in_closed_form_for_a_nearly_empty_and_a_nearly_full_bottle():
+    """While the mouth's plane cuts the side wall, the liquid below it is a cylinder wedge of volume
+    ``2 r³ / (3 tan φ)`` (φ the tilt past 90°): θ_pour = 90° + atan(2 r³ / (3 fill)); the nearly full bottle
+    is its mirror image (the air of the same volume), 180° minus that."""
+    from vicdmp.sim.pour import pour_angle
+
+    r, cap = 0.03, 400e-6
+    for f in (0.2 * r**3, 0.5 * r**3):
+        assert f <= 2.0 / 3.0 * r**2 * cap / (np.pi * r**2)  # the plane cuts the side wall
+        exact = np.pi / 2 + np.arctan(2.0 * r**3 / (3.0 * f))
+        assert pour_angle(r, cap, f) == pytest.approx(exact, abs=2e-6)  # well past 122°
+        assert pour_angle(r, cap, cap - f) == pytest.approx(np.pi - exact, abs=2e-6)  # below 58°
+    for radius, fill in ((0.0, 100e-6), (0.03, 0.0), (-0.03, 100e-6)):
+        with pytest.raises(InputError, match="expected radius > 0 and 0 < fill < capacity"):
+            pour_angle(radius, cap, fill)
+
+
+def test_a_row_with_the_surface_exactly_at_the_mouth_emits_nothing_and_later_rows_pour_again():
+    """Parcels leave only while the head is above the mouth (h > 0), also with a fixed exit speed; a row
+    that could pour at the bottle's fill but whose head has fallen to the mouth does not stop the pour."""
+    h1 = 0.3000000000000008  # the head of the second row at the full bottle: lever (cos 1 - cos θ₁) with ℓ = 1
+    tilt = np.array([np.pi, 1.3281190563553509, np.pi, 0.0])
+    assert (np.cos(1.0) - np.cos(tilt[1])) == h1 and h1 + ((1.0 - h1) - 1.0) == 0.0  # exact in binary
+    t = np.arange(4.0)
+    # mouth area h1, speed 1 m/s, 1 s steps: the first row lets out h1 m³, which lowers the head by h1 m
+    pouring, v, vol = pour_volumes(t, tilt, 1.0, 1.0, 1.0, 1.0, 1.0, h1, G, speed=1.0)
+    assert pouring.tolist() == [True, False, True, False]
+    assert v.tolist() == [1.0, 1.0] and vol.tolist() == [h1, h1]
+
+
+def _yawed_vertical(yaw: np.ndarray, down: bool) -> np.ndarray:
+    """Unit quaternions whose +x axis points straight down (or up), turned by ``yaw`` about the vertical."""
+    from vicdmp.quaternion import qmul
+
+    c = np.sqrt(0.5)
+    qz = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=-1)
+    return qmul(qz, np.broadcast_to([c, 0.0, c if down else -c, 0.0], qz.shape))
+
+
+def test_a_vertical_bottle_has_tilt_0_or_180_degrees_despite_round_off():
+    """The axis of a unit quaternion can come out a few ulps beyond ±1 in z; the tilt is still 0 or π (and an
+    upside-down bottle pours) instead of NaN."""
+    c, z_rim, _ = _rim()
+    n = 200
+    t = np.linspace(0.0, 2.0, n)
+    yaw = np.full(n, 0.11)
+    q = np.where((t >= 0.5)[:, None], _yawed_vertical(yaw, down=True), _yawed_vertical(yaw, down=False))
+    az = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))[:, 2, 0]  # as the log is read
+    assert az[0] > 1.0 and az[-1] < -1.0  # the round-off this test is about
+    P = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE, "middle")
+    np.testing.assert_array_equal(P.tilt, np.where(t >= 0.5, np.pi, 0.0))
+    assert P.n > 0 and P.t0[0] == t[t >= 0.5][0] and P.in_cup["middle"].all()
+
+
+def test_each_cup_is_judged_on_its_own_rim_plane():
+    """A fixed-speed stream leaves sideways: it crosses a raised cup's rim plane where that cup stands, and
+    the lower target's rim plane further out (beyond the target's opening)."""
+    scene = copy.deepcopy(SCENE)
+    scene["liquid"] = {"exit_speed": 1.0}
+    h, r_open = scene["cup"]["height"], scene["cup"]["radius"] - scene["cup"]["wall"]
+    low = np.array([0.5, 0.0, 0.0])
+    mouth = low + [0.0, 0.0, h + 0.2]
+    theta = np.deg2rad(120.0)
+    v = np.array([np.sin(theta), 0.0, np.cos(theta)])  # the fixed exit velocity, the mouth held still
+
+    def cross(z_plane):  # where the stream crosses a plane, by hand
+        tau = (v[2] + np.sqrt(v[2] ** 2 + 2.0 * G * (mouth[2] - z_plane))) / G
+        return mouth[:2] + v[:2] * tau
+
+    high = np.array([*cross(low[2] + h + 0.12), low[2] + 0.12]) - [0.0, 0.0, 0.0]
+    high[:2] = cross(high[2] + h)
+    assert np.linalg.norm(cross(low[2] + h) - high[:2]) > r_open  # the two planes tell the cups apart
+    scene["cups"] = {"low": low.tolist(), "high": high.tolist(), "far": [0.0, 0.5, 0.0]}
+    t = np.linspace(0.0, 2.0, 201)
+    P = pour_parcels(_log(mouth, _quat_tilt_x(np.full(t.size, theta)), t), scene, BOTTLE, "low")
+    assert P.n > 0
+    assert P.in_cup["high"].all() and not P.in_cup["low"].any() and not P.in_cup["far"].any()
+    np.testing.assert_allclose(P.landing[:, :2], np.broadcast_to(cross(low[2] + h), (P.n, 2)), atol=1e-12)
+
+
+def test_a_landing_exactly_on_the_opening_radius_is_outside():
+    """Inside the opening means ``‖xy − c‖ < radius − wall`` (the module docstring): a straight-down stream
+    landing exactly at that distance misses."""
+    scene = copy.deepcopy(SCENE)
+    scene["liquid"] = {"exit_speed": 0.5}
+    scene["cup"] = {**scene["cup"], "radius": 0.0625, "wall": 0.0}
+    scene["cups"] = {"middle": [0.5, 0.0, 0.0], "left": [0.5, -0.5, 0.0]}
+    mouth = [0.5625, 0.0, scene["cup"]["height"] + 0.05]
+    t = np.arange(129) / 128.0  # exact steps: the still mouth's finite-difference velocity is exactly 0
+    P = pour_parcels(_log(mouth, _quat_tilt_x(np.full(t.size, np.pi)), t), scene, BOTTLE, "middle")
+    d = np.linalg.norm(P.landing[:, :2] - [0.5, 0.0], axis=1)
+    assert P.n > 0 and (d == 0.0625).all()  # exactly on the rim circle (all numbers exact in binary)
+    assert not P.in_cup["middle"].any()
+
+
+def test_cup_positions_from_integer_config_are_float():
+    from vicdmp.sim.pour import cup_geometry
+
+    cups, r_open, height = cup_geometry({**SCENE, "cups": {"a": [1, 0, 0]}})
+    assert cups["a"].dtype == np.float64 and cups["a"].tolist() == [1.0, 0.0, 0.0]
+
+
+def test_parcels_at_a_scalar_time_at_a_late_landing_instant_and_out_of_order_after_the_first():
+    """``positions_at`` takes a single time; a parcel exactly at its landing instant late in a rollout is
+    still drawn; parcels sorted except the first one still go through the general path."""
+    late = _parcels(t0=np.array([8.5, 8.75]), r0=np.zeros((2, 3)), v0=np.zeros((2, 3)), t_flight=np.array([0.5, 0.1]),
+                    gravity=2.0)
+    pts, lengths = late.positions_at(9.0)
+    assert lengths.tolist() == [1] and pts.tolist() == [[0.0, 0.0, -0.25]]
+    for p in (late.positions_at(np.array([9.0])), late.positions_at([[9.0]])):
+        assert p[1].tolist() == [1] and p[0].tolist() == [[0.0, 0.0, -0.25]]
+    mixed = _parcels(t0=np.array([0.0, 0.2, 0.1]), r0=np.zeros((3, 3)), v0=np.eye(3), t_flight=np.full(3, 10.0),
+                     gravity=2.0)
+    pts, lengths = mixed.positions_at(np.array([0.15, 0.3]))
+    assert lengths.tolist() == [2, 3]
+    tau = [0.15, 0.05, 0.3, 0.1, 0.2]  # parcel order within a time: 0, 2 | 0, 1, 2
+    v = np.eye(3)[[0, 2, 0, 1, 2]]
+    expected = v * np.array(tau)[:, None] - np.outer(np.array(tau) ** 2, [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(pts, expected, rtol=0.0, atol=1e-15)
+
+
+def test_stream_points_times_are_float_seconds_for_integer_frame_times():
+    c, z_rim, _ = _rim()
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+    P = pour_parcels(df, SCENE, BOTTLE, "middle")
+    out = stream_points(df, SCENE, BOTTLE, "middle", np.array([2, 3]), parcels=P)
+    assert out["times"].dtype == np.float64 and out["times"].tolist() == [2.0, 3.0]
+
+
+def test_a_parcel_below_the_plane_that_cannot_reach_it_warns_nothing():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t_flight, landing = ballistic_landing(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 0.0, -1.0]]), 0.5, G)
+    assert t_flight.tolist() == [0.0] and landing.tolist() == [[0.0, 0.0, 0.0]]
+
+
+@pytest.mark.parametrize("dtype", [object, "Float64"])
+def test_parcels_and_outcome_read_values_not_dtypes(dtype):
+    """A log whose columns are object or pandas' nullable Float64 (as ``read_parquet(dtype_backend=
+    "numpy_nullable")`` gives) has the same parcels and outcome as the float64 log."""
+    c, z_rim, r_open = _rim()
+    df = _step_pour([c[0] + 0.8 * r_open, c[1], z_rim + 0.05], n=601)
+    df["f_cup"] = np.where(df["t"] > 3.0, 0.5, 0.0)
+    for frame in (df, df.drop(columns=[f"mouth_{a}" for a in "xyz"])):
+        ref = pour_parcels(frame, SCENE, BOTTLE, "middle")
+        other = pour_parcels(frame.astype(dtype), SCENE, BOTTLE, "middle")
+        for field in ("t0", "r0", "v0", "tilt", "volume", "landing"):
+            a, b = getattr(ref, field), getattr(other, field)
+            assert b.dtype == np.float64, field
+            np.testing.assert_array_equal(a, b, err_msg=field)
+        assert _judge(frame.astype(dtype), SCENE, BOTTLE, "middle", parcels=other) == _judge(frame, SCENE, BOTTLE, "middle")
+
+
+def test_reason_rounds_the_volumes_and_distances_it_reports():
+    """The reason gives ml and mm to one decimal: values just below a rounding edge (12.34999 ml, 7.04999 mm)
+    are printed rounded down, so the conversion factors are exactly 1e6 and 1e3."""
+    c, z_rim, _ = _rim()
+    scene = copy.deepcopy(SCENE)
+    scene["cup"] = {**scene["cup"], "radius": 0.04004999 + scene["cup"]["wall"]}
+    centre = np.asarray(scene["cups"]["middle"], float)
+    landing = np.array([[centre[0] + 0.00704999, centre[1], z_rim], [centre[0] + 0.06, centre[1], z_rim]])
+    df = _step_pour([c[0], c[1], z_rim + 0.05], n=601)
+
+    def judge(volume_ml, tolerance):
+        P = _parcels(t0=np.array([2.0, 2.1]), r0=np.zeros((2, 3)), v0=np.zeros((2, 3)), v_exit=np.ones(2),
+                     t_flight=np.ones(2), landing=landing, volume=1e-6 * np.asarray(volume_ml),
+                     in_cup={name: np.array([name == "middle", False]) for name in scene["cups"]})
+        return pour_outcome(df, P, scene, BOTTLE, spill_tolerance=tolerance, contact_force_max=1.0)["reason"]
+
+    missed = judge([87.7, 12.34999], 0.05)
+    assert missed.startswith("12.3 of 100.0 ml (12.34 %, tolerance 5 %) missed cup 'middle' (nearest landing 7.0 mm "
+                             "from its centre, opening radius 40.0 mm; fell "), missed
+    ok = judge([99.94999, 0.1], 0.05)
+    assert ok.startswith("99.9 of 100.0 ml landed in cup 'middle' (0.10 % spilled"), ok
+
+
+def test_pour_success_of_object_arrays_is_an_array_of_bools():
+    """Columns read as objects (e.g. a table with missing values) are judged by value: the result is bool."""
+    poured = np.array([1.0, 1.0, 0.0], dtype=object)
+    spilled = np.array([0.0, 0.5, 0.0], dtype=object)
+    peak = np.array([0.0, 0.0, 0.0], dtype=object)
+    ok = pour_success(poured, spilled, peak, 0.05, 1.0)
+    assert ok.dtype == np.bool_ and ok.tolist() == [True, False, False]
