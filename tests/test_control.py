@@ -281,3 +281,48 @@ def test_small_angle_series_match_the_closed_forms():
     assert pose_error_matrix(p, np.eye(3), p, np.eye(3), out=out) is out and np.all(out == 0.0)
     assert np.array_equal(pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d)),
                           pose_error_matrix(p, np.eye(3), p, matrix_from_quat(q_d), "rotvec"))
+
+
+def test_symmetry_tolerance_scales_with_the_stiffness():
+    """A full K is symmetric up to 1e-9 · max(1, max|K|) in absolute terms (round-off of a rotated stiffness)."""
+    for scale in (1.0, 1000.0):
+        K = scale * np.diag([1.0, 0.9, 0.8, 0.7, 0.6, 0.5])
+        near = K.copy()
+        near[0, 1] = 0.9e-9 * scale  # below the tolerance: accepted as symmetric
+        np.testing.assert_allclose(damping_matrix(near, "2sqrtk"), damping_matrix(K, "2sqrtk"), atol=1e-6)
+        far = K.copy()
+        far[0, 1] = 1.5e-9 * scale  # beyond it
+        with pytest.raises(ValueError, match="expected a symmetric"):
+            damping_matrix(far, "2sqrtk")
+
+
+def test_fixed_rules_of_a_rank_deficient_stiffness_matrix_are_finite():
+    """A full stiffness with zero eigenvalues (no stiffness in some directions) whose eigen decomposition
+    returns them a few ulps below zero still gives the square root of its non-negative part."""
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
+    k = np.array([800.0, 500.0, 0.0, 0.0, 0.0, 0.0])
+    K = (Q * k) @ Q.T
+    K = 0.5 * (K + K.T)
+    assert np.linalg.eigvalsh(K).min() < 0.0  # the round-off this test is about
+    expected = (Q * np.sqrt(2.0 * k)) @ Q.T
+    D = damping_matrix(K, "sqrt2k")
+    assert np.all(np.isfinite(D))
+    np.testing.assert_allclose(D, expected, atol=1e-6)
+
+
+def test_inertia_rule_clamps_c_eigenvalues_at_1e_12_of_the_largest():
+    """Modes of C = S Λ⁻¹ S below 1e-12 · its largest eigenvalue are damped as if at that floor; modes above it
+    get 2ζ sqrt(k λ) exactly, also when every stiffness is below 1."""
+    lam = np.ones(6)
+    # all C eigenvalues (= k here) below 1; the smallest mode 1e-11 of the largest: above the floor
+    k = np.array([1e-2, 1e-2, 1e-2, 1e-2, 1e-2, 1e-13])
+    D = damping_matrix(k, "inertia", zeta=1.0, Lambda=np.diag(lam))
+    np.testing.assert_allclose(np.diag(D), 2.0 * np.sqrt(k * lam), rtol=1e-9)
+    # a large mode with small ones next to it: the floor is 1e-12 of the largest, not of the next ones
+    k = np.array([1e3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-11])
+    D = damping_matrix(k, "inertia", zeta=1.0, Lambda=np.diag(lam))
+    floor = 1e-12 * 1e3
+    expected = 2.0 * np.sqrt(k * lam)
+    expected[5] = 2.0 * k[5] / np.sqrt(floor)  # 2ζ S² / sqrt(floor) for the clamped mode
+    np.testing.assert_allclose(np.diag(D), expected, rtol=1e-9)
