@@ -367,3 +367,50 @@ def test_encode_hands_em_its_settings(monkeypatch):
     params = {"mode": "joint", "rate": 20.0, "n_components": 2, "reg_covar": 1e-5, "n_init": 1, "max_iter": 20}
     encode(tangent_table(np.random.default_rng(1), n_demos=2, T=1.0, rate=20.0), [1, 0, 0, 0], params, seed=0)
     assert seen == [{"n_components": 2, "reg_covar": 1e-5, "n_init": 1, "max_iter": 20}] * 2  # positions, tangent
+
+
+def test_encode_returns_its_mode_and_a_float_chart_from_any_shape_of_q_ref():
+    df = tangent_table(np.random.default_rng(6), n_demos=2, T=0.4, rate=20.0)
+    quick = {**PARAMS, "n_components": 2, "rate": 20.0}
+    for mode in ("joint", "per_dim"):
+        res = encode(df, [1, 0, 0, 0], {**quick, "mode": mode}, seed=1)
+        assert res["mode"].shape == () and str(res["mode"]) == mode
+        assert res["q_ref"].dtype == np.float64 and res["q_ref"].tolist() == [1.0, 0.0, 0.0, 0.0]
+    q = qnormalize(np.array([0.9, 0.1, -0.2, 0.3]))
+    flat = encode(df, q, quick, seed=1)
+    for shape in ((1, 4), (4, 1)):  # a chart read back as a row or a column is the same chart
+        other = encode(df, q.reshape(shape), quick, seed=1)
+        assert other["q_ref"].shape == (4,)
+        np.testing.assert_array_equal(other["Q"], flat["Q"])
+
+
+@pytest.mark.parametrize("dtype", [object, "Float64"])
+def test_encode_reads_values_not_dtypes(dtype):
+    """A tangent table with object or pandas' nullable Float64 columns gives the same encoding."""
+    df = tangent_table(np.random.default_rng(7), n_demos=2, T=0.4, rate=20.0)
+    quick = {**PARAMS, "n_components": 2, "rate": 20.0}
+    ref = encode(df, [1.0, 0, 0, 0], quick, seed=2)
+    other = encode(df.astype({c: dtype for c in ("t", "px", "py", "pz", "ux", "uy", "uz")}), [1.0, 0, 0, 0], quick, seed=2)
+    for key in ("t", "mu_p", "Sigma_p", "mu_u", "Sigma_u", "gmm_p_means"):
+        np.testing.assert_array_equal(other[key], ref[key], err_msg=key)
+
+
+def test_encode_logs_what_it_fitted(caplog):
+    df = tangent_table(np.random.default_rng(8), n_demos=2, T=0.4, rate=20.0)
+    with caplog.at_level("INFO", logger="vicdmp.learn.gmr"):
+        encode(df, [1.0, 0, 0, 0], {**PARAMS, "n_components": 2, "rate": 20.0}, seed=0)
+    assert caplog.messages == [f"GMR (joint, H=2) on {len(df)} samples -> 9 grid points over [0, 0.400] s"]
+
+
+def test_a_component_of_zero_weight_is_ignored_without_a_warning():
+    import warnings
+
+    rng = np.random.default_rng(9)
+    weights, means, covariances = random_mixture(rng, 3, 3)
+    t = np.linspace(-2.0, 2.0, 7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        mu, Sigma = gmr(np.r_[weights[:2], 0.0], means, covariances, t)
+    mu2, Sigma2 = gmr(weights[:2], means[:2], covariances[:2], t)
+    np.testing.assert_allclose(mu, mu2, rtol=1e-12)
+    np.testing.assert_allclose(Sigma, Sigma2, rtol=1e-12, atol=1e-15)
