@@ -1043,3 +1043,9 @@ def test_pour_success_of_object_arrays_is_an_array_of_bools():
     peak = np.array([0.0, 0.0, 0.0], dtype=object)
     ok = pour_success(poured, spilled, peak, 0.05, 1.0)
     assert ok.dtype == np.bool_ and ok.tolist() == [True, False, False]
+
+
+def test_mouth_for_landing_names_a_missing_pour_angle():
+    bottle = _without(BOTTLE, "pour_angle_deg")
+    with pytest.raises(InputError, match=r"^config bottle\.pour_angle_deg: expected a value, got nothing$"):
+        mouth_for_landing(np.array([0.5, 0.0, 0.1]), np.array([1.0, 0.0, -0.3]), 0.05, SCENE, bottle)
