@@ -299,12 +299,14 @@ def test_symmetry_tolerance_scales_with_the_stiffness():
 def test_fixed_rules_of_a_rank_deficient_stiffness_matrix_are_finite():
     """A full stiffness with zero eigenvalues (no stiffness in some directions) whose eigen decomposition
     returns them a few ulps below zero still gives the square root of its non-negative part."""
-    rng = np.random.default_rng(3)
-    Q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
     k = np.array([800.0, 500.0, 0.0, 0.0, 0.0, 0.0])
-    K = (Q * k) @ Q.T
-    K = 0.5 * (K + K.T)
-    assert np.linalg.eigvalsh(K).min() < 0.0  # the round-off this test is about
+    for seed in range(50):  # a rotation whose zero eigenvalues come out below 0 (most do)
+        Q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(6, 6)))
+        K = (Q * k) @ Q.T
+        K = 0.5 * (K + K.T)
+        if np.linalg.eigh(0.5 * (2.0 * K + (2.0 * K).T))[0].min() < 0.0:
+            break
+    assert np.linalg.eigh(0.5 * (2.0 * K + (2.0 * K).T))[0].min() < 0.0  # the round-off this test is about
     expected = (Q * np.sqrt(2.0 * k)) @ Q.T
     D = damping_matrix(K, "sqrt2k")
     assert np.all(np.isfinite(D))

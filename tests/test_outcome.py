@@ -878,9 +878,16 @@ def test_pour_angle_in_closed_form_for_a_nearly_empty_and_a_nearly_full_bottle()
 def test_a_row_with_the_surface_exactly_at_the_mouth_emits_nothing_and_later_rows_pour_again():
     """Parcels leave only while the head is above the mouth (h > 0), also with a fixed exit speed; a row
     that could pour at the bottle's fill but whose head has fallen to the mouth does not stop the pour."""
-    h1 = 0.3000000000000008  # the head of the second row at the full bottle: lever (cos 1 - cos θ₁) with ℓ = 1
-    tilt = np.array([np.pi, 1.3281190563553509, np.pi, 0.0])
-    assert (np.cos(1.0) - np.cos(tilt[1])) == h1 and h1 + ((1.0 - h1) - 1.0) == 0.0  # exact in binary
+    # the second row's head at the full bottle, ℓ (cos 1 − cos θ₁) with ℓ = 1: a θ₁ near 1.33 rad whose head h1
+    # is exact in binary (1 − h1 − 1 = −h1), so that the head falls to exactly 0 once h1 m³ left
+    theta1 = float(np.arccos(np.cos(1.0) - 0.3))
+    for _ in range(200):
+        h1 = float(np.cos(1.0) - np.cos(np.array([theta1]))[0])
+        if h1 + ((1.0 - h1) - 1.0) == 0.0:
+            break
+        theta1 = float(np.nextafter(theta1, 4.0))
+    assert h1 + ((1.0 - h1) - 1.0) == 0.0
+    tilt = np.array([np.pi, theta1, np.pi, 0.0])
     t = np.arange(4.0)
     # mouth area h1, speed 1 m/s, 1 s steps: the first row lets out h1 m³, which lowers the head by h1 m
     pouring, v, vol = pour_volumes(t, tilt, 1.0, 1.0, 1.0, 1.0, 1.0, h1, G, speed=1.0)
@@ -903,9 +910,12 @@ def test_a_vertical_bottle_has_tilt_0_or_180_degrees_despite_round_off():
     c, z_rim, _ = _rim()
     n = 200
     t = np.linspace(0.0, 2.0, n)
-    yaw = np.full(n, 0.11)
-    q = np.where((t >= 0.5)[:, None], _yawed_vertical(yaw, down=True), _yawed_vertical(yaw, down=False))
-    az = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))[:, 2, 0]  # as the log is read
+    for y in np.arange(1, 400) * 0.01:  # a heading at which both axes come out beyond ±1 (about one in four)
+        yaw = np.full(n, y)
+        q = np.where((t >= 0.5)[:, None], _yawed_vertical(yaw, down=True), _yawed_vertical(yaw, down=False))
+        az = matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))[:, 2, 0]  # as the log is read
+        if az[0] > 1.0 and az[-1] < -1.0:
+            break
     assert az[0] > 1.0 and az[-1] < -1.0  # the round-off this test is about
     P = pour_parcels(_log([c[0], c[1], z_rim + 0.05], q, t), SCENE, BOTTLE, "middle")
     np.testing.assert_array_equal(P.tilt, np.where(t >= 0.5, np.pi, 0.0))
