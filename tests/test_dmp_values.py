@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import warnings
 
 import numpy as np
 import pytest
@@ -265,6 +266,12 @@ def test_grid_checks_edges():
     with pytest.raises(InputError, match=r"^t: expected a uniform, increasing grid, got steps in "
                                          r"\[0.04999\d*, 0.15\d*\] s$"):
         d.fit(t, np.zeros((4, 1)))
+    # a step off by exactly the tolerance (1e-6 dt = 2^-20 s for dt = 10^6 2^-20 s, every value exact) is uniform
+    dt = 1e6 * 2.0**-20
+    edge = np.array([0.0, dt + 2.0**-20, 2.0 * dt])
+    d.fit(edge, np.zeros((3, 1)))
+    with pytest.raises(InputError, match=r"^t: expected a uniform"):
+        d.fit(edge + [0.0, 2.0**-40, 0.0], np.zeros((3, 1)))
     nq = _demo()[2].copy()
     nq[7] *= 1.0 - 2e-6  # a norm below one: the row named is that row
     with pytest.raises(InputError, match=r"at row 7$"):
@@ -285,7 +292,7 @@ def test_a_single_sample_rollout_and_a_nonuniform_grid():
 def test_basis_features_stay_finite_between_narrow_far_apart_centres_and_are_cached_read_only():
     from vicdmp.learn.dmp import _grid_features
 
-    c = CanonicalSystem(alpha_x=4.0, n_basis=2, width_factor=0.02)
+    c = CanonicalSystem(alpha_x=4.0, n_basis=2, width_factor=0.01)  # exponents below -745 between the centres
     x = np.linspace(c.centres[-1], 1.0, 7)
     F = c.features(x)
     assert np.all(np.isfinite(F))
@@ -321,3 +328,69 @@ def test_spatial_map_of_an_opposite_goal_and_the_range_rule_without_a_new_goal()
     assert np.all(np.isfinite(ro.K))
     np.testing.assert_allclose(ro.K[0], k0, rtol=1e-6)
     np.testing.assert_allclose(ro.K[-1], sk.stiffness.goal, rtol=1e-3)
+
+
+def _cubic_turn(t, c=1.0):
+    """A rotation about a fixed axis n by θ = c t³ rad: ω = 3c t² n, ω̇ = 6c t n in closed form."""
+    axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    return axis, quat_from_rotvec((c * t**3)[:, None] * axis)
+
+
+def test_the_orientation_forcing_target_takes_second_order_derivatives_up_to_the_last_sample(monkeypatch):
+    from vicdmp.learn import dmp
+
+    targets = []
+    solve = dmp._solve_weights
+    monkeypatch.setattr(dmp, "_solve_weights", lambda Phi, F, reg: targets.append(F.copy()) or solve(Phi, F, reg))
+    t = np.linspace(0.0, 1.0, 101)
+    axis, Q = _cubic_turn(t)
+    # a negligible attractor (α = 1e-6): the target is τ² ω̇ / scale
+    q = dmp.QuaternionDMP(CanonicalSystem(), 1e-6, 1.0, 1e-8, 0.1).fit(t, Q)
+    expected = (6.0 * t[:, None] * axis) / q.demo_scale
+    # second-order one-sided differences at the end: 2e-3 off (a first-order one: 3e-2)
+    np.testing.assert_allclose(targets[0][-1], expected[-1], atol=5e-3)
+    np.testing.assert_allclose(targets[0][2:-2], expected[2:-2], atol=1e-3)
+
+
+def test_the_spatial_path_angular_velocity_is_second_order_at_both_ends(monkeypatch):
+    t, P, Q, K = _demo()
+    sk = ExtendedDMP(n_basis=20).fit(t, P, Q, K)
+    axis, _ = _cubic_turn(np.zeros(1))
+    # the orientation primitive's path replaced by one with a closed-form ω (the identity spatial map keeps it)
+    monkeypatch.setattr(sk.orientation, "rollout", lambda tt, tau, *a, **k: (_cubic_turn(tt, 0.25)[1], None, None))
+    ro = sk.rollout(goal_scaling="spatial")
+    assert ro.t[-1] == 2.0 and len(ro.t) == 201
+    omega = 0.75 * (ro.t**2)[:, None] * axis
+    # h = 10 ms, 3 rad/s at the end: second-order differences are 1.1e-4 rad/s off there, first-order ones 1e-2
+    np.testing.assert_allclose(ro.Omega, omega, atol=1e-3)
+
+
+def test_range_map_of_a_constant_direction_does_not_depend_on_uninitialised_memory():
+    from vicdmp.learn.dmp import range_map
+
+    K = np.column_stack([np.linspace(10.0, 10.5, 5), np.full(5, 7.0)])
+    k0, kg = np.array([100.0, 30.0]), np.array([200.0, 20.0])
+    for n in range(1, 20):
+        # freed NaN buffers of the slope's size: numpy's small-array cache hands them to the next arrays
+        poison = [np.full(2, np.nan) for _ in range(n)]
+        del poison
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # numpy warns of `where=` without `out=`
+            out = range_map(K, k0, kg)
+        assert out[:, 1].tolist() == [20.0] * 5, n
+        np.testing.assert_allclose(out[:, 0], np.linspace(100.0, 200.0, 5))
+
+
+def test_spatial_map_at_its_edges_maps_the_demonstrated_vector_onto_the_new_one():
+    from vicdmp.learn.dmp import spatial_map
+
+    # |d| = 1e-9 exactly is still apart ("nearly zero" is below 1e-9)
+    R, s = spatial_map([1e-9, 0.0, 0.0], [0.0, 2e-9, 0.0])
+    assert s == 2.0
+    np.testing.assert_allclose(R @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+    R, s = spatial_map([0.0, 0.0, 3.0], [0.0, 1e-9, 0.0])
+    np.testing.assert_allclose(s * R @ [0.0, 0.0, 3.0], [0.0, 1e-9, 0.0], rtol=0, atol=1e-24)
+    # a turn of exactly 1e-12 rad (|ua × ub| = 1e-12): still turned, not taken for parallel
+    a, b = np.array([1.0, 0.0, 0.0]), np.array([1.0, 1e-12, 0.0])
+    R, s = spatial_map(a, b)
+    np.testing.assert_allclose(s * R @ a, b, rtol=0, atol=1e-18)

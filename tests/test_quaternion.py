@@ -249,3 +249,18 @@ def test_exp_step_renormalises_a_drifted_quaternion():
     out = qt.qexp_mul1(u, tuple((1.001 * q).tolist()))
     assert abs(np.linalg.norm(out) - 1.0) < 1e-15
     np.testing.assert_allclose(out, qt.qmul(qt.qexp(np.array(u)), q), rtol=0, atol=1e-15)
+
+
+def test_the_identity_and_zero_tangents_raise_no_floating_point_error():
+    """The placeholders of the branches not taken keep 0/0 out of the identity's log and exp."""
+    U = np.array([[0.0, 0.0, 0.0], [0.3, -0.2, 0.1], [5e-7, 0.0, 0.0]])
+    Q = np.array([[1.0, 0.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.8, 0.6, 0.0, 0.0]])
+    with np.errstate(all="raise"):
+        E = qt.qexp(U)
+        L = qt.qlog(Q)
+        R = qt.rotvec_from_quat(Q)
+        P = qt.quat_from_rotvec(U)
+    np.testing.assert_array_equal(E[0], [1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(L[:2], np.zeros((2, 3)))
+    np.testing.assert_allclose(R[2], [2.0 * np.arctan2(0.6, 0.8), 0.0, 0.0], rtol=1e-15)
+    np.testing.assert_allclose(P[1], qt.qexp(0.5 * U[1]), rtol=1e-15)
