@@ -172,3 +172,31 @@ def test_compact_table_reads_back_the_float32_values(tmp_path):
     np.testing.assert_array_equal(back["t"].to_numpy(), df["t"].to_numpy())
     np.testing.assert_array_equal(back["x"].to_numpy(), df["x"].to_numpy().astype(np.float32).astype(np.float64))
     assert back["flag"].dtype == bool and (back["flag"] == df["flag"]).all()
+
+
+@pytest.mark.parametrize("compact", [True, False])
+def test_stored_frame_is_what_the_file_reads_back(tmp_path, compact):
+    """stored_frame (the log's values as its readers see them, in the job that wrote it) equals read_table's."""
+    from vicdmp.fileio import stored_frame
+
+    rng = np.random.default_rng(1)
+    df = pd.DataFrame({"t": np.arange(400) * 1e-3, "x": rng.standard_normal(400), "y": 1e-9 * rng.standard_normal(400),
+                       "flag": np.arange(400) % 3 == 0, "n": np.arange(400)})
+    df.loc[7, "x"] = np.nan
+    write_table(df, tmp_path / "s.parquet", {"a": 1}, compact=compact, keep_float64=("t",))
+    back, _ = read_table(tmp_path / "s.parquet")
+    pd.testing.assert_frame_equal(stored_frame(df, compact, ("t",)), back, check_exact=True)
+    if compact:  # the rounding is real: a float64 column differs from its stored values
+        assert not np.array_equal(stored_frame(df, True, ("t",))["x"].to_numpy()[8:], df["x"].to_numpy()[8:])
+
+
+def test_read_table_select_reads_those_columns_only(tmp_path):
+    df = pd.DataFrame({"t": np.arange(50) * 1e-3, "x": np.sin(np.arange(50.0)), "y": np.cos(np.arange(50.0)),
+                       "flag": np.arange(50) % 2 == 0})
+    write_table(df, tmp_path / "s.parquet", {"a": 2}, compact=True, keep_float64=("t",))
+    full, _ = read_table(tmp_path / "s.parquet")
+    part, meta = read_table(tmp_path / "s.parquet", select=["y", "t"])
+    assert meta == {"a": 2} and list(part.columns) == ["y", "t"]
+    pd.testing.assert_frame_equal(part, full[["y", "t"]], check_exact=True)
+    with pytest.raises(InputError, match=r"s\.parquet: missing columns \['z'\]"):
+        read_table(tmp_path / "s.parquet", select=["t", "z"])

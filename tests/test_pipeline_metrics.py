@@ -13,7 +13,7 @@ import pytest
 from vicdmp.errors import InputError
 from vicdmp.fileio import config_sha256, read_table, write_table
 from vicdmp.pipeline.metrics import run as metrics_run
-from vicdmp.pipeline.simulate import run as simulate_run
+from vicdmp.pipeline.simulate import run_scenario
 from vicdmp.pipeline.simulate import scenario_view
 
 from conftest import fit_short_skill, config_copy
@@ -32,8 +32,9 @@ def _config() -> dict:
 def rollouts(skill_path, tmp_path_factory) -> Path:
     """Two short rollouts laid out as the workflow does: rollouts/<scenario>/trial0.{parquet,json}."""
     root = tmp_path_factory.mktemp("rollouts")
-    for sc in SCENARIOS:
-        simulate_run(skill_path, _config(), sc, 0, root / sc / "trial0.parquet", root / sc / "trial0.json")
+    for sc in SCENARIOS:  # the job also writes its trials' metrics rows (rollouts/<scenario>/metrics.json)
+        run_scenario(skill_path, _config(), sc, [root / sc / "trial0.parquet"], [root / sc / "trial0.json"],
+                     trials=[0], out_rows=root / sc / "metrics.json")
     return root
 
 
@@ -43,12 +44,13 @@ def _params(cfg: dict) -> dict:
             "scenario_sha256": {s: config_sha256(scenario_view(cfg, s)) for s in SCENARIOS}, "seed": cfg["seed"]}
 
 
-def _metrics(root: Path, skill: Path, out: Path, cfg: dict | None = None, workers: int = 1) -> None:
+def _metrics(root: Path, skill: Path, out: Path, cfg: dict | None = None, workers: int = 1, rows: bool = False) -> None:
+    """The metrics rule's tables from the logs read back, or (``rows``) from the jobs' rows as the rule does."""
     logs = [root / s / "trial0.parquet" for s in SCENARIOS]
     outcomes = [root / s / "trial0.json" for s in SCENARIOS]
     metrics_run(logs, outcomes, out / "rollouts.parquet", out / "rollouts.csv", out / "summary.csv",
                 out / "damping.csv", _params(cfg or _config()), skill_path=skill, out_sensitivity=out / "sensitivity.csv",
-                workers=workers)
+                workers=workers, rows_paths=[root / s / "metrics.json" for s in SCENARIOS] if rows else None)
 
 
 def _copy(rollouts: Path, tmp_path: Path) -> Path:
@@ -120,6 +122,33 @@ def test_a_corrupt_or_foreign_outcome_is_refused(rollouts, skill_path, tmp_path)
     shutil.copy(root / "e2_middle" / "trial0.json", outcome)
     with pytest.raises(InputError, match=r"e2_left/trial0\.json: scenario is 'e2_middle', expected 'e2_left'"):
         _metrics(root, skill_path, tmp_path / "tables")
+    assert _nothing_written(tmp_path / "tables")
+
+
+def test_the_jobs_rows_give_the_tables_of_the_logs_read_back(rollouts, skill_path, tmp_path):
+    """The rows each simulate job computed with the log in memory are the rows of the logs read back."""
+    _metrics(rollouts, skill_path, tmp_path / "logs")
+    _metrics(rollouts, skill_path, tmp_path / "rows", rows=True)
+    a, b = (read_table(tmp_path / d / "rollouts.parquet")[0] for d in ("logs", "rows"))
+    assert len(a) == len(SCENARIOS) and a.shape[1] > 40
+    pd.testing.assert_frame_equal(a, b, check_exact=False, rtol=1e-12, atol=0.0)
+    for name in ("rollouts.csv", "summary.csv", "damping.csv", "sensitivity.csv"):
+        assert (tmp_path / "logs" / name).read_bytes() == (tmp_path / "rows" / name).read_bytes(), name
+
+
+def test_rows_of_another_skill_config_or_scenario_are_refused(rollouts, skill_path, tmp_path):
+    other = tmp_path / "other_skill.npz"
+    fit_short_skill(T=2.5).save(other, {"made_by": "test"})
+    with pytest.raises(InputError, match=r"e2_left/metrics\.json: skill_sha256 is '[0-9a-f]{64}', expected"):
+        _metrics(rollouts, other, tmp_path / "tables", rows=True)
+    cfg = _config()
+    cfg["scene"]["cup"]["radius"] = 0.05  # the rollouts were made with 0.04
+    with pytest.raises(InputError, match=r"e2_left/metrics\.json: config_sha256 \(of its scenario's config\) is"):
+        _metrics(rollouts, skill_path, tmp_path / "tables", cfg, rows=True)
+    root = _copy(rollouts, tmp_path)
+    shutil.copy(root / "e2_middle" / "metrics.json", root / "e2_left" / "metrics.json")  # e2_left's rows are gone
+    with pytest.raises(InputError, match=r"e2_left/trial0\.json: no metrics row of e2_left trial 0 among"):
+        _metrics(root, skill_path, tmp_path / "tables", rows=True)
     assert _nothing_written(tmp_path / "tables")
 
 

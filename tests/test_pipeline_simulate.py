@@ -137,6 +137,36 @@ def test_trials_share_a_reference_only_when_its_inputs_agree(skill_path):
         np.testing.assert_array_equal(c[0][key], fresh[key])
 
 
+def test_a_job_integrates_the_orientation_and_stiffness_dmps_once_for_the_same_references(skill_path, monkeypatch):
+    """The trials of a cup-goal scenario differ in their goal position: a job integrates the orientation and
+    stiffness DMPs of their references once, and every trial's reference is the one a fresh skill makes."""
+    from vicdmp.pipeline.simulate import _Job
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = None
+    skill = ExtendedDMP.load(skill_path)
+    seen = []  # the DMP object of every integration
+    for cls in {type(skill.position), type(skill.orientation), type(skill.stiffness)}:
+        def counted(self, *args, _original=cls.rollout, **kwargs):
+            seen.append(self)
+            return _original(self, *args, **kwargs)
+
+        monkeypatch.setattr(cls, "rollout", counted)
+    job = _Job(skill_path, cfg)
+    scenario = "e2_left"  # the same stiffness and orientation goal in every trial
+    refs = [reference_for(job.skill, cfg, resolve_scenario(cfg, scenario, t))[0] for t in range(3)]  # no reference cache
+    count = {part: sum(o is getattr(job.skill, part) for o in seen) for part in ("position", "orientation", "stiffness")}
+    assert count == {"position": 3, "orientation": 1, "stiffness": 1}, count
+    monkeypatch.undo()
+    for t, ref in enumerate(refs):
+        fresh, _ = reference_for(skill, cfg, resolve_scenario(cfg, scenario, t))
+        for key in fresh:
+            np.testing.assert_array_equal(ref[key], fresh[key])
+    refs[0]["Q"][:] = 0.0  # a trial's arrays are its own: the next trial's reference is not changed by it
+    again, _ = reference_for(job.skill, cfg, resolve_scenario(cfg, scenario, 0))
+    np.testing.assert_array_equal(again["Q"], refs[1]["Q"])
+
+
 def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
     import pyarrow.parquet as pq
 

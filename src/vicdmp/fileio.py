@@ -24,7 +24,7 @@ import yaml
 from vicdmp.errors import InputError
 
 __all__ = [
-    "atomic_path", "write_table", "read_table", "save_npz", "load_npz", "read_json", "read_yaml",
+    "atomic_path", "write_table", "read_table", "stored_frame", "save_npz", "load_npz", "read_json", "read_yaml",
     "file_sha256", "config_sha256", "METADATA_KEY",
 ]
 
@@ -126,15 +126,41 @@ def write_table(
             pq.write_table(table, tmp)
 
 
-def read_table(path: str | os.PathLike, columns: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:
+def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[str, ...] = ()) -> pd.DataFrame:
+    """What :func:`read_table` returns for ``df`` written by ``write_table(df, ..., compact, keep_float64)``,
+    without the file: with ``compact`` the float64 columns (except ``keep_float64``) rounded to float32
+    and back (the bit deltas are lossless), the others as they are. For the values a reader of the log
+    computes, in the job that wrote it (tests/test_fileio.py compares it with the file read back)."""
+    if not compact:
+        return df
+    narrowed = [c for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
+    # one (n, k) block rounded at once, its columns contiguous (Fortran order): a fraction of per-column casts
+    block = np.asfortranarray(df[narrowed].to_numpy()).astype(np.float32).astype(np.float64, order="F")
+    columns = {str(c): df[c].to_numpy() for c in df.columns}
+    columns.update({str(c): block[:, j] for j, c in enumerate(narrowed)})
+    return pd.DataFrame(columns, copy=False)
+
+
+def read_table(path: str | os.PathLike, columns: Any = None, select: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:
     """Read a Parquet table written by :func:`write_table`; returns (DataFrame, metadata).
 
     ``columns``: names that must be present (an :class:`InputError` lists the missing ones).
+    ``select``: read only these columns (in this order; each must be present), e.g. the few a
+    reduction of a rollout log needs: a fraction of the whole table's decoding.
     Columns that ``write_table(..., compact=True)`` narrowed come back as float64.
     """
     _exists(path, "Parquet table")
+    if select is not None:
+        select = list(select)
+        try:
+            names = pq.read_schema(path).names
+        except Exception as exc:  # pyarrow raises several types for broken files
+            raise InputError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc})") from exc
+        missing = [c for c in [*select, *(columns or ())] if c not in names]
+        if missing:
+            raise InputError(f"{path}: missing columns {missing}")
     try:
-        table = pq.read_table(path, use_threads=False)  # a rule job owns one core: threads only add CPU
+        table = pq.read_table(path, columns=select, use_threads=False)  # a rule job owns one core: threads only add CPU
     except Exception as exc:  # pyarrow raises several types for broken files
         raise InputError(f"{path}: not a readable Parquet file ({type(exc).__name__}: {exc})") from exc
     schema_meta = table.schema.metadata or {}

@@ -4,7 +4,7 @@
 
 rule metrics:
     input:
-        logs=rollout_files("log"),
+        rows=expand(f"{INTERIM}/rollouts/{{scenario}}/metrics.json", scenario=SCENARIOS),  # the simulate jobs' rows
         outcomes=rollout_files("outcome"),
         skill=f"{INTERIM}/skill.npz",
         code=code_of("metrics"),
@@ -45,9 +45,8 @@ rule metrics:
             "timestep": config["robot"]["timestep"],
             "seed": config["seed"],
         },
-    # the rollouts are read by this many processes: after the last rollout this rule is the
-    # critical path (snakemake --cores 1 gives it one)
-    threads: 2
+    # the simulate jobs computed the rows: this rule reads their JSON and the outcomes, no log
+    threads: 1
     conda:
         "../envs/vicdmp.yaml"
     log:

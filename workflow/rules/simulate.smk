@@ -38,6 +38,8 @@ rule simulate:
         logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
         outcomes=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.json" for t in TRIALS],
         recordings=[f"{REPORTS}/recordings/{{scenario}}_trial{t}.rrd" for t in RECORDED],
+        # every trial's row of the metrics table, computed where the log is in memory (the metrics rule reads no log)
+        rows=f"{INTERIM}/rollouts/{{scenario}}/metrics.json",
     params:
         cfg=scenario_config,
         trials=TRIALS,

@@ -6,7 +6,7 @@ setup_rule_log(snakemake.log[0])
 from vicdmp.pipeline.metrics import run  # noqa: E402
 
 run(
-    snakemake.input.logs,
+    None,  # no log: the simulate jobs' rows (rows_paths)
     snakemake.input.outcomes,
     snakemake.output.parquet,
     snakemake.output.csv,
@@ -16,4 +16,5 @@ run(
     skill_path=snakemake.input.skill,
     out_sensitivity=snakemake.output.sensitivity,
     workers=snakemake.threads,
+    rows_paths=snakemake.input.rows,
 )

@@ -20,4 +20,5 @@ run_scenario(
     list(snakemake.output.outcomes),
     dict(zip(snakemake.params.recorded, snakemake.output.recordings)),
     trials=snakemake.params.trials,
+    out_rows=snakemake.output.rows,
 )

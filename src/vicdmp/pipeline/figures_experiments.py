@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
 from vicdmp.report.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
@@ -49,8 +50,9 @@ def run(metrics_path, log_paths, config: Mapping, out_e1, out_e2, out_e3, summar
     of = lambda exp: {n: s for n, s in scenarios.items() if s["experiment"] == exp and n in paths}  # noqa: E731
     first = lambda n: read_table(paths[n][min(paths[n])])[0]  # noqa: E731
 
-    e1 = of("E1")
-    plot_e1(e1, {n: [read_table(p)[0] for _, p in sorted(paths[n].items())] for n in e1}, out_e1,
+    e1 = of("E1")  # every trial's log: only the pose columns its errors come from (metrics.error_timeseries)
+    pose = ("t", *col.REF_POSITION, *col.POSITION, *col.REF_ORIENTATION, *col.ORIENTATION)
+    plot_e1(e1, {n: [read_table(p, select=pose)[0] for _, p in sorted(paths[n].items())] for n in e1}, out_e1,
             config["experiments"]["phases"], metrics=metrics[metrics["scenario"].isin(e1)], seed=seed,
             bounds=config["stiffness"])
 

@@ -91,6 +91,34 @@ def rollout_rows(log_paths: Sequence, outcome_paths: Sequence, expected: Mapping
         return [row for rows in pool.map(_rows_chunk, chunks) for row in rows]
 
 
+def rows_from_jobs(rows_paths: Sequence, outcome_paths: Sequence, expected: Mapping[str, Any]) -> list[dict]:
+    """The metrics rows the simulate jobs computed (:func:`vicdmp.pipeline.simulate.metrics_row`), one per
+    outcome, in order; each checked against its outcome as :func:`_rollout_row` checks a log
+    (:func:`check_rollout`, with the job's record of the log: its metadata, row count and last time)."""
+    found: dict[tuple[str, int], tuple] = {}
+    for rp in rows_paths:
+        job = read_json(rp, keys=("scenario", "rollouts"))
+        for i, r in enumerate(job["rollouts"]):
+            try:
+                found[(r["log"]["meta"]["scenario"], int(r["log"]["meta"]["trial"]))] = (rp, r)
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"{rp}: rollout {i} has no log record with scenario and trial ({exc!r}); "
+                                 "delete the file and rerun its simulate job") from exc
+    rows = []
+    for op in outcome_paths:
+        outcome = read_json(op, keys=_OUTCOME_KEYS)
+        m = _LOG_NAME.search(os.fspath(op))
+        key = (m["scenario"], int(m["trial"])) if m is not None else (outcome["scenario"], outcome["trial"])
+        if key not in found:
+            raise InputError(f"{op}: no metrics row of {key[0]} trial {key[1]} among the simulate jobs' rows "
+                             f"({len(rows_paths)} files); rerun its simulate job")
+        rp, r = found[key]
+        t_end = float("nan") if r["log"]["t_end"] is None else float(r["log"]["t_end"])
+        check_rollout(rp, r["log"]["meta"], int(r["log"]["n_rows"]), t_end, op, outcome, expected)
+        rows.append(r["row"])
+    return rows
+
+
 def run(
     log_paths: Sequence[str | os.PathLike],
     outcome_paths: Sequence[str | os.PathLike],
@@ -102,6 +130,7 @@ def run(
     skill_path: str | os.PathLike | None = None,
     out_sensitivity: str | os.PathLike | None = None,
     workers: int = 1,
+    rows_paths: Sequence[str | os.PathLike] | None = None,
 ) -> None:
     """Read every rollout's log and outcome; write the metrics (Parquet, CSV), the summary and the
     damping-rule table (CSV; every rollout grouped by damping rule and bottle).
@@ -114,8 +143,10 @@ def run(
     ``out_sensitivity``, the success rate of every scenario under every pair of thresholds (CSV).
     With ``skill_path`` every log must come from that skill and last its full duration.
     ``workers``: processes reading the rollouts (the rule's threads; :func:`rollout_rows`).
+    ``rows_paths``: the simulate jobs' metrics rows (:func:`rows_from_jobs`), read instead of the logs
+    (``log_paths`` is then not read; the same table).
     """
-    if len(log_paths) != len(outcome_paths):
+    if rows_paths is None and len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
     phases = params["phases"]
     expected: dict[str, Any] = {"scenario_sha256": params["scenario_sha256"], "timestep": params["timestep"]}
@@ -124,7 +155,10 @@ def run(
         T = float(load_npz(skill_path, keys=("T",))["T"])
         max_t = params["max_sim_time"]
         expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params["hold"])
-    rows = rollout_rows(log_paths, outcome_paths, expected, params, workers)
+    if rows_paths is not None:
+        rows = rows_from_jobs(rows_paths, outcome_paths, expected)
+    else:
+        rows = rollout_rows(log_paths, outcome_paths, expected, params, workers)
     table = metrics_table(rows)
     summary = summary_table(table, seed=int(params["seed"]))
     write_table(table, out_parquet, {"phases": dict(phases), "rows": "one per rollout"})

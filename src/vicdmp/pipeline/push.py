@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 
 import pandas as pd
 
+from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, read_table
 from vicdmp.report.plots_experiments import stiffness_label
@@ -17,6 +18,11 @@ from vicdmp.report.plots_push import plot_push
 from vicdmp.report.push import push_metrics, push_table
 
 log = logging.getLogger(__name__)
+
+#: The log columns push_metrics reads of a perturbed rollout and of its base (read_table's ``select``:
+#: a fraction of the whole log's decoding).
+_PUSHED = ("t", *col.EXTERNAL_FORCE, col.EXTERNAL_WORK, *col.REF_POSITION, *col.POSITION)
+_BASE = col.POSITION
 
 _NAME = re.compile(r"(?P<scenario>[^/\\]+)[/\\]trial(?P<trial>\d+)\.(json|parquet)$")
 
@@ -40,14 +46,17 @@ def run(log_paths: Sequence, outcome_paths: Sequence, params: Mapping, out_csv, 
         with open(p) as fh:
             outcomes[_key(p)] = json.load(fh)
     rows = []
+    bases: dict[tuple[str, int], pd.DataFrame] = {}  # a base's log serves each of its perturbed scenarios
     for (name, trial), oc in sorted(outcomes.items()):
         pert = oc.get("perturbation")
         if not pert:
             continue
         base = pert["base"]
-        df, _ = read_table(logs[(name, trial)])
+        df, _ = read_table(logs[(name, trial)], select=_PUSHED)
         base_oc = outcomes.get((base, trial))
-        base_df = read_table(logs[(base, trial)])[0] if (base, trial) in logs else None
+        if (base, trial) in logs and (base, trial) not in bases:
+            bases[(base, trial)] = read_table(logs[(base, trial)], select=_BASE)[0]
+        base_df = bases.get((base, trial))
         if base_df is None:
             log.warning("push: no unperturbed rollout %s trial %d for %s: deviation and spill are NaN", base, trial, name)
         m = push_metrics(df, base_df, float(pert["onset_s"]), float(params["tolerance"]))

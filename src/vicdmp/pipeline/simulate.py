@@ -23,9 +23,10 @@ from vicdmp.columns import LOG_UNITS
 from vicdmp.config import Controller
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
+from vicdmp.fileio import atomic_path, config_sha256, file_sha256, stored_frame, write_table
 from vicdmp.sim.kinematics import PandaKinematics
 from vicdmp.report.criterion import pour_outcome
+from vicdmp.report.metrics import rollout_metrics
 from vicdmp.sim.pour import pour_parcels
 from vicdmp.sim.passivity import damping_profile, kronander_billard
 from vicdmp.sim.perturbation import Perturbation
@@ -115,6 +116,23 @@ def stability_check(reference: Mapping, controller: Controller, kin, q_init) -> 
             "mass": mass.tolist()}
 
 
+def _memoised(rollout):
+    """``rollout`` (a DMP's, a pure function of its arguments) computed once per distinct arguments;
+    each call gets its own copies of the arrays."""
+    done: dict = {}
+
+    def key(a):
+        return ("array", a.dtype.str, a.shape, a.tobytes()) if isinstance(a, np.ndarray) else a
+
+    def call(*args, **kwargs):
+        k = (tuple(key(a) for a in args), tuple(sorted((n, key(v)) for n, v in kwargs.items())))
+        if k not in done:
+            done[k] = rollout(*args, **kwargs)
+        return tuple(np.array(a, copy=True) for a in done[k])
+
+    return call
+
+
 class _Job:
     """What the trials of one job share: the config, the skill, the controller's kinematics, the references."""
 
@@ -123,6 +141,10 @@ class _Job:
         self.skill_path = skill_path
         self.skill = ExtendedDMP.load(skill_path)
         check_skill(self.skill, skill_path, config)
+        # The trials of a cup-goal scenario differ in the goal position only (it follows each trial's bottle):
+        # the orientation and stiffness DMPs of their references are the same rollouts, made once per job.
+        for dmp in (self.skill.orientation, self.skill.stiffness):
+            dmp.rollout = _memoised(dmp.rollout)
         self.skill_sha256 = file_sha256(skill_path)
         self._config_sha256: dict = {}
         self.kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
@@ -132,6 +154,7 @@ class _Job:
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
         self.compact = dtype == "float32"
+        self.rows: list | None = None  # the trials' metrics rows, when the job writes them (run_scenario's out_rows)
 
     def config_sha256(self, scenario: str) -> str:
         """Hash of the config a rollout of ``scenario`` sees (:func:`scenario_view`)."""
@@ -169,6 +192,7 @@ def run_scenario(
     out_recordings: Mapping[int, str | os.PathLike] | None = None,
     trials: Sequence[int] | None = None,
     progress: bool = False,
+    out_rows: str | os.PathLike | None = None,
 ) -> list[dict]:
     """Roll out ``skill_path`` in every trial of ``scenario``; write each trial's log, outcome and recording.
 
@@ -180,6 +204,10 @@ def run_scenario(
         The trials to record (the rule: the first, or all with ``experiments.record_all_trials``); the others get none.
     trials : sequence of int, optional
         Default ``range(experiments.trials)``.
+    out_rows : path, optional
+        JSON of every trial's row of the metrics table (:func:`metrics_row`, computed here where the log
+        is in memory, so that the metrics rule reads no log) and what the metrics rule checks of its log
+        (``log``: its metadata, row count, last time): ``{"scenario", "rollouts": [{"row", "log"}, ...]}``.
 
     Returns the outcomes in the order of ``trials``; each equals what :func:`run`
     returns for that trial alone.
@@ -193,8 +221,30 @@ def run_scenario(
     if unknown:
         raise ValueError(f"simulate {scenario}: recordings asked for trials {unknown} not among {trials}")
     job = _Job(skill_path, config)
-    return [_run_trial(job, scenario, trial, lp, op, recordings.get(trial), progress)
-            for trial, lp, op in zip(trials, out_logs, out_outcomes)]
+    if out_rows is not None:
+        job.rows = []
+    outcomes = [_run_trial(job, scenario, trial, lp, op, recordings.get(trial), progress)
+                for trial, lp, op in zip(trials, out_logs, out_outcomes)]
+    if out_rows is not None:
+        with atomic_path(out_rows) as tmp:
+            tmp.write_text(json.dumps({"scenario": scenario, "rollouts": job.rows}, default=_plain))  # row order kept
+    return outcomes
+
+
+def _plain(o: Any) -> Any:
+    """JSON for the numpy scalars and arrays of a metrics row (their Python values, exact)."""
+    return o.item() if isinstance(o, np.generic) else np.asarray(o).tolist()
+
+
+def metrics_row(log_df, outcome: Mapping, config: Mapping, compact: bool) -> dict:
+    """A rollout's row of the metrics table (:func:`vicdmp.report.metrics.rollout_metrics`) from the log
+    in memory, as the metrics rule would compute it from the files: the log at its stored precision
+    (:func:`vicdmp.fileio.stored_frame`) and the outcome as its JSON reads back."""
+    robot = config["robot"]
+    stored = stored_frame(log_df, compact, _FLOAT64_COLUMNS)
+    oc = json.loads(json.dumps(outcome, default=float))
+    return rollout_metrics(stored, oc, config["experiments"]["phases"], robot["damping"],
+                           robot["friction"] if "friction" in robot else None)
 
 
 def run(
@@ -282,6 +332,10 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
             **provenance,
             "units": LOG_UNITS}
     write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
+    if job.rows is not None:
+        job.rows.append({"row": metrics_row(log_df, outcome, config, job.compact),
+                         "log": {"meta": {k: v for k, v in meta.items() if k not in ("outcome", "units")},
+                                 "n_rows": len(log_df), "t_end": float(log_df["t"].iloc[-1]) if len(log_df) else None}})
     if out_recording is not None:
         from vicdmp.report.recording import record_rollout  # rerun's import only where a recording is written
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.stats import norm
 
 __all__ = ["wilson_interval", "bootstrap_ci"]
 
@@ -30,6 +29,8 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
         raise ValueError(f"wilson_interval: confidence must lie in (0, 1), got {confidence}")
     if n == 0:
         return float("nan"), float("nan")
+    from scipy.stats import norm  # here, not at import: scipy.stats costs ~1 s CPU to import (the simulate job needs none)
+
     z = float(norm.ppf(0.5 + confidence / 2.0))
     p = successes / n
     denom = 1.0 + z * z / n
