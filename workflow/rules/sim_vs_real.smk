@@ -30,6 +30,8 @@ rule sim_vs_real:
             },
         },
         out_dir=f"{INTERIM}/sim_vs_real",
+    # it needs no rollout: run it beside the first ones, not after the last (where it would lengthen the tail)
+    priority: 10
     conda:
         "../envs/vicdmp.yaml"
     log:
