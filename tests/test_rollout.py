@@ -482,3 +482,38 @@ def test_compiled_loop_equals_the_per_step_and_plain_loops_with_free_cups(kin, q
     log_ref, status_ref, _ = _reference_episode(model, kin, ref, CTRL, q0)
     assert status_ref == "ok"
     _assert_logs_equal(log, log_ref, tol=1e-10)
+
+
+def test_mujocos_timers_off_change_no_bit_of_a_contact_episode(kin, q_start):
+    """run_episode switches MuJoCo's profiling timers off (no clock reads in mj_step); free cups dropped onto
+    the table (contacts every step) step to the same state bit for bit with and without them."""
+    import mujoco
+
+    from vicdmp import _kernels as kernels
+
+    scene = {**SCENE, "cup": {**SCENE["cup"], "free": True, "sleep_tolerance": None}}
+    model = build_model(ROBOT, scene, PLASTIC)
+    runs = {}
+    for timers in (True, False):
+        data = mujoco.MjData(model)  # (re)installs the bindings' timer
+        assert kernels._mjcb_time().value
+        if not timers:
+            assert kernels.engine_timers_off() and not kernels._mjcb_time().value
+        data.qpos[:7] = q_start
+        for j in range(model.njnt):
+            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+                data.qpos[model.jnt_qposadr[j] + 2] += 0.004  # 4 mm above the table
+        ncon = 0
+        for _ in range(300):
+            mujoco.mj_step(model, data)
+            ncon = max(ncon, data.ncon)
+        timed = data.timer[int(mujoco.mjtTimer.mjTIMER_STEP)].duration  # s (numbers count on without a clock)
+        assert ncon > 0 and (timed > 0 if timers else timed == 0)
+        runs[timers] = {k: getattr(data, k).copy() for k in ("qpos", "qvel", "qacc", "efc_force", "qfrc_constraint")}
+    for k, v in runs[True].items():
+        np.testing.assert_array_equal(v, runs[False][k], err_msg=k)
+    kernels.engine_timers_restore()
+    assert kernels._mjcb_time().value
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    run_episode(model, kin, hold(50), CTRL, q_start)
+    assert not kernels._mjcb_time().value  # off for the episode's loop

@@ -1076,6 +1076,46 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
     return lib, sizes
 
 
+def engine_timers_off() -> bool:
+    """Switch MuJoCo's profiling timers off (``mjcb_time`` = NULL); True where they were on.
+
+    The bindings install a wall-clock timer whenever an ``MjData`` is made (if none is set),
+    and ``mj_step`` then reads the clock ~20 times per step to fill ``mjData.timer``: ~0.7 µs of
+    a ~8 µs step of the pouring scene (benchmarks/step_cost.py). The timers feed nothing back,
+    so the physics is the same bit for bit (tests/test_rollout.py). They stay off until the next
+    ``MjData`` is made (which installs the bindings' timer again) or :func:`engine_timers_restore`.
+    ``mujoco.set_mjcb_time(None)`` cannot do it: it leaves the bindings' own timer in place.
+    """
+    ptr = _mjcb_time()
+    was = ptr.value
+    ptr.value = None
+    if was:
+        _SAVED_TIMER[:] = [was]
+    return bool(was)
+
+
+def engine_timers_restore() -> None:
+    """Put back the timer :func:`engine_timers_off` removed (no-op if none)."""
+    if _SAVED_TIMER and not _mjcb_time().value:
+        _mjcb_time().value = _SAVED_TIMER[0]
+
+
+_SAVED_TIMER: list = []
+
+
+def _mjcb_time():
+    import ctypes
+    import glob
+    import os
+
+    import mujoco
+
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
+    if not libs:
+        raise RuntimeError("vicdmp._kernels: libmujoco not found next to the mujoco bindings")
+    return ctypes.c_void_p.in_dll(ctypes.CDLL(libs[0]), "mjcb_time")
+
+
 @intrinsic
 def _call_contact_force(typingctx, fn, model, data, j, out):
     """Call ``void mj_contactForce(const mjModel*, const mjData*, int id, mjtNum result[6])`` at address ``fn``."""

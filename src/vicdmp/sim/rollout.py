@@ -416,6 +416,7 @@ def run_episode(
     lib, sizes = _native_stepper(model, data)
     if lib is not None:
         kernels.load_bottle_contacts(lib, model.ngeom)
+        kernels.engine_timers_off()  # no clock reads in mj_step: ~9 % of its time, the same physics
     else:
         bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
     native = lib is not None and callback is None and bar is None
