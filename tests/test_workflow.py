@@ -344,7 +344,44 @@ def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path:
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     jobs = planned_jobs(tmp_path)
     assert jobs.get("compile_kernels") == 1 and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    from vicdmp.pipeline.compile_kernels import PARTS
+
+    assert jobs.get("compile_kernels_part") == len(PARTS) == 2, jobs  # the two shares side by side, then the loop
     assert str(REPO / "src" / "vicdmp" / "_kernels.py") in _code_of()("compile_kernels")
     stamp = workdir / yaml.safe_load((workdir / "config.yaml").read_text())["paths"]["interim"] / "numba_cache"
     expected = os.environ.get("NUMBA_CACHE_DIR") or str(stamp.resolve())  # the workflow's folder unless set
     assert json.loads((stamp / "compiled.json").read_text())["cache_dir"] == expected
+
+
+_COMPILED_BY = r"""
+import json, sys
+from numba.core import event
+from vicdmp.config import load
+from vicdmp.pipeline.compile_kernels import compile_kernels, compile_part
+with event.install_recorder("numba:compile") as rec:
+    if sys.argv[1] == "parts":
+        compile_part("step", sys.argv[2] + "/step.json")
+        compile_part("model", sys.argv[2] + "/model.json")
+    else:
+        compile_kernels(load(sys.argv[3]), sys.argv[2] + "/compiled.json")
+names = {getattr(e.data["dispatcher"], "py_func", None) for _, e in rec.buffer if e.is_start}
+print(json.dumps(sorted(f.__module__ + "." + f.__name__ for f in names if f is not None)))
+"""
+
+
+@pytest.mark.slow
+def test_kernel_parts_leave_only_the_loop_to_compile(tmp_path: Path):
+    """The parts compiled into an empty cache: compile_kernels (another process) then compiles the loop and
+    the rotation read-back only, loading every kernel of the parts, with their argument types, from the cache."""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def compiled(what):
+        out = subprocess.run([sys.executable, "-c", _COMPILED_BY, what, str(tmp_path), str(REPO / "config.yaml")],
+                             capture_output=True, text=True, env=env, check=True)
+        return {n.rsplit(".", 1)[1] for n in json.loads(out.stdout.splitlines()[-1]) if n.startswith("vicdmp.")}
+
+    from vicdmp.pipeline.compile_kernels import PARTS
+
+    parts = compiled("parts")
+    assert {k for ks in PARTS.values() for k in ks} | {"_refresh", "_lu_solve", "_chain", "arm_mass_matrix"} <= parts
+    assert compiled("final") == {"control", "run", "quat_from_rows"}

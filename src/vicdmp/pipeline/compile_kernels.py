@@ -1,10 +1,17 @@
-"""Rule `compile_kernels`: compile the numba kernels once into the shared cache, before any rollout job.
+"""Rules `compile_kernels_part` and `compile_kernels`: the numba kernels compiled once into the shared cache.
 
-Every ``simulate`` (and ``sim_vs_real``) job takes this rule's stamp as an input, so the
-kernels are compiled by one job rather than by each of the first jobs at the same time
-(≈ 12 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow
-to a project-local folder, the same on every node of a cluster). The rule's inputs are the
-kernels' source, so editing them recompiles. With the cache already filled, it only loads.
+Every ``simulate`` (and ``sim_vs_real``) job takes the stamp of ``compile_kernels`` as an input, so
+the kernels are compiled before any rollout rather than by each of the first jobs at the same time
+(≈ 13 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow to a
+project-local folder, the same on every node of a cluster). The rules' inputs are the kernels'
+source, so editing them recompiles. With the cache already filled, they only load.
+
+The compilation is the critical path of the run's serial head, so it is split over two cores:
+two ``compile_kernels_part`` jobs (:data:`PARTS`) compile disjoint sets of kernels at the same time
+(:func:`compile_part`: the control step and its callees; the arm's model terms and the small
+kernels), then ``compile_kernels`` compiles the loop (``control``, ``run``), whose callees numba
+loads from the cache (each cached kernel keeps its LLVM bitcode for linking: the loop's code is
+the one a single process compiles).
 """
 
 from __future__ import annotations
@@ -19,7 +26,13 @@ import numpy as np
 
 from vicdmp.fileio import atomic_path
 
-__all__ = ["compile_kernels"]
+__all__ = ["compile_kernels", "compile_part", "PARTS"]
+
+#: The kernels each ``compile_kernels_part`` job compiles (with their callees), by part name.
+PARTS = {
+    "step": ("step",),
+    "model": ("arm_terms", "arm_mass_matrix_inverse", "friction", "bottle_contacts", "quat_dmp_integrate"),
+}
 
 
 def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict:
@@ -27,7 +40,8 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
 
     A 20-step episode of the first bottle compiles the loop, the control step, the friction,
     the contact forces (both contact layouts) and the rotation read-back; a 3-row quaternion
-    DMP integration compiles :func:`vicdmp._kernels.quat_dmp_integrate`.
+    DMP integration compiles :func:`vicdmp._kernels.quat_dmp_integrate`. What :func:`compile_part`
+    already compiled into the cache is loaded, not compiled again.
     """
     t0 = time.process_time()
     import numba
@@ -56,3 +70,50 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
         with open(tmp, "w", encoding="utf-8") as fh:
             json.dump(info, fh, indent=1)
     return info
+
+
+def compile_part(part: str, stamp: str | os.PathLike) -> dict:
+    """Compile (or load) the kernels of ``PARTS[part]`` for the argument types a rollout passes them.
+
+    The types are those of :func:`vicdmp.sim.rollout.run_episode`'s arrays (C-contiguous float64
+    views of MuJoCo's state, the episode table and workspaces of :func:`vicdmp._kernels.pack_episode`,
+    int64 flags; tests/test_workflow.py checks that :func:`compile_kernels` then compiles none of
+    them again). Writes ``stamp`` (JSON: the part, its kernels, numba's cache folder, CPU s).
+    """
+    if part not in PARTS:
+        raise ValueError(f"compile_part: expected one of {sorted(PARTS)}, got {part!r}")
+    t0 = time.process_time()
+    import numba
+
+    from vicdmp import _kernels as K
+
+    for name in PARTS[part]:
+        for args in _example_arguments(K, name):
+            getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
+    info = {"part": part, "kernels": list(PARTS[part]), "numba": numba.__version__,
+            "cache_dir": numba.config.CACHE_DIR or "(next to the sources)", "cpu_s": round(time.process_time() - t0, 3)}
+    with atomic_path(stamp) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(info, fh, indent=1)
+    return info
+
+
+def _example_arguments(K, name: str) -> list[tuple]:
+    """Arguments of the types a rollout calls kernel ``name`` with (one tuple per specialisation)."""
+    v7, v3, v9 = np.zeros(7), np.zeros(3), np.zeros(9)
+    tab, ws, iws = np.full((2, K.N_COLS), np.nan), np.zeros(K.N_WS), np.zeros(K.N_IWS, dtype=np.int64)
+    dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
+    p, R, J, nle = np.zeros(3), np.zeros((3, 3)), np.zeros((6, 7)), np.zeros(7)
+    lib = np.zeros(4, dtype=np.int64)
+    q = np.zeros(4)
+    mats = np.zeros((3, 3))
+    return {
+        "step": [(0, p, R, J, nle, minv, v7, v7, v7, v3, v9, tab, ws, iws)],
+        "arm_terms": [(v7, v7, dyn, p, R, J, nle)],
+        "arm_mass_matrix_inverse": [(v7, dyn, minv)],
+        "friction": [(v7, np.zeros((3, 7)), v7)],
+        # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)
+        "bottle_contacts": [(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), lib, v3),
+                            (lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], lib, v3)],
+        "quat_dmp_integrate": [(q, q, v3, mats, np.zeros(2), 25.0, 5.0, 1.0, 1e-12, np.zeros((3, 4)), mats, mats)],
+    }[name]
