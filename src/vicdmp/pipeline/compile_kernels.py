@@ -31,7 +31,7 @@ __all__ = ["compile_kernels", "compile_part", "PARTS"]
 #: The kernels each ``compile_kernels_part`` job compiles (with their callees), by part name.
 PARTS = {
     "step": ("step",),
-    "model": ("arm_terms", "arm_mass_matrix_inverse", "friction", "bottle_contacts", "quat_dmp_integrate"),
+    "model": ("arm_terms", "arm_mass_matrix_inverse", "friction", "bottle_contacts"),
 }
 
 
@@ -39,14 +39,15 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
     """Compile (or load) every kernel a rollout calls; write ``stamp`` (JSON: numba's cache folder, CPU s).
 
     A 20-step episode of the first bottle compiles the loop, the control step, the friction,
-    the contact forces (both contact layouts) and the rotation read-back; a 3-row quaternion
-    DMP integration compiles :func:`vicdmp._kernels.quat_dmp_integrate`. What :func:`compile_part`
-    already compiled into the cache is loaded, not compiled again.
+    the contact forces (both contact layouts) and the rotation read-back. What :func:`compile_part`
+    already compiled into the cache is loaded, not compiled again. The quaternion DMP's kernel
+    (:func:`vicdmp._kernels.quat_dmp_integrate`) is not compiled here: the ``dmp`` rule, which every
+    rollout job waits for too, compiles it into the same cache (compiling it here as well, at the
+    same time, doubled 0.8 s of the run's serial head).
     """
     t0 = time.process_time()
     import numba
 
-    from vicdmp import _kernels
     from vicdmp.config import controller
     from vicdmp.sim.kinematics import PandaKinematics
     from vicdmp.sim.rollout import run_episode
@@ -61,9 +62,6 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
     ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
            "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
     run_episode(model, kin, ref, controller(config), q)
-    unit = np.array([1.0, 0.0, 0.0, 0.0])
-    _kernels.quat_dmp_integrate(unit, unit.copy(), np.zeros(3), np.zeros((3, 3)), np.full(2, 1e-3),
-                                25.0, 5.0, 1.0, 1e-12, np.empty((3, 4)), np.empty((3, 3)), np.empty((3, 3)))
     info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
             "cpu_s": round(time.process_time() - t0, 3)}
     with atomic_path(stamp) as tmp:
@@ -105,8 +103,6 @@ def _example_arguments(K, name: str) -> list[tuple]:
     dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
     p, R, J, nle = np.zeros(3), np.zeros((3, 3)), np.zeros((6, 7)), np.zeros(7)
     lib = np.zeros(4, dtype=np.int64)
-    q = np.zeros(4)
-    mats = np.zeros((3, 3))
     return {
         "step": [(0, p, R, J, nle, minv, v7, v7, v7, v3, v9, tab, ws, iws)],
         "arm_terms": [(v7, v7, dyn, p, R, J, nle)],
@@ -115,5 +111,4 @@ def _example_arguments(K, name: str) -> list[tuple]:
         # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)
         "bottle_contacts": [(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), lib, v3),
                             (lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], lib, v3)],
-        "quat_dmp_integrate": [(q, q, v3, mats, np.zeros(2), 25.0, 5.0, 1.0, 1e-12, np.zeros((3, 4)), mats, mats)],
     }[name]

@@ -1,0 +1,141 @@
+"""CPU of the workflow's serial head (the jobs before the first rollout) and what it makes on an idle machine.
+
+    python benchmarks/serial_head.py [--cores 2] [--repeats 1]
+
+On a shared machine the head's wall time (``benchmarks/workflow_time.py``'s ``serial``
+line) follows the other load; this script measures what does not: the CPU time of
+each head job, run one after the other as fresh processes the way the rules run
+them (interpreter start, imports, work), each kernel compilation into its own empty
+numba cache:
+
+- the learning chain: ingest, align, logmap, gmr, stiffness, dmp (the package
+  functions the rule scripts call, on the project's demonstrations);
+- the kernels compiled in one job (``compile_kernels`` into an empty cache, the old rule);
+- the kernels compiled in two parts side by side, then the loop
+  (``compile_kernels_part`` step and model, then ``compile_kernels``, the rules now).
+
+Then, for each way of compiling, the head's time on ``--cores`` otherwise idle cores:
+the longest chain of dependent jobs, the head's CPU / cores (both lower bounds), and
+the makespan of a list schedule of the DAG (a free core takes the ready job with the
+longest chain of CPU still behind it; no scheduling overhead). ``--repeats`` takes
+each job's minimum. Measures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+_LEARN = {
+    "ingest": "from vicdmp.pipeline.ingest import run; run(cfg['demos']['dir'], f'{d}/demos.parquet', dict(cfg['demos']))",
+    "align": "from vicdmp.pipeline.align import run; run(f'{d}/demos.parquet', f'{d}/aligned.parquet', dict(cfg['align']))",
+    "logmap": "from vicdmp.pipeline.logmap import run; run(f'{d}/aligned.parquet', f'{d}/tangent.parquet', dict(cfg['logmap']))",
+    "gmr": "from vicdmp.pipeline.gmr import run; run(f'{d}/tangent.parquet', f'{d}/gmr.npz', dict(cfg['gmr']), seed=cfg['seed'])",
+    "stiffness": "from vicdmp.pipeline.stiffness import run; run(f'{d}/gmr.npz', f'{d}/stiffness.parquet', dict(cfg['stiffness']))",
+    "dmp": "from vicdmp.pipeline.dmp import run, UPSTREAM_KEYS as U; run(f'{d}/gmr.npz', f'{d}/stiffness.parquet', "
+           "f'{d}/skill.npz', dict(cfg['dmp']), upstream={s: {k: cfg[s][k] for k in ks} for s, ks in U.items()})",
+}
+_KERNELS = {
+    "compile_kernels": "from vicdmp.pipeline.compile_kernels import compile_kernels; "
+                       "compile_kernels({k: cfg[k] for k in ('robot', 'controller', 'scene')}, f'{d}/compiled.json')",
+    "part_step": "from vicdmp.pipeline.compile_kernels import compile_part; compile_part('step', f'{d}/part_step.json')",
+    "part_model": "from vicdmp.pipeline.compile_kernels import compile_part; compile_part('model', f'{d}/part_model.json')",
+}
+_PRE = "import yaml; cfg = yaml.safe_load(open({cfg!r})); d = {d!r}\n"
+
+
+def _cpu_of(code: str, env: dict) -> tuple[float, float]:
+    """(CPU s, wall s) of ``python -c code`` in a fresh process."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{code}\nfailed:\n{proc.stderr[-3000:]}")
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), wall
+
+
+def list_schedule(cpu: dict[str, float], deps: dict[str, list[str]], cores: int) -> float:
+    """Makespan of ``cpu``'s jobs on ``cores`` cores: a free core takes the ready job with the longest
+    remaining chain (its CPU plus its longest chain of dependants)."""
+    after = {j: [k for k in cpu if j in deps.get(k, [])] for j in cpu}
+    chain: dict[str, float] = {}
+
+    def tail(j):
+        if j not in chain:
+            chain[j] = cpu[j] + max((tail(k) for k in after[j]), default=0.0)
+        return chain[j]
+
+    done: dict[str, float] = {}
+    running: list[tuple[float, str]] = []
+    free, now = cores, 0.0
+    while len(done) < len(cpu):
+        ready = [j for j in cpu if j not in done and j not in {r for _, r in running}
+                 and all(p in done and done[p] <= now for p in deps.get(j, []))]
+        for j in sorted(ready, key=tail, reverse=True)[:free]:
+            running.append((now + cpu[j], j))
+            free -= 1
+        running.sort()
+        end, j = running.pop(0)
+        now, done[j], free = end, end, free + 1
+    return now
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=1)
+    args = ap.parse_args(argv)
+    cfg = yaml.safe_load((REPO / "config.yaml").read_text())
+    cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
+    cpu: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="vicdmp-head-") as tmp:
+        (Path(tmp) / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        base = {**os.environ, "PYTHONPATH": str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        for rep in range(args.repeats):
+            d = Path(tmp) / f"r{rep}"
+            for sub in ("learn", "mono", "split"):
+                (d / sub).mkdir(parents=True)
+            jobs = [(k, c, "learn") for k, c in _LEARN.items()] + [("compile_kernels", _KERNELS["compile_kernels"], "mono")]
+            jobs += [(k, _KERNELS[k], "split") for k in ("part_step", "part_model")]
+            jobs += [("compile_kernels (on the parts)", _KERNELS["compile_kernels"], "split")]
+            for name, code, sub in jobs:
+                env = {**base, "NUMBA_CACHE_DIR": str(d / sub / "numba_cache")}
+                c, w = _cpu_of(_PRE.format(cfg=str(Path(tmp) / "config.yaml"), d=str(d / sub)) + code, env)
+                cpu[name] = min(cpu.get(name, float("inf")), c)
+                print(f"  {name:32s} {c:6.2f} s CPU  {w:6.2f} s wall", flush=True)
+    learn = list(_LEARN)
+    chain = {k: [learn[i - 1]] for i, k in enumerate(learn) if i}
+    learn_cpu = sum(cpu[k] for k in learn)
+    print(f"\nlearning chain {learn_cpu:.2f} s CPU ({', '.join(f'{k} {cpu[k]:.2f}' for k in learn)})")
+    ways = {
+        "one compile job (before)": ({"compile_kernels": cpu["compile_kernels"]}, {}),
+        "two parts, then the loop (now)": ({"part_step": cpu["part_step"], "part_model": cpu["part_model"],
+                                           "loop": cpu["compile_kernels (on the parts)"]},
+                                          {"loop": ["part_step", "part_model"]}),
+    }
+    print(f"{'kernels':34s} {'CPU s':>7s} {'chain s':>8s} {'head CPU/cores':>15s} {'list schedule':>14s}  "
+          f"(head on {args.cores} idle cores, s)")
+    for label, (kc, kd) in ways.items():
+        jobs_cpu = {**{k: cpu[k] for k in learn}, **kc}
+        deps = {**chain, **kd}
+        kchain = max(kc.values()) if not kd else max(kc[p] for p in kd["loop"]) + kc["loop"]
+        print(f"{label:34s} {sum(kc.values()):7.2f} {max(learn_cpu, kchain):8.2f} "
+              f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, deps, args.cores):14.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
