@@ -63,6 +63,9 @@ def bare_step_cost(cfg: dict, setting: dict, n: int = 3000) -> tuple[float, floa
     scene["cup"].update(setting)
     model = build_model(cfg["robot"], scene, scene["bottles"]["plastic"])
     data = mujoco.MjData(model)
+    from vicdmp._kernels import engine_timers_off
+
+    engine_timers_off()  # as in the rollout's loop
     kin = PandaKinematics.from_config(cfg["robot"], scene["gravity"])
     q = kin.ik(cfg["generate"]["start_position"], cfg["generate"]["start_quat"], np.asarray(cfg["robot"]["q_home"], float))
     set_arm_state(model, data, q)

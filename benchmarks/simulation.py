@@ -60,7 +60,10 @@ def _bare_replay_times(model, q_init: np.ndarray, tau: np.ndarray) -> tuple[floa
     from vicdmp.sim.rollout import set_arm_state
     from vicdmp.sim.scene import arm_indices
 
+    from vicdmp._kernels import engine_timers_off
+
     data = mujoco.MjData(model)
+    engine_timers_off()  # as in the rollout's loop (MuJoCo's profiling timers read the clock ~20 times a step)
     set_arm_state(model, data, q_init)
     _, _, aa = arm_indices(model)
     ctrl, step = data.ctrl, mujoco.mj_step

@@ -17,7 +17,10 @@ Variants that keep the physics (the same contacts in the same order):
   as in every rollout's loop);
 - ``excludes as bitmasks``: the SRDF's body excludes turned into contype / conaffinity bits
   (one bit per (body, mask) class), so excluded pairs leave the broadphase at its bitmask test
-  instead of at the exclusion search.
+  instead of at the exclusion search;
+- ``midphase off``: ``mjDSBL_MIDPHASE``, every geom pair of two multi-geom bodies tested directly
+  instead of through their bounding-volume trees (MuJoCo sorts the midphase's contacts into the
+  order of the direct test, so the contacts are the same).
 
 Attribution only (all with the timers on) (they drop geoms from collision, so they change the physics when those
 geoms touch something): the cups', the world body's (table and robot base), the fingers',
@@ -106,6 +109,9 @@ def main(argv=None) -> int:
     variants = {"as built": m0, "timers off": m0}
     if ok:
         variants["excludes as bitmasks"] = bits
+    nomid = build()
+    nomid.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    variants["midphase off"] = nomid
     variants |= {
         "(cups off)": _off(build(), ids["cup_geoms"]),
         "(world off)": _off(build(), np.flatnonzero(m0.geom_bodyid == 0)),

@@ -177,6 +177,7 @@ def time_bare_steps(model: mujoco.MjModel, n: int = 5000, q=None) -> float:
     is a fair measure of the scene's stepping cost.
     """
     data = mujoco.MjData(model)
+    kernels.engine_timers_off()  # as in run_episode's loop
     if q is not None:
         set_arm_state(model, data, q)
     mujoco.mj_step(model, data)
