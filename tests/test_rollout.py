@@ -495,7 +495,8 @@ def test_mujocos_timers_off_change_no_bit_of_a_contact_episode(kin, q_start):
     model = build_model(ROBOT, scene, PLASTIC)
     runs = {}
     for timers in (True, False):
-        data = mujoco.MjData(model)  # (re)installs the bindings' timer
+        data = mujoco.MjData(model)  # the bindings install their timer with the first MjData of a process
+        kernels.engine_timers_restore()  # (an episode before this test switched it off)
         assert kernels._mjcb_time().value
         if not timers:
             assert kernels.engine_timers_off() and not kernels._mjcb_time().value
@@ -514,6 +515,6 @@ def test_mujocos_timers_off_change_no_bit_of_a_contact_episode(kin, q_start):
         np.testing.assert_array_equal(v, runs[False][k], err_msg=k)
     kernels.engine_timers_restore()
     assert kernels._mjcb_time().value
-    model = build_model(ROBOT, SCENE, PLASTIC)
+    model = build_model(ROBOT, SCENE, PLASTIC)  # (builds an MjData too)
     run_episode(model, kin, hold(50), CTRL, q_start)
     assert not kernels._mjcb_time().value  # off for the episode's loop

@@ -1079,11 +1079,12 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
 def engine_timers_off() -> bool:
     """Switch MuJoCo's profiling timers off (``mjcb_time`` = NULL); True where they were on.
 
-    The bindings install a wall-clock timer whenever an ``MjData`` is made (if none is set),
-    and ``mj_step`` then reads the clock ~20 times per step to fill ``mjData.timer``: ~0.7 µs of
-    a ~8 µs step of the pouring scene (benchmarks/step_cost.py). The timers feed nothing back,
-    so the physics is the same bit for bit (tests/test_rollout.py). They stay off until the next
-    ``MjData`` is made (which installs the bindings' timer again) or :func:`engine_timers_restore`.
+    The bindings install a wall-clock timer with the first ``MjData`` of a process (some versions
+    with every ``MjData`` made while none is set), and ``mj_step`` then reads the clock ~20 times
+    per step to fill ``mjData.timer``: ~0.6 µs of a ~8 µs step of the pouring scene
+    (benchmarks/step_cost.py). The timers feed nothing back, so the physics is the same bit for
+    bit (tests/test_rollout.py). They stay off for the process (:func:`engine_timers_restore` puts
+    them back); ``run_episode`` calls this before every episode's loop.
     ``mujoco.set_mjcb_time(None)`` cannot do it: it leaves the bindings' own timer in place.
     """
     ptr = _mjcb_time()
