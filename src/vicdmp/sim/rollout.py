@@ -177,6 +177,7 @@ def time_bare_steps(model: mujoco.MjModel, n: int = 5000, q=None) -> float:
     is a fair measure of the scene's stepping cost.
     """
     data = mujoco.MjData(model)
+    kernels.engine_timers_off()  # as in run_episode's loop
     if q is not None:
         set_arm_state(model, data, q)
     mujoco.mj_step(model, data)
@@ -416,6 +417,7 @@ def run_episode(
     lib, sizes = _native_stepper(model, data)
     if lib is not None:
         kernels.load_bottle_contacts(lib, model.ngeom)
+        kernels.engine_timers_off()  # no clock reads in mj_step: ~9 % of its time, the same physics
     else:
         bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
     native = lib is not None and callback is None and bar is None
