@@ -220,7 +220,8 @@ def detect_motion(
     Raises
     ------
     InputError
-        If the demonstration does not move at all.
+        If the demonstration does not move at all, moves for a single sample
+        only, or is too short for the filters (``smoothing + median_window``).
     """
     info = _detect(t, P, Q, threshold, smoothing, median_window, max_gap, min_speed, min_angular_speed)
     return info["t0"], info["t1"]
