@@ -48,9 +48,8 @@ def snakemake(wd: Path, cores: int, *args: str) -> float:
 
 _WARM = r"""
 import sys
-from vicdmp.config import load
 from vicdmp.pipeline.compile_kernels import compile_kernels
-print(compile_kernels(load(sys.argv[1]), sys.argv[2])["cpu_s"])
+print(compile_kernels(sys.argv[2])["cpu_s"])
 """
 
 

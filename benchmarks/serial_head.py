@@ -10,11 +10,12 @@ numba cache:
 
 - the learning chain: ingest, align, logmap, gmr, stiffness, dmp (the package
   functions the rule scripts call, on the project's demonstrations);
-- the kernels compiled in one job (``compile_kernels`` into an empty cache, the old rule);
-- the kernels compiled in two parts side by side, then the loop
-  (``compile_kernels_part`` step and model, then ``compile_kernels``, the rules now).
+- the kernels as ``compile_kernels`` compiled them before: through a 20-step episode of the
+  scene (MuJoCo, pinocchio, pandas imported, the model built), the quaternion DMP's kernel too;
+- the kernels as ``compile_kernels`` compiles them now: by argument types alone, the DMP's
+  kernel left to the ``dmp`` rule.
 
-Then, for each way of compiling, the head's time on ``--cores`` otherwise idle cores:
+Then, for each, the head's time on ``--cores`` otherwise idle cores:
 the longest chain of dependent jobs, the head's CPU / cores (both lower bounds), and
 the makespan of a list schedule of the DAG (a free core takes the ready job with the
 longest chain of CPU still behind it; no scheduling overhead). ``--repeats`` takes
@@ -46,10 +47,21 @@ _LEARN = {
            "f'{d}/skill.npz', dict(cfg['dmp']), upstream={s: {k: cfg[s][k] for k in ks} for s, ks in U.items()})",
 }
 _KERNELS = {
-    "compile_kernels": "from vicdmp.pipeline.compile_kernels import compile_kernels; "
-                       "compile_kernels({k: cfg[k] for k in ('robot', 'controller', 'scene')}, f'{d}/compiled.json')",
-    "part_step": "from vicdmp.pipeline.compile_kernels import compile_part; compile_part('step', f'{d}/part_step.json')",
-    "part_model": "from vicdmp.pipeline.compile_kernels import compile_part; compile_part('model', f'{d}/part_model.json')",
+    "compile_kernels (before)": (
+        "import numpy as np; from vicdmp import _kernels; from vicdmp.config import controller, load\n"
+        "from vicdmp.sim.kinematics import PandaKinematics; from vicdmp.sim.rollout import run_episode\n"
+        "from vicdmp.sim.scene import build_model\n"
+        "robot, scene = cfg['robot'], cfg['scene']\n"
+        "model = build_model(robot, scene, next(iter(scene['bottles'].values())))\n"
+        "kin = PandaKinematics.from_config(robot, scene['gravity']); q = np.asarray(robot['q_home'], float)\n"
+        "p, quat = kin.fk(q); n = 20\n"
+        "ref = {'t': np.arange(n) * float(robot['timestep']), 'P': np.tile(p, (n, 1)), 'V': np.zeros((n, 3)),\n"
+        "       'Q': np.tile(quat, (n, 1)), 'Omega': np.zeros((n, 3)), 'K': np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}\n"
+        "run_episode(model, kin, ref, controller(load({cfg_path!r})), q)\n"
+        "unit = np.array([1.0, 0.0, 0.0, 0.0])\n"
+        "_kernels.quat_dmp_integrate(unit, unit.copy(), np.zeros(3), np.zeros((3, 3)), np.full(2, 1e-3), 25.0, 5.0,\n"
+        "                            1.0, 1e-12, np.empty((3, 4)), np.empty((3, 3)), np.empty((3, 3)))\n"),
+    "compile_kernels (now)": "from vicdmp.pipeline.compile_kernels import compile_kernels; compile_kernels(f'{d}/compiled.json')",
 }
 _PRE = "import yaml; cfg = yaml.safe_load(open({cfg!r})); d = {d!r}\n"
 
@@ -106,11 +118,11 @@ def main(argv=None) -> int:
                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
         for rep in range(args.repeats):
             d = Path(tmp) / f"r{rep}"
-            for sub in ("learn", "mono", "split"):
+            for sub in ("learn", "before", "now"):
                 (d / sub).mkdir(parents=True)
-            jobs = [(k, c, "learn") for k, c in _LEARN.items()] + [("compile_kernels", _KERNELS["compile_kernels"], "mono")]
-            jobs += [(k, _KERNELS[k], "split") for k in ("part_step", "part_model")]
-            jobs += [("compile_kernels (on the parts)", _KERNELS["compile_kernels"], "split")]
+            jobs = [(k, c, "learn") for k, c in _LEARN.items()]
+            jobs += [(k, c.replace("{cfg_path!r}", repr(str(Path(tmp) / "config.yaml"))), k.split("(")[1][:-1])
+                     for k, c in _KERNELS.items()]
             for name, code, sub in jobs:
                 env = {**base, "NUMBA_CACHE_DIR": str(d / sub / "numba_cache")}
                 c, w = _cpu_of(_PRE.format(cfg=str(Path(tmp) / "config.yaml"), d=str(d / sub)) + code, env)
@@ -120,20 +132,12 @@ def main(argv=None) -> int:
     chain = {k: [learn[i - 1]] for i, k in enumerate(learn) if i}
     learn_cpu = sum(cpu[k] for k in learn)
     print(f"\nlearning chain {learn_cpu:.2f} s CPU ({', '.join(f'{k} {cpu[k]:.2f}' for k in learn)})")
-    ways = {
-        "one compile job (before)": ({"compile_kernels": cpu["compile_kernels"]}, {}),
-        "two parts, then the loop (now)": ({"part_step": cpu["part_step"], "part_model": cpu["part_model"],
-                                           "loop": cpu["compile_kernels (on the parts)"]},
-                                          {"loop": ["part_step", "part_model"]}),
-    }
-    print(f"{'kernels':34s} {'CPU s':>7s} {'chain s':>8s} {'head CPU/cores':>15s} {'list schedule':>14s}  "
+    print(f"{'kernels':26s} {'CPU s':>7s} {'chain s':>8s} {'head CPU/cores':>15s} {'list schedule':>14s}  "
           f"(head on {args.cores} idle cores, s)")
-    for label, (kc, kd) in ways.items():
-        jobs_cpu = {**{k: cpu[k] for k in learn}, **kc}
-        deps = {**chain, **kd}
-        kchain = max(kc.values()) if not kd else max(kc[p] for p in kd["loop"]) + kc["loop"]
-        print(f"{label:34s} {sum(kc.values()):7.2f} {max(learn_cpu, kchain):8.2f} "
-              f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, deps, args.cores):14.2f}")
+    for label in _KERNELS:
+        jobs_cpu = {**{k: cpu[k] for k in learn}, "kernels": cpu[label]}
+        print(f"{label:26s} {cpu[label]:7.2f} {max(learn_cpu, cpu[label]):8.2f} "
+              f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, chain, args.cores):14.2f}")
     return 0
 
 

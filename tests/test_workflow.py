@@ -344,9 +344,6 @@ def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path:
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     jobs = planned_jobs(tmp_path)
     assert jobs.get("compile_kernels") == 1 and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
-    from vicdmp.pipeline.compile_kernels import PARTS
-
-    assert jobs.get("compile_kernels_part") == len(PARTS) == 2, jobs  # the two shares side by side, then the loop
     assert str(REPO / "src" / "vicdmp" / "_kernels.py") in _code_of()("compile_kernels")
     stamp = workdir / yaml.safe_load((workdir / "config.yaml").read_text())["paths"]["interim"] / "numba_cache"
     expected = os.environ.get("NUMBA_CACHE_DIR") or str(stamp.resolve())  # the workflow's folder unless set
@@ -356,32 +353,47 @@ def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path:
 _COMPILED_BY = r"""
 import json, sys
 from numba.core import event
-from vicdmp.config import load
-from vicdmp.pipeline.compile_kernels import compile_kernels, compile_part
 with event.install_recorder("numba:compile") as rec:
-    if sys.argv[1] == "parts":
-        compile_part("step", sys.argv[2] + "/step.json")
-        compile_part("model", sys.argv[2] + "/model.json")
-    else:
-        compile_kernels(load(sys.argv[3]), sys.argv[2] + "/compiled.json")
+    if sys.argv[1] == "kernels":
+        from vicdmp.pipeline.compile_kernels import compile_kernels
+        compile_kernels(sys.argv[2] + "/compiled.json")
+        heavy = sorted(m for m in ("mujoco", "pinocchio", "pandas") if m in sys.modules)
+    else:  # a short episode of the config's scene, as a rollout job runs it
+        import numpy as np
+        from vicdmp.config import controller, load
+        from vicdmp.sim.kinematics import PandaKinematics
+        from vicdmp.sim.rollout import run_episode
+        from vicdmp.sim.scene import build_model
+        cfg = load(sys.argv[3])
+        robot, scene = cfg["robot"], cfg["scene"]
+        model = build_model(robot, scene, scene["bottles"]["plastic"])
+        kin = PandaKinematics.from_config(robot, scene["gravity"])
+        q = np.asarray(robot["q_home"], float)
+        p, quat = kin.fk(q)
+        n = 20
+        ref = {"t": np.arange(n) * robot["timestep"], "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
+               "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
+        run_episode(model, kin, ref, controller(cfg), q)
+        heavy = []
 names = {getattr(e.data["dispatcher"], "py_func", None) for _, e in rec.buffer if e.is_start}
-print(json.dumps(sorted(f.__module__ + "." + f.__name__ for f in names if f is not None)))
+print(json.dumps([sorted(f.__module__ + "." + f.__name__ for f in names if f is not None), heavy]))
 """
 
 
 @pytest.mark.slow
-def test_kernel_parts_leave_only_the_loop_to_compile(tmp_path: Path):
-    """The parts compiled into an empty cache: compile_kernels (another process) then compiles the loop and
-    the rotation read-back only, loading every kernel of the parts, with their argument types, from the cache."""
+def test_compiled_kernels_leave_an_episode_nothing_to_compile(tmp_path: Path):
+    """compile_kernels into an empty cache, by argument types alone (no scene, no MuJoCo, pinocchio or pandas):
+    an episode afterwards (another process, the config's scene) loads every kernel it calls and compiles none."""
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
 
     def compiled(what):
         out = subprocess.run([sys.executable, "-c", _COMPILED_BY, what, str(tmp_path), str(REPO / "config.yaml")],
                              capture_output=True, text=True, env=env, check=True)
-        return {n.rsplit(".", 1)[1] for n in json.loads(out.stdout.splitlines()[-1]) if n.startswith("vicdmp.")}
+        names, heavy = json.loads(out.stdout.splitlines()[-1])
+        return {n.rsplit(".", 1)[1] for n in names if n.startswith("vicdmp.")}, heavy
 
-    from vicdmp.pipeline.compile_kernels import PARTS
+    from vicdmp.pipeline.compile_kernels import KERNELS
 
-    parts = compiled("parts")
-    assert {k for ks in PARTS.values() for k in ks} | {"_refresh", "_lu_solve", "_chain", "arm_mass_matrix"} <= parts
-    assert compiled("final") == {"control", "run", "quat_from_rows"}
+    kernels, heavy = compiled("kernels")
+    assert set(KERNELS) | {"step", "arm_terms", "arm_mass_matrix_inverse", "_refresh"} <= kernels and heavy == []
+    assert compiled("episode") == (set(), [])

@@ -1,6 +1,3 @@
-#: The shares of the numba kernels compiled side by side.
-from vicdmp.pipeline.compile_kernels import PARTS as KERNEL_PARTS
-
 # Simulated executions of the skill: one job per scenario runs all its trials
 # (the imports, the numba cache and the skill load are paid once per scenario;
 # every trial keeps its own log, outcome and, for the recorded trials, rerun
@@ -10,38 +7,12 @@ from vicdmp.pipeline.compile_kernels import PARTS as KERNEL_PARTS
 
 # The numba kernels compiled once into the shared cache (NUMBA_CACHE, common.smk) before any
 # rollout job, instead of by each of the first jobs at once; their source is the input, so
-# editing them recompiles. Its stamp is an input of every job that runs an episode. The two
-# parts (vicdmp.pipeline.compile_kernels.PARTS) compile at the same time on two cores, then
-# compile_kernels compiles the loop on top of them (loading them from the cache).
-rule compile_kernels_part:
-    input:
-        code=code_of("compile_kernels_part"),
-    output:
-        stamp=f"{NUMBA_CACHE}/part_{{part}}.json",
-    wildcard_constraints:
-        part="|".join(KERNEL_PARTS),
-    threads: 1
-    resources:
-        mem_mb=1500,
-        runtime=10,
-    conda:
-        "../envs/vicdmp.yaml"
-    log:
-        f"{LOGS}/compile_kernels_part/{{part}}.log",
-    benchmark:
-        f"{LOGS}/benchmarks/compile_kernels_part/{{part}}.tsv"
-    script:
-        "../scripts/compile_kernels_part.py"
-
-
+# editing them recompiles. Its stamp is an input of every job that runs an episode.
 rule compile_kernels:
     input:
         code=code_of("compile_kernels"),
-        parts=[f"{NUMBA_CACHE}/part_{p}.json" for p in KERNEL_PARTS],
     output:
         stamp=f"{NUMBA_CACHE}/compiled.json",
-    params:
-        cfg={k: config[k] for k in ("robot", "controller", "scene")},
     threads: 1
     resources:
         mem_mb=1500,

@@ -10,4 +10,4 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 from vicdmp.pipeline.compile_kernels import compile_kernels  # noqa: E402
 
-compile_kernels(snakemake.params.cfg, snakemake.output.stamp)
+compile_kernels(snakemake.output.stamp)

@@ -1,46 +1,41 @@
-"""Rules `compile_kernels_part` and `compile_kernels`: the numba kernels compiled once into the shared cache.
+"""Rule `compile_kernels`: compile the numba kernels once into the shared cache, before any rollout job.
 
-Every ``simulate`` (and ``sim_vs_real``) job takes the stamp of ``compile_kernels`` as an input, so
-the kernels are compiled before any rollout rather than by each of the first jobs at the same time
-(≈ 13 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow to a
-project-local folder, the same on every node of a cluster). The rules' inputs are the kernels'
-source, so editing them recompiles. With the cache already filled, they only load.
+Every ``simulate`` (and ``sim_vs_real``) job takes this rule's stamp as an input, so the
+kernels are compiled by one job rather than by each of the first jobs at the same time
+(≈ 10 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow
+to a project-local folder, the same on every node of a cluster). The rule's inputs are the
+kernels' source, so editing them recompiles. With the cache already filled, it only loads.
 
-The compilation is the critical path of the run's serial head, so it is split over two cores:
-two ``compile_kernels_part`` jobs (:data:`PARTS`) compile disjoint sets of kernels at the same time
-(:func:`compile_part`: the control step and its callees; the arm's model terms and the small
-kernels), then ``compile_kernels`` compiles the loop (``control``, ``run``), whose callees numba
-loads from the cache (each cached kernel keeps its LLVM bitcode for linking: the loop's code is
-the one a single process compiles).
+The job is the critical path of the run's serial head (the learning chain runs beside it on
+the other core), so it compiles and nothing else: each kernel for the argument types a rollout
+passes it (:func:`_example_arguments`), without building a scene, running an episode or
+importing MuJoCo, pinocchio or pandas (≈ 3 s CPU less than compiling through a short episode).
+Splitting it into jobs side by side does not pay on 2 cores: the learning chain already takes
+the second core, and numba's front end (typing, lowering: ≈ 85 % of the compile time) makes
+each extra process cost its imports and the loop's relinking (benchmarks/serial_head.py).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 
-from vicdmp.fileio import atomic_path
+__all__ = ["compile_kernels", "KERNELS"]
 
-__all__ = ["compile_kernels", "compile_part", "PARTS"]
-
-#: The kernels each ``compile_kernels_part`` job compiles (with their callees), by part name.
-PARTS = {
-    "step": ("step",),
-    "model": ("arm_terms", "arm_mass_matrix_inverse", "friction", "bottle_contacts"),
-}
+#: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
+#: compile with them.
+KERNELS = ("control", "run", "friction", "bottle_contacts", "quat_from_rows")
 
 
-def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict:
+def compile_kernels(stamp: str | os.PathLike) -> dict:
     """Compile (or load) every kernel a rollout calls; write ``stamp`` (JSON: numba's cache folder, CPU s).
 
-    A 20-step episode of the first bottle compiles the loop, the control step, the friction,
-    the contact forces (both contact layouts) and the rotation read-back. What :func:`compile_part`
-    already compiled into the cache is loaded, not compiled again. The quaternion DMP's kernel
+    :data:`KERNELS` for the argument types a rollout passes them (tests/test_workflow.py checks
+    that an episode afterwards compiles nothing). The quaternion DMP's kernel
     (:func:`vicdmp._kernels.quat_dmp_integrate`) is not compiled here: the ``dmp`` rule, which every
     rollout job waits for too, compiles it into the same cache (compiling it here as well, at the
     same time, doubled 0.8 s of the run's serial head).
@@ -48,66 +43,50 @@ def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict
     t0 = time.process_time()
     import numba
 
-    from vicdmp.config import controller
-    from vicdmp.sim.kinematics import PandaKinematics
-    from vicdmp.sim.rollout import run_episode
-    from vicdmp.sim.scene import build_model
-
-    robot, scene = config["robot"], config["scene"]
-    model = build_model(robot, scene, next(iter(scene["bottles"].values())))
-    kin = PandaKinematics.from_config(robot, scene["gravity"])
-    q = np.asarray(robot["q_home"], float)
-    p, quat = kin.fk(q)
-    n = 20
-    ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
-           "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
-    run_episode(model, kin, ref, controller(config), q)
-    info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
-            "cpu_s": round(time.process_time() - t0, 3)}
-    with atomic_path(stamp) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(info, fh, indent=1)
-    return info
-
-
-def compile_part(part: str, stamp: str | os.PathLike) -> dict:
-    """Compile (or load) the kernels of ``PARTS[part]`` for the argument types a rollout passes them.
-
-    The types are those of :func:`vicdmp.sim.rollout.run_episode`'s arrays (C-contiguous float64
-    views of MuJoCo's state, the episode table and workspaces of :func:`vicdmp._kernels.pack_episode`,
-    int64 flags; tests/test_workflow.py checks that :func:`compile_kernels` then compiles none of
-    them again). Writes ``stamp`` (JSON: the part, its kernels, numba's cache folder, CPU s).
-    """
-    if part not in PARTS:
-        raise ValueError(f"compile_part: expected one of {sorted(PARTS)}, got {part!r}")
-    t0 = time.process_time()
-    import numba
-
     from vicdmp import _kernels as K
 
-    for name in PARTS[part]:
+    for name in KERNELS:
         for args in _example_arguments(K, name):
             getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
-    info = {"part": part, "kernels": list(PARTS[part]), "numba": numba.__version__,
-            "cache_dir": numba.config.CACHE_DIR or "(next to the sources)", "cpu_s": round(time.process_time() - t0, 3)}
-    with atomic_path(stamp) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(info, fh, indent=1)
+    info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
+            "cpu_s": round(time.process_time() - t0, 3)}
+    _write_stamp(stamp, info)
     return info
+
+
+def _write_stamp(stamp: str | os.PathLike, info: dict) -> None:
+    """Write ``info`` as JSON to ``stamp`` through a temporary file renamed onto it (nothing half-written
+    is left behind; :func:`vicdmp.fileio.atomic_path`'s way, without importing pandas for it)."""
+    folder = os.path.dirname(os.path.abspath(stamp))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".stamp.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(info, fh, indent=1)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, stamp)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def _example_arguments(K, name: str) -> list[tuple]:
-    """Arguments of the types a rollout calls kernel ``name`` with (one tuple per specialisation)."""
+    """Arguments of the types :func:`vicdmp.sim.rollout.run_episode` calls kernel ``name`` with (one tuple
+    per specialisation): C-contiguous float64 views of MuJoCo's state, the episode table and workspaces of
+    :func:`vicdmp._kernels.pack_episode`, int64 flags."""
     v7, v3, v9 = np.zeros(7), np.zeros(3), np.zeros(9)
     tab, ws, iws = np.full((2, K.N_COLS), np.nan), np.zeros(K.N_WS), np.zeros(K.N_IWS, dtype=np.int64)
     dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
-    p, R, J, nle = np.zeros(3), np.zeros((3, 3)), np.zeros((6, 7)), np.zeros(7)
     lib = np.zeros(4, dtype=np.int64)
     return {
-        "step": [(0, p, R, J, nle, minv, v7, v7, v7, v3, v9, tab, ws, iws)],
-        "arm_terms": [(v7, v7, dyn, p, R, J, nle)],
-        "arm_mass_matrix_inverse": [(v7, dyn, minv)],
+        "control": [(0, v7, v7, v7, v3, v9, tab, ws, iws, dyn, minv)],
+        # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32)
+        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv)],
         "friction": [(v7, np.zeros((3, 7)), v7)],
+        "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
         # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)
         "bottle_contacts": [(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), lib, v3),
                             (lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], lib, v3)],
