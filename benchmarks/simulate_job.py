@@ -1,15 +1,26 @@
 """One simulate job's cost per rollout, everything included, beside its episodes' controlled loop.
 
     python benchmarks/simulate_job.py --skill data/interim/skill.npz [--trials 20] [--scenarios e2_left ...]
+        [--src SRC ...] [--overhead 2 12]
 
 Runs, for each scenario, what the workflow's `simulate` job runs (all trials in
-one fresh interpreter, the first trial recorded, BLAS/OpenMP pools of one
-thread as the rule sets them) and prints the process's CPU time per rollout
-(its share of the interpreter start-up, the imports, numba's cache load, the
-skill load, the scene builds, IK, references, logs, outcomes and the recording)
-beside the episodes' own controlled loop (``cpu_time_s`` of the outcomes) and
-their ratio (target 2×). CPU times, so that a shared machine's load changes
-them little. Writes reports/benchmarks/simulate_job.csv. Measures; asserts nothing.
+one fresh interpreter, the first trial recorded, every trial's metrics row
+written where the checkout's job writes them, BLAS/OpenMP pools of one thread
+as the rule sets them) and prints the process's CPU time per rollout (its share
+of the interpreter start-up, the imports, numba's cache load, the skill load,
+the scene builds, IK, references, logs, outcomes, metrics rows and the
+recording) beside the episodes' own controlled loop (``cpu_time_s`` of the
+outcomes) and their ratio (target 2×). CPU times, so that a shared machine's
+load changes them little.
+
+``--src`` measures several source trees (e.g. this checkout's ``src`` and
+another branch's) side by side, scenario by scenario in turn; each tree gets its
+own numba cache folder, warmed first. ``--overhead N1 N2`` also runs every job
+with N1 and N2 trials and splits the cost outside the loop into a part per job
+(interpreter, imports, numba's cache load, skill, kinematics) and a part per
+trial (reference, episode setup, log, outcome, metrics row): the slope and
+intercept of the CPU outside the loop against the number of trials. Writes
+reports/benchmarks/simulate_job.csv. Measures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -28,17 +39,29 @@ REPO = Path(__file__).resolve().parents[1]
 TARGET = 2.0
 
 _CHILD = r"""
-import json, sys, time
+import inspect, json, sys, time
 from vicdmp.config import load
 from vicdmp.pipeline.simulate import run_scenario
 skill, config, scenario, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
 cfg = load(config)
 cfg["experiments"]["trials"] = n
+rows = {"out_rows": f"{out}/metrics.json"} if "out_rows" in inspect.signature(run_scenario).parameters else {}
 outcomes = run_scenario(skill, cfg, scenario, [f"{out}/trial{t}.parquet" for t in range(n)],
-                        [f"{out}/trial{t}.json" for t in range(n)], {0: f"{out}/trial0.rrd"})
+                        [f"{out}/trial{t}.json" for t in range(n)], {0: f"{out}/trial0.rrd"}, **rows)
 print(json.dumps({"process_cpu_s": time.process_time(), "loop_cpu_s": sum(o["cpu_time_s"] for o in outcomes),
                   "loop_wall_s": sum(o["wall_time_s"] for o in outcomes)}))
 """
+
+
+def _job(src: Path, cache: Path, skill: Path, config: Path, scenario: str, n: int, tmp: Path) -> dict:
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+               NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(src))
+    out = Path(tempfile.mkdtemp(prefix=f"{scenario}-", dir=tmp))
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(skill), str(config), scenario, str(n), str(out)],
+                          capture_output=True, text=True, env=env, cwd=tmp)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{src} {scenario}: {proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,34 +70,56 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path, default=REPO / "config.yaml")
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--scenarios", nargs="+", default=["e1_trans550", "e2_left", "e3_left_payload"])
+    ap.add_argument("--src", nargs="+", type=Path, default=[REPO / "src"], help="source trees to measure side by side")
+    ap.add_argument("--overhead", nargs=2, type=int, default=None, metavar=("N1", "N2"),
+                    help="also split the cost outside the loop into per job and per trial (jobs of N1 and N2 trials)")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
     args = ap.parse_args(argv)
     if not args.skill.exists():
         print(f"--skill: no skill at {args.skill} (run `snakemake --cores 2 --until dmp` first)")
         return 2
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    src = str(REPO / "src")
-    env["PYTHONPATH"] = src + os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else src
+    srcs = [s.resolve() for s in args.src]
     rows = []
-    print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
-    print(f"{'scenario':<22} {'CPU/rollout s':>14} {'loop CPU s':>11} {'ratio':>7}   target {TARGET}×")
-    with tempfile.TemporaryDirectory(prefix="vicdmp-job-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="vicdmp-job-") as tmp_name:
+        tmp = Path(tmp_name)
+        caches = {s: tmp / f"numba{i}" for i, s in enumerate(srcs)}
+        for s in srcs:  # numba compiles each tree's kernels into its cache once, outside the measurement
+            _job(s, caches[s], args.skill.resolve(), args.config.resolve(), args.scenarios[0], 1, tmp)
+        counts = [args.trials] + (list(args.overhead) if args.overhead else [])
+        print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
         for sc in args.scenarios:
-            out = Path(tmp) / sc
-            out.mkdir()
-            proc = subprocess.run([sys.executable, "-c", _CHILD, str(args.skill), str(args.config), sc,
-                                   str(args.trials), str(out)], capture_output=True, text=True, env=env)
-            if proc.returncode != 0:
-                print(proc.stderr[-3000:])
-                return proc.returncode
-            r = json.loads(proc.stdout.strip().splitlines()[-1])
-            per, loop = r["process_cpu_s"] / args.trials, r["loop_cpu_s"] / args.trials
-            rows.append({"scenario": sc, "trials": args.trials, "cpu_per_rollout_s": per, "loop_cpu_per_rollout_s": loop,
-                         "loop_wall_per_rollout_s": r["loop_wall_s"] / args.trials, "ratio": per / loop,
-                         "target": TARGET})
-            print(f"{sc:<22} {per:>14.3f} {loop:>11.3f} {per / loop:>6.2f}×")
+            for n in counts:
+                for s in srcs:
+                    try:
+                        r = _job(s, caches[s], args.skill.resolve(), args.config.resolve(), sc, n, tmp)
+                    except RuntimeError as exc:
+                        print(exc)
+                        return 1
+                    rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
+                                 "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
+    df = pd.DataFrame(rows)
+    main_runs = df[df["trials"] == args.trials].copy()
+    main_runs["cpu_per_rollout_s"] = main_runs["process_cpu_s"] / main_runs["trials"]
+    main_runs["loop_cpu_per_rollout_s"] = main_runs["loop_cpu_s"] / main_runs["trials"]
+    main_runs["ratio"] = main_runs["cpu_per_rollout_s"] / main_runs["loop_cpu_per_rollout_s"]
+    main_runs["target"] = TARGET
+    print(f"{'src':<28} {'scenario':<20} {'CPU/rollout s':>14} {'loop CPU s':>11} {'ratio':>7}   target {TARGET}×")
+    for _, r in main_runs.iterrows():
+        print(f"{str(r['src'])[-28:]:<28} {r['scenario']:<20} {r['cpu_per_rollout_s']:>14.3f} "
+              f"{r['loop_cpu_per_rollout_s']:>11.3f} {r['ratio']:>6.2f}×")
+    if args.overhead:
+        n1, n2 = args.overhead
+        print(f"\ncost outside the loop (process CPU − loop CPU) from jobs of {n1} and {n2} trials:")
+        print(f"{'src':<28} {'scenario':<20} {'per job s':>10} {'per trial ms':>13}")
+        for (s, sc), g in df[df["trials"].isin([n1, n2])].groupby(["src", "scenario"], sort=False):
+            outside = {int(r["trials"]): r["process_cpu_s"] - r["loop_cpu_s"] for _, r in g.iterrows()}
+            per_trial = (outside[n2] - outside[n1]) / (n2 - n1)
+            per_job = outside[n1] - n1 * per_trial
+            main_runs.loc[(main_runs["src"] == s) & (main_runs["scenario"] == sc), ["per_job_s", "per_trial_s"]] = \
+                [per_job, per_trial]
+            print(f"{str(s)[-28:]:<28} {sc:<20} {per_job:>10.2f} {1e3 * per_trial:>13.1f}")
     args.out.mkdir(parents=True, exist_ok=True)
-    pd.DataFrame(rows).to_csv(args.out / "simulate_job.csv", index=False, float_format="%.4g")
+    main_runs.to_csv(args.out / "simulate_job.csv", index=False, float_format="%.4g")
     return 0
 
 
