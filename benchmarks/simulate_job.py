@@ -13,6 +13,7 @@ recording) beside the episodes' own controlled loop (``cpu_time_s`` of the
 outcomes) and their ratio (target 2×). CPU times, so that a shared machine's
 load changes them little.
 
+``--repeats`` runs every job that many times (in turn) and reports the medians.
 ``--src`` measures several source trees (e.g. this checkout's ``src`` and
 another branch's) side by side, scenario by scenario in turn; each tree gets its
 own numba cache folder, warmed first. ``--overhead N1 N2`` also runs every job
@@ -73,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--src", nargs="+", type=Path, default=[REPO / "src"], help="source trees to measure side by side")
     ap.add_argument("--overhead", nargs=2, type=int, default=None, metavar=("N1", "N2"),
                     help="also split the cost outside the loop into per job and per trial (jobs of N1 and N2 trials)")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of every job, in turn; the medians are reported")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
     args = ap.parse_args(argv)
     if not args.skill.exists():
@@ -85,19 +87,18 @@ def main(argv: list[str] | None = None) -> int:
         caches = {s: tmp / f"numba{i}" for i, s in enumerate(srcs)}
         for s in srcs:  # numba compiles each tree's kernels into its cache once, outside the measurement
             _job(s, caches[s], args.skill.resolve(), args.config.resolve(), args.scenarios[0], 1, tmp)
-        counts = [args.trials] + (list(args.overhead) if args.overhead else [])
+        counts = list(dict.fromkeys([args.trials] + (list(args.overhead) if args.overhead else [])))
         print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
-        for sc in args.scenarios:
-            for n in counts:
-                for s in srcs:
-                    try:
-                        r = _job(s, caches[s], args.skill.resolve(), args.config.resolve(), sc, n, tmp)
-                    except RuntimeError as exc:
-                        print(exc)
-                        return 1
-                    rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
-                                 "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
-    df = pd.DataFrame(rows)
+        for _, sc, n in ((k, sc, n) for k in range(args.repeats) for sc in args.scenarios for n in counts):
+            for s in srcs:
+                try:
+                    r = _job(s, caches[s], args.skill.resolve(), args.config.resolve(), sc, n, tmp)
+                except RuntimeError as exc:
+                    print(exc)
+                    return 1
+                rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
+                             "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
+    df = pd.DataFrame(rows).groupby(["src", "scenario", "trials"], sort=False).median().reset_index()
     main_runs = df[df["trials"] == args.trials].copy()
     main_runs["cpu_per_rollout_s"] = main_runs["process_cpu_s"] / main_runs["trials"]
     main_runs["loop_cpu_per_rollout_s"] = main_runs["loop_cpu_s"] / main_runs["trials"]
