@@ -13,8 +13,6 @@ rule compile_kernels:
         code=code_of("compile_kernels"),
     output:
         stamp=f"{NUMBA_CACHE}/compiled.json",
-    params:
-        cfg={k: config[k] for k in ("robot", "controller", "scene")},
     threads: 1
     resources:
         mem_mb=1500,

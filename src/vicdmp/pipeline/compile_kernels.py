@@ -2,57 +2,92 @@
 
 Every ``simulate`` (and ``sim_vs_real``) job takes this rule's stamp as an input, so the
 kernels are compiled by one job rather than by each of the first jobs at the same time
-(≈ 12 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow
+(≈ 10 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow
 to a project-local folder, the same on every node of a cluster). The rule's inputs are the
 kernels' source, so editing them recompiles. With the cache already filled, it only loads.
+
+The job is the critical path of the run's serial head (the learning chain runs beside it on
+the other core), so it compiles and nothing else: each kernel for the argument types a rollout
+passes it (:func:`_example_arguments`), without building a scene, running an episode or
+importing MuJoCo, pinocchio or pandas (≈ 3 s CPU less than compiling through a short episode).
+Splitting it into jobs side by side does not pay on 2 cores: the learning chain already takes
+the second core, and numba's front end (typing, lowering: ≈ 85 % of the compile time) makes
+each extra process cost its imports and the loop's relinking (benchmarks/serial_head.py).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import tempfile
 import time
-from collections.abc import Mapping
-from typing import Any
 
 import numpy as np
 
-from vicdmp.fileio import atomic_path
+__all__ = ["compile_kernels", "KERNELS"]
 
-__all__ = ["compile_kernels"]
+#: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
+#: compile with them.
+KERNELS = ("control", "run", "friction", "bottle_contacts", "quat_from_rows")
 
 
-def compile_kernels(config: Mapping[str, Any], stamp: str | os.PathLike) -> dict:
+def compile_kernels(stamp: str | os.PathLike) -> dict:
     """Compile (or load) every kernel a rollout calls; write ``stamp`` (JSON: numba's cache folder, CPU s).
 
-    A 20-step episode of the first bottle compiles the loop, the control step, the friction,
-    the contact forces (both contact layouts) and the rotation read-back; a 3-row quaternion
-    DMP integration compiles :func:`vicdmp._kernels.quat_dmp_integrate`.
+    :data:`KERNELS` for the argument types a rollout passes them (tests/test_workflow.py checks
+    that an episode afterwards compiles nothing). The quaternion DMP's kernel
+    (:func:`vicdmp._kernels.quat_dmp_integrate`) is not compiled here: the ``dmp`` rule, which every
+    rollout job waits for too, compiles it into the same cache (compiling it here as well, at the
+    same time, doubled 0.8 s of the run's serial head).
     """
     t0 = time.process_time()
     import numba
 
-    from vicdmp import _kernels
-    from vicdmp.config import controller
-    from vicdmp.sim.kinematics import PandaKinematics
-    from vicdmp.sim.rollout import run_episode
-    from vicdmp.sim.scene import build_model
+    from vicdmp import _kernels as K
 
-    robot, scene = config["robot"], config["scene"]
-    model = build_model(robot, scene, next(iter(scene["bottles"].values())))
-    kin = PandaKinematics.from_config(robot, scene["gravity"])
-    q = np.asarray(robot["q_home"], float)
-    p, quat = kin.fk(q)
-    n = 20
-    ref = {"t": np.arange(n) * float(robot["timestep"]), "P": np.tile(p, (n, 1)), "V": np.zeros((n, 3)),
-           "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
-    run_episode(model, kin, ref, controller(config), q)
-    unit = np.array([1.0, 0.0, 0.0, 0.0])
-    _kernels.quat_dmp_integrate(unit, unit.copy(), np.zeros(3), np.zeros((3, 3)), np.full(2, 1e-3),
-                                25.0, 5.0, 1.0, 1e-12, np.empty((3, 4)), np.empty((3, 3)), np.empty((3, 3)))
+    for name in KERNELS:
+        for args in _example_arguments(K, name):
+            getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
     info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
             "cpu_s": round(time.process_time() - t0, 3)}
-    with atomic_path(stamp) as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(info, fh, indent=1)
+    _write_stamp(stamp, info)
     return info
+
+
+def _write_stamp(stamp: str | os.PathLike, info: dict) -> None:
+    """Write ``info`` as JSON to ``stamp`` through a temporary file renamed onto it (nothing half-written
+    is left behind; :func:`vicdmp.fileio.atomic_path`'s way, without importing pandas for it)."""
+    folder = os.path.dirname(os.path.abspath(stamp))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".stamp.", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(info, fh, indent=1)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, stamp)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _example_arguments(K, name: str) -> list[tuple]:
+    """Arguments of the types :func:`vicdmp.sim.rollout.run_episode` calls kernel ``name`` with (one tuple
+    per specialisation): C-contiguous float64 views of MuJoCo's state, the episode table and workspaces of
+    :func:`vicdmp._kernels.pack_episode`, int64 flags."""
+    v7, v3, v9 = np.zeros(7), np.zeros(3), np.zeros(9)
+    tab, ws, iws = np.full((2, K.N_COLS), np.nan), np.zeros(K.N_WS), np.zeros(K.N_IWS, dtype=np.int64)
+    dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
+    lib = np.zeros(4, dtype=np.int64)
+    return {
+        "control": [(0, v7, v7, v7, v3, v9, tab, ws, iws, dyn, minv)],
+        # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32)
+        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv)],
+        "friction": [(v7, np.zeros((3, 7)), v7)],
+        "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
+        # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)
+        "bottle_contacts": [(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), lib, v3),
+                            (lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], lib, v3)],
+    }[name]
