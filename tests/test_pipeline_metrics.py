@@ -44,13 +44,13 @@ def _params(cfg: dict) -> dict:
             "scenario_sha256": {s: config_sha256(scenario_view(cfg, s)) for s in SCENARIOS}, "seed": cfg["seed"]}
 
 
-def _metrics(root: Path, skill: Path, out: Path, cfg: dict | None = None, workers: int = 1, rows: bool = False) -> None:
+def _metrics(root: Path, skill: Path, out: Path, cfg: dict | None = None, rows: bool = False) -> None:
     """The metrics rule's tables from the logs read back, or (``rows``) from the jobs' rows as the rule does."""
     logs = [root / s / "trial0.parquet" for s in SCENARIOS]
     outcomes = [root / s / "trial0.json" for s in SCENARIOS]
     metrics_run(logs, outcomes, out / "rollouts.parquet", out / "rollouts.csv", out / "summary.csv",
                 out / "damping.csv", _params(cfg or _config()), skill_path=skill, out_sensitivity=out / "sensitivity.csv",
-                workers=workers, rows_paths=[root / s / "metrics.json" for s in SCENARIOS] if rows else None)
+                rows_paths=[root / s / "metrics.json" for s in SCENARIOS] if rows else None)
 
 
 def _copy(rollouts: Path, tmp_path: Path) -> Path:
@@ -69,21 +69,11 @@ def test_valid_rollouts_give_the_tables(rollouts, skill_path, tmp_path):
         "damping.csv", "rollouts.csv", "rollouts.parquet", "sensitivity.csv", "summary.csv"]
 
 
-def test_parallel_workers_give_the_same_tables(rollouts, skill_path, tmp_path):
-    _metrics(rollouts, skill_path, tmp_path / "serial")
-    _metrics(rollouts, skill_path, tmp_path / "parallel", workers=2)
-    for name in ("rollouts.csv", "summary.csv", "damping.csv", "sensitivity.csv"):
-        assert (tmp_path / "serial" / name).read_bytes() == (tmp_path / "parallel" / name).read_bytes(), name
-    a, b = (read_table(tmp_path / d / "rollouts.parquet")[0] for d in ("serial", "parallel"))
-    pd.testing.assert_frame_equal(a, b, check_exact=True)
-
-
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_log_copied_over_another_scenarios_is_refused(rollouts, skill_path, tmp_path, workers):
+def test_a_log_copied_over_another_scenarios_is_refused(rollouts, skill_path, tmp_path):
     root = _copy(rollouts, tmp_path)
     shutil.copy(root / "e2_middle" / "trial0.parquet", root / "e2_left" / "trial0.parquet")
     with pytest.raises(InputError, match=r"e2_left/trial0\.parquet: scenario is 'e2_middle', expected 'e2_left'"):
-        _metrics(root, skill_path, tmp_path / "tables", workers=workers)
+        _metrics(root, skill_path, tmp_path / "tables")
     assert _nothing_written(tmp_path / "tables")
 
 

@@ -15,6 +15,5 @@ run(
     dict(snakemake.params.cfg),
     skill_path=snakemake.input.skill,
     out_sensitivity=snakemake.output.sensitivity,
-    workers=snakemake.threads,
     rows_paths=snakemake.input.rows,
 )

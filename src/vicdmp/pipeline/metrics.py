@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import re
 from collections.abc import Mapping, Sequence
@@ -68,27 +67,11 @@ def _rollout_row(lp, op, expected: Mapping[str, Any], params: Mapping) -> dict:
     return rollout_metrics(df, outcome, params["phases"], params["joint_damping"], params["joint_friction"])
 
 
-def _rows_chunk(args) -> list[dict]:
-    pairs, expected, params = args
-    return [_rollout_row(lp, op, expected, params) for lp, op in pairs]
-
-
-def rollout_rows(log_paths: Sequence, outcome_paths: Sequence, expected: Mapping[str, Any], params: Mapping,
-                 workers: int = 1) -> list[dict]:
-    """The metrics rows of every rollout, in order; with ``workers`` > 1 in that many forked processes.
-
-    Each row is computed by the same function from the same files whatever the number of
-    workers, so the table is the same; the first error (an :class:`InputError` naming the file)
-    is raised as in the serial loop.
-    """
-    pairs = list(zip(log_paths, outcome_paths))
-    workers = max(1, min(int(workers), len(pairs)))
-    if workers == 1 or "fork" not in multiprocessing.get_all_start_methods():
-        return _rows_chunk((pairs, expected, params))
-    size = -(-len(pairs) // (4 * workers))  # a few chunks per worker: even loads, little pickling
-    chunks = [(pairs[i:i + size], expected, params) for i in range(0, len(pairs), size)]
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
-        return [row for rows in pool.map(_rows_chunk, chunks) for row in rows]
+def rollout_rows(log_paths: Sequence, outcome_paths: Sequence, expected: Mapping[str, Any],
+                 params: Mapping) -> list[dict]:
+    """The metrics rows of every rollout computed from its log read back, in order (the reference the
+    simulate jobs' rows are tested against); the first error is an :class:`InputError` naming the file."""
+    return [_rollout_row(lp, op, expected, params) for lp, op in zip(log_paths, outcome_paths)]
 
 
 def rows_from_jobs(rows_paths: Sequence, outcome_paths: Sequence, expected: Mapping[str, Any]) -> list[dict]:
@@ -129,7 +112,6 @@ def run(
     params: Mapping,
     skill_path: str | os.PathLike | None = None,
     out_sensitivity: str | os.PathLike | None = None,
-    workers: int = 1,
     rows_paths: Sequence[str | os.PathLike] | None = None,
 ) -> None:
     """Read every rollout's log and outcome; write the metrics (Parquet, CSV), the summary and the
@@ -142,7 +124,6 @@ def run(
     ``success.sensitivity`` (lists of ``spill_tolerance`` and ``contact_force_max``) for
     ``out_sensitivity``, the success rate of every scenario under every pair of thresholds (CSV).
     With ``skill_path`` every log must come from that skill and last its full duration.
-    ``workers``: processes reading the rollouts (the rule's threads; :func:`rollout_rows`).
     ``rows_paths``: the simulate jobs' metrics rows (:func:`rows_from_jobs`), read instead of the logs
     (``log_paths`` is then not read; the same table).
     """
@@ -158,7 +139,7 @@ def run(
     if rows_paths is not None:
         rows = rows_from_jobs(rows_paths, outcome_paths, expected)
     else:
-        rows = rollout_rows(log_paths, outcome_paths, expected, params, workers)
+        rows = rollout_rows(log_paths, outcome_paths, expected, params)
     table = metrics_table(rows)
     summary = summary_table(table, seed=int(params["seed"]))
     write_table(table, out_parquet, {"phases": dict(phases), "rows": "one per rollout"})
