@@ -30,6 +30,7 @@ memory for each process (a warning says so).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import warnings
@@ -1061,15 +1062,8 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
     ``data._address`` are the bindings' C pointers.
     """
     import ctypes
-    import glob
-    import os
 
-    import mujoco
-
-    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
-    if not libs:
-        raise RuntimeError("vicdmp._kernels: libmujoco not found next to the mujoco bindings")
-    mj = ctypes.CDLL(libs[0])
+    mj = _libmujoco()
     lib = np.array([ctypes.cast(fn, ctypes.c_void_p).value for fn in (mj.mj_step, mj.mj_contactForce)]
                    + [model._address, data._address], dtype=np.int64)
     sizes = np.ctypeslib.as_array((ctypes.c_int32 * 5).from_address(data._address + _sizes_offset()))
@@ -1106,6 +1100,14 @@ _SAVED_TIMER: list = []
 
 def _mjcb_time():
     import ctypes
+
+    return ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_time")
+
+
+@functools.cache
+def _libmujoco():
+    """The libmujoco the ``mujoco`` bindings loaded (ctypes handle; found once a process)."""
+    import ctypes
     import glob
     import os
 
@@ -1114,7 +1116,7 @@ def _mjcb_time():
     libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*")))
     if not libs:
         raise RuntimeError("vicdmp._kernels: libmujoco not found next to the mujoco bindings")
-    return ctypes.c_void_p.in_dll(ctypes.CDLL(libs[0]), "mjcb_time")
+    return ctypes.CDLL(libs[0])
 
 
 @intrinsic
