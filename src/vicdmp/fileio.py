@@ -101,13 +101,10 @@ def write_table(
     """
     narrowed: list[str] = []
     if compact:  # column by column in numpy (pandas' astype and pyarrow's threaded conversion cost more)
-        columns = {}
-        for c in df.columns:
-            a = df[c].to_numpy()
-            if a.dtype == np.float64 and c not in keep_float64:
-                a = float32_bit_deltas(a.astype(np.float32))
-                narrowed.append(c)
-            columns[str(c)] = a
+        narrowed = _narrowed(df, keep_float64)
+        columns = {str(c): df[c].to_numpy() for c in df.columns}
+        for c in narrowed:
+            columns[c] = float32_bit_deltas(columns[c].astype(np.float32))
         table = pa.table(columns)
     else:
         table = pa.Table.from_pandas(df, preserve_index=False)
@@ -126,6 +123,11 @@ def write_table(
             pq.write_table(table, tmp)
 
 
+def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list[str]:
+    """The columns ``write_table(..., compact=True)`` stores as float32: every float64 one but ``keep_float64``."""
+    return [str(c) for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
+
+
 def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[str, ...] = ()) -> pd.DataFrame:
     """What :func:`read_table` returns for ``df`` written by ``write_table(df, ..., compact, keep_float64)``,
     without the file: with ``compact`` the float64 columns (except ``keep_float64``) rounded to float32
@@ -133,7 +135,7 @@ def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[st
     computes, in the job that wrote it (tests/test_fileio.py compares it with the file read back)."""
     if not compact:
         return df
-    narrowed = [c for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
+    narrowed = _narrowed(df, keep_float64)
     # one (n, k) block rounded at once, its columns contiguous (Fortran order): a fraction of per-column casts
     block = np.asfortranarray(df[narrowed].to_numpy()).astype(np.float32).astype(np.float64, order="F")
     columns = {str(c): df[c].to_numpy() for c in df.columns}
