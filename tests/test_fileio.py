@@ -16,7 +16,7 @@ import pytest
 
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table
+from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table, yaml_load
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,6 +54,19 @@ def test_missing_files_of_every_kind(tmp_path):
                          (read_yaml, "config.yaml")):
         with pytest.raises(InputError, match=rf"{name}: no such file"):
             reader(tmp_path / name)
+
+
+def test_yaml_load_gives_what_pyyamls_safe_load_gives():
+    """The configs and the schema parse to the same objects (types included) with libyaml's parser."""
+    import yaml
+
+    paths = [REPO / "config.yaml", *sorted((REPO / "workflow").rglob("*.yaml"))]
+    assert any(p.name == "config.schema.yaml" for p in paths)
+    for path in paths:
+        text = path.read_text(encoding="utf-8")
+        assert repr(yaml_load(text)) == repr(yaml.safe_load(text)), path
+    odd = "a: 1.0e-3\nb: [.inf, -.nan, 0o17, 0x1f, 1_000, ~, yes, 'x: y']\nc: 2026-04-13\nd: \"\\u00e9\"\n"
+    assert repr(yaml_load(odd)) == repr(yaml.safe_load(odd))
 
 
 def test_corrupt_json_and_tables_and_config(tmp_path):

@@ -29,10 +29,8 @@ import math
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
-import yaml
-
 from vicdmp.errors import InputError
-from vicdmp.fileio import read_yaml
+from vicdmp.fileio import read_yaml, yaml_load
 
 __all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios", "scenario",
            "Controller", "controller"]
@@ -49,7 +47,7 @@ def schema() -> dict:
     """The config schema as a mapping (read once)."""
     if not SCHEMA_PATH.is_file():
         raise InputError(f"{SCHEMA_PATH}: the config schema is missing (install vicdmp editable from the repository)")
-    return yaml.safe_load(SCHEMA_PATH.read_text(encoding="utf-8"))
+    return yaml_load(SCHEMA_PATH.read_text(encoding="utf-8"))
 
 
 def enum(name: str) -> tuple[str, ...]:
