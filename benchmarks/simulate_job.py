@@ -41,6 +41,9 @@ TARGET = 2.0
 
 _CHILD = r"""
 import inspect, json, sys, time
+import vicdmp.pipeline
+if hasattr(vicdmp.pipeline, "simulation_environment"):  # what the checkout's rule script sets before its imports
+    vicdmp.pipeline.simulation_environment(1)
 from vicdmp.config import load
 from vicdmp.pipeline.simulate import run_scenario
 skill, config, scenario, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]

@@ -203,6 +203,24 @@ def test_stored_frame_is_what_the_file_reads_back(tmp_path, compact):
         assert not np.array_equal(stored_frame(df, True, ("t",))["x"].to_numpy()[8:], df["x"].to_numpy()[8:])
 
 
+@pytest.mark.parametrize("compact", [True, False])
+def test_the_stored_frame_writes_the_file_of_the_frame(tmp_path, compact):
+    """A simulate job writes its log from the stored frame (rounded once, also the metrics row's input):
+    float32 values round-trip through float64 exactly, so the file's bytes are those of the log itself
+    (NaN, infinities, signed zeros, float32 subnormals and values that round up included)."""
+    from vicdmp.fileio import stored_frame
+
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(500)
+    x[:8] = [np.nan, np.inf, -np.inf, -0.0, 1e-40, -3e-45, 1.0 + 2.0**-24 + 2.0**-40, 3.4028235e38]
+    df = pd.DataFrame({"t": np.arange(500) * 1e-3, "x": x, "y": np.cumsum(rng.standard_normal(500)) * 1e-3,
+                       "flag": np.arange(500) % 3 == 0, "n": np.arange(500)})
+    write_table(df, tmp_path / "a.parquet", {"a": 1}, compact=compact, keep_float64=("t",))
+    write_table(stored_frame(df, compact, ("t",)), tmp_path / "b.parquet", {"a": 1}, compact=compact,
+                keep_float64=("t",))
+    assert (tmp_path / "a.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()
+
+
 def test_read_table_select_reads_those_columns_only(tmp_path):
     df = pd.DataFrame({"t": np.arange(50) * 1e-3, "x": np.sin(np.arange(50.0)), "y": np.cos(np.arange(50.0)),
                        "flag": np.arange(50) % 2 == 0})

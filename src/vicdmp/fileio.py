@@ -101,12 +101,13 @@ def write_table(
     under ``vicdmp_float32_bitdelta``).
     """
     narrowed: list[str] = []
-    if compact:  # column by column in numpy (pandas' astype and pyarrow's threaded conversion cost more)
-        narrowed = _narrowed(df, keep_float64)
-        columns = {str(c): df[c].to_numpy() for c in df.columns}
-        for c in narrowed:
-            columns[c] = float32_bit_deltas(columns[c].astype(np.float32))
-        table = pa.table(columns)
+    if compact:  # in numpy (pandas' astype and pyarrow's threaded conversion cost more)
+        labels = _narrowed(df, keep_float64)
+        narrowed = [str(c) for c in labels]
+        block = _float32_block(df, labels)
+        at = {c: j for j, c in enumerate(narrowed)}
+        table = pa.table({str(c): float32_bit_deltas(block[:, at[str(c)]]) if str(c) in at else df[c].to_numpy()
+                          for c in df.columns})
     else:
         table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
@@ -124,9 +125,15 @@ def write_table(
             pq.write_table(table, tmp)
 
 
-def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list[str]:
+def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list:
     """The columns ``write_table(..., compact=True)`` stores as float32: every float64 one but ``keep_float64``."""
-    return [str(c) for c in df.columns if df[c].dtype == np.float64 and c not in keep_float64]
+    return [c for c, dtype in zip(df.columns, df.dtypes) if dtype == np.float64 and c not in keep_float64]
+
+
+def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
+    """The columns ``labels`` of ``df`` rounded to float32 at once, as one (n, k) block whose columns are
+    contiguous (Fortran order): a fraction of the cost of per-column casts."""
+    return df[labels].to_numpy().astype(np.float32, order="F")
 
 
 def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[str, ...] = ()) -> pd.DataFrame:
@@ -136,12 +143,11 @@ def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[st
     computes, in the job that wrote it (tests/test_fileio.py compares it with the file read back)."""
     if not compact:
         return df
-    narrowed = _narrowed(df, keep_float64)
-    # one (n, k) block rounded at once, its columns contiguous (Fortran order): a fraction of per-column casts
-    block = np.asfortranarray(df[narrowed].to_numpy()).astype(np.float32).astype(np.float64, order="F")
-    columns = {str(c): df[c].to_numpy() for c in df.columns}
-    columns.update({str(c): block[:, j] for j, c in enumerate(narrowed)})
-    return pd.DataFrame(columns, copy=False)
+    labels = _narrowed(df, keep_float64)
+    block = _float32_block(df, labels).astype(np.float64, order="F")
+    at = {str(c): j for j, c in enumerate(labels)}
+    return pd.DataFrame({str(c): block[:, at[str(c)]] if str(c) in at else df[c].to_numpy() for c in df.columns},
+                        copy=False)
 
 
 def read_table(path: str | os.PathLike, columns: Any = None, select: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:

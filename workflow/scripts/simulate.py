@@ -1,14 +1,8 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
-import os
-
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import setup_rule_log, simulation_environment
 
 setup_rule_log(snakemake.log[0])
-
-# The job's declared threads bound the BLAS / OpenMP pools before numpy loads (Snakemake sets these
-# for shell jobs only): idle OpenBLAS workers spin, taking the core another job has been given.
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = str(snakemake.threads)
+simulation_environment(snakemake.threads)  # BLAS / OpenMP pools of the job's threads, no OpenGL: before numpy loads
 
 from vicdmp.pipeline.simulate import run_scenario  # noqa: E402
 

@@ -9,7 +9,7 @@ import sys
 import traceback
 from typing import TextIO
 
-__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm"]
+__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -26,6 +26,20 @@ def setup_logging(log_path: str | os.PathLike | None = None, level: int = loggin
     root = logging.getLogger("vicdmp")
     root.handlers[:] = [handler]
     root.setLevel(level)
+
+
+def simulation_environment(threads: int) -> None:
+    """Set what a simulation job's process needs before numpy and MuJoCo load (the simulate rule's script
+    calls it first; benchmarks/simulate_job.py too).
+
+    The job's declared threads bound the BLAS / OpenMP pools (Snakemake sets these for shell jobs only:
+    idle OpenBLAS workers spin, taking the core another job has been given). ``MUJOCO_GL=disable``: the
+    job renders nothing (its recordings are rerun's), so ``import mujoco`` leaves out its OpenGL
+    renderer and the GLFW library's loading (about 20 ms of CPU and 50 ms of wall time a job).
+    """
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(int(threads))
+    os.environ["MUJOCO_GL"] = "disable"
 
 
 def exit_on_sigterm() -> None:

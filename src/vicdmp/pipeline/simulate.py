@@ -236,14 +236,13 @@ def _plain(o: Any) -> Any:
     return o.item() if isinstance(o, np.generic) else np.asarray(o).tolist()
 
 
-def metrics_row(log_df, outcome: Mapping, config: Mapping, compact: bool) -> dict:
+def metrics_row(stored_log, outcome: Mapping, config: Mapping) -> dict:
     """A rollout's row of the metrics table (:func:`vicdmp.report.metrics.rollout_metrics`) from the log
     in memory, as the metrics rule would compute it from the files: the log at its stored precision
-    (:func:`vicdmp.fileio.stored_frame`) and the outcome as its JSON reads back."""
+    (``stored_log``, :func:`vicdmp.fileio.stored_frame`) and the outcome as its JSON reads back."""
     robot = config["robot"]
-    stored = stored_frame(log_df, compact, _FLOAT64_COLUMNS)
     oc = json.loads(json.dumps(outcome, default=float))
-    return rollout_metrics(stored, oc, config["experiments"]["phases"], robot["damping"],
+    return rollout_metrics(stored_log, oc, config["experiments"]["phases"], robot["damping"],
                            robot["friction"] if "friction" in robot else None)
 
 
@@ -331,9 +330,13 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
             "units": LOG_UNITS}
-    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
+    # The log at its stored precision, rounded once: the file is written from it (float32 values round-trip
+    # through float64 exactly, so the file's bytes are those of the log itself; tests/test_fileio.py) and the
+    # metrics row computed on it.
+    stored = stored_frame(log_df, job.compact, _FLOAT64_COLUMNS)
+    write_table(stored, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if job.rows is not None:
-        job.rows.append({"row": metrics_row(log_df, outcome, config, job.compact),
+        job.rows.append({"row": metrics_row(stored, outcome, config),
                          "log": {"meta": {k: v for k, v in meta.items() if k not in ("outcome", "units")},
                                  "n_rows": len(log_df), "t_end": float(log_df["t"].iloc[-1]) if len(log_df) else None}})
     if out_recording is not None:
