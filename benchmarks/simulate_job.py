@@ -1,7 +1,7 @@
 """One simulate job's cost per rollout, everything included, beside its episodes' controlled loop.
 
     python benchmarks/simulate_job.py --skill data/interim/skill.npz [--trials 20] [--scenarios e2_left ...]
-        [--src SRC ...] [--overhead 2 12]
+        [--src SRC ...] [--overhead 2 12] [--repeats 3] [--check]
 
 Runs, for each scenario, what the workflow's `simulate` job runs (all trials in
 one fresh interpreter, the first trial recorded, every trial's metrics row
@@ -21,7 +21,11 @@ with N1 and N2 trials and splits the cost outside the loop into a part per job
 (interpreter, imports, numba's cache load, skill, kinematics) and a part per
 trial (reference, episode setup, log, outcome, metrics row): the slope and
 intercept of the CPU outside the loop against the number of trials. Writes
-reports/benchmarks/simulate_job.csv. Measures; asserts nothing.
+reports/benchmarks/simulate_job.csv. Measures; asserts nothing, but ``--check`` compares the trees'
+outputs (logs, outcomes, metrics rows, recordings, all but the timing fields) scenario by scenario and
+exits 1 where they differ: a change of the job's code must leave them identical. The job's config is
+resolved once per tree (``vicdmp.config.load``) and handed to the job as the rule's is, not read from
+the YAML file in the job.
 """
 
 from __future__ import annotations
@@ -44,10 +48,10 @@ import inspect, json, sys, time
 import vicdmp.pipeline
 if hasattr(vicdmp.pipeline, "simulation_environment"):  # what the checkout's rule script sets before its imports
     vicdmp.pipeline.simulation_environment(1)
-from vicdmp.config import load
 from vicdmp.pipeline.simulate import run_scenario
 skill, config, scenario, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
-cfg = load(config)
+with open(config) as fh:  # resolved beforehand (the rule's job gets its config from Snakemake, not from the file)
+    cfg = json.load(fh)
 cfg["experiments"]["trials"] = n
 rows = {"out_rows": f"{out}/metrics.json"} if "out_rows" in inspect.signature(run_scenario).parameters else {}
 outcomes = run_scenario(skill, cfg, scenario, [f"{out}/trial{t}.parquet" for t in range(n)],
@@ -57,15 +61,90 @@ print(json.dumps({"process_cpu_s": time.process_time(), "loop_cpu_s": sum(o["cpu
 """
 
 
-def _job(src: Path, cache: Path, skill: Path, config: Path, scenario: str, n: int, tmp: Path) -> dict:
-    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(src))
-    out = Path(tempfile.mkdtemp(prefix=f"{scenario}-", dir=tmp))
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(skill), str(config), scenario, str(n), str(out)],
-                          capture_output=True, text=True, env=env, cwd=tmp)
+#: The config as the tree resolves it (vicdmp.config.load: schema defaults filled in), as JSON.
+_RESOLVE = r"""
+import json, sys
+from vicdmp.config import load
+with open(sys.argv[2], "w") as fh:
+    json.dump(load(sys.argv[1]), fh)
+"""
+
+#: Compares the outputs of two jobs (argv: two folders): the logs' columns and metadata, the outcomes, the
+#: metrics rows and the recordings' data (vicdmp.report.recording.read_back), all but the timing fields
+#: (the loop's wall and CPU time, its cost per step) and the recording's start time; prints the differing files.
+_COMPARE = r"""
+import json, pathlib, re, sys
+import numpy as np
+import pyarrow.parquet as pq
+from vicdmp.report.recording import read_back
+TIMING = {"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"}
+def strip(o):
+    if isinstance(o, dict):
+        return {k: strip(v) for k, v in o.items() if k not in TIMING}
+    return [strip(v) for v in o] if isinstance(o, list) else o
+def same(x, y):
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+    if isinstance(x, np.ndarray):
+        return (isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape
+                and np.array_equal(x, y, equal_nan=x.dtype.kind in "fc"))
+    if isinstance(x, (list, tuple)):
+        return isinstance(y, (list, tuple)) and len(x) == len(y) and all(same(p, q) for p, q in zip(x, y))
+    return x == y or (x != x and y != y)
+def rrd(path):
+    r = read_back(path)
+    r["/__properties"]["static"].pop("RecordingInfo:start_time", None)
+    r["/outcome"]["TextDocument:text"] = [re.sub(r"\| (wall_time_s|cpu_time_s|step_cost_s) \| [^|]*\|", "", x)
+                                          for x in r["/outcome"]["TextDocument:text"]]
+    return r
+a, b = map(pathlib.Path, sys.argv[1:3])
+names = sorted({p.name for p in a.iterdir()} | {p.name for p in b.iterdir()})
+bad = []
+for name in names:
+    fa, fb = a / name, b / name
+    if not (fa.exists() and fb.exists()):
+        bad.append(name)
+    elif fa.suffix == ".parquet":
+        ta, tb = pq.read_table(fa), pq.read_table(fb)
+        ma, mb = dict(ta.schema.metadata), dict(tb.schema.metadata)
+        ja, jb = json.loads(ma.pop(b"vicdmp")), json.loads(mb.pop(b"vicdmp"))
+        ca, cb = pq.ParquetFile(fa).metadata.row_group(0), pq.ParquetFile(fb).metadata.row_group(0)
+        sizes = [ca.column(i).total_compressed_size for i in range(ca.num_columns)] == \
+                [cb.column(i).total_compressed_size for i in range(cb.num_columns)]
+        if not (ta.replace_schema_metadata(None).equals(tb.replace_schema_metadata(None)) and ma == mb
+                and strip(ja) == strip(jb) and sizes):
+            bad.append(name)
+    elif fa.suffix == ".json":
+        if json.dumps(strip(json.loads(fa.read_text())), sort_keys=True) != \
+           json.dumps(strip(json.loads(fb.read_text())), sort_keys=True):
+            bad.append(name)
+    elif fa.suffix == ".rrd":
+        if not same(rrd(fa), rrd(fb)):
+            bad.append(name)
+    elif fa.read_bytes() != fb.read_bytes():
+        bad.append(name)
+print(json.dumps({"files": len(names), "differ": bad}))
+"""
+
+
+def _env(src: Path, cache: Path) -> dict:
+    return dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(src))
+
+
+def _child(code: str, src: Path, cache: Path, args: list[str], tmp: Path, what: str) -> dict | None:
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          env=_env(src, cache), cwd=tmp)
     if proc.returncode != 0:
-        raise RuntimeError(f"{src} {scenario}: {proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+        raise RuntimeError(f"{src} {what}: {proc.stderr[-3000:]}")
+    lines = proc.stdout.strip().splitlines()
+    return json.loads(lines[-1]) if lines else None
+
+
+def _job(src: Path, cache: Path, skill: Path, config: Path, scenario: str, n: int, tmp: Path) -> dict:
+    out = Path(tempfile.mkdtemp(prefix=f"{scenario}-", dir=tmp))
+    r = _child(_CHILD, src, cache, [str(skill), str(config), scenario, str(n), str(out)], tmp, scenario)
+    return {**r, "out": out}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overhead", nargs=2, type=int, default=None, metavar=("N1", "N2"),
                     help="also split the cost outside the loop into per job and per trial (jobs of N1 and N2 trials)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of every job, in turn; the medians are reported")
+    ap.add_argument("--check", action="store_true",
+                    help="with several --src: compare every tree's outputs with the first's (logs, outcomes, metrics "
+                         "rows, recordings; timing fields aside) and exit 1 where they differ")
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
     args = ap.parse_args(argv)
     if not args.skill.exists():
@@ -88,19 +170,34 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="vicdmp-job-") as tmp_name:
         tmp = Path(tmp_name)
         caches = {s: tmp / f"numba{i}" for i, s in enumerate(srcs)}
-        for s in srcs:  # numba compiles each tree's kernels into its cache once, outside the measurement
-            _job(s, caches[s], args.skill.resolve(), args.config.resolve(), args.scenarios[0], 1, tmp)
-        counts = list(dict.fromkeys([args.trials] + (list(args.overhead) if args.overhead else [])))
-        print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
-        for _, sc, n in ((k, sc, n) for k in range(args.repeats) for sc in args.scenarios for n in counts):
-            for s in srcs:
-                try:
-                    r = _job(s, caches[s], args.skill.resolve(), args.config.resolve(), sc, n, tmp)
-                except RuntimeError as exc:
-                    print(exc)
-                    return 1
-                rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
-                             "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
+        configs = {s: tmp / f"config{i}.json" for i, s in enumerate(srcs)}
+        outputs: dict = {}  # (tree, scenario) -> the first job's folder at --trials
+        try:
+            for s in srcs:  # the config as each tree resolves it; numba compiles its kernels into its cache once
+                _child(_RESOLVE, s, caches[s], [str(args.config.resolve()), str(configs[s])], tmp, "config")
+                _job(s, caches[s], args.skill.resolve(), configs[s], args.scenarios[0], 1, tmp)
+            counts = list(dict.fromkeys([args.trials] + (list(args.overhead) if args.overhead else [])))
+            print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
+            for _, sc, n in ((k, sc, n) for k in range(args.repeats) for sc in args.scenarios for n in counts):
+                for s in srcs:
+                    r = _job(s, caches[s], args.skill.resolve(), configs[s], sc, n, tmp)
+                    if n == args.trials:
+                        outputs.setdefault((s, sc), r["out"])
+                    rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
+                                 "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
+            differ = []
+            if args.check and len(srcs) > 1:
+                print(f"\noutputs compared with {srcs[0]}'s (timing fields aside):")
+                for s in srcs[1:]:
+                    for sc in args.scenarios:
+                        c = _child(_COMPARE, srcs[0], caches[srcs[0]],
+                                   [str(outputs[(srcs[0], sc)]), str(outputs[(s, sc)])], tmp, f"compare {sc}")
+                        differ += c["differ"]
+                        print(f"  {str(s)[-28:]:<28} {sc:<20} {c['files']} files, "
+                              + (f"{len(c['differ'])} differ: {', '.join(c['differ'])}" if c["differ"] else "identical"))
+        except RuntimeError as exc:
+            print(exc)
+            return 1
     df = pd.DataFrame(rows).groupby(["src", "scenario", "trials"], sort=False).median().reset_index()
     main_runs = df[df["trials"] == args.trials].copy()
     main_runs["cpu_per_rollout_s"] = main_runs["process_cpu_s"] / main_runs["trials"]
@@ -124,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{str(s)[-28:]:<28} {sc:<20} {per_job:>10.2f} {1e3 * per_trial:>13.1f}")
     args.out.mkdir(parents=True, exist_ok=True)
     main_runs.to_csv(args.out / "simulate_job.csv", index=False, float_format="%.4g")
-    return 0
+    return 1 if differ else 0
 
 
 if __name__ == "__main__":
