@@ -402,8 +402,6 @@ def run_episode(
     dyn = kin.chain_parameters()
     Minv = np.zeros((7, 7))
     state = (q_arm, v_arm, ctrl_arm, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
-    kernels.friction(v_arm, phi, np.zeros(7))  # compile / load
-    kernels.control(-1, *state)
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -425,6 +423,9 @@ def run_episode(
     if native:
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
+    if not native or perturbation is not None:  # rows stepped from Python: compile / load their kernels here,
+        kernels.friction(v_arm, phi, np.zeros(7))  # before the loop's clock (the native loop has them inside)
+        kernels.control(-1, *state)  # row -1: the arm's terms only, no state changes
     friction, control, mj_step = kernels.friction, kernels.control, mujoco.mj_step
     status, reason = "ok", ""
     max_force = 0.0
