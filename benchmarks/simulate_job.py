@@ -53,11 +53,37 @@ skill, config, scenario, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys
 with open(config) as fh:  # resolved beforehand (the rule's job gets its config from Snakemake, not from the file)
     cfg = json.load(fh)
 cfg["experiments"]["trials"] = n
+phases, first = {}, {}
+if len(sys.argv) > 6:  # --phases: CPU of the steps of a trial, wrapped where the job's module calls them
+    import vicdmp.pipeline.simulate as job
+    def timed(owner, name, label):
+        fn = getattr(owner, name, None)
+        if fn is None:
+            return
+        def call(*a, **k):
+            t = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                d = time.process_time() - t
+                first.setdefault(label, d)
+                phases[label] = phases.get(label, 0.0) + d
+        setattr(owner, name, call)
+    for name in ("reference_for", "run_episode", "pour_parcels", "pour_outcome", "stability_check", "stored_frame",
+                 "write_table", "metrics_row"):
+        timed(job, name, name)
+    timed(job._Job, "model_for", "model_for")
+    import vicdmp.report.recording as recording
+    timed(recording, "record_rollout", "record_rollout")
 rows = {"out_rows": f"{out}/metrics.json"} if "out_rows" in inspect.signature(run_scenario).parameters else {}
 outcomes = run_scenario(skill, cfg, scenario, [f"{out}/trial{t}.parquet" for t in range(n)],
                         [f"{out}/trial{t}.json" for t in range(n)], {0: f"{out}/trial0.rrd"}, **rows)
+if phases:  # the episode's setup and log assembly: run_episode less its loop
+    phases["run_episode"] -= sum(o["cpu_time_s"] for o in outcomes)
+    first["run_episode"] -= outcomes[0]["cpu_time_s"]
 print(json.dumps({"process_cpu_s": time.process_time(), "loop_cpu_s": sum(o["cpu_time_s"] for o in outcomes),
-                  "loop_wall_s": sum(o["wall_time_s"] for o in outcomes)}))
+                  "loop_wall_s": sum(o["wall_time_s"] for o in outcomes),
+                  "phases": {k: [first[k], (v - first[k]) / max(n - 1, 1)] for k, v in phases.items()}}))
 """
 
 
@@ -141,9 +167,11 @@ def _child(code: str, src: Path, cache: Path, args: list[str], tmp: Path, what: 
     return json.loads(lines[-1]) if lines else None
 
 
-def _job(src: Path, cache: Path, skill: Path, config: Path, scenario: str, n: int, tmp: Path) -> dict:
+def _job(src: Path, cache: Path, skill: Path, config: Path, scenario: str, n: int, tmp: Path,
+         phases: bool = False) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"{scenario}-", dir=tmp))
-    r = _child(_CHILD, src, cache, [str(skill), str(config), scenario, str(n), str(out)], tmp, scenario)
+    r = _child(_CHILD, src, cache, [str(skill), str(config), scenario, str(n), str(out)] + (["phases"] if phases else []),
+               tmp, scenario)
     return {**r, "out": out}
 
 
@@ -157,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--overhead", nargs=2, type=int, default=None, metavar=("N1", "N2"),
                     help="also split the cost outside the loop into per job and per trial (jobs of N1 and N2 trials)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of every job, in turn; the medians are reported")
+    ap.add_argument("--phases", action="store_true",
+                    help="also time the steps of a trial in the jobs at --trials (the first trial apart) and print them "
+                         "tree by tree (CPU ms; run_episode: its setup and log assembly, the loop left out)")
     ap.add_argument("--check", action="store_true",
                     help="with several --src: compare every tree's outputs with the first's (logs, outcomes, metrics "
                          "rows, recordings; timing fields aside) and exit 1 where they differ")
@@ -166,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"--skill: no skill at {args.skill} (run `snakemake --cores 2 --until dmp` first)")
         return 2
     srcs = [s.resolve() for s in args.src]
-    rows = []
+    rows, steps = [], []
     with tempfile.TemporaryDirectory(prefix="vicdmp-job-") as tmp_name:
         tmp = Path(tmp_name)
         caches = {s: tmp / f"numba{i}" for i, s in enumerate(srcs)}
@@ -180,9 +211,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"simulate job: {args.trials} trials per scenario, one interpreter per scenario (as the rule)")
             for _, sc, n in ((k, sc, n) for k in range(args.repeats) for sc in args.scenarios for n in counts):
                 for s in srcs:
-                    r = _job(s, caches[s], args.skill.resolve(), configs[s], sc, n, tmp)
+                    r = _job(s, caches[s], args.skill.resolve(), configs[s], sc, n, tmp,
+                             phases=args.phases and n == args.trials)
                     if n == args.trials:
                         outputs.setdefault((s, sc), r["out"])
+                        for name, (t0, t1) in r.get("phases", {}).items():
+                            steps.append({"src": str(s), "scenario": sc, "phase": name, "first_ms": 1e3 * t0,
+                                          "per_trial_ms": 1e3 * t1})
                     rows.append({"src": str(s), "scenario": sc, "trials": n, "process_cpu_s": r["process_cpu_s"],
                                  "loop_cpu_s": r["loop_cpu_s"], "loop_wall_s": r["loop_wall_s"]})
             differ = []
@@ -219,6 +254,14 @@ def main(argv: list[str] | None = None) -> int:
             main_runs.loc[(main_runs["src"] == s) & (main_runs["scenario"] == sc), ["per_job_s", "per_trial_s"]] = \
                 [per_job, per_trial]
             print(f"{str(s)[-28:]:<28} {sc:<20} {per_job:>10.2f} {1e3 * per_trial:>13.1f}")
+    if steps:
+        st = pd.DataFrame(steps).groupby(["phase", "src"], sort=False)[["first_ms", "per_trial_ms"]].median()
+        print(f"\nsteps of a trial, CPU ms (medians over scenarios and repeats; the first trial / each later one):")
+        print(f"{'step':<16}" + "".join(f" {str(s)[-24:]:>26}" for s in srcs))
+        for phase in dict.fromkeys(p for p, _ in st.index):
+            cells = [st.loc[(phase, str(s))] if (phase, str(s)) in st.index else None for s in srcs]
+            print(f"{phase:<16}" + "".join(f" {'—':>26}" if c is None else
+                                            f" {c['first_ms']:>12.1f} / {c['per_trial_ms']:>11.1f}" for c in cells))
     args.out.mkdir(parents=True, exist_ok=True)
     main_runs.to_csv(args.out / "simulate_job.csv", index=False, float_format="%.4g")
     return 1 if differ else 0
