@@ -24,6 +24,19 @@ def test_wilson_known_values(k, n, lo, hi):
     assert got[1] == pytest.approx(hi, abs=5e-5)
 
 
+@pytest.mark.parametrize("confidence", [0.5, 0.68, 0.8, 0.9, 0.95, 0.99, 0.999])
+def test_wilson_equals_the_closed_form_with_scipy_stats_normal_quantile(confidence):
+    """The quantile comes from scipy.special (cheaper to import than scipy.stats): the same bits as norm.ppf."""
+    from scipy.stats import norm
+
+    z = float(norm.ppf(0.5 + confidence / 2.0))
+    for k, n in ((1, 9), (3, 20), (10, 20), (17, 40), (99, 100)):
+        p = k / n
+        denom = 1.0 + z * z / n
+        centre, half = (p + z * z / (2 * n)) / denom, z * np.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denom
+        assert wilson_interval(k, n, confidence) == (centre - half, centre + half)
+
+
 def test_wilson_contains_proportion_and_narrows_with_n():
     for n in (5, 20, 100):
         for k in range(0, n + 1, max(1, n // 5)):

@@ -29,9 +29,11 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
         raise ValueError(f"wilson_interval: confidence must lie in (0, 1), got {confidence}")
     if n == 0:
         return float("nan"), float("nan")
-    from scipy.stats import norm  # here, not at import: scipy.stats costs ~1 s CPU to import (the simulate job needs none)
+    # The normal quantile as scipy.special's ndtri, the function scipy.stats.norm.ppf evaluates (the same bits,
+    # tests/test_stats.py), without importing scipy.stats (≈ 0.6 s CPU more, in every job that summarises).
+    from scipy.special import ndtri
 
-    z = float(norm.ppf(0.5 + confidence / 2.0))
+    z = float(ndtri(0.5 + confidence / 2.0))
     p = successes / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
