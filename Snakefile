@@ -3,7 +3,7 @@
 # live in workflow/rules, the domain code in src/vicdmp.
 from snakemake.utils import min_version
 
-min_version("9.0")
+min_version("9.27")  # priority functions of wildcards (rule simulate)
 
 
 configfile: "config.yaml"

@@ -146,6 +146,29 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         assert not s2r.exists()
 
 
+def test_each_figure_job_draws_what_the_metrics_tables_give(workdir: Path, tmp_path: Path):
+    """figure_e1 ... e3 draw from the simulate jobs' rows of their experiment alone; the figures equal, byte for
+    byte, those drawn from the whole metrics table and summary (vicdmp.pipeline.figures_experiments.run)."""
+    from vicdmp.pipeline import figures_experiments
+
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    reports, interim = workdir / cfg["paths"]["reports"], workdir / cfg["paths"]["interim"]
+    jobs = job_counts(snakemake(workdir, "--cores", "1", "--forceall", "-n", "figure_e1", "--quiet", "rules").stdout)
+    assert jobs.get("figure_e1") == 1 and "metrics" not in jobs, jobs  # it does not wait for the metrics table
+    from vicdmp.config import check
+    from vicdmp.config import scenario as resolve
+
+    full = check(cfg, source="test")
+    params = {"seed": full["seed"], "scene": full["scene"], "stiffness": full["stiffness"],
+              "experiments": {**full["experiments"], "scenarios": {n: resolve(full, n) for n in full["experiments"]["scenarios"]}}}
+    logs = sorted((interim / "rollouts").rglob("trial*.parquet"))
+    names = ("e1_tracking", "e2_generalization", "e3_heavy_bottle")
+    figures_experiments.run(reports / "tables" / "rollouts.parquet", logs, params,
+                            *(tmp_path / f"{n}.png" for n in names), summary_path=reports / "tables" / "summary.csv")
+    for n in names:
+        assert (tmp_path / f"{n}.png").read_bytes() == (reports / "figures" / f"{n}.png").read_bytes(), n
+
+
 def test_sim_vs_real_joins_the_dag_only_where_the_execution_folder_exists(workdir: Path, tmp_path: Path):
     cfg = yaml.safe_load((workdir / "config.yaml").read_text())
     cfg["sim_vs_real"]["dir"] = str(tmp_path / "no-such-folder")
@@ -170,7 +193,8 @@ def test_editing_one_scenario_reruns_only_its_jobs(workdir: Path):
     finally:
         (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     assert jobs.get("simulate") == 1, jobs
-    assert set(jobs) <= {"simulate", "metrics", "figures_experiments", "report_pages", "all"}, jobs
+    # E1's figure does not wait for the edited E2 scenario; E3's compares its conditions with every scenario's
+    assert set(jobs) <= {"simulate", "metrics", "figure_e2", "figure_e3", "report_pages", "all"}, jobs
 
 
 def test_recording_every_trial_is_a_config_switch(workdir: Path):
@@ -246,7 +270,7 @@ def test_real_recordings_overlay_runs_every_experiment(tmp_path: Path):
         parts = line.split()
         if len(parts) == 2 and parts[1].isdigit():
             jobs[parts[0]] = int(parts[1])
-    assert jobs.get("simulate") == n_scenarios and jobs.get("metrics") == 1 and jobs.get("figures_experiments") == 1, out
+    assert jobs.get("simulate") == n_scenarios and jobs.get("metrics") == 1 and all(jobs.get(f"figure_e{i}") == 1 for i in (1, 2, 3)), out
     assert "reports/real/tables/summary.csv" in out and "reports/real/figures/e3_heavy_bottle.png" in out
     assert "data/interim/real/skill.npz" in out
 

@@ -150,17 +150,65 @@ def push_files(kind):
     return expand(pattern, scenario=push_scenarios(), trial=TRIALS)
 
 
-def figure_params(cfg):
+def figure_params(cfg, experiment=None):
     """The parts of the config the experiment figures read (a narrow job-parameter list in the report):
-    the E1-E3 scenarios resolved (vicdmp.config.scenario), the scene geometry and liquid, the phases."""
+    the E1-E3 scenarios resolved (vicdmp.config.scenario), the scene geometry and liquid, the phases.
+
+    With ``experiment`` (one figure's job, vicdmp.pipeline.figures_experiments.run_experiment): that
+    experiment's scenarios only and, for E3, ``conditions``: the E3 condition keys (goal scaling, stiffness
+    mode, cup) of every other selected scenario, which the whole summary would hold beside E3's rows."""
     exp = cfg["experiments"]
     out = {"seed": cfg["seed"], "scene": {k: cfg["scene"][k] for k in ("cup", "cups", "bottles", "liquid", "gravity")}}
     out["experiments"] = {k: exp[k] for k in ("phases", "reference_cup")}
     out["experiments"]["success"] = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
     resolved = {n: config_scenario(cfg, n) for n in exp["scenarios"]}
-    out["experiments"]["scenarios"] = {n: s for n, s in resolved.items() if s["experiment"] in ("E1", "E2", "E3")}
+    shown = (experiment,) if experiment else ("E1", "E2", "E3")
+    out["experiments"]["scenarios"] = {n: s for n, s in resolved.items() if s["experiment"] in shown}
     out["stiffness"] = {k: cfg["stiffness"][k] for k in ("translation", "rotation")}
+    if experiment == "E3":
+        out["conditions"] = [[resolved[n]["goal_scaling"], resolved[n]["stiffness"]["mode"], resolved[n]["cup"]]
+                             for n in SCENARIOS if resolved[n]["experiment"] != "E3"]
     return out
+
+
+def experiment_scenarios(experiment):
+    """The selected scenarios of one experiment (E1, E2, E3)."""
+    return [n for n in SCENARIOS if config_scenario(config, n)["experiment"] == experiment]
+
+
+def experiment_files(experiment, kind):
+    """One experiment's inputs of its figure: its scenarios' metrics rows, outcomes, and the logs the figure
+    reads (E1 every trial's, E2 and E3 the first trial's)."""
+    names = experiment_scenarios(experiment)
+    rollout = f"{INTERIM}/rollouts/{{scenario}}"
+    if kind == "rows":
+        return expand(f"{rollout}/metrics.json", scenario=names)
+    if kind == "outcome":
+        return expand(f"{rollout}/trial{{trial}}.json", scenario=names, trial=TRIALS)
+    return expand(f"{rollout}/trial{{trial}}.parquet", scenario=names, trial=TRIALS if experiment == "E1" else TRIALS[:1])
+
+
+def figure_checks(experiment):
+    """What a figure's job checks of its scenarios' rows, as the metrics rule does (vicdmp.pipeline.metrics)."""
+    sha = scenario_config_sha256()
+    return {
+        **{k: config["experiments"][k] for k in ("hold", "max_sim_time")},
+        "scenario_sha256": {s: sha[s] for s in experiment_scenarios(experiment)},
+        "timestep": config["robot"]["timestep"],
+        "seed": config["seed"],
+    }
+
+
+def simulate_priority(wildcards):
+    """The order the rollout jobs run in: the push test's scenarios first, then E1 and E2's, E3's, and
+    the rest (the damping rules') last, so that the push table and each figure (their rules' priority is
+    higher) run beside the remaining rollouts and only the metrics table and the report pages follow the last."""
+    if wildcards.scenario in _PUSHED:
+        return 4
+    return {"E1": 3, "E2": 3, "E3": 2}.get(config_scenario(config, wildcards.scenario)["experiment"], 1)
+
+
+_PUSHED = frozenset(push_scenarios())
 
 
 def sim_vs_real_targets():

@@ -57,41 +57,84 @@ rule metrics:
         "../scripts/metrics.py"
 
 
-rule figures_experiments:
+# One job per figure, from the simulate jobs' rows of its experiment's scenarios (not the metrics table): each
+# runs as soon as its scenarios' rollouts are done (simulate_priority orders them), beside the others.
+rule figure_e1:
     input:
-        metrics=f"{REPORTS}/tables/rollouts.parquet",
-        summary=f"{REPORTS}/tables/summary.csv",
-        logs=rollout_files("log"),
+        rows=experiment_files("E1", "rows"),
+        outcomes=experiment_files("E1", "outcome"),
+        logs=experiment_files("E1", "log"),
+        skill=f"{INTERIM}/skill.npz",
         code=code_of("figures_experiments"),
     output:
-        e1=report(
+        figure=report(
             f"{REPORTS}/figures/e1_tracking.png",
             caption="../report/e1.rst",
             category="3. Experiments",
             labels={"figure": "E1 tracking errors"},
         ),
-        e2=report(
+    params:
+        experiment="E1",
+        cfg=figure_params(config, "E1"),
+        checks=figure_checks("E1"),
+    priority: 20
+    threads: 1
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/figure_e1.log",
+    benchmark:
+        f"{LOGS}/benchmarks/figure_e1.tsv"
+    script:
+        "../scripts/figures_experiments.py"
+
+
+use rule figure_e1 as figure_e2 with:
+    input:
+        rows=experiment_files("E2", "rows"),
+        outcomes=experiment_files("E2", "outcome"),
+        logs=experiment_files("E2", "log"),
+        skill=f"{INTERIM}/skill.npz",
+        code=code_of("figures_experiments"),
+    output:
+        figure=report(
             f"{REPORTS}/figures/e2_generalization.png",
             caption="../report/e2.rst",
             category="3. Experiments",
             labels={"figure": "E2 generalized poses"},
         ),
-        e3=report(
+    params:
+        experiment="E2",
+        cfg=figure_params(config, "E2"),
+        checks=figure_checks("E2"),
+    log:
+        f"{LOGS}/figure_e2.log",
+    benchmark:
+        f"{LOGS}/benchmarks/figure_e2.tsv"
+
+
+use rule figure_e1 as figure_e3 with:
+    input:
+        rows=experiment_files("E3", "rows"),
+        outcomes=experiment_files("E3", "outcome"),
+        logs=experiment_files("E3", "log"),
+        skill=f"{INTERIM}/skill.npz",
+        code=code_of("figures_experiments"),
+    output:
+        figure=report(
             f"{REPORTS}/figures/e3_heavy_bottle.png",
             caption="../report/e3.rst",
             category="3. Experiments",
             labels={"figure": "E3 stiffness and outcomes"},
         ),
     params:
-        cfg=figure_params(config),
-    conda:
-        "../envs/vicdmp.yaml"
+        experiment="E3",
+        cfg=figure_params(config, "E3"),
+        checks=figure_checks("E3"),
     log:
-        f"{LOGS}/figures_experiments.log",
+        f"{LOGS}/figure_e3.log",
     benchmark:
-        f"{LOGS}/benchmarks/figures_experiments.tsv"
-    script:
-        "../scripts/figures_experiments.py"
+        f"{LOGS}/benchmarks/figure_e3.tsv"
 
 
 rule push:
@@ -119,6 +162,8 @@ rule push:
             "seed": config["seed"],
             **config["experiments"]["push"],
         },
+    # its scenarios' rollouts run first (simulate_priority): it runs beside the others, not after the last
+    priority: 20
     conda:
         "../envs/vicdmp.yaml"
     log:

@@ -44,6 +44,7 @@ rule simulate:
         recorded=RECORDED,
     wildcard_constraints:
         scenario=r"[A-Za-z0-9_\-]+",
+    priority: simulate_priority
     threads: 1
     resources:
         mem_mb=1500,

@@ -1,16 +1,17 @@
-"""Rule figures_experiments: E1-E3 figures (vicdmp.pipeline.figures_experiments)."""
+"""Rules figure_e1, figure_e2, figure_e3: one experiment's figure (vicdmp.pipeline.figures_experiments)."""
 from vicdmp.pipeline import setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
-from vicdmp.pipeline.figures_experiments import run  # noqa: E402
+from vicdmp.pipeline.figures_experiments import run_experiment  # noqa: E402
 
-run(
-    snakemake.input.metrics,
+run_experiment(
+    snakemake.params.experiment,
+    snakemake.input.rows,
+    snakemake.input.outcomes,
     snakemake.input.logs,
     snakemake.params.cfg,
-    snakemake.output.e1,
-    snakemake.output.e2,
-    snakemake.output.e3,
-    summary_path=snakemake.input.summary,
+    snakemake.params.checks,
+    snakemake.output.figure,
+    skill_path=snakemake.input.skill,
 )

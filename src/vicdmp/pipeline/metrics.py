@@ -102,6 +102,19 @@ def rows_from_jobs(rows_paths: Sequence, outcome_paths: Sequence, expected: Mapp
     return rows
 
 
+def expected_of(params: Mapping, skill_path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """What :func:`check_rollout` expects of every rollout: the config hash of each scenario
+    (``params['scenario_sha256']``) and the ``timestep``; with ``skill_path`` the skill's hash and the
+    duration (the skill's T and ``hold``, or ``max_sim_time``)."""
+    expected: dict[str, Any] = {"scenario_sha256": params["scenario_sha256"], "timestep": params["timestep"]}
+    if skill_path is not None:
+        expected["skill_sha256"] = file_sha256(skill_path)
+        T = float(load_npz(skill_path, keys=("T",))["T"])
+        max_t = params["max_sim_time"]
+        expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params["hold"])
+    return expected
+
+
 def run(
     log_paths: Sequence[str | os.PathLike],
     outcome_paths: Sequence[str | os.PathLike],
@@ -130,12 +143,7 @@ def run(
     if rows_paths is None and len(log_paths) != len(outcome_paths):
         raise ValueError(f"metrics: {len(log_paths)} logs but {len(outcome_paths)} outcomes")
     phases = params["phases"]
-    expected: dict[str, Any] = {"scenario_sha256": params["scenario_sha256"], "timestep": params["timestep"]}
-    if skill_path is not None:
-        expected["skill_sha256"] = file_sha256(skill_path)
-        T = float(load_npz(skill_path, keys=("T",))["T"])
-        max_t = params["max_sim_time"]
-        expected["t_end"] = min(T, float(max_t)) if max_t is not None else T + float(params["hold"])
+    expected = expected_of(params, skill_path)
     if rows_paths is not None:
         rows = rows_from_jobs(rows_paths, outcome_paths, expected)
     else:

@@ -15,5 +15,5 @@ default-resources:
 set-resources:
   simulate:
     mem_mb: 1500               # the rule's own runtime (10 min + 1 min per trial) applies
-  figures_experiments:
+  figure_e1:                   # every E1 trial's log
     mem_mb: 4000
