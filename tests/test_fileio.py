@@ -205,9 +205,9 @@ def test_stored_frame_is_what_the_file_reads_back(tmp_path, compact):
 
 @pytest.mark.parametrize("compact", [True, False])
 def test_the_stored_frame_writes_the_file_of_the_frame(tmp_path, compact):
-    """A simulate job writes its log from the stored frame (rounded once, also the metrics row's input):
-    float32 values round-trip through float64 exactly, so the file's bytes are those of the log itself
-    (NaN, infinities, signed zeros, float32 subnormals and values that round up included)."""
+    """Rewriting a compact log read back (or its stored frame) gives the file of the log itself: float32
+    values round-trip through float64 exactly (NaN, infinities, signed zeros, float32 subnormals and values
+    that round up included)."""
     from vicdmp.fileio import stored_frame
 
     rng = np.random.default_rng(2)

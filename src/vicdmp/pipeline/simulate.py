@@ -330,12 +330,9 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
             "units": LOG_UNITS}
-    # The log at its stored precision, rounded once: the file is written from it (float32 values round-trip
-    # through float64 exactly, so the file's bytes are those of the log itself; tests/test_fileio.py) and the
-    # metrics row computed on it.
-    stored = stored_frame(log_df, job.compact, _FLOAT64_COLUMNS)
-    write_table(stored, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
+    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
     if job.rows is not None:
+        stored = stored_frame(log_df, job.compact, _FLOAT64_COLUMNS)  # the log as the metrics rule would read it
         job.rows.append({"row": metrics_row(stored, outcome, config),
                          "log": {"meta": {k: v for k, v in meta.items() if k not in ("outcome", "units")},
                                  "n_rows": len(log_df), "t_end": float(log_df["t"].iloc[-1]) if len(log_df) else None}})
