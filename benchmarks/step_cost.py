@@ -20,7 +20,10 @@ Variants that keep the physics (the same contacts in the same order):
   instead of at the exclusion search;
 - ``midphase off``: ``mjDSBL_MIDPHASE``, every geom pair of two multi-geom bodies tested directly
   instead of through their bounding-volume trees (MuJoCo sorts the midphase's contacts into the
-  order of the direct test, so the contacts are the same).
+  order of the direct test, so the contacts are the same);
+- ``contacts off (gated)``: the contact-free copy of the model that the rollouts step where the
+  contact gate passes (:mod:`vicdmp.sim.contact_gate`; here, cups asleep and the arm clear, the
+  same physics): what a gated step costs in MuJoCo (the gate's own test, ~1 µs, is not included).
 
 Attribution only (all with the timers on) (they drop geoms from collision, so they change the physics when those
 geoms touch something): the cups', the world body's (table and robot base), the fingers',
@@ -112,6 +115,9 @@ def main(argv=None) -> int:
     nomid = build()
     nomid.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
     variants["midphase off"] = nomid
+    from vicdmp.sim.contact_gate import contact_free_model
+
+    variants["contacts off (gated)"] = contact_free_model(build())
     variants |= {
         "(cups off)": _off(build(), ids["cup_geoms"]),
         "(world off)": _off(build(), np.flatnonzero(m0.geom_bodyid == 0)),

@@ -925,6 +925,186 @@ def arm_mass_matrix_inverse(q, dyn, Minv):
             Minv[c, r] = s
 
 
+# ---------------------------------------------------------------------- the contact gate
+# A step whose contacts are certainly none can skip MuJoCo's collision detection: mj_step on a
+# copy of the model with contacts disabled (mjDSBL_CONTACT) computes everything else as the full
+# step does, and with no contact every later stage is the same (each reads ncon = 0), so the step
+# is the same bit for bit. :func:`contact_free` decides from bounding volumes that contain every
+# collision geom (vicdmp.sim.scene.contact_gate builds them): a capsule per moving arm body, an
+# oriented box or a capsule per static geom, an oriented box per body that must be asleep (the free
+# cups: asleep, MuJoCo collides them with awake bodies only). Positions are MuJoCo's of the previous
+# step (xpos, xmat at q_k); the step collides at q_{k+1} = q_k + dt v_{k+1}, so every arm body's
+# volume grows by dt Σ_j |v_j| ρ_j (ρ_j: the reach of the body's capsule from joint j's anchor).
+# Layout of the integer array (G_* header, then the blocks in this order):
+G_NARM, G_NPAIR, G_NBOX, G_NCAP, G_NSLEEP, G_NDOF = 0, 1, 2, 3, 4, 5
+G_HEAD = 6
+# ints: arm body ids (A), arm pairs (2P), static box masks (S·A), static capsule masks (C·A),
+#       free (or mocap) body ids (K), whether each must sleep (K: 1 for a free body, 0 for a mocap one),
+#       their masks (K·A)
+# floats: dt, slack, arm capsules in body frames (A·7: end 0, end 1, radius), reach (A·ndof),
+#         static boxes (S·15: centre, rotation row-major (columns = box axes), half sizes),
+#         static capsules (C·7), sleeper boxes in body frames (K·6: centre, half sizes),
+#         scratch (A·7 + 15: the arm's capsules and one free body's box in world coordinates, written by
+#         contact_free)
+GF_HEAD = 2
+
+
+@_jit
+def _seg_dist(w, a, b):  # pragma: no cover - compiled
+    """Distance between the segments w[a:a+3]-w[a+3:a+6] and w[b:b+3]-w[b+3:b+6] (Ericson, Real-Time
+    Collision Detection, 5.1.9), in scalars (no temporary arrays)."""
+    d1x, d1y, d1z = w[a + 3] - w[a], w[a + 4] - w[a + 1], w[a + 5] - w[a + 2]
+    d2x, d2y, d2z = w[b + 3] - w[b], w[b + 4] - w[b + 1], w[b + 5] - w[b + 2]
+    rx, ry, rz = w[a] - w[b], w[a + 1] - w[b + 1], w[a + 2] - w[b + 2]
+    aa = d1x * d1x + d1y * d1y + d1z * d1z
+    ee = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    c = d1x * rx + d1y * ry + d1z * rz
+    bb = d1x * d2x + d1y * d2y + d1z * d2z
+    s = 0.0
+    t = 0.0
+    if aa <= 1e-18 and ee <= 1e-18:
+        pass
+    elif aa <= 1e-18:
+        t = min(max(f / ee, 0.0), 1.0)
+    elif ee <= 1e-18:
+        s = min(max(-c / aa, 0.0), 1.0)
+    else:
+        den = aa * ee - bb * bb
+        if den > 1e-18:
+            s = min(max((bb * f - c * ee) / den, 0.0), 1.0)
+        t = (bb * s + f) / ee
+        if t < 0.0:
+            t = 0.0
+            s = min(max(-c / aa, 0.0), 1.0)
+        elif t > 1.0:
+            t = 1.0
+            s = min(max((bb - c) / aa, 0.0), 1.0)
+    dx = rx + d1x * s - d2x * t
+    dy = ry + d1y * s - d2y * t
+    dz = rz + d1z * s - d2z * t
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@_jit
+def _capsule_box_apart(w, a, r, o):  # pragma: no cover - compiled
+    """True if the capsule w[a:a+3]-w[a+3:a+6] of radius r and the box w[o:o+15] (centre, rotation
+    row-major with the box's axes as columns, half sizes) are separated along one of the box's axes
+    or the segment's crosses with them (separating axes: a separation found is certain; none found
+    says nothing). Scalars only (no temporary arrays)."""
+    ux, uy, uz = w[a + 3] - w[a], w[a + 4] - w[a + 1], w[a + 5] - w[a + 2]
+    R = o + 3
+    for k in range(6):
+        if k < 3:
+            nx, ny, nz = w[R + k], w[R + 3 + k], w[R + 6 + k]
+        else:
+            j = k - 3
+            nx = uy * w[R + 6 + j] - uz * w[R + 3 + j]
+            ny = uz * w[R + j] - ux * w[R + 6 + j]
+            nz = ux * w[R + 3 + j] - uy * w[R + j]
+            L = math.sqrt(nx * nx + ny * ny + nz * nz)
+            if L < 1e-12:
+                continue
+            nx, ny, nz = nx / L, ny / L, nz / L
+        s0 = w[a] * nx + w[a + 1] * ny + w[a + 2] * nz
+        s1 = w[a + 3] * nx + w[a + 4] * ny + w[a + 5] * nz
+        cc = w[o] * nx + w[o + 1] * ny + w[o + 2] * nz
+        ext = (abs(w[R] * nx + w[R + 3] * ny + w[R + 6] * nz) * w[o + 12]
+               + abs(w[R + 1] * nx + w[R + 4] * ny + w[R + 7] * nz) * w[o + 13]
+               + abs(w[R + 2] * nx + w[R + 5] * ny + w[R + 8] * nz) * w[o + 14])
+        if min(s0, s1) - r > cc + ext or max(s0, s1) + r < cc - ext:
+            return True
+    return False
+
+
+@_jit
+def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
+    """True if MuJoCo's next step certainly makes no contact (see the layout above); False if it may.
+
+    Writes the arm's capsules in world coordinates into the scratch block at the end of ``gf``."""
+    A, P, S, C, K, nd = gi[G_NARM], gi[G_NPAIR], gi[G_NBOX], gi[G_NCAP], gi[G_NSLEEP], gi[G_NDOF]
+    o_body = G_HEAD
+    o_pair = o_body + A
+    o_bmask = o_pair + 2 * P
+    o_cmask = o_bmask + S * A
+    o_sbody = o_cmask + C * A
+    o_sleep = o_sbody + K
+    o_smask = o_sleep + K
+    for k in range(K):  # an awake free body collides with the table and the others: no gate
+        if gi[o_sleep + k] != 0 and awake[gi[o_sbody + k]] != 0:
+            return False
+    dt, slack = gf[0], gf[1]
+    f_cap = GF_HEAD
+    f_reach = f_cap + 7 * A
+    f_box = f_reach + nd * A
+    f_scap = f_box + 15 * S
+    f_sbox = f_scap + 7 * C
+    f_w = f_sbox + 6 * K  # scratch: the arm's capsules in world coordinates (end 0, end 1, radius)
+    for a in range(A):
+        b = gi[o_body + a]
+        grow = 0.0
+        for j in range(nd):
+            grow += abs(v[j]) * gf[f_reach + a * nd + j]
+        w = f_w + 7 * a
+        gf[w + 6] = gf[f_cap + 7 * a + 6] + dt * grow + slack
+        for x in range(3):
+            s0 = xpos[b, x]
+            s1 = xpos[b, x]
+            for y in range(3):
+                s0 += xmat[b, 3 * x + y] * gf[f_cap + 7 * a + y]
+                s1 += xmat[b, 3 * x + y] * gf[f_cap + 7 * a + 3 + y]
+            gf[w + x] = s0
+            gf[w + 3 + x] = s1
+    for p in range(P):
+        wa = f_w + 7 * gi[o_pair + 2 * p]
+        wb = f_w + 7 * gi[o_pair + 2 * p + 1]
+        if _seg_dist(gf, wa, wb) <= gf[wa + 6] + gf[wb + 6]:
+            return False
+    for s in range(S):
+        base = f_box + 15 * s
+        for a in range(A):
+            wa = f_w + 7 * a
+            if gi[o_bmask + s * A + a] != 0 and not _capsule_box_apart(gf, wa, gf[wa + 6], base):
+                return False
+    for s in range(C):
+        base = f_scap + 7 * s
+        for a in range(A):
+            wa = f_w + 7 * a
+            if gi[o_cmask + s * A + a] != 0 and _seg_dist(gf, wa, base) <= gf[wa + 6] + gf[base + 6]:
+                return False
+    f_box1 = f_w + 7 * A  # scratch: one free body's box in world coordinates (the layout of a static box)
+    for k in range(K):
+        b = gi[o_sbody + k]
+        base = f_sbox + 6 * k
+        cx = xpos[b, 0] + xmat[b, 0] * gf[base] + xmat[b, 1] * gf[base + 1] + xmat[b, 2] * gf[base + 2]
+        cy = xpos[b, 1] + xmat[b, 3] * gf[base] + xmat[b, 4] * gf[base + 1] + xmat[b, 5] * gf[base + 2]
+        cz = xpos[b, 2] + xmat[b, 6] * gf[base] + xmat[b, 7] * gf[base + 1] + xmat[b, 8] * gf[base + 2]
+        hb = math.sqrt(gf[base + 3] ** 2 + gf[base + 4] ** 2 + gf[base + 5] ** 2)
+        filled = False
+        for a in range(A):
+            if gi[o_smask + k * A + a] == 0:
+                continue
+            wa = f_w + 7 * a
+            # bounding spheres first (most arm bodies are far from a cup)
+            mx = 0.5 * (gf[wa] + gf[wa + 3]) - cx
+            my = 0.5 * (gf[wa + 1] + gf[wa + 4]) - cy
+            mz = 0.5 * (gf[wa + 2] + gf[wa + 5]) - cz
+            ux, uy, uz = gf[wa + 3] - gf[wa], gf[wa + 4] - gf[wa + 1], gf[wa + 5] - gf[wa + 2]
+            half = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz)
+            if math.sqrt(mx * mx + my * my + mz * mz) > half + gf[wa + 6] + hb:
+                continue
+            if not filled:
+                gf[f_box1], gf[f_box1 + 1], gf[f_box1 + 2] = cx, cy, cz
+                for x in range(9):
+                    gf[f_box1 + 3 + x] = xmat[b, x]
+                for x in range(3):
+                    gf[f_box1 + 12 + x] = gf[base + 3 + x]
+                filled = True
+            if not _capsule_box_apart(gf, wa, gf[wa + 6], f_box1):
+                return False
+    return True
+
+
 # ---------------------------------------------------------------------- the compiled loop
 # Return codes of run() besides step()'s: the loop stopped after mj_step of row i because the
 # scene has contacts or active joint limits (Python reads them), or it reached the last row.
@@ -964,14 +1144,15 @@ def control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv):
 
 
 @_jit
-def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv):
+def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv,
+        gf, gi, xpos, xmat, awake):
     """Rows ``i0 .. n − 1`` of the episode without Python: :func:`control`, friction, ``mj_step``.
 
     Parameters
     ----------
-    lib : ndarray, shape (4,), int64
-        Addresses of MuJoCo's ``mj_step`` and ``mj_contactForce``, the ``mjModel`` and the ``mjData``
-        (:func:`native_stepper`).
+    lib : ndarray, shape (5,), int64
+        Addresses of MuJoCo's ``mj_step`` and ``mj_contactForce``, the ``mjModel``, the ``mjData``
+        and the contact-free copy of the model (0: none) (:func:`native_stepper`).
     q, v, ctrl, f_arm, mouth_pos, mouth_mat : ndarray
         Views of the ``mjData``'s arrays (qpos, qvel, ctrl, qfrc_applied of the arm; the mouth site).
     phi : ndarray, shape (3, 7)
@@ -980,6 +1161,11 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         View of the ``mjData``'s ``ncon, ne, nf, nl, nefc``.
     tab, ws, iws, dyn, Minv
         As for :func:`control`.
+    gf, gi, xpos, xmat, awake
+        The contact gate (:func:`contact_free`; :func:`vicdmp.sim.scene.contact_gate`) and views of the
+        ``mjData``'s ``xpos``, ``xmat`` and ``body_awake``: a row after the first of the call whose
+        next step certainly has no contact is stepped on the contact-free model (``lib[4]``), the
+        same step without the collision detection.
 
     Returns
     -------
@@ -995,7 +1181,10 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
             return i, code
         if iws[I_FRICTION] != 0:
             friction(v, phi, f_arm)
-        _call_model_data(lib[0], lib[2], lib[3])
+        model = lib[2]
+        if lib[4] != 0 and i > i0 and contact_free(gf, gi, xpos, xmat, awake, v):
+            model = lib[4]
+        _call_model_data(lib[0], model, lib[3])
         if sizes[0] != 0 or sizes[3] != 0:
             return i, EVENT
     return n - 1, DONE
@@ -1056,8 +1245,9 @@ def _sizes_offset() -> int:
 def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
     """Addresses for :func:`run` / :func:`bottle_contacts` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
 
-    Returns ``lib`` = addresses of ``mj_step``, ``mj_contactForce``, the model and the data
-    (int64), and the sizes view (int32, 5). The functions are taken from the libmujoco the ``mujoco`` bindings loaded (the same
+    Returns ``lib`` = addresses of ``mj_step``, ``mj_contactForce``, the model, the data and a
+    contact-free copy of the model (0 here: the caller sets it where the contact gate applies, and
+    keeps that copy alive while ``lib`` is used) (int64), and the sizes view (int32, 5). The functions are taken from the libmujoco the ``mujoco`` bindings loaded (the same
     library, so the same function as ``mujoco.mj_step``); ``model._address`` and
     ``data._address`` are the bindings' C pointers.
     """
@@ -1065,7 +1255,7 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
 
     mj = _libmujoco()
     lib = np.array([ctypes.cast(fn, ctypes.c_void_p).value for fn in (mj.mj_step, mj.mj_contactForce)]
-                   + [model._address, data._address], dtype=np.int64)
+                   + [model._address, data._address, 0], dtype=np.int64)
     sizes = np.ctypeslib.as_array((ctypes.c_int32 * 5).from_address(data._address + _sizes_offset()))
     return lib, sizes
 

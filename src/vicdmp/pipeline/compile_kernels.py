@@ -80,11 +80,13 @@ def _example_arguments(K, name: str) -> list[tuple]:
     v7, v3, v9 = np.zeros(7), np.zeros(3), np.zeros(9)
     tab, ws, iws = np.full((2, K.N_COLS), np.nan), np.zeros(K.N_WS), np.zeros(K.N_IWS, dtype=np.int64)
     dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
-    lib = np.zeros(4, dtype=np.int64)
+    lib = np.zeros(5, dtype=np.int64)
+    gate = (np.zeros(2), np.zeros(K.G_HEAD, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 9)), np.zeros(2, np.int32))
     return {
         "control": [(0, v7, v7, v7, v3, v9, tab, ws, iws, dyn, minv)],
-        # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32)
-        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv)],
+        # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32); then the contact
+        # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32)
+        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv, *gate)],
         "friction": [(v7, np.zeros((3, 7)), v7)],
         "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
         # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)

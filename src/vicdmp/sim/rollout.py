@@ -68,6 +68,7 @@ from vicdmp.sim.control import (
 from vicdmp.config import Controller
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
+from vicdmp.sim.contact_gate import contact_free_model, contact_gate
 from vicdmp.sim.scene import arm_indices, scene_ids
 
 __all__ = [
@@ -423,7 +424,15 @@ def run_episode(
     native = lib is not None and callback is None and bar is None
     busy = (n, n) if perturbation is None else perturbation.active_rows()  # rows the perturbation acts on
     if native:
-        loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv)
+        # steps that certainly have no contact skip MuJoCo's collision detection (vicdmp.sim.contact_gate)
+        gate = contact_gate(model, range(da.start, da.stop))
+        if gate is not None:
+            free_model = contact_free_model(model)  # referenced until the episode's end: lib holds its address
+            lib[4] = free_model._address
+        else:
+            gate = (np.zeros(2), np.zeros(kernels.G_HEAD, dtype=np.int64))
+        loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv,
+                     *gate, data.xpos, data.xmat, data.body_awake)
         kernels.run(n, n, *loop_args)  # compile / load (no row)
     friction, control, mj_step = kernels.friction, kernels.control, mujoco.mj_step
     status, reason = "ok", ""

@@ -1,0 +1,84 @@
+"""Rollouts with and without the contact gate side by side: the same logs, and the loop's CPU.
+
+    python benchmarks/contact_gate.py [--skill data/interim/skill.npz] [--config config.yaml]
+                                      [--trials 3] [--scenarios e1_trans550 e2_left push_pour_learned ...]
+
+For each scenario and trial the workflow's ``simulate`` code (:func:`vicdmp.pipeline.simulate.run_scenario`)
+runs the rollout twice, interleaved so that the machine's load changes both alike: with the gate
+(:mod:`vicdmp.sim.contact_gate`: a step that certainly has no contact skips MuJoCo's collision
+detection) and without it (every step collides). It prints the controlled loop's CPU per rollout
+(``cpu_time_s``, one thread) of both and their ratio, and whether the two logs and outcomes are the
+same bit for bit (every column, every row; the outcomes but their timings). Measures; asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = ["e1_trans550", "e2_left", "e3_middle_water", "arm_pour_learned", "push_pour_learned", "damp_sqrt2k_glass"]
+TIMINGS = {"wall_time_s", "cpu_time_s", "step_cost_s"}
+
+
+def _same(a: dict, b: dict) -> bool:
+    ka = {k: v for k, v in a.items() if k not in TIMINGS}
+    kb = {k: v for k, v in b.items() if k not in TIMINGS}
+    return repr(ka) == repr(kb)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--skill", type=Path, default=REPO / "data" / "interim" / "skill.npz")
+    ap.add_argument("--config", type=Path, default=REPO / "config.yaml")
+    ap.add_argument("--trials", type=int, default=3)
+    ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
+    args = ap.parse_args(argv)
+    if not args.skill.exists():
+        print(f"--skill: no skill at {args.skill} (run `snakemake --cores 2 data/interim/skill.npz` first)")
+        return 2
+    sys.path.insert(0, str(REPO / "src"))
+    import pandas as pd
+
+    import vicdmp.sim.rollout as rollout
+    from vicdmp.config import load
+    from vicdmp.pipeline.simulate import run_scenario
+
+    cfg = load(args.config)
+    gate = rollout.contact_gate
+    print(f"{'scenario':<22} {'gate s':>8} {'no gate s':>10} {'ratio':>6}  same logs / outcomes")
+    tot = {True: 0.0, False: 0.0}
+    all_same = True
+    with tempfile.TemporaryDirectory() as tmp:
+        for scenario in args.scenarios:
+            cpu = {True: 0.0, False: 0.0}
+            same = 0
+            for trial in range(args.trials):
+                out, logs = {}, {}
+                for on in (True, False):
+                    rollout.contact_gate = gate if on else (lambda model, dofs: None)
+                    try:
+                        log = f"{tmp}/log_{on}.parquet"
+                        out[on] = run_scenario(args.skill, copy.deepcopy(cfg), scenario, [log], [f"{tmp}/out_{on}.json"],
+                                               trials=[trial])[0]
+                    finally:
+                        rollout.contact_gate = gate
+                    logs[on] = pd.read_parquet(log)
+                    cpu[on] += out[on]["cpu_time_s"] / args.trials
+                ok = logs[True].equals(logs[False]) and _same(out[True], out[False])
+                same += ok
+                all_same &= ok
+            for on in cpu:
+                tot[on] += cpu[on]
+            print(f"{scenario:<22} {cpu[True]:8.3f} {cpu[False]:10.3f} {cpu[True] / cpu[False]:6.2f}  "
+                  f"{same} of {args.trials}", flush=True)
+    print(f"{'all':<22} {tot[True]:8.3f} {tot[False]:10.3f} {tot[True] / tot[False]:6.2f}  "
+          f"{'all the same' if all_same else 'DIFFERENT'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(argv=None))
