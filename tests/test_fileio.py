@@ -16,7 +16,7 @@ import pytest
 
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table
+from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yaml, write_table, yaml_load
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -54,6 +54,19 @@ def test_missing_files_of_every_kind(tmp_path):
                          (read_yaml, "config.yaml")):
         with pytest.raises(InputError, match=rf"{name}: no such file"):
             reader(tmp_path / name)
+
+
+def test_yaml_load_gives_what_pyyamls_safe_load_gives():
+    """The configs and the schema parse to the same objects (types included) with libyaml's parser."""
+    import yaml
+
+    paths = [REPO / "config.yaml", *sorted((REPO / "workflow").rglob("*.yaml"))]
+    assert any(p.name == "config.schema.yaml" for p in paths)
+    for path in paths:
+        text = path.read_text(encoding="utf-8")
+        assert repr(yaml_load(text)) == repr(yaml.safe_load(text)), path
+    odd = "a: 1.0e-3\nb: [.inf, -.nan, 0o17, 0x1f, 1_000, ~, yes, 'x: y']\nc: 2026-04-13\nd: \"\\u00e9\"\n"
+    assert repr(yaml_load(odd)) == repr(yaml.safe_load(odd))
 
 
 def test_corrupt_json_and_tables_and_config(tmp_path):
@@ -188,6 +201,24 @@ def test_stored_frame_is_what_the_file_reads_back(tmp_path, compact):
     pd.testing.assert_frame_equal(stored_frame(df, compact, ("t",)), back, check_exact=True)
     if compact:  # the rounding is real: a float64 column differs from its stored values
         assert not np.array_equal(stored_frame(df, True, ("t",))["x"].to_numpy()[8:], df["x"].to_numpy()[8:])
+
+
+@pytest.mark.parametrize("compact", [True, False])
+def test_the_stored_frame_writes_the_file_of_the_frame(tmp_path, compact):
+    """A simulate job writes its log from the stored frame (rounded once, also the metrics row's input):
+    float32 values round-trip through float64 exactly, so the file's bytes are those of the log itself
+    (NaN, infinities, signed zeros, float32 subnormals and values that round up included)."""
+    from vicdmp.fileio import stored_frame
+
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(500)
+    x[:8] = [np.nan, np.inf, -np.inf, -0.0, 1e-40, -3e-45, 1.0 + 2.0**-24 + 2.0**-40, 3.4028235e38]
+    df = pd.DataFrame({"t": np.arange(500) * 1e-3, "x": x, "y": np.cumsum(rng.standard_normal(500)) * 1e-3,
+                       "flag": np.arange(500) % 3 == 0, "n": np.arange(500)})
+    write_table(df, tmp_path / "a.parquet", {"a": 1}, compact=compact, keep_float64=("t",))
+    write_table(stored_frame(df, compact, ("t",)), tmp_path / "b.parquet", {"a": 1}, compact=compact,
+                keep_float64=("t",))
+    assert (tmp_path / "a.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()
 
 
 def test_read_table_select_reads_those_columns_only(tmp_path):
