@@ -8,7 +8,11 @@ runs the rollout twice, interleaved so that the machine's load changes both alik
 (:mod:`vicdmp.sim.contact_gate`: a step that certainly has no contact skips MuJoCo's collision
 detection) and without it (every step collides). It prints the controlled loop's CPU per rollout
 (``cpu_time_s``, one thread) of both and their ratio, and whether the two logs and outcomes are the
-same bit for bit (every column, every row; the outcomes but their timings). Measures; asserts nothing.
+same bit for bit (every column, every row; the outcomes but their timings). Then, for each scenario's
+trial 0, the share of its steps the gate passes: the rollout once more row by row through the
+bindings (a callback), the gate asked after every step as the compiled loop asks it (the rows a
+perturbation moves its obstacle in are never gated), and every passed step checked to have had no
+contact. Measures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -77,7 +81,50 @@ def main(argv: list[str] | None = None) -> int:
                   f"{same} of {args.trials}", flush=True)
     print(f"{'all':<22} {tot[True]:8.3f} {tot[False]:10.3f} {tot[True] / tot[False]:6.2f}  "
           f"{'all the same' if all_same else 'DIFFERENT'}")
+    print(f"\n{'scenario':<22} {'steps gated':>12} {'passed with a contact':>22}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for scenario in args.scenarios:
+            share, bad = _gate_share(args.skill, cfg, scenario, tmp)
+            print(f"{scenario:<22} {share:12.1%} {bad:22d}", flush=True)
     return 0
+
+
+def _gate_share(skill, cfg: dict, scenario: str, tmp: str) -> tuple[float, int]:
+    """(share of the steps of trial 0 the gate passes, passed steps that had a contact)."""
+    import vicdmp.pipeline.simulate as simulate
+    from vicdmp import _kernels as K
+    from vicdmp.sim.contact_gate import contact_gate
+    from vicdmp.sim.scene import arm_indices
+
+    run_episode = simulate.run_episode
+    count = {"steps": 0, "pass": 0, "bad": 0}
+
+    def counted(model, kin, reference, controller, q_init, perturbation=None, **kw):
+        da = arm_indices(model)[1]
+        gate = contact_gate(model, da)
+        busy = (-1, -1) if perturbation is None else perturbation.active_rows()
+        last = {"pass": False}
+
+        def callback(i, t, data):
+            if last["pass"] and data.ncon:
+                count["bad"] += 1
+            ok = (gate is not None and not busy[0] - 1 <= i <= busy[1]
+                  and bool(K.contact_free(*gate, data.xpos, data.xmat, data.body_awake, data.qvel[da])))
+            last["pass"] = ok
+            count["steps"] += 1
+            count["pass"] += ok
+            return False
+
+        return run_episode(model, kin, reference, controller, q_init, perturbation=perturbation,
+                           callback=callback, **kw)
+
+    simulate.run_episode = counted
+    try:
+        run_scenario_ = simulate.run_scenario
+        run_scenario_(skill, copy.deepcopy(cfg), scenario, [f"{tmp}/log.parquet"], [f"{tmp}/out.json"], trials=[0])
+    finally:
+        simulate.run_episode = run_episode
+    return count["pass"] / max(count["steps"], 1), count["bad"]
 
 
 if __name__ == "__main__":

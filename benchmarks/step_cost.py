@@ -137,6 +137,9 @@ def main(argv=None) -> int:
         datas[k] = (d, aa, da)
     datas["timers off"] = (mujoco.MjData(m0), *datas["as built"][1:])
     mujoco.mj_copyData(datas["timers off"][0], m0, datas["as built"][0])
+    gated = variants["contacts off (gated)"]  # settled with contacts (the cups asleep on the table), then gated
+    datas["contacts off (gated)"] = (mujoco.MjData(gated), *datas["as built"][1:])
+    mujoco.mj_copyData(datas["contacts off (gated)"][0], gated, datas["as built"][0])
     funcs = {"mj_step": mujoco.mj_step, "mj_kinematics": mujoco.mj_kinematics,
              "mj_collision": mujoco.mj_collision, "mj_makeConstraint": mujoco.mj_makeConstraint}
     res = {(k, f): [] for k in variants for f in funcs}
