@@ -188,3 +188,37 @@ def test_the_loop_steps_the_contact_free_model_where_the_gate_passes(kin, monkey
 
     (log, _, _), (log0, _, _) = _episodes(kin, model, ref, q0, monkeypatch, free_model=heavier)
     assert not np.array_equal(log["q1"].to_numpy(), log0["q1"].to_numpy())
+
+
+def test_the_volumes_contain_every_collision_geom():
+    """Every vertex of each arm body's collision meshes and boxes (and the bottle's cylinder, sampled on its
+    rims) lies in the body's capsule; every cup geom's corners lie in the cup's box."""
+    from vicdmp.sim.contact_gate import _geom_points
+
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    gf, gi = build_contact_gate(model, arm_indices(model)[1])
+    A, P, S, C, Kn, nd = gi[:6]
+    arm = gi[K.G_HEAD:K.G_HEAD + A]
+    caps = gf[K.GF_HEAD:K.GF_HEAD + 7 * A].reshape(A, 7)
+    for b, cap in zip(arm, caps):
+        pts = np.concatenate([_geom_points(model, g) for g in np.flatnonzero(model.geom_bodyid == b)])
+        e0, e1, r = cap[:3], cap[3:6], cap[6]
+        u = e1 - e0
+        t = np.clip((pts - e0) @ u / max(u @ u, 1e-30), 0.0, 1.0)
+        dist = np.linalg.norm(pts - (e0 + t[:, None] * u), axis=1)
+        assert dist.max() <= r, model.body(b).name
+    o_sbody = K.G_HEAD + A + 2 * P + (S + C) * A
+    sleepers = gi[o_sbody:o_sbody + Kn]
+    f_sbox = K.GF_HEAD + 7 * A + nd * A + 15 * S + 7 * C
+    for k, b in enumerate(sleepers):
+        c, h = gf[f_sbox + 6 * k:f_sbox + 6 * k + 3], gf[f_sbox + 6 * k + 3:f_sbox + 6 * k + 6]
+        pts = np.concatenate([_geom_points(model, g) for g in np.flatnonzero(model.geom_bodyid == b)])
+        assert np.all(np.abs(pts - c) <= h), model.body(b).name
+    # a mesh geom's vertices are MuJoCo's (its collision hull is theirs); a cylinder's rim polygon circumscribes it
+    bottle = model.geom("bottle").id
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, model.geom_quat[bottle])
+    local = (_geom_points(model, bottle) - model.geom_pos[bottle]) @ R.reshape(3, 3)
+    edges = np.roll(local[:32, :2], -1, axis=0) - local[:32, :2]  # the rim polygon's edges
+    normal = np.c_[edges[:, 1], -edges[:, 0]] / np.linalg.norm(edges, axis=1)[:, None]
+    assert np.all(np.abs(np.einsum("ij,ij->i", local[:32, :2], normal)) >= model.geom_size[bottle][0] * (1 - 1e-12))

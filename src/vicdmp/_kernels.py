@@ -944,8 +944,8 @@ G_HEAD = 6
 # floats: dt, slack, arm capsules in body frames (A·7: end 0, end 1, radius), reach (A·ndof),
 #         static boxes (S·15: centre, rotation row-major (columns = box axes), half sizes),
 #         static capsules (C·7), sleeper boxes in body frames (K·6: centre, half sizes),
-#         scratch (A·7 + 15: the arm's capsules and one free body's box in world coordinates, written by
-#         contact_free)
+#         scratch (A·7 + 15 + A·4: the arm's capsules, one free body's box in world coordinates and the
+#         capsules' bounding spheres, written by contact_free)
 GF_HEAD = 2
 
 
@@ -1040,6 +1040,7 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
     f_scap = f_box + 15 * S
     f_sbox = f_scap + 7 * C
     f_w = f_sbox + 6 * K  # scratch: the arm's capsules in world coordinates (end 0, end 1, radius)
+    f_sph = f_w + 7 * A + 15  # scratch: their bounding spheres (centre, radius)
     for a in range(A):
         b = gi[o_body + a]
         grow = 0.0
@@ -1055,9 +1056,18 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
                 s1 += xmat[b, 3 * x + y] * gf[f_cap + 7 * a + 3 + y]
             gf[w + x] = s0
             gf[w + 3 + x] = s1
+            gf[f_sph + 4 * a + x] = 0.5 * (s0 + s1)
+        ux, uy, uz = gf[w + 3] - gf[w], gf[w + 4] - gf[w + 1], gf[w + 5] - gf[w + 2]
+        gf[f_sph + 4 * a + 3] = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz) + gf[w + 6]
     for p in range(P):
-        wa = f_w + 7 * gi[o_pair + 2 * p]
-        wb = f_w + 7 * gi[o_pair + 2 * p + 1]
+        a = gi[o_pair + 2 * p]
+        b = gi[o_pair + 2 * p + 1]
+        sa, sb = f_sph + 4 * a, f_sph + 4 * b
+        dx, dy, dz = gf[sa] - gf[sb], gf[sa + 1] - gf[sb + 1], gf[sa + 2] - gf[sb + 2]
+        rr = gf[sa + 3] + gf[sb + 3]
+        if dx * dx + dy * dy + dz * dz > rr * rr:
+            continue  # bounding spheres apart
+        wa, wb = f_w + 7 * a, f_w + 7 * b
         if _seg_dist(gf, wa, wb) <= gf[wa + 6] + gf[wb + 6]:
             return False
     for s in range(S):
@@ -1068,9 +1078,20 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
                 return False
     for s in range(C):
         base = f_scap + 7 * s
+        cx, cy, cz = (0.5 * (gf[base] + gf[base + 3]), 0.5 * (gf[base + 1] + gf[base + 4]),
+                      0.5 * (gf[base + 2] + gf[base + 5]))
+        ux, uy, uz = gf[base + 3] - gf[base], gf[base + 4] - gf[base + 1], gf[base + 5] - gf[base + 2]
+        rs = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz) + gf[base + 6]
         for a in range(A):
+            if gi[o_cmask + s * A + a] == 0:
+                continue
+            sa = f_sph + 4 * a
+            mx, my, mz = gf[sa] - cx, gf[sa + 1] - cy, gf[sa + 2] - cz
+            rr = gf[sa + 3] + rs
+            if mx * mx + my * my + mz * mz > rr * rr:
+                continue  # bounding spheres apart
             wa = f_w + 7 * a
-            if gi[o_cmask + s * A + a] != 0 and _seg_dist(gf, wa, base) <= gf[wa + 6] + gf[base + 6]:
+            if _seg_dist(gf, wa, base) <= gf[wa + 6] + gf[base + 6]:
                 return False
     f_box1 = f_w + 7 * A  # scratch: one free body's box in world coordinates (the layout of a static box)
     for k in range(K):
@@ -1086,12 +1107,10 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
                 continue
             wa = f_w + 7 * a
             # bounding spheres first (most arm bodies are far from a cup)
-            mx = 0.5 * (gf[wa] + gf[wa + 3]) - cx
-            my = 0.5 * (gf[wa + 1] + gf[wa + 4]) - cy
-            mz = 0.5 * (gf[wa + 2] + gf[wa + 5]) - cz
-            ux, uy, uz = gf[wa + 3] - gf[wa], gf[wa + 4] - gf[wa + 1], gf[wa + 5] - gf[wa + 2]
-            half = 0.5 * math.sqrt(ux * ux + uy * uy + uz * uz)
-            if math.sqrt(mx * mx + my * my + mz * mz) > half + gf[wa + 6] + hb:
+            sa = f_sph + 4 * a
+            mx, my, mz = gf[sa] - cx, gf[sa + 1] - cy, gf[sa + 2] - cz
+            rr = gf[sa + 3] + hb
+            if mx * mx + my * my + mz * mz > rr * rr:
                 continue
             if not filled:
                 gf[f_box1], gf[f_box1 + 1], gf[f_box1 + 2] = cx, cy, cz

@@ -281,7 +281,7 @@ def build_contact_gate(model, dofs) -> tuple[np.ndarray, np.ndarray] | None:
         [float(m.opt.timestep), slack],
         caps.reshape(-1), reach.reshape(-1),
         np.array(boxes, dtype=float).reshape(-1), np.array(caps_s, dtype=float).reshape(-1),
-        sboxes.reshape(-1), np.zeros(7 * A + 15),
+        sboxes.reshape(-1), np.zeros(11 * A + 15),
     ]).astype(np.float64)
     assert gi.size == K.G_HEAD + A + 2 * len(pair_list) + (len(boxes) + len(caps_s)) * A + len(sleepers) * (2 + A)
     return gf, gi
