@@ -140,6 +140,35 @@ def test_rule_log_holds_warnings_stderr_and_the_traceback(tmp_path):
         f"InputError: trial0.parquet: scenario is e2_middle, expected e2_left (traceback in {log})"]
 
 
+def test_finish_rule_flushes_the_log_and_streams_then_skips_the_teardown(tmp_path):
+    """finish_rule: exit status 0, the log's records and buffered stdout/stderr written, no atexit handler run."""
+    log = tmp_path / "logs" / "simulate.log"
+    code = (
+        "import atexit, logging, sys\n"
+        "from vicdmp.pipeline import finish_rule, setup_rule_log\n"
+        f"setup_rule_log({str(log)!r})\n"
+        "atexit.register(lambda: print('teardown ran', flush=True))\n"
+        "sys.stdout = open(1, 'w', buffering=65536, closefd=False)  # fully buffered: only a flush writes it\n"
+        "logging.getLogger('vicdmp.test').info('last record')\n"
+        "print('buffered stdout')\n"
+        "sys.stderr.write('buffered stderr')\n"
+        "finish_rule()\n"
+        "print('after finish_rule')\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "buffered stdout\n", proc.stdout  # neither the atexit handler nor the line after ran
+    text = log.read_text()
+    assert "last record" in text and text.endswith("buffered stderr"), text
+
+
+def test_every_rule_script_ends_with_finish_rule():
+    for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
+        code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        assert code[-1].startswith("finish_rule()"), script.name
+
+
 def test_every_rule_script_sets_up_its_log_first():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith(("#", '"""', "from", "import"))]

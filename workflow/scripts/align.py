@@ -1,9 +1,11 @@
 """Snakemake shim of rule align: demos.parquet -> aligned.parquet."""
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])  # noqa: F821
 
 from vicdmp.pipeline.align import run  # noqa: E402
 
 run(snakemake.input[0], snakemake.output[0], dict(snakemake.params.cfg))  # noqa: F821
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

@@ -1,7 +1,7 @@
 """Rule compile_kernels: fill the shared numba cache once (vicdmp.pipeline.compile_kernels)."""
 import os
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -11,3 +11,5 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 from vicdmp.pipeline.compile_kernels import compile_kernels  # noqa: E402
 
 compile_kernels(snakemake.output.stamp)
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

@@ -1,6 +1,6 @@
 """Snakemake shim of rule dmp: gmr.npz + stiffness.parquet -> skill.npz."""
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
 
@@ -8,3 +8,5 @@ from vicdmp.pipeline.dmp import run  # noqa: E402
 
 run(snakemake.input.gmr, snakemake.input.stiffness, snakemake.output[0], dict(snakemake.params.cfg),  # noqa: F821
     upstream=dict(snakemake.params.upstream))  # noqa: F821
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

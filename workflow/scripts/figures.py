@@ -1,6 +1,6 @@
 """Snakemake shim of rule figures_learning: tangent + gmr + stiffness -> the two learning figures."""
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
 
@@ -14,3 +14,5 @@ run(  # noqa: F821
     snakemake.output.stiffness,  # noqa: F821
     dict(snakemake.params.cfg),  # noqa: F821
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

@@ -1,5 +1,5 @@
 """Rules figure_e1, figure_e2, figure_e3: one experiment's figure (vicdmp.pipeline.figures_experiments)."""
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -15,3 +15,5 @@ run_experiment(
     snakemake.output.figure,
     skill_path=snakemake.input.skill,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

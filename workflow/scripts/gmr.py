@@ -1,9 +1,11 @@
 """Snakemake shim of rule gmr: tangent.parquet -> gmr.npz."""
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
 
 from vicdmp.pipeline.gmr import run  # noqa: E402
 
 run(snakemake.input[0], snakemake.output[0], dict(snakemake.params.cfg), seed=snakemake.params.seed)  # noqa: F821
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

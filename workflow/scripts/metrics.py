@@ -1,5 +1,5 @@
 """Rule metrics: tidy table of every rollout and the summary (vicdmp.pipeline.metrics)."""
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -17,3 +17,5 @@ run(
     out_sensitivity=snakemake.output.sensitivity,
     rows_paths=snakemake.input.rows,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

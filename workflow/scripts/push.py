@@ -1,5 +1,5 @@
 """Rule push: the push test's table and figure (vicdmp.pipeline.push)."""
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -13,3 +13,5 @@ run(
     snakemake.output.rollouts,
     snakemake.output.figure,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

@@ -1,5 +1,5 @@
 """Rule report_pages: HTML tables and the results page (vicdmp.pipeline.report_pages)."""
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -17,3 +17,5 @@ run(
     snakemake.params.cfg,
     out.results,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

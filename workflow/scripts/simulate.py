@@ -1,7 +1,7 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
 import os
 
-from vicdmp.pipeline import setup_rule_log
+from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0])
 
@@ -22,3 +22,5 @@ run_scenario(
     trials=snakemake.params.trials,
     out_rows=snakemake.output.rows,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

@@ -7,9 +7,9 @@ import os
 import signal
 import sys
 import traceback
-from typing import TextIO
+from typing import NoReturn, TextIO
 
-__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm"]
+__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "finish_rule"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -79,3 +79,23 @@ def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO) -> Te
     sys.excepthook = _hook
     exit_on_sigterm()
     return console
+
+
+def finish_rule() -> NoReturn:
+    """End a rule's script at once, without the interpreter's teardown (the last line of every
+    ``workflow/scripts/*.py``).
+
+    Every output is written and closed by then (atomic renames; a recording flushed and disconnected);
+    finalising the modules a job loaded (numba and LLVM, MuJoCo, pandas, scipy, rerun) writes nothing
+    and costs 0.1-0.2 s CPU a learning or report job and 0.4-0.6 s a ``simulate`` job. The log
+    handlers and the standard streams are flushed first; the exit status is 0 (a failure never gets
+    here: its exception ends the script before).
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
+        try:
+            if stream is not None:
+                stream.flush()
+        except (OSError, ValueError):  # closed or broken: nothing left to lose
+            pass
+    os._exit(0)
