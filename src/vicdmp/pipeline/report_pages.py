@@ -6,8 +6,7 @@ import logging
 import os
 from collections.abc import Mapping
 
-from vicdmp.report.plots_experiments import success_criterion
-from vicdmp.report.tables import write_results_html, write_table_html
+from vicdmp.report.tables import success_criterion, write_results_html, write_table_html
 
 log = logging.getLogger(__name__)
 

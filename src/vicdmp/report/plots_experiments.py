@@ -28,6 +28,7 @@ from vicdmp.report.plot_style import (
     new_figure, save_figure, shade_phases, styled,
 )
 from vicdmp.report.stats import bootstrap_ci, wilson_interval
+from vicdmp.report.tables import success_criterion  # the report pages need it without matplotlib
 
 __all__ = ["plot_e1", "plot_e2", "plot_e3", "stiffness_label", "condition_intervals", "success_criterion"]
 
@@ -50,21 +51,6 @@ def stiffness_label(stiffness: Mapping) -> str:
     if mode == "generalized":
         return "generalized (start/goal given)"
     return "payload-derived"
-
-
-def success_criterion(config: Mapping) -> str:
-    """The success criterion of a pour in words, with its numbers from the config.
-
-    Reads ``experiments.success`` (the graded criterion of
-    :func:`vicdmp.report.criterion.pour_success`: spill tolerance and contact-force
-    threshold); the opening is the cup's ``radius − wall`` of ``scene.cup``.
-    """
-    cup = config["scene"]["cup"]
-    opening_mm = 1e3 * (float(cup["radius"]) - float(cup["wall"]))
-    success = config["experiments"]["success"]
-    return (f"A pour succeeds when liquid left the bottle, at most {100.0 * float(success['spill_tolerance']):g} % "
-            f"of the poured volume landed outside the target cup's opening (radius {opening_mm:g} mm) and no "
-            f"bottle–cup or bottle–table contact force exceeded {float(success['contact_force_max']):g} N.")
 
 
 def condition_intervals(metrics: pd.DataFrame, keys: Sequence[str], values: Sequence[str] = (),

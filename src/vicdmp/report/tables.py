@@ -23,7 +23,7 @@ import pandas as pd
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path
 
-__all__ = ["column_unit", "table_html", "write_table_html", "results_html", "write_results_html", "UNITS"]
+__all__ = ["column_unit", "table_html", "write_table_html", "results_html", "write_results_html", "UNITS", "success_criterion"]
 
 #: Units of columns by exact name (checked first), then by name suffix.
 UNITS: dict[str, str] = {
@@ -218,3 +218,18 @@ def write_results_html(summary_csv: str | os.PathLike, figures: Mapping[str, tup
     page = results_html(_read_csv(summary_csv), figures, criterion)
     with atomic_path(out_path) as tmp:
         Path(tmp).write_text(page, encoding="utf-8")
+
+
+def success_criterion(config: Mapping) -> str:
+    """The success criterion of a pour in words, with its numbers from the config.
+
+    Reads ``experiments.success`` (the graded criterion of
+    :func:`vicdmp.report.criterion.pour_success`: spill tolerance and contact-force
+    threshold); the opening is the cup's ``radius − wall`` of ``scene.cup``.
+    """
+    cup = config["scene"]["cup"]
+    opening_mm = 1e3 * (float(cup["radius"]) - float(cup["wall"]))
+    success = config["experiments"]["success"]
+    return (f"A pour succeeds when liquid left the bottle, at most {100.0 * float(success['spill_tolerance']):g} % "
+            f"of the poured volume landed outside the target cup's opening (radius {opening_mm:g} mm) and no "
+            f"bottle–cup or bottle–table contact force exceeded {float(success['contact_force_max']):g} N.")
