@@ -222,6 +222,34 @@ def test_selected_scenarios_keep_the_config_order():
     assert vconfig.selected_scenarios(vconfig.check(CONFIG)) == list(CONFIG["experiments"]["scenarios"])
 
 
+@pytest.mark.parametrize("path, value", [
+    ("experiments.selected", ["push_pour_learned", "e1_trans200"]),  # the subset a run covers
+    ("experiments.push.tolerance", 0.01),  # the push test's analysis
+    ("experiments.success.sensitivity.contact_force_max", [0.0, 1.0]),  # the metrics' threshold grid
+    ("experiments.scenarios.e1_trans200.cup", "left"),  # another scenario
+])
+def test_a_rollouts_config_view_leaves_out_what_no_rollout_reads(path, value):
+    """A scenario's view (the simulate rule's params, hashed into its logs) is unchanged by these edits,
+    so none reruns its rollouts."""
+    before = vconfig.scenario_view(vconfig.check(CONFIG), "push_pour_learned")
+    assert before == vconfig.scenario_view(vconfig.check(_edited(path, value)), "push_pour_learned")
+
+
+@pytest.mark.parametrize("path, value", [
+    ("experiments.hold", 2.0),
+    ("experiments.success.spill_tolerance", 0.1),  # the outcome's criterion
+    ("experiments.scenarios.e2_middle.cup", "left"),  # the base whose trials a pushed scenario repeats
+    ("experiments.scenarios.push_pour_learned.perturbation.magnitude", 10.0),  # its own entry
+    ("robot.timestep", 0.002),
+])
+def test_a_rollouts_config_view_holds_what_its_rollouts_read(path, value):
+    before = vconfig.scenario_view(vconfig.check(CONFIG), "push_pour_learned")
+    view = vconfig.scenario_view(vconfig.check(_edited(path, value)), "push_pour_learned")
+    assert view != before
+    assert set(view) == set(vconfig.SIM_SECTIONS) | {"experiments"}
+    assert set(view["experiments"]["scenarios"]) == {"push_pour_learned", "e2_middle"}
+
+
 def test_load_names_the_file(tmp_path):
     path = tmp_path / "my.yaml"
     path.write_text(yaml.safe_dump(_edited("align.TT", 1.0)))

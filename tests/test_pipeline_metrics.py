@@ -140,15 +140,3 @@ def test_rows_of_another_skill_config_or_scenario_are_refused(rollouts, skill_pa
     with pytest.raises(InputError, match=r"e2_left/trial0\.json: no metrics row of e2_left trial 0 among"):
         _metrics(root, skill_path, tmp_path / "tables", rows=True)
     assert _nothing_written(tmp_path / "tables")
-
-
-def test_the_workflow_hashes_the_same_config_sections_as_simulate():
-    """common.smk's _SIM_SECTIONS (the rollout's config, hashed by metrics) is simulate's SIM_SECTIONS."""
-    import ast
-    import re
-
-    from vicdmp.pipeline.simulate import SIM_SECTIONS
-
-    text = (Path(__file__).resolve().parents[1] / "workflow" / "rules" / "common.smk").read_text()
-    found = ast.literal_eval(re.search(r"^_SIM_SECTIONS = (\(.*\))$", text, re.M).group(1))
-    assert found == SIM_SECTIONS

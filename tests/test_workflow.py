@@ -224,6 +224,28 @@ def test_editing_the_sensitivity_grid_reruns_no_rollout(workdir: Path):
     assert "simulate" not in jobs and jobs.get("metrics") == 1, jobs
 
 
+@pytest.mark.parametrize("path, value, reruns", [
+    ("experiments.push.tolerance", 0.01, {"push"}),
+    ("experiments.selected", ["t_e1", "t_push"], None),  # a subset: its tables and figures, no rollout
+])
+def test_selecting_scenarios_or_editing_the_push_analysis_reruns_no_rollout(workdir: Path, path, value, reruns):
+    cfg = yaml.safe_load((workdir / "config.yaml").read_text())
+    edited = copy.deepcopy(cfg)
+    *parents, last = path.split(".")
+    node = edited
+    for key in parents:
+        node = node[key]
+    node[last] = value
+    (workdir / "config.yaml").write_text(yaml.safe_dump(edited, sort_keys=False))
+    try:
+        jobs = planned_jobs(workdir)
+    finally:
+        (workdir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    assert jobs and "simulate" not in jobs, jobs
+    if reruns is not None:
+        assert set(jobs) - {"all"} == reruns, jobs
+
+
 def test_lint_is_clean(workdir: Path):
     proc = snakemake(workdir, "--lint", check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -33,7 +33,7 @@ from vicdmp.errors import InputError
 from vicdmp.fileio import read_yaml, yaml_load
 
 __all__ = ["SCHEMA_PATH", "schema", "enum", "defaults", "load", "check", "selected_scenarios", "scenario",
-           "Controller", "controller"]
+           "scenario_view", "SIM_SECTIONS", "Controller", "controller"]
 
 #: The workflow's config schema (the package is installed editable from the repository).
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "workflow" / "schemas" / "config.schema.yaml"
@@ -307,6 +307,33 @@ def selected_scenarios(cfg: Mapping) -> list[str]:
     scenarios = cfg["experiments"]["scenarios"]
     chosen = cfg["experiments"]["selected"]
     return list(scenarios) if chosen is None else [n for n in scenarios if n in chosen]
+
+
+#: Config sections a rollout depends on besides ``experiments`` (the learning sections are there so that a
+#: rollout can check its skill's provenance); the config hash in a log's metadata is over these.
+SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
+#: Keys of ``experiments`` that no rollout reads: the scenarios (a rollout sees its own and its base),
+#: the subset a run covers and the push test's analysis settings.
+_NOT_ROLLOUT_KEYS = ("scenarios", "selected", "push")
+
+
+def scenario_view(cfg: Mapping, name: str) -> dict:
+    """The part of ``cfg`` a rollout of scenario ``name`` sees: the rule's params and the hash in its logs.
+
+    Editing anything else (another scenario, ``experiments.selected``, ``experiments.push``, the
+    sensitivity grid of ``experiments.success``) reruns no rollout of ``name``.
+    """
+    exp = {k: v for k, v in cfg["experiments"].items() if k not in _NOT_ROLLOUT_KEYS}
+    scenarios = cfg["experiments"]["scenarios"]
+    exp["scenarios"] = {name: scenarios[name]}
+    base = scenarios[name]["base"] if "base" in scenarios[name] else None
+    if base in scenarios:  # a perturbed scenario repeats its base's trials
+        exp["scenarios"][base] = scenarios[base]
+    if "success" in exp:  # the thresholds of the sensitivity table are the metrics' business
+        exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
+    view = {k: cfg[k] for k in SIM_SECTIONS if k in cfg}
+    view["experiments"] = exp
+    return view
 
 
 def scenario(cfg: Mapping, name: str) -> dict:

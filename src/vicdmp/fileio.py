@@ -287,7 +287,7 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 
 def config_sha256(cfg: Any) -> str:
-    """SHA-256 (hex) of a config object's canonical JSON (sorted keys; the recipe common.smk repeats)."""
+    """SHA-256 (hex) of a config object's canonical JSON (sorted keys): the hash a log's metadata records of its rollout's config."""
     return hashlib.sha256(json.dumps(cfg, sort_keys=True, default=str).encode()).hexdigest()
 
 

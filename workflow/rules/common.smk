@@ -1,15 +1,14 @@
 # Config validation, paths and input functions shared by every rule.
 import ast
 import glob
-import hashlib
-import json
 import os
 import sys
-from types import SimpleNamespace
 
 sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vicdmp, whatever is installed
 
-from vicdmp.config import check as check_config, scenario as config_scenario, selected_scenarios
+from vicdmp.config import check as check_config, scenario as config_scenario, scenario_view as config_scenario_view
+from vicdmp.config import selected_scenarios
+from vicdmp.fileio import config_sha256
 from vicdmp.pipeline.dmp import UPSTREAM_KEYS as DMP_UPSTREAM_KEYS
 
 # The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
@@ -92,36 +91,16 @@ RECORDED = TRIALS if config["experiments"]["record_all_trials"] else TRIALS[:1]
 NUMBA_CACHE = f"{INTERIM}/numba_cache"
 os.environ.setdefault("NUMBA_CACHE_DIR", os.path.abspath(NUMBA_CACHE))
 
-#: Config sections a rollout depends on (besides its own scenario entry).
-#: The learning sections are there so that a rollout can check its skill's provenance
-#: (vicdmp.pipeline.simulate.SIM_SECTIONS is the same list).
-_SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
-
-
 def scenario_config(wildcards):
-    """The config a rollout of one scenario sees: editing another scenario reruns nothing here."""
-    exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
-    scenarios = config["experiments"]["scenarios"]
-    exp["scenarios"] = {wildcards.scenario: scenarios[wildcards.scenario]}
-    base = scenarios[wildcards.scenario]["base"] if "base" in scenarios[wildcards.scenario] else None
-    if base in scenarios:  # a perturbed scenario repeats its base's trials
-        exp["scenarios"][base] = scenarios[base]
-    # the thresholds of the sensitivity table are the metrics' business: editing them reruns no rollout
-    exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
-    cfg = {k: config[k] for k in _SIM_SECTIONS if k in config}
-    cfg["experiments"] = exp
-    return cfg
+    """The config a rollout of one scenario sees (vicdmp.config.scenario_view): editing another scenario,
+    experiments.selected, experiments.push or the sensitivity grid reruns nothing here."""
+    return config_scenario_view(config, wildcards.scenario)
 
 
 def scenario_config_sha256():
-    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256's recipe);
+    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256, the hash in its logs);
     the metrics rule refuses a log whose metadata records another."""
-    return {
-        s: hashlib.sha256(
-            json.dumps(scenario_config(SimpleNamespace(scenario=s)), sort_keys=True, default=str).encode()
-        ).hexdigest()
-        for s in SCENARIOS
-    }
+    return {s: config_sha256(config_scenario_view(config, s)) for s in SCENARIOS}
 
 
 def rollout_files(kind):

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from vicdmp.columns import LOG_UNITS
-from vicdmp.config import Controller
+from vicdmp.config import SIM_SECTIONS, Controller, scenario_view  # noqa: F401 (both part of this module's API)
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
 from vicdmp.fileio import atomic_path, config_sha256, file_sha256, stored_frame, write_table
@@ -42,25 +42,6 @@ _FLOAT64_COLUMNS = ("t",)
 #: The bottle fields the compiled scene depends on besides mass and centre of mass (set in place):
 #: those :func:`vicdmp.sim.scene.build_model` reads (its fill and capacity are the pour model's).
 _BOTTLE_GEOMETRY = ("length", "radius", "mouth")
-
-#: Config sections a rollout depends on besides ``experiments`` (mirrors ``_SIM_SECTIONS`` of
-#: workflow/rules/common.smk: the config hash in a log's metadata is over these).
-SIM_SECTIONS = ("seed", "robot", "controller", "scene", "recording", "align", "gmr", "dmp")
-
-
-def scenario_view(config: Mapping, scenario: str) -> dict:
-    """The part of ``config`` a rollout of ``scenario`` sees (as common.smk's ``scenario_config``)."""
-    exp = {k: v for k, v in config["experiments"].items() if k != "scenarios"}
-    scenarios = config["experiments"]["scenarios"]
-    exp["scenarios"] = {scenario: scenarios[scenario]}
-    base = scenarios[scenario]["base"] if "base" in scenarios[scenario] else None
-    if base in scenarios:  # a perturbed scenario repeats its base's trials
-        exp["scenarios"][base] = scenarios[base]
-    if "success" in exp:  # the sensitivity grid is the metrics' business
-        exp["success"] = {k: v for k, v in exp["success"].items() if k != "sensitivity"}
-    cfg = {k: config[k] for k in SIM_SECTIONS if k in config}
-    cfg["experiments"] = exp
-    return cfg
 
 
 def check_skill(skill: ExtendedDMP, skill_path: str | os.PathLike, config: Mapping) -> None:
