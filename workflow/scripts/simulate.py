@@ -1,5 +1,5 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
-from vicdmp.pipeline import setup_rule_log, simulation_environment
+from vicdmp.pipeline import finish_rule, setup_rule_log, simulation_environment
 
 setup_rule_log(snakemake.log[0])
 simulation_environment(snakemake.threads)  # BLAS / OpenMP pools of the job's threads, no OpenGL: before numpy loads
@@ -16,3 +16,5 @@ run_scenario(
     trials=snakemake.params.trials,
     out_rows=snakemake.output.rows,
 )
+
+finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)
