@@ -21,6 +21,16 @@ from vicdmp.fileio import atomic_path, load_npz, read_json, read_table, read_yam
 REPO = Path(__file__).resolve().parents[1]
 
 
+def _env() -> dict:
+    """The environment of a child Python that imports this checkout's vicdmp."""
+    return dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def _python(code: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in a child Python (this checkout's vicdmp), its output captured."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=60)
+
+
 def _broken_copies(skill: Path, tmp: Path) -> dict[str, Path]:
     """The broken skill files of a new user: truncated, empty, a text file, a key missing."""
     raw = skill.read_bytes()
@@ -108,8 +118,7 @@ def test_sigterm_during_an_atomic_write_leaves_no_temporary_file(tmp_path):
         "    print('writing', flush=True)\n"
         "    time.sleep(60)\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env())
     assert proc.stdout.readline().strip() == b"writing"
     assert any(p.name.endswith(".tmp.parquet") for p in tmp_path.iterdir())  # the half-written file exists
     proc.send_signal(signal.SIGTERM)
@@ -141,8 +150,7 @@ def test_rule_log_holds_warnings_stderr_and_the_traceback(tmp_path):
         "from vicdmp.errors import InputError\n"
         "raise InputError('trial0.parquet: scenario is e2_middle, expected e2_left')\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    proc = _python(code)
     assert proc.returncode == 1
     text = log.read_text()
     for piece in ("a record", "UserWarning: a warning", "python stderr", "c-level stderr", "Traceback (most recent call last)",
@@ -168,8 +176,7 @@ def test_finish_rule_flushes_the_log_and_streams_then_skips_the_teardown(tmp_pat
         "finish_rule()\n"
         "print('after finish_rule')\n"
     )
-    env = dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    proc = _python(code)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == "buffered stdout\n", proc.stdout  # neither the atexit handler nor the line after ran
     text = log.read_text()
