@@ -97,10 +97,16 @@ def scenario_config(wildcards):
     return config_scenario_view(config, wildcards.scenario)
 
 
-def scenario_config_sha256():
-    """SHA-256 of each selected scenario's rollout config (vicdmp.fileio.config_sha256, the hash in its logs);
-    the metrics rule refuses a log whose metadata records another."""
-    return {s: config_sha256(config_scenario_view(config, s)) for s in SCENARIOS}
+def rollout_checks(names):
+    """What the metrics rule and each figure's job check of the rollouts of ``names`` before using their rows
+    (vicdmp.pipeline.metrics.expected_of): each scenario's config hash (vicdmp.fileio.config_sha256 of its
+    rollout's config, the hash in its logs), the timestep, the duration (hold, max_sim_time); and the seed."""
+    return {
+        "scenario_sha256": {s: config_sha256(config_scenario_view(config, s)) for s in names},
+        "timestep": config["robot"]["timestep"],
+        **{k: config["experiments"][k] for k in ("hold", "max_sim_time")},
+        "seed": config["seed"],
+    }
 
 
 def rollout_files(kind):
@@ -165,17 +171,6 @@ def experiment_files(experiment, kind):
     if kind == "outcome":
         return expand(f"{rollout}/trial{{trial}}.json", scenario=names, trial=TRIALS)
     return expand(f"{rollout}/trial{{trial}}.parquet", scenario=names, trial=TRIALS if experiment == "E1" else TRIALS[:1])
-
-
-def figure_checks(experiment):
-    """What a figure's job checks of its scenarios' rows, as the metrics rule does (vicdmp.pipeline.metrics)."""
-    sha = scenario_config_sha256()
-    return {
-        **{k: config["experiments"][k] for k in ("hold", "max_sim_time")},
-        "scenario_sha256": {s: sha[s] for s in experiment_scenarios(experiment)},
-        "timestep": config["robot"]["timestep"],
-        "seed": config["seed"],
-    }
 
 
 def simulate_priority(wildcards):

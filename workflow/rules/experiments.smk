@@ -36,14 +36,12 @@ rule metrics:
         ),
     params:
         cfg={
-            # only the experiments keys vicdmp.pipeline.metrics.run reads
-            **{k: config["experiments"][k] for k in ("phases", "hold", "max_sim_time")},
+            # only the config keys vicdmp.pipeline.metrics.run reads
+            **rollout_checks(SCENARIOS),
+            "phases": config["experiments"]["phases"],
             "success": {"sensitivity": config["experiments"]["success"]["sensitivity"]},
             "joint_damping": config["robot"]["damping"],
             "joint_friction": config["robot"]["friction"] if "friction" in config["robot"] else None,
-            "scenario_sha256": scenario_config_sha256(),
-            "timestep": config["robot"]["timestep"],
-            "seed": config["seed"],
         },
     # the simulate jobs computed the rows: this rule reads their JSON and the outcomes, no log
     threads: 1
@@ -76,7 +74,7 @@ rule figure_e1:
     params:
         experiment="E1",
         cfg=figure_params(config, "E1"),
-        checks=figure_checks("E1"),
+        checks=rollout_checks(experiment_scenarios("E1")),
     priority: 20
     threads: 1
     conda:
@@ -106,7 +104,7 @@ use rule figure_e1 as figure_e2 with:
     params:
         experiment="E2",
         cfg=figure_params(config, "E2"),
-        checks=figure_checks("E2"),
+        checks=rollout_checks(experiment_scenarios("E2")),
     log:
         f"{LOGS}/figure_e2.log",
     benchmark:
@@ -130,7 +128,7 @@ use rule figure_e1 as figure_e3 with:
     params:
         experiment="E3",
         cfg=figure_params(config, "E3"),
-        checks=figure_checks("E3"),
+        checks=rollout_checks(experiment_scenarios("E3")),
     log:
         f"{LOGS}/figure_e3.log",
     benchmark:

@@ -106,20 +106,21 @@ def run_experiment(experiment: str, rows_paths: Sequence[str | os.PathLike], out
     (:data:`E3_CONDITION`) of every other selected scenario: a condition that another experiment's scenario
     shares is one summary row no more, and keeps the interval of its trials, as with the whole summary.
     """
-    from vicdmp.pipeline.metrics import expected_of, rows_from_jobs
+    import pyarrow as pa
+
+    from vicdmp.pipeline.metrics import TABLE_FLOAT_FORMAT, expected_of, rows_from_jobs
     from vicdmp.report.metrics import metrics_table, summary_table
 
     rows = rows_from_jobs(rows_paths, outcome_paths, expected_of(checks, skill_path))
     table = metrics_table(rows)
-    import pyarrow as pa  # the table as the metrics rule's rollouts.parquet reads back (vicdmp.fileio.write_table)
-
+    # the table as the metrics rule's rollouts.parquet reads back (vicdmp.fileio.write_table)
     metrics = pa.Table.from_pandas(table, preserve_index=False).to_pandas()
     missing = [c for c in METRICS_COLUMNS if c not in metrics]
     if missing:
         raise InputError(f"{rows_paths[0] if rows_paths else 'metrics rows'}: the rows lack columns {missing}")
     summary = None
     if experiment == "E3":
-        csv = summary_table(table, seed=int(checks["seed"])).to_csv(index=False, float_format="%.4g")  # as metrics
+        csv = summary_table(table, seed=int(checks["seed"])).to_csv(index=False, float_format=TABLE_FLOAT_FORMAT)
         own = pd.read_csv(io.StringIO(csv))
         others = pd.DataFrame([list(c) for c in config.get("conditions", [])], columns=list(E3_CONDITION))
         summary = pd.concat([own, others], ignore_index=True) if len(others) else own

@@ -14,6 +14,9 @@ from vicdmp.report.metrics import damping_table, metrics_table, rollout_metrics,
 
 log = logging.getLogger(__name__)
 
+#: printf format of the summary, damping and sensitivity CSVs' floats (the E3 figure's job rounds its
+#: summary rows the same way, vicdmp.pipeline.figures_experiments.run_experiment).
+TABLE_FLOAT_FORMAT = "%.4g"
 _LOG_NAME = re.compile(r"(?P<scenario>[^/\\]+)[/\\]trial(?P<trial>\d+)\.(parquet|json)$")
 #: Keys every outcome JSON must hold for the metrics.
 _OUTCOME_KEYS = ("scenario", "trial", "status", "success", "reason", "cup", "bottle", "stiffness_mode", "reference")
@@ -154,13 +157,13 @@ def run(
     with atomic_path(out_csv) as tmp:
         table.to_csv(tmp, index=False, float_format="%.6g")
     with atomic_path(out_summary) as tmp:
-        summary.to_csv(tmp, index=False, float_format="%.4g")
+        summary.to_csv(tmp, index=False, float_format=TABLE_FLOAT_FORMAT)
     with atomic_path(out_damping) as tmp:
-        damping_table(table).to_csv(tmp, index=False, float_format="%.4g")
+        damping_table(table).to_csv(tmp, index=False, float_format=TABLE_FLOAT_FORMAT)
     if out_sensitivity is not None:
         grid = params["success"]["sensitivity"]
         sens = sensitivity_table(table, grid["spill_tolerance"], grid["contact_force_max"])
         with atomic_path(out_sensitivity) as tmp:
-            sens.to_csv(tmp, index=False, float_format="%.4g")
+            sens.to_csv(tmp, index=False, float_format=TABLE_FLOAT_FORMAT)
     n_ok = int((table["status"] == "ok").sum())
     log.info("metrics: %d rollouts, %d with status ok, %d successful pours", len(table), n_ok, int(table["success"].sum()))
