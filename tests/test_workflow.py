@@ -4,6 +4,7 @@ editing one scenario reruns only its jobs, and the DAG resolves for the SLURM ex
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import os
 import shutil
@@ -381,6 +382,38 @@ def test_rule_code_inputs_cover_every_module_the_script_imports(script):
     loaded = {Path(p).resolve() for p in json.loads(out.stdout)}
     assert loaded, "the script imports no vicdmp module"
     assert loaded <= code, f"modules loaded but not inputs of the rule: {sorted(map(str, loaded - code))}"
+
+
+def test_code_stamps_rerun_exactly_the_rules_whose_modules_changed(workdir: Path, tmp_path: Path):
+    """A rule's code input is one stamp (common.smk's code_stamp) listing each module of code_of with its
+    SHA-256: the workflow's modules as inputs, but a touched module or a moved checkout reruns nothing, an
+    edited module exactly the rules that run it (and what depends on their outputs)."""
+    interim = workdir / yaml.safe_load((workdir / "config.yaml").read_text())["paths"]["interim"]
+    listing = (interim / "code" / "simulate.sha256").read_text().splitlines()
+    expected = [f"{hashlib.sha256(Path(p).read_bytes()).hexdigest()}  {Path(p).relative_to(REPO)}"
+                for p in _code_of()("simulate")]
+    assert listing == expected
+
+    checkout = tmp_path / "checkout"  # the same code at another place
+    for part in ("workflow", "src"):
+        shutil.copytree(REPO / part, checkout / part, ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
+    shutil.copy(SNAKEFILE, checkout / "Snakefile")
+
+    def planned(snakefile: Path) -> dict[str, int]:
+        out = snakemake(workdir, "-n", "--snakefile", str(snakefile), "--cores", "2", "--quiet", "rules").stdout
+        return {k: v for k, v in job_counts(out).items() if k != "all"}
+
+    module = checkout / "src" / "vicdmp" / "pipeline" / "report_pages.py"  # run by report_pages alone
+    try:
+        assert planned(checkout / "Snakefile") == {}
+        later = module.stat().st_mtime + 60
+        os.utime(module, (later, later))  # touched, unchanged
+        assert planned(checkout / "Snakefile") == {}
+        module.write_text(module.read_text() + "\n# edited\n")
+        assert planned(checkout / "Snakefile") == {"report_pages": 1}
+    finally:
+        # this checkout's stamps again: newer than the outputs, but with the listings they were made from
+        assert planned(SNAKEFILE) == {}
 
 
 def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path: Path):

@@ -1,6 +1,7 @@
 # Config validation, paths and input functions shared by every rule.
 import ast
 import glob
+import hashlib
 import os
 import sys
 
@@ -8,7 +9,7 @@ sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vic
 
 from vicdmp.config import check as check_config, scenario as config_scenario, scenario_view as config_scenario_view
 from vicdmp.config import selected_scenarios
-from vicdmp.fileio import config_sha256
+from vicdmp.fileio import atomic_path, config_sha256
 from vicdmp.pipeline.dmp import UPSTREAM_KEYS as DMP_UPSTREAM_KEYS
 
 # The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
@@ -80,6 +81,32 @@ def code_of(script):
                     found.add(path)
                     todo.append(path)
     return sorted(found)
+
+
+def code_stamp(script):
+    """One file standing for code_of(script) as a rule's input: each module's SHA-256 and path (as
+    sha256sum lists them), rewritten only when that listing changes.
+
+    Editing a module the script runs (or importing another) changes the listing, so the file is newer
+    than the rule's outputs and the rule reruns; touching a module without changing it does not. The
+    same as the modules as inputs, but Snakemake checksums and records one small file for each of a
+    job's outputs instead of every module (a simulate job: 42 outputs) and stats one file per
+    scheduling round instead of every module of every ready job."""
+    lines = []
+    for path in code_of(script):
+        with open(path, "rb") as f:
+            lines.append(f"{hashlib.sha256(f.read()).hexdigest()}  {os.path.relpath(path, workflow.basedir)}\n")
+    listing = "".join(lines)
+    stamp = os.path.join(INTERIM, "code", f"{script}.sha256")
+    try:
+        with open(stamp, encoding="utf-8") as f:
+            current = f.read()
+    except FileNotFoundError:
+        current = None
+    if current != listing:
+        with atomic_path(stamp) as tmp:
+            tmp.write_text(listing, encoding="utf-8")
+    return stamp
 
 
 SCENARIOS = selected_scenarios(config)

@@ -7,7 +7,7 @@ rule metrics:
         rows=expand(f"{INTERIM}/rollouts/{{scenario}}/metrics.json", scenario=SCENARIOS),  # the simulate jobs' rows
         outcomes=rollout_files("outcome"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("metrics"),
+        code=code_stamp("metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -63,7 +63,7 @@ rule figure_e1:
         outcomes=experiment_files("E1", "outcome"),
         logs=experiment_files("E1", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e1_tracking.png",
@@ -93,7 +93,7 @@ use rule figure_e1 as figure_e2 with:
         outcomes=experiment_files("E2", "outcome"),
         logs=experiment_files("E2", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e2_generalization.png",
@@ -117,7 +117,7 @@ use rule figure_e1 as figure_e3 with:
         outcomes=experiment_files("E3", "outcome"),
         logs=experiment_files("E3", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e3_heavy_bottle.png",
@@ -139,7 +139,7 @@ rule push:
     input:
         logs=push_files("log"),
         outcomes=push_files("outcome"),
-        code=code_of("push"),
+        code=code_stamp("push"),
     output:
         csv=report(
             f"{REPORTS}/tables/push.csv",
@@ -180,7 +180,7 @@ rule report_pages:
         e1=f"{REPORTS}/figures/e1_tracking.png",
         e2=f"{REPORTS}/figures/e2_generalization.png",
         e3=f"{REPORTS}/figures/e3_heavy_bottle.png",
-        code=code_of("report_pages"),
+        code=code_stamp("report_pages"),
     output:
         results=report(
             f"{REPORTS}/results.html",

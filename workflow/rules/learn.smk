@@ -5,7 +5,7 @@
 rule ingest:
     input:
         demos=demo_files,
-        code=code_of("ingest"),
+        code=code_stamp("ingest"),
     output:
         f"{INTERIM}/demos.parquet",
     params:
@@ -24,7 +24,7 @@ rule ingest:
 rule align:
     input:
         demos=f"{INTERIM}/demos.parquet",
-        code=code_of("align"),
+        code=code_stamp("align"),
     output:
         f"{INTERIM}/aligned.parquet",
     params:
@@ -42,7 +42,7 @@ rule align:
 rule logmap:
     input:
         aligned=f"{INTERIM}/aligned.parquet",
-        code=code_of("logmap"),
+        code=code_stamp("logmap"),
     output:
         f"{INTERIM}/tangent.parquet",
     params:
@@ -60,7 +60,7 @@ rule logmap:
 rule gmr:
     input:
         tangent=f"{INTERIM}/tangent.parquet",
-        code=code_of("gmr"),
+        code=code_stamp("gmr"),
     output:
         f"{INTERIM}/gmr.npz",
     params:
@@ -79,7 +79,7 @@ rule gmr:
 rule stiffness:
     input:
         gmr=f"{INTERIM}/gmr.npz",
-        code=code_of("stiffness"),
+        code=code_stamp("stiffness"),
     output:
         f"{INTERIM}/stiffness.parquet",
     params:
@@ -98,7 +98,7 @@ rule dmp:
     input:
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=code_of("dmp"),
+        code=code_stamp("dmp"),
     output:
         f"{INTERIM}/skill.npz",
     params:
@@ -120,7 +120,7 @@ rule figures_learning:
         tangent=f"{INTERIM}/tangent.parquet",
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=code_of("figures"),
+        code=code_stamp("figures"),
     output:
         encoding=report(
             f"{REPORTS}/figures/gmr_encoding.png",

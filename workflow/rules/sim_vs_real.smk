@@ -7,7 +7,7 @@ rule sim_vs_real:
         reference=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["reference"]),
         executed=lambda wc: os.path.join(config["sim_vs_real"]["dir"], config["sim_vs_real"]["executed"]),
         kernels=rules.compile_kernels.output.stamp,
-        code=code_of("sim_vs_real"),
+        code=code_stamp("sim_vs_real"),
     output:
         table=report(
             f"{REPORTS}/tables/sim_vs_real.csv",

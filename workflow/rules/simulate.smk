@@ -10,7 +10,7 @@
 # editing them recompiles. Its stamp is an input of every job that runs an episode.
 rule compile_kernels:
     input:
-        code=code_of("compile_kernels"),
+        code=code_stamp("compile_kernels"),
     output:
         stamp=f"{NUMBA_CACHE}/compiled.json",
     threads: 1
@@ -31,7 +31,7 @@ rule simulate:
     input:
         skill=f"{INTERIM}/skill.npz",
         kernels=rules.compile_kernels.output.stamp,
-        code=code_of("simulate"),
+        code=code_stamp("simulate"),
     output:
         logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
         outcomes=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.json" for t in TRIALS],
