@@ -168,7 +168,7 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
     bench_cpu = jobs["cpu_s"].sum()
     print(f"  CPU of every process {all_cpu:.1f} s: Snakemake's main process {own['snakemake_cpu_s']:.1f} s "
           f"({own['snakemake_cpu_s'] / max(len(jobs), 1):.2f} s per job), the jobs {own['jobs_cpu_s']:.1f} s "
-          f"(their benchmark files sampled {bench_cpu:.1f} s of it)")
+          f"(their benchmark: or usage files {bench_cpu:.1f} s)")
     spans = job_times(wd)
     first, last = spans[0][1] - epoch0, max(b for _, _, b in spans) - epoch0
     within = idle_core_time(spans, cores)

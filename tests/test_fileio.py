@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -183,6 +184,42 @@ def test_finish_rule_flushes_the_log_and_streams_then_skips_the_teardown(tmp_pat
     assert "last record" in text and text.endswith("buffered stderr"), text
 
 
+def test_finish_rule_writes_the_jobs_usage_as_a_snakemake_benchmark_row(tmp_path):
+    """setup_rule_log(usage=) removes a stale usage file; finish_rule writes the process's own usage in the columns
+    of Snakemake's benchmark files: its CPU exact (within the child's CPU the parent measures), its wall time from
+    the process's start, its peak memory at least the array it held."""
+    from snakemake.benchmark import BenchmarkRecord
+
+    log, usage = tmp_path / "logs" / "simulate.log", tmp_path / "logs" / "benchmarks" / "simulate.tsv"
+    usage.parent.mkdir(parents=True)
+    usage.write_text("stale\n")
+    code = (
+        "import os, time\n"
+        "from vicdmp.pipeline import finish_rule, setup_rule_log\n"
+        f"setup_rule_log({str(log)!r}, usage={str(usage)!r})\n"
+        f"print(os.path.exists({str(usage)!r}))\n"
+        "import numpy as np\n"
+        "a = np.ones(40_000_000)  # 305 MiB, touched\n"
+        "t = time.process_time()\n"
+        "while time.process_time() - t < 0.3:\n"
+        "    a[:1000] += 1.0\n"
+        "time.sleep(0.3)\n"
+        "finish_rule()\n"
+    )
+    before, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    proc = _python(code)
+    wall, after = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
+    assert proc.returncode == 0 and proc.stdout == "False\n", (proc.stdout, proc.stderr)
+    child_cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    header, row = (line.split("\t") for line in usage.read_text().splitlines())
+    assert header == BenchmarkRecord.get_header()
+    got = dict(zip(header, row))
+    assert 0.3 <= float(got["cpu_time"]) <= child_cpu + 0.01, (got, child_cpu)
+    assert 0.6 <= float(got["s"]) <= wall + 0.02, (got, wall)
+    assert float(got["max_rss"]) >= 305 and float(got["max_vms"]) >= float(got["max_rss"]), got
+    assert float(got["mean_load"]) == pytest.approx(100 * float(got["cpu_time"]) / float(got["s"]), abs=1.0), got
+
+
 def test_every_rule_script_ends_with_finish_rule():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
@@ -192,7 +229,8 @@ def test_every_rule_script_ends_with_finish_rule():
 def test_every_rule_script_sets_up_its_log_first():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith(("#", '"""', "from", "import"))]
-        assert code[0].startswith("setup_rule_log(snakemake.log[0])"), script.name
+        # with its usage file (the rule's log: usage=): the job's resource usage, as a benchmark: file's row
+        assert code[0].startswith("setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)"), script.name
 
 
 def test_float32_bit_deltas_round_trip_every_pattern():

@@ -136,8 +136,13 @@ def test_whole_workflow_produces_every_result(workdir: Path):
         assert page.count("<tr>") == len(pd.read_csv(reports / "tables" / f"{table}.csv")) + 1, table
     results = (reports / "results.html").read_text()
     assert results.count("data:image/png;base64,") == 3 and all(sc in results for sc in summary["scenario"])
-    # every rule wrote its log
+    # every rule wrote its log, every job its resource usage (log: usage=) in the columns of Snakemake's benchmark files
     assert (interim / "logs" / "ingest.log").read_text().strip()
+    usage = {p.stem: p for p in (interim / "logs" / "benchmarks").rglob("*.tsv")}
+    assert {"ingest", "dmp", "compile_kernels", "metrics", "report_pages", *cfg["experiments"]["scenarios"]} <= set(usage)
+    for name, path in usage.items():
+        header, row = (line.split("\t") for line in path.read_text().splitlines())
+        assert header[0] == "s" and header[-1] == "cpu_time" and float(row[-1]) > 0, (name, row)
     # the real execution replayed (only where ../shared is present)
     s2r = reports / "tables" / "sim_vs_real.csv"
     if EXECUTIONS.is_dir():

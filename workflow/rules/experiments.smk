@@ -49,8 +49,7 @@ rule metrics:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/metrics.log",
-    benchmark:
-        f"{LOGS}/benchmarks/metrics.tsv"
+        usage=f"{LOGS}/benchmarks/metrics.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/metrics.py"
 
@@ -81,8 +80,7 @@ rule figure_e1:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figure_e1.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e1.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e1.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/figures_experiments.py"
 
@@ -107,8 +105,7 @@ use rule figure_e1 as figure_e2 with:
         checks=rollout_checks(experiment_scenarios("E2")),
     log:
         f"{LOGS}/figure_e2.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e2.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e2.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
 
 
 use rule figure_e1 as figure_e3 with:
@@ -131,8 +128,7 @@ use rule figure_e1 as figure_e3 with:
         checks=rollout_checks(experiment_scenarios("E3")),
     log:
         f"{LOGS}/figure_e3.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e3.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e3.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
 
 
 rule push:
@@ -166,8 +162,7 @@ rule push:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/push.log",
-    benchmark:
-        f"{LOGS}/benchmarks/push.tsv"
+        usage=f"{LOGS}/benchmarks/push.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/push.py"
 
@@ -212,7 +207,6 @@ rule report_pages:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/report_pages.log",
-    benchmark:
-        f"{LOGS}/benchmarks/report_pages.tsv"
+        usage=f"{LOGS}/benchmarks/report_pages.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/report_pages.py"

@@ -15,8 +15,7 @@ rule ingest:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/ingest.log",
-    benchmark:
-        f"{LOGS}/benchmarks/ingest.tsv"
+        usage=f"{LOGS}/benchmarks/ingest.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/ingest.py"
 
@@ -33,8 +32,7 @@ rule align:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/align.log",
-    benchmark:
-        f"{LOGS}/benchmarks/align.tsv"
+        usage=f"{LOGS}/benchmarks/align.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/align.py"
 
@@ -51,8 +49,7 @@ rule logmap:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/logmap.log",
-    benchmark:
-        f"{LOGS}/benchmarks/logmap.tsv"
+        usage=f"{LOGS}/benchmarks/logmap.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/logmap.py"
 
@@ -70,8 +67,7 @@ rule gmr:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/gmr.log",
-    benchmark:
-        f"{LOGS}/benchmarks/gmr.tsv"
+        usage=f"{LOGS}/benchmarks/gmr.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/gmr.py"
 
@@ -88,8 +84,7 @@ rule stiffness:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/stiffness.log",
-    benchmark:
-        f"{LOGS}/benchmarks/stiffness.tsv"
+        usage=f"{LOGS}/benchmarks/stiffness.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/stiffness.py"
 
@@ -109,8 +104,7 @@ rule dmp:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/dmp.log",
-    benchmark:
-        f"{LOGS}/benchmarks/dmp.tsv"
+        usage=f"{LOGS}/benchmarks/dmp.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/dmp.py"
 
@@ -140,7 +134,6 @@ rule figures_learning:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_learning.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figures_learning.tsv"
+        usage=f"{LOGS}/benchmarks/figures_learning.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/figures.py"

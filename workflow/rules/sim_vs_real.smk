@@ -36,7 +36,6 @@ rule sim_vs_real:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/sim_vs_real.log",
-    benchmark:
-        f"{LOGS}/benchmarks/sim_vs_real.tsv"
+        usage=f"{LOGS}/benchmarks/sim_vs_real.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/sim_vs_real.py"

@@ -21,8 +21,7 @@ rule compile_kernels:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/compile_kernels.log",
-    benchmark:
-        f"{LOGS}/benchmarks/compile_kernels.tsv"
+        usage=f"{LOGS}/benchmarks/compile_kernels.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/compile_kernels.py"
 
@@ -53,7 +52,6 @@ rule simulate:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/simulate/{{scenario}}.log",
-    benchmark:
-        f"{LOGS}/benchmarks/simulate/{{scenario}}.tsv"
+        usage=f"{LOGS}/benchmarks/simulate/{{scenario}}.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/simulate.py"

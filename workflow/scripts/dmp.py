@@ -2,7 +2,7 @@
 
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])  # noqa: F821 (snakemake is injected)
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)  # noqa: F821 (snakemake is injected)
 
 from vicdmp.pipeline.dmp import run  # noqa: E402
 

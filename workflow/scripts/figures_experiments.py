@@ -1,7 +1,7 @@
 """Rules figure_e1, figure_e2, figure_e3: one experiment's figure (vicdmp.pipeline.figures_experiments)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 
 from vicdmp.pipeline.figures_experiments import run_experiment  # noqa: E402
 

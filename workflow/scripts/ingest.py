@@ -2,7 +2,7 @@
 
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])  # noqa: F821
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)  # noqa: F821
 
 from vicdmp.pipeline.ingest import run  # noqa: E402
 

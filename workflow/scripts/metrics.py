@@ -1,7 +1,7 @@
 """Rule metrics: tidy table of every rollout and the summary (vicdmp.pipeline.metrics)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 
 from vicdmp.pipeline.metrics import run  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Rule push: the push test's table and figure (vicdmp.pipeline.push)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 
 from vicdmp.pipeline.push import run  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Rule report_pages: HTML tables and the results page (vicdmp.pipeline.report_pages)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 
 from vicdmp.pipeline.report_pages import run  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Rule sim_vs_real: the simulated Panda against a real execution (vicdmp.pipeline.sim_vs_real)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 
 from vicdmp.pipeline.sim_vs_real import run  # noqa: E402
 

@@ -1,7 +1,7 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
 from vicdmp.pipeline import finish_rule, setup_rule_log, simulation_environment
 
-setup_rule_log(snakemake.log[0])
+setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)
 simulation_environment(snakemake.threads)  # BLAS / OpenMP pools of the job's threads, no OpenGL: before numpy loads
 
 from vicdmp.pipeline.simulate import run_scenario  # noqa: E402

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import datetime
 import logging
 import os
+import resource
 import signal
 import sys
+import time
 import traceback
 from typing import NoReturn, TextIO
 
-__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "finish_rule"]
+__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "finish_rule",
+           "write_job_usage"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -56,8 +60,15 @@ def exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _raise)
 
 
-def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO) -> TextIO:
-    """Make a rule's ``log:`` file hold everything its script emits, the failure included.
+#: Where :func:`finish_rule` writes the job's resource usage (:func:`setup_rule_log`'s ``usage``).
+_usage_path: str | None = None
+
+
+def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO, *,
+                   usage: str | os.PathLike | None = None) -> TextIO:
+    """Make a rule's ``log:`` file hold everything its script emits, the failure included; with ``usage``
+    (the rule's ``log: usage=`` file), :func:`finish_rule` writes the job's resource usage there
+    (:func:`write_job_usage`; a stale one is removed now, so a failed job leaves none).
 
     Called first by every ``workflow/scripts/*.py``. The file receives the
     package's log records, Python warnings, everything written to stderr (file
@@ -67,6 +78,11 @@ def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO) -> Te
 
     Returns the original stderr (as a text stream).
     """
+    global _usage_path
+    if usage is not None:
+        _usage_path = os.path.abspath(usage)
+        if os.path.exists(_usage_path):
+            os.remove(_usage_path)
     path = os.path.abspath(log_path)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     sys.stderr.flush()
@@ -95,9 +111,87 @@ def setup_rule_log(log_path: str | os.PathLike, level: int = logging.INFO) -> Te
     return console
 
 
+#: The columns of Snakemake's ``benchmark:`` files, in their order.
+USAGE_COLUMNS = ("s", "h:m:s", "max_rss", "max_vms", "max_uss", "max_pss", "io_in", "io_out", "mean_load", "cpu_time")
+
+
+def _proc_fields(name: str) -> dict[str, int]:
+    """``key: value`` lines of /proc/self/<name> as integers (their first field), or {} where there is none."""
+    try:
+        with open(f"/proc/self/{name}", encoding="ascii") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return {}
+    out = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        if value.split() and value.split()[0].isdigit():
+            out[key.strip()] = int(value.split()[0])
+    return out
+
+
+def _process_age() -> float:
+    """Seconds since this process started (/proc: its start and the uptime in clock ticks, 10 ms), else
+    from psutil (Snakemake's dependency; its start time rests on the boot time's whole seconds), else NaN."""
+    try:
+        with open("/proc/self/stat", encoding="ascii") as f:
+            start = int(f.read().rpartition(")")[2].split()[19]) / os.sysconf("SC_CLK_TCK")
+        with open("/proc/uptime", encoding="ascii") as f:
+            return float(f.read().split()[0]) - start
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import psutil
+
+        return time.time() - psutil.Process().create_time()
+    except (ImportError, OSError):
+        return float("nan")
+
+
+def write_job_usage(path: str | os.PathLike) -> None:
+    """Write this process's resource usage as one row of Snakemake's ``benchmark:`` TSV (:data:`USAGE_COLUMNS`).
+
+    The rules' jobs write it themselves (a second ``log:`` file) instead of a ``benchmark:`` directive, whose
+    thread in Snakemake's process samples the job's process tree twice a second, reading every process
+    of the machine and the job's memory maps each time (≈ 10 ms CPU a sample, half of Snakemake's own
+    CPU in a run), and whose CPU time is its last sample's (it missed 10-15 % of the jobs' CPU). Here:
+    ``s`` the process's wall time from its start (Snakemake's: from before its start to its exit, a few ms
+    more), ``cpu_time`` its user + system CPU and its waited
+    children's, exact; ``max_rss`` / ``max_vms`` its peaks (VmHWM, VmPeak), ``max_uss`` / ``max_pss``
+    at its end (smaps_rollup), ``io_in`` / ``io_out`` the bytes it read and wrote (MB; /proc/self/io),
+    ``mean_load`` CPU over wall in percent. Fields the system does not give are ``NA``.
+    """
+    s = _process_age()
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    status, rollup, io = _proc_fields("status"), _proc_fields("smaps_rollup"), _proc_fields("io")
+    mb = 1024.0  # /proc gives kB
+
+    def field(value: float | None) -> str:
+        return "NA" if value is None or value != value else f"{value:.2f}"
+
+    uss = (rollup["Private_Clean"] + rollup["Private_Dirty"]) / mb if {"Private_Clean", "Private_Dirty"} <= set(rollup) else None
+    row = [
+        field(s),
+        "NA" if s != s else str(datetime.timedelta(seconds=int(s))),
+        field(status["VmHWM"] / mb if "VmHWM" in status else None),
+        field(status["VmPeak"] / mb if "VmPeak" in status else None),
+        field(uss),
+        field(rollup["Pss"] / mb if "Pss" in rollup else None),
+        field(io["read_bytes"] / 2**20 if "read_bytes" in io else None),
+        field(io["write_bytes"] / 2**20 if "write_bytes" in io else None),
+        field(100.0 * cpu / s if s > 0 else None),
+        field(cpu),
+    ]
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("\t".join(USAGE_COLUMNS) + "\n" + "\t".join(row) + "\n")
+
+
 def finish_rule() -> NoReturn:
     """End a rule's script at once, without the interpreter's teardown (the last line of every
-    ``workflow/scripts/*.py``).
+    ``workflow/scripts/*.py``), after writing the job's resource usage where :func:`setup_rule_log` was
+    told (:func:`write_job_usage`).
 
     Every output is written and closed by then (atomic renames; a recording flushed and disconnected);
     finalising the modules a job loaded (numba and LLVM, MuJoCo, pandas, scipy, rerun) writes nothing
@@ -105,6 +199,8 @@ def finish_rule() -> NoReturn:
     handlers and the standard streams are flushed first; the exit status is 0 (a failure never gets
     here: its exception ends the script before).
     """
+    if _usage_path is not None:
+        write_job_usage(_usage_path)
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
         try:
