@@ -1236,13 +1236,14 @@ def _sizes_offset() -> int:
     data.time = marker
     head = 1 << 20
     # The time field's offset bounds the search; it is followed by > 1 kB of the struct's pointers,
-    # so reading in 512-byte increments never goes past the struct.
+    # so reading in 512-byte blocks never goes past the struct. Each block is compared once (the
+    # field lies ~160 kB in: rereading the header from the start for every block cost ~20 ms a job).
     limit = None
-    for end in range(512, head + 1, 512):
-        doubles = np.ctypeslib.as_array((ctypes.c_double * (end // 8)).from_address(data._address))
-        hits = np.flatnonzero(doubles == marker)
-        if hits.size:
-            limit = int(hits[0]) * 8
+    block = ctypes.c_double * 64
+    for start in range(0, head, 512):
+        hit = np.ctypeslib.as_array(block.from_address(data._address + start)) == marker
+        if hit.any():
+            limit = start + int(hit.argmax()) * 8  # the first one
             break
     if limit is None:
         raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
@@ -1252,12 +1253,14 @@ def _sizes_offset() -> int:
         mujoco.mj_forward(model, data)
         want = np.array([data.ncon, data.ne, data.nf, data.nl, data.nefc], dtype=np.int32)
         ints = np.ctypeslib.as_array((ctypes.c_int32 * (limit // 4)).from_address(data._address))
-        match = np.all(np.lib.stride_tricks.sliding_window_view(ints, 5) == want, axis=1)
-        found = {int(k) for k in np.flatnonzero(match)}
-        candidates = found if candidates is None else candidates & found
-    if not candidates or len(candidates) != 1:
-        raise RuntimeError(f"vicdmp._kernels: mjData's sizes not found unambiguously (candidates {candidates})")
-    _SIZES_OFFSET.append(4 * candidates.pop())
+        at = np.flatnonzero(ints[: ints.size - 4] == want[0])  # where the five values follow one another
+        for j in range(1, 5):
+            at = at[ints[at + j] == want[j]]
+        candidates = at if candidates is None else np.intersect1d(candidates, at, assume_unique=True)
+    if candidates is None or candidates.size != 1:
+        raise RuntimeError("vicdmp._kernels: mjData's sizes not found unambiguously "
+                           f"(candidates {None if candidates is None else candidates.tolist()})")
+    _SIZES_OFFSET.append(4 * int(candidates[0]))
     return _SIZES_OFFSET[0]
 
 
