@@ -183,6 +183,35 @@ def test_finish_rule_flushes_the_log_and_streams_then_skips_the_teardown(tmp_pat
     assert "last record" in text and text.endswith("buffered stderr"), text
 
 
+def test_a_simulation_job_runs_numba_without_coverage():
+    """simulation_environment keeps coverage.py out of the job (numba imports it wherever it is installed,
+    40-80 ms a job): after the job's imports it is not loaded and numba still compiles and runs a kernel; a
+    process that coverage.py measures (its variable set) keeps it."""
+    pytest.importorskip("coverage")  # only where it is installed would the job import it
+    env = {k: v for k, v in _env().items() if k not in ("COVERAGE_PROCESS_START", "COVERAGE_PROCESS_CONFIG")}
+    code = (
+        "import sys\n"
+        "from vicdmp.pipeline import simulation_environment\n"
+        "simulation_environment(1)\n"
+        "import vicdmp.pipeline.simulate, numba\n"
+        "print(numba.njit(lambda x: 2 * x + 1)(20), sys.modules.get('coverage', 'absent'))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["41", "None"], proc.stdout
+    code = (
+        "import os, sys\n"
+        "os.environ['COVERAGE_PROCESS_START'] = '.coveragerc'\n"
+        "from vicdmp.pipeline import without_coverage\n"
+        "kept_out = without_coverage()\n"
+        "import coverage\n"
+        "print(kept_out, coverage.__name__)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["False", "coverage"], proc.stdout
+
+
 def test_every_rule_script_ends_with_finish_rule():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith("#")]

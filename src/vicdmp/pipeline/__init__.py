@@ -9,7 +9,8 @@ import sys
 import traceback
 from typing import NoReturn, TextIO
 
-__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "finish_rule"]
+__all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "without_coverage",
+           "finish_rule"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -35,11 +36,35 @@ def simulation_environment(threads: int) -> None:
     The job's declared threads bound the BLAS / OpenMP pools (Snakemake sets these for shell jobs only:
     idle OpenBLAS workers spin, taking the core another job has been given). ``MUJOCO_GL=disable``: the
     job renders nothing (its recordings are rerun's), so ``import mujoco`` leaves out its OpenGL
-    renderer and the GLFW library's loading (about 20 ms of CPU and 50 ms of wall time a job).
+    renderer and the GLFW library's loading (about 20 ms of CPU and 50 ms of wall time a job). numba
+    runs without coverage.py (:func:`without_coverage`).
     """
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(int(threads))
     os.environ["MUJOCO_GL"] = "disable"
+    without_coverage()
+
+
+#: The environment variables with which coverage.py measures a process it starts in (its ``.pth`` hook).
+_COVERAGE_VARS = ("COVERAGE_PROCESS_START", "COVERAGE_PROCESS_CONFIG")
+
+
+def without_coverage() -> bool:
+    """Keep the ``coverage`` package out of a job that numba runs in; True where it was kept out.
+
+    numba imports coverage.py wherever it is installed (``numba.misc.coverage_support``, on
+    ``import numba``) to report the lines of compiled functions to a running measurement; a rule's
+    job measures nothing, and the import is 40-80 ms of CPU a job (a dev install has coverage).
+    ``sys.modules["coverage"] = None`` makes ``import coverage`` raise ``ImportError``, as where
+    it is not installed, which numba handles as "no coverage". Nothing of numba is changed; a
+    process coverage.py measures (it has imported it already, or one of its variables is set) keeps
+    it. Call before numba is imported (tests/test_pipeline_simulate.py checks that the job's imports
+    then leave coverage out and its kernels still load).
+    """
+    if "coverage" in sys.modules or any(os.environ.get(var) for var in _COVERAGE_VARS):
+        return False
+    sys.modules["coverage"] = None
+    return True
 
 
 def exit_on_sigterm() -> None:
