@@ -212,6 +212,47 @@ def test_a_simulation_job_runs_numba_without_coverage():
     assert proc.stdout.split() == ["False", "coverage"], proc.stdout
 
 
+_EIGH = (
+    "import hashlib, sys\n"
+    "from vicdmp.pipeline import simulation_environment\n"
+    "if sys.argv[1] == 'job':\n"
+    "    simulation_environment(1)\n"
+    "else:\n"
+    "    import scipy.linalg\n"
+    "import vicdmp.pipeline.simulate, numba, numpy as np\n"
+    "a = np.random.default_rng(3).normal(size=(7, 7))\n"
+    "w, v = numba.njit(lambda m: np.linalg.eigh(m + m.T))(a)\n"
+    "print(hashlib.sha256(w.tobytes() + v.tobytes()).hexdigest(), 'scipy.linalg' in sys.modules,\n"
+    "      sorted(m for m in sys.modules if m.startswith('scipy.linalg')))\n"
+)
+
+
+def test_a_simulation_job_calls_lapack_without_scipy_linalg(tmp_path):
+    """simulation_environment loads scipy's Cython BLAS / LAPACK modules alone: numba's LAPACK call (eigh,
+    as in the control kernel) runs without the package scipy.linalg and gives the same bits as with it."""
+    env = dict(_env(), NUMBA_CACHE_DIR=str(tmp_path / "cache"), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    out = {}
+    for how in ("job", "scipy.linalg"):
+        proc = subprocess.run([sys.executable, "-c", _EIGH, how], capture_output=True, text=True, env=env, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        out[how] = proc.stdout.split(" ", 2)
+    digest, imported, modules = out["job"]
+    assert imported == "False" and modules.strip() == "['scipy.linalg.cython_blas', 'scipy.linalg.cython_lapack']"
+    assert digest == out["scipy.linalg"][0] and out["scipy.linalg"][1] == "True"
+
+
+def test_lapack_for_numba_leaves_an_imported_scipy_linalg_alone():
+    code = (
+        "import sys, scipy.linalg\n"
+        "from vicdmp.pipeline import lapack_for_numba\n"
+        "before = dict(sys.modules)\n"
+        "print(lapack_for_numba(), sys.modules == before)\n"
+    )
+    proc = _python(code)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["False", "True"]
+
+
 def test_every_rule_script_ends_with_finish_rule():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith("#")]

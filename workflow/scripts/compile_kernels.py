@@ -1,13 +1,14 @@
 """Rule compile_kernels: fill the shared numba cache once (vicdmp.pipeline.compile_kernels)."""
 import os
 
-from vicdmp.pipeline import finish_rule, setup_rule_log, without_coverage
+from vicdmp.pipeline import finish_rule, lapack_for_numba, setup_rule_log, without_coverage
 
 setup_rule_log(snakemake.log[0])
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = str(snakemake.threads)
 without_coverage()  # numba would import coverage.py (the job measures nothing): before numba loads
+lapack_for_numba()  # numba's LAPACK (eigh) from scipy's Cython module alone, not all of scipy.linalg
 
 from vicdmp.pipeline.compile_kernels import compile_kernels  # noqa: E402
 

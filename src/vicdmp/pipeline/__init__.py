@@ -10,7 +10,7 @@ import traceback
 from typing import NoReturn, TextIO
 
 __all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "without_coverage",
-           "finish_rule"]
+           "lapack_for_numba", "finish_rule"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -37,12 +37,14 @@ def simulation_environment(threads: int) -> None:
     idle OpenBLAS workers spin, taking the core another job has been given). ``MUJOCO_GL=disable``: the
     job renders nothing (its recordings are rerun's), so ``import mujoco`` leaves out its OpenGL
     renderer and the GLFW library's loading (about 20 ms of CPU and 50 ms of wall time a job). numba
-    runs without coverage.py (:func:`without_coverage`).
+    runs without coverage.py (:func:`without_coverage`) and finds LAPACK without the rest of
+    scipy.linalg (:func:`lapack_for_numba`).
     """
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[var] = str(int(threads))
     os.environ["MUJOCO_GL"] = "disable"
     without_coverage()
+    lapack_for_numba()
 
 
 #: The environment variables with which coverage.py measures a process it starts in (its ``.pth`` hook).
@@ -64,6 +66,55 @@ def without_coverage() -> bool:
     if "coverage" in sys.modules or any(os.environ.get(var) for var in _COVERAGE_VARS):
         return False
     sys.modules["coverage"] = None
+    return True
+
+
+#: scipy's Cython BLAS and LAPACK modules, through whose function tables numba calls BLAS and LAPACK
+#: (``np.linalg.eigh`` in the control kernel).
+_SCIPY_CYTHON_LINALG = ("scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+
+
+def lapack_for_numba() -> bool:
+    """Load scipy's Cython BLAS and LAPACK modules alone, without the rest of ``scipy.linalg``; True where
+    they were loaded here.
+
+    numba finds BLAS and LAPACK by importing ``scipy.linalg.cython_blas`` (when its compiler context is
+    set up, at a job's first kernel load) and ``scipy.linalg.cython_lapack`` (at the first LAPACK call),
+    and takes the functions from their ``__pyx_capi__`` tables. Imported the usual way, each first
+    executes the package ``scipy.linalg`` (its Python API, 0.1-0.15 s CPU of a simulate job, which calls
+    none of it). Loaded here from their files and entered in ``sys.modules`` under their names, the same
+    extension modules answer numba's imports: the same functions of the same library, the same results
+    bit for bit. A later ``import scipy.linalg`` executes the package as usual (only its attributes
+    ``cython_blas`` / ``cython_lapack`` stay unset; ``from scipy.linalg import cython_lapack`` finds the
+    module). Nothing is loaded where ``scipy.linalg`` is imported already or the two modules are not
+    extension files of the installed scipy (numba then imports them itself). Call before numba's first
+    kernel load (tests/test_fileio.py: the job's kernels then run without ``scipy.linalg``, the same bits).
+    """
+    if any(name in sys.modules for name in ("scipy.linalg", *_SCIPY_CYTHON_LINALG)):
+        return False
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        package = importlib.util.find_spec("scipy.linalg")  # imports the package scipy, not scipy.linalg
+    except ImportError:
+        return False
+    where = package.submodule_search_locations if package is not None else None
+    if not where:
+        return False
+    specs = [importlib.machinery.PathFinder.find_spec(name, list(where)) for name in _SCIPY_CYTHON_LINALG]
+    if not all(spec is not None and isinstance(spec.loader, importlib.machinery.ExtensionFileLoader)
+               for spec in specs):
+        return False
+    try:
+        for spec in specs:
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = module
+            spec.loader.exec_module(module)
+    except ImportError:
+        for name in _SCIPY_CYTHON_LINALG:
+            sys.modules.pop(name, None)
+        return False
     return True
 
 
