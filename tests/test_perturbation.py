@@ -125,7 +125,8 @@ def test_push_on_a_link_does_work_and_is_released(kin, q_start):
 
 @pytest.mark.parametrize("kind", ["force", "body"])
 def test_compiled_loop_outside_the_perturbation_equals_the_per_row_loop(kin, q_start, kind):
-    """Rows outside the perturbation's window run in compiled code; the log is the per-row loop's, bit for bit."""
+    """Rows outside the pulse's window, and all rows of a moving body (its path set by the compiled loop), run
+    in compiled code; the log is the per-row loop's, bit for bit."""
     import pandas as pd
 
     if kind == "force":
@@ -163,3 +164,53 @@ def test_an_episode_cut_before_the_perturbation_is_compiled_to_its_end(kin, q_st
     plain, _, _ = run_episode(model, kin, ref, CTRL, q_start)
     assert status == "ok" and info["n_steps"] == n and not log["f_ext_y"].any()
     np.testing.assert_array_equal(log[plain.columns].to_numpy(float), plain.to_numpy(float))
+
+
+@pytest.mark.parametrize("time,n", [(0.3, 600), (0.05, 600), (0.5, 560)])
+def test_the_compiled_path_is_the_capsule_before_each_row(time, n):
+    """compiled_path's positions (all rows at once) are those before() sets row by row, bit for bit, the row
+    after the sweep parked; a sweep that starts before the first row or ends after the last is cut to the episode."""
+    import mujoco
+
+    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
+                              "direction": [0.3, -1, 0.2], "speed": 0.7, "time": time, "travel": 0.2,
+                              "offset": [0.01, 0.0, 0.03]}, "perturbation")
+    model = build_model(ROBOT, SCENE, None, obstacle=cfg)
+    data = mujoco.MjData(model)
+    P = P_START + np.linspace(0.0, 0.1, n)[:, None]
+    pert = Perturbation(model, cfg, n, DT, P)
+    mocap, path, r0 = pert.compiled_path(n, data)
+    assert r0 == max(pert.i_on, 0) and r0 + len(path) == min(pert.i_off + 2, n)
+    assert np.shares_memory(mocap, data.mocap_pos) and np.array_equal(mocap, [0.0, 0.0, -5.0])
+    logged = pert.pos.copy()
+    by_row = Perturbation(model, cfg, n, DT, P)
+    for i in range(n):
+        if by_row.i_on <= i <= by_row.i_off:
+            by_row.before(i, data)
+        else:
+            by_row.skip(i, i + 1, data)
+        if r0 <= i < r0 + len(path):
+            assert np.array_equal(path[i - r0], data.mocap_pos[by_row.mocap])
+    assert np.array_equal(logged, by_row.pos)
+
+
+def test_a_stop_inside_the_sweep_logs_what_the_per_row_loop_logs(kin, q_start):
+    """An episode that diverges while the capsule pushes it (a tight divergence bound): the compiled loop's log
+    equals the per-row loop's, bit for bit, the stop row's capsule position unset as there."""
+    import pandas as pd
+
+    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
+                              "direction": [0, -1, 0], "speed": 0.5, "time": 0.3, "travel": 0.2,
+                              "offset": [0.0, 0.0, 0.0]}, "perturbation")
+    model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
+    n = 600
+    ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
+    tight = {**CTRL, "divergence": {**CTRL["divergence"], "max_position_error": 0.004}}
+    logs = []
+    for callback in (None, lambda i, t, d: False):
+        pert = Perturbation(model, cfg, n, DT, ref["P"])
+        log, status, info = run_episode(model, kin, ref, tight, q_start, perturbation=pert, callback=callback)
+        assert status == "runaway_error" and pert.i_on < info["stop_step"] <= pert.i_off
+        logs.append(log)
+    assert np.array_equal(logs[0][["obst_x", "obst_y", "obst_z"]].to_numpy()[-1], [0.0, 0.0, 0.0])
+    pd.testing.assert_frame_equal(logs[0], logs[1], check_exact=True)

@@ -384,7 +384,8 @@ def test_compiled_loop_equals_the_per_step_loop_with_contacts(kin, q_start):
     """kernels.run (MuJoCo's mj_step called from compiled code) gives the per-step loop's log bit for bit.
 
     A callback that never stops forces the per-step Python loop; the episode pushes the bottle
-    into the table, so the compiled loop returns to Python on every contact step.
+    into the table, so the compiled loop sums the contact forces on the bottle itself (reading
+    mjData's contacts through native_stepper's layout) where the per-step loop reads the bindings'.
     """
     model = build_model(ROBOT, SCENE, PLASTIC)
     q_flat = quat_from_matrix(np.column_stack([[1, 0, 0], [0, -1, 0], [0, 0, -1]]))
@@ -419,6 +420,33 @@ def test_native_stepper_reads_mujocos_sizes(kin, q_start):
         assert sizes.tolist() == [data.ncon, data.ne, data.nf, data.nl, data.nefc]
         seen.add((data.ncon > 0, data.nl > 0))
     assert {(False, False), (True, False), (False, True)} <= seen
+
+
+def test_native_stepper_reads_mujocos_contacts(kin, q_start):
+    """The layout of mjData's contacts the compiled loop reads (the contact array's pointer, each contact's
+    geoms and frame) gives the bindings' values."""
+    import ctypes
+
+    import mujoco
+
+    from vicdmp import _kernels as K
+    from vicdmp.sim.rollout import set_arm_state
+
+    model = build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC)
+    data = mujoco.MjData(model)
+    lib, _ = K.native_stepper(model, data)
+    assert lib.shape == (K.N_LIB,)
+    q_low = q_start.copy()
+    q_low[1] += 0.9  # arm bent down: the bottle in the table
+    set_arm_state(model, data, q_low)
+    assert data.ncon >= 2
+    ptr = ctypes.c_int64.from_address(int(lib[K.L_DATA] + lib[K.L_CONTACT])).value
+    assert ptr == data.contact.dist.ctypes.data
+    for j in range(data.ncon):
+        c = ptr + j * int(lib[K.L_STRIDE])
+        geom = [ctypes.c_int32.from_address(c + int(lib[K.L_GEOM]) + 4 * k).value for k in range(2)]
+        frame = [ctypes.c_double.from_address(c + int(lib[K.L_FRAME]) + 8 * k).value for k in range(9)]
+        assert geom == data.contact.geom[j].tolist() and frame == data.contact.frame[j].tolist()
 
 
 def test_compiled_quaternion_conversion_matches_scipy():

@@ -3,8 +3,9 @@
 :func:`run` steps an episode without Python: per row the payload-free arm's model
 terms (:func:`arm_terms`, :func:`arm_mass_matrix_inverse`: pinocchio's model,
 compiled), the control step, the joint friction and MuJoCo's own ``mj_step``
-(called through its C address, :func:`native_stepper`); it returns to Python on a
-step with contacts or active joint limits, or at a stop. :func:`step` is the
+(called through its C address, :func:`native_stepper`), the forces of a step's contacts
+(:func:`step_contacts`) and a moving mocap body's path; it returns to Python on a
+step with active joint limits, or at a stop. :func:`step` is the
 control step: the pose error (:func:`vicdmp.sim.control.pose_error_matrix`), the
 divergence checks, the dynamics refresh every ``dynamics_update_every`` steps
 (``Λ⁻¹ = J M⁻¹ Jᵀ``, the dynamically consistent null-space projector, the
@@ -1126,7 +1127,7 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
 
 # ---------------------------------------------------------------------- the compiled loop
 # Return codes of run() besides step()'s: the loop stopped after mj_step of row i because the
-# scene has contacts or active joint limits (Python reads them), or it reached the last row.
+# scene has active joint limits (Python reads them and the row's contacts), or it reached the last row.
 EVENT = 5
 DONE = 6
 
@@ -1144,6 +1145,94 @@ def _call_model_data(typingctx, fn, model, data):
         return context.get_dummy_value()
 
     return types.void(fn, model, data), codegen
+
+
+def _peek(llty, nbty):
+    """An intrinsic loading one value of type ``nbty`` from the memory address given as an integer."""
+
+    @intrinsic
+    def peek(typingctx, addr):
+        if not isinstance(addr, types.Integer):
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.load(builder.inttoptr(args[0], llty.as_pointer()))
+
+        return nbty(addr), codegen
+
+    return peek
+
+
+_peek_i64 = _peek(ir.IntType(64), types.int64)
+_peek_i32 = _peek(ir.IntType(32), types.int32)
+_peek_f64 = _peek(ir.DoubleType(), types.float64)
+
+# Entries of native_stepper's ``lib`` (int64): the C addresses, then the layout of mjData's contacts.
+L_STEP, L_FORCE, L_MODEL, L_DATA, L_FREE = 0, 1, 2, 3, 4  # mj_step, mj_contactForce, mjModel*, mjData*, contact-free mjModel*
+L_CONTACT, L_STRIDE, L_GEOM, L_FRAME = 5, 6, 7, 8  # offset of mjData.contact; sizeof(mjContact); geom[2], frame[9] in it
+N_LIB = 9
+
+
+@_jit
+def step_contacts(lib, i, ncon, kind, f_bottle, f_obst, r0, r1):  # pragma: no cover - compiled
+    """The forces of the ncon contacts of the step just made (read from ``mjData.contact``, ``lib``'s layout).
+
+    Into ``f_bottle[i]``: the norms of the net contact force on the bottle (all, with cups, with the table;
+    untouched without a bottle contact), :func:`bottle_contacts`' arithmetic. Into ``f_obst[i]`` where
+    ``r0 <= i <= r1``: the net force of the geom marked 4 in ``kind`` (a perturbation's obstacle) on the
+    others, as :meth:`vicdmp.sim.perturbation.Perturbation.after` sums it.
+    """
+    ptr = _peek_i64(lib[L_DATA] + lib[L_CONTACT])
+    f6 = np.empty(6)
+    fa = np.empty(3)
+    tot = np.zeros(3)
+    cup = np.zeros(3)
+    tab = np.zeros(3)
+    obs = np.zeros(3)
+    hit = False
+    moving = r0 <= i <= r1
+    for j in range(ncon):
+        c = ptr + j * lib[L_STRIDE]
+        g1 = _peek_i32(c + lib[L_GEOM])
+        g2 = _peek_i32(c + lib[L_GEOM] + 4)
+        if kind[g1] == 1:  # the force acts from geom1 on geom2: on the bottle it is reversed
+            other, sign = g2, -1.0
+        elif kind[g2] == 1:
+            other, sign = g1, 1.0
+        else:
+            other, sign = -1, 0.0
+        o_sign = 0.0
+        if moving:
+            if kind[g1] == 4:  # the obstacle pushes geom2 (the robot or the bottle)
+                o_sign = 1.0
+            elif kind[g2] == 4:
+                o_sign = -1.0
+        if other < 0 and o_sign == 0.0:
+            continue
+        _call_contact_force(lib[L_FORCE], lib[L_MODEL], lib[L_DATA], j, f6)
+        fr = c + lib[L_FRAME]
+        for a in range(3):
+            fa[a] = (_peek_f64(fr + 8 * a) * f6[0] + _peek_f64(fr + 8 * (3 + a)) * f6[1]
+                     + _peek_f64(fr + 8 * (6 + a)) * f6[2])
+        if other >= 0:
+            hit = True
+            for a in range(3):
+                x = sign * fa[a]
+                tot[a] += x
+                if kind[other] == 2:
+                    cup[a] += x
+                elif kind[other] == 3:
+                    tab[a] += x
+        if o_sign != 0.0:
+            for a in range(3):
+                obs[a] += o_sign * fa[a]
+    if hit:
+        f_bottle[i, 0] = math.sqrt(tot[0] * tot[0] + tot[1] * tot[1] + tot[2] * tot[2])
+        f_bottle[i, 1] = math.sqrt(cup[0] * cup[0] + cup[1] * cup[1] + cup[2] * cup[2])
+        f_bottle[i, 2] = math.sqrt(tab[0] * tab[0] + tab[1] * tab[1] + tab[2] * tab[2])
+    if moving:
+        for a in range(3):
+            f_obst[i, a] = obs[a]
 
 
 @_jit
@@ -1164,14 +1253,15 @@ def control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv):
 
 @_jit
 def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv,
-        gf, gi, xpos, xmat, awake):
+        gf, gi, xpos, xmat, awake, mocap, path, r0, kind, f_bottle, f_obst, r1):
     """Rows ``i0 .. n − 1`` of the episode without Python: :func:`control`, friction, ``mj_step``.
 
     Parameters
     ----------
-    lib : ndarray, shape (5,), int64
+    lib : ndarray, shape (N_LIB,), int64
         Addresses of MuJoCo's ``mj_step`` and ``mj_contactForce``, the ``mjModel``, the ``mjData``
-        and the contact-free copy of the model (0: none) (:func:`native_stepper`).
+        and the contact-free copy of the model (0: none), and the layout of ``mjData.contact``
+        (:func:`native_stepper`).
     q, v, ctrl, f_arm, mouth_pos, mouth_mat : ndarray
         Views of the ``mjData``'s arrays (qpos, qvel, ctrl, qfrc_applied of the arm; the mouth site).
     phi : ndarray, shape (3, 7)
@@ -1185,15 +1275,27 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         ``mjData``'s ``xpos``, ``xmat`` and ``body_awake``: a row after the first of the call whose
         next step certainly has no contact is stepped on the contact-free model (``lib[4]``), the
         same step without the collision detection.
+    mocap, path, r0
+        A moving mocap body (a perturbation's obstacle): ``mocap`` is the view of its ``mjData.mocap_pos``
+        row, set to ``path[i − r0]`` (shape (m, 3)) before the ``mj_step`` of each row
+        ``r0 <= i < r0 + m``; those rows are never gated (the gate's box of the body is where the
+        previous step left it). ``path`` of no rows: no moving body.
+    kind, f_bottle, f_obst, r1
+        A step with contacts has their forces summed here (:func:`step_contacts`: per geom of ``kind``
+        1 bottle, 2 cup, 3 table, 4 the obstacle; the bottle's into ``f_bottle`` (n, 3), the obstacle's
+        on rows ``r0 .. r1`` into ``f_obst``), and the row after it is not gated (as the row a call
+        starts with).
 
     Returns
     -------
     (int, int)
         The last row executed and a code: ``DONE`` (row n − 1 stepped), ``EVENT`` (row i stepped and
-        the scene has contacts or active joint limits: the caller inspects them and continues at
+        the scene has active joint limits: the caller inspects them and the contacts and continues at
         i + 1), or :func:`step`'s stop code (row i not stepped).
     """
-    n = min(n, tab.shape[0])  # never past the table (numba does not check bounds)
+    n = min(n, tab.shape[0], f_bottle.shape[0])  # never past the tables (numba does not check bounds)
+    r1 = min(r1, f_obst.shape[0] - 1)
+    touched = False  # the previous row's step made contacts
     for i in range(i0, n):
         code = control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
         if code != OK:
@@ -1201,11 +1303,17 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         if iws[I_FRICTION] != 0:
             friction(v, phi, f_arm)
         model = lib[2]
-        if lib[4] != 0 and i > i0 and contact_free(gf, gi, xpos, xmat, awake, v):
+        k = i - r0
+        if 0 <= k < path.shape[0]:  # the moving body's position for this step
+            mocap[0], mocap[1], mocap[2] = path[k, 0], path[k, 1], path[k, 2]
+        elif lib[4] != 0 and i > i0 and not touched and contact_free(gf, gi, xpos, xmat, awake, v):
             model = lib[4]
         _call_model_data(lib[0], model, lib[3])
-        if sizes[0] != 0 or sizes[3] != 0:
+        if sizes[3] != 0:
             return i, EVENT
+        touched = sizes[0] != 0
+        if touched:
+            step_contacts(lib, i, sizes[0], kind, f_bottle, f_obst, r0, r1)
     return n - 1, DONE
 
 
@@ -1261,12 +1369,69 @@ def _sizes_offset() -> int:
     return _SIZES_OFFSET[0]
 
 
+_CONTACT_LAYOUT: list[tuple[int, int, int, int]] = []
+
+
+def _contact_layout() -> tuple[int, int, int, int]:
+    """Byte offsets of ``mjData.contact`` (the pointer) in the ``mjData`` struct and of ``geom[2]`` and
+    ``frame[9]`` in ``mjContact``, and ``sizeof(mjContact)``: (contact, stride, geom, frame).
+
+    Read from the bindings' views of a probe scene's contacts (their addresses and strides); the
+    pointer is the field that holds the first contact's address and is followed by ``efc_type``'s
+    (its declared order), searched past ``mjData.time`` in 512-byte increments, so nothing is read
+    beyond the struct. ``tests/test_rollout.py`` checks the forces read through it against the bindings'.
+    """
+    if _CONTACT_LAYOUT:
+        return _CONTACT_LAYOUT[0]
+    import ctypes
+
+    import mujoco
+
+    xml = """<mujoco><worldbody><geom type="plane" size="1 1 0.1"/>
+      <body pos="0 0 0.05"><freejoint/><geom type="sphere" size="0.1"/><geom type="sphere" size="0.1" pos="0.3 0 0"/>
+      </body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    if data.ncon < 2 or data.nefc == 0:
+        raise RuntimeError(f"vicdmp._kernels: the contact probe made {data.ncon} contacts, {data.nefc} constraints")
+    c = data.contact
+    first, efc = c.dist.ctypes.data, data.efc_type.ctypes.data  # dist: mjContact's first field
+    stride = c.geom.strides[0]
+    if not c.dist.strides[0] == c.frame.strides[0] == stride:
+        raise RuntimeError("vicdmp._kernels: the bindings' contact views have different strides")
+    geom, frame = c.geom.ctypes.data - first, c.frame.ctypes.data - first
+    time_at = None
+    data.time = 8191.123456789
+    for end in range(512, (1 << 20) + 1, 512):
+        words = np.ctypeslib.as_array((ctypes.c_double * (end // 8)).from_address(data._address))
+        hits = np.flatnonzero(words == data.time)
+        if hits.size:
+            time_at = int(hits[0]) * 8
+            break
+    if time_at is None:
+        raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
+    found = None
+    for end in range(time_at + 512, time_at + (1 << 20) + 1, 512):
+        ptrs = np.ctypeslib.as_array((ctypes.c_int64 * (end // 8)).from_address(data._address))
+        k = np.flatnonzero((ptrs[:-1] == first) & (ptrs[1:] == efc))
+        k = k[k * 8 > time_at]
+        if k.size:
+            found = int(k[0]) * 8
+            break
+    if found is None:
+        raise RuntimeError("vicdmp._kernels: mjData.contact not found in the struct")
+    _CONTACT_LAYOUT.append((found, int(stride), int(geom), int(frame)))
+    return _CONTACT_LAYOUT[0]
+
+
 def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
     """Addresses for :func:`run` / :func:`bottle_contacts` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
 
     Returns ``lib`` = addresses of ``mj_step``, ``mj_contactForce``, the model, the data and a
     contact-free copy of the model (0 here: the caller sets it where the contact gate applies, and
-    keeps that copy alive while ``lib`` is used) (int64), and the sizes view (int32, 5). The functions are taken from the libmujoco the ``mujoco`` bindings loaded (the same
+    keeps that copy alive while ``lib`` is used), then the layout of the data's contacts
+    (:func:`_contact_layout`; the ``L_*`` entries) (int64), and the sizes view (int32, 5). The functions are taken from the libmujoco the ``mujoco`` bindings loaded (the same
     library, so the same function as ``mujoco.mj_step``); ``model._address`` and
     ``data._address`` are the bindings' C pointers.
     """
@@ -1274,7 +1439,7 @@ def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
 
     mj = _libmujoco()
     lib = np.array([ctypes.cast(fn, ctypes.c_void_p).value for fn in (mj.mj_step, mj.mj_contactForce)]
-                   + [model._address, data._address, 0], dtype=np.int64)
+                   + [model._address, data._address, 0, *_contact_layout()], dtype=np.int64)
     sizes = np.ctypeslib.as_array((ctypes.c_int32 * 5).from_address(data._address + _sizes_offset()))
     return lib, sizes
 

@@ -85,8 +85,10 @@ def _example_arguments(K, name: str) -> list[tuple]:
     return {
         "control": [(0, v7, v7, v7, v3, v9, tab, ws, iws, dyn, minv)],
         # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32); then the contact
-        # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32)
-        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv, *gate)],
+        # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32); then a mocap
+        # body's mocap_pos row, its path and first row, the geoms' kinds, the contact force logs, the last row
+        "run": [(0, 0, lib, v7, v7, v7, v7, np.zeros((3, 7)), v3, v9, np.zeros(5, np.int32), tab, ws, iws, dyn, minv,
+                 *gate, v3, np.zeros((2, 3)), 0, np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 0)],
         "friction": [(v7, np.zeros((3, 7)), v7)],
         "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
         # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)

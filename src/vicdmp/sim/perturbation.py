@@ -178,6 +178,43 @@ class Perturbation:
             data.mocap_pos[self.mocap] = PARKED
             self.pos[i0:i1] = PARKED
 
+    def compiled_path(self, n: int, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, int, np.ndarray, int]:
+        """The capsule's motion for a compiled loop that steps all n rows (:func:`vicdmp._kernels.run`).
+
+        Returns the view of its ``data.mocap_pos`` row, its positions (m, 3) for rows ``r0 .. r0 + m − 1``
+        (the sweep, where :meth:`before` moves it, and the row after it, where :meth:`skip` parks it
+        again), ``r0``, the force log the loop fills where :meth:`after` would (rows ``r0 .. r1``) and
+        ``r1``; parks it and logs every row's position as :meth:`before` and :meth:`skip` would (the same
+        values: the positions are :meth:`before`'s arithmetic on all rows at once). After the loop,
+        :meth:`compiled_work`; a row the episode stops at without stepping it: :meth:`not_stepped`.
+        """
+        if self.kind != "body":
+            raise ValueError(f"compiled_path: a {self.kind!r} perturbation has no moving body")
+        r0, r1 = max(self.i_on, 0), min(self.i_off + 2, n)
+        rows = np.arange(r0, max(r1, r0))
+        s = float(np.linalg.norm(self.v)) * (rows * self.dt - self.t_c)
+        s = np.minimum(np.maximum(s, -self.half), self.half)
+        path = self.centre + s[:, None] * self.v / np.linalg.norm(self.v)
+        path[rows > self.i_off] = PARKED
+        data.mocap_pos[self.mocap] = PARKED
+        self.pos[:n] = PARKED
+        self.pos[r0 : r0 + len(path)] = path
+        return data.mocap_pos[self.mocap], path, r0, self.force, min(self.i_off, n - 1)
+
+    def compiled_work(self, n: int) -> None:
+        """The work of the capsule's contact force over the first n rows, as :meth:`after` takes it from the
+        force the compiled loop logged (:meth:`compiled_path`)."""
+        for i in range(max(self.i_on, 0), min(self.i_off + 1, n)):
+            total = self.force[i]
+            if total.any():
+                self.work[i] = float(total @ self.v) * self.dt if self.i_on < i < self.i_off else 0.0
+
+    def not_stepped(self, i: int) -> None:
+        """Row i was not stepped (the episode stopped at its control step): its position stays unset, as
+        :meth:`before` leaves it, where :meth:`compiled_path` logged it in advance."""
+        if self.kind == "body" and self.i_on <= i <= self.i_off:
+            self.pos[i] = 0.0
+
     def before(self, i: int, data: mujoco.MjData) -> None:
         """Set the push (``xfrc_applied``) or the capsule's position for step i."""
         if self.kind == "force":

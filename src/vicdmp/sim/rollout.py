@@ -7,8 +7,8 @@ parameters, :meth:`vicdmp.sim.kinematics.PandaKinematics.chain_parameters`, equa
 pinocchio's own to ~1e-14), then the impedance torque of :mod:`vicdmp.sim.control`,
 writes ``d.ctrl``, sets the joints' friction torque (:func:`vicdmp.sim.scene.joint_friction`,
 unknown to the controller) and calls MuJoCo's ``mj_step``, all in compiled code
-(:func:`vicdmp._kernels.run`) that returns to Python only on steps with contacts or
-active joint limits. (MuJoCo's fatal errors, e.g. an arena too small for the contacts,
+(:func:`vicdmp._kernels.run`: the forces of the steps' contacts and a moving obstacle's path
+included) that returns to Python only on steps with active joint limits. (MuJoCo's fatal errors, e.g. an arena too small for the contacts,
 end the process there instead of raising ``mujoco.FatalError``: raise ``<size memory>``.)
 Divergence
 (NaN, a joint limit reached, a runaway error) ends the episode with a status
@@ -385,13 +385,13 @@ def run_episode(
          "kinematic_null": cs["kinematic_null"], "mouth": has_mouth, "friction": has_friction,
          "tank": cs["tank"]},
     )
-    buf_f = np.zeros((n, 3))  # contact forces, written in Python (only on steps with contacts)
+    buf_f = np.zeros((n, 3))  # the bottle's contact forces (written only on steps with a bottle contact)
 
     # Hot loop (METHOD.md §6b). Without callback or progress bar, kernels.run steps the episode
-    # in compiled code (the arm's model terms, the control step, friction, MuJoCo's mj_step) and
-    # returns to Python only on a step with contacts or active joint limits, at a stop, or where a
-    # perturbation acts. There (and with a callback or a bar) this loop calls the same compiled
-    # control step and mj_step per row. The arm's qpos / qvel / ctrl / qfrc_applied and the
+    # in compiled code (the arm's model terms, the control step, friction, MuJoCo's mj_step, the
+    # contacts' forces on the bottle and a moving obstacle's path and forces) and returns to Python
+    # only on a step with active joint limits, at a stop, or where a force pulse acts. There (and with
+    # a callback or a bar) this loop calls the same compiled control step and mj_step per row. The arm's qpos / qvel / ctrl / qfrc_applied and the
     # mouth site are views into MuJoCo's arrays.
     # tests/test_rollout.py compares the result with a plain reference loop.
     q_arm, v_arm, ctrl_arm = data.qpos[qa], data.qvel[da], data.ctrl[aa]  # views (basic slices)
@@ -420,7 +420,12 @@ def run_episode(
     else:
         bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
     native = lib is not None and callback is None and bar is None
-    busy = (n, n) if perturbation is None else perturbation.active_rows()  # rows the perturbation acts on
+    # rows the perturbation acts on from Python; a moving body's path is stepped in compiled code
+    moving = native and perturbation is not None and perturbation.kind == "body"
+    busy = (n, n) if perturbation is None or moving else perturbation.active_rows()
+    path = (np.zeros(3), np.zeros((0, 3)), 0, np.zeros((0, 3)), -1) if not moving else perturbation.compiled_path(n, data)
+    if moving:
+        kind[perturbation.geom] = 4  # kernels.run sums the obstacle's contact forces
     if native:
         # steps that certainly have no contact skip MuJoCo's collision detection (vicdmp.sim.contact_gate)
         gate = contact_gate(model, range(da.start, da.stop))
@@ -430,14 +435,13 @@ def run_episode(
         else:
             gate = (np.zeros(2), np.zeros(kernels.G_HEAD, dtype=np.int64))
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv,
-                     *gate, data.xpos, data.xmat, data.body_awake)
+                     *gate, data.xpos, data.xmat, data.body_awake, *path[:3], kind, buf_f, *path[3:])
         kernels.run(n, n, *loop_args)  # compile / load (no row)
-    if not native or perturbation is not None:  # rows stepped from Python: compile / load their kernels here,
+    if not native or busy[0] < n:  # rows stepped from Python: compile / load their kernels here,
         kernels.friction(v_arm, phi, np.zeros(7))  # before the loop's clock (the native loop has them inside)
         kernels.control(-1, *state)  # row -1: the arm's terms only, no state changes
     friction, control, mj_step = kernels.friction, kernels.control, mujoco.mj_step
     status, reason = "ok", ""
-    max_force = 0.0
     stopped_by_callback = False
 
     t_start, cpu_start = time.perf_counter(), time.thread_time()
@@ -447,9 +451,11 @@ def run_episode(
     while i < n:
         if native and not busy[0] <= i <= busy[1]:
             stop = min(busy[0], n) if i < busy[0] else n
-            if perturbation is not None:
+            if perturbation is not None and not moving:
                 perturbation.skip(i, stop, data)
             i, code = kernels.run(i, stop, *loop_args)
+            if moving and code == kernels.EVENT:
+                perturbation.after(i, data)
             if code in (kernels.DONE, kernels.EVENT) and (sizes[0] != data.ncon or sizes[3] != data.nl):
                 raise RuntimeError(f"vicdmp._kernels: mjData sizes read as {sizes.tolist()}, "
                                    f"the bindings say ncon {data.ncon}, nl {data.nl}")
@@ -467,6 +473,8 @@ def run_episode(
                 if perturbation is not None:
                     perturbation.after(i, data)
         if code not in (kernels.OK, kernels.EVENT):
+            if moving:
+                perturbation.not_stepped(i)
             status, reason = _stop_reason(code, tab[i], t_all[i])
             n_done, stepped = i + 1, False
             break
@@ -479,8 +487,6 @@ def run_episode(
                 hit = fc is not None
                 if hit:
                     buf_f[i] = fc
-            if hit:
-                max_force = max(max_force, buf_f[i, 0])
         if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
             if limited.any():
@@ -498,6 +504,10 @@ def run_episode(
         i += 1
     wall = time.perf_counter() - t_start
     cpu = time.thread_time() - cpu_start
+    # the largest norm of the bottle's net contact force (rows without a bottle contact hold 0; NaN ignored)
+    max_force = float(np.fmax.reduce(buf_f[:n_done, 0], initial=0.0))
+    if moving:
+        perturbation.compiled_work(n_done)
     if bar is not None:
         bar.close()
     if stepped and has_mouth:  # the kernel logs row i's mouth at step i + 1: the last row's here
