@@ -179,8 +179,9 @@ def test_the_compiled_path_is_the_capsule_before_each_row(time, n):
     data = mujoco.MjData(model)
     P = P_START + np.linspace(0.0, 0.1, n)[:, None]
     pert = Perturbation(model, cfg, n, DT, P)
-    mocap, path, r0 = pert.compiled_path(n, data)
-    assert r0 == max(pert.i_on, 0) and r0 + len(path) == min(pert.i_off + 2, n)
+    mocap, path, r0, force, r1 = pert.compiled_path(n, data)
+    assert r0 == max(pert.i_on, 0) and r0 + len(path) == min(pert.i_off + 2, n) and r1 == min(pert.i_off, n - 1)
+    assert force is pert.force  # the loop logs the contact force where after() would
     assert np.shares_memory(mocap, data.mocap_pos) and np.array_equal(mocap, [0.0, 0.0, -5.0])
     logged = pert.pos.copy()
     by_row = Perturbation(model, cfg, n, DT, P)
