@@ -270,3 +270,21 @@ def test_figures_rule_picks_scenarios_by_experiment_and_the_reference_cups_log(t
 
     with pytest.raises(InputError, match="trial<N>.parquet"):
         rule.run(tmp_path / "metrics.parquet", [*paths, tmp_path / "logs" / "a" / "first.parquet"], cfg, *outs)
+
+
+@pytest.mark.parametrize("experiment", ["E1", "E2", "E3"])
+def test_a_figure_job_of_an_experiment_without_selected_scenarios_says_so(tmp_path, experiment):
+    """`experiments.selected` without any scenario of an experiment: that experiment's figure job gets no rows,
+    outcomes or logs and draws a figure that says so (the report pages need every figure), no error."""
+    from vicdmp.pipeline import figures_experiments as rule
+
+    cfg = {**CONFIG, "experiments": {**CONFIG["experiments"], "scenarios": {}}, "conditions": [["goal", "learned", "left"]]}
+    checks = {"scenario_sha256": {}, "timestep": 0.001, "hold": 1.0, "max_sim_time": None, "seed": 0}
+    out = tmp_path / f"{experiment}.png"
+    rule.run_experiment(experiment, [], [], [], cfg, checks, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    again = tmp_path / "again.png"
+    rule.run_experiment(experiment, [], [], [], cfg, checks, again)
+    assert again.read_bytes() == out.read_bytes()
+    with pytest.raises(ValueError, match="experiment must be one of"):
+        rule.run_experiment("E4", [], [], [], cfg, checks, tmp_path / "e4.png")

@@ -21,7 +21,7 @@ import pandas as pd
 from vicdmp import columns as col
 from vicdmp.errors import InputError
 from vicdmp.fileio import read_table
-from vicdmp.report.plots_experiments import plot_e1, plot_e2, plot_e3, success_criterion
+from vicdmp.report.plots_experiments import plot_e1, plot_e2, plot_e3, plot_none, success_criterion
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +53,11 @@ def _draw(experiment: str, metrics: pd.DataFrame, summary: pd.DataFrame | None, 
         metrics["goal_scaling"] = "goal"
     chosen = {n: s for n, s in scenarios.items() if s["experiment"] == experiment and n in paths}
     first = lambda n: read_table(paths[n][min(paths[n])])[0]  # noqa: E731
-    if experiment == "E1":  # every trial's log: only the pose columns its errors come from (metrics.error_timeseries)
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"figures: experiment must be one of {EXPERIMENTS}, got {experiment!r}")
+    if not chosen:
+        plot_none(experiment, out)
+    elif experiment == "E1":  # every trial's log: only the pose columns its errors come from (metrics.error_timeseries)
         pose = ("t", *col.REF_POSITION, *col.POSITION, *col.REF_ORIENTATION, *col.ORIENTATION)
         plot_e1(chosen, {n: [read_table(p, select=pose)[0] for _, p in sorted(paths[n].items())] for n in chosen},
                 out, config["experiments"]["phases"], metrics=metrics[metrics["scenario"].isin(chosen)], seed=seed,
@@ -70,8 +74,6 @@ def _draw(experiment: str, metrics: pd.DataFrame, summary: pd.DataFrame | None, 
                 drawn[key] = n
         plot_e3(chosen, {n: first(n) for n in drawn.values()}, metrics[metrics["experiment"] == "E3"], out,
                 criterion=success_criterion(config), seed=seed, summary=summary)
-    else:
-        raise ValueError(f"figures: experiment must be one of {EXPERIMENTS}, got {experiment!r}")
     return len(chosen)
 
 
@@ -112,7 +114,10 @@ def run_experiment(experiment: str, rows_paths: Sequence[str | os.PathLike], out
     from vicdmp.report.metrics import metrics_table, summary_table
 
     rows = rows_from_jobs(rows_paths, outcome_paths, expected_of(checks, skill_path))
-    table = metrics_table(rows)
+    if not rows:  # no scenario of this experiment is selected: its figure says so (as run's, from the whole table)
+        table = pd.DataFrame({c: [] for c in METRICS_COLUMNS})
+    else:
+        table = metrics_table(rows)
     # the table as the metrics rule's rollouts.parquet reads back (vicdmp.fileio.write_table)
     metrics = pa.Table.from_pandas(table, preserve_index=False).to_pandas()
     missing = [c for c in METRICS_COLUMNS if c not in metrics]
@@ -120,9 +125,12 @@ def run_experiment(experiment: str, rows_paths: Sequence[str | os.PathLike], out
         raise InputError(f"{rows_paths[0] if rows_paths else 'metrics rows'}: the rows lack columns {missing}")
     summary = None
     if experiment == "E3":
-        csv = summary_table(table, seed=int(checks["seed"])).to_csv(index=False, float_format=TABLE_FLOAT_FORMAT)
-        own = pd.read_csv(io.StringIO(csv))
         others = pd.DataFrame([list(c) for c in config.get("conditions", [])], columns=list(E3_CONDITION))
-        summary = pd.concat([own, others], ignore_index=True) if len(others) else own
+        if rows:
+            csv = summary_table(table, seed=int(checks["seed"])).to_csv(index=False, float_format=TABLE_FLOAT_FORMAT)
+            own = pd.read_csv(io.StringIO(csv))
+            summary = pd.concat([own, others], ignore_index=True) if len(others) else own
+        else:
+            summary = others
     n = _draw(experiment, metrics, summary, _by_scenario(log_paths), config, out)
     log.info("figure %s: %d scenarios, %d rollouts", experiment, n, len(table))

@@ -134,6 +134,18 @@ def _fmt_ci(mean: float, lo: float, hi: float, digits: int = 1) -> str:
 
 
 @styled
+def plot_none(experiment: str, path: str | os.PathLike) -> Figure:
+    """The figure of an experiment none of whose scenarios is selected (``experiments.selected``): it says so."""
+    fig = new_figure((6.0, 1.6))
+    ax = fig.add_subplot()
+    ax.axis("off")
+    ax.text(0.5, 0.5, f"{experiment}: no scenario of this experiment is selected (experiments.selected)",
+            ha="center", va="center", fontsize=9)
+    save_figure(fig, path)
+    return fig
+
+
+@styled
 def plot_e1(scenarios: Mapping[str, Mapping], logs: Mapping[str, list[pd.DataFrame]], path: str | os.PathLike,
             phases: Mapping | None = None, metrics: pd.DataFrame | None = None, seed: int = 0,
             bounds: Mapping | None = None) -> Figure:
