@@ -87,3 +87,43 @@ def test_tipping_poses_turn_the_goal_back_to_upright_about_the_tcp():
     # the bottle axis keeps its heading: the turn is about the horizontal normal to it
     heading = np.arctan2(R[1:, 1, 0], R[1:, 0, 0])
     np.testing.assert_allclose(heading, heading[-1], atol=1e-9)
+
+
+def _plain_clearances(c: BottleClearance, P, Q):
+    """The clearances pose by pose with the bindings and numpy scalars: the reference of the batched loop."""
+    import mujoco
+
+    m, d, b = c._model, c._data, c._bottle
+    out = {name: np.empty(len(P)) for name in c.cups}
+    along = {f"{name}_along": np.empty(len(P)) for name in c.cups}
+    lowest = np.empty(len(P))
+    fromto = np.zeros(6)
+    for i in range(len(P)):
+        d.mocap_pos[0], d.mocap_quat[0] = P[i], Q[i]
+        mujoco.mj_kinematics(m, d)
+        mouth = d.geom_xpos[b] + 0.5 * c.length * d.geom_xmat[b, 2::3]
+        for name, g in zip(c.cups, c._ids):
+            out[name][i] = mujoco.mj_geomDistance(m, d, b, g, 1.0, fromto)
+            along[f"{name}_along"][i] = (mouth - fromto[:3]) @ d.geom_xmat[b, 2::3]
+        a_z = d.geom_xmat[b, 8]
+        lowest[i] = d.geom_xpos[b, 2] - 0.5 * c.length * abs(a_z) - c.radius * np.sqrt(max(0.0, 1.0 - a_z**2))
+    out["table"] = lowest - c.table_height
+    return out, along
+
+
+@pytest.mark.parametrize("bottle", sorted(SCENE["bottles"]))
+def test_batched_clearances_equal_the_pose_by_pose_reference(bottle):
+    """The batched loop (views of MuJoCo's arrays, the table's clearance after the loop) gives the plain
+    pose-by-pose computation's values bit for bit, with and without the nearest points' positions."""
+    from vicdmp.quaternion import qnormalize
+
+    rng = np.random.default_rng(7)
+    c = BottleClearance(SCENE["bottles"][bottle], SCENE)
+    P = np.array([0.7, 0.3, 0.45]) + rng.uniform(-0.2, 0.2, (4000, 3))
+    Q = qnormalize(rng.normal(size=(4000, 4)))
+    Q[:3] = [[1, 0, 0, 0], [0, 1, 0, 0], [np.sqrt(0.5), 0, np.sqrt(0.5), 0]]  # upright, upside down, level
+    plain, along = _plain_clearances(c, P, Q)
+    got = c(P, Q)
+    assert got.keys() == plain.keys() and all(np.array_equal(got[k], plain[k]) for k in plain)
+    got = c(P, Q, where=True)
+    assert all(np.array_equal(got[k], v) for k, v in {**plain, **along}.items())

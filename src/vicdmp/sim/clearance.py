@@ -13,6 +13,7 @@ table top.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import mujoco
@@ -92,22 +93,30 @@ class BottleClearance:
         one = P.ndim == 1
         P, Q = P.reshape(-1, 3), Q.reshape(-1, 4)
         m, d, b = self._model, self._data, self._bottle
-        out = {name: np.empty(len(P)) for name in self.cups}
-        along = {f"{name}_along": np.empty(len(P)) for name in self.cups}
-        lowest = np.empty(len(P))
+        dist = np.empty((len(self.cups), len(P)))
+        along = np.empty((len(self.cups), len(P)))
+        z_centre, a_z = np.empty(len(P)), np.empty(len(P))
+        pos, quat, xpos, xmat = d.mocap_pos[0], d.mocap_quat[0], d.geom_xpos[b], d.geom_xmat[b]  # views
+        cups, fromto, kinematics, distance = list(enumerate(self._ids)), self._fromto, mujoco.mj_kinematics, mujoco.mj_geomDistance
         for i in range(len(P)):
-            d.mocap_pos[0], d.mocap_quat[0] = P[i], Q[i]
-            mujoco.mj_kinematics(m, d)
-            mouth = d.geom_xpos[b] + 0.5 * self.length * d.geom_xmat[b, 2::3]  # the +z end of the cylinder
-            for name, g in zip(self.cups, self._ids):
-                out[name][i] = mujoco.mj_geomDistance(m, d, b, g, _FAR, self._fromto)
-                along[f"{name}_along"][i] = (mouth - self._fromto[:3]) @ d.geom_xmat[b, 2::3]
-            # the lowest point of the cylinder: the lower end of its axis less r times the sine of its tilt
-            a_z = d.geom_xmat[b, 8]  # the cylinder's axis (its local z) in the world, z component
-            lowest[i] = d.geom_xpos[b, 2] - 0.5 * self.length * abs(a_z) - self.radius * np.sqrt(max(0.0, 1.0 - a_z**2))
+            pos[:], quat[:] = P[i], Q[i]
+            kinematics(m, d)
+            for k, g in cups:
+                dist[k, i] = distance(m, d, b, g, _FAR, fromto)
+                if where:
+                    mouth = xpos + 0.5 * self.length * xmat[2::3]  # the +z end of the cylinder
+                    along[k, i] = (mouth - fromto[:3]) @ xmat[2::3]
+            z_centre[i] = xpos[2]
+            a_z[i] = xmat[8]  # the cylinder's axis (its local z) in the world, z component
+        out = {name: dist[k] for k, name in enumerate(self.cups)}
+        # the lowest point of the cylinder: the lower end of its axis less r times the sine of its tilt
+        # (pose by pose in floats: ``a ** 2`` is libm's pow, as for numpy's scalars, not an array's square)
+        half, r = 0.5 * self.length, self.radius
+        lowest = np.array([z - half * abs(a) - r * math.sqrt(max(0.0, 1.0 - a**2))
+                           for z, a in zip(z_centre.tolist(), a_z.tolist())], dtype=float)
         out["table"] = lowest - self.table_height
         if where:
-            out.update(along)
+            out.update({f"{name}_along": along[k] for k, name in enumerate(self.cups)})
         if one:
             return {k: float(v[0]) for k, v in out.items()}
         return out
