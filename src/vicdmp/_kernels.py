@@ -1381,8 +1381,9 @@ def _contact_layout() -> tuple[int, int, int, int]:
 
     Read from the bindings' views of a probe scene's contacts (their addresses and strides); the
     pointer is the field that holds the first contact's address and is followed by ``efc_type``'s
-    (its declared order), searched past ``mjData.time`` in 512-byte increments, so nothing is read
-    beyond the struct. ``tests/test_rollout.py`` checks the forces read through it against the bindings'.
+    (its declared order), searched past ``mjData.time`` (the header before it located as in
+    :func:`_sizes_offset`) in 512-byte blocks, each read once; the pair lies in the struct's block of
+    pointers, so nothing is read beyond the struct. ``tests/test_rollout.py`` checks the forces read through it against the bindings'.
     """
     if _CONTACT_LAYOUT:
         return _CONTACT_LAYOUT[0]
@@ -1404,23 +1405,22 @@ def _contact_layout() -> tuple[int, int, int, int]:
     if not c.dist.strides[0] == c.frame.strides[0] == stride:
         raise RuntimeError("vicdmp._kernels: the bindings' contact views have different strides")
     geom, frame = c.geom.ctypes.data - first, c.frame.ctypes.data - first
+    data.time = marker = 8191.123456789
+    head = 1 << 20
     time_at = None
-    data.time = 8191.123456789
-    for end in range(512, (1 << 20) + 1, 512):
-        words = np.ctypeslib.as_array((ctypes.c_double * (end // 8)).from_address(data._address))
-        hits = np.flatnonzero(words == data.time)
-        if hits.size:
-            time_at = int(hits[0]) * 8
+    for start in range(0, head, 512):  # 512-byte blocks, each read once (as _sizes_offset)
+        hit = np.ctypeslib.as_array((ctypes.c_double * 64).from_address(data._address + start)) == marker
+        if hit.any():
+            time_at = start + int(hit.argmax()) * 8
             break
     if time_at is None:
         raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
     found = None
-    for end in range(time_at + 512, time_at + (1 << 20) + 1, 512):
-        ptrs = np.ctypeslib.as_array((ctypes.c_int64 * (end // 8)).from_address(data._address))
-        k = np.flatnonzero((ptrs[:-1] == first) & (ptrs[1:] == efc))
-        k = k[k * 8 > time_at]
+    for start in range(time_at + 8, time_at + head, 512):  # pairs of words: 65 read, the last one the next block's first
+        words = np.ctypeslib.as_array((ctypes.c_int64 * 65).from_address(data._address + start))
+        k = np.flatnonzero((words[:-1] == first) & (words[1:] == efc))
         if k.size:
-            found = int(k[0]) * 8
+            found = start + int(k[0]) * 8
             break
     if found is None:
         raise RuntimeError("vicdmp._kernels: mjData.contact not found in the struct")
