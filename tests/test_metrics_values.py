@@ -268,3 +268,21 @@ def test_metrics_table_index_is_reset():
     t = metrics_table(rows)
     assert list(t.columns) == ["experiment", "scenario", "trial"] and list(t.index) == [0, 1]
     assert list(t["experiment"]) == ["E1", "E2"]
+
+
+def test_log_columns_are_pandas_selection_in_fortran_order():
+    """The row's column blocks are what ``log[list(names)].to_numpy()`` gives a stored or read-back log: the
+    same values and dtype (a mixed int / float selection promoted as pandas promotes it), in Fortran order, so
+    the row's reductions and products see the same arrays."""
+    from vicdmp.fileio import stored_frame
+    from vicdmp.report.metrics import _columns
+
+    rng = np.random.default_rng(5)
+    log = pd.DataFrame(rng.normal(size=(50, 4)), columns=["a", "b", "c", "d"])
+    log["i"] = np.arange(50)
+    for frame in (log, stored_frame(log, True)):
+        for names in (["a", "c"], ("d", "a", "b"), ["i"], ["a", "i"]):
+            want = frame[list(names)].to_numpy()
+            got = _columns(frame, names)
+            assert got.dtype == want.dtype and got.shape == want.shape and got.flags.f_contiguous
+            assert np.array_equal(got, want)

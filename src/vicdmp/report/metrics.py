@@ -69,6 +69,17 @@ def paper_outcome(scenario: str, experiment: str, cup: str, bottle: str, mode: s
     return PAPER_OUTCOMES.get((experiment, mode), "")
 
 
+def _columns(log: pd.DataFrame, names) -> np.ndarray:
+    """``log[list(names)].to_numpy()`` of a log with one column per array (a stored or read-back log): the
+    same (n, k) array in Fortran order, copied column by column (pandas' selection of a list of columns
+    costs several times the copies)."""
+    arrays = [log[c].to_numpy() for c in names]
+    out = np.empty((len(log), len(arrays)), dtype=np.result_type(*arrays), order="F")
+    for j, a in enumerate(arrays):
+        out[:, j] = a
+    return out
+
+
 def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Time (s), position error norm (m) and orientation error angle (rad) of the TRUE pose.
 
@@ -76,9 +87,9 @@ def error_timeseries(log: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndar
     controller's (possibly noisy) error columns.
     """
     t = log["t"].to_numpy()
-    dp = log[list(col.REF_POSITION)].to_numpy() - log[list(col.POSITION)].to_numpy()
-    qr = log[list(col.REF_ORIENTATION)].to_numpy()
-    qa = log[list(col.ORIENTATION)].to_numpy()
+    dp = _columns(log, col.REF_POSITION) - _columns(log, col.POSITION)
+    qr = _columns(log, col.REF_ORIENTATION)
+    qa = _columns(log, col.ORIENTATION)
     return t, np.linalg.norm(dp, axis=1), quat_angle(qr, qa)
 
 
@@ -150,13 +161,13 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
                 "energy_dissipated_controller_j": 0.0, "power_injected_max_w": 0.0,
                 "tank_needed_j": 0.0, "tank_needed_joint_j": 0.0}
     dt = np.diff(t)
-    E = log[list(col.ERROR)].to_numpy()
-    K = log[list(col.STIFFNESS)].to_numpy()
+    E = _columns(log, col.ERROR)
+    K = _columns(log, col.STIFFNESS)
     Em = 0.5 * (E[1:] + E[:-1])
     p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
     if "e_inj" in log:  # the controller's own bookkeeping: row i+1 holds ½ eᵀ (K_{i+1} − K_i) e
         p_in = np.nan_to_num(log["e_inj"].to_numpy()[1:]) / dt
-    q = log[[f"q{i}" for i in range(7)]].to_numpy()
+    q = _columns(log, [f"q{i}" for i in range(7)])
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
     if joint_friction:
@@ -183,7 +194,7 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
 def rollout_metrics(log: pd.DataFrame, outcome: Mapping[str, Any], phases: Mapping[str, Sequence],
                     joint_damping: Sequence[float] | None = None, joint_friction: Mapping | None = None) -> dict[str, Any]:
     """One tidy row for a rollout: identity, outcome, tracking errors, torques, contacts, passivity."""
-    tau = log[list(col.TORQUES)].to_numpy()
+    tau = _columns(log, col.TORQUES)
     row: dict[str, Any] = {
         "scenario": outcome["scenario"],
         "experiment": outcome.get("experiment", ""),
