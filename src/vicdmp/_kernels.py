@@ -39,6 +39,7 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.linalg import LinAlgError
 
@@ -194,6 +195,26 @@ def _jit(fn):
         return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
 
 
+@intrinsic
+def _stack(typingctx, n):
+    """Pointer to ``n`` (a literal int) uninitialised float64 in the calling kernel's stack frame.
+
+    ``numba.carray(_stack(9), (3, 3))`` is a scratch array like ``np.empty((3, 3))`` without the heap:
+    numba's ``np.empty`` is a ``malloc``, its meminfo and the reference counting, ≈ 30 ns a call, and the
+    control step made ≈ 25 of them a step. The buffer lives until the kernel returns (never return it or
+    store it elsewhere); LLVM's inliner hoists it into the caller's frame, so a call in a loop allocates
+    nothing either. The arithmetic on its elements is the same as on a heap array's.
+    """
+    if not isinstance(n, types.IntegerLiteral) or n.literal_value < 1:
+        return None
+    size = n.literal_value
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, ir.DoubleType(), size=size)
+
+    return types.CPointer(types.float64)(n), codegen
+
+
 @_jit
 def _lu_solve(A, Bt, X):
     """X = A⁻¹ Bᵀ for A (6, 6), Bt (7, 6): Gaussian elimination with partial pivoting.
@@ -237,14 +258,14 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
     Returns False if the stiffness is NaN or negative (inertia rule only).
     """
     # M⁻¹ Jᵀ (7×6) from the upper triangle of M⁻¹ (pinocchio's computeMinverse guarantees only that).
-    MJt = np.empty((7, 6))
+    MJt = numba.carray(_stack(42), (7, 6))
     for r in range(7):
         for c in range(6):
             s = 0.0
             for m in range(7):
                 s += (Minv[r, m] if r <= m else Minv[m, r]) * J[c, m]
             MJt[r, c] = s
-    Linv = np.empty((6, 6))  # Λ⁻¹ = J M⁻¹ Jᵀ
+    Linv = numba.carray(_stack(36), (6, 6))  # Λ⁻¹ = J M⁻¹ Jᵀ
     for r in range(6):
         for c in range(6):
             s = 0.0
@@ -255,8 +276,8 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
     # Kinematic projector (Franka's example): the same with M = I, X = (J Jᵀ)⁻¹ J.
     A, B = Linv, MJt
     if iws[I_KINNULL] != 0:
-        A = np.empty((6, 6))
-        B = np.empty((7, 6))
+        A = numba.carray(_stack(36), (6, 6))
+        B = numba.carray(_stack(42), (7, 6))
         for r in range(6):
             for c in range(6):
                 s = 0.0
@@ -266,7 +287,10 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         for r in range(7):
             for c in range(6):
                 B[r, c] = J[c, r]
-    L = np.zeros((6, 6))
+    L = numba.carray(_stack(36), (6, 6))
+    for r in range(6):
+        for c in range(6):
+            L[r, c] = 0.0
     chol_ok = True
     for c in range(6):
         d = A[c, c]
@@ -282,7 +306,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
             for m in range(c):
                 s -= L[r, m] * L[c, m]
             L[r, c] = s / d
-    X = np.empty((6, 7))
+    X = numba.carray(_stack(42), (6, 7))
     if chol_ok:
         for k in range(7):
             for r in range(6):  # L y = b
@@ -311,14 +335,14 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         ss += sk[r] * sk[r]
     if not math.isfinite(ss):  # NaN or negative stiffness (√k is NaN there)
         return False
-    C = np.empty((6, 6))  # C = S Λ⁻¹ S, S = diag(√k)
+    C = numba.carray(_stack(36), (6, 6))  # C = S Λ⁻¹ S, S = diag(√k)
     for r in range(6):
         for c in range(6):
             C[r, c] = Linv[r, c] * (sk[r] * sk[c])
     w, U = np.linalg.eigh(C)
     # Safeguard: zero stiffness in a direction has ω = 0 and needs no damping (its row of S U is 0).
     w_min = 1e-12 * w[5]
-    g = np.empty(6)
+    g = numba.carray(_stack(6), (6,))
     for m in range(6):
         g[m] = ws[W_ZETA2] / math.sqrt(max(w[m], w_min))
     for r in range(6):  # D = (S U) diag(2ζ/√w) (S U)ᵀ
@@ -386,7 +410,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     # Pose error (control.pose_error_matrix): position p_d − p; rotation from
     # w = vee(R_e − R_eᵀ)/2 = sin θ · axis with R_e = R_d Rᵀ.
     px, py, pz = p[0], p[1], p[2]
-    Rm = np.empty((3, 3))
+    Rm = numba.carray(_stack(9), (3, 3))
     if iws[I_NOISY] != 0:
         px += row[C_NP]
         py += row[C_NP + 1]
@@ -401,7 +425,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         for a in range(3):
             for b in range(3):
                 Rm[a, b] = R[a, b]
-    Re = np.empty((3, 3))  # R_e = R_d R_mᵀ
+    Re = numba.carray(_stack(9), (3, 3))  # R_e = R_d R_mᵀ
     for a in range(3):
         for b in range(3):
             s = 0.0
@@ -420,7 +444,7 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         f = 1.0 + theta * theta / 6.0 if theta < ws[W_SMALL] else theta / sn
     else:
         f = 1.0 / (2.0 * math.cos(0.5 * theta))
-    e = np.empty(6)
+    e = numba.carray(_stack(6), (6,))
     e[0] = ex
     e[1] = ey
     e[2] = ez
@@ -457,13 +481,13 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
         iws[I_NREFUSED] += 1
 
     # F = K e + D (V − J v)
-    edot = np.empty(6)
+    edot = numba.carray(_stack(6), (6,))
     for r in range(6):
         s = 0.0
         for m in range(7):
             s += J[r, m] * v[m]
         edot[r] = row[C_V6 + r] - s
-    F = np.empty(6)
+    F = numba.carray(_stack(6), (6,))
     if iws[I_INERTIA] != 0:
         for r in range(6):
             s = 0.0
@@ -479,12 +503,12 @@ def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     for r in range(6):
         F[r] += row[C_K + r] * e[r]
     # τ = Jᵀ F + nle + Pn (K_n (q_n − q) − D_n v + τ_lim), τ_lim of control.limit_avoidance
-    t0 = np.empty(7)
+    t0 = numba.carray(_stack(7), (7,))
     klim = ws[W_KLIM]
     for j in range(7):
         t0[j] = ws[W_KN] * (ws[W_QN + j] - q[j]) - ws[W_DN] * v[j]
         t0[j] += klim * (max(0.0, ws[W_QLO + j] - q[j]) - max(0.0, q[j] - ws[W_QHI + j]))
-    tau = np.empty(7)
+    tau = numba.carray(_stack(7), (7,))
     finite = True
     n_over = 0
     for j in range(7):
@@ -681,7 +705,7 @@ N_DYN = 218
 @_jit
 def _chain(q, dyn, oR, op):
     """Joint frames in the base frame: oR (7, 3, 3), op (7, 3) at q."""
-    Rj = np.empty((3, 3))  # rotation about the joint axis by q_i (Rodrigues)
+    Rj = numba.carray(_stack(9), (3, 3))  # rotation about the joint axis by q_i (Rodrigues)
     for i in range(7):
         ax, ay, az = dyn[D_AX + 3 * i], dyn[D_AX + 3 * i + 1], dyn[D_AX + 3 * i + 2]
         c, s = math.cos(q[i]), math.sin(q[i])
@@ -721,8 +745,8 @@ def arm_terms(q, v, dyn, p, R, J, nle):
 
     The quantities of :meth:`vicdmp.sim.kinematics.PandaKinematics.controller_terms`.
     """
-    oR = np.empty((7, 3, 3))
-    op = np.empty((7, 3))
+    oR = numba.carray(_stack(63), (7, 3, 3))
+    op = numba.carray(_stack(21), (7, 3))
     _chain(q, dyn, oR, op)
     for a in range(3):  # EE frame
         s = op[6, a]
@@ -734,7 +758,7 @@ def arm_terms(q, v, dyn, p, R, J, nle):
             for k in range(3):
                 s += oR[6, a, k] * dyn[D_FR + 3 * k + b]
             R[a, b] = s
-    z = np.empty((7, 3))  # joint axes in the base frame
+    z = numba.carray(_stack(21), (7, 3))  # joint axes in the base frame
     for i in range(7):
         for a in range(3):
             z[i, a] = (oR[i, a, 0] * dyn[D_AX + 3 * i] + oR[i, a, 1] * dyn[D_AX + 3 * i + 1]
@@ -748,18 +772,20 @@ def arm_terms(q, v, dyn, p, R, J, nle):
         J[5, i] = z[i, 2]
     # Recursive Newton-Euler with zero joint acceleration, in the base frame (spatial vectors at
     # the base origin): body velocity (vo, w), acceleration (ao, dw) with the base accelerating at −g.
-    w = np.zeros(3)
-    vo = np.zeros(3)
-    dw = np.zeros(3)
-    ao = np.empty(3)
+    w = numba.carray(_stack(3), (3,))
+    vo = numba.carray(_stack(3), (3,))
+    dw = numba.carray(_stack(3), (3,))
+    ao = numba.carray(_stack(3), (3,))
+    for a in range(3):
+        w[a] = vo[a] = dw[a] = 0.0
     for a in range(3):
         ao[a] = -dyn[D_G + a]
-    fo = np.empty((7, 3))  # force on body i from its parent, and its moment about the base origin
-    no = np.empty((7, 3))
-    c = np.empty(3)
-    Ic = np.empty((3, 3))
-    f_l = np.empty(3)
-    f_n = np.empty(3)
+    fo = numba.carray(_stack(21), (7, 3))  # force on body i from its parent, and its moment about the base origin
+    no = numba.carray(_stack(21), (7, 3))
+    c = numba.carray(_stack(3), (3,))
+    Ic = numba.carray(_stack(9), (3, 3))
+    f_l = numba.carray(_stack(3), (3,))
+    f_n = numba.carray(_stack(3), (3,))
     for i in range(7):
         zx, zy, zz = z[i, 0], z[i, 1], z[i, 2]
         # joint motion S = (z × (0 − o_i), z) at the base origin: linear part o_i × z
@@ -840,14 +866,18 @@ def arm_mass_matrix(q, dyn, M):
     Composite rigid bodies in the base frame: M_ij = S_iᵀ I^c_j S_j for i ≤ j, with I^c_j the
     inertia of bodies j..7 at the base origin.
     """
-    oR = np.empty((7, 3, 3))
-    op = np.empty((7, 3))
+    oR = numba.carray(_stack(63), (7, 3, 3))
+    op = numba.carray(_stack(21), (7, 3))
     _chain(q, dyn, oR, op)
     # Composite inertia at the base origin: mass, first moment m c, and the rotational part about the origin.
     mc = 0.0
-    hc = np.zeros(3)
-    Ico = np.zeros((3, 3))
-    S = np.empty((7, 6))  # joint motions at the base origin (linear o × z, angular z)
+    hc = numba.carray(_stack(3), (3,))
+    Ico = numba.carray(_stack(9), (3, 3))
+    for a in range(3):
+        hc[a] = 0.0
+        for b in range(3):
+            Ico[a, b] = 0.0
+    S = numba.carray(_stack(42), (7, 6))  # joint motions at the base origin (linear o × z, angular z)
     for i in range(7):
         zx = oR[i, 0, 0] * dyn[D_AX + 3 * i] + oR[i, 0, 1] * dyn[D_AX + 3 * i + 1] + oR[i, 0, 2] * dyn[D_AX + 3 * i + 2]
         zy = oR[i, 1, 0] * dyn[D_AX + 3 * i] + oR[i, 1, 1] * dyn[D_AX + 3 * i + 1] + oR[i, 1, 2] * dyn[D_AX + 3 * i + 2]
@@ -856,7 +886,7 @@ def arm_mass_matrix(q, dyn, M):
         S[i, 1] = op[i, 2] * zx - op[i, 0] * zz
         S[i, 2] = op[i, 0] * zy - op[i, 1] * zx
         S[i, 3], S[i, 4], S[i, 5] = zx, zy, zz
-    c = np.empty(3)
+    c = numba.carray(_stack(3), (3,))
     for j in range(6, -1, -1):
         m = dyn[D_M + j]
         for a in range(3):
@@ -894,9 +924,13 @@ def arm_mass_matrix(q, dyn, M):
 @_jit
 def arm_mass_matrix_inverse(q, dyn, Minv):
     """M(q)⁻¹ (7, 7) of :func:`arm_mass_matrix`, full and symmetric, in place (Cholesky M = L Lᵀ)."""
-    M = np.empty((7, 7))
+    M = numba.carray(_stack(49), (7, 7))
     arm_mass_matrix(q, dyn, M)
-    L = np.zeros((7, 7))
+    L = numba.carray(_stack(49), (7, 7))
+    Li = numba.carray(_stack(49), (7, 7))  # L⁻¹, lower triangular
+    for r in range(7):
+        for c in range(7):
+            L[r, c] = Li[r, c] = 0.0
     for c in range(7):
         d = M[c, c]
         for m in range(c):
@@ -908,7 +942,6 @@ def arm_mass_matrix_inverse(q, dyn, Minv):
             for m in range(c):
                 s -= L[r, m] * L[c, m]
             L[r, c] = s / d
-    Li = np.zeros((7, 7))  # L⁻¹, lower triangular
     for c in range(7):
         Li[c, c] = 1.0 / L[c, c]
         for r in range(c + 1, 7):
@@ -1152,10 +1185,10 @@ def control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv):
 
     ``Minv`` (7, 7) is refreshed here every ``I_EVERY`` steps (the steps that read it).
     """
-    p = np.empty(3)
-    R = np.empty((3, 3))
-    J = np.empty((6, 7))
-    nle = np.empty(7)
+    p = numba.carray(_stack(3), (3,))
+    R = numba.carray(_stack(9), (3, 3))
+    J = numba.carray(_stack(42), (6, 7))
+    nle = numba.carray(_stack(7), (7,))
     arm_terms(q, v, dyn, p, R, J, nle)
     if i >= 0 and i % iws[I_EVERY] == 0:
         arm_mass_matrix_inverse(q, dyn, Minv)
