@@ -706,6 +706,7 @@ N_DYN = 218
 def _chain(q, dyn, oR, op):
     """Joint frames in the base frame: oR (7, 3, 3), op (7, 3) at q."""
     Rj = numba.carray(_stack(9), (3, 3))  # rotation about the joint axis by q_i (Rodrigues)
+    Pr = numba.carray(_stack(9), (3, 3))  # the parent's rotation times the joint's placement rotation
     for i in range(7):
         ax, ay, az = dyn[D_AX + 3 * i], dyn[D_AX + 3 * i + 1], dyn[D_AX + 3 * i + 2]
         c, s = math.cos(q[i]), math.sin(q[i])
@@ -720,15 +721,18 @@ def _chain(q, dyn, oR, op):
         Rj[2, 1] = az * ay * t + ax * s
         Rj[2, 2] = c + az * az * t
         for a in range(3):
+            for m in range(3):
+                pr = dyn[D_R + 9 * i + 3 * a + m]
+                if i > 0:  # parent rotation times placement rotation
+                    pr = 0.0
+                    for k in range(3):
+                        pr += oR[i - 1, a, k] * dyn[D_R + 9 * i + 3 * k + m]
+                Pr[a, m] = pr
+        for a in range(3):
             for b in range(3):
                 s2 = 0.0
                 for m in range(3):
-                    pr = dyn[D_R + 9 * i + 3 * a + m]
-                    if i > 0:  # parent rotation times placement rotation
-                        pr = 0.0
-                        for k in range(3):
-                            pr += oR[i - 1, a, k] * dyn[D_R + 9 * i + 3 * k + m]
-                    s2 += pr * Rj[m, b]
+                    s2 += Pr[a, m] * Rj[m, b]
                 oR[i, a, b] = s2
             if i == 0:
                 op[i, a] = dyn[D_P + a]
@@ -784,6 +788,7 @@ def arm_terms(q, v, dyn, p, R, J, nle):
     no = numba.carray(_stack(21), (7, 3))
     c = numba.carray(_stack(3), (3,))
     Ic = numba.carray(_stack(9), (3, 3))
+    T = numba.carray(_stack(9), (9,))
     f_l = numba.carray(_stack(3), (3,))
     f_n = numba.carray(_stack(3), (3,))
     for i in range(7):
@@ -814,11 +819,14 @@ def arm_terms(q, v, dyn, p, R, J, nle):
                 s += oR[i, a, k] * dyn[D_C + 3 * i + k]
             c[a] = s
         for a in range(3):
+            for k in range(3):  # the products oR[a, k] I[k, l], the same for every b
+                for l in range(3):
+                    T[3 * k + l] = oR[i, a, k] * dyn[D_I + 9 * i + 3 * k + l]
             for b in range(3):
                 s = 0.0
                 for k in range(3):
                     for l in range(3):
-                        s += oR[i, a, k] * dyn[D_I + 9 * i + 3 * k + l] * oR[i, b, l]
+                        s += T[3 * k + l] * oR[i, b, l]
                 Ic[a, b] = s
         # f = I a + v ×* (I v), with I (v_o, w) = (h, L): h = m (v_o + w × c) the linear momentum,
         # L = I_c w + c × h the angular momentum about the base origin.
@@ -887,6 +895,7 @@ def arm_mass_matrix(q, dyn, M):
         S[i, 2] = op[i, 0] * zy - op[i, 1] * zx
         S[i, 3], S[i, 4], S[i, 5] = zx, zy, zz
     c = numba.carray(_stack(3), (3,))
+    T = numba.carray(_stack(9), (9,))
     for j in range(6, -1, -1):
         m = dyn[D_M + j]
         for a in range(3):
@@ -899,11 +908,14 @@ def arm_mass_matrix(q, dyn, M):
             hc[a] += m * c[a]
         cc = c[0] * c[0] + c[1] * c[1] + c[2] * c[2]
         for a in range(3):
+            for k in range(3):  # the products oR[a, k] I[k, l], the same for every b
+                for l in range(3):
+                    T[3 * k + l] = oR[j, a, k] * dyn[D_I + 9 * j + 3 * k + l]
             for b in range(3):
                 s = 0.0
                 for k in range(3):
                     for l in range(3):
-                        s += oR[j, a, k] * dyn[D_I + 9 * j + 3 * k + l] * oR[j, b, l]
+                        s += T[3 * k + l] * oR[j, b, l]
                 # parallel axis to the base origin: m (|c|² δ − c cᵀ)
                 Ico[a, b] += s + m * ((cc if a == b else 0.0) - c[a] * c[b])
         # F = I^c S_j, with I^c (v, w) = (m v + w × hc, Ico w + hc × v) at the base origin.
