@@ -518,3 +518,52 @@ def test_mujocos_timers_off_change_no_bit_of_a_contact_episode(kin, q_start):
     model = build_model(ROBOT, SCENE, PLASTIC)  # (builds an MjData too)
     run_episode(model, kin, hold(50), CTRL, q_start)
     assert not kernels._mjcb_time().value  # off for the episode's loop
+
+
+@pytest.mark.parametrize("rule", ["2sqrtk", "sqrt2k"])
+def test_the_compiled_control_step_allocates_nothing_a_step(kin, q_start, monkeypatch, rule):
+    """kernels.control (the arm's terms, M⁻¹ every 10 steps, the control law) makes no heap allocation:
+    its scratch arrays are on the stack (kernels._stack), so 40 steps allocate what one step does
+    (the arguments' boxing of the one call from Python). numba's allocation counters, switched on
+    for the test only. The inertia rule is left out: np.linalg.eigh returns new arrays."""
+    import numba
+    from numba.core.runtime import _nrt_python as nrt
+    from numba.core.runtime import rtsys
+
+    from vicdmp import _kernels as kernels
+
+    packed = {}
+    pack = kernels.pack_episode
+
+    def keep(*a, **kw):
+        packed["tab"] = pack(*a, **kw)
+        return packed["tab"]
+
+    monkeypatch.setattr(kernels, "pack_episode", keep)
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    run_episode(model, kin, hold(60), {**CTRL, "damping": rule}, q_start)
+    tab, ws, iws = packed["tab"]
+    dyn, minv = kin.chain_parameters(), np.zeros((7, 7))
+    q, v, ctrl, mp, mm = q_start.copy(), np.full(7, 0.05), np.zeros(7), np.zeros(3), np.zeros(9)
+
+    @numba.njit
+    def steps(n, q, v, ctrl, mp, mm, tab, ws, iws, dyn, minv):
+        codes = 0
+        for i in range(n):
+            codes += kernels.control(i, q, v, ctrl, mp, mm, tab, ws, iws, dyn, minv)
+        return codes
+
+    state = (q, v, ctrl, mp, mm, tab.copy(), ws.copy(), iws.copy(), dyn, minv)
+    assert steps(40, *state) == kernels.OK  # compiled; every step ran to its torque
+    nrt.memsys_enable_stats()
+    try:
+        counts = []
+        for n in (1, 40):
+            state = (q, v, ctrl, mp, mm, tab.copy(), ws.copy(), iws.copy(), dyn, minv)
+            before = rtsys.get_allocation_stats()
+            assert steps(n, *state) == kernels.OK
+            after = rtsys.get_allocation_stats()
+            counts.append((after.alloc - before.alloc, after.mi_alloc - before.mi_alloc))
+    finally:
+        nrt.memsys_disable_stats()
+    assert counts[0] == counts[1], f"heap allocations of 1 and 40 control steps: {counts}"
