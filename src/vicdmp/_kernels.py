@@ -215,6 +215,16 @@ def _stack(typingctx, n):
     return types.CPointer(types.float64)(n), codegen
 
 
+#: numba's wrapper of LAPACK's ?syevd (numba/_lapack.c, registered with its helper library): the routine
+#: np.linalg.eigh calls in compiled code; int(kind, jobz, uplo, n, a, lda, w), a column-major and overwritten.
+_EZ_SYEVD = types.ExternalFunction(
+    "numba_ez_xxxevd",
+    types.intc(types.char, types.char, types.char, types.intp, types.CPointer(types.float64), types.intp,
+               types.CPointer(types.float64)),
+)
+_KIND_D, _JOBZ_V, _UPLO_L = ord("d"), ord("V"), ord("L")
+
+
 @_jit
 def _lu_solve(A, Bt, X):
     """X = A⁻¹ Bᵀ for A (6, 6), Bt (7, 6): Gaussian elimination with partial pivoting.
@@ -335,11 +345,20 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         ss += sk[r] * sk[r]
     if not math.isfinite(ss):  # NaN or negative stiffness (√k is NaN there)
         return False
-    C = numba.carray(_stack(36), (6, 6))  # C = S Λ⁻¹ S, S = diag(√k)
+    # C = S Λ⁻¹ S, S = diag(√k), and its eigen-decomposition C = U diag(w) Uᵀ by LAPACK's dsyevd (jobz 'V',
+    # the lower triangle) through numba's own wrapper of it, the call np.linalg.eigh makes, on the same
+    # column-major copy: the same bits, without eigh's heap copies and its typing at compile time.
+    pc, pw = _stack(36), _stack(6)
+    Ut = numba.carray(pc, (6, 6))  # column-major C: Ut[c, r] = C[r, c]; then the eigenvectors, Ut[m, r] = U[r, m]
+    w = numba.carray(pw, (6,))
     for r in range(6):
         for c in range(6):
-            C[r, c] = Linv[r, c] * (sk[r] * sk[c])
-    w, U = np.linalg.eigh(C)
+            x = Linv[r, c] * (sk[r] * sk[c])
+            if not math.isfinite(x):
+                raise LinAlgError("Array must not contain infs or NaNs.")  # np.linalg.eigh's check
+            Ut[c, r] = x
+    if _EZ_SYEVD(_KIND_D, _JOBZ_V, _UPLO_L, 6, pc, 6, pw) != 0:
+        raise ValueError("Internal algorithm failed to converge.")  # np.linalg.eigh's error
     # Safeguard: zero stiffness in a direction has ω = 0 and needs no damping (its row of S U is 0).
     w_min = 1e-12 * w[5]
     g = numba.carray(_stack(6), (6,))
@@ -349,7 +368,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
         for c in range(6):
             s = 0.0
             for m in range(6):
-                s += (sk[r] * U[r, m]) * g[m] * (sk[c] * U[c, m])
+                s += (sk[r] * Ut[m, r]) * g[m] * (sk[c] * Ut[m, c])
             ws[W_D + 6 * r + c] = s
     return True
 
