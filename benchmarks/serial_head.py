@@ -1,6 +1,6 @@
 """CPU of the workflow's serial head (the jobs before the first rollout) and what it makes on an idle machine.
 
-    python benchmarks/serial_head.py [--cores 2] [--repeats 1]
+    python benchmarks/serial_head.py [--cores 2] [--repeats 1] [--src OTHER/src]
 
 On a shared machine the head's wall time (``benchmarks/workflow_time.py``'s ``serial``
 line) follows the other load; this script measures what does not: the CPU time of
@@ -14,6 +14,8 @@ numba cache:
   scene (MuJoCo, pinocchio, pandas imported, the model built), the quaternion DMP's kernel too;
 - the kernels as ``compile_kernels`` compiles them now: by argument types alone, the DMP's
   kernel left to the ``dmp`` rule.
+- with ``--src``, the same ``compile_kernels`` job of another source tree (e.g. the code before a change
+  of the kernels), in turn with this checkout's, each into its own empty cache.
 
 Then, for each, the head's time on ``--cores`` otherwise idle cores:
 the longest chain of dependent jobs, the head's CPU / cores (both lower bounds), and
@@ -108,7 +110,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cores", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--src", type=Path, default=None,
+                    help="another tree's src folder: its compile_kernels measured beside this checkout's, in turn")
     args = ap.parse_args(argv)
+    kernels = dict(_KERNELS)
+    if args.src is not None:
+        kernels["compile_kernels (--src)"] = _KERNELS["compile_kernels (now)"]
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
     cpu: dict[str, float] = {}
@@ -118,13 +125,15 @@ def main(argv=None) -> int:
                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
         for rep in range(args.repeats):
             d = Path(tmp) / f"r{rep}"
-            for sub in ("learn", "before", "now"):
+            for sub in ("learn", "before", "now", "--src"):
                 (d / sub).mkdir(parents=True)
             jobs = [(k, c, "learn") for k, c in _LEARN.items()]
             jobs += [(k, c.replace("{cfg_path!r}", repr(str(Path(tmp) / "config.yaml"))), k.split("(")[1][:-1])
-                     for k, c in _KERNELS.items()]
+                     for k, c in kernels.items()]
             for name, code, sub in jobs:
                 env = {**base, "NUMBA_CACHE_DIR": str(d / sub / "numba_cache")}
+                if sub == "--src":
+                    env["PYTHONPATH"] = str(args.src.resolve()) + os.pathsep + os.environ.get("PYTHONPATH", "")
                 c, w = _cpu_of(_PRE.format(cfg=str(Path(tmp) / "config.yaml"), d=str(d / sub)) + code, env)
                 cpu[name] = min(cpu.get(name, float("inf")), c)
                 print(f"  {name:32s} {c:6.2f} s CPU  {w:6.2f} s wall", flush=True)
@@ -134,7 +143,7 @@ def main(argv=None) -> int:
     print(f"\nlearning chain {learn_cpu:.2f} s CPU ({', '.join(f'{k} {cpu[k]:.2f}' for k in learn)})")
     print(f"{'kernels':26s} {'CPU s':>7s} {'chain s':>8s} {'head CPU/cores':>15s} {'list schedule':>14s}  "
           f"(head on {args.cores} idle cores, s)")
-    for label in _KERNELS:
+    for label in kernels:
         jobs_cpu = {**{k: cpu[k] for k in learn}, "kernels": cpu[label]}
         print(f"{label:26s} {cpu[label]:7.2f} {max(learn_cpu, cpu[label]):8.2f} "
               f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, chain, args.cores):14.2f}")
