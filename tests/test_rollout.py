@@ -520,12 +520,12 @@ def test_mujocos_timers_off_change_no_bit_of_a_contact_episode(kin, q_start):
     assert not kernels._mjcb_time().value  # off for the episode's loop
 
 
-@pytest.mark.parametrize("rule", ["2sqrtk", "sqrt2k"])
+@pytest.mark.parametrize("rule", ["2sqrtk", "sqrt2k", "inertia"])
 def test_the_compiled_control_step_allocates_nothing_a_step(kin, q_start, monkeypatch, rule):
-    """kernels.control (the arm's terms, M⁻¹ every 10 steps, the control law) makes no heap allocation:
-    its scratch arrays are on the stack (kernels._stack), so 40 steps allocate what one step does
-    (the arguments' boxing of the one call from Python). numba's allocation counters, switched on
-    for the test only. The inertia rule is left out: np.linalg.eigh returns new arrays."""
+    """kernels.control (the arm's terms, M⁻¹ every 10 steps, the control law, the inertia rule's
+    eigen-decomposition) makes no heap allocation: its scratch arrays are on the stack
+    (kernels._stack), so 40 steps allocate what one step does (the arguments' boxing of the one call
+    from Python). numba's allocation counters, switched on for the test only."""
     import numba
     from numba.core.runtime import _nrt_python as nrt
     from numba.core.runtime import rtsys
