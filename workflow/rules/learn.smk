@@ -5,7 +5,7 @@
 rule ingest:
     input:
         demos=demo_files,
-        code=code_of("ingest"),
+        code=code_stamp("ingest"),
     output:
         f"{INTERIM}/demos.parquet",
     params:
@@ -15,8 +15,7 @@ rule ingest:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/ingest.log",
-    benchmark:
-        f"{LOGS}/benchmarks/ingest.tsv"
+        usage=f"{LOGS}/benchmarks/ingest.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/ingest.py"
 
@@ -24,7 +23,7 @@ rule ingest:
 rule align:
     input:
         demos=f"{INTERIM}/demos.parquet",
-        code=code_of("align"),
+        code=code_stamp("align"),
     output:
         f"{INTERIM}/aligned.parquet",
     params:
@@ -33,8 +32,7 @@ rule align:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/align.log",
-    benchmark:
-        f"{LOGS}/benchmarks/align.tsv"
+        usage=f"{LOGS}/benchmarks/align.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/align.py"
 
@@ -42,7 +40,7 @@ rule align:
 rule logmap:
     input:
         aligned=f"{INTERIM}/aligned.parquet",
-        code=code_of("logmap"),
+        code=code_stamp("logmap"),
     output:
         f"{INTERIM}/tangent.parquet",
     params:
@@ -51,8 +49,7 @@ rule logmap:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/logmap.log",
-    benchmark:
-        f"{LOGS}/benchmarks/logmap.tsv"
+        usage=f"{LOGS}/benchmarks/logmap.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/logmap.py"
 
@@ -60,7 +57,7 @@ rule logmap:
 rule gmr:
     input:
         tangent=f"{INTERIM}/tangent.parquet",
-        code=code_of("gmr"),
+        code=code_stamp("gmr"),
     output:
         f"{INTERIM}/gmr.npz",
     params:
@@ -70,8 +67,7 @@ rule gmr:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/gmr.log",
-    benchmark:
-        f"{LOGS}/benchmarks/gmr.tsv"
+        usage=f"{LOGS}/benchmarks/gmr.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/gmr.py"
 
@@ -79,7 +75,7 @@ rule gmr:
 rule stiffness:
     input:
         gmr=f"{INTERIM}/gmr.npz",
-        code=code_of("stiffness"),
+        code=code_stamp("stiffness"),
     output:
         f"{INTERIM}/stiffness.parquet",
     params:
@@ -88,8 +84,7 @@ rule stiffness:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/stiffness.log",
-    benchmark:
-        f"{LOGS}/benchmarks/stiffness.tsv"
+        usage=f"{LOGS}/benchmarks/stiffness.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/stiffness.py"
 
@@ -98,7 +93,7 @@ rule dmp:
     input:
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=code_of("dmp"),
+        code=code_stamp("dmp"),
     output:
         f"{INTERIM}/skill.npz",
     params:
@@ -109,8 +104,7 @@ rule dmp:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/dmp.log",
-    benchmark:
-        f"{LOGS}/benchmarks/dmp.tsv"
+        usage=f"{LOGS}/benchmarks/dmp.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/dmp.py"
 
@@ -120,7 +114,7 @@ rule figures_learning:
         tangent=f"{INTERIM}/tangent.parquet",
         gmr=f"{INTERIM}/gmr.npz",
         stiffness=f"{INTERIM}/stiffness.parquet",
-        code=code_of("figures"),
+        code=code_stamp("figures"),
     output:
         encoding=report(
             f"{REPORTS}/figures/gmr_encoding.png",
@@ -140,7 +134,6 @@ rule figures_learning:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figures_learning.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figures_learning.tsv"
+        usage=f"{LOGS}/benchmarks/figures_learning.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/figures.py"
