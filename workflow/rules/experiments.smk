@@ -7,7 +7,7 @@ rule metrics:
         rows=expand(f"{INTERIM}/rollouts/{{scenario}}/metrics.json", scenario=SCENARIOS),  # the simulate jobs' rows
         outcomes=rollout_files("outcome"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("metrics"),
+        code=code_stamp("metrics"),
     output:
         parquet=f"{REPORTS}/tables/rollouts.parquet",
         csv=report(
@@ -49,8 +49,7 @@ rule metrics:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/metrics.log",
-    benchmark:
-        f"{LOGS}/benchmarks/metrics.tsv"
+        usage=f"{LOGS}/benchmarks/metrics.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/metrics.py"
 
@@ -63,7 +62,7 @@ rule figure_e1:
         outcomes=experiment_files("E1", "outcome"),
         logs=experiment_files("E1", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e1_tracking.png",
@@ -81,8 +80,7 @@ rule figure_e1:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/figure_e1.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e1.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e1.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/figures_experiments.py"
 
@@ -93,7 +91,7 @@ use rule figure_e1 as figure_e2 with:
         outcomes=experiment_files("E2", "outcome"),
         logs=experiment_files("E2", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e2_generalization.png",
@@ -107,8 +105,7 @@ use rule figure_e1 as figure_e2 with:
         checks=rollout_checks(experiment_scenarios("E2")),
     log:
         f"{LOGS}/figure_e2.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e2.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e2.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
 
 
 use rule figure_e1 as figure_e3 with:
@@ -117,7 +114,7 @@ use rule figure_e1 as figure_e3 with:
         outcomes=experiment_files("E3", "outcome"),
         logs=experiment_files("E3", "log"),
         skill=f"{INTERIM}/skill.npz",
-        code=code_of("figures_experiments"),
+        code=code_stamp("figures_experiments"),
     output:
         figure=report(
             f"{REPORTS}/figures/e3_heavy_bottle.png",
@@ -131,15 +128,14 @@ use rule figure_e1 as figure_e3 with:
         checks=rollout_checks(experiment_scenarios("E3")),
     log:
         f"{LOGS}/figure_e3.log",
-    benchmark:
-        f"{LOGS}/benchmarks/figure_e3.tsv"
+        usage=f"{LOGS}/benchmarks/figure_e3.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
 
 
 rule push:
     input:
         logs=push_files("log"),
         outcomes=push_files("outcome"),
-        code=code_of("push"),
+        code=code_stamp("push"),
     output:
         csv=report(
             f"{REPORTS}/tables/push.csv",
@@ -166,8 +162,7 @@ rule push:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/push.log",
-    benchmark:
-        f"{LOGS}/benchmarks/push.tsv"
+        usage=f"{LOGS}/benchmarks/push.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/push.py"
 
@@ -180,7 +175,7 @@ rule report_pages:
         e1=f"{REPORTS}/figures/e1_tracking.png",
         e2=f"{REPORTS}/figures/e2_generalization.png",
         e3=f"{REPORTS}/figures/e3_heavy_bottle.png",
-        code=code_of("report_pages"),
+        code=code_stamp("report_pages"),
     output:
         results=report(
             f"{REPORTS}/results.html",
@@ -212,7 +207,6 @@ rule report_pages:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/report_pages.log",
-    benchmark:
-        f"{LOGS}/benchmarks/report_pages.tsv"
+        usage=f"{LOGS}/benchmarks/report_pages.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/report_pages.py"

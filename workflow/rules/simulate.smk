@@ -10,7 +10,7 @@
 # editing them recompiles. Its stamp is an input of every job that runs an episode.
 rule compile_kernels:
     input:
-        code=code_of("compile_kernels"),
+        code=code_stamp("compile_kernels"),
     output:
         stamp=f"{NUMBA_CACHE}/compiled.json",
     threads: 1
@@ -21,8 +21,7 @@ rule compile_kernels:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/compile_kernels.log",
-    benchmark:
-        f"{LOGS}/benchmarks/compile_kernels.tsv"
+        usage=f"{LOGS}/benchmarks/compile_kernels.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/compile_kernels.py"
 
@@ -31,7 +30,7 @@ rule simulate:
     input:
         skill=f"{INTERIM}/skill.npz",
         kernels=rules.compile_kernels.output.stamp,
-        code=code_of("simulate"),
+        code=code_stamp("simulate"),
     output:
         logs=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.parquet" for t in TRIALS],
         outcomes=[f"{INTERIM}/rollouts/{{scenario}}/trial{t}.json" for t in TRIALS],
@@ -53,7 +52,6 @@ rule simulate:
         "../envs/vicdmp.yaml"
     log:
         f"{LOGS}/simulate/{{scenario}}.log",
-    benchmark:
-        f"{LOGS}/benchmarks/simulate/{{scenario}}.tsv"
+        usage=f"{LOGS}/benchmarks/simulate/{{scenario}}.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
     script:
         "../scripts/simulate.py"
