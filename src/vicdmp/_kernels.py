@@ -1247,12 +1247,14 @@ def step_contacts(lib, i, ncon, kind, f_bottle, f_obst, r0, r1):  # pragma: no c
     others, as :meth:`vicdmp.sim.perturbation.Perturbation.after` sums it.
     """
     ptr = _peek_i64(lib[L_DATA] + lib[L_CONTACT])
-    f6 = np.empty(6)
-    fa = np.empty(3)
-    tot = np.zeros(3)
-    cup = np.zeros(3)
-    tab = np.zeros(3)
-    obs = np.zeros(3)
+    f6 = numba.carray(_stack(6), (6,))  # scratch on the stack (no heap allocation a contact step)
+    fa = numba.carray(_stack(3), (3,))
+    tot = numba.carray(_stack(3), (3,))
+    cup = numba.carray(_stack(3), (3,))
+    tab = numba.carray(_stack(3), (3,))
+    obs = numba.carray(_stack(3), (3,))
+    for a in range(3):
+        tot[a] = cup[a] = tab[a] = obs[a] = 0.0
     hit = False
     moving = r0 <= i <= r1
     for j in range(ncon):
