@@ -121,7 +121,8 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
     as ``vicdmp._kernels.run`` calls them; pinocchio's ``controller_terms`` from Python (what
     the loop used before) is shown for comparison. The rest (the control step
     ``vicdmp._kernels.step``: pose error, refresh of Λ / projector / damping, torque, log row;
-    friction; the returns to Python on contact steps) is the loop's time minus the timed parts.
+    friction; the contact gate) is the loop's time minus the timed parts, left out where that is negative: the
+    loop's gated steps skip the collision stage the bare replay's steps run.
     """
     sim = setup(ctx)
     kin = sim["kin"]
@@ -141,7 +142,11 @@ def step_budget(ctx: Context, log_df, loop_per_step: float, bare_per_step: float
             lambda: minv(n, q, dyn, Mi), 3) / n / every,
     }
     rest = loop_per_step - sum(parts.values())
-    parts["rest of the loop body (compiled _kernels.step, friction, contact steps in Python)"] = rest
+    if rest >= 0:
+        parts["rest of the loop body (compiled _kernels.step, friction, the contact gate)"] = rest
+    # else the loop's steps cost less than the bare replay's: most are gated (vicdmp.sim.contact_gate: no
+    # collision stage), the replay's never are, so the rest is no difference of the two (benchmarks/step_cost.py
+    # times a gated step; benchmarks/loop_instructions.py splits a loop step by library)
     parts["for comparison: pinocchio's kin.controller_terms from Python (not in the loop)"] = _cpu_per_call(
         lambda: kin.controller_terms(q, v), 5000)
     rows = []
