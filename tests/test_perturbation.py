@@ -26,6 +26,13 @@ def q_start(kin):
     return kin.ik(P_START, Q_START, np.array(ROBOT["q_home"]))
 
 
+def _capsule(time=0.6, travel=0.6, direction=(0, -1, 0), speed=0.5, offset=(0.0, 0.0, 0.0)):
+    """A checked body perturbation: a capsule (r 4 cm, 26 cm long, vertical) swept through the arm."""
+    return check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
+                               "direction": list(direction), "speed": speed, "time": time, "travel": travel,
+                               "offset": list(offset)}, "perturbation")
+
+
 def _hold(n, k):
     return {"t": np.arange(n) * DT, "P": np.tile(P_START, (n, 1)), "V": np.zeros((n, 3)),
             "Q": np.tile(Q_START, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile(np.asarray(k, float), (n, 1))}
@@ -58,9 +65,7 @@ def test_push_on_a_resting_arm_displaces_it_by_f_over_k(kin, q_start, k_t, direc
 
 
 def test_capsule_sweeps_through_and_pushes_the_arm(kin, q_start, tmp_path):
-    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
-                              "direction": [0, -1, 0], "speed": 0.5, "time": 0.6, "travel": 0.6,
-                              "offset": [0.0, 0.0, 0.0]}, "perturbation")
+    cfg = _capsule()
     model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
     n = 1500
     ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
@@ -134,9 +139,7 @@ def test_compiled_loop_outside_the_perturbation_equals_the_per_row_loop(kin, q_s
                                   "direction": [0.0, 1.0, 0.0], "start": 0.2, "duration": 0.1}, "perturbation")
         model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"])
     else:
-        cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
-                                  "direction": [0, -1, 0], "speed": 0.5, "time": 0.3, "travel": 0.2,
-                                  "offset": [0.0, 0.0, 0.0]}, "perturbation")
+        cfg = _capsule(time=0.3, travel=0.2)
         model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
     n = 600
     ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
@@ -172,9 +175,7 @@ def test_the_compiled_path_is_the_capsule_before_each_row(time, n):
     after the sweep parked; a sweep that starts before the first row or ends after the last is cut to the episode."""
     import mujoco
 
-    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
-                              "direction": [0.3, -1, 0.2], "speed": 0.7, "time": time, "travel": 0.2,
-                              "offset": [0.01, 0.0, 0.03]}, "perturbation")
+    cfg = _capsule(time=time, travel=0.2, direction=(0.3, -1, 0.2), speed=0.7, offset=(0.01, 0.0, 0.03))
     model = build_model(ROBOT, SCENE, None, obstacle=cfg)
     data = mujoco.MjData(model)
     P = P_START + np.linspace(0.0, 0.1, n)[:, None]
@@ -200,9 +201,7 @@ def test_a_stop_inside_the_sweep_logs_what_the_per_row_loop_logs(kin, q_start):
     equals the per-row loop's, bit for bit, the stop row's capsule position unset as there."""
     import pandas as pd
 
-    cfg = check_perturbation({"kind": "body", "name": "arm", "radius": 0.04, "length": 0.26, "axis": [0, 0, 1],
-                              "direction": [0, -1, 0], "speed": 0.5, "time": 0.3, "travel": 0.2,
-                              "offset": [0.0, 0.0, 0.0]}, "perturbation")
+    cfg = _capsule(time=0.3, travel=0.2)
     model = build_model(ROBOT, SCENE, SCENE["bottles"]["plastic"], obstacle=cfg)
     n = 600
     ref = _hold(n, (300.0, 300.0, 300.0, 20.0, 20.0, 20.0))
