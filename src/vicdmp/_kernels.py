@@ -1242,7 +1242,8 @@ def step_contacts(lib, i, ncon, kind, f_bottle, f_obst, r0, r1):  # pragma: no c
     """The forces of the ncon contacts of the step just made (read from ``mjData.contact``, ``lib``'s layout).
 
     Into ``f_bottle[i]``: the norms of the net contact force on the bottle (all, with cups, with the table;
-    untouched without a bottle contact), :func:`bottle_contacts`' arithmetic. Into ``f_obst[i]`` where
+    untouched without a bottle contact), :func:`vicdmp.sim.rollout._bottle_contacts`' arithmetic (its plain
+    reference). Into ``f_obst[i]`` where
     ``r0 <= i <= r1``: the net force of the geom marked 4 in ``kind`` (a perturbation's obstacle) on the
     others, as :meth:`vicdmp.sim.perturbation.Perturbation.after` sums it.
     """
@@ -1495,7 +1496,7 @@ def _contact_layout() -> tuple[int, int, int, int]:
 
 
 def native_stepper(model, data) -> tuple[np.ndarray, np.ndarray]:
-    """Addresses for :func:`run` / :func:`bottle_contacts` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
+    """Addresses for :func:`run` / :func:`step_contacts` and the view of ``data``'s ``ncon, ne, nf, nl, nefc``.
 
     Returns ``lib`` = addresses of ``mj_step``, ``mj_contactForce``, the model, the data and a
     contact-free copy of the model (0 here: the caller sets it where the contact gate applies, and
@@ -1579,66 +1580,3 @@ def _call_contact_force(typingctx, fn, model, data, j, out):
         return context.get_dummy_value()
 
     return types.void(fn, model, data, j, out), codegen
-
-
-@_jit
-def bottle_contacts(lib, geom, frame, kind, out):
-    """Norms of the net contact force on the bottle (all, with cups, with the table), N, into ``out``.
-
-    Parameters
-    ----------
-    lib : ndarray, shape (4,), int64
-        :func:`native_stepper`'s addresses (``mj_contactForce`` is the second).
-    geom : ndarray, shape (ncon, 2), int32
-        The contacts' geom pairs (``data.contact.geom``).
-    frame : ndarray, shape (ncon, 9)
-        Their contact frames (``data.contact.frame``, rows: normal, tangents).
-    kind : ndarray, shape (ngeom,), int64
-        Per geom: 1 bottle, 2 cup, 3 table, 0 anything else.
-
-    Returns
-    -------
-    bool
-        False (and ``out`` untouched) if no contact involves the bottle. The arithmetic is
-        :func:`vicdmp.sim.rollout._bottle_contacts`' (its plain reference).
-    """
-    f6 = np.empty(6)
-    tot = np.zeros(3)
-    cup = np.zeros(3)
-    tab = np.zeros(3)
-    hit = False
-    for j in range(geom.shape[0]):
-        g1, g2 = geom[j, 0], geom[j, 1]
-        if kind[g1] == 1:  # the force acts from geom1 on geom2: on the bottle it is reversed
-            other, sign = g2, -1.0
-        elif kind[g2] == 1:
-            other, sign = g1, 1.0
-        else:
-            continue
-        hit = True
-        _call_contact_force(lib[1], lib[2], lib[3], j, f6)
-        for a in range(3):
-            fa = sign * (frame[j, a] * f6[0] + frame[j, 3 + a] * f6[1] + frame[j, 6 + a] * f6[2])
-            tot[a] += fa
-            if kind[other] == 2:
-                cup[a] += fa
-            elif kind[other] == 3:
-                tab[a] += fa
-    if hit:
-        out[0] = math.sqrt(tot[0] * tot[0] + tot[1] * tot[1] + tot[2] * tot[2])
-        out[1] = math.sqrt(cup[0] * cup[0] + cup[1] * cup[1] + cup[2] * cup[2])
-        out[2] = math.sqrt(tab[0] * tab[0] + tab[1] * tab[1] + tab[2] * tab[2])
-    return hit
-
-
-def load_bottle_contacts(lib: np.ndarray, ngeom: int) -> None:
-    """Compile or load :func:`bottle_contacts` for both layouts of the bindings' contact views.
-
-    ``data.contact.geom`` / ``.frame`` are strided views into MuJoCo's contact structs:
-    contiguous for one contact, not for several (two numba specialisations). Called with
-    no geom marked as the bottle, so MuJoCo is not called.
-    """
-    none = np.zeros(ngeom, dtype=np.int64)
-    out = np.zeros(3)
-    bottle_contacts(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), none, out)
-    bottle_contacts(lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], none, out)

@@ -28,7 +28,7 @@ __all__ = ["compile_kernels", "KERNELS"]
 
 #: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
 #: compile with them.
-KERNELS = ("control", "run", "friction", "bottle_contacts", "quat_from_rows")
+KERNELS = ("control", "run", "friction", "step_contacts", "quat_from_rows")
 
 
 def compile_kernels(stamp: str | os.PathLike) -> dict:
@@ -91,7 +91,6 @@ def _example_arguments(K, name: str) -> list[tuple]:
                  *gate, v3, np.zeros((2, 3)), 0, np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 0)],
         "friction": [(v7, np.zeros((3, 7)), v7)],
         "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
-        # contiguous for one contact, strided views for several (vicdmp._kernels.load_bottle_contacts)
-        "bottle_contacts": [(lib, np.zeros((1, 2), np.int32), np.zeros((1, 9)), lib, v3),
-                            (lib, np.zeros((2, 4), np.int32)[:, :2], np.zeros((2, 18))[:, :9], lib, v3)],
+        # a contact row stepped from Python: its row, data.ncon, the geoms' kinds, the force logs, no obstacle rows
+        "step_contacts": [(lib, 0, 0, np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((0, 3)), 0, -1)],
     }[name]

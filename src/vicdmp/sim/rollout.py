@@ -408,14 +408,15 @@ def run_episode(
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="rollout", unit="step", mininterval=0.5, leave=False)
-    kind = np.zeros(model.ngeom, dtype=np.int64)  # for kernels.bottle_contacts
+    kind = np.zeros(model.ngeom, dtype=np.int64)  # for kernels.step_contacts
     kind[ids["cup_geoms"]] = 2
     if table >= 0:
         kind[table] = 3
     kind[ids["bottle_geoms"]] = 1
     lib, sizes = _native_stepper(model, data)
+    no_obstacle = np.zeros((0, 3))  # the rows stepped from Python sum only the bottle's contact forces
     if lib is not None:
-        kernels.load_bottle_contacts(lib, model.ngeom)
+        kernels.step_contacts(lib, 0, 0, kind, buf_f, no_obstacle, 0, -1)  # load it (no contact: nothing written)
         kernels.engine_timers_off()  # no clock reads in mj_step: ~9 % of its time, the same physics
     else:
         bottle_set, cup_set = set(ids["bottle_geoms"].tolist()), set(ids["cup_geoms"].tolist())
@@ -479,13 +480,11 @@ def run_episode(
             n_done, stepped = i + 1, False
             break
         if data.ncon:
-            if lib is not None:
-                contact = data.contact
-                hit = kernels.bottle_contacts(lib, contact.geom, contact.frame, kind, buf_f[i])
+            if lib is not None:  # the compiled loop's own sum (a perturbation's obstacle: its after())
+                kernels.step_contacts(lib, i, data.ncon, kind, buf_f, no_obstacle, 0, -1)
             else:  # no native access: the plain reference
                 fc = _bottle_contacts(model, data, bottle_set, cup_set, table, np.zeros(6))
-                hit = fc is not None
-                if hit:
+                if fc is not None:
                     buf_f[i] = fc
         if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
             limited = data.efc_type == _LIMIT
@@ -612,7 +611,7 @@ def _arm_slice(idx: np.ndarray, what: str) -> slice:
 def _bottle_contacts(model, data, bottle: set, cups: set, table: int, f6: np.ndarray):
     """Norms of the net contact force on the bottle: (all, with cups, with the table), N; None if no contact.
 
-    The plain reference of the compiled :func:`vicdmp._kernels.bottle_contacts` the rollout uses.
+    The plain reference of the compiled :func:`vicdmp._kernels.step_contacts` the rollout uses (its bottle forces).
     """
     total = np.zeros(3)
     cup = np.zeros(3)
