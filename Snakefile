@@ -23,3 +23,21 @@ rule all:
     input:
         all_targets(),
     default_target: True
+
+
+# A local run forks its rules' jobs from one warm interpreter that imported the libraries once
+# (vicdmp.pipeline.warm; VICDMP_WARM=0 turns it off). Never on a cluster: its jobs run on other hosts.
+from vicdmp.pipeline import warm as _warm
+
+
+onstart:
+    if _warm.enabled() and workflow.local_exec and not workflow.touch and not (workflow.remote_exec or workflow.subprocess_exec):
+        _warm.start(log=f"{LOGS}/warm_server.log", usage=f"{LOGS}/warm_server.json")
+
+
+onsuccess:
+    _warm.stop()
+
+
+onerror:
+    _warm.stop()

@@ -169,6 +169,16 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
     print(f"  CPU of every process {all_cpu:.1f} s: Snakemake's main process {own['snakemake_cpu_s']:.1f} s "
           f"({own['snakemake_cpu_s'] / max(len(jobs), 1):.2f} s per job), the jobs {own['jobs_cpu_s']:.1f} s "
           f"(their benchmark: or usage files {bench_cpu:.1f} s)")
+    # The warm server (vicdmp.pipeline.warm), waited for by Snakemake: its CPU and its forked jobs' are
+    # inside "the jobs" above; its own (the preload, the forks) is the part no job's row holds.
+    warm_file = wd / cfg["paths"]["logs"] / "warm_server.json"
+    warm = json.loads(warm_file.read_text()) if warm_file.exists() else None
+    if warm:
+        print(f"  warm server: its own CPU {warm['server_cpu_s']:.1f} s (the preload {warm['preload_cpu_s']:.1f} s), "
+              f"its {warm['served']} forked jobs {warm['children_cpu_s']:.1f} s, {warm['refused']} jobs refused "
+              f"(these and the jobs before its preload ended ran in their own processes)")
+    else:
+        print("  warm server: none (VICDMP_WARM=0, or a tree without one)")
     spans = job_times(wd)
     first, last = spans[0][1] - epoch0, max(b for _, _, b in spans) - epoch0
     within = idle_core_time(spans, cores)
@@ -178,6 +188,8 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
           f"one's end, {cores * (wall - last):.1f} after the last job ({wall - last:.2f} s)")
     return {"table": table, "wall_s": wall, "rollouts": n_rollouts, "jobs": len(jobs), "head_s": head,
             "tail_s": tail, "snakemake_cpu_s": own["snakemake_cpu_s"], "jobs_cpu_s": own["jobs_cpu_s"],
+            "all_cpu_s": all_cpu, "server_cpu_s": warm["server_cpu_s"] if warm else 0.0,
+            "served_jobs": warm["served"] if warm else 0,
             "benchmark_cpu_s": bench_cpu, "first_job_s": first, "after_last_job_s": wall - last,
             "idle_core_s": idle_total, "idle_core_between_jobs_s": within, "wall_per_rollout_s": per_rollout_wall,
             "cpu_wall_per_rollout_s": idle_wall, "job_per_rollout_s": per_rollout_job,
@@ -220,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         results.append(r)
     if len(results) > 1:
-        keys = ["wall_s", "snakemake_cpu_s", "jobs_cpu_s", "benchmark_cpu_s", "first_job_s", "idle_core_s",
+        keys = ["wall_s", "all_cpu_s", "snakemake_cpu_s", "jobs_cpu_s", "benchmark_cpu_s", "server_cpu_s", "served_jobs",
+                "job_cpu_per_rollout_s", "loop_cpu_per_rollout_s", "first_job_s", "idle_core_s",
                 "idle_core_between_jobs_s", "after_last_job_s", "head_s", "tail_s"]
         side = pd.DataFrame({f"tree{i} ({f.parent.name})": [r[k] for k in keys]
                              for i, (f, r) in enumerate(zip(args.snakefiles, results))}, index=keys)

@@ -47,9 +47,9 @@ def tiny_config() -> dict:
     return cfg
 
 
-def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+def snakemake(workdir: Path, *args: str, check: bool = True, **env_vars: str) -> subprocess.CompletedProcess:
     cmd = [sys.executable, "-m", "snakemake", "--snakefile", str(SNAKEFILE), "--directory", str(workdir), *args]
-    env = dict(os.environ, MPLBACKEND="Agg")
+    env = dict(os.environ, MPLBACKEND="Agg", **env_vars)
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     if check and proc.returncode != 0:
         raise AssertionError(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-4000:]}\n{proc.stderr[-6000:]}")
@@ -316,6 +316,49 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     assert "Traceback (most recent call last)" in text
     assert f"InputError: demonstration directory '{empty}': no file matches '*.parquet'" in text
     assert not (tmp_path / cfg["paths"]["interim"] / "demos.parquet").exists()
+    assert "stopped" in (tmp_path / cfg["paths"]["logs"] / "warm_server.log").read_text()  # onerror stopped it
+
+
+#: Fields of an outcome or a metrics row that time the run (the rest is what the rollout computed).
+TIMING = {"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"}
+
+
+def _untimed(value):
+    if isinstance(value, dict):
+        return {k: _untimed(v) for k, v in value.items() if k not in TIMING}
+    if isinstance(value, list):
+        return [_untimed(v) for v in value]
+    return value
+
+
+def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(workdir: Path, tmp_path: Path):
+    """The same simulate job (2 trials, max_sim_time 0.3 s) in its own interpreter (VICDMP_WARM=0) and forked
+    by the run's warm server: the same logs (read back), outcomes and metrics rows but for their timings; the
+    server was gone when Snakemake ended."""
+    from vicdmp.fileio import read_table
+
+    cfg = tiny_config()
+    rollouts = f"{cfg['paths']['interim']}/rollouts/t_e2"
+    runs = {}
+    for mode in ("0", "1"):
+        wd = tmp_path / f"warm{mode}"
+        shutil.copytree(workdir, wd, symlinks=True, ignore=shutil.ignore_patterns(".snakemake", "warm_server.*"))
+        snakemake(wd, f"{rollouts}/metrics.json", "--cores", "2", "--forcerun", "simulate", VICDMP_WARM=mode,
+                  VICDMP_WARM_WAIT="300")  # the job waits for the server's preload
+        runs[mode] = wd
+    served = (runs["1"] / cfg["paths"]["logs"] / "warm_server.log").read_text()
+    assert "for simulate {'scenario': 't_e2'}" in served and served.rstrip().endswith("stopped"), served
+    assert not (runs["0"] / cfg["paths"]["logs"] / "warm_server.log").exists()
+    usage = json.loads((runs["1"] / cfg["paths"]["logs"] / "warm_server.json").read_text())
+    assert usage["served"] == 1 and usage["children_cpu_s"] > 0
+    a, b = (runs[m] / rollouts for m in ("0", "1"))
+    for trial in (0, 1):
+        (la, ma), (lb, mb) = read_table(a / f"trial{trial}.parquet"), read_table(b / f"trial{trial}.parquet")
+        pd.testing.assert_frame_equal(la, lb, check_exact=True)
+        assert _untimed(ma) == _untimed(mb)
+        oa, ob = (json.loads((d / f"trial{trial}.json").read_text()) for d in (a, b))
+        assert _untimed(oa) == _untimed(ob)
+    assert _untimed(json.loads((a / "metrics.json").read_text())) == _untimed(json.loads((b / "metrics.json").read_text()))
 
 
 

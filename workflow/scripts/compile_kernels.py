@@ -1,4 +1,8 @@
 """Rule compile_kernels: fill the shared numba cache once (vicdmp.pipeline.compile_kernels)."""
+from vicdmp.pipeline.warm import serve_job
+
+serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
+
 import os
 
 from vicdmp.pipeline import finish_rule, lapack_for_numba, setup_rule_log, without_coverage

@@ -1,4 +1,7 @@
 """Snakemake shim of rule figures_learning: tangent + gmr + stiffness -> the two learning figures."""
+from vicdmp.pipeline.warm import serve_job
+
+serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
 
 from vicdmp.pipeline import finish_rule, setup_rule_log
 

@@ -1,4 +1,8 @@
 """Rule sim_vs_real: the simulated Panda against a real execution (vicdmp.pipeline.sim_vs_real)."""
+from vicdmp.pipeline.warm import serve_job
+
+serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
+
 from vicdmp.pipeline import finish_rule, setup_rule_log
 
 setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)

@@ -1,4 +1,8 @@
 """Rule simulate: roll out the skill in every trial of one scenario (vicdmp.pipeline.simulate)."""
+from vicdmp.pipeline.warm import serve_job
+
+serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
+
 from vicdmp.pipeline import finish_rule, setup_rule_log, simulation_environment
 
 setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)

@@ -205,11 +205,16 @@ def _proc_fields(name: str) -> dict[str, int]:
     return out
 
 
-def _process_age() -> float:
-    """Seconds since this process started (/proc: its start and the uptime in clock ticks, 10 ms), else
+#: In a job the warm server forked (vicdmp.pipeline.warm): (pid of the job's own process, its CPU seconds
+#: before it handed the job over, the time.monotonic() then); :func:`write_job_usage` counts them.
+_job_base: tuple[int, float, float] | None = None
+
+
+def _process_age(pid: int | str = "self") -> float:
+    """Seconds since process ``pid`` started (/proc: its start and the uptime in clock ticks, 10 ms), else
     from psutil (Snakemake's dependency; its start time rests on the boot time's whole seconds), else NaN."""
     try:
-        with open("/proc/self/stat", encoding="ascii") as f:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
             start = int(f.read().rpartition(")")[2].split()[19]) / os.sysconf("SC_CLK_TCK")
         with open("/proc/uptime", encoding="ascii") as f:
             return float(f.read().split()[0]) - start
@@ -218,7 +223,7 @@ def _process_age() -> float:
     try:
         import psutil
 
-        return time.time() - psutil.Process().create_time()
+        return time.time() - psutil.Process(None if pid == "self" else int(pid)).create_time()
     except (ImportError, OSError):
         return float("nan")
 
@@ -235,10 +240,16 @@ def write_job_usage(path: str | os.PathLike) -> None:
     children's, exact; ``max_rss`` / ``max_vms`` its peaks (VmHWM, VmPeak), ``max_uss`` / ``max_pss``
     at its end (smaps_rollup), ``io_in`` / ``io_out`` the bytes it read and wrote (MB; /proc/self/io),
     ``mean_load`` CPU over wall in percent. Fields the system does not give are ``NA``.
+    In a child of the warm server (:data:`_job_base`): ``s`` from the start of the job's own process (the
+    one Snakemake started, which waits for the child), ``cpu_time`` the child's (its rusage starts at
+    zero at the fork) and that process's before it handed the job over; the memory and I/O the child's
+    (its peaks count the server's pages it maps).
     """
-    s = _process_age()
+    s = _process_age() if _job_base is None else _process_age(_job_base[0])
+    if s != s and _job_base is not None:  # the job's process is gone: from the hand-over on
+        s = time.monotonic() - _job_base[2]
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    cpu = own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime + (_job_base[1] if _job_base else 0.0)
     status, rollup, io = _proc_fields("status"), _proc_fields("smaps_rollup"), _proc_fields("io")
     mb = 1024.0  # /proc gives kB
 

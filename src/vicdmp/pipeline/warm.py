@@ -1,0 +1,643 @@
+"""Rule jobs forked from one warm interpreter: the libraries and the package imported once per run.
+
+A fresh interpreter for each of a run's jobs pays 1.6-2 s CPU before its first line of work (pandas,
+numba and its compiler context, MuJoCo, pinocchio, scikit-learn, matplotlib, the package's modules).
+On a local run, the Snakefile's ``onstart`` handler starts one server (:func:`start`), which imports
+them once (:func:`preload`) and then, for each job whose script asks (:func:`serve_job`, the first
+line of every ``workflow/scripts/*.py``), forks a child that runs the script with the job's
+``snakemake`` object, cwd, environment, argv, sys.path and standard streams. The job's own process
+(the one Snakemake started) waits, forwards SIGTERM / SIGINT / SIGHUP to the child and exits with its
+status; where no server answers, or the job does not match it, the script runs in the job's process
+as before.
+
+What a job is served only where it computes what a fresh interpreter computes:
+
+- the server is single-threaded when it forks (:func:`preload` checks ``/proc/self/task``; a library
+  whose import starts a thread is not preloaded: rerun's Rust runtime, which the recording module
+  imports, stays out; pyarrow's jemalloc purges without its background thread,
+  ``JE_ARROW_MALLOC_CONF``);
+- the job's environment equals the server's but for the temporary-directory variables Snakemake sets
+  per job (:data:`PER_JOB_VARS`), which the child takes on (and ``tempfile`` forgets its cached
+  directory); its threads are 1 (the server's BLAS / OpenMP pools); the interpreter, the host and
+  the package's location are the server's; no preloaded module of the package changed on disk since;
+- a child's ``random`` is reseeded at fork (CPython), everything else it computes is seeded from the
+  config, as in a fresh interpreter.
+
+Off: ``VICDMP_WARM=0`` in Snakemake's environment (the Snakefile then starts no server; every job
+runs in its own interpreter). The setting is not in config.yaml: it changes how a job's process
+starts, never what it writes (tests/test_warm.py: the same bytes either way).
+
+The client side imports only socket, os, pickle, struct and signal (it runs in every job's process).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import socket
+import struct
+import sys
+
+#: Environment variable naming the server's socket (set by :func:`start` in Snakemake's environment,
+#: which every local job inherits).
+SOCKET_VAR = "VICDMP_WARM_SOCKET"
+#: Environment variable that turns the server off (``0``).
+SWITCH_VAR = "VICDMP_WARM"
+#: Environment variable: seconds a job waits for a server still preloading (default 0: it runs in its own
+#: process at once; the tests and benchmarks that need every job forked set it).
+WAIT_VAR = "VICDMP_WARM_WAIT"
+#: What Snakemake's shell sets in a job's environment for the job's threads (snakemake.shell).
+THREAD_VARS = ("OMP_NUM_THREADS", "GOTO_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+               "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+#: Variables Snakemake sets per job (its ``tmpdir`` resource) that no preloaded library reads at import;
+#: a child takes the job's values. ``_`` and the shell's bookkeeping differ between any two processes.
+PER_JOB_VARS = frozenset({"TMPDIR", "TMP", "TEMP", "TEMPDIR", "_", "SHLVL", "PWD", "OLDPWD"})
+#: The threads of the server (the BLAS / OpenMP pools of what it preloads).
+THREADS = 1
+
+#: True in a child the server forked for a job (the script's own :func:`serve_job` call is then a no-op).
+_in_child = False
+#: Why the last :func:`serve_job` ran its job in-process (None where it was served), for tests and logs.
+last_refusal: str | None = None
+
+_HEADER = struct.Struct(">Q")
+_STATUS = struct.Struct(">qq")  # (kind, value): (0, child pid) accepted, (1, wait status) ended, (2, n) refused
+
+
+def _send(sock: socket.socket, payload: bytes, fds: list[int] | None = None) -> None:
+    header = _HEADER.pack(len(payload))
+    if fds:
+        socket.send_fds(sock, [header], fds)
+    else:
+        sock.sendall(header)
+    sock.sendall(payload)
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    chunks, got = [], 0
+    while got < n:
+        chunk = sock.recv(min(n - got, 1 << 20))
+        if not chunk:
+            raise ConnectionError(f"connection closed after {got} of {n} bytes")
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def _host() -> str:
+    return socket.gethostname()
+
+
+def serve_job(snakemake, script: str) -> None:
+    """Run this job in a child of the run's warm server and exit with its status; return where no server
+    serves it (the script then runs in this process, as without a server).
+
+    ``snakemake`` is the script's injected object, ``script`` its ``__file__`` (Snakemake's preamble sets
+    it to the script's real path). A no-op in the server's child itself.
+    """
+    global last_refusal
+    if _in_child:
+        return
+    path = os.environ.get(SOCKET_VAR)
+    if not path or os.environ.get(SWITCH_VAR, "1") == "0":
+        last_refusal = "no server"
+        return
+    wait = float(os.environ.get(WAIT_VAR) or 0.0)
+    if wait > 0 and not os.path.exists(path):
+        import time
+
+        end = time.monotonic() + wait
+        while not os.path.exists(path) and time.monotonic() < end:
+            time.sleep(0.02)
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        sock.connect(path)
+    except OSError as exc:
+        sock.close()
+        last_refusal = f"no server at {path} ({exc})"
+        return
+    import vicdmp  # imported already by the script's import of this module
+
+    times = os.times()
+    request = {
+        "script": os.path.realpath(script),
+        "job": f"{getattr(snakemake, 'rule', '?')} {dict(getattr(snakemake, 'wildcards', {}) or {})}",
+        "globals": {k: v for k, v in sys.modules["__main__"].__dict__.items() if k == "__real_file__"},
+        "cwd": os.getcwd(),
+        "env": dict(os.environ),
+        "argv": list(sys.argv),
+        "path": list(sys.path),
+        "threads": int(snakemake.threads),
+        "python": (sys.executable, sys.version),
+        "vicdmp": os.path.realpath(vicdmp.__file__),
+        "host": _host(),
+        "pid": os.getpid(),
+        "cpu_s": times.user + times.system,
+        "snakemake": pickle.dumps(snakemake, protocol=pickle.HIGHEST_PROTOCOL),
+    }
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    try:
+        _send(sock, pickle.dumps(request, protocol=pickle.HIGHEST_PROTOCOL), [0, 1, 2])
+        kind, value = _STATUS.unpack(_recv_exact(sock, _STATUS.size))
+        if kind == 2:
+            last_refusal = _recv_exact(sock, value).decode("utf-8", "replace")
+            sock.close()
+            return
+    except OSError as exc:  # the server went away before it took the job: run it here
+        sock.close()
+        last_refusal = f"server at {path} did not take the job ({exc})"
+        return
+    child = value
+
+    def _forward(signum, frame):  # noqa: ARG001
+        try:
+            os.kill(child, signum)
+        except ProcessLookupError:
+            pass
+
+    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(signum, _forward)
+    try:
+        kind, status = _STATUS.unpack(_recv_exact(sock, _STATUS.size))
+    except (OSError, struct.error) as exc:
+        os.write(2, f"vicdmp.pipeline.warm: the server ended before job process {child} did ({exc})\n".encode())
+        os._exit(1)
+    code = os.waitstatus_to_exitcode(status)
+    if code < 0:  # killed by a signal: end the same way, so Snakemake sees what a fresh process shows
+        signal.signal(-code, signal.SIG_DFL)
+        os.kill(os.getpid(), -code)
+        code = 128 - code
+    os._exit(code)
+
+
+# ---------------------------------------------------------------- the server (never imported by a job)
+
+#: Libraries the rules' modules import (at their top or where used) that start no thread at import.
+PRELOAD = ("numpy", "numpy.linalg", "scipy", "scipy.linalg", "scipy.interpolate", "scipy.ndimage", "scipy.optimize",
+           "scipy.special", "scipy.spatial.transform", "pyarrow", "pyarrow.parquet", "pandas", "numba",
+           "numba.extending", "llvmlite", "mujoco", "pinocchio", "sklearn.mixture", "yaml", "jsonschema",
+           "matplotlib", "matplotlib.pyplot", "matplotlib.backends.backend_agg", "matplotlib.figure",
+           "matplotlib.patches", "matplotlib.lines", "snakemake.iocontainers", "snakemake.logging")
+#: Libraries that start threads at import (a forked child would lack them): kept out of the preload,
+#: and with them every module of the package that imports them at its top.
+NOT_PRELOADED = ("rerun", "rerun_bindings", "rerun_cli")
+
+
+def threads_now() -> int:
+    """The threads of this process (``/proc/self/task``)."""
+    return len(os.listdir("/proc/self/task"))
+
+
+def preload() -> dict:
+    """Import what the rules' jobs import and set what their processes set first (this process then forks
+    them): :func:`vicdmp.pipeline.simulation_environment` of one thread, pyarrow's allocator without its
+    background thread, :data:`PRELOAD`, every module of the package but those importing
+    :data:`NOT_PRELOADED`, numba's typing and target contexts. Returns what it did; raises
+    ``RuntimeError`` where the process has more than one thread afterwards (it must not fork then)."""
+    import importlib
+    import pkgutil
+    import time
+
+    t0 = time.process_time()
+    from vicdmp.pipeline import simulation_environment
+
+    simulation_environment(THREADS)
+    for var in THREAD_VARS:
+        os.environ[var] = str(THREADS)
+    os.environ.setdefault("JE_ARROW_MALLOC_CONF", "background_thread:false")
+    for name in PRELOAD:
+        importlib.import_module(name)
+    import vicdmp
+
+    blocked = {name: sys.modules.get(name) for name in NOT_PRELOADED}
+    for name in NOT_PRELOADED:
+        sys.modules[name] = None  # an import of it raises ImportError: its importer is left out
+    skipped = []
+    try:
+        for info in pkgutil.walk_packages(vicdmp.__path__, "vicdmp."):
+            try:
+                importlib.import_module(info.name)
+            except ImportError:
+                skipped.append(info.name)
+    finally:
+        for name, module in blocked.items():
+            if module is None:
+                sys.modules.pop(name, None)
+            else:
+                sys.modules[name] = module
+    from numba.core.registry import cpu_target
+
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
+    n = threads_now()
+    if n != 1:
+        names = [open(f"/proc/self/task/{t}/comm", encoding="utf-8").read().strip()
+                 for t in os.listdir("/proc/self/task")]
+        raise RuntimeError(f"the warm server has {n} threads after its preload ({names}): it cannot fork jobs")
+    return {"cpu_s": time.process_time() - t0, "modules": len(sys.modules), "skipped": skipped}
+
+
+def _sources() -> dict[str, tuple[int, int]]:
+    """(mtime_ns, size) of the source file of every loaded module of the package."""
+    out = {}
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__file__", None)
+        if (name == "vicdmp" or name.startswith("vicdmp.")) and path:
+            try:
+                st = os.stat(path)
+            except OSError:
+                continue
+            out[path] = (st.st_mtime_ns, st.st_size)
+    return out
+
+
+class _Server:
+    def __init__(self, path: str, env: dict[str, str]):
+        self.path, self.env = path, env
+        self.info = preload()
+        self.sources = _sources()
+        self.vicdmp = os.path.realpath(sys.modules["vicdmp"].__file__)
+        self.children: dict[int, dict] = {}  # pid -> conn, pidfd, kill deadline
+        self.served = self.refused = 0
+
+    def refusal(self, req: dict) -> str | None:
+        """Why the job of ``req`` must run in its own process, or None."""
+        if req.get("host") != _host():
+            return f"host {req.get('host')!r}, the server's {_host()!r}"
+        if tuple(req.get("python", ())) != (sys.executable, sys.version):
+            return f"interpreter {req.get('python')!r}, the server's {(sys.executable, sys.version)!r}"
+        if req.get("threads") != THREADS:
+            return f"threads {req.get('threads')}, the server's {THREADS}"
+        if req.get("vicdmp") != self.vicdmp:
+            return f"package at {req.get('vicdmp')}, the server's at {self.vicdmp}"
+        env = req.get("env", {})
+        differ = sorted(k for k in set(env) | set(self.env)
+                        if k not in PER_JOB_VARS and env.get(k) != self.env.get(k))
+        if differ:
+            return f"environment variables differ from the server's: {', '.join(differ)}"
+        if _sources() != self.sources:
+            return "a module of the package changed since the server loaded it"
+        return None
+
+    def run(self, listener: socket.socket, parent: int) -> None:
+        import selectors
+        import time
+
+        sel = selectors.DefaultSelector()
+        sel.register(listener, selectors.EVENT_READ, ("accept", None))
+        sel.register(parent, selectors.EVENT_READ, ("parent", None))
+        self.sel, self.listener, self.parent = sel, listener, parent
+        while True:
+            deadlines = [c["kill_at"] for c in self.children.values() if c["kill_at"] is not None]
+            timeout = max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
+            for key, _ in sel.select(timeout):
+                kind, pid = key.data
+                if kind == "parent":
+                    if not os.read(parent, 4096):
+                        return  # Snakemake exited (or stop() closed the pipe)
+                elif kind == "accept":
+                    conn, _ = listener.accept()
+                    self.take(conn)
+                elif kind == "exit":
+                    self.reap(pid)
+                elif kind == "client":
+                    child = self.children.get(pid)
+                    if child is not None and not self._recv_or_gone(child["conn"]):
+                        self.stop_child(pid)  # the job's process is gone (killed): stop its work
+            now = time.monotonic()
+            for pid, child in list(self.children.items()):
+                if child["kill_at"] is not None and now >= child["kill_at"]:
+                    self._kill(pid, signal.SIGKILL)
+                    child["kill_at"] = None
+
+    @staticmethod
+    def _recv_or_gone(conn: socket.socket) -> bool:
+        try:
+            return bool(conn.recv(4096))
+        except OSError:
+            return False
+
+    def take(self, conn: socket.socket) -> None:
+        conn.settimeout(30.0)
+        fds: list[int] = []
+        try:
+            msg, fds, _, _ = socket.recv_fds(conn, _HEADER.size, 3)
+            if len(msg) < _HEADER.size:
+                msg += _recv_exact(conn, _HEADER.size - len(msg))
+            req = pickle.loads(_recv_exact(conn, _HEADER.unpack(msg)[0]))
+            why = self.refusal(req) if len(fds) == 3 else f"{len(fds)} standard streams passed, not 3"
+        except (OSError, ConnectionError, pickle.UnpicklingError, EOFError, struct.error) as exc:
+            for fd in fds:
+                os.close(fd)
+            conn.close()
+            print(f"request failed: {exc!r}", flush=True)
+            return
+        if why is not None:
+            self.refused += 1
+            text = why.encode()
+            try:
+                conn.sendall(_STATUS.pack(2, len(text)) + text)
+            except OSError:
+                pass
+            for fd in fds:
+                os.close(fd)
+            conn.close()
+            print(f"refused {req.get('job')} (job process {req.get('pid')}): {why}", flush=True)
+            return
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            try:
+                self._child(conn, fds, req)
+            finally:
+                os._exit(70)
+        for fd in fds:
+            os.close(fd)
+        self.served += 1
+        print(f"forked {pid} for {req.get('job')} (job process {req.get('pid')})", flush=True)
+        pidfd = os.pidfd_open(pid)
+        self.children[pid] = {"conn": conn, "pidfd": pidfd, "kill_at": None}
+        self.sel.register(pidfd, 1, ("exit", pid))
+        self.sel.register(conn, 1, ("client", pid))
+        try:
+            conn.sendall(_STATUS.pack(0, pid))
+        except OSError:
+            self.stop_child(pid)
+
+    def reap(self, pid: int) -> None:
+        _, status = os.waitpid(pid, 0)
+        child = self.children.pop(pid)
+        for f in (child["pidfd"], child["conn"]):
+            self.sel.unregister(f)
+        os.close(child["pidfd"])
+        try:
+            child["conn"].sendall(_STATUS.pack(1, status))
+        except OSError:
+            pass
+        child["conn"].close()
+
+    def _kill(self, pid: int, signum: int) -> None:
+        try:
+            os.kill(pid, signum)
+        except ProcessLookupError:
+            pass
+
+    def stop_child(self, pid: int, grace: float = 5.0) -> None:
+        """SIGTERM (the script's handler removes its temporary files), SIGKILL after ``grace`` seconds."""
+        import time
+
+        child = self.children[pid]
+        if child["kill_at"] is None:
+            self._kill(pid, signal.SIGTERM)
+            child["kill_at"] = time.monotonic() + grace
+
+    def shutdown(self) -> None:
+        """Stop the children still running (SIGTERM, then SIGKILL) and reap them."""
+        import time
+
+        for pid in list(self.children):
+            self.stop_child(pid, grace=5.0)
+        end = time.monotonic() + 5.0
+        while self.children and time.monotonic() < end:
+            for pid in list(self.children):
+                if os.waitpid(pid, os.WNOHANG)[0]:
+                    child = self.children.pop(pid)
+                    os.close(child["pidfd"])
+                    child["conn"].close()
+            time.sleep(0.01)
+        for pid in list(self.children):
+            self._kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+            self.children.pop(pid)
+
+    def _child(self, conn: socket.socket, fds: list[int], req: dict) -> None:
+        """In the forked child: become the job's process and run its script; never returns."""
+        global _in_child
+        _in_child = True
+        for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGCHLD):
+            signal.signal(sig, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        self.sel.close()
+        self.listener.close()
+        os.close(self.parent)
+        for other in self.children.values():
+            other["conn"].close()
+            os.close(other["pidfd"])
+        conn.close()
+        for target, fd in zip((0, 1, 2), fds):
+            os.dup2(fd, target)
+            os.close(fd)
+        sys.stdin = open(0, encoding=sys.stdin.encoding, closefd=False)  # noqa: SIM115
+        sys.stdout = open(1, "w", encoding=sys.stdout.encoding, closefd=False)  # noqa: SIM115
+        sys.stderr = open(2, "w", encoding=sys.stderr.encoding, errors="backslashreplace", buffering=1,  # noqa: SIM115
+                          closefd=False)
+        sys.__stdin__, sys.__stdout__, sys.__stderr__ = sys.stdin, sys.stdout, sys.stderr
+        os.chdir(req["cwd"])
+        os.environ.clear()
+        os.environ.update(req["env"])
+        import tempfile
+
+        tempfile.tempdir = None  # the job's TMPDIR
+        sys.argv[:] = req["argv"]
+        sys.path[:] = req["path"]
+        import time
+
+        import vicdmp.pipeline as pipeline
+
+        pipeline._job_base = (req["pid"], req["cpu_s"], time.monotonic())
+        code = run_script(req["script"], pickle.loads(req["snakemake"]), req["globals"])
+        os._exit(code)
+
+
+def run_script(script: str, snakemake, extra_globals: dict | None = None) -> int:
+    """Run a rule's script as ``python`` runs Snakemake's copy of it: as the module ``__main__``, with the
+    preamble's globals (``snakemake``, ``logger``, ``Snakemake``; ``__file__`` the script's path) and
+    sys.argv untouched; returns the exit status a fresh interpreter would end with."""
+    import builtins
+    import logging
+    import types
+
+    from snakemake.iocontainers import Snakemake
+    from snakemake.logging import logger
+
+    main = types.ModuleType("__main__")
+    main.__dict__.update(__file__=script, __builtins__=builtins, __cached__=None, __spec__=None, __package__=None,
+                         snakemake=snakemake, logger=logger, Snakemake=Snakemake, **(extra_globals or {}))
+    sys.modules["__main__"] = main
+    try:
+        with open(script, "rb") as f:
+            code = compile(f.read(), script, "exec")
+        exec(code, main.__dict__)  # noqa: S102 (the rule's own script)
+        status = 0
+    except SystemExit as exc:
+        if exc.code is None:
+            status = 0
+        elif isinstance(exc.code, int):
+            status = exc.code
+        else:
+            print(exc.code, file=sys.stderr)
+            status = 1
+    except BaseException:  # noqa: BLE001 (what the interpreter does with an uncaught exception)
+        sys.excepthook(*sys.exc_info())
+        status = 1
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    return status
+
+
+def serve(path: str, usage: str | None = None) -> int:
+    """The server's main: preload, listen at ``path`` (bound once the preload is done, so that a job never
+    waits for it), fork jobs until stdin ends (Snakemake exited or :func:`stop`), then stop the children
+    still running and write this process's CPU (its own and its children's) to ``usage`` (JSON)."""
+    import json
+    import resource
+    import time
+
+    env = dict(os.environ)  # what the jobs' environments must equal (PER_JOB_VARS aside)
+    _die_with_parent()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches Snakemake and the jobs' processes
+    stop = {"signum": None}
+
+    def _term(signum, frame):  # noqa: ARG001
+        stop["signum"] = signum
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _term)
+    t0 = time.monotonic()
+    server = None
+    listener = None
+    try:
+        try:
+            server = _Server(path, env)
+        except RuntimeError as exc:
+            print(exc, flush=True)
+            # serve nothing: every job runs in its own process; wait for the end of the run
+            while os.read(0, 4096):
+                pass
+            return 0
+        print(f"preloaded {server.info['modules']} modules in {server.info['cpu_s']:.2f} s CPU "
+              f"(left out: {', '.join(server.info['skipped']) or 'none'})", flush=True)
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        tmp = f"{path}.{os.getpid()}"
+        listener.bind(tmp)
+        listener.listen(64)
+        os.rename(tmp, path)
+        server.run(listener, 0)
+    except SystemExit:
+        pass
+    finally:
+        if listener is not None:
+            listener.close()
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+        if server is not None:
+            server.shutdown()
+        if usage:
+            own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+            row = {"server_cpu_s": own.ru_utime + own.ru_stime,
+                   "children_cpu_s": children.ru_utime + children.ru_stime,
+                   "preload_cpu_s": server.info["cpu_s"] if server else None,
+                   "served": server.served if server else 0, "refused": server.refused if server else 0,
+                   "wall_s": time.monotonic() - t0}
+            os.makedirs(os.path.dirname(os.path.abspath(usage)), exist_ok=True)
+            with open(usage, "w", encoding="utf-8") as f:
+                json.dump(row, f)
+        print("stopped", flush=True)
+    return 0
+
+
+def _die_with_parent() -> None:
+    """SIGTERM this process when the one that started it exits, however (Linux's PR_SET_PDEATHSIG); the
+    end of stdin stops it too."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() == 1:
+        raise SystemExit(0)
+
+
+# ---------------------------------------------------------------- started and stopped from the Snakefile
+
+_server = None  # (Popen, socket folder) of the server this process started
+
+
+def enabled() -> bool:
+    """False where ``VICDMP_WARM=0`` turns the server off."""
+    return os.environ.get(SWITCH_VAR, "1") != "0"
+
+
+def start(log: str | None = None, usage: str | None = None, wait: bool = False):
+    """Start this process's warm server and name its socket in this process's environment (which the jobs
+    inherit); returns its ``Popen``. The server gets this environment with the threads variables
+    Snakemake's shell sets for a job of :data:`THREADS` thread. ``log``: its stdout and stderr;
+    ``usage``: its CPU at exit (:func:`serve`). ``wait``: return once it listens."""
+    global _server
+    import subprocess
+    import tempfile
+    import time
+
+    if _server is not None:
+        return _server[0]
+    folder = tempfile.mkdtemp(prefix="vicdmp-warm-")
+    path = os.path.join(folder, "socket")
+    os.environ[SOCKET_VAR] = path
+    env = dict(os.environ, **{var: str(THREADS) for var in THREAD_VARS})
+    if log:
+        os.makedirs(os.path.dirname(os.path.abspath(log)), exist_ok=True)
+    out = open(log, "w", encoding="utf-8") if log else subprocess.DEVNULL  # noqa: SIM115
+    cmd = [sys.executable, "-c", "import sys; from vicdmp.pipeline.warm import serve; sys.exit(serve(*sys.argv[1:]))",
+           path, *([usage] if usage else [])]
+    # the jobs' environment: the server imports the package the jobs would (refusal() checks its path)
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                            env=env)
+    if log:
+        out.close()
+    _server = (proc, folder)
+    if wait:
+        while not os.path.exists(path) and proc.poll() is None:
+            time.sleep(0.02)
+    return proc
+
+
+def stop(timeout: float = 30.0) -> int | None:
+    """Stop the server :func:`start` started (the end of its stdin) and wait for it (its CPU and its
+    children's then count in this process's); its exit status, None where none runs."""
+    global _server
+    import shutil
+    import subprocess
+
+    if _server is None:
+        return None
+    proc, folder = _server
+    _server = None
+    preloading = not os.path.exists(os.environ.pop(SOCKET_VAR, ""))
+    try:
+        proc.stdin.close()
+    except OSError:
+        pass
+    if preloading:  # (a run that ended early): no job of it runs there, SIGTERM ends the preload
+        proc.terminate()
+    try:  # idle, it ends at the end of its stdin
+        code = proc.wait(5.0)
+    except subprocess.TimeoutExpired:
+        proc.terminate()
+        try:
+            code = proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            code = proc.wait()
+    shutil.rmtree(folder, ignore_errors=True)
+    return code
