@@ -22,6 +22,9 @@ targets of the performance issue:
 - the idle core-time: before the first job starts (Snakemake's start-up, the
   DAG), between the first job's start and the last one's end (from the jobs'
   start and end times in .snakemake/metadata), after the last job.
+- the warm server's share (vicdmp.pipeline.warm, its ``warm_server.json`` in the
+  logs folder): its own CPU (the preload) and its forked jobs'; Snakemake waits
+  for it at the end, so both are inside "the jobs" and "every process" above.
 
 ``--snakefiles A B``: the same config run by each workflow in turn, each in a
 fresh folder under the working directory, and the measures side by side.

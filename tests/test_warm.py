@@ -221,4 +221,16 @@ def test_the_server_ends_with_the_process_that_started_it(tmp_path, how):
     parent.send_signal(getattr(signal, how))
     parent.wait(timeout=30)
     assert _gone(int(pid)), (tmp_path / "server.log").read_text()
-    assert not os.path.exists(path)
+    assert not os.path.exists(path), (tmp_path / "server.log").read_text()
+
+
+def test_the_client_side_imports_no_library():
+    """A job's process (every rule's first line) imports only the standard library's socket, pickle,
+    struct and signal for the hand-over: no numpy, pandas, numba or Snakemake module beyond the preamble's."""
+    code = ("import sys; before = set(sys.modules); import vicdmp.pipeline.warm; "
+            "print(' '.join(sorted(m for m in set(sys.modules) - before if not m.startswith('_'))))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), check=True)
+    new = set(proc.stdout.split())
+    assert {"vicdmp", "vicdmp.pipeline", "vicdmp.pipeline.warm"} <= new
+    heavy = {m for m in new if m.split(".")[0] in {"numpy", "pandas", "numba", "scipy", "mujoco", "snakemake", "subprocess"}}
+    assert not heavy, heavy

@@ -503,11 +503,12 @@ def serve(path: str, usage: str | None = None) -> int:
     env = dict(os.environ)  # what the jobs' environments must equal (PER_JOB_VARS aside)
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches Snakemake and the jobs' processes
-    stop = {"signum": None}
+    stop = {"signum": None, "stopping": False}
 
     def _term(signum, frame):  # noqa: ARG001
         stop["signum"] = signum
-        raise SystemExit(128 + signum)
+        if not stop["stopping"]:  # (the end of stdin and PR_SET_PDEATHSIG come together: clean up once)
+            raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _term)
     t0 = time.monotonic()
@@ -533,6 +534,7 @@ def serve(path: str, usage: str | None = None) -> int:
     except SystemExit:
         pass
     finally:
+        stop["stopping"] = True
         if listener is not None:
             listener.close()
             try:
