@@ -375,3 +375,36 @@ def test_read_table_select_reads_those_columns_only(tmp_path):
     pd.testing.assert_frame_equal(part, full[["y", "t"]], check_exact=True)
     with pytest.raises(InputError, match=r"s\.parquet: missing columns \['z'\]"):
         read_table(tmp_path / "s.parquet", select=["t", "z"])
+
+
+@pytest.mark.parametrize("compact", [True, False])
+def test_write_table_returns_the_stored_frame_and_the_same_file(tmp_path, compact):
+    """write_table(..., return_stored=True) (the simulate job's one rounding for the file and the metrics row)
+    writes the bytes of a plain write and returns stored_frame's values, column for column."""
+    from vicdmp.fileio import stored_frame
+
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(600)
+    x[:5] = [np.nan, np.inf, -0.0, 1e-40, 1.0 + 2.0**-24 + 2.0**-40]
+    df = pd.concat([pd.DataFrame({"t": np.arange(600) * 1e-3, "x": x}),
+                    pd.DataFrame({"flag": np.arange(600) % 3 == 0, "y": np.cumsum(rng.standard_normal(600)),
+                                  "n": np.arange(600)}, copy=False)], axis=1)
+    write_table(df, tmp_path / "a.parquet", {"a": 1}, compact=compact, keep_float64=("t",))
+    stored = write_table(df, tmp_path / "b.parquet", {"a": 1}, compact=compact, keep_float64=("t",), return_stored=True)
+    assert (tmp_path / "a.parquet").read_bytes() == (tmp_path / "b.parquet").read_bytes()
+    pd.testing.assert_frame_equal(stored, stored_frame(df, compact, ("t",)), check_exact=True)
+    assert write_table(df, tmp_path / "c.parquet", {"a": 1}, compact=compact, keep_float64=("t",)) is None
+
+
+def test_float32_bit_deltas_of_a_block_are_its_columns_deltas():
+    """A (n, k) block's differences (either memory order) are each column's own."""
+    from vicdmp.fileio import float32_bit_deltas
+
+    rng = np.random.default_rng(4)
+    block = rng.standard_normal((300, 5)).astype(np.float32)
+    block[3, 1] = np.nan
+    for b in (block, np.asfortranarray(block), block[::2]):
+        d = float32_bit_deltas(b)
+        assert d.dtype == np.int32 and d.shape == b.shape
+        for j in range(b.shape[1]):
+            np.testing.assert_array_equal(d[:, j], float32_bit_deltas(b[:, j]))

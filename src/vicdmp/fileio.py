@@ -66,11 +66,15 @@ BITDELTA_KEY = b"vicdmp_float32_bitdelta"
 def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
     """The first differences (int32, wrapping) of the bit patterns of float32 values; row 0 keeps its pattern.
 
+    ``a`` of shape (n,) or (n, k): the differences along the rows, each column on its own (a (n, k) block
+    gives the columns' differences at once, in the block's memory order).
+
     Lossless (:func:`float32_from_bit_deltas` gives the same bits back, NaN and -0.0 included). A smooth
     signal's consecutive float32 values share sign and exponent, so their patterns differ by small
     integers, which Parquet's DELTA_BINARY_PACKED encoding and zstd store in a few bits each.
     """
-    bits = np.ascontiguousarray(a, dtype=np.float32).view(np.int32)
+    a = np.asarray(a, dtype=np.float32)
+    bits = (a if a.ndim == 2 and (a.flags.c_contiguous or a.flags.f_contiguous) else np.ascontiguousarray(a)).view(np.int32)
     out = np.empty_like(bits)
     if bits.size:
         out[0] = bits[0]
@@ -89,7 +93,8 @@ def write_table(
     metadata: dict[str, Any] | None = None,
     compact: bool = False,
     keep_float64: tuple[str, ...] = (),
-) -> None:
+    return_stored: bool = False,
+) -> pd.DataFrame | None:
     """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata.
 
     ``compact`` stores the float64 columns (except ``keep_float64``) as float32
@@ -99,15 +104,21 @@ def write_table(
     float32 with byte-stream-split and zstd). :func:`read_table` returns them as
     float64 again; other readers see int32 columns (listed in the schema metadata
     under ``vicdmp_float32_bitdelta``).
+
+    ``return_stored``: also return :func:`stored_frame` of ``df`` (what :func:`read_table` will give back),
+    from the same float32 block the file stores instead of rounding the columns a second time.
     """
     narrowed: list[str] = []
+    stored = None
     if compact:  # in numpy (pandas' astype and pyarrow's threaded conversion cost more)
         labels = _narrowed(df, keep_float64)
         narrowed = [str(c) for c in labels]
         block = _float32_block(df, labels)
+        deltas = float32_bit_deltas(block)  # every column's differences at once (Fortran order: columns contiguous)
         at = {c: j for j, c in enumerate(narrowed)}
-        table = pa.table({str(c): float32_bit_deltas(block[:, at[str(c)]]) if str(c) in at else df[c].to_numpy()
-                          for c in df.columns})
+        table = pa.table({str(c): deltas[:, at[str(c)]] if str(c) in at else df[c].to_numpy() for c in df.columns})
+        if return_stored:
+            stored = _stored_from_block(df, labels, block)
     else:
         table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
@@ -123,6 +134,9 @@ def write_table(
             pq.write_table(table, tmp, compression="zstd", use_dictionary=False, column_encoding=encoding)
         else:
             pq.write_table(table, tmp)
+    if return_stored:
+        return df if stored is None else stored
+    return None
 
 
 def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list:
@@ -144,7 +158,13 @@ def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[st
     if not compact:
         return df
     labels = _narrowed(df, keep_float64)
-    block = _float32_block(df, labels).astype(np.float64, order="F")
+    return _stored_from_block(df, labels, _float32_block(df, labels))
+
+
+def _stored_from_block(df: pd.DataFrame, labels: list, block: np.ndarray) -> pd.DataFrame:
+    """:func:`stored_frame` of ``df`` from its float32 block (:func:`_float32_block` of ``labels``): one
+    float64 copy of the block, each of its columns a view, the other columns ``df``'s as they are."""
+    block = block.astype(np.float64, order="F")
     at = {str(c): j for j, c in enumerate(labels)}
     return pd.DataFrame({str(c): block[:, at[str(c)]] if str(c) in at else df[c].to_numpy() for c in df.columns},
                         copy=False)

@@ -23,7 +23,7 @@ from vicdmp.columns import LOG_UNITS
 from vicdmp.config import SIM_SECTIONS, Controller, scenario_view  # noqa: F401 (both part of this module's API)
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path, config_sha256, file_sha256, stored_frame, write_table
+from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.sim.kinematics import PandaKinematics
 from vicdmp.report.criterion import pour_outcome
 from vicdmp.report.metrics import rollout_metrics
@@ -311,9 +311,10 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
             "units": LOG_UNITS}
-    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
+    # with the rows, the log as the metrics rule would read it (fileio.stored_frame) from the block the file stores
+    stored = write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS,
+                         return_stored=job.rows is not None)
     if job.rows is not None:
-        stored = stored_frame(log_df, job.compact, _FLOAT64_COLUMNS)  # the log as the metrics rule would read it
         job.rows.append({"row": metrics_row(stored, outcome, config),
                          "log": {"meta": {k: v for k, v in meta.items() if k not in ("outcome", "units")},
                                  "n_rows": len(log_df), "t_end": float(log_df["t"].iloc[-1]) if len(log_df) else None}})

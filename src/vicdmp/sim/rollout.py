@@ -523,12 +523,14 @@ def run_episode(
          buf_f[rows], out["mouth"], np.arccos(np.clip(out["axis_z"], -1.0, 1.0))[:, None]],
         axis=1,
     )
-    df = pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False)  # cols is fresh: no second copy
-    for name in ("saturated", "e_inj", "e_diss", "tank"):
-        df[name] = out[name]
+    rest = {name: out[name] for name in ("saturated", "e_inj", "e_diss", "tank")}
     if perturbation is not None:
-        for name, values in perturbation.log_columns(n_done).items():
-            df[name] = values
+        rest.update(perturbation.log_columns(n_done))
+    rest = {name: np.ascontiguousarray(v) for name, v in rest.items()}  # copies of the table's strided columns
+    # cols is fresh: no second copy; the other columns each a block of its own, joined without copies:
+    # the frame (blocks, their memory order) that inserting them column by column gave, at a fraction of its cost
+    df = pd.concat([pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False), pd.DataFrame(rest, copy=False)],
+                   axis=1)
     warn_counts = {
         name: int(data.warning.number[int(w)])
         for name, w in mujoco.mjtWarning.__members__.items()
