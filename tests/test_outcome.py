@@ -1059,3 +1059,104 @@ def test_mouth_for_landing_names_a_missing_pour_angle():
     bottle = _without(BOTTLE, "pour_angle_deg")
     with pytest.raises(InputError, match=r"^config bottle\.pour_angle_deg: expected a value, got nothing$"):
         mouth_for_landing(np.array([0.5, 0.0, 0.1]), np.array([1.0, 0.0, -0.3]), 0.05, SCENE, bottle)
+
+
+def _tumbling_log(n: int = 3001) -> pd.DataFrame:
+    """A bottle tipping past its pour angle and back while it wobbles and drifts, its quaternions not quite
+    unit (the pour model normalises them): every row's axis differs."""
+    c, z_rim, _ = _rim()
+    t = np.linspace(0.0, 3.0, n)
+    tilt = 0.2 + 1.6 * np.sin(np.pi * t / 3.0)
+    phi = tilt - np.pi / 2
+    yaw = 0.3 * np.sin(7.0 * t)
+    q = np.stack([np.cos(phi / 2) * np.cos(yaw / 2), -np.sin(phi / 2) * np.sin(yaw / 2),
+                  np.sin(phi / 2) * np.cos(yaw / 2), np.cos(phi / 2) * np.sin(yaw / 2)], -1)
+    q *= (1.0 + 1e-3 * np.cos(3.0 * t))[:, None]
+    mouth = np.stack([c[0] - 0.05 + 0.02 * t, c[1] + 0.01 * np.sin(5.0 * t), np.full(n, z_rim + 0.08)], -1)
+    return _log(mouth, q, t)
+
+
+def test_pour_parcels_of_any_frame_layout_are_those_of_the_rotation_matrices():
+    """The parcels of one log held as one float block (the rollout's frame), as one block per column (a log
+    read back) or Fortran-ordered are the same bits, and the bottle axis is the first column of
+    matrix_from_quat of the normalised orientations, exactly."""
+    df = _tumbling_log()
+    names = list(df.columns)
+    values = df.to_numpy(dtype=float)
+    frames = [pd.DataFrame(np.ascontiguousarray(values), columns=names, copy=False),
+              pd.DataFrame({c: df[c].to_numpy().copy() for c in names}, copy=False),
+              pd.DataFrame(np.asfortranarray(values), columns=names, copy=False)]
+    runs = [pour_parcels(f, SCENE, BOTTLE, "middle") for f in frames]
+    assert runs[0].n > 100  # it pours
+    for p in runs[1:]:
+        for name in ("t0", "r0", "v0", "v_exit", "t_flight", "landing", "tilt", "volume"):
+            np.testing.assert_array_equal(getattr(p, name), getattr(runs[0], name), strict=True)
+    q = df[["q_w", "q_x", "q_y", "q_z"]].to_numpy()
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    axis = matrix_from_quat(q)[:, :, 0]
+    np.testing.assert_array_equal(runs[0].tilt, np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
+    mouth = df[["mouth_x", "mouth_y", "mouth_z"]].to_numpy()
+    pouring = np.isin(df["t"].to_numpy(), runs[0].t0)
+    v0 = np.gradient(mouth, df["t"].to_numpy(), axis=0)[pouring] + runs[0].v_exit[:, None] * axis[pouring]
+    np.testing.assert_array_equal(runs[0].v0, v0)
+    np.testing.assert_array_equal(runs[0].r0, mouth[pouring])
+    # without mouth columns the mouth is the TCP moved by the bottle's mouth offset along the same rotations
+    tcp = df.drop(columns=["mouth_x", "mouth_y", "mouth_z"])
+    p = pour_parcels(tcp, SCENE, BOTTLE, "middle")
+    want = df[["p_x", "p_y", "p_z"]].to_numpy() + matrix_from_quat(q) @ np.asarray(BOTTLE["mouth"], float)
+    np.testing.assert_array_equal(p.r0, want[np.isin(df["t"].to_numpy(), p.t0)])
+
+
+def test_pour_volumes_recursion_by_value():
+    """The volume recursion row by row, written out: Torricelli's speed of the head left, the mouth's flow
+    over each row's time step, capped by the liquid left (a fixed speed instead where given)."""
+    t = np.array([0.0, 0.1, 0.3, 0.35, 0.6, 0.9])
+    tilt = np.array([0.1, 1.5, 1.6, 0.2, 1.7, 1.8])
+    pour_angle, lever, fill, nominal, area, mouth, g = 1.2, 0.1, 2e-4, 2.5e-4, 2e-3, 1e-4, 9.81
+    for speed in (None, 0.5):
+        pouring, v, vol = pour_volumes(t, tilt, pour_angle, lever, fill, nominal, area, mouth, g, speed)
+        dt = np.append(np.diff(t), t[-1] - t[-2])
+        left, rows, vs, vols = fill, [], [], []
+        for i in range(t.size):
+            head = lever * (np.cos(pour_angle) - np.cos(tilt[i])) + (left - nominal) / area
+            if left <= 0.0 or head <= 0.0:
+                continue
+            s = np.sqrt(2.0 * g * head) if speed is None else speed
+            dv = min(left, mouth * s * dt[i])
+            rows.append(i), vs.append(s), vols.append(dv)
+            left -= dv
+        assert pouring.tolist() == [i in rows for i in range(t.size)] and rows == [1, 2, 4, 5]
+        np.testing.assert_array_equal(v, vs)
+        np.testing.assert_array_equal(vol, vols)
+        assert vol.sum() <= fill
+    # a small bottle empties: the last parcel carries what was left, and nothing pours after it
+    pouring, v, vol = pour_volumes(t, tilt, pour_angle, lever, 3e-6, 3e-6, area, mouth, g, 0.5)
+    assert pouring.tolist() == [False, True, False, False, False, False]
+    assert vol.tolist() == [3e-6] and v.tolist() == [0.5]
+
+
+def test_contact_forces_row_by_row_max_of_absolute_values_ignoring_nan():
+    """Several cup columns: each row's largest |force| (negative values and NaN included), 0 for a row of NaN;
+    the contact time counts the rows where a cup or table force is above 0."""
+    df = _partial_pour(0.3)
+    n = len(df)
+    f_cup, cup2, f_table = np.zeros(n), np.zeros(n), np.full(n, np.nan)
+    f_cup[10:20] = -0.4  # a sign-flipped force: its size counts
+    cup2[15:25] = 0.25
+    f_cup[30] = np.nan
+    cup2[30] = 0.6  # a NaN beside a force: the force
+    f_table[40:43] = [0.1, -0.7, np.nan]
+    df["f_cup"], df["cup2_force"], df["f_table"] = f_cup, cup2, f_table
+    df["f_contact"] = np.nan
+    df.loc[50, "f_contact"] = -0.9
+    out = _judge(df, SCENE, BOTTLE, "middle", spill_tolerance=0.05, contact_force_max=0.65)
+    assert (out["max_cup_force"], out["max_table_force"]) == (0.6, 0.7)
+    assert out["max_contact_force"] == 0.9 and out["peak_contact_force"] == 0.7
+    dt = df["t"].to_numpy()[1] - df["t"].to_numpy()[0]
+    assert out["contact_duration_s"] == pytest.approx(dt * (15 + 1 + 2), abs=1e-12)  # rows 10-24, 30, 40-41
+    assert out["touched_cup"] and out["touched_table"] and not out["success"]
+    assert out["reason"].endswith("bottle touched the table (max force 0.7 N > 0.65 N)")
+    # no contact columns with a force: zero, untouched
+    calm = _judge(_partial_pour(0.3), SCENE, BOTTLE, "middle", spill_tolerance=0.05, contact_force_max=0.65)
+    assert (calm["max_cup_force"], calm["max_table_force"], calm["max_contact_force"]) == (0.0, 0.0, 0.0)
+    assert not calm["touched_cup"] and not calm["touched_table"] and calm["contact_duration_s"] == 0.0

@@ -143,8 +143,12 @@ def pour_outcome(log_df: pd.DataFrame, parcels: Parcels, scene_cfg: Mapping[str,
         )
 
     def _abs(names: list[str]) -> np.ndarray:
-        vals = np.abs(log_df[names].to_numpy(dtype=float)) if names else np.zeros((len(log_df), 0))
-        return np.nanmax(vals, axis=1, initial=0.0) if vals.size else np.zeros(len(log_df))
+        # the row-wise largest |force| (NaN ignored, 0 where none): the columns in turn, no copy of them
+        # as a block (pandas' selection of a list of columns costs several times the arithmetic)
+        out = np.zeros(len(log_df))
+        for name in names:
+            np.fmax(out, np.abs(log_df[name].to_numpy(dtype=float)), out=out)
+        return out
 
     f_cup_t, f_table_t = _abs(cols["cup"]), _abs(cols["table"])
     f_cup, f_table = float(f_cup_t.max(initial=0.0)), float(f_table_t.max(initial=0.0))

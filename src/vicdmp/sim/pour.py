@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from typing import Any, Mapping
 
 import numpy as np
@@ -311,15 +312,17 @@ def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: floa
     v_out, vol_out = [], []
     left = float(fill)
     # Only rows whose head could be positive with the bottle still at its fill can pour (the head
-    # only falls as liquid leaves); the volume is a recursion over those rows, in time order.
-    for i in np.flatnonzero(head_full + offset > 0.0):
+    # only falls as liquid leaves); the volume is a recursion over those rows, in time order, in
+    # Python floats (the same IEEE arithmetic as numpy's scalars, sqrt correctly rounded in both).
+    rows = np.flatnonzero(head_full + offset > 0.0)
+    for i, h_full, dt_i in zip(rows.tolist(), head_full[rows].tolist(), dt[rows].tolist()):
         if left <= 0.0:
             break
-        head = head_full[i] + (left - fill_nominal) / surface_area
+        head = h_full + (left - fill_nominal) / surface_area
         if head <= 0.0:
             continue
-        v = float(np.sqrt(2.0 * gravity * head)) if speed is None else float(speed)
-        dv = min(left, mouth_area * v * dt[i])
+        v = math.sqrt(2.0 * gravity * head) if speed is None else float(speed)
+        dv = min(left, mouth_area * v * dt_i)
         if dv <= 0.0:
             continue
         pouring[i] = True
@@ -428,6 +431,16 @@ def _bottle_liquid(bottle_cfg: Mapping[str, Any]) -> tuple[float, float, float, 
     return fill_nominal, fill, 2.0 * radius * length, np.pi * r_mouth**2
 
 
+def _columns(log_df: pd.DataFrame, names: list[str]) -> np.ndarray:
+    """``log_df[names].to_numpy(dtype=float)``, copied column by column into a (n, k) block (pandas' selection
+    of a list of columns costs several times the copies). Its rows' sums over these few (< 8) columns do not
+    depend on the block's memory order (tests/test_outcome.py)."""
+    out = np.empty((len(log_df), len(names)), order="F")
+    for j, name in enumerate(names):
+        out[:, j] = log_df[name].to_numpy(dtype=float)
+    return out
+
+
 def _log_arrays(log_df: pd.DataFrame, bottle_cfg: Mapping[str, Any]):
     """t (n,), mouth (n, 3), bottle axis (n, 3) from the log."""
     if not isinstance(log_df, pd.DataFrame):
@@ -440,15 +453,16 @@ def _log_arrays(log_df: pd.DataFrame, bottle_cfg: Mapping[str, Any]):
     t = log_df["t"].to_numpy(dtype=float)
     if not np.all(np.diff(t) > 0.0):
         raise InputError("log column t: expected strictly increasing times")
-    quat = log_df[_POSE_COLS[3:]].to_numpy(dtype=float)
+    quat = _columns(log_df, _POSE_COLS[3:])
     quat = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-    R = matrix_from_quat(quat)
-    axis = R[:, :, 0]
+    w, x, y, z = quat.T
+    # the bottle axis (TCP +x): the first column of matrix_from_quat(quat), the same arithmetic, no other column
+    axis = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
     if all(c in log_df.columns for c in _MOUTH_COLS):
-        mouth = log_df[_MOUTH_COLS].to_numpy(dtype=float)
+        mouth = _columns(log_df, _MOUTH_COLS)
     elif all(c in log_df.columns for c in _POSE_COLS[:3]):
         offset = np.asarray(_cfg(bottle_cfg, "mouth", "bottle"), dtype=float)
-        mouth = log_df[_POSE_COLS[:3]].to_numpy(dtype=float) + R @ offset
+        mouth = _columns(log_df, _POSE_COLS[:3]) + matrix_from_quat(quat) @ offset
     else:
         raise InputError("log: expected mouth_x/y/z or p_x/y/z columns for the bottle mouth")
     # A diverged rollout may end in non-finite rows (and a scene without bottle
