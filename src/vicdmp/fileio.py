@@ -146,7 +146,11 @@ def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list:
 
 def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
     """The columns ``labels`` of ``df`` rounded to float32 at once, as one (n, k) block whose columns are
-    contiguous (Fortran order): a fraction of the cost of per-column casts."""
+    contiguous (Fortran order): a fraction of the cost of per-column casts. A frame of numpy numbers and
+    booleans alone (a rollout log) is cast as a whole, block by block, and the columns picked from that (half
+    the cost of selecting them first: pandas' selection of a list of columns copies every block once more)."""
+    if df.columns.is_unique and all(isinstance(d, np.dtype) and d.kind in "biuf" for d in df.dtypes):
+        return np.asfortranarray(df.to_numpy(dtype=np.float32)[:, df.columns.get_indexer(labels)])
     return df[labels].to_numpy().astype(np.float32, order="F")
 
 
