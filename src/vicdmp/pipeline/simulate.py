@@ -131,6 +131,7 @@ class _Job:
         self.kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
         self.references: dict = {}
         self._models: dict = {}
+        self._data: tuple | None = None  # (model, its mjData) for the episodes
         dtype = config["experiments"]["log_dtype"]
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
@@ -162,6 +163,17 @@ class _Job:
                 place_cups(model, scene)
             set_bottle_mass(model, bottle)
         return model
+
+    def data_for(self, model: Any) -> Any:
+        """The episodes' mjData of ``model``: one per compiled scene and job, which each episode resets
+        (``mj_resetData``, the state of a fresh one: tests/test_pipeline_simulate.py compares the trials
+        of a job with each run alone). A fresh mjData allocates MuJoCo's arena and buffer anew, its pages
+        faulted in again every trial."""
+        if self._data is None or self._data[0] is not model:
+            import mujoco
+
+            self._data = (model, mujoco.MjData(model))
+        return self._data[1]
 
 
 def run_scenario(
@@ -276,7 +288,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
-        measurement_noise=noise, perturbation=perturbation,
+        measurement_noise=noise, perturbation=perturbation, data=job.data_for(model),
     )
     criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
     parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
