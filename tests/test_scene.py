@@ -383,3 +383,29 @@ def test_moving_free_cups_equals_a_fresh_build():
         place_cups(model, {**free, "cups": {**free["cups"], "left": [0.05, 0.0, SCENE["table"]["height"]]}})
     with pytest.raises(ValueError, match="not a free cup"):
         place_cups(build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC), shifted)
+
+
+def test_moving_free_cups_then_reweighting_the_bottle_sets_the_constants_once():
+    """A trial's cups moved without their constants (place_cups(..., set_const=False)) and its bottle then
+    reweighted (set_bottle_mass, whose mj_setConst covers both) give the model of the two steps with a
+    mj_setConst each, array for array and statistic for statistic, and the arrays of a fresh build of both
+    changes: the simulate job's model_for."""
+    from vicdmp.sim.scene import place_cups
+
+    free = {**SCENE, "cup": {**SCENE["cup"], "free": True}}
+    shifted = {**free, "cups": {k: (np.asarray(v) + [-0.006, 0.009, 0.0]).tolist() for k, v in free["cups"].items()}}
+    heavier = {**PLASTIC, "mass": PLASTIC["mass"] * 1.3, "com": (np.asarray(PLASTIC["com"]) + [0.004, 0.0, 0.0]).tolist()}
+    fresh = build_model(ROBOT, shifted, heavier)
+    once, twice = build_model(ROBOT, free, PLASTIC), build_model(ROBOT, free, PLASTIC)
+    place_cups(once, shifted, set_const=False)
+    set_bottle_mass(once, heavier)
+    place_cups(twice, shifted)
+    set_bottle_mass(twice, heavier)
+    assert _assert_model_arrays_equal(once, twice) > 100 and _assert_model_arrays_equal(once, fresh) > 100
+    for name in ("meaninertia", "meanmass", "meansize", "extent", "center"):
+        assert np.array_equal(getattr(once.stat, name), getattr(twice.stat, name)), name
+    # without the reweighting the constants would be stale: the skipped mj_setConst is a real step
+    stale = build_model(ROBOT, free, PLASTIC)
+    place_cups(stale, shifted, set_const=False)
+    with pytest.raises(AssertionError):
+        _assert_model_arrays_equal(stale, build_model(ROBOT, shifted, PLASTIC))

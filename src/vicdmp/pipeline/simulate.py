@@ -160,7 +160,7 @@ class _Job:
             model = self._models[key] = build_model(self.config["robot"], scene, bottle, obstacle=obstacle)
         else:
             if free:
-                place_cups(model, scene)
+                place_cups(model, scene, set_const=False)  # set_bottle_mass's mj_setConst covers both
             set_bottle_mass(model, bottle)
         return model
 

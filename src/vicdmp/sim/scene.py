@@ -335,13 +335,15 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
     model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
 
 
-def place_cups(model: mujoco.MjModel, scene_cfg: Mapping) -> None:
+def place_cups(model: mujoco.MjModel, scene_cfg: Mapping, set_const: bool = True) -> None:
     """Move the free cups of a compiled scene to the positions of ``scene_cfg['cups']``, in place.
 
     A trial's cup shift without compiling the scene again: each cup body's position and its free
     joint's reference and spring positions (``qpos0``, ``qpos_spring``), the base-overlap check of
     :func:`build_model`, then ``mj_setConst`` (the constants at qpos0). Equal to a fresh build
     (tests/test_scene.py). Static cups belong to the world body: a scene with them is built anew.
+    ``set_const=False`` leaves the constants to a :func:`set_bottle_mass` that follows (its own
+    ``mj_setConst`` then gives the fresh build of both changes: tests/test_scene.py).
     """
     cups = scene_cfg["cups"]
     table_h = float(scene_cfg["table"]["height"])
@@ -357,7 +359,8 @@ def place_cups(model: mujoco.MjModel, scene_cfg: Mapping) -> None:
         model.qpos0[adr : adr + 3] = pos
         model.qpos_spring[adr : adr + 3] = pos
     _check_cups_clear_of_base(model, scene_cfg, list(cups))
-    mujoco.mj_setConst(model, mujoco.MjData(model))
+    if set_const:
+        mujoco.mj_setConst(model, mujoco.MjData(model))
 
 
 def _bottle(spec: mujoco.MjSpec, bottle_cfg: Mapping) -> None:
