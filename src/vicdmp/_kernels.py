@@ -41,6 +41,7 @@ import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
+from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 from numpy.linalg import LinAlgError
 
@@ -182,18 +183,49 @@ def unpack_log(tab: np.ndarray) -> dict:
     }
 
 
+def _no_cache_warning(exc: Exception) -> None:
+    warnings.warn(
+        f"vicdmp._kernels: no writable numba cache directory ({exc}); compiling in memory for this "
+        "process. Set NUMBA_CACHE_DIR to a writable folder to keep the compiled kernel.",
+        RuntimeWarning,
+        stacklevel=3,
+    )
+
+
 def _jit(fn):
     """``numba.njit(cache=True)``, or without the disk cache where no cache directory is writable."""
     try:
         return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
     except RuntimeError as exc:  # numba: "cannot cache function ...: no locator available"
-        warnings.warn(
-            f"vicdmp._kernels: no writable numba cache directory ({exc}); compiling in memory for this "
-            "process. Set NUMBA_CACHE_DIR to a writable folder to keep the compiled kernel.",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+        _no_cache_warning(exc)
         return numba.njit(cache=False, fastmath=False, nogil=True)(fn)
+
+
+class _InnerKernel(CPUDispatcher):
+    """A kernel of :func:`_jit_inner`: compiled for other kernels only, without the wrappers Python calls."""
+
+    def __call__(self, *args, **kwargs):
+        raise TypeError(f"vicdmp._kernels.{self.py_func.__name__} is compiled for the other kernels only "
+                        "(no Python wrapper): call it from a kernel")
+
+
+def _jit_inner(fn):
+    """:func:`_jit` for a kernel that only other kernels call: numba generates no CPython or C wrapper for it.
+
+    numba compiles each callee as a function of its own, with a wrapper that unboxes Python arguments
+    (every array argument's checks, the exceptions' conversion) and a C-callable one, both optimised and
+    compiled to machine code; a caller links only the callee's own function. For the control step and
+    its helpers those wrappers were compiled for nothing. The callers' code is the same (their optimised
+    LLVM IR compared function by function). A call from Python raises a TypeError.
+    """
+    options = {"nopython": True, "fastmath": False, "nogil": True, "boundscheck": None,
+               "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+    disp = _InnerKernel(py_func=fn, locals={}, targetoptions=options)
+    try:
+        disp.enable_caching()
+    except RuntimeError as exc:  # as in _jit
+        _no_cache_warning(exc)
+    return disp
 
 
 @intrinsic
@@ -226,7 +258,7 @@ _EZ_SYEVD = types.ExternalFunction(
 _KIND_D, _JOBZ_V, _UPLO_L = ord("d"), ord("V"), ord("L")
 
 
-@_jit
+@_jit_inner
 def _lu_solve(A, Bt, X):
     """X = A⁻¹ Bᵀ for A (6, 6), Bt (7, 6): Gaussian elimination with partial pivoting.
 
@@ -234,7 +266,9 @@ def _lu_solve(A, Bt, X):
     """
     n = A.shape[0]
     m = Bt.shape[0]
-    W = np.empty((n, n + m))  # [A | Bᵀ]
+    if n != 6 or m != 7:
+        raise ValueError("_lu_solve: A must be (6, 6) and Bt (7, 6)")
+    W = numba.carray(_stack(78), (6, 13))  # [A | Bᵀ], on the stack (no np.empty: its typing and a heap array)
     for r in range(n):
         for c in range(n):
             W[r, c] = A[r, c]
@@ -262,7 +296,7 @@ def _lu_solve(A, Bt, X):
             X[r, k] = s / W[r, r]
 
 
-@_jit
+@_jit_inner
 def _refresh(J, Minv, q, tab_i, ws, iws):
     """Dynamics refresh: null-space projector and, for the inertia rule, D = 2ζ S C^{-1/2} S.
 
@@ -374,7 +408,7 @@ def _refresh(J, Minv, q, tab_i, ws, iws):
     return True
 
 
-@_jit
+@_jit_inner
 def step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws):
     """One control step after pinocchio's terms: log, checks, torque, ``ctrl``; returns a code.
 
@@ -722,7 +756,7 @@ D_G = 215  # 3    gravity, m/s² (base frame)
 N_DYN = 218
 
 
-@_jit
+@_jit_inner
 def _chain(q, dyn, oR, op):
     """Joint frames in the base frame: oR (7, 3, 3), op (7, 3) at q."""
     Rj = numba.carray(_stack(9), (3, 3))  # rotation about the joint axis by q_i (Rodrigues)
@@ -1014,7 +1048,7 @@ G_HEAD = 6
 GF_HEAD = 2
 
 
-@_jit
+@_jit_inner
 def _seg_dist(w, a, b):  # pragma: no cover - compiled
     """Distance between the segments w[a:a+3]-w[a+3:a+6] and w[b:b+3]-w[b+3:b+6] (Ericson, Real-Time
     Collision Detection, 5.1.9), in scalars (no temporary arrays)."""
@@ -1051,7 +1085,7 @@ def _seg_dist(w, a, b):  # pragma: no cover - compiled
     return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
-@_jit
+@_jit_inner
 def _capsule_box_apart(w, a, r, o):  # pragma: no cover - compiled
     """True if the capsule w[a:a+3]-w[a+3:a+6] of radius r and the box w[o:o+15] (centre, rotation
     row-major with the box's axes as columns, half sizes) are separated along one of the box's axes
@@ -1380,7 +1414,8 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
             return i, EVENT
         touched = sizes[0] != 0
         if touched:
-            step_contacts(lib, i, sizes[0], kind, f_bottle, f_obst, r0, r1)
+            # ncon as an int64, the type the rows stepped from Python pass (data.ncon): one specialisation
+            step_contacts(lib, i, np.int64(sizes[0]), kind, f_bottle, f_obst, r0, r1)
     return n - 1, DONE
 
 
