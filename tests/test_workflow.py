@@ -3,6 +3,7 @@ editing one scenario reruns only its jobs, and the DAG resolves for the SLURM ex
 
 from __future__ import annotations
 
+import collections
 import copy
 import hashlib
 import json
@@ -354,18 +355,60 @@ def test_experiments_selected_plans_only_those_scenarios(tmp_path: Path):
     assert "experiments.selected[1]: no scenario 'no_such'" in proc.stdout + proc.stderr
 
 
-def _code_of():
-    """common.smk's code_of, run outside Snakemake (it needs only os, ast and the repository's root)."""
+def _common(listings: Path | None = None, ast_module=None) -> dict:
+    """common.smk's code_of and its helpers, run outside Snakemake (they need only os, ast, hashlib, json and
+    the repository's root); with ``listings``, the import listings' file they keep (its _IMPORT_LISTINGS)."""
     import ast
     from types import SimpleNamespace
 
+    from vicdmp.fileio import atomic_path
+
     tree = ast.parse((REPO / "workflow" / "rules" / "common.smk").read_text())
-    wanted = {"_module_file", "_imported", "code_of"}
+    wanted = {"_module_file", "_imported", "code_of", "_load_import_listings", "_save_import_listings"}
     funcs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name in wanted]
     assert {f.name for f in funcs} == wanted
-    ns = {"os": os, "ast": ast, "SRC": str(REPO / "src"), "workflow": SimpleNamespace(basedir=str(REPO))}
+    ns = {"os": os, "ast": ast_module or ast, "hashlib": hashlib, "json": json, "atomic_path": atomic_path,
+          "SRC": str(REPO / "src"), "workflow": SimpleNamespace(basedir=str(REPO)), "_IMPORT_LISTINGS": str(listings)}
     exec(compile(ast.Module(body=funcs, type_ignores=[]), "common.smk", "exec"), ns)
-    return ns["code_of"]
+    return ns
+
+
+def _code_of():
+    """common.smk's code_of (see _common)."""
+    return _common()["code_of"]
+
+
+def test_import_listings_spare_a_start_up_the_parse_of_unchanged_modules(tmp_path: Path):
+    """code_of's import graph from the listings an earlier start-up kept (INTERIM/code/imports.json): the same
+    modules with no file parsed; a module whose content differs from its listing's SHA-256 is parsed again."""
+    import ast
+    from types import SimpleNamespace
+
+    listings = tmp_path / "code" / "imports.json"
+    first = _common(listings)
+    first["_load_import_listings"]()
+    modules = first["code_of"]("simulate")
+    first["_save_import_listings"]()
+    assert listings.is_file()
+
+    parsed = []
+
+    def counting_parse(source, filename, **kw):
+        parsed.append(filename)
+        return ast.parse(source, filename, **kw)
+
+    def again():
+        ns = _common(listings, SimpleNamespace(parse=counting_parse, walk=ast.walk, Import=ast.Import,
+                                               ImportFrom=ast.ImportFrom))
+        ns["_load_import_listings"]()
+        return ns["code_of"]("simulate")
+
+    assert again() == modules and parsed == []
+    known = json.loads(listings.read_text())
+    stale = os.path.relpath(str(REPO / "src" / "vicdmp" / "sim" / "rollout.py"), str(REPO / "src"))
+    known[stale] = ["0" * 64, []]  # another content's listing: it imported nothing
+    listings.write_text(json.dumps(known))
+    assert again() == modules and parsed == [str(REPO / "src" / "vicdmp" / "sim" / "rollout.py")]
 
 
 @pytest.mark.parametrize("script", sorted(p.stem for p in (REPO / "workflow" / "scripts").glob("*.py")))
@@ -459,8 +502,8 @@ with event.install_recorder("numba:compile") as rec:
                "Q": np.tile(quat, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([500.0] * 3 + [30.0] * 3, (n, 1))}
         run_episode(model, kin, ref, controller(cfg), q)
         heavy = []
-names = {getattr(e.data["dispatcher"], "py_func", None) for _, e in rec.buffer if e.is_start}
-print(json.dumps([sorted(f.__module__ + "." + f.__name__ for f in names if f is not None), heavy]))
+funcs = [getattr(e.data["dispatcher"], "py_func", None) for _, e in rec.buffer if e.is_start]  # one a signature
+print(json.dumps([sorted(f.__module__ + "." + f.__name__ for f in funcs if f is not None), heavy]))
 """
 
 
@@ -474,10 +517,12 @@ def test_compiled_kernels_leave_an_episode_nothing_to_compile(tmp_path: Path):
         out = subprocess.run([sys.executable, "-c", _COMPILED_BY, what, str(tmp_path), str(REPO / "config.yaml")],
                              capture_output=True, text=True, env=env, check=True)
         names, heavy = json.loads(out.stdout.splitlines()[-1])
-        return {n.rsplit(".", 1)[1] for n in names if n.startswith("vicdmp.")}, heavy
+        return collections.Counter(n.rsplit(".", 1)[1] for n in names if n.startswith("vicdmp.")), heavy
 
     from vicdmp.pipeline.compile_kernels import KERNELS
 
     kernels, heavy = compiled("kernels")
-    assert set(KERNELS) | {"step", "arm_terms", "arm_mass_matrix_inverse", "_refresh"} <= kernels and heavy == []
-    assert compiled("episode") == (set(), [])
+    assert set(KERNELS) | {"step", "arm_terms", "arm_mass_matrix_inverse", "_refresh"} <= set(kernels) and heavy == []
+    # one signature a kernel: the loop's calls pass the types the rows stepped from Python pass
+    assert {k: n for k, n in kernels.items() if n > 1} == {}, kernels
+    assert compiled("episode") == ({}, [])
