@@ -2,6 +2,7 @@
 import ast
 import glob
 import hashlib
+import json
 import os
 import sys
 
@@ -41,12 +42,24 @@ def _module_file(name):
 def _imported(path):
     """Every vicdmp module a file imports, at the top or inside a function (absolute or relative).
 
-    Each file is parsed once for all the rules' code_of (kept in the function's ``cache``)."""
+    Each file is parsed once for all the rules' code_of (kept in the function's ``cache``), and only when
+    its content changed since an earlier parse: code_stamp keeps each module's names with its SHA-256 in
+    INTERIM/code/imports.json (``known``), so a start-up parses none of the unchanged modules (ast.parse
+    of the ≈ 75 files was ≈ 0.3–0.4 s CPU of Snakemake's start-up, every run and every cluster job)."""
     cache = _imported.__dict__.setdefault("cache", {})
     if path in cache:
         return cache[path]
+    with open(path, "rb") as f:
+        source = f.read()
+    digest = hashlib.sha256(source).hexdigest()
+    _imported.__dict__.setdefault("digest", {})[path] = digest
+    key = os.path.relpath(path, SRC)  # the names depend on the file's package (relative imports), not on the checkout
+    known = _imported.__dict__.setdefault("known", {})
+    if key in known and known[key][0] == digest:
+        cache[path] = tuple(known[key][1])
+        return cache[path]
     package = os.path.relpath(os.path.dirname(path), SRC).split(os.sep)
-    tree = ast.parse(open(path, encoding="utf-8").read(), filename=path)
+    tree = ast.parse(source, filename=path)
     names = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -60,7 +73,32 @@ def _imported(path):
             # `from vicdmp.sim import scene` imports the module vicdmp.sim.scene
             names.extend(f"{base}.{alias.name}" for alias in node.names)
     cache[path] = tuple(names)
+    known[key] = [digest, list(names)]
+    _imported.__dict__["changed"] = True
     return cache[path]
+
+
+_IMPORT_LISTINGS = os.path.join(INTERIM, "code", "imports.json")
+
+
+def _load_import_listings():
+    """_imported's names of the modules parsed by an earlier start-up (none where the file is missing or unreadable)."""
+    if "known" in _imported.__dict__:
+        return
+    try:
+        with open(_IMPORT_LISTINGS, encoding="utf-8") as f:
+            known = json.load(f)
+        ok = isinstance(known, dict) and all(isinstance(v, list) and len(v) == 2 for v in known.values())
+    except (OSError, ValueError):
+        ok = False
+    _imported.__dict__["known"] = known if ok else {}
+
+
+def _save_import_listings():
+    """Write _imported's names back where a module was parsed (changed or new)."""
+    if _imported.__dict__.pop("changed", False):
+        with atomic_path(_IMPORT_LISTINGS) as tmp:
+            tmp.write_text(json.dumps(_imported.known, sort_keys=True), encoding="utf-8")
 
 
 def code_of(script):
@@ -92,11 +130,11 @@ def code_stamp(script):
     same as the modules as inputs, but Snakemake checksums and records one small file for each of a
     job's outputs instead of every module (a simulate job: 42 outputs) and stats one file per
     scheduling round instead of every module of every ready job."""
-    lines = []
-    for path in code_of(script):
-        with open(path, "rb") as f:
-            lines.append(f"{hashlib.sha256(f.read()).hexdigest()}  {os.path.relpath(path, workflow.basedir)}\n")
-    listing = "".join(lines)
+    _load_import_listings()
+    modules = code_of(script)
+    _save_import_listings()
+    digest = _imported.digest  # each module's SHA-256, of the content code_of read
+    listing = "".join(f"{digest[path]}  {os.path.relpath(path, workflow.basedir)}\n" for path in modules)
     stamp = os.path.join(INTERIM, "code", f"{script}.sha256")
     try:
         with open(stamp, encoding="utf-8") as f:
