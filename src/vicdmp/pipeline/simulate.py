@@ -23,7 +23,7 @@ from vicdmp.columns import LOG_UNITS
 from vicdmp.config import SIM_SECTIONS, Controller, scenario_view  # noqa: F401 (both part of this module's API)
 from vicdmp.learn.dmp import ExtendedDMP
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path, config_sha256, file_sha256, stored_frame, write_table
+from vicdmp.fileio import atomic_path, config_sha256, file_sha256, write_table
 from vicdmp.sim.kinematics import PandaKinematics
 from vicdmp.report.criterion import pour_outcome
 from vicdmp.report.metrics import rollout_metrics
@@ -131,6 +131,7 @@ class _Job:
         self.kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
         self.references: dict = {}
         self._models: dict = {}
+        self._data: tuple | None = None  # (model, its mjData) for the episodes
         dtype = config["experiments"]["log_dtype"]
         if dtype not in ("float32", "float64"):
             raise ValueError(f"experiments.log_dtype: expected 'float32' or 'float64', got {dtype!r}")
@@ -159,9 +160,20 @@ class _Job:
             model = self._models[key] = build_model(self.config["robot"], scene, bottle, obstacle=obstacle)
         else:
             if free:
-                place_cups(model, scene)
+                place_cups(model, scene, set_const=False)  # set_bottle_mass's mj_setConst covers both
             set_bottle_mass(model, bottle)
         return model
+
+    def data_for(self, model: Any) -> Any:
+        """The episodes' mjData of ``model``: one per compiled scene and job, which each episode resets
+        (``mj_resetData``, the state of a fresh one: tests/test_pipeline_simulate.py compares the trials
+        of a job with each run alone). A fresh mjData allocates MuJoCo's arena and buffer anew, its pages
+        faulted in again every trial."""
+        if self._data is None or self._data[0] is not model:
+            import mujoco
+
+            self._data = (model, mujoco.MjData(model))
+        return self._data[1]
 
 
 def run_scenario(
@@ -276,7 +288,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     perturbation = None if pert is None else Perturbation(model, pert, n_steps, dt, reference["P"])
     log_df, status, info = run_episode(
         model, kin, reference, controller, q_init, extra_hold_s=hold, progress=progress,
-        measurement_noise=noise, perturbation=perturbation,
+        measurement_noise=noise, perturbation=perturbation, data=job.data_for(model),
     )
     criterion = {k: exp["success"][k] for k in ("spill_tolerance", "contact_force_max")}
     parcels = pour_parcels(log_df, scene, sc.bottle, sc.cup)
@@ -311,9 +323,10 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     meta = {"scenario": scenario, "trial": int(trial), "status": status, "outcome": outcome, "n_rows": len(log_df),
             **provenance,
             "units": LOG_UNITS}
-    write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS)
+    # with the rows, the log as the metrics rule would read it (fileio.stored_frame) from the block the file stores
+    stored = write_table(log_df, out_log, meta, compact=job.compact, keep_float64=_FLOAT64_COLUMNS,
+                         return_stored=job.rows is not None)
     if job.rows is not None:
-        stored = stored_frame(log_df, job.compact, _FLOAT64_COLUMNS)  # the log as the metrics rule would read it
         job.rows.append({"row": metrics_row(stored, outcome, config),
                          "log": {"meta": {k: v for k, v in meta.items() if k not in ("outcome", "units")},
                                  "n_rows": len(log_df), "t_end": float(log_df["t"].iloc[-1]) if len(log_df) else None}})
