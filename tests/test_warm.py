@@ -234,3 +234,19 @@ def test_the_client_side_imports_no_library():
     assert {"vicdmp", "vicdmp.pipeline", "vicdmp.pipeline.warm"} <= new
     heavy = {m for m in new if m.split(".")[0] in {"numpy", "pandas", "numba", "scipy", "mujoco", "snakemake", "subprocess"}}
     assert not heavy, heavy
+
+
+def test_a_server_with_a_thread_after_its_preload_serves_nothing(tmp_path):
+    """A thread alive when the preload ends (as a library's import could start) would be missing in every
+    forked child: the server then never listens (every job runs in its own process) and waits for its end."""
+    path = str(tmp_path / "socket")
+    code = ("import sys, threading, time; threading.Thread(target=time.sleep, args=(120,), daemon=True).start(); "
+            "from vicdmp.pipeline.warm import serve; sys.exit(serve(sys.argv[1], sys.argv[2]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, path, str(tmp_path / "usage.json")], env=_env(),
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    line = proc.stdout.readline()
+    assert "2 threads after its preload" in line and "cannot fork jobs" in line, line
+    assert not os.path.exists(path)
+    proc.stdin.close()
+    assert proc.wait(timeout=30) == 0
+    assert json.loads((tmp_path / "usage.json").read_text())["served"] == 0

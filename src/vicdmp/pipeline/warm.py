@@ -256,6 +256,10 @@ def _sources() -> dict[str, tuple[int, int]]:
 class _Server:
     def __init__(self, path: str, env: dict[str, str]):
         self.path, self.env = path, env
+        try:  # a child's end is watched through its pidfd (Linux 5.3)
+            os.close(os.pidfd_open(os.getpid()))
+        except (AttributeError, OSError) as exc:
+            raise RuntimeError(f"the warm server needs os.pidfd_open ({exc!r}): it cannot watch its children") from exc
         self.info = preload()
         self.sources = _sources()
         self.vicdmp = os.path.realpath(sys.modules["vicdmp"].__file__)
@@ -517,7 +521,7 @@ def serve(path: str, usage: str | None = None) -> int:
     try:
         try:
             server = _Server(path, env)
-        except RuntimeError as exc:
+        except (RuntimeError, OSError) as exc:  # (no /proc: not Linux)
             print(exc, flush=True)
             # serve nothing: every job runs in its own process; wait for the end of the run
             while os.read(0, 4096):
