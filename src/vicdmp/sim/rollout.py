@@ -526,7 +526,7 @@ def run_episode(
     rest = {name: out[name] for name in ("saturated", "e_inj", "e_diss", "tank")}
     if perturbation is not None:
         rest.update(perturbation.log_columns(n_done))
-    rest = {name: np.ascontiguousarray(v) for name, v in rest.items()}  # copies of the table's strided columns
+    rest = {name: np.array(v, copy=True) for name, v in rest.items()}  # own contiguous copies (the table's are strided)
     # cols is fresh: no second copy; the other columns each a block of its own, joined without copies:
     # the frame (blocks, their memory order) that inserting them column by column gave, at a fraction of its cost
     df = pd.concat([pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False), pd.DataFrame(rest, copy=False)],
