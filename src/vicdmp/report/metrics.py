@@ -161,12 +161,13 @@ def passivity(log: pd.DataFrame, joint_damping: Sequence[float], joint_friction:
                 "energy_dissipated_controller_j": 0.0, "power_injected_max_w": 0.0,
                 "tank_needed_j": 0.0, "tank_needed_joint_j": 0.0}
     dt = np.diff(t)
-    E = _columns(log, col.ERROR)
-    K = _columns(log, col.STIFFNESS)
-    Em = 0.5 * (E[1:] + E[:-1])
-    p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
     if "e_inj" in log:  # the controller's own bookkeeping: row i+1 holds ½ eᵀ (K_{i+1} − K_i) e
         p_in = np.nan_to_num(log["e_inj"].to_numpy()[1:]) / dt
+    else:  # from the logged error and stiffness
+        E = _columns(log, col.ERROR)
+        K = _columns(log, col.STIFFNESS)
+        Em = 0.5 * (E[1:] + E[:-1])
+        p_in = 0.5 * np.sum(Em * Em * (np.diff(K, axis=0) / dt[:, None]), axis=1)  # W, per interval
     q = _columns(log, [f"q{i}" for i in range(7)])
     qd = np.diff(q, axis=0) / dt[:, None]
     p_diss = qd**2 @ np.asarray(joint_damping, float)
