@@ -167,11 +167,15 @@ def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[st
 
 def _stored_from_block(df: pd.DataFrame, labels: list, block: np.ndarray) -> pd.DataFrame:
     """:func:`stored_frame` of ``df`` from its float32 block (:func:`_float32_block` of ``labels``): one
-    float64 copy of the block, each of its columns a view, the other columns ``df``'s as they are."""
-    block = block.astype(np.float64, order="F")
-    at = {str(c): j for j, c in enumerate(labels)}
-    return pd.DataFrame({str(c): block[:, at[str(c)]] if str(c) in at else df[c].to_numpy() for c in df.columns},
-                        copy=False)
+    float64 copy of the block as the frame's one float block (each column contiguous; a column of it is
+    cheaper to get than one of a frame of single-column blocks), the other columns ``df``'s as they are,
+    inserted at their places."""
+    frame = pd.DataFrame(block.astype(np.float64, order="F"), columns=[str(c) for c in labels], copy=False)
+    narrowed = set(frame.columns)
+    for i, c in enumerate(df.columns):
+        if str(c) not in narrowed:
+            frame.insert(i, str(c), df[c].to_numpy())
+    return frame
 
 
 def read_table(path: str | os.PathLike, columns: Any = None, select: Any = None) -> tuple[pd.DataFrame, dict[str, Any]]:
