@@ -259,6 +259,25 @@ def test_lint_is_clean(workdir: Path):
     assert "Lints for" not in proc.stdout + proc.stderr, proc.stdout + proc.stderr
 
 
+def test_default_profile_gives_a_plain_run_the_greedy_scheduler(tmp_path: Path):
+    """`snakemake --cores 2` (any working directory) reads profiles/default next to the Snakefile: the greedy
+    scheduler; a workflow profile named on the command line (as the SLURM one is) replaces it."""
+    from snakemake.cli import parse_args
+
+    other = tmp_path / "profile"
+    other.mkdir()
+    (other / "config.yaml").write_text("cores: 1\n")
+    cwd = os.getcwd()
+    try:
+        os.chdir(tmp_path)
+        _, args = parse_args(["--snakefile", str(SNAKEFILE), "--cores", "2", "-n"])
+        assert args.scheduler == "greedy"
+        _, args = parse_args(["--snakefile", str(SNAKEFILE), "--workflow-profile", str(other), "-n"])
+        assert args.scheduler == "ilp" and args.cores == 1
+    finally:
+        os.chdir(cwd)
+
+
 @pytest.mark.skipif(
     shutil.which("sbatch") is None and not __import__("importlib").util.find_spec("snakemake_executor_plugin_slurm"),
     reason="SLURM executor plugin not installed (pip install -e .[cluster])",
