@@ -541,7 +541,7 @@ def test_compiled_kernels_leave_an_episode_nothing_to_compile(tmp_path: Path):
     from vicdmp.pipeline.compile_kernels import KERNELS
 
     kernels, heavy = compiled("kernels")
-    assert set(KERNELS) | {"step", "arm_terms", "arm_mass_matrix_inverse", "_refresh"} <= set(kernels) and heavy == []
+    assert set(KERNELS) | {"step", "_arm_terms", "_arm_mass_matrix_inverse", "_refresh"} <= set(kernels) and heavy == []
     # one signature a kernel: the loop's calls pass the types the rows stepped from Python pass
     assert {k: n for k, n in kernels.items() if n > 1} == {}, kernels
     assert compiled("episode") == ({}, [])

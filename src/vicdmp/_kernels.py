@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import types as pytypes
 import warnings
 
 import numba
@@ -207,6 +208,18 @@ class _InnerKernel(CPUDispatcher):
     def __call__(self, *args, **kwargs):
         raise TypeError(f"vicdmp._kernels.{self.py_func.__name__} is compiled for the other kernels only "
                         "(no Python wrapper): call it from a kernel")
+
+
+def _python_twin(kernel, name):
+    """The inner ``kernel``'s function as a kernel Python can call, under the public ``name`` (tests, benchmarks).
+
+    A function object of its own, the same code and globals (numba keys its disk cache by the function's
+    name, so the two never share an entry): compiled with the wrappers where Python first calls it. The
+    kernels call the inner one; compile_kernels compiles only that."""
+    f = kernel.py_func
+    twin = pytypes.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    twin.__qualname__, twin.__doc__ = name, f.__doc__
+    return _jit(twin)
 
 
 def _jit_inner(fn):
@@ -797,8 +810,8 @@ def _chain(q, dyn, oR, op):
                 op[i, a] = s2
 
 
-@_jit
-def arm_terms(q, v, dyn, p, R, J, nle):
+@_jit_inner
+def _arm_terms(q, v, dyn, p, R, J, nle):
     """EE pose p (3,), R (3, 3), Jacobian J (6, 7) and nle (7,) of the payload-free arm, written in place.
 
     The quantities of :meth:`vicdmp.sim.kinematics.PandaKinematics.controller_terms`.
@@ -921,8 +934,8 @@ def arm_terms(q, v, dyn, p, R, J, nle):
         nle[i] = zx * no[i, 0] + zy * no[i, 1] + zz * no[i, 2] + sx * fo[i, 0] + sy * fo[i, 1] + sz * fo[i, 2]
 
 
-@_jit
-def arm_mass_matrix(q, dyn, M):
+@_jit_inner
+def _arm_mass_matrix(q, dyn, M):
     """Joint-space inertia M(q) (7, 7) of the payload-free arm with its armature, full and symmetric, in place.
 
     Composite rigid bodies in the base frame: M_ij = S_iᵀ I^c_j S_j for i ≤ j, with I^c_j the
@@ -987,11 +1000,11 @@ def arm_mass_matrix(q, dyn, M):
         M[j, j] += dyn[D_ARM + j]
 
 
-@_jit
-def arm_mass_matrix_inverse(q, dyn, Minv):
+@_jit_inner
+def _arm_mass_matrix_inverse(q, dyn, Minv):
     """M(q)⁻¹ (7, 7) of :func:`arm_mass_matrix`, full and symmetric, in place (Cholesky M = L Lᵀ)."""
     M = numba.carray(_stack(49), (7, 7))
-    arm_mass_matrix(q, dyn, M)
+    _arm_mass_matrix(q, dyn, M)
     L = numba.carray(_stack(49), (7, 7))
     Li = numba.carray(_stack(49), (7, 7))  # L⁻¹, lower triangular
     for r in range(7):
@@ -1022,6 +1035,11 @@ def arm_mass_matrix_inverse(q, dyn, Minv):
                 s += Li[m, r] * Li[m, c]
             Minv[r, c] = s
             Minv[c, r] = s
+
+
+arm_terms = _python_twin(_arm_terms, "arm_terms")
+arm_mass_matrix = _python_twin(_arm_mass_matrix, "arm_mass_matrix")
+arm_mass_matrix_inverse = _python_twin(_arm_mass_matrix_inverse, "arm_mass_matrix_inverse")
 
 
 # ---------------------------------------------------------------------- the contact gate
@@ -1116,8 +1134,8 @@ def _capsule_box_apart(w, a, r, o):  # pragma: no cover - compiled
     return False
 
 
-@_jit
-def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
+@_jit_inner
+def _contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
     """True if MuJoCo's next step certainly makes no contact (see the layout above); False if it may.
 
     Writes the arm's capsules in world coordinates into the scratch block at the end of ``gf``."""
@@ -1221,6 +1239,9 @@ def contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
             if not _capsule_box_apart(gf, wa, gf[wa + 6], f_box1):
                 return False
     return True
+
+
+contact_free = _python_twin(_contact_free, "contact_free")
 
 
 # ---------------------------------------------------------------------- the compiled loop
@@ -1346,9 +1367,9 @@ def control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv):
     R = numba.carray(_stack(9), (3, 3))
     J = numba.carray(_stack(42), (6, 7))
     nle = numba.carray(_stack(7), (7,))
-    arm_terms(q, v, dyn, p, R, J, nle)
+    _arm_terms(q, v, dyn, p, R, J, nle)
     if i >= 0 and i % iws[I_EVERY] == 0:
-        arm_mass_matrix_inverse(q, dyn, Minv)
+        _arm_mass_matrix_inverse(q, dyn, Minv)
     return step(i, p, R, J, nle, Minv, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws)
 
 
@@ -1407,7 +1428,7 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         k = i - r0
         if 0 <= k < path.shape[0]:  # the moving body's position for this step
             mocap[0], mocap[1], mocap[2] = path[k, 0], path[k, 1], path[k, 2]
-        elif lib[4] != 0 and i > i0 and not touched and contact_free(gf, gi, xpos, xmat, awake, v):
+        elif lib[4] != 0 and i > i0 and not touched and _contact_free(gf, gi, xpos, xmat, awake, v):
             model = lib[4]
         _call_model_data(lib[0], model, lib[3])
         if sizes[3] != 0:
