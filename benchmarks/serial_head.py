@@ -1,6 +1,7 @@
 """CPU of the workflow's serial head (the jobs before the first rollout) and what it makes on an idle machine.
 
     python benchmarks/serial_head.py [--cores 2] [--repeats 1] [--src OTHER/src]
+    python benchmarks/serial_head.py --ir [--src OTHER/src]
 
 On a shared machine the head's wall time (``benchmarks/workflow_time.py``'s ``serial``
 line) follows the other load; this script measures what does not: the CPU time of
@@ -17,6 +18,11 @@ numba cache:
 - with ``--src``, the same ``compile_kernels`` job of another source tree (e.g. the code before a change
   of the kernels), in turn with this checkout's, each into its own empty cache.
 
+``--ir``: instead, what numba hands LLVM when ``compile_kernels`` compiles into an empty cache, for this
+checkout (and ``--src``): the libraries it finalises (each kernel a library, its callees linked in and
+optimised again), their functions and the size of their IR at LLVM's module passes. Deterministic, unlike
+the CPU times of a shared machine.
+
 Then, for each, the head's time on ``--cores`` otherwise idle cores:
 the longest chain of dependent jobs, the head's CPU / cores (both lower bounds), and
 the makespan of a list schedule of the DAG (a free core takes the ready job with the
@@ -27,6 +33,7 @@ each job's minimum. Measures; asserts nothing.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -66,6 +73,31 @@ _KERNELS = {
     "compile_kernels (now)": "from vicdmp.pipeline.compile_kernels import compile_kernels; compile_kernels(f'{d}/compiled.json')",
 }
 _PRE = "import yaml; cfg = yaml.safe_load(open({cfg!r})); d = {d!r}\n"
+#: compile_kernels with numba's libraries counted as LLVM's module passes receive them (--ir).
+_IR = (
+    "import json, os, sys\n"
+    "from numba.core import codegen\n"
+    "seen = []\n"
+    "optimize = codegen.CPUCodeLibrary._optimize_final_module\n"
+    "def counted(lib):\n"
+    "    m = lib._final_module\n"
+    "    seen.append((len(str(m)), sum(1 for f in m.functions if not f.is_declaration)))\n"
+    "    return optimize(lib)\n"
+    "codegen.CPUCodeLibrary._optimize_final_module = counted\n"
+    "from vicdmp.pipeline.compile_kernels import compile_kernels\n"
+    "compile_kernels(os.path.join(os.environ['NUMBA_CACHE_DIR'], 'compiled.json'))\n"
+    "print(json.dumps([len(seen), sum(n for _, n in seen), sum(b for b, _ in seen)]))\n"
+)
+
+
+def ir_sizes(src: Path, tmp: str) -> tuple[int, int, int]:
+    """(libraries, functions, IR bytes) that compile_kernels of the tree ``src`` hands LLVM's module passes."""
+    env = {**os.environ, "PYTHONPATH": str(src.resolve()) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+           "NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=tmp)}
+    proc = subprocess.run([sys.executable, "-c", _IR], capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compile_kernels of {src} failed:\n{proc.stderr[-3000:]}")
+    return tuple(json.loads(proc.stdout.splitlines()[-1]))
 
 
 def _cpu_of(code: str, env: dict) -> tuple[float, float]:
@@ -112,7 +144,16 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--src", type=Path, default=None,
                     help="another tree's src folder: its compile_kernels measured beside this checkout's, in turn")
+    ap.add_argument("--ir", action="store_true",
+                    help="count the libraries and IR compile_kernels hands LLVM (this checkout, --src), nothing else")
     args = ap.parse_args(argv)
+    if args.ir:
+        with tempfile.TemporaryDirectory(prefix="vicdmp-ir-") as tmp:
+            for label, src in [("this checkout", REPO / "src")] + ([("--src", args.src)] if args.src else []):
+                libs, funcs, size = ir_sizes(src, tmp)
+                print(f"{label:14s} {src}: {libs} libraries, {funcs} functions, {size / 1e3:.0f} kB of IR "
+                      "into LLVM's module passes")
+        return 0
     kernels = dict(_KERNELS)
     if args.src is not None:
         kernels["compile_kernels (--src)"] = _KERNELS["compile_kernels (now)"]
