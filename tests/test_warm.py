@@ -221,7 +221,7 @@ def test_the_server_ends_with_the_process_that_started_it(tmp_path, how):
     parent.send_signal(getattr(signal, how))
     parent.wait(timeout=30)
     assert _gone(int(pid)), (tmp_path / "server.log").read_text()
-    assert not os.path.exists(path), (tmp_path / "server.log").read_text()
+    assert not os.path.exists(os.path.dirname(path)), (tmp_path / "server.log").read_text()  # the socket's folder too
 
 
 def test_the_client_side_imports_no_library():

@@ -545,6 +545,11 @@ def serve(path: str, usage: str | None = None) -> int:
                 os.unlink(path)
             except OSError:
                 pass
+        if os.path.basename(os.path.dirname(path)).startswith(_FOLDER_PREFIX):  # start()'s folder, its alone
+            try:
+                os.rmdir(os.path.dirname(path))
+            except OSError:
+                pass
         if server is not None:
             server.shutdown()
         if usage:
@@ -578,6 +583,8 @@ def _die_with_parent() -> None:
 # ---------------------------------------------------------------- started and stopped from the Snakefile
 
 _server = None  # (Popen, socket folder) of the server this process started
+#: The prefix of the private folder (mode 0700) of a server's socket; the server removes it at its end.
+_FOLDER_PREFIX = "vicdmp-warm-"
 
 
 def enabled() -> bool:
@@ -597,7 +604,7 @@ def start(log: str | None = None, usage: str | None = None, wait: bool = False):
 
     if _server is not None:
         return _server[0]
-    folder = tempfile.mkdtemp(prefix="vicdmp-warm-")
+    folder = tempfile.mkdtemp(prefix=_FOLDER_PREFIX)
     path = os.path.join(folder, "socket")
     os.environ[SOCKET_VAR] = path
     env = dict(os.environ, **{var: str(THREADS) for var in THREAD_VARS})
