@@ -30,17 +30,6 @@ from pathlib import Path
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-TIMING = {"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"}
-
-
-def _untimed(value):
-    if isinstance(value, dict):
-        return {k: _untimed(v) for k, v in value.items() if k not in TIMING}
-    if isinstance(value, list):
-        return [_untimed(v) for v in value]
-    return value
-
-
 def _run(wd: Path, cfg: dict, scenarios: list[str], cores: int, warm: bool) -> dict:
     interim, logs = cfg["paths"]["interim"], cfg["paths"]["logs"]
     targets = [f"{interim}/rollouts/{s}/metrics.json" for s in scenarios]
@@ -73,7 +62,7 @@ def _differences(a: Path, b: Path) -> list[str]:
     sys.path.insert(0, str(REPO / "src"))
     import pandas as pd
 
-    from vicdmp.fileio import read_table
+    from vicdmp.fileio import read_table, untimed
 
     bad = []
     for p in sorted(a.rglob("trial*.parquet")):
@@ -86,11 +75,11 @@ def _differences(a: Path, b: Path) -> list[str]:
             pd.testing.assert_frame_equal(ta, tb, check_exact=True)
         except AssertionError:
             bad.append(str(p.relative_to(a)))
-        if _untimed(ma) != _untimed(mb):
+        if untimed(ma) != untimed(mb):
             bad.append(f"{p.relative_to(a)} metadata")
     for p in sorted(a.rglob("*.json")):
         q = b / p.relative_to(a)
-        if _untimed(json.loads(p.read_text())) != _untimed(json.loads(q.read_text())):
+        if untimed(json.loads(p.read_text())) != untimed(json.loads(q.read_text())):
             bad.append(str(p.relative_to(a)))
     return bad
 

@@ -410,3 +410,18 @@ def test_float32_bit_deltas_of_a_block_are_its_columns_deltas():
         assert d.dtype == np.int32 and d.shape == b.shape
         for j in range(b.shape[1]):
             np.testing.assert_array_equal(d[:, j], float32_bit_deltas(b[:, j]))
+
+
+def test_untimed_drops_the_timing_fields_at_every_depth_and_keeps_the_rest():
+    from vicdmp.fileio import TIMING_FIELDS, untimed
+
+    row = {"status": "ok", "wall_time_s": 0.3, "rows": [{"cpu_time_s": 1.0, "spill_ml": 2.5}, 3],
+           "info": {"step_cost_s": 1e-5, "step_cost_us": 10.0, "n": 4}}
+    assert untimed(row) == {"status": "ok", "rows": [{"spill_ml": 2.5}, 3], "info": {"n": 4}}
+    assert untimed(row) != untimed({**row, "status": "spilled"})  # a computed field still counts
+    assert row["wall_time_s"] == 0.3  # the input is left as it was
+    from vicdmp.sim.rollout import episode_summary
+
+    timed = {"wall_time_s": 1.0, "cpu_time_s": 0.9, "step_cost_s": 1e-4}
+    summary = episode_summary("ok", timed)  # the outcome's timings: every one of them is dropped, nothing else
+    assert set(summary) - set(untimed(summary)) == set(timed) <= TIMING_FIELDS

@@ -339,23 +339,11 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     assert "stopped" in (tmp_path / cfg["paths"]["logs"] / "warm_server.log").read_text()  # onerror stopped it
 
 
-#: Fields of an outcome or a metrics row that time the run (the rest is what the rollout computed).
-TIMING = {"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"}
-
-
-def _untimed(value):
-    if isinstance(value, dict):
-        return {k: _untimed(v) for k, v in value.items() if k not in TIMING}
-    if isinstance(value, list):
-        return [_untimed(v) for v in value]
-    return value
-
-
 def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(workdir: Path, tmp_path: Path):
     """The same simulate job (2 trials, max_sim_time 0.3 s) in its own interpreter (VICDMP_WARM=0) and forked
     by the run's warm server: the same logs (read back), outcomes and metrics rows but for their timings; the
     server was gone when Snakemake ended."""
-    from vicdmp.fileio import read_table
+    from vicdmp.fileio import read_table, untimed
 
     cfg = tiny_config()
     rollouts = f"{cfg['paths']['interim']}/rollouts/t_e2"
@@ -375,10 +363,10 @@ def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(work
     for trial in (0, 1):
         (la, ma), (lb, mb) = read_table(a / f"trial{trial}.parquet"), read_table(b / f"trial{trial}.parquet")
         pd.testing.assert_frame_equal(la, lb, check_exact=True)
-        assert _untimed(ma) == _untimed(mb)
+        assert untimed(ma) == untimed(mb)
         oa, ob = (json.loads((d / f"trial{trial}.json").read_text()) for d in (a, b))
-        assert _untimed(oa) == _untimed(ob)
-    assert _untimed(json.loads((a / "metrics.json").read_text())) == _untimed(json.loads((b / "metrics.json").read_text()))
+        assert untimed(oa) == untimed(ob)
+    assert untimed(json.loads((a / "metrics.json").read_text())) == untimed(json.loads((b / "metrics.json").read_text()))
 
 
 

@@ -282,6 +282,21 @@ def read_json(path: str | os.PathLike, keys: Any = None) -> dict[str, Any]:
     return obj
 
 
+#: Fields of an outcome (``vicdmp.sim.rollout.episode_summary``) or a metrics row that time the run
+#: (the loop's wall and CPU time, its cost per step), not what the rollout computed.
+TIMING_FIELDS = frozenset({"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"})
+
+
+def untimed(value: Any) -> Any:
+    """``value`` (an outcome or metrics rows as JSON reads them back) without its :data:`TIMING_FIELDS`, in
+    nested objects and lists too: what two runs of the same rollouts must agree on."""
+    if isinstance(value, dict):
+        return {k: untimed(v) for k, v in value.items() if k not in TIMING_FIELDS}
+    if isinstance(value, list):
+        return [untimed(v) for v in value]
+    return value
+
+
 #: libyaml's parser where PyYAML was built with it (the same safe constructor and resolver, the same
 #: objects; about 8× faster: the config schema that every job reads in 9 ms instead of 75), else PyYAML's own.
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
