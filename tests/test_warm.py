@@ -208,8 +208,11 @@ def test_stop_waits_for_the_server_which_writes_its_cpu(server, tmp_path):
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGINT"])
 def test_the_server_ends_with_the_process_that_started_it(tmp_path, how):
     """Killed outright or interrupted without stop(), the starter leaves no server behind."""
+    # The starter takes Ctrl-C as an interactive Snakemake does: a process started in the background by a
+    # shell without job control inherits SIGINT ignored (CPython then installs no KeyboardInterrupt handler).
     code = textwrap.dedent(f"""
-        import os, sys, time
+        import os, signal, sys, time
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         from vicdmp.pipeline import warm
         proc = warm.start(log={str(tmp_path / 'server.log')!r}, wait=True)
         print(proc.pid, os.environ[warm.SOCKET_VAR], flush=True)
