@@ -27,9 +27,11 @@ def _env() -> dict:
     return dict(os.environ, PYTHONPATH=str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
-def _python(code: str) -> subprocess.CompletedProcess:
-    """Run ``code`` in a child Python (this checkout's vicdmp), its output captured."""
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=60)
+def _python(code: str, *args: str, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+    """Run ``code`` (with ``args`` as sys.argv[1:]) in a child Python (this checkout's vicdmp unless ``env``
+    says otherwise), its output captured."""
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          env=_env() if env is None else env, timeout=timeout)
 
 
 def _broken_copies(skill: Path, tmp: Path) -> dict[str, Path]:
@@ -233,7 +235,7 @@ def test_a_simulation_job_runs_numba_without_coverage():
         "import vicdmp.pipeline.simulate, numba\n"
         "print(numba.njit(lambda x: 2 * x + 1)(20), sys.modules.get('coverage', 'absent'))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    proc = _python(code, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["41", "None"], proc.stdout
     code = (
@@ -244,7 +246,7 @@ def test_a_simulation_job_runs_numba_without_coverage():
         "import coverage\n"
         "print(kept_out, coverage.__name__)\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60)
+    proc = _python(code, env=env)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["False", "coverage"], proc.stdout
 
@@ -270,7 +272,7 @@ def test_a_simulation_job_calls_lapack_without_scipy_linalg(tmp_path):
     env = dict(_env(), NUMBA_CACHE_DIR=str(tmp_path / "cache"), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     out = {}
     for how in ("job", "scipy.linalg"):
-        proc = subprocess.run([sys.executable, "-c", _EIGH, how], capture_output=True, text=True, env=env, timeout=300)
+        proc = _python(_EIGH, how, env=env, timeout=300)
         assert proc.returncode == 0, proc.stderr
         out[how] = proc.stdout.split(" ", 2)
     digest, imported, modules = out["job"]
