@@ -14,6 +14,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from vicdmp.pipeline import warm
@@ -46,20 +47,111 @@ def _gone(pid: int, timeout: float = 15.0) -> bool:
     return False
 
 
-def test_preload_leaves_the_server_single_threaded_without_rerun():
-    """After the preload the process has one thread (it may fork), the libraries and the rules' modules
-    are loaded, and rerun (whose import starts its runtime's threads) is not."""
+def test_preload_leaves_only_reruns_parked_runtime_threads():
+    """After the preload the libraries, rerun and every module of the package are loaded, and the process
+    has no thread but its main one and rerun's runtime workers, asleep since they parked (it may fork)."""
     code = ("import json, sys; from vicdmp.pipeline import warm; info = warm.preload(); "
             "print(json.dumps({'threads': warm.threads_now(), 'skipped': info['skipped'], "
+            "'runtime': info['runtime'], 'now': warm.runtime_threads(), 'woke': warm._not_forkable("
+            "{t: (n, s, c - 1) for t, (n, s, c) in info['runtime'].items()}), "
             "'loaded': [m for m in ('pandas', 'numba', 'mujoco', 'pinocchio', 'sklearn.mixture', 'matplotlib.pyplot', "
-            "'vicdmp.pipeline.simulate', 'vicdmp.sim.rollout', 'vicdmp.pipeline.gmr', 'rerun') if m in sys.modules]}))")
+            "'vicdmp.pipeline.simulate', 'vicdmp.sim.rollout', 'vicdmp.pipeline.gmr', 'rerun', 'rerun.blueprint', "
+            "'vicdmp.report.recording') if m in sys.modules]}))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=_env(), timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(proc.stdout.splitlines()[-1])
-    assert out["threads"] == 1
     assert out["loaded"] == ["pandas", "numba", "mujoco", "pinocchio", "sklearn.mixture", "matplotlib.pyplot",
-                             "vicdmp.pipeline.simulate", "vicdmp.sim.rollout", "vicdmp.pipeline.gmr"]
-    assert out["skipped"] == ["vicdmp.report.recording"]
+                             "vicdmp.pipeline.simulate", "vicdmp.sim.rollout", "vicdmp.pipeline.gmr", "rerun",
+                             "rerun.blueprint", "vicdmp.report.recording"]
+    assert out["skipped"] == []
+    assert out["threads"] == 1 + len(out["runtime"]) and out["now"] == out["runtime"]
+    assert {name for name, _, _ in out["runtime"].values()} <= warm.RUNTIME_THREAD_NAMES
+    assert all(state == "S" for _, state, _ in out["runtime"].values())
+    assert out["woke"].startswith("has a tokio-rt-worker thread that woke"), out["woke"]
+
+
+#: Writes one recording of a small arm's rollout (argv: the path), in a fresh interpreter (argv[2] "fresh") or
+#: after the server's preload in ``n`` forked children in a row (argv[2] = n): each must end within 30 s.
+_RECORD = r"""
+import os, sys, time
+if sys.argv[2] != "fresh":
+    from vicdmp.pipeline import warm
+    info = warm.preload()
+import mujoco
+import numpy as np
+import pandas as pd
+from vicdmp.report.recording import record_rollout
+XML = ('<mujoco><worldbody><geom type="box" size="0.6 0.7 0.02" pos="0.5 0 -0.02"/>'
+       '<body name="link1" pos="0 0 0.3"><joint name="j1" type="hinge" axis="0 0 1"/>'
+       '<geom name="l1" type="capsule" size="0.04 0.1" pos="0 0 0.1"/><body name="link2" pos="0 0 0.2">'
+       '<joint name="j2" type="hinge" axis="0 1 0"/><geom type="cylinder" size="0.03 0.15" pos="0.15 0 0"/>'
+       '</body></body></worldbody></mujoco>')
+model = mujoco.MjModel.from_xml_string(XML)
+t = np.arange(0.0, 2.0, 0.002)
+log = pd.DataFrame({"t": t, "q0": 0.8 * np.sin(5 * t), "q1": 0.5 * np.cos(3 * t), "tilt": 0.1 * t})
+outcome = {"success": True, "target_cup": None, "spilled": 0.0}
+if sys.argv[2] == "fresh":
+    record_rollout(sys.argv[1], log, model, outcome=outcome, rate_hz=50.0, recording_name="small")
+    sys.exit(0)
+for i in range(int(sys.argv[2])):
+    pid = os.fork()
+    if pid == 0:
+        code = 1
+        try:
+            record_rollout(f"{sys.argv[1]}.{i}", log, model, outcome=outcome, rate_hz=50.0, recording_name="small")
+            code = 0
+        finally:
+            os._exit(code)
+    end = time.monotonic() + 30.0
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > end:
+            os.kill(pid, 9)
+            sys.exit(f"fork {i}: no recording after 30 s (a hang)")
+        time.sleep(0.002)
+    if os.waitstatus_to_exitcode(status) != 0:
+        sys.exit(f"fork {i}: exit status {os.waitstatus_to_exitcode(status)}")
+print(warm.runtime_threads() == info["runtime"])
+"""
+
+
+def test_a_forked_child_writes_the_recording_a_fresh_process_writes(tmp_path):
+    """rerun preloaded and its runtime threads absent in the child: 100 children forked in a row after the
+    preload each write their recording (none hangs, each within 30 s), the same data as the recording a
+    fresh interpreter writes (read back; the start time aside), and the server's runtime threads never woke."""
+    from vicdmp.report.recording import read_back
+
+    fresh, forked = tmp_path / "fresh.rrd", tmp_path / "forked.rrd"
+    proc = subprocess.run([sys.executable, "-c", _RECORD, str(fresh), "fresh"], capture_output=True, text=True,
+                          env=_env(), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = subprocess.run([sys.executable, "-c", _RECORD, str(forked), "100"], capture_output=True, text=True,
+                          env=_env(), timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split() == ["True"]
+
+    def data(path):
+        r = read_back(path)
+        r["/__properties"]["static"].pop("RecordingInfo:start_time")
+        return r
+
+    def same(x, y) -> bool:
+        if isinstance(x, dict):
+            return isinstance(y, dict) and x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
+        if isinstance(x, np.ndarray):
+            return isinstance(y, np.ndarray) and x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
+        if isinstance(x, (list, tuple)):
+            return isinstance(y, (list, tuple)) and len(x) == len(y) and all(same(a, b) for a, b in zip(x, y))
+        return x == y
+
+    expected = data(fresh)
+    assert len(expected) > 5
+    for i in (0, 1, 50, 99):
+        got = data(f"{forked}.{i}")
+        assert same(got, expected), [e for e in expected if not same(got.get(e), expected[e])]
+    assert all(Path(f"{forked}.{i}").stat().st_size > 0.5 * fresh.stat().st_size for i in range(100))
 
 
 #: A job's process as Snakemake writes it: the preamble's snakemake object and file names, then the script.
@@ -243,12 +335,17 @@ def test_a_server_with_a_thread_after_its_preload_serves_nothing(tmp_path):
     """A thread alive when the preload ends (as a library's import could start) would be missing in every
     forked child: the server then never listens (every job runs in its own process) and waits for its end."""
     path = str(tmp_path / "socket")
-    code = ("import sys, threading, time; threading.Thread(target=time.sleep, args=(120,), daemon=True).start(); "
-            "from vicdmp.pipeline.warm import serve; sys.exit(serve(sys.argv[1], sys.argv[2]))")
-    proc = subprocess.Popen([sys.executable, "-c", code, path, str(tmp_path / "usage.json")], env=_env(),
+    (tmp_path / "starts_a_thread.py").write_text(
+        "import threading, time\nthreading.Thread(target=time.sleep, args=(120,), daemon=True).start()\n")
+    code = ("import sys; from vicdmp.pipeline import warm; warm.PRELOAD += ('starts_a_thread',); "
+            "sys.exit(warm.serve(sys.argv[1], sys.argv[2]))")
+    env = _env()
+    env["PYTHONPATH"] += os.pathsep + str(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-c", code, path, str(tmp_path / "usage.json")], env=env,
                             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     line = proc.stdout.readline()
-    assert "2 threads after its preload" in line and "cannot fork jobs" in line, line
+    assert "threads (python and [" in line and "'python'" in line and "after its preload" in line, line
+    assert "cannot fork jobs" in line, line
     assert not os.path.exists(path)
     proc.stdin.close()
     assert proc.wait(timeout=30) == 0

@@ -12,10 +12,18 @@ as before.
 
 What a job is served only where it computes what a fresh interpreter computes:
 
-- the server is single-threaded when it forks (:func:`preload` checks ``/proc/self/task``; a library
-  whose import starts a thread is not preloaded: rerun's Rust runtime, which the recording module
-  imports, stays out; pyarrow's jemalloc purges without its background thread,
-  ``JE_ARROW_MALLOC_CONF``);
+- the server is single-threaded when it forks but for rerun's idle runtime threads (:func:`preload`
+  checks ``/proc/self/task``; pyarrow's jemalloc purges without its background thread,
+  ``JE_ARROW_MALLOC_CONF``). ``import rerun_bindings`` builds a Tokio runtime (its ``tokio-rt-worker``
+  threads) for its performance telemetry, which stays off unless ``TELEMETRY_ENABLED`` is set; the
+  workers park at once and run nothing. A forked child has none of them, and what a job does with rerun
+  never needs them: a recording to a file (``RecordingStream``, ``save``, ``log`` / ``send_columns``,
+  ``flush``, ``disconnect``) runs on threads the stream starts in the child itself (its batcher and
+  the file sink's writer); only rerun's gRPC and web servers, viewer connections, catalog and login
+  calls use the runtime. So rerun is preloaded (:data:`THREADED`), and the server forks only while
+  those threads are the runtime's alone and have not woken since they parked (their context switches:
+  :func:`runtime_threads`); else it serves nothing (tests/test_warm.py: the same recording forked as
+  in a fresh process, 100 forks in a row);
 - the job's environment equals the server's but for the temporary-directory variables Snakemake sets
   per job (:data:`PER_JOB_VARS`), which the child takes on (and ``tempfile`` forgets its cached
   directory); its threads are 1 (the server's BLAS / OpenMP pools); the interpreter, the host and
@@ -180,9 +188,11 @@ PRELOAD = ("numpy", "numpy.linalg", "scipy", "scipy.linalg", "scipy.interpolate"
            "numba.extending", "llvmlite", "mujoco", "pinocchio", "sklearn.mixture", "yaml", "jsonschema",
            "matplotlib", "matplotlib.pyplot", "matplotlib.backends.backend_agg", "matplotlib.figure",
            "matplotlib.patches", "matplotlib.lines", "snakemake.iocontainers", "snakemake.logging")
-#: Libraries that start threads at import (a forked child would lack them): kept out of the preload,
-#: and with them every module of the package that imports them at its top.
-NOT_PRELOADED = ("rerun", "rerun_bindings", "rerun_cli")
+#: Libraries whose import starts threads that a forked child never needs (the module docstring): rerun's
+#: Tokio runtime, for its telemetry. Imported first, so that the threads they start are told apart.
+THREADED = ("rerun", "rerun.blueprint", "rerun.chunk")
+#: The names (``/proc/self/task/*/comm``) of the threads :data:`THREADED` may start.
+RUNTIME_THREAD_NAMES = frozenset({"tokio-rt-worker"})
 
 
 def threads_now() -> int:
@@ -190,12 +200,41 @@ def threads_now() -> int:
     return len(os.listdir("/proc/self/task"))
 
 
+def _thread_state(tid: str) -> tuple[str, str, int]:
+    """(name, state letter, voluntary + involuntary context switches) of this process's thread ``tid``."""
+    base = f"/proc/self/task/{tid}/"
+    with open(base + "comm", encoding="utf-8") as f:
+        name = f.read().strip()
+    with open(base + "stat", encoding="ascii") as f:
+        state = f.read().rpartition(")")[2].split()[0]
+    switches = 0
+    with open(base + "status", encoding="ascii") as f:
+        for line in f:
+            if "ctxt_switches:" in line:
+                switches += int(line.split(":")[1])
+    return name, state, switches
+
+
+def runtime_threads() -> dict[str, tuple[str, str, int]]:
+    """This process's threads but the main one: ``{tid: (name, state, context switches)}``."""
+    main = str(os.getpid())
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        if tid != main:
+            try:
+                out[tid] = _thread_state(tid)
+            except FileNotFoundError:  # (ended meanwhile)
+                continue
+    return out
+
+
 def preload() -> dict:
     """Import what the rules' jobs import and set what their processes set first (this process then forks
     them): :func:`vicdmp.pipeline.simulation_environment` of one thread, pyarrow's allocator without its
-    background thread, :data:`PRELOAD`, every module of the package but those importing
-    :data:`NOT_PRELOADED`, numba's typing and target contexts. Returns what it did; raises
-    ``RuntimeError`` where the process has more than one thread afterwards (it must not fork then)."""
+    background thread, :data:`PRELOAD`, :data:`THREADED`, every module of the package, numba's typing and
+    target contexts. Returns what it did (``runtime``: the threads :data:`THREADED` started, as
+    :func:`runtime_threads` gives them); raises ``RuntimeError`` where the process has any other thread
+    afterwards, or one of those that is not parked (it must not fork then)."""
     import importlib
     import pkgutil
     import time
@@ -207,36 +246,48 @@ def preload() -> dict:
     for var in THREAD_VARS:
         os.environ[var] = str(THREADS)
     os.environ.setdefault("JE_ARROW_MALLOC_CONF", "background_thread:false")
+    before = runtime_threads()
+    if before:
+        raise RuntimeError(f"the warm server has {len(before) + 1} threads before its preload "
+                           f"({sorted(n for n, _, _ in before.values())}): it cannot fork jobs")
+    for name in THREADED:
+        importlib.import_module(name)
+    started = set(runtime_threads())
     for name in PRELOAD:
         importlib.import_module(name)
     import vicdmp
 
-    blocked = {name: sys.modules.get(name) for name in NOT_PRELOADED}
-    for name in NOT_PRELOADED:
-        sys.modules[name] = None  # an import of it raises ImportError: its importer is left out
     skipped = []
-    try:
-        for info in pkgutil.walk_packages(vicdmp.__path__, "vicdmp."):
-            try:
-                importlib.import_module(info.name)
-            except ImportError:
-                skipped.append(info.name)
-    finally:
-        for name, module in blocked.items():
-            if module is None:
-                sys.modules.pop(name, None)
-            else:
-                sys.modules[name] = module
+    for info in pkgutil.walk_packages(vicdmp.__path__, "vicdmp."):
+        try:
+            importlib.import_module(info.name)
+        except ImportError:
+            skipped.append(info.name)
     from numba.core.registry import cpu_target
 
     cpu_target.typing_context.refresh()
     cpu_target.target_context.refresh()
-    n = threads_now()
-    if n != 1:
-        names = [open(f"/proc/self/task/{t}/comm", encoding="utf-8").read().strip()
-                 for t in os.listdir("/proc/self/task")]
-        raise RuntimeError(f"the warm server has {n} threads after its preload ({names}): it cannot fork jobs")
-    return {"cpu_s": time.process_time() - t0, "modules": len(sys.modules), "skipped": skipped}
+    runtime = {tid: state for tid, state in runtime_threads().items() if tid in started}
+    why = _not_forkable(runtime)
+    if why:
+        raise RuntimeError(f"the warm server {why} after its preload: it cannot fork jobs")
+    return {"cpu_s": time.process_time() - t0, "modules": len(sys.modules), "skipped": skipped,
+            "runtime": runtime}
+
+
+def _not_forkable(runtime: dict[str, tuple[str, str, int]]) -> str | None:
+    """Why this process must not fork now, or None: a thread that is not one of ``runtime`` (rerun's,
+    as :func:`preload` found them: :data:`RUNTIME_THREAD_NAMES` alone), or one of them that is not
+    asleep or has switched context since."""
+    now = runtime_threads()
+    names = [n for n, _, _ in now.values()]
+    if set(now) - set(runtime) or any(n not in RUNTIME_THREAD_NAMES for n, _, _ in runtime.values()):
+        return f"has {len(now) + 1} threads (python and {sorted(names)})"
+    for tid, (name, state, switches) in now.items():
+        if state not in "SD" or switches != runtime[tid][2]:
+            return (f"has a {name} thread that woke ({tid}: state {state}, {switches} context switches, "
+                    f"{runtime[tid][2]} when parked)")
+    return None
 
 
 def _sources() -> dict[str, tuple[int, int]]:
@@ -283,6 +334,9 @@ class _Server:
             return f"environment variables differ from the server's: {', '.join(differ)}"
         if _sources() != self.sources:
             return "a module of the package changed since the server loaded it"
+        why = _not_forkable(self.info["runtime"])
+        if why:
+            return f"the server {why}"
         return None
 
     def run(self, listener: socket.socket, parent: int) -> None:
