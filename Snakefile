@@ -35,9 +35,16 @@ onstart:
         _warm.start(log=f"{LOGS}/warm_server.log", usage=f"{LOGS}/warm_server.json")
 
 
+# The scheduler's pending re-evaluation timers cancelled at the end, so that the exit does not wait for
+# them (profiles/default's span; vicdmp.pipeline.cancel_timers).
+from vicdmp.pipeline import cancel_timers as _cancel_timers
+
+
 onsuccess:
     _warm.stop()
+    _cancel_timers()
 
 
 onerror:
     _warm.stop()
+    _cancel_timers()

@@ -350,3 +350,29 @@ def test_a_server_with_a_thread_after_its_preload_serves_nothing(tmp_path):
     proc.stdin.close()
     assert proc.wait(timeout=30) == 0
     assert json.loads((tmp_path / "usage.json").read_text())["served"] == 0
+
+
+def test_cancel_timers_ends_the_pending_timers_without_running_them():
+    """The Snakefile's end handlers cancel the scheduler's pending re-evaluation timers: each ends at once
+    (the exit joins it) and its function never runs; a thread that is not a timer is left alone."""
+    import threading
+
+    from vicdmp.pipeline import cancel_timers
+
+    ran = []
+    timers = [threading.Timer(600.0, ran.append, args=(i,)) for i in range(3)]
+    for t in timers:
+        t.start()
+    other = threading.Event()
+    worker = threading.Thread(target=other.wait, args=(60.0,), daemon=True)
+    worker.start()
+    try:
+        assert cancel_timers() >= 3
+        for t in timers:
+            t.join(timeout=10.0)
+            assert not t.is_alive()
+        assert ran == [] and worker.is_alive()
+    finally:
+        other.set()
+        for t in timers:
+            t.cancel()

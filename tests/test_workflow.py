@@ -263,7 +263,8 @@ def test_lint_is_clean(workdir: Path):
 
 def test_default_profile_gives_a_plain_run_the_greedy_scheduler(tmp_path: Path):
     """`snakemake --cores 2` (any working directory) reads profiles/default next to the Snakefile: the greedy
-    scheduler; a workflow profile named on the command line (as the SLURM one is) replaces it."""
+    scheduler, the job-rate limiter's 10-s span; a workflow profile named on the command line (as the SLURM
+    one is) replaces it."""
     from snakemake.cli import parse_args
 
     other = tmp_path / "profile"
@@ -274,8 +275,11 @@ def test_default_profile_gives_a_plain_run_the_greedy_scheduler(tmp_path: Path):
         os.chdir(tmp_path)
         _, args = parse_args(["--snakefile", str(SNAKEFILE), "--cores", "2", "-n"])
         assert args.scheduler == "greedy"
+        limit = args.max_jobs_per_timespan  # a span of 10 s, Snakemake's default rate (100/1s)
+        assert (limit.max_jobs, limit.timespan) == (1000, 10)
         _, args = parse_args(["--snakefile", str(SNAKEFILE), "--workflow-profile", str(other), "-n"])
         assert args.scheduler == "ilp" and args.cores == 1
+        assert (args.max_jobs_per_timespan.max_jobs, args.max_jobs_per_timespan.timespan) == (100, 1)
     finally:
         os.chdir(cwd)
 

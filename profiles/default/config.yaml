@@ -8,3 +8,11 @@
 # the ILP only delays each job's start (≈ 30-60 ms of selection a started job against ≈ 13 ms;
 # README, "Snakemake's own cost").
 scheduler: greedy
+
+# The job-rate limiter's span 10 s instead of 1 s (at most 1 000 job starts per span, the same rate as
+# Snakemake's default 100/1s): Snakemake arms a timer for another scheduling round after every round
+# that leaves jobs waiting, one span later, and never cancels one, so each job that ends while others
+# wait adds a round every span until the last job has started (≈ 0.7 ms each; thousands in a default
+# run). A local run starts far fewer jobs than the limit; a job's end still starts the next at once.
+# The Snakefile's onsuccess / onerror cancel the timers still pending, so the end waits for none.
+max-jobs-per-timespan: "1000/10s"

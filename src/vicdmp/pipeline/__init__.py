@@ -13,7 +13,7 @@ import traceback
 from typing import NoReturn, TextIO
 
 __all__ = ["setup_logging", "setup_rule_log", "exit_on_sigterm", "simulation_environment", "without_coverage",
-           "lapack_for_numba", "finish_rule", "write_job_usage"]
+           "lapack_for_numba", "finish_rule", "write_job_usage", "cancel_timers"]
 
 _FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
@@ -295,3 +295,21 @@ def finish_rule() -> NoReturn:
         except (OSError, ValueError):  # closed or broken: nothing left to lose
             pass
     os._exit(0)
+
+
+def cancel_timers() -> int:
+    """Cancel this process's pending ``threading.Timer`` threads; returns how many were pending.
+
+    The Snakefile's ``onsuccess`` / ``onerror`` handlers call it in Snakemake's process once the run is
+    over: Snakemake's scheduler arms a timer at the end of every round that had jobs waiting (its
+    ``--max-jobs-per-timespan`` limiter re-checks after one span; none is ever cancelled) and the
+    interpreter's exit waits for every one of them (they are not daemon threads). The default profile's
+    span of 10 s makes a tenth of the rounds of the default 1 s; without this the run's end would wait up
+    to a span. Nothing waits for them once the scheduler has returned.
+    """
+    import threading
+
+    timers = [t for t in threading.enumerate() if isinstance(t, threading.Timer) and t.is_alive()]
+    for t in timers:
+        t.cancel()
+    return len(timers)
