@@ -347,8 +347,8 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
 
 def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(workdir: Path, tmp_path: Path):
     """The same simulate job (2 trials, max_sim_time 0.3 s) in its own interpreter (VICDMP_WARM=0) and forked
-    by the run's warm server: the same logs (read back), outcomes and metrics rows but for their timings; the
-    server was gone when Snakemake ended."""
+    by the run's warm server (rerun and the kernels loaded in the server): the same logs (read back), outcomes,
+    metrics rows and recording (read back) but for their timings; the server was gone when Snakemake ended."""
     from vicdmp.fileio import read_table, untimed
 
     cfg = tiny_config()
@@ -362,6 +362,8 @@ def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(work
         runs[mode] = wd
     served = (runs["1"] / cfg["paths"]["logs"] / "warm_server.log").read_text()
     assert "for simulate {'scenario': 't_e2'}" in served and served.rstrip().endswith("stopped"), served
+    # the job's kernels loaded by the server before it forked (from the cache compile_kernels filled)
+    assert "loaded the kernels of " in served and " 0 compiled" in served, served
     assert not (runs["0"] / cfg["paths"]["logs"] / "warm_server.log").exists()
     usage = json.loads((runs["1"] / cfg["paths"]["logs"] / "warm_server.json").read_text())
     assert usage["served"] == 1 and usage["children_cpu_s"] > 0

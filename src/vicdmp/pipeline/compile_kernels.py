@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-__all__ = ["compile_kernels", "KERNELS"]
+__all__ = ["compile_kernels", "load_kernels", "KERNELS"]
 
 #: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
 #: compile with them.
@@ -43,15 +43,28 @@ def compile_kernels(stamp: str | os.PathLike) -> dict:
     t0 = time.process_time()
     import numba
 
-    from vicdmp import _kernels as K
-
-    for name in KERNELS:
-        for args in _example_arguments(K, name):
-            getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
+    load_kernels()
     info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
             "cpu_s": round(time.process_time() - t0, 3)}
     _write_stamp(stamp, info)
     return info
+
+
+def load_kernels() -> dict[str, int]:
+    """Compile, or load from numba's cache, :data:`KERNELS` for the argument types a rollout passes them;
+    returns the specialisations found in the cache and those compiled (``{"cache_hits": n, "compiled": m}``)."""
+    import numba
+
+    from vicdmp import _kernels as K
+
+    hits = misses = 0
+    for name in KERNELS:
+        disp = getattr(K, name)
+        for args in _example_arguments(K, name):
+            disp.compile(tuple(numba.typeof(a) for a in args))
+        hits += sum(disp.stats.cache_hits.values())
+        misses += sum(disp.stats.cache_misses.values())
+    return {"cache_hits": hits, "compiled": misses}
 
 
 def _write_stamp(stamp: str | os.PathLike, info: dict) -> None:

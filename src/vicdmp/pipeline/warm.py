@@ -97,6 +97,16 @@ def _host() -> str:
     return socket.gethostname()
 
 
+def _kernels_stamp(snakemake) -> str | None:
+    """The absolute path of the job's input named ``kernels`` (the ``compile_kernels`` rule's stamp: the
+    simulate and sim_vs_real rules), or None."""
+    try:
+        stamp = snakemake.input.kernels
+    except (AttributeError, KeyError):
+        return None
+    return os.path.abspath(str(stamp)) if stamp else None
+
+
 def serve_job(snakemake, script: str) -> None:
     """Run this job in a child of the run's warm server and exit with its status; return where no server
     serves it (the script then runs in this process, as without a server).
@@ -142,6 +152,7 @@ def serve_job(snakemake, script: str) -> None:
         "host": _host(),
         "pid": os.getpid(),
         "cpu_s": times.user + times.system,
+        "kernels": _kernels_stamp(snakemake),
         "snakemake": pickle.dumps(snakemake, protocol=pickle.HIGHEST_PROTOCOL),
     }
     for stream in (sys.stdout, sys.stderr):
@@ -316,6 +327,28 @@ class _Server:
         self.vicdmp = os.path.realpath(sys.modules["vicdmp"].__file__)
         self.children: dict[int, dict] = {}  # pid -> conn, pidfd, kill deadline
         self.served = self.refused = 0
+        self.kernels: str | None = None  # the compile_kernels stamp whose kernels this process loaded
+
+    def load_kernels(self, stamp: str | None) -> bool:
+        """Load the rollout kernels from numba's cache in this process, once, for the first job whose
+        input ``kernels`` names the ``compile_kernels`` stamp (Snakemake starts it only after that job
+        has compiled them, or found them compiled): its children then find them loaded (≈ 0.05 s CPU a
+        job, :func:`vicdmp.pipeline.compile_kernels.load_kernels`), the same machine code from the same
+        cache files as their own load. A kernel source changed since the preload refuses the jobs
+        (:meth:`refusal`). True where it loaded them now (an error is printed: the jobs load them)."""
+        if stamp is None or self.kernels is not None or not os.path.exists(stamp):
+            return False
+        self.kernels = stamp
+        try:
+            from vicdmp.pipeline.compile_kernels import load_kernels
+
+            info = load_kernels()
+        except Exception as exc:  # noqa: BLE001 (each job then loads its own, as without the server)
+            print(f"loading the kernels of {stamp} failed: {exc!r}", flush=True)
+            return True
+        print(f"loaded the kernels of {stamp}: {info['cache_hits']} from the cache, {info['compiled']} compiled",
+              flush=True)
+        return True
 
     def refusal(self, req: dict) -> str | None:
         """Why the job of ``req`` must run in its own process, or None."""
@@ -386,6 +419,8 @@ class _Server:
                 msg += _recv_exact(conn, _HEADER.size - len(msg))
             req = pickle.loads(_recv_exact(conn, _HEADER.unpack(msg)[0]))
             why = self.refusal(req) if len(fds) == 3 else f"{len(fds)} standard streams passed, not 3"
+            if why is None and self.load_kernels(req.get("kernels")):
+                why = self.refusal(req)  # (numba's load starts no thread: checked all the same)
         except (OSError, ConnectionError, pickle.UnpicklingError, EOFError, struct.error) as exc:
             for fd in fds:
                 os.close(fd)
