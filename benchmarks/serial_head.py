@@ -13,8 +13,12 @@ numba cache:
   functions the rule scripts call, on the project's demonstrations);
 - the kernels as ``compile_kernels`` compiled them before: through a 20-step episode of the
   scene (MuJoCo, pinocchio, pandas imported, the model built), the quaternion DMP's kernel too;
-- the kernels as ``compile_kernels`` compiles them now: by argument types alone, the DMP's
-  kernel left to the ``dmp`` rule.
+- the kernels compiled by argument types alone, the DMP's kernel left to the ``dmp`` rule, in one
+  process (``compile_kernels (one job)``, as the rule did before its parts);
+- the same as the workflow's jobs now (``compile_kernels (parts)``: :data:`vicdmp.pipeline.compile_kernels.PARTS`,
+  each part a process of its own, into one cache, the last after the others), and whether the machine
+  code the parts leave in the cache is the one-job compile's (each function's instructions, ``objdump
+  -d``, the process-dependent ids in numba's symbol names left out);
 - with ``--src``, the same ``compile_kernels`` job of another source tree (e.g. the code before a change
   of the kernels), in turn with this checkout's, each into its own empty cache.
 
@@ -24,7 +28,7 @@ optimised again), their functions and the size of their IR at LLVM's module pass
 the CPU times of a shared machine.
 
 Then, for each, the head's time on ``--cores`` otherwise idle cores:
-the longest chain of dependent jobs, the head's CPU / cores (both lower bounds), and
+the longest chain of dependent jobs (the learning chain's or the kernels' jobs'), the head's CPU / cores (both lower bounds), and
 the makespan of a list schedule of the DAG (a free core takes the ready job with the
 longest chain of CPU still behind it; no scheduling overhead). ``--repeats`` takes
 each job's minimum. Measures; asserts nothing.
@@ -35,7 +39,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -70,8 +76,12 @@ _KERNELS = {
         "unit = np.array([1.0, 0.0, 0.0, 0.0])\n"
         "_kernels.quat_dmp_integrate(unit, unit.copy(), np.zeros(3), np.zeros((3, 3)), np.full(2, 1e-3), 25.0, 5.0,\n"
         "                            1.0, 1e-12, np.empty((3, 4)), np.empty((3, 3)), np.empty((3, 3)))\n"),
-    "compile_kernels (now)": "from vicdmp.pipeline.compile_kernels import compile_kernels; compile_kernels(f'{d}/compiled.json')",
+    "compile_kernels (one job)": "from vicdmp.pipeline.compile_kernels import compile_kernels; "
+                                 "compile_kernels(f'{d}/compiled.json')",
 }
+#: The workflow's compile_kernels_part and compile_kernels jobs: each part in a process of its own, the loop's last.
+_PART = "from vicdmp.pipeline.compile_kernels import compile_kernels; compile_kernels(f'{{d}}/compiled_{part}.json', {part!r})"
+_PARTS = {"step": [], "terms": [], "loop": ["step", "terms"]}
 _PRE = "import yaml; cfg = yaml.safe_load(open({cfg!r})); d = {d!r}\n"
 #: compile_kernels with numba's libraries counted as LLVM's module passes receive them (--ir).
 _IR = (
@@ -138,6 +148,38 @@ def list_schedule(cpu: dict[str, float], deps: dict[str, list[str]], cores: int)
     return now
 
 
+def _chain_of(job: str, cpu: dict[str, float], deps: dict[str, list[str]]) -> float:
+    """CPU of ``job`` and its longest chain of prerequisites."""
+    return cpu[job] + max((_chain_of(p, cpu, deps) for p in deps.get(job, [])), default=0.0)
+
+
+def _instructions(nbc: Path) -> list[str]:
+    """The instructions of a numba cache entry's machine code (``objdump -d``), numba's per-process ids in the
+    symbol names (``B<n>v<id>``) left out."""
+    import pickle
+
+    (_name, kind, payload), *_ = pickle.loads(nbc.read_bytes())
+    obj = payload[0] if kind == "object" else payload
+    with tempfile.NamedTemporaryFile(suffix=".o") as f:
+        f.write(obj)
+        f.flush()
+        out = subprocess.run(["objdump", "-d", "--no-show-raw-insn", f.name], capture_output=True, text=True,
+                             check=True).stdout
+    return [re.sub(r"B\d+v\d+", "Bv", line.split("\t", 1)[-1]) for line in out.splitlines() if line.startswith("  ")]
+
+
+def same_machine_code(a: Path, b: Path) -> tuple[int, list[str]]:
+    """(functions compared, those whose machine code differs) between two numba caches' entries of the kernels
+    (0 and [] without objdump)."""
+    if shutil.which("objdump") is None:
+        return 0, []
+    entries = {cache: {p.name: p for p in cache.glob("*/*.nbc")} for cache in (a, b)}
+    if set(entries[a]) != set(entries[b]):
+        return len(entries[a]), sorted(set(entries[a]) ^ set(entries[b]))
+    differ = [n for n in sorted(entries[a]) if _instructions(entries[a][n]) != _instructions(entries[b][n])]
+    return len(entries[a]), differ
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cores", type=int, default=2)
@@ -154,40 +196,53 @@ def main(argv=None) -> int:
                 print(f"{label:14s} {src}: {libs} libraries, {funcs} functions, {size / 1e3:.0f} kB of IR "
                       "into LLVM's module passes")
         return 0
-    kernels = dict(_KERNELS)
+    kernels = {label: {"kernels": (code, [])} for label, code in _KERNELS.items()}
+    kernels["compile_kernels (parts)"] = {p: (_PART.format(part=p), deps) for p, deps in _PARTS.items()}
     if args.src is not None:
-        kernels["compile_kernels (--src)"] = _KERNELS["compile_kernels (now)"]
+        kernels["compile_kernels (--src)"] = kernels["compile_kernels (one job)"]
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
     cpu: dict[str, float] = {}
+    same = []
     with tempfile.TemporaryDirectory(prefix="vicdmp-head-") as tmp:
         (Path(tmp) / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         base = {**os.environ, "PYTHONPATH": str(REPO / "src") + os.pathsep + os.environ.get("PYTHONPATH", ""),
                 "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
         for rep in range(args.repeats):
             d = Path(tmp) / f"r{rep}"
-            for sub in ("learn", "before", "now", "--src"):
-                (d / sub).mkdir(parents=True)
             jobs = [(k, c, "learn") for k, c in _LEARN.items()]
-            jobs += [(k, c.replace("{cfg_path!r}", repr(str(Path(tmp) / "config.yaml"))), k.split("(")[1][:-1])
-                     for k, c in kernels.items()]
+            for label, parts in kernels.items():
+                sub = label.split("(")[1][:-1]
+                jobs += [(f"{label} {p}" if len(parts) > 1 else label,
+                          c.replace("{cfg_path!r}", repr(str(Path(tmp) / "config.yaml"))), sub)
+                         for p, (c, _) in parts.items()]
             for name, code, sub in jobs:
+                (d / sub).mkdir(parents=True, exist_ok=True)
                 env = {**base, "NUMBA_CACHE_DIR": str(d / sub / "numba_cache")}
                 if sub == "--src":
                     env["PYTHONPATH"] = str(args.src.resolve()) + os.pathsep + os.environ.get("PYTHONPATH", "")
                 c, w = _cpu_of(_PRE.format(cfg=str(Path(tmp) / "config.yaml"), d=str(d / sub)) + code, env)
                 cpu[name] = min(cpu.get(name, float("inf")), c)
-                print(f"  {name:32s} {c:6.2f} s CPU  {w:6.2f} s wall", flush=True)
+                print(f"  {name:38s} {c:6.2f} s CPU  {w:6.2f} s wall", flush=True)
+            same.append(same_machine_code(d / "one job" / "numba_cache", d / "parts" / "numba_cache"))
     learn = list(_LEARN)
     chain = {k: [learn[i - 1]] for i, k in enumerate(learn) if i}
     learn_cpu = sum(cpu[k] for k in learn)
     print(f"\nlearning chain {learn_cpu:.2f} s CPU ({', '.join(f'{k} {cpu[k]:.2f}' for k in learn)})")
     print(f"{'kernels':26s} {'CPU s':>7s} {'chain s':>8s} {'head CPU/cores':>15s} {'list schedule':>14s}  "
           f"(head on {args.cores} idle cores, s)")
-    for label in kernels:
-        jobs_cpu = {**{k: cpu[k] for k in learn}, "kernels": cpu[label]}
-        print(f"{label:26s} {cpu[label]:7.2f} {max(learn_cpu, cpu[label]):8.2f} "
-              f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, chain, args.cores):14.2f}")
+    for label, parts in kernels.items():
+        names = {p: (f"{label} {p}" if len(parts) > 1 else label) for p in parts}
+        jobs_cpu = {**{k: cpu[k] for k in learn}, **{names[p]: cpu[names[p]] for p in parts}}
+        deps = {**chain, **{names[p]: [names[q] for q in parts[p][1]] for p in parts}}
+        kernel_cpu = sum(cpu[n] for n in names.values())
+        longest = max(learn_cpu, max(_chain_of(names[p], cpu, deps) for p in parts))
+        print(f"{label:26s} {kernel_cpu:7.2f} {longest:8.2f} "
+              f"{sum(jobs_cpu.values()) / args.cores:15.2f} {list_schedule(jobs_cpu, deps, args.cores):14.2f}")
+    for rep, (n, differ) in enumerate(same):
+        print(f"repeat {rep}: the parts' cache and the one job's: {n} functions, "
+              + (f"machine code differs: {differ}" if differ else "the same machine code") if n else
+              f"repeat {rep}: machine code not compared (no objdump)")
     return 0
 
 

@@ -515,12 +515,16 @@ def test_code_stamps_rerun_exactly_the_rules_whose_modules_changed(workdir: Path
 
 
 def test_kernels_compile_in_one_job_before_the_rollouts(workdir: Path, tmp_path: Path):
-    """One compile_kernels job per run, its stamp an input of every simulate job (none compiles on its
-    own, none in parallel with another), its inputs the kernels' source (editing them recompiles)."""
+    """One compile_kernels job per run after one compile_kernels_part job per earlier part, its stamp an input
+    of every simulate job (none compiles on its own, none in parallel with another), its inputs the kernels'
+    source (editing them recompiles)."""
+    from vicdmp.pipeline.compile_kernels import PARTS
+
     cfg = tiny_config()
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     jobs = planned_jobs(tmp_path)
     assert jobs.get("compile_kernels") == 1 and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
+    assert jobs.get("compile_kernels_part") == len(PARTS) - 1, jobs
     assert str(REPO / "src" / "vicdmp" / "_kernels.py") in _code_of()("compile_kernels")
     stamp = workdir / yaml.safe_load((workdir / "config.yaml").read_text())["paths"]["interim"] / "numba_cache"
     expected = os.environ.get("NUMBA_CACHE_DIR") or str(stamp.resolve())  # the workflow's folder unless set
@@ -531,9 +535,9 @@ _COMPILED_BY = r"""
 import json, sys
 from numba.core import event
 with event.install_recorder("numba:compile") as rec:
-    if sys.argv[1] == "kernels":
+    if sys.argv[1] != "episode":  # a part of compile_kernels ("all": every part in turn)
         from vicdmp.pipeline.compile_kernels import compile_kernels
-        compile_kernels(sys.argv[2] + "/compiled.json")
+        stamp = compile_kernels(sys.argv[2] + "/compiled.json", None if sys.argv[1] == "all" else sys.argv[1])
         heavy = sorted(m for m in ("mujoco", "pinocchio", "pandas") if m in sys.modules)
     else:  # a short episode of the config's scene, as a rollout job runs it
         import numpy as np
@@ -559,8 +563,10 @@ print(json.dumps([sorted(f.__module__ + "." + f.__name__ for f in funcs if f is 
 
 @pytest.mark.slow
 def test_compiled_kernels_leave_an_episode_nothing_to_compile(tmp_path: Path):
-    """compile_kernels into an empty cache, by argument types alone (no scene, no MuJoCo, pinocchio or pandas):
-    an episode afterwards (another process, the config's scene) loads every kernel it calls and compiles none."""
+    """compile_kernels' parts into an empty cache, each in a process of its own as the workflow runs them, by
+    argument types alone (no scene, no MuJoCo, pinocchio or pandas): each function compiled by one part only
+    (the last part's callees loaded from the cache), for one signature; an episode afterwards (another
+    process, the config's scene) loads every kernel it calls and compiles none."""
     env = {**os.environ, "PYTHONPATH": str(REPO / "src"), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
 
     def compiled(what):
@@ -569,10 +575,20 @@ def test_compiled_kernels_leave_an_episode_nothing_to_compile(tmp_path: Path):
         names, heavy = json.loads(out.stdout.splitlines()[-1])
         return collections.Counter(n.rsplit(".", 1)[1] for n in names if n.startswith("vicdmp.")), heavy
 
-    from vicdmp.pipeline.compile_kernels import KERNELS
+    from vicdmp.pipeline.compile_kernels import KERNELS, PARTS
 
-    kernels, heavy = compiled("kernels")
-    assert set(KERNELS) | {"step", "_arm_terms", "_arm_mass_matrix_inverse", "_refresh"} <= set(kernels) and heavy == []
-    # one signature a kernel: the loop's calls pass the types the rows stepped from Python pass
-    assert {k: n for k, n in kernels.items() if n > 1} == {}, kernels
+    assert list(PARTS)[-1] == "loop"  # the workflow's compile_kernels rule: after the compile_kernels_part jobs
+    by_part = {}
+    for part in PARTS:
+        by_part[part], heavy = compiled(part)
+        assert heavy == [], (part, heavy)
+        assert json.loads((tmp_path / "compiled.json").read_text())["compiled"] == sorted(by_part[part])
+    kernels = sum(by_part.values(), collections.Counter())
+    assert set(KERNELS) | {"step", "_arm_terms", "_arm_mass_matrix_inverse", "_refresh"} <= set(kernels)
+    # one part a function and one signature a kernel: the loop's calls pass the types the rows stepped from
+    # Python pass, and the types each part compiles its kernels for
+    assert {k: n for k, n in kernels.items() if n > 1} == {}, by_part
+    assert set(by_part["loop"]) == set(PARTS["loop"]), by_part["loop"]
     assert compiled("episode") == ({}, [])
+    # every part in one process (the rule's function without a part, for the benchmarks): nothing left to compile
+    assert compiled("all") == ({}, [])

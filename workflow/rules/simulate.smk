@@ -7,12 +7,42 @@
 
 # The numba kernels compiled once into the shared cache (NUMBA_CACHE, common.smk) before any
 # rollout job, instead of by each of the first jobs at once; their source is the input, so
-# editing them recompiles. Its stamp is an input of every job that runs an episode.
-rule compile_kernels:
+# editing them recompiles. The compile runs as parts (vicdmp.pipeline.compile_kernels.PARTS):
+# two side by side with each other and the learning chain, then the loop's, whose stamp is an
+# input of every job that runs an episode.
+rule compile_kernels_part:
     input:
         code=code_stamp("compile_kernels"),
     output:
+        stamp=f"{NUMBA_CACHE}/compiled_{{part}}.json",
+    params:
+        part=lambda wildcards: wildcards.part,
+    wildcard_constraints:
+        part="step|terms",
+    # before the learning chain: the loop's part waits for both, the rollouts for it and the skill
+    priority: 30
+    threads: 1
+    resources:
+        mem_mb=1500,
+        runtime=10,
+    conda:
+        "../envs/vicdmp.yaml"
+    log:
+        f"{LOGS}/compile_kernels_{{part}}.log",
+        usage=f"{LOGS}/benchmarks/compile_kernels_{{part}}.tsv",  # written by the job (vicdmp.pipeline.write_job_usage)
+    script:
+        "../scripts/compile_kernels.py"
+
+
+rule compile_kernels:
+    input:
+        parts=expand(f"{NUMBA_CACHE}/compiled_{{part}}.json", part=("step", "terms")),
+        code=code_stamp("compile_kernels"),
+    output:
         stamp=f"{NUMBA_CACHE}/compiled.json",
+    params:
+        part="loop",
+    priority: 30
     threads: 1
     resources:
         mem_mb=1500,

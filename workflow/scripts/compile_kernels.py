@@ -1,4 +1,4 @@
-"""Rule compile_kernels: fill the shared numba cache once (vicdmp.pipeline.compile_kernels)."""
+"""Rules compile_kernels_part, compile_kernels: fill the shared numba cache once, part by part (vicdmp.pipeline.compile_kernels)."""
 from vicdmp.pipeline.warm import serve_job
 
 serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
@@ -16,6 +16,6 @@ lapack_for_numba()  # numba's LAPACK (eigh) from scipy's Cython module alone, no
 
 from vicdmp.pipeline.compile_kernels import compile_kernels  # noqa: E402
 
-compile_kernels(snakemake.output.stamp)
+compile_kernels(snakemake.output.stamp, snakemake.params.part)
 
 finish_rule()  # every output is written: skip the interpreter's teardown (vicdmp.pipeline.finish_rule)

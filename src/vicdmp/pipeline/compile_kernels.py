@@ -1,18 +1,22 @@
 """Rule `compile_kernels`: compile the numba kernels once into the shared cache, before any rollout job.
 
 Every ``simulate`` (and ``sim_vs_real``) job takes this rule's stamp as an input, so the
-kernels are compiled by one job rather than by each of the first jobs at the same time
+kernels are compiled by these jobs rather than by each of the first rollout jobs at the same time
 (≈ 10 s CPU each); the later jobs load them from ``NUMBA_CACHE_DIR`` (set by the workflow
 to a project-local folder, the same on every node of a cluster). The rule's inputs are the
 kernels' source, so editing them recompiles. With the cache already filled, it only loads.
 
-The job is the critical path of the run's serial head (the learning chain runs beside it on
-the other core), so it compiles and nothing else: each kernel for the argument types a rollout
-passes it (:func:`_example_arguments`), without building a scene, running an episode or
-importing MuJoCo, pinocchio or pandas (≈ 3 s CPU less than compiling through a short episode).
-Splitting it into jobs side by side does not pay on 2 cores: the learning chain already takes
-the second core, and numba's front end (typing, lowering: ≈ 85 % of the compile time) makes
-each extra process cost its imports and the loop's relinking (benchmarks/serial_head.py).
+The compile is the critical path of the run's serial head, so it compiles and nothing else: each kernel
+for the argument types a rollout passes it (:func:`_example_arguments`), without building a scene,
+running an episode or importing MuJoCo, pinocchio or pandas (≈ 3 s CPU less than compiling through a
+short episode). It runs as :data:`PARTS`, each a job of its own: the first two side by side (each
+compiles disjoint kernels with their callees into the shared cache), beside the learning chain; the
+last, ``loop``, after both: its kernels' callees are then loaded from the cache (their code there,
+with the IR numba keeps for linking, is what the loop links: the same machine code as one process
+compiling them all, benchmarks/serial_head.py --parts), so that the head's two cores share the ≈ 15 s
+of compiling instead of one core compiling while the other waits for it after the learning chain.
+Each part pays numba's import and re-compiles the small numba-internal implementations its kernels
+use (≈ 0.5 s CPU).
 """
 
 from __future__ import annotations
@@ -24,32 +28,50 @@ import time
 
 import numpy as np
 
-__all__ = ["compile_kernels", "KERNELS"]
+__all__ = ["compile_kernels", "KERNELS", "PARTS"]
 
 #: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
 #: compile with them.
 KERNELS = ("control", "run", "friction", "step_contacts", "quat_from_rows")
 
+#: The rule's jobs and what each compiles (with the callees no earlier part compiled): ``step`` and
+#: ``terms`` side by side (disjoint: no function of one is a callee of the other), ``loop`` after both
+#: (``run`` calls all of them, ``control`` the control step and the arm's terms). Together: every kernel
+#: of :data:`KERNELS` and, once, each of their callees.
+PARTS = {
+    "step": ("step",),  # the control step (and its _refresh, _lu_solve)
+    "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free", "step_contacts", "friction",
+              "quat_from_rows"),  # the arm's model terms, the contact gate and forces, the log's quaternions
+    "loop": ("control", "run"),
+}
 
-def compile_kernels(stamp: str | os.PathLike) -> dict:
-    """Compile (or load) every kernel a rollout calls; write ``stamp`` (JSON: numba's cache folder, CPU s).
 
-    :data:`KERNELS` for the argument types a rollout passes them (tests/test_workflow.py checks
-    that an episode afterwards compiles nothing). The quaternion DMP's kernel
-    (:func:`vicdmp._kernels.quat_dmp_integrate`) is not compiled here: the ``dmp`` rule, which every
-    rollout job waits for too, compiles it into the same cache (compiling it here as well, at the
-    same time, doubled 0.8 s of the run's serial head).
+def compile_kernels(stamp: str | os.PathLike, part: str | None = None) -> dict:
+    """Compile (or load) the kernels of :data:`PARTS` ``[part]`` (all parts in turn: ``None``); write ``stamp``
+    (JSON: numba's cache folder, the part, the functions it compiled, CPU s).
+
+    Each kernel for the argument types a rollout passes it (tests/test_workflow.py checks that an episode
+    afterwards compiles nothing, and that the parts in their order compile each function once). The
+    quaternion DMP's kernel (:func:`vicdmp._kernels.quat_dmp_integrate`) is not compiled here: the
+    ``dmp`` rule, which every rollout job waits for too, compiles it into the same cache (compiling it
+    here as well, at the same time, doubled 0.8 s of the run's serial head).
     """
+    if part is not None and part not in PARTS:
+        raise ValueError(f"compile_kernels: unknown part {part!r}; expected one of {sorted(PARTS)}")
     t0 = time.process_time()
     import numba
+    from numba.core import event
 
     from vicdmp import _kernels as K
 
-    for name in KERNELS:
-        for args in _example_arguments(K, name):
-            getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
+    with event.install_recorder("numba:compile") as rec:
+        for name in PARTS[part] if part is not None else [k for p in PARTS.values() for k in p]:
+            for args in _example_arguments(K, name):
+                getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
+    compiled = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
+                       if e.is_start and getattr(e.data["dispatcher"].py_func, "__module__", None) == K.__name__})
     info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
-            "cpu_s": round(time.process_time() - t0, 3)}
+            "part": part or "all", "compiled": compiled, "cpu_s": round(time.process_time() - t0, 3)}
     _write_stamp(stamp, info)
     return info
 
@@ -82,8 +104,14 @@ def _example_arguments(K, name: str) -> list[tuple]:
     dyn, minv = np.zeros(K.N_DYN), np.zeros((7, 7))
     lib = np.zeros(5, dtype=np.int64)
     gate = (np.zeros(2), np.zeros(K.G_HEAD, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 9)), np.zeros(2, np.int32))
+    m33, j67 = np.zeros((3, 3)), np.zeros((6, 7))
     return {
         "control": [(0, v7, v7, v7, v3, v9, tab, ws, iws, dyn, minv)],
+        # the inner kernels as control and run call them: the scratch arrays on the stack (C-contiguous)
+        "step": [(0, v3, m33, j67, v7, minv, v7, v7, v7, v3, v9, tab, ws, iws)],
+        "_arm_terms": [(v7, v7, dyn, v3, m33, j67, v7)],
+        "_arm_mass_matrix_inverse": [(v7, dyn, minv)],
+        "_contact_free": [(gate[0], gate[1], gate[2], gate[3], gate[4], v7)],
         # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32); then the contact
         # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32); then a mocap
         # body's mocap_pos row, its path and first row, the geoms' kinds, the contact force logs, the last row
