@@ -30,8 +30,10 @@ rule sim_vs_real:
             },
         },
         out_dir=f"{INTERIM}/sim_vs_real",
-    # it needs no rollout: run it beside the first ones, not after the last (where it would lengthen the tail)
-    priority: 10
+    # no job waits for it: it takes a core only when no other job is ready (while the head's other core
+    # compiles, or beside the last rollouts, where one core would wait for the other), so that it
+    # delays neither the first rollouts nor the tables after the last
+    priority: -1
     conda:
         "../envs/vicdmp.yaml"
     log:
