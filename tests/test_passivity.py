@@ -129,6 +129,47 @@ def test_kronander_billard_flags_a_violating_profile():
         kronander_billard(t, K, K[:, :1], m)
 
 
+def _kronander_billard_by_columns(t, K, D, mass):
+    """The condition as first written, on (n, m) columns: the reference of the row-wise layout."""
+    k, d = K / mass, D / mass
+    kdot = np.gradient(k, t, axis=0)
+    ddot = np.gradient(d, t, axis=0)
+    c = ddot - 2.0 * k
+    dmin = np.min(d, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = -kdot / c
+        lo_i = np.where(c < 0, np.maximum(bound, 0.0), 0.0)
+        hi_i = np.where(c > 0, np.minimum(bound, dmin), dmin)
+    hi_i = np.where(((c == 0) & (kdot >= 0)) | ~(k > 0), -np.inf, hi_i)
+    lo, hi = lo_i.max(axis=0), hi_i.min(axis=0)
+    viol = ~(lo_i < hi_i)
+    gap = np.where(viol, lo_i - hi_i, -np.inf)
+    worst = np.where(viol.any(axis=0), t[np.argmax(gap, axis=0)], np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        margin = np.where(np.isfinite(hi) & (hi > 0), (hi - lo) / hi, -np.inf)
+    return {"ok": bool(np.all(lo < hi)), "alpha_lo": lo, "alpha_hi": hi, "n_violations": viol.sum(axis=0),
+            "worst_t": worst, "margin": margin}
+
+
+def test_kronander_billard_equals_the_column_reference_bit_for_bit():
+    rng = np.random.default_rng(7)
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, 3000))  # a non-uniform grid
+    m = np.array([3.0, 2.5, 4.0, 0.1, 0.2, 0.15])
+    K = 300.0 + np.cumsum(rng.standard_normal((len(t), 6)), axis=0) * [5, 5, 5, 0.5, 0.5, 0.5]
+    K[1000:1020, 0] += np.linspace(0.0, 3000.0, 20)  # a violating ramp
+    K[200:260, 3] = 20.0  # a constant stretch (c = 0 where its damping is constant too)
+    K[500, 4], K[700, 5] = np.nan, -1.0  # a NaN and a negative stiffness
+    for rule in ("inertia", "sqrt2k", "2sqrtk"):
+        with np.errstate(invalid="ignore"):
+            D = damping_profile(K, rule, 0.9, m)
+        got, want = kronander_billard(t, K, D, m), _kronander_billard_by_columns(t, K, D, m)
+        assert got.keys() == want.keys() and got["ok"] == want["ok"]
+        for key in want:
+            if key != "ok":
+                assert got[key].dtype == want[key].dtype and got[key].shape == want[key].shape
+                assert np.array_equal(got[key], want[key], equal_nan=got[key].dtype.kind == "f"), (rule, key)
+
+
 def test_passivity_metric_counts_the_controller_damping():
     import pandas as pd
 
