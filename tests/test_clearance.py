@@ -127,3 +127,28 @@ def test_batched_clearances_equal_the_pose_by_pose_reference(bottle):
     assert got.keys() == plain.keys() and all(np.array_equal(got[k], plain[k]) for k in plain)
     got = c(P, Q, where=True)
     assert all(np.array_equal(got[k], v) for k, v in {**plain, **along}.items())
+
+
+def test_instances_of_one_geometry_share_a_compiled_model_and_give_each_alones_values():
+    """The small model is compiled once per geometry (vicdmp.sim.clearance._compiled) and its mjData shared:
+    interleaved calls of instances for the same and for other cups give what each gives after a fresh
+    compile, bit for bit; at most 8 models are kept."""
+    import vicdmp.sim.clearance as clearance
+
+    rng = np.random.default_rng(3)
+    P = np.array([0.8, 0.0, 0.5]) + rng.uniform(-0.1, 0.1, (50, 3))
+    Q = np.tile([np.sqrt(0.5), 0, np.sqrt(0.5), 0], (50, 1))
+    other = {**ONE_CUP, "cups": {"a": [0.8, 0.05, 0.397], "b": [0.7, -0.1, 0.397]}}
+    alone = {}
+    for name, scene in (("one", ONE_CUP), ("other", other)):
+        clearance._COMPILED.clear()
+        alone[name] = BottleClearance(GLASS, scene)(P, Q, where=True)
+    a, b, c = BottleClearance(GLASS, ONE_CUP), BottleClearance(GLASS, other), BottleClearance(GLASS, ONE_CUP)
+    assert a._model is c._model and a._model is not b._model and len(clearance._COMPILED) == 2
+    for inst, name in ((a, "one"), (b, "other"), (c, "one"), (b, "other"), (a, "one")):
+        got = inst(P[::-1], Q)  # another order of the poses first: no state carried into the next call
+        got = inst(P, Q, where=True)
+        assert got.keys() == alone[name].keys() and all(np.array_equal(got[k], alone[name][k]) for k in got)
+    for k in range(10):
+        BottleClearance(GLASS, {**ONE_CUP, "cups": {"a": [0.6 + 0.01 * k, 0.0, 0.397]}})
+    assert len(clearance._COMPILED) == 8

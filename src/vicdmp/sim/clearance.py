@@ -26,6 +26,23 @@ __all__ = ["BottleClearance", "bottle_clearances", "tipping_poses"]
 _FAR = 1.0  # m: distances beyond this are reported as this (mj_geomDistance's distmax)
 
 
+#: The small models :class:`BottleClearance` compiled, by their XML, with one mjData each (a job's trials
+#: build one per trial for the same bottle and cups: MuJoCo's parser and allocation were ≈ 1.5 ms of it).
+#: A call sets every input it reads (the mocap pose) before each pose: the shared mjData keeps no state
+#: from one call to the next.
+_COMPILED: dict[str, tuple] = {}
+
+
+def _compiled(xml: str) -> tuple:
+    """The (MjModel, MjData) of ``xml``, compiled once per process (the last 8 kept)."""
+    if xml not in _COMPILED:
+        if len(_COMPILED) >= 8:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        model = mujoco.MjModel.from_xml_string(xml)
+        _COMPILED[xml] = (model, mujoco.MjData(model))
+    return _COMPILED[xml]
+
+
 class BottleClearance:
     """The bottle and the cups' hulls in a small MuJoCo model, for distances at many TCP poses.
 
@@ -62,8 +79,7 @@ class BottleClearance:
         xml = (f'<mujoco><worldbody><body name="tcp" mocap="true"><geom name="bottle" type="cylinder" '
                f'size="{num(r, L / 2)}" pos="{num(*centre)}" quat="{num(np.sqrt(0.5), 0, np.sqrt(0.5), 0)}"/>'
                f'</body>{geoms}</worldbody></mujoco>')
-        self._model = mujoco.MjModel.from_xml_string(xml)
-        self._data = mujoco.MjData(self._model)
+        self._model, self._data = _compiled(xml)
         self._ids = [mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, f"cup_{n}") for n in self.cups]
         self._bottle = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_GEOM, "bottle")
         self._fromto = np.zeros(6)
