@@ -427,3 +427,24 @@ def test_untimed_drops_the_timing_fields_at_every_depth_and_keeps_the_rest():
     timed = {"wall_time_s": 1.0, "cpu_time_s": 0.9, "step_cost_s": 1e-4}
     summary = episode_summary("ok", timed)  # the outcome's timings: every one of them is dropped, nothing else
     assert set(summary) - set(untimed(summary)) == set(timed) <= TIMING_FIELDS
+
+
+@pytest.mark.parametrize("n", [0, 1, 255, 256, 1000])
+def test_float32_block_is_the_columns_cast_bit_for_bit(n):
+    """fileio._float32_block (runs of consecutive columns cast in chunks of rows) gives numpy's float32 cast
+    of the selected columns, Fortran-ordered, for a frame of several blocks whose selection has gaps."""
+    from vicdmp.fileio import _CHUNK_ROWS, _float32_block
+
+    assert 1 < _CHUNK_ROWS < 1000
+    rng = np.random.default_rng(4)
+    wide = rng.standard_normal((n, 6)) * 10.0 ** rng.integers(-50, 30, (n, 6))  # float32 subnormals and zeros among them
+    if n:
+        wide[0, :4] = [np.nan, -0.0, np.inf, 1.0 + 2.0**-24 + 2.0**-40]  # NaN, signed zero, a value rounding up
+    df = pd.concat([pd.DataFrame(wide, columns=list("abcdef"), copy=False),
+                    pd.DataFrame({"flag": np.arange(n) % 2 == 0, "g": rng.standard_normal(n),
+                                  "h": rng.standard_normal(n)}, copy=False)], axis=1)
+    for labels in (list("abcdef") + ["g", "h"], ["b", "c", "e", "h"], ["a"], ["g"], []):
+        got = _float32_block(df, labels)
+        want = df[labels].to_numpy(dtype=np.float64).astype(np.float32, order="F")
+        assert got.dtype == np.float32 and got.shape == (n, len(labels)) and got.flags.f_contiguous
+        assert np.array_equal(got.view(np.int32), want.view(np.int32)), labels

@@ -144,14 +144,33 @@ def _narrowed(df: pd.DataFrame, keep_float64: tuple[str, ...]) -> list:
     return [c for c, dtype in zip(df.columns, df.dtypes) if dtype == np.float64 and c not in keep_float64]
 
 
+#: Rows per chunk of :func:`_float32_block`'s transposing cast: a chunk of a log's (n, 48) float64 rows
+#: (≈ 100 kB) stays in the cache while its columns are read out (a whole-array transposing cast read every
+#: row's cache lines once per column: ≈ 3 against 0.9 ms for a 12 001-row log, timeit).
+_CHUNK_ROWS = 256
+
+
 def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
     """The columns ``labels`` of ``df`` rounded to float32 at once, as one (n, k) block whose columns are
-    contiguous (Fortran order): a fraction of the cost of per-column casts. A frame of numpy numbers and
-    booleans alone (a rollout log) is cast as a whole, block by block, and the columns picked from that (half
-    the cost of selecting them first: pandas' selection of a list of columns copies every block once more)."""
-    if df.columns.is_unique and all(isinstance(d, np.dtype) and d.kind in "biuf" for d in df.dtypes):
-        return np.asfortranarray(df.to_numpy(dtype=np.float32)[:, df.columns.get_indexer(labels)])
-    return df[labels].to_numpy().astype(np.float32, order="F")
+    contiguous (Fortran order). Each run of consecutive float64 columns (a rollout log's are two: its
+    float block, then the energy and perturbation columns) is taken as one (n, m) array (a view of the
+    frame's block where the run lies in one) and cast in chunks of rows into the block's rows."""
+    if not df.columns.is_unique:
+        return df[labels].to_numpy().astype(np.float32, order="F")
+    at = {c: i for i, c in enumerate(df.columns)}  # (Index.get_indexer converts the labels to arrow strings first)
+    where = [at[c] for c in labels]
+    n = len(df)
+    out = np.empty((len(labels), n), dtype=np.float32)  # out.T: the (n, k) block, columns contiguous
+    j = 0
+    while j < len(labels):
+        m = 1
+        while j + m < len(labels) and where[j + m] == where[j] + m:
+            m += 1
+        run = df.iloc[:, where[j] : where[j] + m].to_numpy()
+        for i in range(0, n, _CHUNK_ROWS):
+            out[j : j + m, i : i + _CHUNK_ROWS] = run[i : i + _CHUNK_ROWS].T
+        j += m
+    return out.T
 
 
 def stored_frame(df: pd.DataFrame, compact: bool = False, keep_float64: tuple[str, ...] = ()) -> pd.DataFrame:
