@@ -204,6 +204,33 @@ def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
         build_model(CONFIG["robot"], scene)
 
 
+def test_the_base_hull_is_kept_per_base_and_equals_a_fresh_one(model):
+    """_base_hull keeps the hull of a base's projected points: the same array for the same base (a job's
+    trials), read-only, equal to the monotone chain of the points; a moved base mesh gets its own."""
+    from vicdmp.sim import scene as scene_module
+
+    def fresh(m):
+        pts = []
+        for g in np.flatnonzero((m.geom_bodyid == 0) & (m.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
+            mid = m.geom_dataid[g]
+            V = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, m.geom_quat[g])
+            pts.append((V @ R.reshape(3, 3).T + m.geom_pos[g])[:, :2])
+        return scene_module.convex_hull_2d(np.concatenate(pts))
+
+    hull = scene_module._base_hull(model)
+    assert scene_module._base_hull(model) is hull and not hull.flags.writeable
+    np.testing.assert_array_equal(hull, fresh(model))
+    moved = copy.copy(model)
+    g = int(np.flatnonzero((moved.geom_bodyid == 0) & (moved.geom_type == mujoco.mjtGeom.mjGEOM_MESH))[0])
+    moved.geom_pos[g] += [0.05, -0.02, 0.0]
+    other = scene_module._base_hull(moved)
+    assert not np.array_equal(other, hull)
+    np.testing.assert_array_equal(other, fresh(moved))
+    assert scene_module._base_hull(model) is hull and len(scene_module._HULLS) <= 8
+
+
 def test_cups_stand_where_the_real_pours_landed():
     """config scene.cups are benchmarks/real_pours.py's values: the real pours' landing points (mm)."""
     shared = Path(__file__).resolve().parents[1].parent / "shared"

@@ -585,7 +585,20 @@ def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
         pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
     if not pts:
         return None
-    return convex_hull_2d(np.concatenate(pts))
+    pts = np.concatenate(pts)
+    key = pts.tobytes()
+    if key not in _HULLS:  # a job's trials move their cups in one model: the same base every trial
+        if len(_HULLS) >= 8:
+            _HULLS.pop(next(iter(_HULLS)))
+        hull = convex_hull_2d(pts)
+        hull.flags.writeable = False
+        _HULLS[key] = hull
+    return _HULLS[key]
+
+
+#: :func:`_base_hull`'s hulls by their projected points (the last 8): the hull of a base's ≈ 100 points,
+#: ≈ 1.1 ms (np.unique of rows, the monotone chain in Python), for every trial's cups check.
+_HULLS: dict[bytes, np.ndarray] = {}
 
 
 def convex_hull_2d(points: np.ndarray) -> np.ndarray:
