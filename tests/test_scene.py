@@ -190,6 +190,20 @@ def test_reweighting_the_bottle_equals_a_fresh_build():
     compared = _assert_model_arrays_equal(model, fresh)
     assert compared > 100 and model.body("bottle").mass[0] == heavier["mass"]
     assert model.stat.meaninertia == fresh.stat.meaninertia  # the solver's tolerance scale
+    # in a given mjData left in another state (an episode's end): the model of a new mjData's, the data reset
+    lighter = {**glass, "mass": 0.9 * glass["mass"], "com": [0.027, 0.001, 0.0]}
+    data = mujoco.MjData(model)
+    data.qpos[:] += 0.3
+    data.qvel[:] = 1.0
+    data.ctrl[:] = 2.0
+    data.qfrc_applied[:] = 0.5
+    mujoco.mj_step(model, data)
+    set_bottle_mass(model, lighter, data)
+    plain = build_model(cfg["robot"], cfg["scene"], heavier)
+    set_bottle_mass(plain, lighter)
+    _assert_model_arrays_equal(model, plain)
+    assert model.stat.meaninertia == plain.stat.meaninertia and model.stat.meanmass == plain.stat.meanmass
+    assert data.time == 0.0 and not data.qvel.any() and not data.qfrc_applied.any()
     with pytest.raises(ValueError, match="bottle.mass"):
         set_bottle_mass(model, {**glass, "mass": 0.0})
     with pytest.raises(ValueError, match="no bottle body"):

@@ -161,7 +161,7 @@ class _Job:
         else:
             if free:
                 place_cups(model, scene, set_const=False)  # set_bottle_mass's mj_setConst covers both
-            set_bottle_mass(model, bottle)
+            set_bottle_mass(model, bottle, self.data_for(model))  # in the episodes' mjData (each resets it)
         return model
 
     def data_for(self, model: Any) -> Any:

@@ -307,14 +307,16 @@ def _bottle_inertia(m: float, L: float, r: float) -> list[float]:
     return [i_ax, i_tr, i_tr]
 
 
-def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
+def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping, data: mujoco.MjData | None = None) -> None:
     """Give a compiled scene's bottle the mass and centre of mass of ``bottle_cfg``, in place.
 
     A trial's variation of the bottle without compiling the scene again: the
     bottle body's mass, COM and inertia, then ``mj_setConst`` and the solver's
     ``stat.meaninertia`` (trace of M at qpos0 over nv, as the compiler sets it).
     The bottle's geometry (length, radius, mouth) must be the compiled one's.
-    tests/test_scene.py checks the result against a fresh :func:`build_model`.
+    tests/test_scene.py checks the result against a fresh :func:`build_model`. ``data``: an mjData of
+    ``model`` to compute in, reset first (``mj_resetData``: a fresh one's state; its previous state is lost),
+    instead of a new one (its allocation was half of the call).
     """
     b = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "bottle")
     if b < 0:
@@ -326,7 +328,10 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping) -> None:
     model.body_ipos[b] = _vec(bottle_cfg["com"], 3, "bottle.com")
     model.body_inertia[b] = _bottle_inertia(m, float(bottle_cfg["length"]),
                                             float(bottle_cfg["radius"]))
-    data = mujoco.MjData(model)
+    if data is None:
+        data = mujoco.MjData(model)
+    else:
+        mujoco.mj_resetData(model, data)
     mujoco.mj_setConst(model, data)
     mujoco.mj_forward(model, data)
     M = np.zeros((model.nv, model.nv))
