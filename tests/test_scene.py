@@ -190,6 +190,20 @@ def test_reweighting_the_bottle_equals_a_fresh_build():
     compared = _assert_model_arrays_equal(model, fresh)
     assert compared > 100 and model.body("bottle").mass[0] == heavier["mass"]
     assert model.stat.meaninertia == fresh.stat.meaninertia  # the solver's tolerance scale
+    # in a given mjData left in another state (an episode's end): the model of a new mjData's, the data reset
+    lighter = {**glass, "mass": 0.9 * glass["mass"], "com": [0.027, 0.001, 0.0]}
+    data = mujoco.MjData(model)
+    data.qpos[:] += 0.3
+    data.qvel[:] = 1.0
+    data.ctrl[:] = 2.0
+    data.qfrc_applied[:] = 0.5
+    mujoco.mj_step(model, data)
+    set_bottle_mass(model, lighter, data)
+    plain = build_model(cfg["robot"], cfg["scene"], heavier)
+    set_bottle_mass(plain, lighter)
+    _assert_model_arrays_equal(model, plain)
+    assert model.stat.meaninertia == plain.stat.meaninertia and model.stat.meanmass == plain.stat.meanmass
+    assert data.time == 0.0 and not data.qvel.any() and not data.qfrc_applied.any()
     with pytest.raises(ValueError, match="bottle.mass"):
         set_bottle_mass(model, {**glass, "mass": 0.0})
     with pytest.raises(ValueError, match="no bottle body"):
@@ -202,6 +216,33 @@ def test_a_cup_inside_the_robot_base_is_a_config_error(pos):
     scene["cups"]["left"] = [pos[0], pos[1], scene["table"]["height"]]  # on the table's height, not below it
     with pytest.raises(InputError, match=r"scene\.cups\.left: a cup of radius 0\.04 m at .* overlaps the robot base"):
         build_model(CONFIG["robot"], scene)
+
+
+def test_the_base_hull_is_kept_per_base_and_equals_a_fresh_one(model):
+    """_base_hull keeps the hull of a base's projected points: the same array for the same base (a job's
+    trials), read-only, equal to the monotone chain of the points; a moved base mesh gets its own."""
+    from vicdmp.sim import scene as scene_module
+
+    def fresh(m):
+        pts = []
+        for g in np.flatnonzero((m.geom_bodyid == 0) & (m.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
+            mid = m.geom_dataid[g]
+            V = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+            R = np.empty(9)
+            mujoco.mju_quat2Mat(R, m.geom_quat[g])
+            pts.append((V @ R.reshape(3, 3).T + m.geom_pos[g])[:, :2])
+        return scene_module.convex_hull_2d(np.concatenate(pts))
+
+    hull = scene_module._base_hull(model)
+    assert scene_module._base_hull(model) is hull and not hull.flags.writeable
+    np.testing.assert_array_equal(hull, fresh(model))
+    moved = copy.copy(model)
+    g = int(np.flatnonzero((moved.geom_bodyid == 0) & (moved.geom_type == mujoco.mjtGeom.mjGEOM_MESH))[0])
+    moved.geom_pos[g] += [0.05, -0.02, 0.0]
+    other = scene_module._base_hull(moved)
+    assert not np.array_equal(other, hull)
+    np.testing.assert_array_equal(other, fresh(moved))
+    assert scene_module._base_hull(model) is hull and len(scene_module._HULLS) <= 8
 
 
 def test_cups_stand_where_the_real_pours_landed():
