@@ -86,12 +86,15 @@ def job_times(wd: Path) -> list[tuple[str, float, float]]:
     return sorted(((k[0], a, b) for k, (a, b) in jobs.items()), key=lambda j: j[1])
 
 
-def idle_core_time(spans: list[tuple[str, float, float]], cores: int) -> float:
-    """Core-seconds with no job between the first job's start and the last one's end."""
+def idle_core_time(spans: list[tuple[str, float, float]], cores: int, short: float | None = None) -> float:
+    """Core-seconds with no job between the first job's start and the last one's end; with ``short`` (s),
+    only those of the stretches shorter than ``short`` between two events (a job's end and the next start:
+    Snakemake's own gaps; the longer ones wait for a dependency)."""
     events = sorted([(a, 1) for _, a, _ in spans] + [(b, -1) for _, _, b in spans])
     idle, running, last = 0.0, 0, events[0][0]
     for t, step in events:
-        idle += max(cores - running, 0) * (t - last)
+        if short is None or t - last < short:
+            idle += max(cores - running, 0) * (t - last)
         last, running = t, running + step
     return idle
 
@@ -107,7 +110,10 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
     t0, epoch0 = time.perf_counter(), time.time()
     # the tree's own package first, in Snakemake's process and in every job
     path = os.pathsep.join([str(snakefile.parent / "src"), *filter(None, [os.environ.get("PYTHONPATH")])])
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=path))
+    # started in the run's folder: Snakemake takes profiles/default from the current directory before the one
+    # next to the Snakefile, so from a checkout's folder every tree would run with that checkout's profile
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=path),
+                          cwd=wd)
     wall = time.perf_counter() - t0
     children1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     all_cpu = (children1.ru_utime + children1.ru_stime) - (children0.ru_utime + children0.ru_stime)
@@ -185,16 +191,19 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
     spans = job_times(wd)
     first, last = spans[0][1] - epoch0, max(b for _, _, b in spans) - epoch0
     within = idle_core_time(spans, cores)
+    gaps = idle_core_time(spans, cores, short=0.5)
     idle_total = cores * first + within + cores * (wall - last)
     print(f"  idle core-time {idle_total:.1f} core-s: {cores * first:.1f} before the first job "
           f"(its start {first:.2f} s after the launch), {within:.1f} between the first job's start and the last "
-          f"one's end, {cores * (wall - last):.1f} after the last job ({wall - last:.2f} s)")
+          f"one's end ({gaps:.1f} of it in stretches < 0.5 s, Snakemake's gaps between a job's end and the next "
+          f"start; the rest waits for dependencies), {cores * (wall - last):.1f} after the last job "
+          f"({wall - last:.2f} s)")
     return {"table": table, "wall_s": wall, "rollouts": n_rollouts, "jobs": len(jobs), "head_s": head,
             "tail_s": tail, "snakemake_cpu_s": own["snakemake_cpu_s"], "jobs_cpu_s": own["jobs_cpu_s"],
             "all_cpu_s": all_cpu, "server_cpu_s": warm["server_cpu_s"] if warm else 0.0,
             "served_jobs": warm["served"] if warm else 0,
             "benchmark_cpu_s": bench_cpu, "first_job_s": first, "after_last_job_s": wall - last,
-            "idle_core_s": idle_total, "idle_core_between_jobs_s": within, "wall_per_rollout_s": per_rollout_wall,
+            "idle_core_s": idle_total, "idle_core_between_jobs_s": within, "idle_core_in_gaps_s": gaps, "wall_per_rollout_s": per_rollout_wall,
             "cpu_wall_per_rollout_s": idle_wall, "job_per_rollout_s": per_rollout_job,
             "job_cpu_per_rollout_s": per_rollout_cpu, "loop_per_rollout_s": per_rollout_loop,
             "loop_cpu_per_rollout_s": per_rollout_loop_cpu, "storage_gb": gb, "load_average": load}
@@ -214,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "reports" / "benchmarks")
     args = ap.parse_args(argv)
 
-    wd = args.workdir or Path(tempfile.mkdtemp(prefix="vicdmp-workflow-"))
+    wd = (args.workdir or Path(tempfile.mkdtemp(prefix="vicdmp-workflow-"))).resolve()
     wd.mkdir(parents=True, exist_ok=True)
     cfg = yaml.safe_load((REPO / "config.yaml").read_text())
     cfg["demos"]["dir"] = str((REPO / cfg["demos"]["dir"]).resolve())
@@ -237,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(results) > 1:
         keys = ["wall_s", "all_cpu_s", "snakemake_cpu_s", "jobs_cpu_s", "benchmark_cpu_s", "server_cpu_s", "served_jobs",
                 "job_cpu_per_rollout_s", "loop_cpu_per_rollout_s", "first_job_s", "idle_core_s",
-                "idle_core_between_jobs_s", "after_last_job_s", "head_s", "tail_s"]
+                "idle_core_between_jobs_s", "idle_core_in_gaps_s", "after_last_job_s", "head_s", "tail_s"]
         side = pd.DataFrame({f"tree{i} ({f.parent.name})": [r[k] for k in keys]
                              for i, (f, r) in enumerate(zip(args.snakefiles, results))}, index=keys)
         side["ratio"] = side.iloc[:, -1] / side.iloc[:, 0]
