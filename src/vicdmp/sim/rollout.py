@@ -89,6 +89,11 @@ LOG_COLUMNS = list(LOG)  # the one table of the log's columns (vicdmp.columns)
 _N_FLOAT = LOG_COLUMNS.index("saturated")  # columns before the boolean one
 
 _LIMIT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+#: The episode table's columns the log keeps (:func:`vicdmp._kernels.unpack_log`'s), gathered at once:
+#: p (3), e (6), k (6), q (7), tau (7), mouth (3), the axis' z, saturated, e_inj, e_diss, tank.
+_TAB_LOGGED = np.concatenate([np.arange(a, a + w) for a, w in (
+    (kernels.C_P, 3), (kernels.C_E, 6), (kernels.C_K, 6), (kernels.C_Q, 7), (kernels.C_TAU, 7), (kernels.C_MOUTH, 3),
+    (kernels.C_AXZ, 1), (kernels.C_SAT, 1), (kernels.C_EINJ, 1), (kernels.C_EDIS, 1), (kernels.C_TANK, 1))])
 
 
 # ---------------------------------------------------------------------- helpers
@@ -514,19 +519,26 @@ def run_episode(
         tab[n_done - 1, kernels.C_AXZ] = mouth_mat[6]
 
     rows = slice(0, n_done)
-    out = kernels.unpack_log(tab[rows])
+    # The logged columns of the executed rows gathered in one pass over the table's rows (a copy of
+    # each piece read the table's rows, ≈ 10 MB, once per piece): :data:`_TAB_LOGGED`'s order.
+    got = tab[rows][:, _TAB_LOGGED]
     q_act = np.empty((n_done, 4))
     kernels.quat_from_rows(tab[rows], kernels.C_R, q_act)
     q_act = align_sign(q_act, Q[rows])
-    cols = np.concatenate(
-        [t_all[rows, None], P[rows], Q[rows], out["p"], q_act, out["e"], out["k"], out["q"], out["tau"],
-         buf_f[rows], out["mouth"], np.arccos(np.clip(out["axis_z"], -1.0, 1.0))[:, None]],
-        axis=1,
-    )
-    rest = {name: out[name] for name in ("saturated", "e_inj", "e_diss", "tank")}
+    cols = np.empty((n_done, _N_FLOAT))  # LOG_COLUMNS' float block: t, P, Q, p, q_act, e, k, q, tau, f, mouth, tilt
+    cols[:, 0] = t_all[rows]
+    cols[:, 1:4] = P[rows]
+    cols[:, 4:8] = Q[rows]
+    cols[:, 8:11] = got[:, 0:3]  # p
+    cols[:, 11:15] = q_act
+    cols[:, 15:41] = got[:, 3:29]  # e, k, q, tau
+    cols[:, 41:44] = buf_f[rows]
+    cols[:, 44:47] = got[:, 29:32]  # mouth
+    cols[:, 47] = np.arccos(np.clip(got[:, 32], -1.0, 1.0))  # the tilt from the axis' z (contiguous in and out, as numpy's SIMD loops take them)
+    rest = {"saturated": got[:, 33] != 0.0, "e_inj": got[:, 34], "e_diss": got[:, 35], "tank": got[:, 36]}
     if perturbation is not None:
         rest.update(perturbation.log_columns(n_done))
-    rest = {name: np.array(v, copy=True) for name, v in rest.items()}  # own contiguous copies (the table's are strided)
+    rest = {name: np.array(v, copy=True) for name, v in rest.items()}  # own contiguous copies (got's are strided)
     # cols is fresh: no second copy; the other columns each a block of its own, joined without copies:
     # the frame (blocks, their memory order) that inserting them column by column gave, at a fraction of its cost
     df = pd.concat([pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False), pd.DataFrame(rest, copy=False)],
