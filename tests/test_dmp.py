@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
 
@@ -319,6 +320,38 @@ def test_extended_rollout_equals_the_plain_loops_and_caches_the_basis(ref200):
         _assert_close_to_scale(roll.Q, _reference_quaternion(dmp.orientation, roll.t, tau, Q[0], Q[-1])[0])
         K_ref = _reference_linear(dmp.stiffness, roll.t, tau, K[0], kw.get("k_goal", K[-1]))[0]
         _assert_close_to_scale(roll.K, np.clip(K_ref, 0.0, None))
+
+
+def _fresh_rollout(prim, *args):
+    """``prim.rollout(*args)`` by a copy of ``prim`` that keeps no forcing term and no basis."""
+    q = copy.deepcopy(prim)
+    q.__dict__.pop("_forcing", None)
+    q.canonical.__dict__.pop("_grid_cache", None)
+    return q.rollout(*args)
+
+
+def test_rollouts_reuse_the_forcing_term_for_the_same_grid_and_weights_only(ref200):
+    dmp, (t, P, Q, K) = ref200
+    for prim, y0, g, dg in ((dmp.position, P[0], P[-1], np.array([0.02, -0.03, 0.05])),
+                            (dmp.orientation, Q[0], Q[-1], None)):
+        prim = copy.deepcopy(prim)
+        goal = (lambda k: g + k * dg) if dg is not None else (lambda k: qmul(quat_from_rotvec([0.1 * k, 0, 0]), g))
+        grid = np.linspace(0.0, 7.0, 1401)
+        prim.rollout(grid, 7.0, y0, goal(0))
+        kept = prim._forcing[2]
+        again = prim.rollout(grid, 7.0, y0, goal(1))  # the same grid and weights: the kept product, another goal
+        assert prim._forcing[2] is kept
+        for a, b in zip(again, _fresh_rollout(prim, grid, 7.0, y0, goal(1))):
+            np.testing.assert_array_equal(a, b)
+        other = np.linspace(0.0, 5.0, 1001)  # another grid: the product anew
+        for a, b in zip(prim.rollout(other, 5.0, y0, goal(1)), _fresh_rollout(prim, other, 5.0, y0, goal(1))):
+            np.testing.assert_array_equal(a, b)
+        before = prim.rollout(grid, 7.0, y0, goal(1))
+        prim.weights[:, 40] += 0.5  # weights changed in place: the product anew
+        changed = prim.rollout(grid, 7.0, y0, goal(1))
+        assert not np.array_equal(changed[0], before[0])
+        for a, b in zip(changed, _fresh_rollout(prim, grid, 7.0, y0, goal(1))):
+            np.testing.assert_array_equal(a, b)
 
 
 def test_goal_scaling_none_keeps_the_learned_shape(ref200):

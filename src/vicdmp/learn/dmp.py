@@ -217,6 +217,16 @@ class _Fitted:
             return self.demo_scale
         return np.where(self.fixed, self.fixed_scale, delta)
 
+    def _basis_forcing(self, t: np.ndarray, tau: float) -> np.ndarray:
+        """The unscaled forcing term ``Φ Wᵀ`` (n, n_dims) on a rollout grid (the rollout multiplies it by G),
+        kept for the last grid and weights: the trials of a job roll one primitive out on one grid toward
+        their own goals, and the product was most of a rollout's cost besides the recurrence."""
+        Phi = _grid_features(self.canonical, t, tau)  # the same array while the grid is the same
+        kept = getattr(self, "_forcing", None)
+        if kept is None or kept[0] is not Phi or not np.array_equal(kept[1], self.weights):
+            kept = self._forcing = (Phi, self.weights.copy(), Phi @ self.weights.T)
+        return kept[2]
+
     def _check_fitted(self) -> None:
         if self.weights is None:
             raise RuntimeError(f"{type(self).__name__}: call fit() before rollout()")
@@ -319,7 +329,7 @@ class DMP(_Fitted):
         g = self.goal if goal is None else np.asarray(goal, float)
         G = self._scale(g - y, scaling)
         z = self.z0 * G / self.demo_scale
-        F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
+        F = self._basis_forcing(t, tau) * G
         dts = np.diff(t)
         ab, a, tau = self.alpha * self.beta, self.alpha, float(tau)
         h = float(t[-1] - t[0]) / max(len(t) - 1, 1)
@@ -408,7 +418,7 @@ class QuaternionDMP(_Fitted):
         qg = align_sign(qnormalize(self.goal if q_goal is None else np.asarray(q_goal, float)), q)
         G = self._scale(self._goal_error(qg, q), scaling)
         eta = self.z0 * G / self.demo_scale
-        F = _grid_features(self.canonical, t, tau) @ self.weights.T * G
+        F = self._basis_forcing(t, tau) * G
         from vicdmp import _kernels  # numba only where a quaternion DMP is integrated
 
         # The loop in compiled code: the expressions of vicdmp.quaternion's single-quaternion
