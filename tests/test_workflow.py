@@ -188,6 +188,52 @@ def test_sim_vs_real_joins_the_dag_only_where_the_execution_folder_exists(workdi
     assert "sim_vs_real" not in jobs and jobs.get("simulate") == len(cfg["experiments"]["scenarios"]), jobs
 
 
+def planned_job_list(workdir: Path) -> list[dict]:
+    """Every job of a dry run: its rule, inputs, outputs and priority (0 where the dry run prints none)."""
+    jobs, job = [], None
+    for line in snakemake(workdir, "-n", "--cores", "2").stdout.splitlines():
+        head = line.strip()
+        if head.endswith(":") and head.split()[0] in ("rule", "localrule"):
+            job = {"rule": head.split()[1][:-1], "input": set(), "output": set(), "priority": 0}
+            jobs.append(job)
+        elif job is not None and head.startswith(("input: ", "output: ")):
+            key, files = head.split(": ", 1)
+            job[key] = set(files.split(", "))
+        elif job is not None and head.startswith("priority: "):
+            job["priority"] = float(head.split(": ", 1)[1])
+    return jobs
+
+
+def test_jobs_no_job_waits_for_never_go_before_the_rollouts(tmp_path: Path):
+    """The jobs whose products no other job reads and that read no rollout (the learning figures, the
+    simulation against the real Panda) have a lower priority than every rollout job and every job a rollout
+    waits for: they take a core only where no such job is ready. The kernels' parts run before the learning
+    chain (which then runs forked from the warm server) and the rollouts after both."""
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(tiny_config(), sort_keys=False))
+    jobs = [j for j in planned_job_list(tmp_path) if j["rule"] != "all"]
+    made_by = {f: j["rule"] + str(i) for i, j in enumerate(jobs) for f in j["output"]}
+    key = {id(j): j["rule"] + str(i) for i, j in enumerate(jobs)}
+    deps = {key[id(j)]: {made_by[f] for f in j["input"] if f in made_by} for j in jobs}
+    by_key = {key[id(j)]: j for j in jobs}
+
+    def upstream(k, seen=None):
+        seen = set() if seen is None else seen
+        for d in deps[k] - seen:
+            seen.add(d)
+            upstream(d, seen)
+        return seen
+
+    rollouts = {k for k, j in by_key.items() if j["rule"] == "simulate"}
+    needed = rollouts | set().union(*(upstream(k) for k in rollouts))
+    read = set().union(*deps.values())
+    fillers = {k for k in by_key if k not in read and not (upstream(k) & rollouts) and k not in needed}
+    assert sorted(by_key[k]["rule"] for k in fillers) == ["figures_learning", "sim_vs_real"], fillers
+    assert max(by_key[k]["priority"] for k in fillers) < min(by_key[k]["priority"] for k in needed)
+    parts = [j["priority"] for j in jobs if j["rule"] == "compile_kernels_part"]
+    chain = [j["priority"] for j in jobs if j["rule"] in ("ingest", "align", "logmap", "gmr", "stiffness", "dmp")]
+    assert len(parts) == 2 and len(chain) == 6 and min(parts) > max(chain), (parts, chain)
+
+
 def test_second_run_does_nothing(workdir: Path):
     assert planned_jobs(workdir) == {}
 

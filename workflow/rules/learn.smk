@@ -80,9 +80,6 @@ rule stiffness:
         f"{INTERIM}/stiffness.parquet",
     params:
         cfg=config["stiffness"],
-    # no job waits for it: it takes a core only when no other job is ready (while the head's other core
-    # compiles, or beside the last rollouts), never before the dmp job the rollouts wait for
-    priority: -1
     conda:
         "../envs/vicdmp.yaml"
     log:

@@ -37,11 +37,13 @@ KERNELS = ("control", "run", "friction", "step_contacts", "quat_from_rows")
 #: The rule's jobs and what each compiles (with the callees no earlier part compiled): ``step`` and
 #: ``terms`` side by side (disjoint: no function of one is a callee of the other), ``loop`` after both
 #: (``run`` calls all of them, ``control`` the control step and the arm's terms). Together: every kernel
-#: of :data:`KERNELS` and, once, each of their callees.
+#: of :data:`KERNELS` and, once, each of their callees. The first two are balanced for the head: ``step``
+#: (≈ 6 s CPU) runs before the learning chain on its core (≈ 4 s forked from the warm server), ``terms``
+#: (≈ 7.5 s) before the loop's part (≈ 3 s) on the other.
 PARTS = {
-    "step": ("step",),  # the control step (and its _refresh, _lu_solve)
-    "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free", "step_contacts", "friction",
-              "quat_from_rows"),  # the arm's model terms, the contact gate and forces, the log's quaternions
+    # the control step (and its _refresh, _lu_solve), the contact forces, the friction, the log's quaternions
+    "step": ("step", "step_contacts", "friction", "quat_from_rows"),
+    "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free"),  # the arm's model terms, the contact gate
     "loop": ("control", "run"),
 }
 
