@@ -10,13 +10,14 @@ The compile is the critical path of the run's serial head, so it compiles and no
 for the argument types a rollout passes it (:func:`_example_arguments`), without building a scene,
 running an episode or importing MuJoCo, pinocchio or pandas (≈ 3 s CPU less than compiling through a
 short episode). It runs as :data:`PARTS`, each a job of its own: the first two side by side (each
-compiles disjoint kernels with their callees into the shared cache), beside the learning chain; the
-last, ``loop``, after both: its kernels' callees are then loaded from the cache (their code there,
+compiles disjoint kernels with their callees into the shared cache) at the start of the run, the
+learning chain after the shorter one on its core (forked from the warm server by then); the last,
+``loop``, after both: its kernels' callees are then loaded from the cache (their code there,
 with the IR numba keeps for linking, is what the loop links: the same machine code as one process
-compiling them all, benchmarks/serial_head.py --parts), so that the head's two cores share the ≈ 15 s
+compiling them all: benchmarks/serial_head.py), so that the head's two cores share the ≈ 15 s
 of compiling instead of one core compiling while the other waits for it after the learning chain.
-Each part pays numba's import and re-compiles the small numba-internal implementations its kernels
-use (≈ 0.5 s CPU).
+Each part pays numba's import and its context and re-compiles the small numba-internal
+implementations its kernels use (≈ 0.7 s CPU).
 """
 
 from __future__ import annotations
