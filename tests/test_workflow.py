@@ -309,7 +309,8 @@ def test_lint_is_clean(workdir: Path):
 
 def test_default_profile_gives_a_plain_run_the_greedy_scheduler(tmp_path: Path):
     """`snakemake --cores 2` (any working directory) reads profiles/default next to the Snakefile: the greedy
-    scheduler; a workflow profile named on the command line (as the SLURM one is) replaces it."""
+    scheduler, the job-rate limiter's 10-s span; a workflow profile named on the command line (as the SLURM
+    one is) replaces it."""
     from snakemake.cli import parse_args
 
     other = tmp_path / "profile"
@@ -320,8 +321,11 @@ def test_default_profile_gives_a_plain_run_the_greedy_scheduler(tmp_path: Path):
         os.chdir(tmp_path)
         _, args = parse_args(["--snakefile", str(SNAKEFILE), "--cores", "2", "-n"])
         assert args.scheduler == "greedy"
+        limit = args.max_jobs_per_timespan  # a span of 10 s, Snakemake's default rate (100/1s)
+        assert (limit.max_jobs, limit.timespan) == (1000, 10)
         _, args = parse_args(["--snakefile", str(SNAKEFILE), "--workflow-profile", str(other), "-n"])
         assert args.scheduler == "ilp" and args.cores == 1
+        assert (args.max_jobs_per_timespan.max_jobs, args.max_jobs_per_timespan.timespan) == (100, 1)
     finally:
         os.chdir(cwd)
 
@@ -389,8 +393,8 @@ def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
 
 def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(workdir: Path, tmp_path: Path):
     """The same simulate job (2 trials, max_sim_time 0.3 s) in its own interpreter (VICDMP_WARM=0) and forked
-    by the run's warm server: the same logs (read back), outcomes and metrics rows but for their timings; the
-    server was gone when Snakemake ended."""
+    by the run's warm server (rerun and the kernels loaded in the server): the same logs (read back), outcomes,
+    metrics rows and recording (read back) but for their timings; the server was gone when Snakemake ended."""
     from vicdmp.fileio import read_table, untimed
 
     cfg = tiny_config()
@@ -404,6 +408,8 @@ def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(work
         runs[mode] = wd
     served = (runs["1"] / cfg["paths"]["logs"] / "warm_server.log").read_text()
     assert "for simulate {'scenario': 't_e2'}" in served and served.rstrip().endswith("stopped"), served
+    # the job's kernels loaded by the server before it forked (from the cache compile_kernels filled)
+    assert "loaded the kernels of " in served and " 0 compiled" in served, served
     assert not (runs["0"] / cfg["paths"]["logs"] / "warm_server.log").exists()
     usage = json.loads((runs["1"] / cfg["paths"]["logs"] / "warm_server.json").read_text())
     assert usage["served"] == 1 and usage["children_cpu_s"] > 0
