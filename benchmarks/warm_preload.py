@@ -72,29 +72,10 @@ VARIANTS = ("no rerun", "rerun", "rerun and kernels")
 
 def _differences(a: Path, b: Path) -> list[str]:
     sys.path.insert(0, str(REPO / "src"))
-    import numpy as np
     import pandas as pd
 
     from vicdmp.fileio import read_table, untimed
-    from vicdmp.report.recording import read_back
-
-    def same(x, y) -> bool:
-        if isinstance(x, dict):
-            return isinstance(y, dict) and x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
-        if isinstance(x, np.ndarray):
-            return isinstance(y, np.ndarray) and x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
-        if isinstance(x, (list, tuple)):
-            return isinstance(y, (list, tuple)) and len(x) == len(y) and all(same(p, q) for p, q in zip(x, y))
-        return x == y
-
-    def rrd(path: Path) -> dict:
-        import re
-
-        r = read_back(path)
-        r["/__properties"]["static"].pop("RecordingInfo:start_time", None)
-        r["/outcome"]["TextDocument:text"] = [re.sub(r"\| (wall_time_s|cpu_time_s|step_cost_s) \| [^|]*\|", "", x)
-                                              for x in r["/outcome"]["TextDocument:text"]]
-        return r
+    from vicdmp.report.recording import same_read_back, untimed_read_back
 
     bad = []
     for p in sorted(a.iterdir()):
@@ -112,7 +93,7 @@ def _differences(a: Path, b: Path) -> list[str]:
         elif p.suffix == ".json":
             if untimed(json.loads(p.read_text())) != untimed(json.loads(q.read_text())):
                 bad.append(str(q))
-        elif p.suffix == ".rrd" and not same(rrd(p), rrd(q)):
+        elif p.suffix == ".rrd" and not same_read_back(untimed_read_back(p), untimed_read_back(q)):
             bad.append(str(q))
     return bad
 

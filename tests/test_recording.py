@@ -392,3 +392,36 @@ def test_no_component_is_both_static_and_temporal(recorded):
     assert {e: c for e, c in clashes.items() if c} == {}
     assert "Ellipsoids3D:half_sizes" not in recorded["rb"]["/world/stiffness"]["static"]
     assert "Points3D:positions" not in recorded["rb"]["/world/liquid/stream"]["static"]
+
+
+def test_two_recordings_of_one_rollout_agree_but_for_their_timings(recorded, tmp_path):
+    """untimed_read_back drops what two recordings of the same rollout may differ in (the start time, the
+    outcome's timing rows) and nothing else: same_read_back then finds a re-recording with other timings
+    equal, and one with another outcome field or one log sample changed different."""
+    from vicdmp.report.recording import same_read_back, untimed_read_back
+
+    log_df, model = recorded["log"], recorded["model"]
+    first = record_rollout(tmp_path / "first.rrd", log_df, model, stream=recorded["parcels"], rate_hz=RATE,
+                           outcome=dict(recorded["outcome"], wall_time_s=0.31, cpu_time_s=0.3, step_cost_s=3e-5),
+                           recording_name="synthetic")
+    outcome = dict(recorded["outcome"], wall_time_s=0.25, cpu_time_s=0.24, step_cost_s=2e-5)
+    again = record_rollout(tmp_path / "again.rrd", log_df, model, outcome=outcome, stream=recorded["parcels"],
+                           rate_hz=RATE, recording_name="synthetic")
+    base = untimed_read_back(first)
+    assert "RecordingInfo:start_time" not in base["/__properties"]["static"]
+    assert not any("wall_time_s" in text for text in base["/outcome"]["TextDocument:text"])
+    other_timings = untimed_read_back(again)
+    assert same_read_back(base, other_timings)
+    raw = read_back(again)
+    assert any("| wall_time_s | 0.25 |" in text for text in raw["/outcome"]["TextDocument:text"])
+    assert not same_read_back(read_back(first), raw)
+
+    flipped = record_rollout(tmp_path / "flipped.rrd", log_df, model, stream=recorded["parcels"], rate_hz=RATE,
+                             outcome=dict(outcome, success=not outcome.get("success")), recording_name="synthetic")
+    assert not same_read_back(base, untimed_read_back(flipped))
+    moved = log_df.copy()
+    moved.loc[len(moved) // 2, "tau3"] += 1e-3  # a recorded frame's sample (the middle row is a 50-Hz frame)
+    assert frame_indices(log_df["t"].to_numpy(), RATE).tolist().count(len(moved) // 2) == 1
+    changed = record_rollout(tmp_path / "changed.rrd", moved, model, outcome=outcome, stream=recorded["parcels"],
+                             rate_hz=RATE, recording_name="synthetic")
+    assert not same_read_back(base, untimed_read_back(changed))

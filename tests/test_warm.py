@@ -121,7 +121,7 @@ def test_a_forked_child_writes_the_recording_a_fresh_process_writes(tmp_path):
     """rerun preloaded and its runtime threads absent in the child: 100 children forked in a row after the
     preload each write their recording (none hangs, each within 30 s), the same data as the recording a
     fresh interpreter writes (read back; the start time aside), and the server's runtime threads never woke."""
-    from vicdmp.report.recording import read_back
+    from vicdmp.report.recording import same_read_back as same, untimed_read_back as data
 
     fresh, forked = tmp_path / "fresh.rrd", tmp_path / "forked.rrd"
     proc = subprocess.run([sys.executable, "-c", _RECORD, str(fresh), "fresh"], capture_output=True, text=True,
@@ -131,20 +131,6 @@ def test_a_forked_child_writes_the_recording_a_fresh_process_writes(tmp_path):
                           env=_env(), timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.split() == ["True"]
-
-    def data(path):
-        r = read_back(path)
-        r["/__properties"]["static"].pop("RecordingInfo:start_time")
-        return r
-
-    def same(x, y) -> bool:
-        if isinstance(x, dict):
-            return isinstance(y, dict) and x.keys() == y.keys() and all(same(x[k], y[k]) for k in x)
-        if isinstance(x, np.ndarray):
-            return isinstance(y, np.ndarray) and x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
-        if isinstance(x, (list, tuple)):
-            return isinstance(y, (list, tuple)) and len(x) == len(y) and all(same(a, b) for a, b in zip(x, y))
-        return x == y
 
     expected = data(fresh)
     assert len(expected) > 5

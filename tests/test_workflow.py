@@ -8,7 +8,6 @@ import copy
 import hashlib
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -421,28 +420,11 @@ def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(work
         oa, ob = (json.loads((d / f"trial{trial}.json").read_text()) for d in (a, b))
         assert untimed(oa) == untimed(ob)
     assert untimed(json.loads((a / "metrics.json").read_text())) == untimed(json.loads((b / "metrics.json").read_text()))
-    from vicdmp.report.recording import read_back  # rerun preloaded by the server, the recording written forked
+    # rerun preloaded by the server, the recording written forked
+    from vicdmp.report.recording import same_read_back, untimed_read_back
 
-    ra, rb = (read_back(runs[m] / cfg["paths"]["reports"] / "recordings" / "t_e2_trial0.rrd") for m in ("0", "1"))
-    for r in (ra, rb):
-        r["/__properties"]["static"].pop("RecordingInfo:start_time")
-        r["/outcome"]["TextDocument:text"] = [re.sub(r"\| (wall_time_s|cpu_time_s|step_cost_s) \| [^|]*\|", "", x)
-                                              for x in r["/outcome"]["TextDocument:text"]]
-    assert len(ra) > 5 and _same(ra, rb), [e for e in ra if not _same(ra[e], rb.get(e))]
-
-
-def _same(x, y) -> bool:
-    """Recordings read back (vicdmp.report.recording.read_back) equal: arrays bit for bit (NaN where NaN)."""
-    if isinstance(x, dict):
-        return isinstance(y, dict) and x.keys() == y.keys() and all(_same(x[k], y[k]) for k in x)
-    if isinstance(x, np.ndarray):
-        return isinstance(y, np.ndarray) and x.dtype == y.dtype and np.array_equal(x, y, equal_nan=x.dtype.kind == "f")
-    if isinstance(x, (list, tuple)):
-        return isinstance(y, (list, tuple)) and len(x) == len(y) and all(_same(a, b) for a, b in zip(x, y))
-    return x == y
-
-
-
+    ra, rb = (untimed_read_back(runs[m] / cfg["paths"]["reports"] / "recordings" / "t_e2_trial0.rrd") for m in ("0", "1"))
+    assert len(ra) > 5 and same_read_back(ra, rb), [e for e in ra if not same_read_back(ra[e], rb.get(e))]
 
 
 @pytest.mark.parametrize("section,key,scheduled", [

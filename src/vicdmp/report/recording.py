@@ -89,7 +89,7 @@ from rerun.chunk import RrdReader
 
 from vicdmp import columns as col
 from vicdmp.errors import InputError
-from vicdmp.fileio import atomic_path
+from vicdmp.fileio import TIMING_FIELDS, atomic_path
 from vicdmp.sim.pour import Parcels
 from vicdmp.quaternion import matrix_from_quat, qmul, xyzw_from_wxyz
 
@@ -922,3 +922,32 @@ def read_back(path: str | os.PathLike, entity_prefix: str | None = None) -> dict
     out["_blueprint"] = len(reader.blueprints())  # type: ignore[assignment]
     out["_recording"] = recordings[0].application_id  # type: ignore[assignment]
     return out
+
+
+#: An outcome document's table row of a timing field (:data:`vicdmp.fileio.TIMING_FIELDS`).
+_TIMING_ROW = re.compile(r"\| (" + "|".join(sorted(TIMING_FIELDS)) + r") \| [^|]*\|")
+
+
+def untimed_read_back(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """:func:`read_back` without what two recordings of the same rollout may differ in: the recording's
+    start time and the timing rows of the ``/outcome`` documents (:data:`vicdmp.fileio.TIMING_FIELDS`:
+    the loop's wall and CPU time, its cost per step). Compare two with :func:`same_read_back`."""
+    r = read_back(path)
+    r.get("/__properties", {}).get("static", {}).pop("RecordingInfo:start_time", None)
+    outcome = r.get("/outcome", {})
+    if "TextDocument:text" in outcome:
+        outcome["TextDocument:text"] = [_TIMING_ROW.sub("", x) for x in outcome["TextDocument:text"]]
+    return r
+
+
+def same_read_back(x: Any, y: Any) -> bool:
+    """Whether two :func:`read_back` results (or parts of them) are equal: the same entities and components,
+    arrays of the same dtype and shape bit for bit (NaN where NaN), everything else ``==``."""
+    if isinstance(x, dict):
+        return isinstance(y, dict) and x.keys() == y.keys() and all(same_read_back(x[k], y[k]) for k in x)
+    if isinstance(x, np.ndarray):
+        return (isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape
+                and np.array_equal(x, y, equal_nan=x.dtype.kind in "fc"))
+    if isinstance(x, (list, tuple)):
+        return isinstance(y, (list, tuple)) and len(x) == len(y) and all(same_read_back(a, b) for a, b in zip(x, y))
+    return x == y
