@@ -223,15 +223,8 @@ def test_the_base_hull_is_kept_per_base_and_equals_a_fresh_one(model):
     trials), read-only, equal to the monotone chain of the points; a moved base mesh gets its own."""
     from vicdmp.sim import scene as scene_module
 
-    def fresh(m):
-        pts = []
-        for g in np.flatnonzero((m.geom_bodyid == 0) & (m.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
-            mid = m.geom_dataid[g]
-            V = m.mesh_vert[m.mesh_vertadr[mid] : m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
-            R = np.empty(9)
-            mujoco.mju_quat2Mat(R, m.geom_quat[g])
-            pts.append((V @ R.reshape(3, 3).T + m.geom_pos[g])[:, :2])
-        return scene_module.convex_hull_2d(np.concatenate(pts))
+    def fresh(m):  # the hull computed anew from the base's projected points
+        return scene_module.convex_hull_2d(scene_module._base_points(m))
 
     hull = scene_module._base_hull(model)
     assert scene_module._base_hull(model) is hull and not hull.flags.writeable

@@ -579,8 +579,8 @@ def _check_cups_clear_of_base(model: mujoco.MjModel, scene_cfg: Mapping, cup_nam
         raise InputError(f"scene.cups.{name}: {message}")
 
 
-def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
-    """Counter-clockwise convex hull (n, 2) of the world body's meshes (panda_link0) projected onto the table."""
+def _base_points(model: mujoco.MjModel) -> np.ndarray | None:
+    """The vertices (n, 2) of the world body's meshes (panda_link0) projected onto the table, or None."""
     pts = []
     for g in np.flatnonzero((model.geom_bodyid == 0) & (model.geom_type == mujoco.mjtGeom.mjGEOM_MESH)):
         mid = model.geom_dataid[g]
@@ -588,9 +588,14 @@ def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
         R = np.empty(9)
         mujoco.mju_quat2Mat(R, model.geom_quat[g])
         pts.append((V @ R.reshape(3, 3).T + model.geom_pos[g])[:, :2])
-    if not pts:
+    return np.concatenate(pts) if pts else None
+
+
+def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
+    """Counter-clockwise convex hull (n, 2) of :func:`_base_points`, kept per base (:data:`_HULLS`)."""
+    pts = _base_points(model)
+    if pts is None:
         return None
-    pts = np.concatenate(pts)
     key = pts.tobytes()
     if key not in _HULLS:  # a job's trials move their cups in one model: the same base every trial
         if len(_HULLS) >= 8:
