@@ -141,14 +141,14 @@ def test_instances_of_one_geometry_share_a_compiled_model_and_give_each_alones_v
     other = {**ONE_CUP, "cups": {"a": [0.8, 0.05, 0.397], "b": [0.7, -0.1, 0.397]}}
     alone = {}
     for name, scene in (("one", ONE_CUP), ("other", other)):
-        clearance._COMPILED.clear()
+        clearance._compiled.cache_clear()
         alone[name] = BottleClearance(GLASS, scene)(P, Q, where=True)
     a, b, c = BottleClearance(GLASS, ONE_CUP), BottleClearance(GLASS, other), BottleClearance(GLASS, ONE_CUP)
-    assert a._model is c._model and a._model is not b._model and len(clearance._COMPILED) == 2
+    assert a._model is c._model and a._model is not b._model and clearance._compiled.cache_info().currsize == 2
     for inst, name in ((a, "one"), (b, "other"), (c, "one"), (b, "other"), (a, "one")):
         got = inst(P[::-1], Q)  # another order of the poses first: no state carried into the next call
         got = inst(P, Q, where=True)
         assert got.keys() == alone[name].keys() and all(np.array_equal(got[k], alone[name][k]) for k in got)
     for k in range(10):
         BottleClearance(GLASS, {**ONE_CUP, "cups": {"a": [0.6 + 0.01 * k, 0.0, 0.397]}})
-    assert len(clearance._COMPILED) == 8
+    assert clearance._compiled.cache_info().currsize == 8

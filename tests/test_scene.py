@@ -235,7 +235,7 @@ def test_the_base_hull_is_kept_per_base_and_equals_a_fresh_one(model):
     other = scene_module._base_hull(moved)
     assert not np.array_equal(other, hull)
     np.testing.assert_array_equal(other, fresh(moved))
-    assert scene_module._base_hull(model) is hull and len(scene_module._HULLS) <= 8
+    assert scene_module._base_hull(model) is hull and scene_module._hull_of.cache_info().currsize <= 8
 
 
 def test_cups_stand_where_the_real_pours_landed():

@@ -13,6 +13,7 @@ table top.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 
@@ -26,21 +27,14 @@ __all__ = ["BottleClearance", "bottle_clearances", "tipping_poses"]
 _FAR = 1.0  # m: distances beyond this are reported as this (mj_geomDistance's distmax)
 
 
-#: The small models :class:`BottleClearance` compiled, by their XML, with one mjData each (a job's trials
-#: build one per trial for the same bottle and cups: MuJoCo's parser and allocation were ≈ 1.5 ms of it).
-#: A call sets every input it reads (the mocap pose) before each pose: the shared mjData keeps no state
-#: from one call to the next.
-_COMPILED: dict[str, tuple] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def _compiled(xml: str) -> tuple:
-    """The (MjModel, MjData) of ``xml``, compiled once per process (the last 8 kept)."""
-    if xml not in _COMPILED:
-        if len(_COMPILED) >= 8:
-            _COMPILED.pop(next(iter(_COMPILED)))
-        model = mujoco.MjModel.from_xml_string(xml)
-        _COMPILED[xml] = (model, mujoco.MjData(model))
-    return _COMPILED[xml]
+    """The (MjModel, MjData) of ``xml``, compiled once per process (the last 8 kept): a job's trials build a
+    :class:`BottleClearance` per trial for the same bottle and cups, and MuJoCo's parser and allocation
+    were ≈ 1.5 ms of it. A call sets every input it reads (the mocap pose) before each pose: the shared
+    mjData keeps no state from one call to the next."""
+    model = mujoco.MjModel.from_xml_string(xml)
+    return model, mujoco.MjData(model)
 
 
 class BottleClearance:

@@ -592,23 +592,21 @@ def _base_points(model: mujoco.MjModel) -> np.ndarray | None:
 
 
 def _base_hull(model: mujoco.MjModel) -> np.ndarray | None:
-    """Counter-clockwise convex hull (n, 2) of :func:`_base_points`, kept per base (:data:`_HULLS`)."""
+    """Counter-clockwise convex hull (n, 2) of :func:`_base_points`, kept per base (:func:`_hull_of`)."""
     pts = _base_points(model)
     if pts is None:
         return None
-    key = pts.tobytes()
-    if key not in _HULLS:  # a job's trials move their cups in one model: the same base every trial
-        if len(_HULLS) >= 8:
-            _HULLS.pop(next(iter(_HULLS)))
-        hull = convex_hull_2d(pts)
-        hull.flags.writeable = False
-        _HULLS[key] = hull
-    return _HULLS[key]
+    return _hull_of(pts.tobytes())
 
 
-#: :func:`_base_hull`'s hulls by their projected points (the last 8): the hull of a base's ≈ 100 points,
-#: ≈ 1.1 ms (np.unique of rows, the monotone chain in Python), for every trial's cups check.
-_HULLS: dict[bytes, np.ndarray] = {}
+@functools.lru_cache(maxsize=8)
+def _hull_of(points: bytes) -> np.ndarray:
+    """:func:`convex_hull_2d` of the (n, 2) float64 points in ``points``' bytes, read-only, kept for the last
+    8 bases: a job's trials move their cups in one model, and the hull of a base's ≈ 100 points (np.unique
+    of rows, the monotone chain in Python) was ≈ 1.1 ms of every trial's cups check."""
+    hull = convex_hull_2d(np.frombuffer(points, dtype=np.float64).reshape(-1, 2))
+    hull.flags.writeable = False
+    return hull
 
 
 def convex_hull_2d(points: np.ndarray) -> np.ndarray:
