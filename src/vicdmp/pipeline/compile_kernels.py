@@ -68,9 +68,7 @@ def compile_kernels(stamp: str | os.PathLike, part: str | None = None) -> dict:
     from vicdmp import _kernels as K
 
     with event.install_recorder("numba:compile") as rec:
-        for name in PARTS[part] if part is not None else [k for p in PARTS.values() for k in p]:
-            for args in _example_arguments(K, name):
-                getattr(K, name).compile(tuple(numba.typeof(a) for a in args))
+        _compile(K, PARTS[part] if part is not None else [k for p in PARTS.values() for k in p])
     compiled = sorted({e.data["dispatcher"].py_func.__name__ for _, e in rec.buffer
                        if e.is_start and getattr(e.data["dispatcher"].py_func, "__module__", None) == K.__name__})
     info = {"numba": numba.__version__, "cache_dir": numba.config.CACHE_DIR or "(next to the sources)",
@@ -82,18 +80,23 @@ def compile_kernels(stamp: str | os.PathLike, part: str | None = None) -> dict:
 def load_kernels() -> dict[str, int]:
     """Compile, or load from numba's cache, :data:`KERNELS` for the argument types a rollout passes them;
     returns the specialisations found in the cache and those compiled (``{"cache_hits": n, "compiled": m}``)."""
-    import numba
-
     from vicdmp import _kernels as K
 
-    hits = misses = 0
-    for name in KERNELS:
-        disp = getattr(K, name)
+    dispatchers = _compile(K, KERNELS)
+    return {"cache_hits": sum(sum(d.stats.cache_hits.values()) for d in dispatchers),
+            "compiled": sum(sum(d.stats.cache_misses.values()) for d in dispatchers)}
+
+
+def _compile(K, names) -> list:
+    """Compile (or load from numba's cache) the kernels ``names`` of ``K`` (:mod:`vicdmp._kernels`) for the
+    argument types a rollout passes them (:func:`_example_arguments`); returns their dispatchers."""
+    import numba
+
+    dispatchers = [getattr(K, name) for name in names]
+    for name, disp in zip(names, dispatchers):
         for args in _example_arguments(K, name):
             disp.compile(tuple(numba.typeof(a) for a in args))
-        hits += sum(disp.stats.cache_hits.values())
-        misses += sum(disp.stats.cache_misses.values())
-    return {"cache_hits": hits, "compiled": misses}
+    return dispatchers
 
 
 def _write_stamp(stamp: str | os.PathLike, info: dict) -> None:
