@@ -109,7 +109,7 @@ def _gate_share(skill, cfg: dict, scenario: str, tmp: str) -> tuple[float, int]:
             if last["pass"] and data.ncon:
                 count["bad"] += 1
             ok = (gate is not None and not busy[0] - 1 <= i <= busy[1]
-                  and bool(K.contact_free(*gate, data.xpos, data.xmat, data.body_awake, data.qvel[da])))
+                  and bool(K.contact_free(*gate, data.xpos, data.xmat, data.body_awake, data.qvel[da], 0.0)))
             last["pass"] = ok
             count["steps"] += 1
             count["pass"] += ok

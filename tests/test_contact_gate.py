@@ -42,9 +42,16 @@ def _settled(model, q):
     return data
 
 
-def _gate_says(gate, data, v):
+def _gate_says(gate, data, v, margin=0.0):
     gf, gi = gate
-    return bool(K.contact_free(gf, gi, data.xpos, data.xmat, data.body_awake, v))
+    return bool(K.contact_free(gf, gi, data.xpos, data.xmat, data.body_awake, v, margin))
+
+
+def _largest_reach(gate):
+    """Per arm dof, the largest reach of any arm capsule from its joint (what the loop's window bounds by)."""
+    gf, gi = gate
+    A, nd = gi[K.G_NARM], gi[K.G_NDOF]
+    return gf[K.GF_HEAD + 7 * A:K.GF_HEAD + 7 * A + A * nd].reshape(A, nd).max(axis=0)
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +60,15 @@ def q_start(kin):
     return kin.ik(p, quat, np.asarray(ROBOT["q_home"], float))
 
 
-def _never_passes_a_contact(kin, q_start, model, n, obstacle=None):
+def _never_passes_a_contact(kin, q_start, model, n, obstacle=None, margin=0.0):
     """Random states near the table and the cups; with an obstacle, its capsule placed near the hand.
-    Returns how often the gate passed and how often the step had contacts (it asserts the two exclusive)."""
+    Returns how often the gate passed and how often the step had contacts (it asserts the two exclusive).
+    With a margin, the gate's verdict with it covers the step's joint positions moved further by a random
+    δ whose reach bound Σ_j ρ_j |δ_j| is the margin (the compiled loop's window, vicdmp._kernels.run)."""
     qa, da, _ = arm_indices(model)
     gate = contact_gate(model, da)
     assert gate is not None
+    reach = _largest_reach(gate)
     base = _settled(model, q_start)
     cups = [model.body(f"cup_{c}").id for c in SCENE["cups"]]
     assert all(base.body_awake[b] == mujoco.mjtSleepState.mjS_ASLEEP for b in cups)
@@ -66,7 +76,7 @@ def _never_passes_a_contact(kin, q_start, model, n, obstacle=None):
     quats = [np.asarray(CONFIG["generate"]["start_quat"], float), np.array([0.0, 1.0, 0.0, 0.0])]  # level; TCP down
     lo, hi = kin.lower, kin.upper
     data = mujoco.MjData(model)
-    seen = {"pass": 0, "contact": 0}
+    seen = {"pass": 0, "contact": 0, "plain": 0}
     for k in range(n):
         cup = np.asarray(SCENE["cups"][list(SCENE["cups"])[k % 3]], float)
         target = cup + [rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12), rng.uniform(-0.05, 0.3)]
@@ -84,8 +94,14 @@ def _never_passes_a_contact(kin, q_start, model, n, obstacle=None):
         mujoco.mj_forward(model, data)  # positions at q: what the loop reads before the next step
         if any(data.body_awake[b] != mujoco.mjtSleepState.mjS_ASLEEP for b in cups):
             continue  # the arm is in a cup already (its contact woke it)
-        passes = _gate_says(gate, data, data.qvel[da])
+        passes = _gate_says(gate, data, data.qvel[da], margin)
+        plain = _gate_says(gate, data, data.qvel[da])
+        assert plain or not passes, f"the gate passed with a margin, not without (sample {k})"
+        seen["plain"] += plain
         data.qpos[qa] = q + DT * v
+        if margin > 0.0:
+            delta = rng.normal(0.0, 1.0, 7) * (rng.random(7) < 0.5)  # a few joints or all
+            data.qpos[qa] += delta * (margin / max(reach @ np.abs(delta), 1e-300))
         mujoco.mj_forward(model, data)
         assert not (passes and data.ncon), f"the gate passed a step with {data.ncon} contacts (sample {k})"
         seen["pass"] += passes
@@ -99,6 +115,15 @@ def test_the_gate_never_passes_a_step_with_a_contact(kin, q_start):
     and inside them, joint noise, velocities up to ~3 rad/s), the cups asleep; both verdicts occur."""
     seen = _never_passes_a_contact(kin, q_start, build_model(ROBOT, SCENE, PLASTIC), 400)
     assert seen["pass"] > 25 and seen["contact"] > 25, seen  # both verdicts, many times
+
+
+def test_the_gate_with_a_margin_covers_every_move_within_it(kin, q_start):
+    """The compiled loop's window: where the gate passes with the loop's margin, MuJoCo finds no contact at
+    the step's joint positions moved by any δ with Σ_j ρ_j |δ_j| = the margin (ρ_j the largest reach from
+    joint j); both verdicts occur, and the margin passes a subset of the states the plain gate passes."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    seen = _never_passes_a_contact(kin, q_start, model, 400, margin=K.GATE_MARGIN)
+    assert seen["pass"] > 25 and seen["contact"] > 25 and seen["pass"] < seen["plain"], seen
 
 
 def test_the_gate_bounds_a_mocap_obstacle(kin, q_start):

@@ -1135,10 +1135,13 @@ def _capsule_box_apart(w, a, r, o):  # pragma: no cover - compiled
 
 
 @_jit_inner
-def _contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
+def _contact_free(gf, gi, xpos, xmat, awake, v, margin):  # pragma: no cover - compiled
     """True if MuJoCo's next step certainly makes no contact (see the layout above); False if it may.
 
-    Writes the arm's capsules in world coordinates into the scratch block at the end of ``gf``."""
+    ``margin`` (m, >= 0) grows every arm capsule further: True then also says that the arm with each
+    body moved up to ``margin`` away from where the step takes it makes no contact (:func:`run`'s gate
+    window; 0: the step alone). Writes the arm's capsules in world coordinates into the scratch block at
+    the end of ``gf``."""
     A, P, S, C, K, nd = gi[G_NARM], gi[G_NPAIR], gi[G_NBOX], gi[G_NCAP], gi[G_NSLEEP], gi[G_NDOF]
     o_body = G_HEAD
     o_pair = o_body + A
@@ -1164,7 +1167,7 @@ def _contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
         for j in range(nd):
             grow += abs(v[j]) * gf[f_reach + a * nd + j]
         w = f_w + 7 * a
-        gf[w + 6] = gf[f_cap + 7 * a + 6] + dt * grow + slack
+        gf[w + 6] = gf[f_cap + 7 * a + 6] + dt * grow + slack + margin
         for x in range(3):
             s0 = xpos[b, x]
             s1 = xpos[b, x]
@@ -1242,6 +1245,42 @@ def _contact_free(gf, gi, xpos, xmat, awake, v):  # pragma: no cover - compiled
 
 
 contact_free = _python_twin(_contact_free, "contact_free")
+
+
+# The gate's window (run()): a row whose gate passes with GATE_MARGIN (m) on every arm capsule clears the
+# rows after it without the whole test while the arm's joints have moved so little since that row that
+# no body has left the margin; after a margin test fails, GATE_RETRY rows run the plain gate only (near a
+# contact the margin fails again). The window changes only which rows skip the collision detection.
+GATE_MARGIN = 0.01
+GATE_RETRY = 20
+GATE_MAX_DOF = 16
+
+
+@_jit_inner
+def _window_left(nd, reach, q_win, q):  # pragma: no cover - compiled
+    """How far any arm body can be, in the coming step, from where the window's row's step had it.
+
+    The step collides at the joint positions q before it (MuJoCo's positions, which the gate reads, are
+    the step's before: the gate's growth covers that move). A rotation of joint j by δ moves a point
+    whose distance from the joint's anchor is at most ρ by at most ρ |δ|, the capsule with its segment's
+    ends; so body a is within Σ_j ρ_aj |q_j − q_win_j| of where it was in the step of the window's row,
+    at joint positions q_win. ``reach`` holds max_a ρ_aj."""
+    s = 0.0
+    for j in range(nd):
+        s += reach[j] * abs(q[j] - q_win[j])
+    return s
+
+
+@_jit_inner
+def _asleep(gi, awake):  # pragma: no cover - compiled
+    """True while every free body the gate bounds sleeps (:func:`_contact_free`'s first test)."""
+    A, P, S, C, K = gi[G_NARM], gi[G_NPAIR], gi[G_NBOX], gi[G_NCAP], gi[G_NSLEEP]
+    o_sbody = G_HEAD + A + 2 * P + S * A + C * A
+    o_sleep = o_sbody + K
+    for k in range(K):
+        if gi[o_sleep + k] != 0 and awake[gi[o_sbody + k]] != 0:
+            return False
+    return True
 
 
 # ---------------------------------------------------------------------- the compiled loop
@@ -1387,7 +1426,8 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
     q, v, ctrl, f_arm, mouth_pos, mouth_mat : ndarray
         Views of the ``mjData``'s arrays (qpos, qvel, ctrl, qfrc_applied of the arm; the mouth site).
     phi : ndarray, shape (3, 7)
-        Friction parameters (:func:`friction`), applied when ``I_FRICTION`` is set.
+        Friction parameters (:func:`friction`), applied when ``I_FRICTION`` is set (its term without the
+        velocity computed once a call, the same value as :func:`friction`'s every row).
     sizes : ndarray, shape (5,), int32
         View of the ``mjData``'s ``ncon, ne, nf, nl, nefc``.
     tab, ws, iws, dyn, Minv
@@ -1396,7 +1436,9 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         The contact gate (:func:`contact_free`; :func:`vicdmp.sim.scene.contact_gate`) and views of the
         ``mjData``'s ``xpos``, ``xmat`` and ``body_awake``: a row after the first of the call whose
         next step certainly has no contact is stepped on the contact-free model (``lib[4]``), the
-        same step without the collision detection.
+        same step without the collision detection. A row whose gate passes with ``GATE_MARGIN`` opens a
+        window: the rows after it pass without the whole test while every arm body stays within the
+        margin (:func:`_window_left`) and the free bodies sleep; the window ends at a row not gated.
     mocap, path, r0
         A moving mocap body (a perturbation's obstacle): ``mocap`` is the view of its ``mjData.mocap_pos``
         row, set to ``path[i − r0]`` (shape (m, 3)) before the ``mj_step`` of each row
@@ -1418,18 +1460,63 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
     n = min(n, tab.shape[0], f_bottle.shape[0])  # never past the tables (numba does not check bounds)
     r1 = min(r1, f_obst.shape[0] - 1)
     touched = False  # the previous row's step made contacts
+    # The gate's window: a row whose gate passed with GATE_MARGIN also clears the next rows while every arm
+    # body stays within the margin of where it was in that row's step (the reach bound of _window_left) and
+    # the free bodies sleep; a row outside a window runs the whole gate.
+    nd = gi[G_NDOF]
+    reach = numba.carray(_stack(GATE_MAX_DOF), (GATE_MAX_DOF,))  # per joint: the largest reach of any arm capsule
+    q_win = numba.carray(_stack(GATE_MAX_DOF), (GATE_MAX_DOF,))  # the joint positions of the window's row
+    windowed = lib[4] != 0 and nd <= GATE_MAX_DOF and nd <= q.shape[0]
+    if windowed:
+        o_reach = GF_HEAD + 7 * gi[G_NARM]
+        for j in range(nd):
+            r = 0.0
+            for a in range(gi[G_NARM]):
+                r = max(r, gf[o_reach + a * nd + j])
+            reach[j] = r
+    in_window = False
+    retry = 0  # rows before the margin is tried again after it failed
+    # friction's constant term a / (1 + exp(−b c)) once a call (friction computes it every row: the same value)
+    nf = v.shape[0]
+    f_rest = numba.carray(_stack(GATE_MAX_DOF), (GATE_MAX_DOF,))
+    rest_kept = iws[I_FRICTION] != 0 and nf <= GATE_MAX_DOF and nf <= phi.shape[1]
+    if rest_kept:
+        for j in range(nf):
+            f_rest[j] = phi[0, j] / (1.0 + math.exp(-phi[1, j] * phi[2, j]))
     for i in range(i0, n):
         code = control(i, q, v, ctrl, mouth_pos, mouth_mat, tab, ws, iws, dyn, Minv)
         if code != OK:
             return i, code
-        if iws[I_FRICTION] != 0:
+        if rest_kept:
+            for j in range(nf):  # friction(v, phi, f_arm)
+                fa, fb, fc = phi[0, j], phi[1, j], phi[2, j]
+                f_arm[j] = f_rest[j] - fa / (1.0 + math.exp(-fb * (v[j] + fc)))
+        elif iws[I_FRICTION] != 0:
             friction(v, phi, f_arm)
         model = lib[2]
         k = i - r0
+        gated = False
         if 0 <= k < path.shape[0]:  # the moving body's position for this step
             mocap[0], mocap[1], mocap[2] = path[k, 0], path[k, 1], path[k, 2]
-        elif lib[4] != 0 and i > i0 and not touched and _contact_free(gf, gi, xpos, xmat, awake, v):
+        elif lib[4] != 0 and i > i0 and not touched:
+            if in_window:
+                gated = _window_left(nd, reach, q_win, q) <= GATE_MARGIN and _asleep(gi, awake)
+            if not gated and windowed:
+                if retry > 0:
+                    retry -= 1
+                elif _contact_free(gf, gi, xpos, xmat, awake, v, GATE_MARGIN):
+                    gated = True
+                    for j in range(nd):
+                        q_win[j] = q[j]
+                else:
+                    retry = GATE_RETRY
+                in_window = gated
+            if not gated:
+                gated = _contact_free(gf, gi, xpos, xmat, awake, v, 0.0)
+        if gated:
             model = lib[4]
+        else:
+            in_window = False
         _call_model_data(lib[0], model, lib[3])
         if sizes[3] != 0:
             return i, EVENT

@@ -44,7 +44,8 @@ KERNELS = ("control", "run", "friction", "step_contacts", "quat_from_rows")
 PARTS = {
     # the control step (and its _refresh, _lu_solve), the contact forces, the friction, the log's quaternions
     "step": ("step", "step_contacts", "friction", "quat_from_rows"),
-    "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free"),  # the arm's model terms, the contact gate
+    # the arm's model terms, the contact gate (and its window's bound and sleep test)
+    "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free", "_window_left", "_asleep"),
     "loop": ("control", "run"),
 }
 
@@ -134,7 +135,10 @@ def _example_arguments(K, name: str) -> list[tuple]:
         "step": [(0, v3, m33, j67, v7, minv, v7, v7, v7, v3, v9, tab, ws, iws)],
         "_arm_terms": [(v7, v7, dyn, v3, m33, j67, v7)],
         "_arm_mass_matrix_inverse": [(v7, dyn, minv)],
-        "_contact_free": [(gate[0], gate[1], gate[2], gate[3], gate[4], v7)],
+        "_contact_free": [(gate[0], gate[1], gate[2], gate[3], gate[4], v7, 0.0)],
+        # the window's dof count (an entry of the gate's int64 array), its scratch arrays on the stack, q
+        "_window_left": [(0, v7, v7, v7)],
+        "_asleep": [(gate[1], gate[4])],
         # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32); then the contact
         # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32); then a mocap
         # body's mocap_pos row, its path and first row, the geoms' kinds, the contact force logs, the last row
