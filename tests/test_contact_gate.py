@@ -64,8 +64,7 @@ def _never_passes_a_contact(kin, q_start, model, n, obstacle=None, margin=0.0):
     """Random states near the table and the cups; with an obstacle, its capsule placed near the hand.
     Returns how often the gate passed and how often the step had contacts (it asserts the two exclusive).
     With a margin, the gate's verdict with it covers the step's joint positions moved further by a random
-    δ whose reach bound Σ_j ρ_j |δ_j| is the margin (the compiled loop's window, vicdmp._kernels.run), or
-    with an obstacle, the obstacle moved by the margin (the loop's rows of its sweep)."""
+    δ whose reach bound Σ_j ρ_j |δ_j| is the margin (the compiled loop's window, vicdmp._kernels.run)."""
     qa, da, _ = arm_indices(model)
     gate = contact_gate(model, da)
     assert gate is not None
@@ -100,10 +99,7 @@ def _never_passes_a_contact(kin, q_start, model, n, obstacle=None, margin=0.0):
         assert plain or not passes, f"the gate passed with a margin, not without (sample {k})"
         seen["plain"] += plain
         data.qpos[qa] = q + DT * v
-        if margin > 0.0 and obstacle is not None:  # the obstacle moved by the margin (a sweep's row)
-            step = rng.normal(0.0, 1.0, 3)
-            data.mocap_pos[0] += step * (margin / np.linalg.norm(step))
-        elif margin > 0.0:
+        if margin > 0.0:
             delta = rng.normal(0.0, 1.0, 7) * (rng.random(7) < 0.5)  # a few joints or all
             data.qpos[qa] += delta * (margin / max(reach @ np.abs(delta), 1e-300))
         mujoco.mj_forward(model, data)
@@ -136,16 +132,6 @@ def test_the_gate_bounds_a_mocap_obstacle(kin, q_start):
     obstacle = CONFIG["experiments"]["scenarios"]["arm_pour_learned"]["perturbation"]
     model = build_model(ROBOT, SCENE, PLASTIC, obstacle=obstacle)
     seen = _never_passes_a_contact(kin, q_start, model, 200, obstacle)
-    assert seen["pass"] > 10 and seen["contact"] > 15, seen
-
-
-def test_the_gate_bounds_a_moving_obstacle_by_its_move_as_a_margin(kin, q_start):
-    """A sweep's row: the gate reads the obstacle where the previous step had it, the step has it moved by
-    d (the loop's margin, here 5 mm, ten rows of a 0.5 m/s sweep): wherever the gate passes with that
-    margin, no contact after the move."""
-    obstacle = CONFIG["experiments"]["scenarios"]["arm_pour_learned"]["perturbation"]
-    model = build_model(ROBOT, SCENE, PLASTIC, obstacle=obstacle)
-    seen = _never_passes_a_contact(kin, q_start, model, 200, obstacle, margin=0.005)
     assert seen["pass"] > 10 and seen["contact"] > 15, seen
 
 

@@ -1442,9 +1442,8 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
     mocap, path, r0
         A moving mocap body (a perturbation's obstacle): ``mocap`` is the view of its ``mjData.mocap_pos``
         row, set to ``path[i − r0]`` (shape (m, 3)) before the ``mj_step`` of each row
-        ``r0 <= i < r0 + m``; those rows are gated with the body's move since the previous step as a
-        margin (the gate's box of the body is where the previous step left it), and open no window.
-        ``path`` of no rows: no moving body.
+        ``r0 <= i < r0 + m``; those rows are never gated (the gate's box of the body is where the
+        previous step left it). ``path`` of no rows: no moving body.
     kind, f_bottle, f_obst, r1
         A step with contacts has their forces summed here (:func:`step_contacts`: per geom of ``kind``
         1 bottle, 2 cup, 3 table, 4 the obstacle; the bottle's into ``f_bottle`` (n, 3), the obstacle's
@@ -1498,12 +1497,7 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         k = i - r0
         gated = False
         if 0 <= k < path.shape[0]:  # the moving body's position for this step
-            dx, dy, dz = path[k, 0] - mocap[0], path[k, 1] - mocap[1], path[k, 2] - mocap[2]
             mocap[0], mocap[1], mocap[2] = path[k, 0], path[k, 1], path[k, 2]
-            if lib[4] != 0 and i > i0 and not touched:
-                # the gate read the body where the previous step had it (mocap's value then): its move,
-                # as a margin on every arm capsule, bounds the step's (the body moves, nothing turns)
-                gated = _contact_free(gf, gi, xpos, xmat, awake, v, math.sqrt(dx * dx + dy * dy + dz * dz))
         elif lib[4] != 0 and i > i0 and not touched:
             if in_window:
                 gated = _window_left(nd, reach, q_win, q) <= GATE_MARGIN and _asleep(gi, awake)
@@ -1521,7 +1515,7 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
                 gated = _contact_free(gf, gi, xpos, xmat, awake, v, 0.0)
         if gated:
             model = lib[4]
-        if not gated or 0 <= k < path.shape[0]:
+        else:
             in_window = False
         _call_model_data(lib[0], model, lib[3])
         if sizes[3] != 0:
