@@ -10,9 +10,10 @@ detection) and without it (every step collides). It prints the controlled loop's
 (``cpu_time_s``, one thread) of both and their ratio, and whether the two logs and outcomes are the
 same bit for bit (every column, every row; the outcomes but their timings). Then, for each scenario's
 trial 0, the share of its steps the gate passes: the rollout once more row by row through the
-bindings (a callback), the gate asked after every step as the compiled loop asks it (the rows a
-perturbation moves its obstacle in are never gated), and every passed step checked to have had no
-contact. Measures; asserts nothing.
+bindings (a callback), the plain gate asked after every step as the compiled loop asks it outside its
+window (the rows a perturbation moves its obstacle in are never gated; the loop's window passes a
+subset of the plain gate's rows), and every passed step checked to have had no contact. Measures;
+asserts nothing.
 """
 
 from __future__ import annotations

@@ -6,14 +6,16 @@
 For each scenario the workflow's ``simulate`` code (:func:`vicdmp.pipeline.simulate.run_scenario`,
 trial 0) gives the episode's inputs; the episode then runs with this checkout's compiled kernels
 (``vicdmp._kernels``) and with those of ``--before`` (another version of the file, loaded as a module
-of its own, its numba cache next to it), each once to load its cache and once counted. Valgrind's
+of its own, its numba cache next to it), each once to load its cache and once counted (both caches
+filled first by the same run outside valgrind: a kernel compiled under valgrind takes ~50x). Valgrind's
 callgrind counts only inside ``vicdmp._kernels.run`` (the compiled loop: the control step, the contact
 gate, the friction, MuJoCo's ``mj_step``; switched on and off around each call by callgrind's client
 requests, from a small C helper compiled with ``cc``), so the counts are the loop's alone and, unlike
 CPU times, do not change with the machine's load. Prints the instructions a step by library
 (libmujoco; the compiled kernels, which callgrind sees as code without a symbol; libc; libm; the rest)
-and whether the two logs are the same bit for bit. Needs valgrind and a C compiler; about 5 minutes
-a scenario (the imports and the set-up run under valgrind too). Measures; asserts nothing.
+and whether the two logs are the same bit for bit; ``--functions N`` also the N functions of libmujoco
+with the most instructions a step (inclusive, both versions). Needs valgrind and a C compiler; about
+3 minutes a scenario (the imports and the set-up run under valgrind too). Measures; asserts nothing.
 """
 
 from __future__ import annotations
@@ -116,12 +118,26 @@ def _by_library(dump: Path) -> collections.Counter:
     return total
 
 
+def _mujoco_functions(dump: Path) -> collections.Counter:
+    """Instructions of a callgrind dump by libmujoco function, inclusive of their callees."""
+    text = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", str(dump)],
+                          capture_output=True, text=True, check=True).stdout
+    total = collections.Counter()
+    for line in text.splitlines():
+        m = re.match(r"\s*([\d,]+)\s+\([^)]*\)\s+\S+?:(\S+)\s*\[(.*)\]", line)
+        if m and m.group(3).split("/")[-1].startswith("libmujoco"):
+            total[m.group(2)] += int(m.group(1).replace(",", ""))
+    return total
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", type=Path, required=True, help="another version of src/vicdmp/_kernels.py")
     ap.add_argument("--skill", type=Path, default=REPO / "data" / "interim" / "skill.npz")
     ap.add_argument("--config", type=Path, default=REPO / "config.yaml")
     ap.add_argument("--scenarios", nargs="+", default=["e2_left"])
+    ap.add_argument("--functions", type=int, default=0, metavar="N",
+                    help="also list libmujoco's N functions with the most instructions a step (inclusive)")
     args = ap.parse_args(argv)
     for tool in ("valgrind", "callgrind_annotate", "cc"):
         if shutil.which(tool) is None:
@@ -141,16 +157,21 @@ def main(argv: list[str] | None = None) -> int:
                 "from benchmarks.loop_instructions import _child\n"
                 f"_child({str(tmp / 'libcg.so')!r}, {str(before)!r}, {str(args.skill)!r}, {str(args.config)!r}, "
                 f"{args.scenarios!r}, {str(tmp / 'out.json')!r})")
+        # the same run outside valgrind first: both versions' kernels compiled (or loaded) into their caches
+        subprocess.run([sys.executable, "-c", code.replace(repr(str(tmp / "out.json")), repr(str(tmp / "warm.json")))],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         subprocess.run(["valgrind", "--tool=callgrind", "--instr-atstart=no", "--collect-atstart=no",
                         f"--callgrind-out-file={tmp}/cg.%p", sys.executable, "-c", code],
                        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         info = json.loads((tmp / "out.json").read_text())
-        counts = {}
+        counts, functions = {}, {}
         for dump in tmp.glob("cg.*.*"):
             head = dump.read_text(errors="replace")[:4000]
             m = re.search(r"^desc: Trigger: Client Request: (.*)$", head, re.M)
             if m and "|" in m.group(1):
                 counts[tuple(m.group(1).split("|"))] = _by_library(dump)
+                if args.functions:
+                    functions[tuple(m.group(1).split("|"))] = _mujoco_functions(dump)
     keys = ["libmujoco", "compiled kernels", "libc", "libm", "other"]
     print(f"instructions a step of the controlled loop (callgrind, inside vicdmp._kernels.run)\n")
     print(f"{'scenario':<20} {'kernels':<14} {'total':>8} " + " ".join(f"{k:>16}" for k in keys))
@@ -163,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{scenario:<20} {name:<14} {tot[name]:8.0f} " + " ".join(f"{c[k] / rows:16.0f}" for k in keys))
         print(f"{'':<20} {'ratio':<14} {tot['this checkout'] / tot['before']:8.3f}   logs "
               f"{'the same bit for bit' if item['same'] else 'DIFFERENT'} ({rows} rows)")
+        if args.functions:
+            before, now = functions[("before", scenario)], functions[("this checkout", scenario)]
+            print(f"{'':<20} libmujoco functions, inclusive, a step: before / this checkout")
+            for name, _ in now.most_common(args.functions):
+                print(f"{'':<22}{name:<40} {before[name] / rows:9.0f} {now[name] / rows:9.0f}")
     return 0
 
 
