@@ -52,6 +52,44 @@ def test_push_metrics_of_a_known_deviation():
     assert np.isnan(m["peak_deviation_mm"]) and np.isnan(m["recovery_s"]) and m["peak_force_n"] == 10.0
 
 
+def _reference_metrics(log, base_log, onset_s, tolerance_m):
+    """push_metrics as computed from the frames' column takes (``log[list(...)].to_numpy()``)."""
+    t = log["t"].to_numpy()
+    fn = np.linalg.norm(log[["f_ext_x", "f_ext_y", "f_ext_z"]].to_numpy(), axis=1)
+    P = ["p_x", "p_y", "p_z"]
+    err = np.linalg.norm(log[["p_ref_x", "p_ref_y", "p_ref_z"]].to_numpy() - log[P].to_numpy(), axis=1)
+    n = min(len(log), len(base_log))
+    dev = np.linalg.norm(log[P].to_numpy()[:n] - base_log[P].to_numpy()[:n], axis=1)
+    return {"impulse_ns": float(fn.sum() * float(t[1] - t[0])), "peak_force_n": float(fn.max()),
+            "peak_error_mm": float(1e3 * err[t >= onset_s].max()), "peak_deviation_mm": float(1e3 * dev.max())}
+
+
+def test_push_metrics_bits_equal_the_frames_column_takes(tmp_path):
+    """The metrics read each column by itself (the transpose of a (k, n) block, as pandas' take gives it):
+    the same bits as from ``log[list(columns)]``, for a log as read_table gives it back (float32 stored)."""
+    from vicdmp.fileio import read_table, write_table
+
+    rng = np.random.default_rng(7)
+    n = 2501
+    t = np.arange(n) * 1e-3
+    frames = []
+    for k in range(2):
+        df = pd.DataFrame({"t": t})
+        for a in "xyz":
+            df[f"p_ref_{a}"] = np.cumsum(rng.normal(0.0, 1e-3, n)) + 0.3
+            df[f"p_{a}"] = df[f"p_ref_{a}"] + rng.normal(0.0, 2e-3, n) * (1 + k)
+            df[f"f_ext_{a}"] = np.where((t > 0.8) & (t < 1.1), rng.normal(3.0, 4.0, n), 0.0) * k
+        df["w_ext"] = rng.normal(0.0, 1e-3, n) * k
+        write_table(df, tmp_path / f"log{k}.parquet", {}, compact=True, keep_float64=("t",))
+        frames.append(read_table(tmp_path / f"log{k}.parquet")[0])
+    base, pushed = frames
+    m = push_metrics(pushed, base, onset_s=0.8, tolerance_m=0.005)
+    ref = _reference_metrics(pushed, base, 0.8, 0.005)
+    assert m["peak_force_n"] > 0 and m["peak_deviation_mm"] > 0
+    for key, value in ref.items():
+        assert np.float64(m[key]).view(np.int64) == np.float64(value).view(np.int64), (key, m[key], value)
+
+
 def test_push_table_means_and_intervals():
     rows = [{"push": "p", "base": b, "tank": False, "mode": "learned", "trial": i, "success": True,
              **{k: float(v + i) for k in PUSH_METRICS}} for b, v in (("a", 1.0), ("b", 10.0)) for i in range(3)]

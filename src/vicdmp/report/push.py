@@ -37,15 +37,23 @@ PUSH_METRICS = ("peak_force_n", "impulse_ns", "work_net_j", "work_abs_j", "peak_
 _P = list(col.POSITION)
 
 
+def _columns(log: pd.DataFrame, names: Sequence[str]) -> np.ndarray:
+    """``log[list(names)].to_numpy()`` for float64 columns: the same values and layout (shape (n, k), the
+    transpose of a (k, n) block), without the frame's column take (≈ 0.7 ms a call, most of a push
+    rollout's metrics)."""
+    return np.stack([log[c].to_numpy(dtype=np.float64) for c in names]).T
+
+
 def push_metrics(log: pd.DataFrame, base_log: pd.DataFrame | None, onset_s: float, tolerance_m: float) -> dict:
     """The push metrics of one perturbed rollout (module docstring); NaN where the base is missing."""
     t = log["t"].to_numpy()
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    F = log[list(col.EXTERNAL_FORCE)].to_numpy()
+    F = _columns(log, col.EXTERNAL_FORCE)
     fn = np.linalg.norm(F, axis=1)
     w = log[col.EXTERNAL_WORK].to_numpy()
     after = t >= onset_s
-    err = np.linalg.norm(log[list(col.REF_POSITION)].to_numpy() - log[_P].to_numpy(), axis=1)
+    p = _columns(log, _P)
+    err = np.linalg.norm(_columns(log, col.REF_POSITION) - p, axis=1)
     out = {
         "peak_force_n": float(fn.max(initial=0.0)),
         "impulse_ns": float(fn.sum() * dt),
@@ -59,7 +67,7 @@ def push_metrics(log: pd.DataFrame, base_log: pd.DataFrame | None, onset_s: floa
     if base_log is None:
         return out
     n = min(len(log), len(base_log))
-    dev = np.linalg.norm(log[_P].to_numpy()[:n] - base_log[_P].to_numpy()[:n], axis=1)
+    dev = np.linalg.norm(p[:n] - _columns(base_log, _P)[:n], axis=1)
     out["peak_deviation_mm"] = float(1e3 * dev.max(initial=0.0))
     out["pre_onset_deviation_mm"] = float(1e3 * dev[~after[:n]].max(initial=0.0))
     pushed = np.flatnonzero(fn[:n] > 0.0)
