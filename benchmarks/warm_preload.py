@@ -1,6 +1,7 @@
 """A forked simulate job's CPU with and without what the warm server loads for it, side by side.
 
     python benchmarks/warm_preload.py --skill data/interim/skill.npz [--scenario e2_left] [--trials 1] [--repeats 5]
+    python benchmarks/warm_preload.py --stop 5
 
 Three servers in turn, each a process that preloads as :func:`vicdmp.pipeline.warm.preload` does and forks
 one child per repeat, which runs the simulate job of ``--scenario`` (``--trials`` trials, the first one
@@ -11,6 +12,10 @@ children's CPU (their rusage: medians of ``--repeats``) and the differences; the
 into a private numba cache first. Every child's outputs are compared with the first one's (logs read
 back, outcomes and metrics rows without their timing fields, recordings read back without their start
 time); exits 1 where they differ. Measures; asserts nothing else.
+
+``--stop N``: instead, the run's end: :func:`vicdmp.pipeline.warm.stop` of an idle preloaded server whose
+process ends through the interpreter's teardown and through :func:`vicdmp.pipeline.warm.main`
+(``os._exit`` after its usage row), N of each in turn, the medians side by side.
 """
 
 from __future__ import annotations
@@ -98,6 +103,47 @@ def _differences(a: Path, b: Path) -> list[str]:
     return bad
 
 
+#: Starts a server as warm.start does, with the entry ``argv[1]`` (``exit``: sys.exit(serve(...)), the
+#: interpreter's teardown; ``main``: warm.main), waits until it listens, then times warm.stop(); prints JSON.
+_STOP = r"""
+import json, sys, time
+from vicdmp.pipeline import warm
+entry = sys.argv[1]
+code = {"exit": "import sys; from vicdmp.pipeline.warm import serve; sys.exit(serve(*sys.argv[1:]))",
+        "main": "import sys; from vicdmp.pipeline.warm import main; main(sys.argv[1:])"}[entry]
+import subprocess
+popen = subprocess.Popen
+def patched(cmd, *a, **k):
+    cmd = list(cmd); cmd[2] = code
+    return popen(cmd, *a, **k)
+subprocess.Popen = patched
+warm.start(wait=True)
+subprocess.Popen = popen
+t0 = time.monotonic()
+status = warm.stop()
+print(json.dumps({"entry": entry, "stop_s": time.monotonic() - t0, "status": status}))
+"""
+
+
+def _stop_times(n: int) -> int:
+    """warm.stop() of a preloaded, idle server ended through the interpreter's teardown and through
+    warm.main's os._exit, ``n`` of each in turn; prints the medians (the run's end waits that long)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO / "src"), os.environ.get("PYTHONPATH")])))
+    rows = []
+    for _ in range(n):
+        for entry in ("exit", "main"):
+            proc = subprocess.run([sys.executable, "-c", _STOP, entry], env=env, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise SystemExit(f"server ended by {entry!r} failed:\n{proc.stderr[-3000:]}")
+            rows.append(json.loads(proc.stdout.splitlines()[-1]))
+    bad = [r for r in rows if r["status"] != 0]
+    med = {e: statistics.median(r["stop_s"] for r in rows if r["entry"] == e) for e in ("exit", "main")}
+    print(f"warm.stop() of an idle preloaded server, median of {n} each in turn: interpreter's teardown "
+          f"{med['exit']:.3f} s, warm.main (os._exit) {med['main']:.3f} s ({med['main'] / med['exit']:.2f}x)"
+          + (f"; {len(bad)} ended with a nonzero status" if bad else "; every server ended with status 0"))
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skill", type=Path, default=REPO / "data" / "interim" / "skill.npz")
@@ -106,7 +152,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2, help="the three servers in turn this many times")
+    ap.add_argument("--stop", type=int, default=0, metavar="N",
+                    help="instead: the run's end, warm.stop() of a preloaded server whose process ends through "
+                         "the interpreter's teardown (sys.exit(serve(...))) and through warm.main (os._exit), "
+                         "N of each in turn")
     args = ap.parse_args(argv)
+    if args.stop:
+        return _stop_times(args.stop)
     out = Path(tempfile.mkdtemp(prefix="vicdmp-warm-preload-"))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO / "src"), os.environ.get("PYTHONPATH")])),
                NUMBA_CACHE_DIR=str(out / "numba_cache"))

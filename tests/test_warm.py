@@ -281,6 +281,23 @@ def test_stop_waits_for_the_server_which_writes_its_cpu(server, tmp_path):
     assert usage["preload_cpu_s"] > 0 and usage["children_cpu_s"] > 0
     assert usage["server_cpu_s"] >= usage["preload_cpu_s"]
     assert not os.path.exists(socket_path) and warm.SOCKET_VAR not in os.environ
+    # its process ends through warm.main's os._exit (no interpreter teardown): its log written to the end
+    assert (server["folder"] / "server.log").read_text().rstrip().endswith("stopped")
+
+
+def test_the_server_entry_exits_with_the_status_of_serve_or_1_with_its_traceback():
+    """warm.main (the server process's entry) ends the process with os._exit: serve's status, its output
+    flushed; an exception out of serve prints its traceback and ends it with status 1."""
+    for body, status in (("print('served', end=''); return 3", 3), ("raise RuntimeError('no socket')", 1)):
+        code = (f"import sys\nfrom vicdmp.pipeline import warm\ndef serve(*argv):\n    {body}\n"
+                "warm.serve = serve\nwarm.main(sys.argv[1:])\nprint('not reached')")
+        proc = subprocess.run([sys.executable, "-c", code, "x"], env=_env(), capture_output=True, text=True, timeout=60)
+        assert proc.returncode == status, proc.stderr
+        assert "not reached" not in proc.stdout
+        if status == 3:
+            assert proc.stdout == "served"
+        else:
+            assert "RuntimeError: no socket" in proc.stderr and "Traceback" in proc.stderr
 
 
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGINT"])

@@ -655,6 +655,27 @@ def serve(path: str, usage: str | None = None) -> int:
     return 0
 
 
+def main(argv: list[str]) -> None:
+    """The server process's entry (:func:`start`; never returns): :func:`serve` ``(*argv)``, then its
+    streams flushed and ``os._exit`` with its status, without the interpreter's teardown: with the preloaded libraries that
+    teardown (modules, rerun's runtime) wrote nothing and took ≈ 0.8 s, which the run's end waited for
+    in :func:`stop` (benchmarks/warm_preload.py --stop)."""
+    code = 1
+    try:
+        code = serve(*argv)
+    except BaseException:  # noqa: BLE001 (what the interpreter prints for an uncaught exception)
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+
+
 def _die_with_parent() -> None:
     """SIGTERM this process when the one that started it exits, however (Linux's PR_SET_PDEATHSIG); the
     end of stdin stops it too."""
@@ -700,7 +721,7 @@ def start(log: str | None = None, usage: str | None = None, wait: bool = False):
     if log:
         os.makedirs(os.path.dirname(os.path.abspath(log)), exist_ok=True)
     out = open(log, "w", encoding="utf-8") if log else subprocess.DEVNULL  # noqa: SIM115
-    cmd = [sys.executable, "-c", "import sys; from vicdmp.pipeline.warm import serve; sys.exit(serve(*sys.argv[1:]))",
+    cmd = [sys.executable, "-c", "import sys; from vicdmp.pipeline.warm import main; main(sys.argv[1:])",
            path, *([usage] if usage else [])]
     # the jobs' environment: the server imports the package the jobs would (refusal() checks its path)
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
