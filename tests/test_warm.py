@@ -70,6 +70,52 @@ def test_preload_leaves_only_reruns_parked_runtime_threads():
     assert out["woke"].startswith("has a tokio-rt-worker thread that woke"), out["woke"]
 
 
+#: After the preload, in a forked child: what the rules' jobs do besides their own code (unpickle a job's
+#: object and clone its lists, read a log's columns, write a CSV, load an .npz, save a PNG); prints the modules it imported.
+_JOB_STEPS = r"""
+import os, sys, pickle
+from vicdmp.pipeline import warm
+warm.preload()
+folder = sys.argv[1]
+from snakemake.iocontainers import InputFiles  # (its objects' making imports more: made by the test)
+with open(folder + "/job.pickle", "rb") as f:
+    job = f.read()
+import numpy as np
+import pandas as pd
+from vicdmp.fileio import read_table, write_table
+write_table(pd.DataFrame({"t": np.arange(50) * 1e-3, "p_x": np.linspace(0, 1, 50)}), folder + "/log.parquet", {},
+            compact=True, keep_float64=("t",))
+np.savez(folder + "/a.npz", x=np.arange(3))
+r, w = os.pipe()
+if os.fork() == 0:
+    before = set(sys.modules)
+    InputFiles(toclone=pickle.loads(job))  # (as the job object's params, input, ... properties clone theirs)
+    read_table(folder + "/log.parquet", select=["p_x"])
+    pd.DataFrame({"a": [1.0]}).to_csv(folder + "/a.csv")
+    np.load(folder + "/a.npz")["x"]
+    import matplotlib.pyplot as plt
+    fig = plt.figure(figsize=(1, 1))
+    fig.savefig(folder + "/a.png", format="png")
+    os.write(w, " ".join(sorted(set(sys.modules) - before)).encode())
+    os._exit(0)
+os.close(w)
+print(os.read(r, 1 << 16).decode())
+"""
+
+
+def test_the_preload_leaves_a_jobs_common_steps_nothing_to_import(tmp_path):
+    """A forked job imports nothing to unpickle its object and clone its lists, read a log, write a CSV, load an .npz or save
+    a PNG: the server preloaded it (each job would import it anew)."""
+    from snakemake.iocontainers import InputFiles
+
+    (tmp_path / "job.pickle").write_bytes(pickle.dumps(InputFiles(["a.parquet"])))
+    proc = subprocess.run([sys.executable, "-c", _JOB_STEPS, str(tmp_path)], capture_output=True, text=True,
+                          env=_env(MPLBACKEND="Agg"), timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (tmp_path / "a.png").stat().st_size > 0
+    assert proc.stdout.splitlines()[-1:] in ([], [""]), proc.stdout
+
+
 #: Writes one recording of a small arm's rollout (argv: the path), in a fresh interpreter (argv[2] "fresh") or
 #: after the server's preload in ``n`` forked children in a row (argv[2] = n): each must end within 30 s.
 _RECORD = r"""

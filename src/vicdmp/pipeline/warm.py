@@ -198,7 +198,15 @@ PRELOAD = ("numpy", "numpy.linalg", "scipy", "scipy.linalg", "scipy.interpolate"
            "scipy.special", "scipy.spatial.transform", "pyarrow", "pyarrow.parquet", "pandas", "numba",
            "numba.extending", "llvmlite", "mujoco", "pinocchio", "sklearn.mixture", "yaml", "jsonschema",
            "matplotlib", "matplotlib.pyplot", "matplotlib.backends.backend_agg", "matplotlib.figure",
-           "matplotlib.patches", "matplotlib.lines", "snakemake.iocontainers", "snakemake.logging")
+           "matplotlib.patches", "matplotlib.lines", "snakemake.iocontainers", "snakemake.logging",
+           # what the jobs imported on top of the above, each job anew (their children's sys.modules): the
+           # job object's classes (its unpickling), pyarrow's dataset layer (pq.read_table) and pandas
+           # conversion, pandas' CSV writer, the zip entries' codepage (np.load of an .npz), the image
+           # plugins Pillow's first save registers (Image.preinit's, in its order): ≈ 15 ms a simulate
+           # job, ≈ 45 ms a figure job
+           "snakemake.io", "pyarrow.dataset", "pyarrow.pandas_compat", "pandas.io.formats.csvs", "encodings.cp437",
+           "PIL.BmpImagePlugin", "PIL.GifImagePlugin", "PIL.JpegImagePlugin", "PIL.PpmImagePlugin",
+           "PIL.PngImagePlugin")
 #: Libraries whose import starts threads that a forked child never needs (the module docstring): rerun's
 #: Tokio runtime, for its telemetry. Imported first, so that the threads they start are told apart.
 THREADED = ("rerun", "rerun.blueprint", "rerun.chunk")
