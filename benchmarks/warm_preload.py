@@ -3,11 +3,12 @@
     python benchmarks/warm_preload.py --skill data/interim/skill.npz [--scenario e2_left] [--trials 1] [--repeats 5]
     python benchmarks/warm_preload.py --stop 5
 
-Three servers in turn, each a process that preloads as :func:`vicdmp.pipeline.warm.preload` does and forks
+Four servers in turn, each a process that preloads as :func:`vicdmp.pipeline.warm.preload` does and forks
 one child per repeat, which runs the simulate job of ``--scenario`` (``--trials`` trials, the first one
 recorded, as the rule's script runs it) and exits: the server without rerun (rerun and the recording
-module imported by the child, as before rerun was preloaded), with rerun, and with rerun and the rollout
-kernels loaded from numba's cache (:meth:`vicdmp.pipeline.warm._Server.load_kernels`). Prints the
+module imported by the child, as before rerun was preloaded), with rerun, with rerun and the rollout
+kernels loaded from numba's cache (:meth:`vicdmp.pipeline.warm._Server.load_kernels`), and with the
+skill's kernels loaded too (:meth:`vicdmp.pipeline.warm._Server.load_skill_kernels`). Prints the
 children's CPU (their rusage: medians of ``--repeats``) and the differences; the kernels are compiled
 into a private numba cache first. Every child's outputs are compared with the first one's (logs read
 back, outcomes and metrics rows without their timing fields, recordings read back without their start
@@ -50,9 +51,12 @@ else:
     info = warm.preload()
 import vicdmp.config as C
 cfg = C.scenario_view(C.load(config), scenario)
-if variant == "rerun and kernels":
+if variant in ("rerun and kernels", "and the skill's"):
     from vicdmp.pipeline.compile_kernels import load_kernels
     load_kernels()
+if variant == "and the skill's":
+    from vicdmp.pipeline.compile_kernels import SKILL_KERNELS
+    load_kernels(SKILL_KERNELS)
 for r in range(repeats):
     folder = os.path.join(out, f"{variant.replace(' ', '_')}{r}")
     os.makedirs(folder, exist_ok=True)
@@ -72,7 +76,7 @@ for r in range(repeats):
                       "cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)}), flush=True)
 """
 
-VARIANTS = ("no rerun", "rerun", "rerun and kernels")
+VARIANTS = ("no rerun", "rerun", "rerun and kernels", "and the skill's")
 
 
 def _differences(a: Path, b: Path) -> list[str]:
@@ -164,8 +168,9 @@ def main(argv: list[str] | None = None) -> int:
                NUMBA_CACHE_DIR=str(out / "numba_cache"))
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
-    subprocess.run([sys.executable, "-c", "from vicdmp.pipeline.compile_kernels import compile_kernels; "
-                    f"compile_kernels({str(out / 'numba_cache' / 'compiled.json')!r})"], env=env, check=True)
+    subprocess.run([sys.executable, "-c", "from vicdmp.pipeline.compile_kernels import compile_kernels, load_kernels, "
+                    f"SKILL_KERNELS; compile_kernels({str(out / 'numba_cache' / 'compiled.json')!r}); "
+                    "load_kernels(SKILL_KERNELS)"], env=env, check=True)
     rows = []
     for _ in range(args.rounds):
         for variant in VARIANTS:
@@ -183,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  server preloads {v:18s} {med[v]:.3f} s")
     print(f"  rerun preloaded: {med['no rerun'] - med['rerun']:+.3f} s a job ({med['rerun'] / med['no rerun']:.2f}x); "
           f"the kernels loaded too: {med['rerun'] - med['rerun and kernels']:+.3f} s a job "
-          f"({med['rerun and kernels'] / med['rerun']:.2f}x)")
+          f"({med['rerun and kernels'] / med['rerun']:.2f}x); the skill's kernels too: "
+          f"{med['rerun and kernels'] - med[VARIANTS[3]]:+.3f} s a job ({med[VARIANTS[3]] / med['rerun and kernels']:.2f}x)")
     first = Path(rows[0]["folder"])
     failed = [d for r in rows[1:] for d in _differences(first, Path(r["folder"]))]
     if failed:

@@ -409,6 +409,9 @@ def test_a_job_forked_by_the_warm_server_writes_what_its_own_process_writes(work
     assert "for simulate {'scenario': 't_e2'}" in served and served.rstrip().endswith("stopped"), served
     # the job's kernels loaded by the server before it forked (from the cache compile_kernels filled)
     assert "loaded the kernels of " in served and " 0 compiled" in served, served
+    # and the skill's (the quaternion DMP's, which the dmp rule compiled into the same cache)
+    skill_line = [line for line in served.splitlines() if line.startswith("loaded the skill's kernels")]
+    assert len(skill_line) == 1 and skill_line[0].endswith(": 1 from the cache, 0 compiled"), served
     assert not (runs["0"] / cfg["paths"]["logs"] / "warm_server.log").exists()
     usage = json.loads((runs["1"] / cfg["paths"]["logs"] / "warm_server.json").read_text())
     assert usage["served"] == 1 and usage["children_cpu_s"] > 0

@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-__all__ = ["compile_kernels", "load_kernels", "KERNELS", "PARTS"]
+__all__ = ["compile_kernels", "load_kernels", "KERNELS", "PARTS", "SKILL_KERNELS"]
 
 #: The kernels a rollout calls from Python; their callees (the control step, the arm's model terms)
 #: compile with them.
@@ -77,12 +77,18 @@ def compile_kernels(stamp: str | os.PathLike, part: str | None = None) -> dict:
     return info
 
 
-def load_kernels() -> dict[str, int]:
-    """Compile, or load from numba's cache, :data:`KERNELS` for the argument types a rollout passes them;
-    returns the specialisations found in the cache and those compiled (``{"cache_hits": n, "compiled": m}``)."""
+#: The kernels a skill's rollout calls (its quaternion DMP), compiled into the same cache by the ``dmp`` rule
+#: (:func:`compile_kernels`), whose skill every rollout job waits for.
+SKILL_KERNELS = ("quat_dmp_integrate",)
+
+
+def load_kernels(names=KERNELS) -> dict[str, int]:
+    """Compile, or load from numba's cache, the kernels ``names`` (:data:`KERNELS`, or :data:`SKILL_KERNELS`)
+    for the argument types a rollout passes them; returns the specialisations found in the cache and those
+    compiled (``{"cache_hits": n, "compiled": m}``)."""
     from vicdmp import _kernels as K
 
-    dispatchers = _compile(K, KERNELS)
+    dispatchers = _compile(K, names)
     return {"cache_hits": sum(sum(d.stats.cache_hits.values()) for d in dispatchers),
             "compiled": sum(sum(d.stats.cache_misses.values()) for d in dispatchers)}
 
@@ -144,4 +150,8 @@ def _example_arguments(K, name: str) -> list[tuple]:
         "quat_from_rows": [(tab, K.C_R, np.zeros((2, 4)))],
         # a contact row stepped from Python: its row, data.ncon, the geoms' kinds, the force logs, no obstacle rows
         "step_contacts": [(lib, 0, 0, np.zeros(2, np.int64), np.zeros((2, 3)), np.zeros((0, 3)), 0, -1)],
+        # a quaternion DMP's rollout (vicdmp.learn.dmp.QuaternionDMP.rollout): goal, start, η₀, the forcing
+        # term (n, 3), the steps, α β, α, τ, the small angle, Q (n, 4), η and η̇ (n, 3)
+        "quat_dmp_integrate": [(np.zeros(4), np.zeros(4), v3, np.zeros((2, 3)), np.zeros(1), 0.0, 0.0, 0.0, 0.0,
+                                np.zeros((2, 4)), np.zeros((2, 3)), np.zeros((2, 3)))],
     }[name]

@@ -107,6 +107,15 @@ def _kernels_stamp(snakemake) -> str | None:
     return os.path.abspath(str(stamp)) if stamp else None
 
 
+def _skill(snakemake) -> str | None:
+    """The absolute path of the job's input named ``skill`` (the ``dmp`` rule's output), or None."""
+    try:
+        skill = snakemake.input.skill
+    except (AttributeError, KeyError):
+        return None
+    return os.path.abspath(str(skill)) if skill else None
+
+
 def serve_job(snakemake, script: str) -> None:
     """Run this job in a child of the run's warm server and exit with its status; return where no server
     serves it (the script then runs in this process, as without a server).
@@ -153,6 +162,7 @@ def serve_job(snakemake, script: str) -> None:
         "pid": os.getpid(),
         "cpu_s": times.user + times.system,
         "kernels": _kernels_stamp(snakemake),
+        "skill": _skill(snakemake),
         "snakemake": pickle.dumps(snakemake, protocol=pickle.HIGHEST_PROTOCOL),
     }
     for stream in (sys.stdout, sys.stderr):
@@ -336,6 +346,7 @@ class _Server:
         self.children: dict[int, dict] = {}  # pid -> conn, pidfd, kill deadline
         self.served = self.refused = 0
         self.kernels: str | None = None  # the compile_kernels stamp whose kernels this process loaded
+        self.skill_kernels = False  # whether it loaded the skill's (load_skill_kernels)
 
     def load_kernels(self, stamp: str | None) -> bool:
         """Load the rollout kernels from numba's cache in this process, once, for the first job whose
@@ -355,6 +366,25 @@ class _Server:
             print(f"loading the kernels of {stamp} failed: {exc!r}", flush=True)
             return True
         print(f"loaded the kernels of {stamp}: {info['cache_hits']} from the cache, {info['compiled']} compiled",
+              flush=True)
+        return True
+
+    def load_skill_kernels(self, skill: str | None) -> bool:
+        """Load a skill's rollout kernels (:data:`vicdmp.pipeline.compile_kernels.SKILL_KERNELS`, the
+        quaternion DMP's) from numba's cache in this process, once, for the first job whose input ``skill``
+        exists: the ``dmp`` rule that wrote it compiled them into the cache first, and every rollout job
+        (its references) loaded them on its own (≈ 10 ms a job). True where it loaded them now."""
+        if skill is None or self.skill_kernels or not os.path.exists(skill):
+            return False
+        self.skill_kernels = True
+        try:
+            from vicdmp.pipeline.compile_kernels import SKILL_KERNELS, load_kernels
+
+            info = load_kernels(SKILL_KERNELS)
+        except Exception as exc:  # noqa: BLE001 (each job then loads its own, as without the server)
+            print(f"loading the skill's kernels failed: {exc!r}", flush=True)
+            return True
+        print(f"loaded the skill's kernels ({skill}): {info['cache_hits']} from the cache, {info['compiled']} compiled",
               flush=True)
         return True
 
@@ -427,7 +457,7 @@ class _Server:
                 msg += _recv_exact(conn, _HEADER.size - len(msg))
             req = pickle.loads(_recv_exact(conn, _HEADER.unpack(msg)[0]))
             why = self.refusal(req) if len(fds) == 3 else f"{len(fds)} standard streams passed, not 3"
-            if why is None and self.load_kernels(req.get("kernels")):
+            if why is None and (self.load_kernels(req.get("kernels")) | self.load_skill_kernels(req.get("skill"))):
                 why = self.refusal(req)  # (numba's load starts no thread: checked all the same)
         except (OSError, ConnectionError, pickle.UnpicklingError, EOFError, struct.error) as exc:
             for fd in fds:
