@@ -221,9 +221,19 @@ def figure_params(cfg, experiment=None):
     return out
 
 
+def scenario_experiment(name):
+    """A scenario's experiment (E1, E2, E3 or None) of the resolved config, resolved once per name: the
+    experiments' inputs and the rollouts' priorities ask it ≈ 800 times while the DAG is built (each
+    resolution ≈ 0.2 ms, all of them before the first job starts)."""
+    known = scenario_experiment.__dict__.setdefault("known", {})
+    if name not in known:
+        known[name] = config_scenario(config, name)["experiment"]
+    return known[name]
+
+
 def experiment_scenarios(experiment):
     """The selected scenarios of one experiment (E1, E2, E3)."""
-    return [n for n in SCENARIOS if config_scenario(config, n)["experiment"] == experiment]
+    return [n for n in SCENARIOS if scenario_experiment(n) == experiment]
 
 
 def experiment_files(experiment, kind):
@@ -244,7 +254,7 @@ def simulate_priority(wildcards):
     higher) run beside the remaining rollouts and only the metrics table and the report pages follow the last."""
     if wildcards.scenario in _PUSHED:
         return 4
-    return {"E1": 3, "E2": 3, "E3": 2}.get(config_scenario(config, wildcards.scenario)["experiment"], 1)
+    return {"E1": 3, "E2": 3, "E3": 2}.get(scenario_experiment(wildcards.scenario), 1)
 
 
 _PUSHED = frozenset(push_scenarios())
