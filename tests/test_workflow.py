@@ -11,6 +11,7 @@ import os
 import shutil
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -472,7 +473,7 @@ def _common(listings: Path | None = None, ast_module=None) -> dict:
     from vicdmp.fileio import atomic_path
 
     tree = ast.parse((REPO / "workflow" / "rules" / "common.smk").read_text())
-    wanted = {"_module_file", "_imported", "code_of", "_load_import_listings", "_save_import_listings"}
+    wanted = {"_module_file", "_imported", "_statements", "code_of", "_load_import_listings", "_save_import_listings"}
     funcs = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name in wanted]
     assert {f.name for f in funcs} == wanted
     ns = {"os": os, "ast": ast_module or ast, "hashlib": hashlib, "json": json, "atomic_path": atomic_path,
@@ -517,6 +518,63 @@ def test_import_listings_spare_a_start_up_the_parse_of_unchanged_modules(tmp_pat
     known[stale] = ["0" * 64, []]  # another content's listing: it imported nothing
     listings.write_text(json.dumps(known))
     assert again() == modules and parsed == [str(REPO / "src" / "vicdmp" / "sim" / "rollout.py")]
+
+
+def test_the_statement_walk_finds_every_import_ast_walk_finds():
+    """code_of's listing reads the imports among a module's statements (nested ones too) instead of every
+    node: the same import nodes as ast.walk for every module of the package, the scripts, and a module
+    with imports in every kind of block."""
+    import ast
+
+    statements = _common()["_statements"]
+    nested = textwrap.dedent("""
+        import a
+        def f():
+            from . import b
+            class C:
+                import c
+            async def g():
+                async with x:
+                    import d
+                async for i in y:
+                    import e
+        for i in z:
+            import f1
+        else:
+            import f2
+        while w:
+            import g1
+        try:
+            import h
+        except E:
+            import i
+        else:
+            import j
+        finally:
+            import k
+        with m:
+            import l
+        if n:
+            import o
+        elif p:
+            import q
+        else:
+            import r
+        match v:
+            case 1:
+                import s
+            case _:
+                from .t import u
+        lam = lambda: __import__("not_a_statement")
+    """)
+    sources = [p.read_text() for p in sorted((REPO / "src").rglob("*.py"))]
+    sources += [p.read_text() for p in sorted((REPO / "workflow" / "scripts").glob("*.py"))] + [nested]
+    for source in sources:
+        tree = ast.parse(source)
+        imports = (ast.Import, ast.ImportFrom)
+        every = sorted(ast.dump(n) for n in ast.walk(tree) if isinstance(n, imports))
+        assert sorted(ast.dump(n) for n in statements(tree.body) if isinstance(n, imports)) == every
+    assert len([n for n in ast.walk(ast.parse(nested)) if isinstance(n, (ast.Import, ast.ImportFrom))]) == 18
 
 
 @pytest.mark.parametrize("script", sorted(p.stem for p in (REPO / "workflow" / "scripts").glob("*.py")))
