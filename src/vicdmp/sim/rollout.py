@@ -89,11 +89,18 @@ LOG_COLUMNS = list(LOG)  # the one table of the log's columns (vicdmp.columns)
 _N_FLOAT = LOG_COLUMNS.index("saturated")  # columns before the boolean one
 
 _LIMIT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
-#: The episode table's columns the log keeps (:func:`vicdmp._kernels.unpack_log`'s), gathered at once:
-#: p (3), e (6), k (6), q (7), tau (7), mouth (3), the axis' z, saturated, e_inj, e_diss, tank.
-_TAB_LOGGED = np.concatenate([np.arange(a, a + w) for a, w in (
-    (kernels.C_P, 3), (kernels.C_E, 6), (kernels.C_K, 6), (kernels.C_Q, 7), (kernels.C_TAU, 7), (kernels.C_MOUTH, 3),
-    (kernels.C_AXZ, 1), (kernels.C_SAT, 1), (kernels.C_EINJ, 1), (kernels.C_EDIS, 1), (kernels.C_TANK, 1))])
+#: Per column of the log's float block (``LOG_COLUMNS[:_N_FLOAT]``) the episode table's column it is
+#: gathered from, in one pass over the table's rows: the reference position (an input column, which the
+#: kernel only reads: columns below :data:`vicdmp._kernels.N_OUT`), p, e, k, q, tau and the mouth. The
+#: time, the reference and measured orientations, the contact forces and the tilt are written over the
+#: gathered placeholder (column 0) afterwards.
+_TAB_FLOAT = np.zeros(_N_FLOAT, dtype=np.intp)
+for _name, _col, _width in (("p_ref_x", kernels.C_PD, 3), ("p_x", kernels.C_P, 3), ("e_x", kernels.C_E, 6),
+                            ("k_x", kernels.C_K, 6), ("q0", kernels.C_Q, 7), ("tau0", kernels.C_TAU, 7),
+                            ("mouth_x", kernels.C_MOUTH, 3)):
+    _at = LOG_COLUMNS.index(_name)
+    _TAB_FLOAT[_at : _at + _width] = np.arange(_col, _col + _width)
+del _name, _col, _width, _at
 
 
 # ---------------------------------------------------------------------- helpers
@@ -379,7 +386,7 @@ def run_episode(
     phi = np.ascontiguousarray(model.jnt_user[jids, :3].T) if model.nuser_jnt >= 3 else np.zeros((3, 7))
     has_friction = bool(np.any(phi[0] != 0.0))
     has_mouth = mouth_site >= 0
-    damping = {"sqrt2k": np.sqrt(2.0) * sqrtK, "2sqrtk": 2.0 * sqrtK}.get(cs["rule"], sqrtK)
+    damping = np.sqrt(2.0) * sqrtK if cs["rule"] == "sqrt2k" else 2.0 * sqrtK if cs["rule"] == "2sqrtk" else sqrtK
     tab, ws, iws = kernels.pack_episode(
         P, matrix_from_quat(Q).reshape(n, 9), V6, Kref, damping, noise_p, noise_R,
         {"q_null": q_null, "effort_limit": kin.effort_limit, "k_null": cs["k_null"], "d_null": cs["d_null"],
@@ -519,26 +526,23 @@ def run_episode(
         tab[n_done - 1, kernels.C_AXZ] = mouth_mat[6]
 
     rows = slice(0, n_done)
-    # The logged columns of the executed rows gathered in one pass over the table's rows (a copy of
-    # each piece read the table's rows, ≈ 10 MB, once per piece): :data:`_TAB_LOGGED`'s order.
-    got = tab[rows][:, _TAB_LOGGED]
     q_act = np.empty((n_done, 4))
     kernels.quat_from_rows(tab[rows], kernels.C_R, q_act)
     q_act = align_sign(q_act, Q[rows])
-    cols = np.empty((n_done, _N_FLOAT))  # LOG_COLUMNS' float block: t, P, Q, p, q_act, e, k, q, tau, f, mouth, tilt
+    # LOG_COLUMNS' float block (t, P, Q, p, q_act, e, k, q, tau, f, mouth, tilt) gathered from the table's
+    # rows in one pass (:data:`_TAB_FLOAT`; a copy of each piece read the table's rows, ≈ 10 MB, once per
+    # piece), the pieces the table does not hold written over their placeholders
+    cols = tab[rows][:, _TAB_FLOAT]
     cols[:, 0] = t_all[rows]
-    cols[:, 1:4] = P[rows]
     cols[:, 4:8] = Q[rows]
-    cols[:, 8:11] = got[:, 0:3]  # p
     cols[:, 11:15] = q_act
-    cols[:, 15:41] = got[:, 3:29]  # e, k, q, tau
     cols[:, 41:44] = buf_f[rows]
-    cols[:, 44:47] = got[:, 29:32]  # mouth
-    cols[:, 47] = np.arccos(np.clip(got[:, 32], -1.0, 1.0))  # the tilt from the axis' z (contiguous in and out, as numpy's SIMD loops take them)
-    rest = {"saturated": got[:, 33] != 0.0, "e_inj": got[:, 34], "e_diss": got[:, 35], "tank": got[:, 36]}
+    cols[:, 47] = np.arccos(np.clip(tab[rows, kernels.C_AXZ], -1.0, 1.0))  # the tilt from the axis' z (contiguous in and out, as numpy's SIMD loops take them)
+    # own contiguous copies (the table's columns are strided)
+    rest = {"saturated": tab[rows, kernels.C_SAT] != 0.0, "e_inj": np.array(tab[rows, kernels.C_EINJ]),
+            "e_diss": np.array(tab[rows, kernels.C_EDIS]), "tank": np.array(tab[rows, kernels.C_TANK])}
     if perturbation is not None:
-        rest.update(perturbation.log_columns(n_done))
-    rest = {name: np.array(v, copy=True) for name, v in rest.items()}  # own contiguous copies (got's are strided)
+        rest.update({name: np.array(v, copy=True) for name, v in perturbation.log_columns(n_done).items()})
     # cols is fresh: no second copy; the other columns each a block of its own, joined without copies:
     # the frame (blocks, their memory order) that inserting them column by column gave, at a fraction of its cost
     df = pd.concat([pd.DataFrame(cols, columns=LOG_COLUMNS[:_N_FLOAT], copy=False), pd.DataFrame(rest, copy=False)],
