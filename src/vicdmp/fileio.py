@@ -127,13 +127,17 @@ def write_table(
         meta[FLOAT32_KEY] = json.dumps(narrowed).encode()
         meta[BITDELTA_KEY] = meta[FLOAT32_KEY]
     table = table.replace_schema_metadata(meta)
+    # encoded into memory and written at once: pyarrow's file sink is unbuffered, two system calls for
+    # every page (a rollout log: ≈ 110 writes and as many seeks)
+    sink = pa.BufferOutputStream()
+    if compact:
+        encoding = {f.name: "BYTE_STREAM_SPLIT" for f in table.schema if pa.types.is_floating(f.type)}
+        encoding.update({c: "DELTA_BINARY_PACKED" for c in narrowed})
+        pq.write_table(table, sink, compression="zstd", use_dictionary=False, column_encoding=encoding)
+    else:
+        pq.write_table(table, sink)
     with atomic_path(path) as tmp:
-        if compact:
-            encoding = {f.name: "BYTE_STREAM_SPLIT" for f in table.schema if pa.types.is_floating(f.type)}
-            encoding.update({c: "DELTA_BINARY_PACKED" for c in narrowed})
-            pq.write_table(table, tmp, compression="zstd", use_dictionary=False, column_encoding=encoding)
-        else:
-            pq.write_table(table, tmp)
+        tmp.write_bytes(sink.getvalue())
     if return_stored:
         return df if stored is None else stored
     return None
@@ -191,9 +195,10 @@ def _stored_from_block(df: pd.DataFrame, labels: list, block: np.ndarray) -> pd.
     inserted at their places."""
     frame = pd.DataFrame(block.astype(np.float64, order="F"), columns=[str(c) for c in labels], copy=False)
     narrowed = set(frame.columns)
+    unique = df.columns.is_unique  # then no inserted label is in the frame yet (the check scans its labels)
     for i, c in enumerate(df.columns):
         if str(c) not in narrowed:
-            frame.insert(i, str(c), df[c].to_numpy())
+            frame.insert(i, str(c), df[c].to_numpy(), allow_duplicates=unique)
     return frame
 
 
