@@ -167,6 +167,37 @@ def test_a_job_integrates_the_orientation_and_stiffness_dmps_once_for_the_same_r
     np.testing.assert_array_equal(again["Q"], refs[1]["Q"])
 
 
+def test_a_job_solves_the_ik_of_a_start_pose_once(skill_path, monkeypatch):
+    """The references of a job's trials start at the skill's start pose whatever their goals: the job solves
+    its IK once, each trial gets the configuration a fresh solve gives as an array of its own, and another
+    pose or seed is solved anew."""
+    from vicdmp.pipeline.simulate import _Job
+    from vicdmp.sim.kinematics import PandaKinematics
+
+    cfg = copy.deepcopy(CONFIG)
+    cfg["experiments"]["max_sim_time"] = 0.1
+    job = _Job(skill_path, cfg)
+    seed = np.asarray(cfg["robot"]["q_home"], dtype=float)
+    refs = [reference_for(job.skill, cfg, resolve_scenario(cfg, "e2_left", t))[0] for t in range(3)]
+    assert len({(r["P"][0].tobytes(), r["Q"][0].tobytes()) for r in refs}) == 1  # one start
+    solved = []
+    original = PandaKinematics.ik
+    monkeypatch.setattr(PandaKinematics, "ik", lambda self, *a, **k: solved.append(a) or original(self, *a, **k))
+    qs = [job.ik(r["P"][0], r["Q"][0], seed) for r in refs]
+    assert len(solved) == 1
+    qs[0][:] = 0.0  # a trial's array is its own
+    moved = job.ik(refs[0]["P"][0] + [0.0, 0.0, 0.01], refs[0]["Q"][0], seed)
+    other_seed = job.ik(refs[0]["P"][0], refs[0]["Q"][0], seed + 0.01)
+    assert len(solved) == 3
+    monkeypatch.undo()
+    start = (refs[0]["P"][0], refs[0]["Q"][0])
+    fresh = job.kin.ik(*start, seed)
+    for q in [*qs[1:], job.ik(*start, seed)]:
+        np.testing.assert_array_equal(q, fresh)
+    np.testing.assert_array_equal(moved, job.kin.ik(start[0] + [0.0, 0.0, 0.01], start[1], seed))
+    np.testing.assert_array_equal(other_seed, job.kin.ik(*start, seed + 0.01))
+
+
 def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
     import pyarrow.parquet as pq
 

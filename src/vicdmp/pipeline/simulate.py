@@ -130,6 +130,7 @@ class _Job:
         self._config_sha256: dict = {}
         self.kin = PandaKinematics.from_config(config["robot"], config["scene"]["gravity"])
         self.references: dict = {}
+        self._ik: dict = {}  # (start pose, seed) -> joint configuration (:meth:`ik`)
         self._models: dict = {}
         self._data: tuple | None = None  # (model, its mjData) for the episodes
         dtype = config["experiments"]["log_dtype"]
@@ -143,6 +144,17 @@ class _Job:
         if scenario not in self._config_sha256:
             self._config_sha256[scenario] = config_sha256(scenario_view(self.config, scenario))
         return self._config_sha256[scenario]
+
+    def ik(self, p, quat, q_seed) -> np.ndarray:
+        """``kin.ik(p, quat, q_seed)`` once per distinct pose and seed, a copy for each call: the references
+        of a job's trials start at the skill's start pose whatever their goal (a DMP starts at its start),
+        so a job mostly solves one IK. The solution is a function of the arguments alone (the kinematics'
+        pinocchio data is a workspace each iteration overwrites)."""
+        key = tuple((a.shape, a.tobytes()) for a in (np.asarray(x, dtype=float) for x in (p, quat, q_seed)))
+        q = self._ik.get(key)
+        if q is None:
+            q = self._ik[key] = self.kin.ik(p, quat, q_seed)
+        return q.copy()
 
     def model_for(self, scene: Mapping, bottle: Mapping, obstacle: Mapping | None = None) -> Any:
         """The trial's scene (its cups) with its bottle: compiled once per scene and bottle geometry,
@@ -274,7 +286,7 @@ def _run_trial(job: _Job, scenario: str, trial: int, out_log, out_outcome, out_r
     q_seed = np.asarray(config["robot"]["q_home"] if seed is None else seed, dtype=float)
     if q_seed.shape != (7,):
         raise InputError(f"experiments.q_seed: expected 7 joint angles in rad or null, got {seed!r}")
-    q_ik = kin.ik(reference["P"][0], reference["Q"][0], q_seed)
+    q_ik = job.ik(reference["P"][0], reference["Q"][0], q_seed)
     q_init = np.clip(q_ik + sc.q_init_offset, kin.lower + 1e-3, kin.upper - 1e-3)
     hold = float(exp["hold"]) if exp["max_sim_time"] is None else 0.0
     noise = {
