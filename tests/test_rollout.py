@@ -595,3 +595,30 @@ def test_the_compiled_control_step_allocates_nothing_a_step(kin, q_start, monkey
     finally:
         nrt.memsys_disable_stats()
     assert counts[0] == counts[1], f"heap allocations of 1 and 40 control steps: {counts}"
+
+
+def test_the_reference_rotations_are_kept_for_the_same_orientations_bit_for_bit():
+    """An episode's reference rotation matrices are matrix_from_quat's; the last ones are reused for the same
+    orientations (a job's trials toward one goal orientation), read-only, and made anew for other bits, a
+    zero's sign included."""
+    from vicdmp.quaternion import matrix_from_quat
+    from vicdmp.sim.rollout import _rotations
+
+    rng = np.random.default_rng(5)
+    Q = rng.standard_normal((50, 4))
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    Q[3, 2] = 0.0
+    R = _rotations(Q)
+    np.testing.assert_array_equal(R, matrix_from_quat(Q).reshape(50, 9))
+    assert not R.flags.writeable
+    assert _rotations(Q.copy()) is R
+    Q[7, 1] += 1e-9  # the caller's array changed after the call: the kept rotations are of the copy taken
+    again = _rotations(Q)
+    assert again is not R
+    np.testing.assert_array_equal(again, matrix_from_quat(Q).reshape(50, 9))
+    signed = Q.copy()
+    signed[3, 2] = -0.0
+    flipped = _rotations(signed)
+    assert flipped is not again
+    assert np.array_equal(np.signbit(flipped), np.signbit(matrix_from_quat(signed).reshape(50, 9)))
+    assert _rotations(Q[:20]) is not flipped  # another length

@@ -104,6 +104,23 @@ del _name, _col, _width, _at
 
 
 # ---------------------------------------------------------------------- helpers
+#: The last episode's reference orientations (a copy) and their rotation matrices (:func:`_rotations`).
+_ROTATIONS: list = []
+
+
+def _rotations(Q: np.ndarray) -> np.ndarray:
+    """``matrix_from_quat(Q).reshape(n, 9)``, read-only, kept for the last ``Q``: the trials of a job whose
+    references turn toward one goal orientation (the orientation DMP integrated once, their goal positions
+    their own) convert the same orientations. Compared bit for bit (a sign of zero could change an element)."""
+    bits = np.ascontiguousarray(Q).view(np.int64)
+    if _ROTATIONS and _ROTATIONS[0].shape == bits.shape and np.array_equal(_ROTATIONS[0], bits):
+        return _ROTATIONS[1]
+    R = matrix_from_quat(Q).reshape(len(Q), 9)
+    R.flags.writeable = False
+    _ROTATIONS[:] = [bits.copy(), R]
+    return R
+
+
 def check_reference(reference: Mapping, dt: float) -> dict:
     """Validate a reference trajectory and return float64 copies.
 
@@ -388,7 +405,7 @@ def run_episode(
     has_mouth = mouth_site >= 0
     damping = np.sqrt(2.0) * sqrtK if cs["rule"] == "sqrt2k" else 2.0 * sqrtK if cs["rule"] == "2sqrtk" else sqrtK
     tab, ws, iws = kernels.pack_episode(
-        P, matrix_from_quat(Q).reshape(n, 9), V6, Kref, damping, noise_p, noise_R,
+        P, _rotations(Q), V6, Kref, damping, noise_p, noise_R,
         {"q_null": q_null, "effort_limit": kin.effort_limit, "k_null": cs["k_null"], "d_null": cs["d_null"],
          "zeta": cs["zeta"], "max_p": cs["max_p"], "max_o": cs["max_o"], "small": _SMALL_ANGLE,
          "q_lo": kin.lower + cs["limit_margin"], "q_hi": kin.upper - cs["limit_margin"],
