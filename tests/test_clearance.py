@@ -89,6 +89,34 @@ def test_tipping_poses_turn_the_goal_back_to_upright_about_the_tcp():
     np.testing.assert_allclose(heading, heading[-1], atol=1e-9)
 
 
+def test_tipping_poses_are_kept_per_goal_orientation_and_step_bit_for_bit():
+    """A goal orientation's turn is computed once per step size and kept: every call returns the fresh
+    computation's bits as arrays of its own, at its own goal position; another orientation or step, its own."""
+    from vicdmp.sim import clearance
+
+    q_goal = np.array([0.409, 0.5126, 0.6272, 0.4203])
+    q_goal /= np.linalg.norm(q_goal)
+    fresh_Q, fresh_tilt = clearance._tipping_turn.__wrapped__(q_goal.shape, q_goal.tobytes(), 1.0)
+    p1, p2 = np.array([0.7, 0.1, 0.58]), np.array([0.6, 0.2, 0.61])
+    P1, Q1, tilt1 = tipping_poses(p1, q_goal)
+    hits = clearance._tipping_turn.cache_info().hits
+    P2, Q2, tilt2 = tipping_poses(p2, q_goal[None][0])  # the same bits in another array
+    assert clearance._tipping_turn.cache_info().hits == hits + 1
+    for Q, tilt in ((Q1, tilt1), (Q2, tilt2)):
+        np.testing.assert_array_equal(Q, fresh_Q)
+        np.testing.assert_array_equal(tilt, fresh_tilt)
+        assert Q.flags.writeable and tilt.flags.writeable
+    np.testing.assert_array_equal(P2, np.tile(p2, (len(P2), 1)))
+    Q1[:] = 0.0  # a caller's arrays are its own
+    np.testing.assert_array_equal(tipping_poses(p1, q_goal)[1], fresh_Q)
+    fine = tipping_poses(p1, q_goal, step_deg=0.5)[1]
+    assert len(fine) > len(fresh_Q)
+    np.testing.assert_array_equal(fine, clearance._tipping_turn.__wrapped__(q_goal.shape, q_goal.tobytes(), 0.5)[0])
+    upright = np.array([np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0])  # the bottle axis (+x) turned to +z
+    P, Q, tilt = tipping_poses(p1, upright)
+    assert len(P) == 1 and tilt[0] == pytest.approx(0.0, abs=1e-12)
+
+
 def _plain_clearances(c: BottleClearance, P, Q):
     """The clearances pose by pose with the bindings and numpy scalars: the reference of the batched loop."""
     import mujoco

@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -155,13 +156,27 @@ def tipping_poses(p_goal: np.ndarray, q_goal: np.ndarray, step_deg: float = 1.0)
         The bottle axis' tilt from the upward vertical at each, rad.
     """
     q_goal = np.asarray(q_goal, dtype=float)
+    Q, tilt = _tipping_turn(q_goal.shape, q_goal.tobytes(), float(step_deg))
+    if Q is None:  # the bottle axis vertical: no turn
+        return np.asarray(p_goal, float)[None], q_goal[None], np.array([tilt])
+    return np.tile(np.asarray(p_goal, float), (len(Q), 1)), Q.copy(), tilt.copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _tipping_turn(shape: tuple, q_bits: bytes, step_deg: float) -> tuple[np.ndarray | None, Any]:
+    """:func:`tipping_poses`' orientations and tilts (read-only) for one goal orientation (its bits) and step,
+    or None and the goal's tilt where the bottle axis is vertical; the last 16 kept: a job's goal search
+    sweeps one goal orientation at every lift it tries and in every trial, only the goal position changes."""
+    q_goal = np.frombuffer(q_bits, dtype=float).reshape(shape)
     axis = matrix_from_quat(q_goal)[:, 0]
     tilt = float(np.arccos(np.clip(axis[2], -1.0, 1.0)))
     normal = np.cross([0.0, 0.0, 1.0], axis)  # a rotation about it by +angle tilts the axis further
     if np.linalg.norm(normal) < 1e-9:
-        return np.asarray(p_goal, float)[None], q_goal[None], np.array([tilt])
+        return None, tilt
     normal /= np.linalg.norm(normal)
     n = max(2, int(np.ceil(np.degrees(tilt) / step_deg)) + 1)
     back = np.linspace(tilt, 0.0, n)  # turn back by this much: tilt 0 at the first pose, the goal at the last
     Q = qmul(quat_from_rotvec(-back[:, None] * normal), q_goal)
-    return np.tile(np.asarray(p_goal, float), (n, 1)), Q, tilt - back
+    tilts = tilt - back
+    Q.flags.writeable = tilts.flags.writeable = False
+    return Q, tilts
