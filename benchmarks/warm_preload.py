@@ -1,16 +1,22 @@
 """A forked simulate job's CPU with and without what the warm server loads for it, side by side.
 
     python benchmarks/warm_preload.py --skill data/interim/skill.npz [--scenario e2_left] [--trials 1] [--repeats 5]
+    python benchmarks/warm_preload.py --stop 5
 
-Three servers in turn, each a process that preloads as :func:`vicdmp.pipeline.warm.preload` does and forks
+Four servers in turn, each a process that preloads as :func:`vicdmp.pipeline.warm.preload` does and forks
 one child per repeat, which runs the simulate job of ``--scenario`` (``--trials`` trials, the first one
 recorded, as the rule's script runs it) and exits: the server without rerun (rerun and the recording
-module imported by the child, as before rerun was preloaded), with rerun, and with rerun and the rollout
-kernels loaded from numba's cache (:meth:`vicdmp.pipeline.warm._Server.load_kernels`). Prints the
+module imported by the child, as before rerun was preloaded), with rerun, with rerun and the rollout
+kernels loaded from numba's cache (:meth:`vicdmp.pipeline.warm._Server.load_kernels`), and with the
+skill's kernels loaded too (:meth:`vicdmp.pipeline.warm._Server.load_skill_kernels`). Prints the
 children's CPU (their rusage: medians of ``--repeats``) and the differences; the kernels are compiled
 into a private numba cache first. Every child's outputs are compared with the first one's (logs read
 back, outcomes and metrics rows without their timing fields, recordings read back without their start
 time); exits 1 where they differ. Measures; asserts nothing else.
+
+``--stop N``: instead, the run's end: :func:`vicdmp.pipeline.warm.stop` of an idle preloaded server whose
+process ends through the interpreter's teardown and through :func:`vicdmp.pipeline.warm.main`
+(``os._exit`` after its usage row), N of each in turn, the medians side by side.
 """
 
 from __future__ import annotations
@@ -45,9 +51,12 @@ else:
     info = warm.preload()
 import vicdmp.config as C
 cfg = C.scenario_view(C.load(config), scenario)
-if variant == "rerun and kernels":
+if variant in ("rerun and kernels", "and the skill's"):
     from vicdmp.pipeline.compile_kernels import load_kernels
     load_kernels()
+if variant == "and the skill's":
+    from vicdmp.pipeline.compile_kernels import SKILL_KERNELS
+    load_kernels(SKILL_KERNELS)
 for r in range(repeats):
     folder = os.path.join(out, f"{variant.replace(' ', '_')}{r}")
     os.makedirs(folder, exist_ok=True)
@@ -67,7 +76,7 @@ for r in range(repeats):
                       "cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)}), flush=True)
 """
 
-VARIANTS = ("no rerun", "rerun", "rerun and kernels")
+VARIANTS = ("no rerun", "rerun", "rerun and kernels", "and the skill's")
 
 
 def _differences(a: Path, b: Path) -> list[str]:
@@ -98,6 +107,47 @@ def _differences(a: Path, b: Path) -> list[str]:
     return bad
 
 
+#: Starts a server as warm.start does, with the entry ``argv[1]`` (``exit``: sys.exit(serve(...)), the
+#: interpreter's teardown; ``main``: warm.main), waits until it listens, then times warm.stop(); prints JSON.
+_STOP = r"""
+import json, sys, time
+from vicdmp.pipeline import warm
+entry = sys.argv[1]
+code = {"exit": "import sys; from vicdmp.pipeline.warm import serve; sys.exit(serve(*sys.argv[1:]))",
+        "main": "import sys; from vicdmp.pipeline.warm import main; main(sys.argv[1:])"}[entry]
+import subprocess
+popen = subprocess.Popen
+def patched(cmd, *a, **k):
+    cmd = list(cmd); cmd[2] = code
+    return popen(cmd, *a, **k)
+subprocess.Popen = patched
+warm.start(wait=True)
+subprocess.Popen = popen
+t0 = time.monotonic()
+status = warm.stop()
+print(json.dumps({"entry": entry, "stop_s": time.monotonic() - t0, "status": status}))
+"""
+
+
+def _stop_times(n: int) -> int:
+    """warm.stop() of a preloaded, idle server ended through the interpreter's teardown and through
+    warm.main's os._exit, ``n`` of each in turn; prints the medians (the run's end waits that long)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO / "src"), os.environ.get("PYTHONPATH")])))
+    rows = []
+    for _ in range(n):
+        for entry in ("exit", "main"):
+            proc = subprocess.run([sys.executable, "-c", _STOP, entry], env=env, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise SystemExit(f"server ended by {entry!r} failed:\n{proc.stderr[-3000:]}")
+            rows.append(json.loads(proc.stdout.splitlines()[-1]))
+    bad = [r for r in rows if r["status"] != 0]
+    med = {e: statistics.median(r["stop_s"] for r in rows if r["entry"] == e) for e in ("exit", "main")}
+    print(f"warm.stop() of an idle preloaded server, median of {n} each in turn: interpreter's teardown "
+          f"{med['exit']:.3f} s, warm.main (os._exit) {med['main']:.3f} s ({med['main'] / med['exit']:.2f}x)"
+          + (f"; {len(bad)} ended with a nonzero status" if bad else "; every server ended with status 0"))
+    return 1 if bad else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skill", type=Path, default=REPO / "data" / "interim" / "skill.npz")
@@ -106,14 +156,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2, help="the three servers in turn this many times")
+    ap.add_argument("--stop", type=int, default=0, metavar="N",
+                    help="instead: the run's end, warm.stop() of a preloaded server whose process ends through "
+                         "the interpreter's teardown (sys.exit(serve(...))) and through warm.main (os._exit), "
+                         "N of each in turn")
     args = ap.parse_args(argv)
+    if args.stop:
+        return _stop_times(args.stop)
     out = Path(tempfile.mkdtemp(prefix="vicdmp-warm-preload-"))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(REPO / "src"), os.environ.get("PYTHONPATH")])),
                NUMBA_CACHE_DIR=str(out / "numba_cache"))
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[var] = "1"
-    subprocess.run([sys.executable, "-c", "from vicdmp.pipeline.compile_kernels import compile_kernels; "
-                    f"compile_kernels({str(out / 'numba_cache' / 'compiled.json')!r})"], env=env, check=True)
+    subprocess.run([sys.executable, "-c", "from vicdmp.pipeline.compile_kernels import compile_kernels, load_kernels, "
+                    f"SKILL_KERNELS; compile_kernels({str(out / 'numba_cache' / 'compiled.json')!r}); "
+                    "load_kernels(SKILL_KERNELS)"], env=env, check=True)
     rows = []
     for _ in range(args.rounds):
         for variant in VARIANTS:
@@ -131,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  server preloads {v:18s} {med[v]:.3f} s")
     print(f"  rerun preloaded: {med['no rerun'] - med['rerun']:+.3f} s a job ({med['rerun'] / med['no rerun']:.2f}x); "
           f"the kernels loaded too: {med['rerun'] - med['rerun and kernels']:+.3f} s a job "
-          f"({med['rerun and kernels'] / med['rerun']:.2f}x)")
+          f"({med['rerun and kernels'] / med['rerun']:.2f}x); the skill's kernels too: "
+          f"{med['rerun and kernels'] - med[VARIANTS[3]]:+.3f} s a job ({med[VARIANTS[3]] / med['rerun and kernels']:.2f}x)")
     first = Path(rows[0]["folder"])
     failed = [d for r in rows[1:] for d in _differences(first, Path(r["folder"]))]
     if failed:

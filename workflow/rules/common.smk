@@ -61,7 +61,7 @@ def _imported(path):
     package = os.path.relpath(os.path.dirname(path), SRC).split(os.sep)
     tree = ast.parse(source, filename=path)
     names = []
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             names.extend(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -76,6 +76,19 @@ def _imported(path):
     known[key] = [digest, list(names)]
     _imported.__dict__["changed"] = True
     return cache[path]
+
+
+def _statements(body):
+    """Every statement of a module's ``body``, nested ones too (function and class bodies, the branches
+    of if / for / while / try / with / match): where an import can stand, for an import is a statement and
+    no expression holds one. ast.walk's visit of every expression node was ≈ 0.13 s of a start-up that
+    parses the package (a fresh working directory), this ≈ 0.01 s."""
+    todo = list(body)
+    while todo:
+        node = todo.pop()
+        yield node
+        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+            todo.extend(getattr(node, field, ()))
 
 
 _IMPORT_LISTINGS = os.path.join(INTERIM, "code", "imports.json")
@@ -221,9 +234,19 @@ def figure_params(cfg, experiment=None):
     return out
 
 
+def scenario_experiment(name):
+    """A scenario's experiment (E1, E2, E3 or None) of the resolved config, resolved once per name: the
+    experiments' inputs and the rollouts' priorities ask it ≈ 800 times while the DAG is built (each
+    resolution ≈ 0.2 ms, all of them before the first job starts)."""
+    known = scenario_experiment.__dict__.setdefault("known", {})
+    if name not in known:
+        known[name] = config_scenario(config, name)["experiment"]
+    return known[name]
+
+
 def experiment_scenarios(experiment):
     """The selected scenarios of one experiment (E1, E2, E3)."""
-    return [n for n in SCENARIOS if config_scenario(config, n)["experiment"] == experiment]
+    return [n for n in SCENARIOS if scenario_experiment(n) == experiment]
 
 
 def experiment_files(experiment, kind):
@@ -244,7 +267,7 @@ def simulate_priority(wildcards):
     higher) run beside the remaining rollouts and only the metrics table and the report pages follow the last."""
     if wildcards.scenario in _PUSHED:
         return 4
-    return {"E1": 3, "E2": 3, "E3": 2}.get(config_scenario(config, wildcards.scenario)["experiment"], 1)
+    return {"E1": 3, "E2": 3, "E3": 2}.get(scenario_experiment(wildcards.scenario), 1)
 
 
 _PUSHED = frozenset(push_scenarios())
