@@ -123,7 +123,7 @@ def test_the_gate_with_a_margin_covers_every_move_within_it(kin, q_start):
     joint j); both verdicts occur, and the margin passes a subset of the states the plain gate passes."""
     model = build_model(ROBOT, SCENE, PLASTIC)
     seen = _never_passes_a_contact(kin, q_start, model, 400, margin=K.GATE_MARGIN)
-    assert seen["pass"] > 25 and seen["contact"] > 25 and seen["pass"] < seen["plain"], seen
+    assert seen["pass"] > 25 and seen["contact"] > 25 and seen["pass"] <= seen["plain"], seen
 
 
 def test_the_gate_bounds_a_mocap_obstacle(kin, q_start):

@@ -1251,7 +1251,7 @@ contact_free = _python_twin(_contact_free, "contact_free")
 # rows after it without the whole test while the arm's joints have moved so little since that row that
 # no body has left the margin; after a margin test fails, GATE_RETRY rows run the plain gate only (near a
 # contact the margin fails again). The window changes only which rows skip the collision detection.
-GATE_MARGIN = 0.01
+GATE_MARGIN = 0.005
 GATE_RETRY = 20
 GATE_MAX_DOF = 16
 
