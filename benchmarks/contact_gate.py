@@ -10,9 +10,10 @@ detection) and without it (every step collides). It prints the controlled loop's
 (``cpu_time_s``, one thread) of both and their ratio, and whether the two logs and outcomes are the
 same bit for bit (every column, every row; the outcomes but their timings). Then, for each scenario's
 trial 0, the share of its steps the gate passes: the rollout once more row by row through the
-bindings (a callback), the gate asked after every step as the compiled loop asks it (the rows a
-perturbation moves its obstacle in are never gated), and every passed step checked to have had no
-contact. Measures; asserts nothing.
+bindings (a callback), the plain gate asked after every step as the compiled loop asks it outside its
+window (the rows a perturbation moves its obstacle in are never gated; the loop's window passes a
+subset of the plain gate's rows), and every passed step checked to have had no contact. Measures;
+asserts nothing.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ def _gate_share(skill, cfg: dict, scenario: str, tmp: str) -> tuple[float, int]:
             if last["pass"] and data.ncon:
                 count["bad"] += 1
             ok = (gate is not None and not busy[0] - 1 <= i <= busy[1]
-                  and bool(K.contact_free(*gate, data.xpos, data.xmat, data.body_awake, data.qvel[da])))
+                  and bool(K.contact_free(*gate, data.xpos, data.xmat, data.body_awake, data.qvel[da], 0.0)))
             last["pass"] = ok
             count["steps"] += 1
             count["pass"] += ok
