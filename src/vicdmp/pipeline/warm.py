@@ -333,6 +333,21 @@ def _sources() -> dict[str, tuple[int, int]]:
     return out
 
 
+
+def _load_kernels(kernels, what: str) -> None:
+    """Load ``kernels`` (:func:`vicdmp.pipeline.compile_kernels.load_kernels`'s argument; None: the rollout
+    kernels) from numba's cache in this process and print how many came from it; a failure is printed, not
+    raised: each job then loads its own, as without the server."""
+    try:
+        from vicdmp.pipeline.compile_kernels import load_kernels
+
+        info = load_kernels() if kernels is None else load_kernels(kernels)
+    except Exception as exc:  # noqa: BLE001 (each job then loads its own, as without the server)
+        print(f"loading {what} failed: {exc!r}", flush=True)
+        return
+    print(f"loaded {what}: {info['cache_hits']} from the cache, {info['compiled']} compiled", flush=True)
+
+
 class _Server:
     def __init__(self, path: str, env: dict[str, str]):
         self.path, self.env = path, env
@@ -358,15 +373,7 @@ class _Server:
         if stamp is None or self.kernels is not None or not os.path.exists(stamp):
             return False
         self.kernels = stamp
-        try:
-            from vicdmp.pipeline.compile_kernels import load_kernels
-
-            info = load_kernels()
-        except Exception as exc:  # noqa: BLE001 (each job then loads its own, as without the server)
-            print(f"loading the kernels of {stamp} failed: {exc!r}", flush=True)
-            return True
-        print(f"loaded the kernels of {stamp}: {info['cache_hits']} from the cache, {info['compiled']} compiled",
-              flush=True)
+        _load_kernels(None, f"the kernels of {stamp}")
         return True
 
     def load_skill_kernels(self, skill: str | None) -> bool:
@@ -377,15 +384,9 @@ class _Server:
         if skill is None or self.skill_kernels or not os.path.exists(skill):
             return False
         self.skill_kernels = True
-        try:
-            from vicdmp.pipeline.compile_kernels import SKILL_KERNELS, load_kernels
+        from vicdmp.pipeline.compile_kernels import SKILL_KERNELS
 
-            info = load_kernels(SKILL_KERNELS)
-        except Exception as exc:  # noqa: BLE001 (each job then loads its own, as without the server)
-            print(f"loading the skill's kernels failed: {exc!r}", flush=True)
-            return True
-        print(f"loaded the skill's kernels ({skill}): {info['cache_hits']} from the cache, {info['compiled']} compiled",
-              flush=True)
+        _load_kernels(SKILL_KERNELS, f"the skill's kernels ({skill})")
         return True
 
     def refusal(self, req: dict) -> str | None:
