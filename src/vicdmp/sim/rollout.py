@@ -46,6 +46,7 @@ column                                 meaning
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import sys
@@ -104,20 +105,20 @@ del _name, _col, _width, _at
 
 
 # ---------------------------------------------------------------------- helpers
-#: The last episode's reference orientations (a copy) and their rotation matrices (:func:`_rotations`).
-_ROTATIONS: list = []
-
-
 def _rotations(Q: np.ndarray) -> np.ndarray:
-    """``matrix_from_quat(Q).reshape(n, 9)``, read-only, kept for the last ``Q``: the trials of a job whose
-    references turn toward one goal orientation (the orientation DMP integrated once, their goal positions
-    their own) convert the same orientations. Compared bit for bit (a sign of zero could change an element)."""
-    bits = np.ascontiguousarray(Q).view(np.int64)
-    if _ROTATIONS and _ROTATIONS[0].shape == bits.shape and np.array_equal(_ROTATIONS[0], bits):
-        return _ROTATIONS[1]
-    R = matrix_from_quat(Q).reshape(len(Q), 9)
+    """``matrix_from_quat(Q).reshape(n, 9)``, read-only, kept for the last ``Q`` (:func:`_rotation_rows`):
+    the trials of a job whose references turn toward one goal orientation (the orientation DMP integrated
+    once, their goal positions their own) convert the same orientations."""
+    Q = np.ascontiguousarray(Q, dtype=float)
+    return _rotation_rows(Q.shape, Q.tobytes())
+
+
+@functools.lru_cache(maxsize=1)
+def _rotation_rows(shape: tuple, q_bits: bytes) -> np.ndarray:
+    """The rotation matrices of the orientations ``q_bits`` (float64, ``shape``), read-only; keyed by their
+    bits, as :func:`vicdmp.sim.clearance.tipping_poses`' turns (a sign of zero could change an element)."""
+    R = matrix_from_quat(np.frombuffer(q_bits, dtype=float).reshape(shape)).reshape(shape[0], 9)
     R.flags.writeable = False
-    _ROTATIONS[:] = [bits.copy(), R]
     return R
 
 
