@@ -28,6 +28,9 @@ import numpy as np
 import pandas as pd
 
 from vicdmp import columns as col
+# a log's columns as one (n, k) block, copied column by column (pandas' take of a list of columns costs
+# several times the copies): the metrics rows' helper
+from vicdmp.report.metrics import _columns
 from vicdmp.report.stats import bootstrap_ci
 
 __all__ = ["PUSH_METRICS", "push_metrics", "push_table"]
@@ -35,13 +38,6 @@ __all__ = ["PUSH_METRICS", "push_metrics", "push_table"]
 PUSH_METRICS = ("peak_force_n", "impulse_ns", "work_net_j", "work_abs_j", "peak_error_mm", "peak_deviation_mm",
                 "recovery_s", "spill_due_to_push")
 _P = list(col.POSITION)
-
-
-def _columns(log: pd.DataFrame, names: Sequence[str]) -> np.ndarray:
-    """``log[list(names)].to_numpy()`` for float64 columns: the same values and layout (shape (n, k), the
-    transpose of a (k, n) block), without the frame's column take (≈ 0.7 ms a call, most of a push
-    rollout's metrics)."""
-    return np.stack([log[c].to_numpy(dtype=np.float64) for c in names]).T
 
 
 def push_metrics(log: pd.DataFrame, base_log: pd.DataFrame | None, onset_s: float, tolerance_m: float) -> dict:
