@@ -56,6 +56,9 @@ def _child(helper: str, before: str, skill: str, config: str, scenarios: list[st
 
     spec = importlib.util.spec_from_file_location("kernels_before", before)
     previous = importlib.util.module_from_spec(spec)
+    # registered under its name: numba's cache names a kernel's module, which the counted run (a process of its
+    # own) imports when it loads the kernel (a module outside sys.modules is cached as "<dynamic>")
+    sys.modules[spec.name] = previous
     spec.loader.exec_module(previous)
     cg = ctypes.CDLL(helper)
     variants = {"this checkout": current, "before": previous}
@@ -91,6 +94,11 @@ def _child(helper: str, before: str, skill: str, config: str, scenarios: list[st
         logs = {}
         for name, module in variants.items():
             rollout.kernels = module
+            # kernels without the cup-free twin (vicdmp.sim.scene.cup_free_twin): the gated rows on the scene
+            twin = rollout.TWIN_STEPS
+            rollout.TWIN_STEPS = twin and hasattr(module, "EVENT_TWIN")
+            if not hasattr(module, "EVENT_TWIN"):
+                module.EVENT_TWIN = None  # a code their run never returns
             try:
                 rollout.run_episode(*a, **kw)
                 cg.cg_dump(b"warm-up")
@@ -98,6 +106,7 @@ def _child(helper: str, before: str, skill: str, config: str, scenarios: list[st
                 cg.cg_dump(f"{name}|{scenario}".encode())
             finally:
                 rollout.kernels = current
+                rollout.TWIN_STEPS = twin
         result[scenario] = {"rows": len(logs["this checkout"]),
                             "same": bool(logs["this checkout"].equals(logs["before"]))}
     Path(out).write_text(json.dumps(result))

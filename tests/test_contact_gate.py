@@ -8,6 +8,8 @@ with and without it are the same bit for bit.
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 import pandas as pd
@@ -19,9 +21,10 @@ from vicdmp import _kernels as K
 from vicdmp.config import controller
 from vicdmp.sim import rollout
 from vicdmp.sim.kinematics import IKError
-from vicdmp.sim.contact_gate import build_contact_gate, contact_free_model, contact_gate
+from vicdmp.sim.contact_gate import (build_contact_gate, contact_free_model, contact_gate, twin_forces_clear,
+                                     twin_stepper)
 from vicdmp.sim.rollout import run_episode, set_arm_state
-from vicdmp.sim.scene import arm_indices, build_model
+from vicdmp.sim.scene import arm_indices, build_model, cup_free_twin
 
 CONFIG = config_copy()
 SCENE = CONFIG["scene"]
@@ -211,8 +214,194 @@ def test_the_loop_steps_the_contact_free_model_where_the_gate_passes(kin, monkey
         m.opt.gravity[2] *= 1.5
         return m
 
+    monkeypatch.setattr(rollout, "TWIN_STEPS", False)  # the gated rows on the contact-free model, not the twin
     (log, _, _), (log0, _, _) = _episodes(kin, model, ref, q0, monkeypatch, free_model=heavier)
     assert not np.array_equal(log["q1"].to_numpy(), log0["q1"].to_numpy())
+
+
+# ---------------------------------------------------------------------- the cup-free twin
+def _arm_state(model, data, twin):
+    """The arm's state and positions in ``data`` of ``model``, as arrays keyed by the twin's element names."""
+    out = {}
+    for t in range(twin.njnt):
+        j = model.joint(twin.joint(t).name)
+        out[f"q {j.name}"] = data.qpos[j.qposadr]
+        for f in ("qvel", "qacc", "qacc_warmstart", "qfrc_constraint"):
+            out[f"{f} {j.name}"] = getattr(data, f)[j.dofadr]
+    for b in range(1, twin.nbody):
+        k = model.body(twin.body(b).name).id
+        for f in ("xpos", "xquat", "xmat", "xipos", "ximat"):
+            out[f"{f} {twin.body(b).name}"] = getattr(data, f)[k]
+    for s in range(twin.nsite):
+        k = model.site(twin.site(s).name).id
+        out[f"site {twin.site(s).name}"] = np.r_[data.site_xpos[k], data.site_xmat[k]]
+    return out
+
+
+@pytest.mark.parametrize("heavier", [False, True])
+def test_the_cup_free_twin_steps_the_arm_as_the_scene_does_while_the_cups_sleep(q_start, heavier):
+    """The scene's contact-free step and its twin's from the same arm state and inputs (torques, applied joint
+    forces, a push on the hand), the cups asleep: the arm's state and positions equal bit for bit at every
+    step, the cups still asleep where they were; also after a trial's bottle mass set in place."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    if heavier:
+        from vicdmp.sim.scene import set_bottle_mass
+
+        set_bottle_mass(model, {**PLASTIC, "mass": 1.7 * PLASTIC["mass"], "com": [0.05, 0.01, 0.0]})
+    twin, twin_data = cup_free_twin(model)
+    assert twin.nv == 7 and model.nv > twin.nv and twin.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    data = _settled(model, q_start)
+    cups = model.body_jntnum == 1
+    cups &= model.jnt_type[np.minimum(model.body_jntadr, model.njnt - 1)] == mujoco.mjtJoint.mjJNT_FREE
+    assert not data.body_awake[cups].any()
+    free = contact_free_model(model)
+    for t in range(twin.njnt):
+        j = model.joint(twin.joint(t).name).id
+        twin_data.qpos[twin.jnt_qposadr[t]] = data.qpos[model.jnt_qposadr[j]]
+        twin_data.qvel[twin.jnt_dofadr[t]] = data.qvel[model.jnt_dofadr[j]]
+        twin_data.qacc_warmstart[twin.jnt_dofadr[t]] = data.qacc_warmstart[model.jnt_dofadr[j]]
+    twin_data.time = data.time
+    cup_qpos = data.qpos.copy()
+    _, da, aa = arm_indices(model)
+    _, tda, taa = arm_indices(twin)
+    hand, twin_hand = model.body("panda_hand").id, twin.body("panda_hand").id
+    rng = np.random.default_rng(3)
+    for k in range(1500):
+        u = data.qfrc_bias[da] + 40.0 * np.sin(k / 90.0 + np.arange(7)) + rng.normal(0.0, 2.0, 7)
+        f = 0.4 * np.tanh(20 * data.qvel[da]) + rng.normal(0.0, 0.1, 7)
+        push = [0.0, 6.0 * np.sin(k / 40.0), 0.0, 0.0, 0.0, 0.1] if 300 <= k < 600 else [0.0] * 6
+        data.ctrl[aa], data.qfrc_applied[da], data.xfrc_applied[hand] = u, f, push
+        twin_data.ctrl[taa], twin_data.qfrc_applied[tda], twin_data.xfrc_applied[twin_hand] = u, f, push
+        mujoco.mj_step(free, data)
+        mujoco.mj_step(twin, twin_data)
+        a, b = _arm_state(model, data, twin), _arm_state(twin, twin_data, twin)
+        differ = [name for name in a if a[name].tobytes() != b[name].tobytes()]
+        assert not differ, (k, differ[:5])
+        assert data.time == twin_data.time
+    assert np.abs(data.qvel[da]).max() > 0.5  # the arm moved
+    assert not data.body_awake[cups].any()
+    arm_q = {int(model.jnt_qposadr[model.joint(twin.joint(t).name).id]) for t in range(twin.njnt)}
+    rest = [i for i in range(model.nq) if i not in arm_q]
+    assert data.qpos[rest].tobytes() == cup_qpos[rest].tobytes()
+
+
+def test_the_twin_applies_only_to_a_scene_it_equals():
+    """A scene with free cups gets its twin (the same one again), which follows its bottle's mass set in place;
+    none for a scene without free cups, a model not built here, or a scene whose arm was changed in place."""
+    from vicdmp.sim.scene import set_bottle_mass
+
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    twin = cup_free_twin(model)
+    assert twin is not None and cup_free_twin(model)[0] is twin[0]
+    set_bottle_mass(model, {**PLASTIC, "mass": 2.0 * PLASTIC["mass"]})
+    bottle = twin[0].body("bottle").id
+    assert cup_free_twin(model) is not None and twin[0].body_mass[bottle] == model.body("bottle").mass[0]
+    assert cup_free_twin(build_model(ROBOT, {**SCENE, "cup": {**SCENE["cup"], "free": False}}, PLASTIC)) is None
+    assert cup_free_twin(build_model(ROBOT, SCENE, PLASTIC, cup_names=[])) is None
+    assert cup_free_twin(mujoco.MjModel.from_xml_string("<mujoco/>")) is None
+    model.dof_armature[arm_indices(model)[1][3]] *= 1.01
+    assert cup_free_twin(model) is None
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    model.opt.timestep *= 0.5
+    assert cup_free_twin(model) is None
+
+
+def test_a_force_on_a_cup_keeps_the_rows_off_the_twin():
+    """twin_forces_clear: any nonzero byte of an applied force on a body or dof outside the twin (MuJoCo wakes
+    that tree), -0.0 too; forces on the arm do not count."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    data = mujoco.MjData(model)
+    twin, twin_data = cup_free_twin(model)
+    tail, bodies, dofs = twin_stepper(model, data, twin, twin_data, contact_gate(model, arm_indices(model)[1]))
+    assert tail[K.L_TWIN_ON - K.N_LIB] == 1 and len(bodies) == 3 and len(dofs) == 18
+    assert twin_forces_clear(data, bodies, dofs)
+    data.xfrc_applied[model.body("panda_hand").id, 1] = 5.0
+    data.qfrc_applied[arm_indices(model)[1]] = 1.0
+    assert twin_forces_clear(data, bodies, dofs)
+    data.xfrc_applied[bodies[0], 2] = -0.0
+    assert not twin_forces_clear(data, bodies, dofs)
+    data.xfrc_applied[bodies[0], 2] = 0.0
+    data.qfrc_applied[dofs[4]] = 1e-300
+    assert not twin_forces_clear(data, bodies, dofs)
+
+
+def _twin_episodes(kin, model, ref, q0, monkeypatch, twin=None):
+    """The episode with the twin's steps (``twin``: in place of cup_free_twin), and without them."""
+    if twin is not None:
+        monkeypatch.setattr(rollout, "cup_free_twin", twin)
+    with_twin = run_episode(model, kin, ref, CTRL, q0)
+    monkeypatch.setattr(rollout, "TWIN_STEPS", False)
+    without = run_episode(model, kin, ref, CTRL, q0)
+    monkeypatch.undo()
+    return with_twin, without
+
+
+def _same_episode(a, b):
+    (log, status, info), (log0, status0, info0) = a, b
+    assert status == status0
+    pd.testing.assert_frame_equal(log, log0, check_exact=True)
+    timing = {"wall_time_s", "cpu_time_s", "step_cost_s"}
+    same = [repr({k: v for k, v in i.items() if k not in timing}) for i in (info, info0)]  # repr: NaN == NaN
+    assert same[0] == same[1]
+
+
+def test_rollouts_with_and_without_the_twin_are_the_same(kin, monkeypatch):
+    """The bottle swept through a free cup (woken, shoved, asleep again later) and the other cups asleep: the
+    logs and counters are the same bit for bit with and without the twin's steps; a twin with another gravity
+    changes the log (its steps are taken), and so does one that holds the arm's state back."""
+    cup = [0.64, 0.10, SCENE["table"]["height"]]
+    model = build_model(ROBOT, {**SCENE, "cups": {**SCENE["cups"], "middle": cup}}, PLASTIC)
+    ref, q0 = sweep_into_cup(kin, cup)
+    with_twin, without = _twin_episodes(kin, model, ref, q0, monkeypatch)
+    assert with_twin[0]["f_cup"].max() > 1.0 and (with_twin[0]["f_cup"] == 0).any()
+    _same_episode(with_twin, without)
+    real = rollout.cup_free_twin
+
+    def heavier(model):
+        twin, data = real(model)
+        twin = copy.copy(twin)
+        twin.opt.gravity[2] *= 1.5
+        return twin, data
+
+    (log, _, _), (log0, _, _) = _twin_episodes(kin, model, ref, q0, monkeypatch, twin=heavier)
+    assert not np.array_equal(log["q1"].to_numpy(), log0["q1"].to_numpy())
+
+
+def test_a_joint_limit_on_a_twin_step_stops_the_episode_as_without_it(kin, q_start, monkeypatch):
+    """Joint 1 driven into its limit while the cups sleep (a twin step's limit constraint): the same stop, row,
+    reason and log as without the twin."""
+    model = build_model(ROBOT, SCENE, PLASTIC)
+    q_lim = q_start.copy()
+    q_lim[0] = kin.upper[0] - 0.05
+    q_goal = q_lim.copy()
+    q_goal[0] = kin.upper[0] + 0.15
+    p_goal, quat_goal = kin.fk(q_goal)
+    n = 600
+    ref = {"t": np.arange(n) * DT, "P": np.tile(p_goal, (n, 1)), "V": np.zeros((n, 3)),
+           "Q": np.tile(quat_goal, (n, 1)), "Omega": np.zeros((n, 3)), "K": np.tile([300.0] * 3 + [30.0] * 3, (n, 1))}
+    codes = []
+    run = K.run
+
+    def counted(*a):
+        out = run(*a)
+        codes.append(out[1])
+        return out
+
+    monkeypatch.setattr(K, "run", counted)
+    with_twin = run_episode(model, kin, ref, CTRL, q_lim)
+    monkeypatch.setattr(rollout, "TWIN_STEPS", False)
+    without = run_episode(model, kin, ref, CTRL, q_lim)
+    assert with_twin[1] == "joint_limit" and "panda_joint1" in with_twin[2]["stop_reason"]
+    assert K.EVENT_TWIN in codes
+    _same_episode(with_twin, without)
+
+
+def test_the_time_offset_reads_mjdata_time():
+    import ctypes
+
+    data = mujoco.MjData(build_model(ROBOT, SCENE, PLASTIC))
+    data.time = 12.375
+    assert ctypes.c_double.from_address(data._address + K.time_offset()).value == 12.375
 
 
 def test_the_volumes_contain_every_collision_geom():

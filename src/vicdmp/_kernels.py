@@ -1288,6 +1288,7 @@ def _asleep(gi, awake):  # pragma: no cover - compiled
 # scene has active joint limits (Python reads them and the row's contacts), or it reached the last row.
 EVENT = 5
 DONE = 6
+EVENT_TWIN = 7
 
 
 @intrinsic
@@ -1329,6 +1330,43 @@ _peek_f64 = _peek(ir.DoubleType(), types.float64)
 L_STEP, L_FORCE, L_MODEL, L_DATA, L_FREE = 0, 1, 2, 3, 4  # mj_step, mj_contactForce, mjModel*, mjData*, contact-free mjModel*
 L_CONTACT, L_STRIDE, L_GEOM, L_FRAME = 5, 6, 7, 8  # offset of mjData.contact; sizeof(mjContact); geom[2], frame[9] in it
 N_LIB = 9
+# lib's entries of the cup-free twin (vicdmp.sim.contact_gate.twin_stepper), after N_LIB where it applies:
+# on (1: its steps taken), its mjModel* and mjData*, the address of its mjData's nl (int32) and of its
+# warnings' first count (int32, every 8 bytes), their number, the numbers of spans copied where a row of
+# twin steps starts (the scene's state into the twin), before each twin step (its inputs) and after it
+# (the twin's state and positions into the scene's data), then the spans, (to, from, bytes) each.
+L_TWIN_ON, L_TWIN_MODEL, L_TWIN_DATA, L_TWIN_NL, L_TWIN_WARN, L_NWARN = 9, 10, 11, 12, 13, 14
+L_NENTER, L_NEACH, L_NOUT, L_SPANS = 15, 16, 17, 18
+
+
+@intrinsic
+def _copy_bytes(typingctx, to, frm, nbytes):
+    """memcpy(to, frm, nbytes) between two memory addresses given as integers (int64 each)."""
+    if not all(isinstance(t, types.Integer) for t in (to, frm, nbytes)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        cgutils.raw_memcpy(builder, builder.inttoptr(args[0], vp), builder.inttoptr(args[1], vp), args[2], 1)
+        return context.get_dummy_value()
+
+    return types.void(to, frm, nbytes), codegen
+
+
+@_jit_inner
+def _copy_spans(lib, o, k):  # pragma: no cover - compiled
+    """Copy the k spans of ``lib`` from entry o on: (to address, from address, bytes) each."""
+    for s in range(k):
+        _copy_bytes(lib[o + 3 * s], lib[o + 3 * s + 1], lib[o + 3 * s + 2])
+
+
+@_jit_inner
+def _twin_warnings(lib):  # pragma: no cover - compiled
+    """The sum of the twin's warning counts (MuJoCo counts one where a bad state made it reset the data)."""
+    w = 0
+    for k in range(lib[L_NWARN]):
+        w += _peek_i32(lib[L_TWIN_WARN] + 8 * k)
+    return w
 
 
 @_jit
@@ -1444,6 +1482,15 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
         row, set to ``path[i − r0]`` (shape (m, 3)) before the ``mj_step`` of each row
         ``r0 <= i < r0 + m``; those rows are never gated (the gate's box of the body is where the
         previous step left it). ``path`` of no rows: no moving body.
+    lib[L_TWIN_ON:] (where lib is longer than N_LIB and the entry is 1)
+        The scene's cup-free twin (:func:`vicdmp.sim.scene.cup_free_twin`): a gated row (the free bodies
+        asleep, no contact possible) is stepped on the twin instead, its state copied in where a run of
+        such rows starts, its inputs (ctrl, qfrc_applied) before each step, its state and positions back
+        into the scene's data after it (the spans of :func:`vicdmp.sim.contact_gate.twin_stepper`): the
+        same step of the arm, bit for bit, while the cups sleep. A twin step that raised a MuJoCo warning
+        (a bad state: MuJoCo reset the twin) is not taken: the row is stepped on the scene's data, as
+        without the twin. A twin step with active joint limits returns ``EVENT_TWIN`` (its constraints are
+        in the twin's data).
     kind, f_bottle, f_obst, r1
         A step with contacts has their forces summed here (:func:`step_contacts`: per geom of ``kind``
         1 bottle, 2 cup, 3 table, 4 the obstacle; the bottle's into ``f_bottle`` (n, 3), the obstacle's
@@ -1455,7 +1502,8 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
     (int, int)
         The last row executed and a code: ``DONE`` (row n − 1 stepped), ``EVENT`` (row i stepped and
         the scene has active joint limits: the caller inspects them and the contacts and continues at
-        i + 1), or :func:`step`'s stop code (row i not stepped).
+        i + 1), ``EVENT_TWIN`` (the same, row i stepped on the twin), or :func:`step`'s stop code (row i
+        not stepped).
     """
     n = min(n, tab.shape[0], f_bottle.shape[0])  # never past the tables (numba does not check bounds)
     r1 = min(r1, f_obst.shape[0] - 1)
@@ -1476,6 +1524,14 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
             reach[j] = r
     in_window = False
     retry = 0  # rows before the margin is tried again after it failed
+    twin = lib.shape[0] >= L_SPANS and lib[L_TWIN_ON] != 0 and lib[4] != 0
+    in_twin = False  # the previous row was stepped on the twin (its state is the scene's)
+    o_enter = o_each = o_out = warned = 0  # int64 variables (as the compile's example arguments)
+    if twin:
+        o_enter = L_SPANS
+        o_each = o_enter + 3 * lib[L_NENTER]
+        o_out = o_each + 3 * lib[L_NEACH]
+        warned = _twin_warnings(lib)
     # friction's constant term a / (1 + exp(−b c)) once a call (friction computes it every row: the same value)
     nf = v.shape[0]
     f_rest = numba.carray(_stack(GATE_MAX_DOF), (GATE_MAX_DOF,))
@@ -1515,8 +1571,23 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
                 gated = _contact_free(gf, gi, xpos, xmat, awake, v, 0.0)
         if gated:
             model = lib[4]
+            if twin:
+                if not in_twin:
+                    _copy_spans(lib, o_enter, lib[L_NENTER])
+                _copy_spans(lib, o_each, lib[L_NEACH])
+                _call_model_data(lib[0], lib[L_TWIN_MODEL], lib[L_TWIN_DATA])
+                w = _twin_warnings(lib)
+                if w == warned:
+                    _copy_spans(lib, o_out, lib[L_NOUT])
+                    in_twin = True
+                    if _peek_i32(lib[L_TWIN_NL]) != 0:
+                        return i, EVENT_TWIN
+                    touched = False
+                    continue
+                warned = w  # MuJoCo warned (and reset the twin): the row is stepped on the scene's data
         else:
             in_window = False
+        in_twin = False
         _call_model_data(lib[0], model, lib[3])
         if sizes[3] != 0:
             return i, EVENT
@@ -1525,6 +1596,33 @@ def run(i0, n, lib, q, v, ctrl, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws
             # ncon as an int64, the type the rows stepped from Python pass (data.ncon): one specialisation
             step_contacts(lib, i, np.int64(sizes[0]), kind, f_bottle, f_obst, r0, r1)
     return n - 1, DONE
+
+
+_TIME_OFFSET: list[int] = []
+
+
+def time_offset() -> int:
+    """Byte offset of ``time`` (a double) in MuJoCo's ``mjData`` struct: where a probe's marker value lies.
+
+    The field is followed by > 1 kB of the struct's pointers, so reading in 512-byte blocks never goes past
+    the struct. Each block is compared once (the field lies ~160 kB in: rereading the header from the start
+    for every block cost ~20 ms a job). tests/test_rollout.py checks it on a scene's data.
+    """
+    if _TIME_OFFSET:
+        return _TIME_OFFSET[0]
+    import ctypes
+
+    import mujoco
+
+    data = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>"))
+    data.time = marker = 8191.123456789
+    block = ctypes.c_double * 64
+    for start in range(0, 1 << 20, 512):
+        hit = np.ctypeslib.as_array(block.from_address(data._address + start)) == marker
+        if hit.any():
+            _TIME_OFFSET.append(start + int(hit.argmax()) * 8)  # the first one
+            return _TIME_OFFSET[0]
+    raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
 
 
 _SIZES_OFFSET: list[int] = []
@@ -1550,21 +1648,7 @@ def _sizes_offset() -> int:
         <geom type="sphere" size="0.1" pos="0.6 0 0"/></body></worldbody></mujoco>"""
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
-    marker = 8191.123456789
-    data.time = marker
-    head = 1 << 20
-    # The time field's offset bounds the search; it is followed by > 1 kB of the struct's pointers,
-    # so reading in 512-byte blocks never goes past the struct. Each block is compared once (the
-    # field lies ~160 kB in: rereading the header from the start for every block cost ~20 ms a job).
-    limit = None
-    block = ctypes.c_double * 64
-    for start in range(0, head, 512):
-        hit = np.ctypeslib.as_array(block.from_address(data._address + start)) == marker
-        if hit.any():
-            limit = start + int(hit.argmax()) * 8  # the first one
-            break
-    if limit is None:
-        raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
+    limit = time_offset()  # the time field's offset bounds the search
     candidates = None
     for z in (-1.5, 0.5):  # contacts and a limit, then neither
         data.qpos[0] = z
@@ -1615,16 +1699,7 @@ def _contact_layout() -> tuple[int, int, int, int]:
     if not c.dist.strides[0] == c.frame.strides[0] == stride:
         raise RuntimeError("vicdmp._kernels: the bindings' contact views have different strides")
     geom, frame = c.geom.ctypes.data - first, c.frame.ctypes.data - first
-    data.time = marker = 8191.123456789
-    head = 1 << 20
-    time_at = None
-    for start in range(0, head, 512):  # 512-byte blocks, each read once (as _sizes_offset)
-        hit = np.ctypeslib.as_array((ctypes.c_double * 64).from_address(data._address + start)) == marker
-        if hit.any():
-            time_at = start + int(hit.argmax()) * 8
-            break
-    if time_at is None:
-        raise RuntimeError("vicdmp._kernels: could not locate mjData.time in the struct")
+    time_at, head = time_offset(), 1 << 20
     found = None
     for start in range(time_at + 8, time_at + head, 512):  # pairs of words: 65 read, the last one the next block's first
         words = np.ctypeslib.as_array((ctypes.c_int64 * 65).from_address(data._address + start))

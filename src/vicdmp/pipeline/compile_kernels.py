@@ -42,8 +42,9 @@ KERNELS = ("control", "run", "friction", "step_contacts", "quat_from_rows")
 #: (≈ 6 s CPU) runs before the learning chain on its core (≈ 4 s forked from the warm server), ``terms``
 #: (≈ 7.5 s) before the loop's part (≈ 3 s) on the other.
 PARTS = {
-    # the control step (and its _refresh, _lu_solve), the contact forces, the friction, the log's quaternions
-    "step": ("step", "step_contacts", "friction", "quat_from_rows"),
+    # the control step (and its _refresh, _lu_solve), the contact forces, the friction, the log's quaternions,
+    # the cup-free twin's copies and warnings
+    "step": ("step", "step_contacts", "friction", "quat_from_rows", "_copy_spans", "_twin_warnings"),
     # the arm's model terms, the contact gate (and its window's bound and sleep test)
     "terms": ("_arm_terms", "_arm_mass_matrix_inverse", "_contact_free", "_window_left", "_asleep"),
     "loop": ("control", "run"),
@@ -145,6 +146,9 @@ def _example_arguments(K, name: str) -> list[tuple]:
         # the window's dof count (an entry of the gate's int64 array), its scratch arrays on the stack, q
         "_window_left": [(0, v7, v7, v7)],
         "_asleep": [(gate[1], gate[4])],
+        # the cup-free twin's spans (lib, the first entry, their number) and its warnings (lib)
+        "_copy_spans": [(lib, 0, 0)],
+        "_twin_warnings": [(lib,)],
         # lib: the C addresses (int64), sizes: the view of mjData's ncon ... nefc (int32); then the contact
         # gate's arrays and the views of mjData's xpos, xmat (float64) and body_awake (int32); then a mocap
         # body's mocap_pos row, its path and first row, the geoms' kinds, the contact force logs, the last row

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["contact_gate", "build_contact_gate", "contact_free_model", "GATE_SLACK"]
+__all__ = ["contact_gate", "build_contact_gate", "contact_free_model", "twin_stepper", "GATE_SLACK"]
 
 #: m, added to every bounding volume's radius besides the geoms' margins and the step's motion.
 GATE_SLACK = 1.0e-4
@@ -296,3 +296,97 @@ def contact_free_model(model):
     free = copy.copy(model)
     free.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     return free
+
+
+def _spans(pairs) -> list[tuple[int, int, int]]:
+    """(to, from, bytes) spans of 8-byte words copied from the (to, from) addresses ``pairs``, runs merged."""
+    out: list[list[int]] = []
+    for to, frm in sorted(pairs):
+        if out and out[-1][0] + out[-1][2] == to and out[-1][1] + out[-1][2] == frm:
+            out[-1][2] += 8
+        else:
+            out.append([to, frm, 8])
+    return [tuple(x) for x in out]
+
+
+def twin_stepper(model, data, twin, twin_data, gate) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The entries of :func:`vicdmp._kernels.run`'s ``lib`` after ``N_LIB`` (``L_TWIN_ON`` on) that step the
+    gated rows on the cup-free ``twin`` of ``model`` (:func:`vicdmp.sim.scene.cup_free_twin`), and the bodies
+    and dofs of ``model`` outside the twin; None where the twin does not apply.
+
+    It applies where every body of ``model`` outside the twin is static, a mocap body, or a free body the
+    ``gate`` requires asleep (a gated row's other trees all sleep, and nothing moves them: MuJoCo wakes
+    a tree a force is applied to, so :func:`twin_forces_clear` must hold for a call of the loop). Elements
+    are matched by name (:func:`vicdmp.sim.scene.twin_map`). The spans copy, where a run of twin rows
+    starts, the joints' qpos, qvel, qacc_warmstart, the bodies' xfrc_applied and the time into the twin;
+    before each twin step ctrl and qfrc_applied; after it the joints' qpos, qvel, qacc, qacc_warmstart,
+    the bodies' xpos, xquat, xmat, xipos, ximat, the sites' site_xpos, site_xmat and the time back.
+    """
+    import mujoco
+
+    from vicdmp import _kernels as K
+    from vicdmp.sim.scene import twin_map
+
+    O = mujoco.mjtObj
+    try:
+        bm, jm, am, sm = (twin_map(model, twin, k) for k in (O.mjOBJ_BODY, O.mjOBJ_JOINT, O.mjOBJ_ACTUATOR, O.mjOBJ_SITE))
+    except KeyError:
+        return None
+    if twin.nu != model.nu or twin.na or model.na or twin.nmocap:
+        return None  # every actuator of the scene in the twin, no actuator states, no mocap body in the twin
+    gi = gate[1]
+    A, P, S, C, Kn = (int(gi[k]) for k in (K.G_NARM, K.G_NPAIR, K.G_NBOX, K.G_NCAP, K.G_NSLEEP))
+    o_sbody = K.G_HEAD + A + 2 * P + S * A + C * A
+    asleep = {int(gi[o_sbody + k]) for k in range(Kn) if gi[o_sbody + Kn + k] != 0}
+    inside = set(bm.values())
+    outside = [b for b in range(model.nbody) if b not in inside]
+    for b in outside:
+        root = int(model.body_weldid[b])
+        if not (root == 0 or model.body_mocapid[root] >= 0 or root in asleep):
+            return None
+        if root in asleep and int(np.sum(model.body_rootid == model.body_rootid[root])) != 1:
+            return None  # a sleeping tree of more than its one body
+    tj = sorted(jm)
+    tdof = [int(twin.jnt_dofadr[t]) for t in tj]
+    mdof = [int(model.jnt_dofadr[jm[t]]) for t in tj]
+    tq = [int(twin.jnt_qposadr[t]) for t in tj]
+    mq = [int(model.jnt_qposadr[jm[t]]) for t in tj]
+    if any(int(twin.jnt_type[t]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)) for t in tj):
+        return None
+    inside_dofs = set(mdof)
+
+    def words(arr_to, arr_from, rows_to, rows_from, width):
+        a, b = arr_to.ctypes.data, arr_from.ctypes.data
+        return [(a + 8 * (width * r + c), b + 8 * (width * f + c)) for r, f in zip(rows_to, rows_from) for c in range(width)]
+
+    tb = sorted(bm)
+    mb = [bm[t] for t in tb]
+    ts = sorted(sm)
+    ms = [sm[t] for t in ts]
+    ta = sorted(am)
+    ma = [am[t] for t in ta]
+    t_time, m_time = twin_data._address + K.time_offset(), data._address + K.time_offset()
+    D, T = data, twin_data
+    enter = (words(T.qpos, D.qpos, tq, mq, 1) + words(T.qvel, D.qvel, tdof, mdof, 1)
+             + words(T.qacc_warmstart, D.qacc_warmstart, tdof, mdof, 1)
+             + words(T.xfrc_applied, D.xfrc_applied, tb, mb, 6) + [(t_time, m_time)])
+    each = words(T.ctrl, D.ctrl, ta, ma, 1) + words(T.qfrc_applied, D.qfrc_applied, tdof, mdof, 1)
+    out = (words(D.qpos, T.qpos, mq, tq, 1) + words(D.qvel, T.qvel, mdof, tdof, 1) + words(D.qacc, T.qacc, mdof, tdof, 1)
+           + words(D.qacc_warmstart, T.qacc_warmstart, mdof, tdof, 1) + [(m_time, t_time)])
+    for f, w in (("xpos", 3), ("xquat", 4), ("xmat", 9), ("xipos", 3), ("ximat", 9)):
+        out += words(getattr(D, f), getattr(T, f), mb, tb, w)
+    for f, w in (("site_xpos", 3), ("site_xmat", 9)):
+        out += words(getattr(D, f), getattr(T, f), ms, ts, w)
+    groups = [_spans(enter), _spans(each), _spans(out)]
+    warn = twin_data.warning.number
+    head = [1, twin._address, twin_data._address, twin_data._address + K._sizes_offset() + 12, warn.ctypes.data,
+            warn.shape[0], *(len(g) for g in groups)]
+    assert len(head) == K.L_SPANS - K.N_LIB and warn.strides[0] == 8
+    tail = np.array(head + [x for g in groups for span in g for x in span], dtype=np.int64)
+    return tail, np.array(outside, dtype=np.int64), np.array(sorted(set(range(model.nv)) - inside_dofs), dtype=np.int64)
+
+
+def twin_forces_clear(data, bodies, dofs) -> bool:
+    """True where no force is applied to the bodies and dofs outside the twin (:func:`twin_stepper`'s):
+    MuJoCo wakes a sleeping tree with any nonzero byte in its ``xfrc_applied`` or ``qfrc_applied``."""
+    return not (data.xfrc_applied[bodies].view(np.int64).any() or data.qfrc_applied[dofs].view(np.int64).any())

@@ -69,8 +69,8 @@ from vicdmp.sim.control import (
 from vicdmp.config import Controller
 from vicdmp.errors import InputError
 from vicdmp.quaternion import align_sign, matrix_from_quat, quat_from_rotvec
-from vicdmp.sim.contact_gate import contact_free_model, contact_gate
-from vicdmp.sim.scene import arm_indices, scene_ids
+from vicdmp.sim.contact_gate import contact_free_model, contact_gate, twin_forces_clear, twin_stepper
+from vicdmp.sim.scene import arm_indices, cup_free_twin, scene_ids
 
 __all__ = [
     "LOG_COLUMNS",
@@ -90,6 +90,11 @@ LOG_COLUMNS = list(LOG)  # the one table of the log's columns (vicdmp.columns)
 _N_FLOAT = LOG_COLUMNS.index("saturated")  # columns before the boolean one
 
 _LIMIT = int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT)
+
+#: Gated rows of a scene with free cups stepped on its cup-free twin while the cups sleep
+#: (:func:`vicdmp.sim.scene.cup_free_twin`; the same steps bit for bit, tests/test_contact_gate.py); False: on
+#: the scene's contact-free copy.
+TWIN_STEPS = True
 #: Per column of the log's float block (``LOG_COLUMNS[:_N_FLOAT]``) the episode table's column it is
 #: gathered from, in one pass over the table's rows: the reference position (an input column, which the
 #: kernel only reads: columns below :data:`vicdmp._kernels.N_OUT`), p, e, k, q, tau and the mouth. The
@@ -445,6 +450,7 @@ def run_episode(
     kind[ids["bottle_geoms"]] = 1
     lib, sizes = _native_stepper(model, data)
     no_obstacle = np.zeros((0, 3))  # the rows stepped from Python sum only the bottle's contact forces
+    twin = twin_outside = None
     if lib is not None:
         kernels.step_contacts(lib, 0, 0, kind, buf_f, no_obstacle, 0, -1)  # load it (no contact: nothing written)
         kernels.engine_timers_off()  # no clock reads in mj_step: ~9 % of its time, the same physics
@@ -463,6 +469,12 @@ def run_episode(
         if gate is not None:
             free_model = contact_free_model(model)  # referenced until the episode's end: lib holds its address
             lib[4] = free_model._address
+            # the gated rows stepped on the scene without its free cups while they sleep (referenced as lib's)
+            twin = cup_free_twin(model) if TWIN_STEPS else None
+            stepper = None if twin is None else twin_stepper(model, data, *twin, gate)
+            if stepper is not None:
+                lib = np.concatenate([lib, stepper[0]])
+                twin_outside = stepper[1:]
         else:
             gate = (np.zeros(2), np.zeros(kernels.G_HEAD, dtype=np.int64))
         loop_args = (lib, q_arm, v_arm, ctrl_arm, f_arm, phi, mouth_pos, mouth_mat, sizes, tab, ws, iws, dyn, Minv,
@@ -484,7 +496,12 @@ def run_episode(
             stop = min(busy[0], n) if i < busy[0] else n
             if perturbation is not None and not moving:
                 perturbation.skip(i, stop, data)
+            if twin_outside is not None:  # no force on a sleeping cup (it would wake it): the twin applies
+                lib[kernels.L_TWIN_ON] = twin_forces_clear(data, *twin_outside)
             i, code = kernels.run(i, stop, *loop_args)
+            limits = (model, data)
+            if code == kernels.EVENT_TWIN:  # row i stepped on the twin: its limits are in the twin's data
+                code, limits = kernels.EVENT, twin
             if moving and code == kernels.EVENT:
                 perturbation.after(i, data)
             if code in (kernels.DONE, kernels.EVENT) and (sizes[0] != data.ncon or sizes[3] != data.nl):
@@ -516,11 +533,12 @@ def run_episode(
                 fc = _bottle_contacts(model, data, bottle_set, cup_set, table, np.zeros(6))
                 if fc is not None:
                     buf_f[i] = fc
-        if data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
-            limited = data.efc_type == _LIMIT
+        lim_model, lim_data = limits if native and code == kernels.EVENT else (model, data)
+        if lim_data.nl:  # limit constraints active (cheaper than scanning efc_type every step)
+            limited = lim_data.efc_type == _LIMIT
             if limited.any():
                 status = "joint_limit"
-                names = sorted({model.joint(int(j)).name for j in data.efc_id[limited]})
+                names = sorted({lim_model.joint(int(j)).name for j in lim_data.efc_id[limited]})
                 reason = f"joint limit reached: {', '.join(names)} at t = {t_all[i]:.3f} s"
                 n_done = i + 1
                 break

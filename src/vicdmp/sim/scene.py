@@ -27,9 +27,11 @@ name                       element
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
 import re
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 
@@ -43,6 +45,7 @@ __all__ = [
     "URDF_ADDITIONS",
     "ARM_JOINTS",
     "build_model",
+    "cup_free_twin",
     "arm_indices",
     "scene_ids",
     "srdf_disabled_pairs",
@@ -487,8 +490,140 @@ def build_model(
         # constraint solve. Same constraints, same solve: results identical bit for bit
         # (tests/test_scene.py), about 4 % less mj_step time on the default scene.
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
+    elif cup_names is None or list(cup_names):
+        # trees besides the arm (free cups): the arguments of the scene without them (cup_free_twin)
+        _BUILT[model] = copy.deepcopy((dict(robot_cfg), dict(scene_cfg), None if bottle_cfg is None else dict(bottle_cfg)))
     log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
     return model
+
+
+#: build_model's arguments of the scenes with free cups (their cup-free twins are built from them)
+_BUILT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: per scene with free cups: its cup-free twin and an mjData of it
+_TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+# The twin's values that must equal the scene's, element by element (matched by name), for its step to be
+# the scene's step of the arm: the elements' own parameters and the constants mj_setConst derives from them.
+_TWIN_FIELDS = {
+    mujoco.mjtObj.mjOBJ_BODY: ("body_pos", "body_quat", "body_ipos", "body_iquat", "body_mass", "body_inertia",
+                               "body_subtreemass", "body_gravcomp", "body_dofnum",
+                               "body_jntnum"),
+    mujoco.mjtObj.mjOBJ_JOINT: ("jnt_type", "jnt_pos", "jnt_axis", "jnt_stiffness", "jnt_range", "jnt_limited",
+                                "jnt_margin", "jnt_solref", "jnt_solimp", "jnt_user", "jnt_actfrcrange"),
+    mujoco.mjtObj.mjOBJ_ACTUATOR: ("actuator_trntype", "actuator_dyntype", "actuator_gaintype",
+                                   "actuator_biastype", "actuator_dynprm", "actuator_gainprm",
+                                   "actuator_biasprm", "actuator_ctrlrange", "actuator_ctrllimited",
+                                   "actuator_forcerange", "actuator_forcelimited", "actuator_gear",
+                                   "actuator_actnum"),
+    mujoco.mjtObj.mjOBJ_SITE: ("site_pos", "site_quat"),
+}
+_TWIN_DOF_FIELDS = ("dof_armature", "dof_damping", "dof_frictionloss", "dof_invweight0", "dof_M0", "dof_solref",
+                    "dof_solimp")
+_TWIN_OPT = ("timestep", "gravity", "wind", "magnetic", "density", "viscosity", "impratio", "tolerance",
+             "ls_tolerance", "noslip_tolerance", "iterations", "ls_iterations", "noslip_iterations",
+             "integrator", "cone", "jacobian", "solver", "enableflags", "o_margin", "o_solref", "o_solimp",
+             "o_friction", "sleep_tolerance")
+
+
+def _names(model: mujoco.MjModel, kind, n: int) -> list[str]:
+    return [mujoco.mj_id2name(model, kind, i) or "" for i in range(n)]
+
+
+def twin_map(model: mujoco.MjModel, twin: mujoco.MjModel, kind) -> dict[int, int]:
+    """``{twin id: model id}`` of the twin's elements of ``kind`` (body, joint, actuator, site), by name
+    (the world body is 0 in both); KeyError where the scene has no element of a twin's name."""
+    n = {mujoco.mjtObj.mjOBJ_BODY: "nbody", mujoco.mjtObj.mjOBJ_JOINT: "njnt",
+         mujoco.mjtObj.mjOBJ_ACTUATOR: "nu", mujoco.mjtObj.mjOBJ_SITE: "nsite"}[kind]
+    out = {}
+    for k, name in enumerate(_names(twin, kind, getattr(twin, n))):
+        j = 0 if kind == mujoco.mjtObj.mjOBJ_BODY and k == 0 else mujoco.mj_name2id(model, kind, name) if name else -1
+        if j < 0:
+            raise KeyError(f"cup_free_twin: the scene has no {n[1:]} named {name!r} (twin's {k})")
+        out[k] = j
+    return out
+
+
+def _twin_differs(model: mujoco.MjModel, twin: mujoco.MjModel) -> str | None:
+    """The first value in which ``twin`` is not the arm of ``model`` (None: none): the mapped elements'
+    :data:`_TWIN_FIELDS`, the dofs' :data:`_TWIN_DOF_FIELDS`, the options; the twin only joints, no
+    actuator states, tendons, equalities, sensors, plugins or mocap bodies."""
+    for what in ("na", "ntendon", "neq", "nsensor", "nplugin", "nmocap", "nflex"):
+        if getattr(twin, what):
+            return f"twin's {what} = {getattr(twin, what)}"
+    try:
+        maps = {kind: twin_map(model, twin, kind) for kind in _TWIN_FIELDS}
+    except KeyError as exc:
+        return str(exc)
+    for kind, fields in _TWIN_FIELDS.items():
+        k = np.array(list(maps[kind]), dtype=int)
+        j = np.array([maps[kind][x] for x in k], dtype=int)
+        if kind == mujoco.mjtObj.mjOBJ_BODY:  # the world's subtree holds the cups in the scene
+            k, j = k[1:], j[1:]
+        for f in fields:
+            a, b = np.asarray(getattr(twin, f))[k], np.asarray(getattr(model, f))[j]
+            if a.tobytes() != b.tobytes():
+                return f"{f} of {list(k)}"
+    jm = maps[mujoco.mjtObj.mjOBJ_JOINT]
+    one = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    if twin.nv != len(jm) or any(int(twin.jnt_type[t]) not in one for t in jm):
+        return "twin's joints are not hinges or slides (one dof each)"
+    t = np.array(list(jm), dtype=int)
+    j = np.array([jm[x] for x in t], dtype=int)
+    for f in _TWIN_DOF_FIELDS:
+        if np.asarray(getattr(twin, f))[twin.jnt_dofadr[t]].tobytes() != np.asarray(getattr(model, f))[model.jnt_dofadr[j]].tobytes():
+            return f"{f} of joints {list(t)}"
+    for f in _TWIN_OPT:
+        if np.asarray(getattr(twin.opt, f)).tobytes() != np.asarray(getattr(model.opt, f)).tobytes():
+            return f"opt.{f}"
+    free = int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    if (twin.opt.disableflags | free) != (model.opt.disableflags | free):
+        return "opt.disableflags"
+    return None
+
+
+def cup_free_twin(model: mujoco.MjModel) -> tuple[mujoco.MjModel, mujoco.MjData] | None:
+    """The scene of ``model`` without its free cups, contacts disabled, and an mjData of it; None where
+    ``model`` is no :func:`build_model` scene with free cups, or the twin is not its arm value for value.
+
+    While the cups sleep and no contact is possible, MuJoCo's step of the scene moves the arm as this
+    twin's step does, bit for bit (one tree, 7 dofs instead of 25, no island bookkeeping, 19 geoms instead
+    of 70; tests/test_contact_gate.py): :func:`vicdmp._kernels.run` makes those steps on it. Built once per
+    scene (kept while the scene lives) from :func:`build_model`'s arguments without the cups, then given the
+    scene's current body masses, centres of mass and inertias (a trial's :func:`set_bottle_mass` in place),
+    its constants (``mj_setConst``, ``stat.meaninertia`` as the compiler sets it) and checked against the
+    scene (:func:`_twin_differs`, by name): any other difference gives None (every step on the scene).
+    """
+    args = _BUILT.get(model)
+    if args is None:
+        return None
+    pair = _TWINS.get(model)
+    if pair is None:
+        twin = build_model(args[0], args[1], args[2], cup_names=[])
+        twin.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        pair = _TWINS[model] = (twin, mujoco.MjData(twin))
+    twin, data = pair
+    try:
+        bodies = twin_map(model, twin, mujoco.mjtObj.mjOBJ_BODY)
+    except KeyError as exc:
+        log.debug("%s", exc)
+        return None
+    k = np.array(list(bodies)[1:], dtype=int)
+    j = np.array([bodies[x] for x in k], dtype=int)
+    fields = ("body_mass", "body_ipos", "body_iquat", "body_inertia")
+    if any(getattr(twin, f)[k].tobytes() != getattr(model, f)[j].tobytes() for f in fields):
+        for f in fields:
+            getattr(twin, f)[k] = getattr(model, f)[j]
+        mujoco.mj_resetData(twin, data)
+        mujoco.mj_setConst(twin, data)
+        mujoco.mj_forward(twin, data)
+        M = np.zeros((twin.nv, twin.nv))
+        mujoco.mj_fullM(twin, data, M)
+        twin.stat.meaninertia = np.trace(M) / twin.nv
+    why = _twin_differs(model, twin)
+    if why is not None:
+        log.debug("cup_free_twin: not the scene's arm (%s)", why)
+        return None
+    return pair
 
 
 #: contype / conaffinity bit that takes over bit 1 (MuJoCo's default) on every moving geom: a body
