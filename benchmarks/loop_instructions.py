@@ -96,8 +96,8 @@ def _child(helper: str, before: str, skill: str, config: str, scenarios: list[st
             rollout.kernels = module
             # kernels without the cup-free twin (vicdmp.sim.scene.cup_free_twin): the gated rows on the scene
             twin = rollout.TWIN_STEPS
-            rollout.TWIN_STEPS = twin and hasattr(module, "EVENT_TWIN")
-            if not hasattr(module, "EVENT_TWIN"):
+            rollout.TWIN_STEPS = twin and hasattr(module, "L_TWIN_ON")
+            if not hasattr(module, "L_TWIN_ON"):
                 module.EVENT_TWIN = None  # a code their run never returns
             try:
                 rollout.run_episode(*a, **kw)
