@@ -22,8 +22,9 @@ with N1 and N2 trials and splits the cost outside the loop into a part per job
 trial (reference, episode setup, log, outcome, metrics row): the slope and
 intercept of the CPU outside the loop against the number of trials. Writes
 reports/benchmarks/simulate_job.csv. Measures; asserts nothing, but ``--check`` compares the trees'
-outputs (logs, outcomes, metrics rows, recordings, all but the timing fields) scenario by scenario and
-exits 1 where they differ: a change of the job's code must leave them identical. The job's config is
+outputs (logs as each tree's ``read_table`` reads them back, bit for bit; outcomes, metrics rows,
+recordings; all but the timing fields) scenario by scenario and exits 1 where they differ (it counts
+the logs whose file bytes differ, another encoding of the same values, apart): a change of the job's code must leave them identical. The job's config is
 resolved once per tree (``vicdmp.config.load``) and handed to the job as the rule's is, not read from
 the YAML file in the job.
 """
@@ -95,13 +96,28 @@ with open(sys.argv[2], "w") as fh:
     json.dump(load(sys.argv[1]), fh)
 """
 
-#: Compares the outputs of two jobs (argv: two folders): the logs' columns and metadata, the outcomes, the
-#: metrics rows and the recordings' data (vicdmp.report.recording.read_back), all but the timing fields
-#: (the loop's wall and CPU time, its cost per step) and the recording's start time; prints the differing files.
+#: The logs of a job's folder (argv: the folder, the output pickle) as the tree's own
+#: vicdmp.fileio.read_table reads them back: {name: (columns, dtypes, each column's bytes, metadata)}.
+_READ_LOGS = r"""
+import pathlib, pickle, sys
+from vicdmp.fileio import read_table
+logs = {}
+for p in sorted(pathlib.Path(sys.argv[1]).glob("*.parquet")):
+    df, meta = read_table(p)
+    logs[p.name] = (list(df.columns), [str(d) for d in df.dtypes], [df[c].to_numpy().tobytes() for c in df.columns],
+                    meta)
+with open(sys.argv[2], "wb") as fh:
+    pickle.dump(logs, fh)
+"""
+
+#: Compares the outputs of two jobs (argv: two folders and the pickles of their logs read back by their own
+#: trees, _READ_LOGS): the logs' values bit for bit (columns, dtypes, NaN, -0.0) and metadata, the outcomes,
+#: the metrics rows and the recordings' data (vicdmp.report.recording.read_back), all but the timing fields
+#: (the loop's wall and CPU time, its cost per step) and the recording's start time; prints the differing
+#: files and the logs whose file bytes differ (another encoding of the same values).
 _COMPARE = r"""
-import json, pathlib, re, sys
+import json, pathlib, pickle, re, sys
 import numpy as np
-import pyarrow.parquet as pq
 from vicdmp.report.recording import read_back
 TIMING = {"wall_time_s", "cpu_time_s", "step_cost_s", "step_cost_us"}
 def strip(o):
@@ -124,22 +140,23 @@ def rrd(path):
                                           for x in r["/outcome"]["TextDocument:text"]]
     return r
 a, b = map(pathlib.Path, sys.argv[1:3])
+logs = []
+for path in sys.argv[3:5]:
+    with open(path, "rb") as fh:
+        logs.append(pickle.load(fh))
 names = sorted({p.name for p in a.iterdir()} | {p.name for p in b.iterdir()})
-bad = []
+bad, recoded = [], []
 for name in names:
     fa, fb = a / name, b / name
     if not (fa.exists() and fb.exists()):
         bad.append(name)
     elif fa.suffix == ".parquet":
-        ta, tb = pq.read_table(fa), pq.read_table(fb)
-        ma, mb = dict(ta.schema.metadata), dict(tb.schema.metadata)
-        ja, jb = json.loads(ma.pop(b"vicdmp")), json.loads(mb.pop(b"vicdmp"))
-        ca, cb = pq.ParquetFile(fa).metadata.row_group(0), pq.ParquetFile(fb).metadata.row_group(0)
-        sizes = [ca.column(i).total_compressed_size for i in range(ca.num_columns)] == \
-                [cb.column(i).total_compressed_size for i in range(cb.num_columns)]
-        if not (ta.replace_schema_metadata(None).equals(tb.replace_schema_metadata(None)) and ma == mb
-                and strip(ja) == strip(jb) and sizes):
+        (ca, da, va, ma), (cb, db, vb, mb) = logs[0][name], logs[1][name]
+        if not (ca == cb and da == db and va == vb  # the metadata as text: NaN equals NaN there
+                and json.dumps(strip(ma), sort_keys=True) == json.dumps(strip(mb), sort_keys=True)):
             bad.append(name)
+        elif fa.stat().st_size != fb.stat().st_size or fa.read_bytes() != fb.read_bytes():
+            recoded.append(name)
     elif fa.suffix == ".json":
         if json.dumps(strip(json.loads(fa.read_text())), sort_keys=True) != \
            json.dumps(strip(json.loads(fb.read_text())), sort_keys=True):
@@ -149,7 +166,7 @@ for name in names:
             bad.append(name)
     elif fa.read_bytes() != fb.read_bytes():
         bad.append(name)
-print(json.dumps({"files": len(names), "differ": bad}))
+print(json.dumps({"files": len(names), "differ": bad, "recoded": recoded}))
 """
 
 
@@ -225,11 +242,19 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"\noutputs compared with {srcs[0]}'s (timing fields aside):")
                 for s in srcs[1:]:
                     for sc in args.scenarios:
+                        read = []
+                        for tree in (srcs[0], s):  # each tree's logs read back by its own reader
+                            read.append(tmp / f"logs-{len(read)}-{sc}.pickle")
+                            _child(_READ_LOGS, tree, caches[tree], [str(outputs[(tree, sc)]), str(read[-1])], tmp,
+                                   f"read logs {sc}")
                         c = _child(_COMPARE, srcs[0], caches[srcs[0]],
-                                   [str(outputs[(srcs[0], sc)]), str(outputs[(s, sc)])], tmp, f"compare {sc}")
+                                   [str(outputs[(srcs[0], sc)]), str(outputs[(s, sc)]), *map(str, read)], tmp,
+                                   f"compare {sc}")
                         differ += c["differ"]
+                        recoded = f" ({len(c['recoded'])} logs in other bytes)" if c["recoded"] else ""
                         print(f"  {str(s)[-28:]:<28} {sc:<20} {c['files']} files, "
-                              + (f"{len(c['differ'])} differ: {', '.join(c['differ'])}" if c["differ"] else "identical"))
+                              + (f"{len(c['differ'])} differ: {', '.join(c['differ'])}" if c["differ"]
+                                 else "identical" + recoded))
         except RuntimeError as exc:
             print(exc)
             return 1

@@ -324,6 +324,98 @@ def test_float32_bit_deltas_round_trip_every_pattern():
     assert np.abs(float32_bit_deltas(smooth)[1:]).max() < 2**16  # small integers: what the delta encoding packs
 
 
+def test_float32_bit_codes_round_trip_every_pattern():
+    """The compact log's codes are lossless (NaN, infinities, -0.0, subnormals, jumps) and are the zigzag codes
+    of the second differences of the bit patterns, computed here in int64 modulo 2**32."""
+    from vicdmp.fileio import float32_bit_codes, float32_from_bit_codes
+
+    rng = np.random.default_rng(0)
+    a = rng.integers(-(2**31), 2**31, size=5000, dtype=np.int64).astype(np.int32).view(np.float32)
+    special = np.array([np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-45, -1e-45, 3.4e38, -3.4e38], np.float32)
+    smooth = (2.0 + np.sin(np.linspace(0, 20, 5000))).astype(np.float32)
+    for x in (a, special, smooth, special[:1], special[:2], special[:0]):
+        z = float32_bit_codes(x)
+        assert z.dtype == np.int32 and z.shape == x.shape
+        bits = x.view(np.int32).astype(np.int64)
+        d = np.diff(np.diff(bits, prepend=0), prepend=0)
+        d = (d + 2**31) % 2**32 - 2**31  # the wrapped int32 second differences
+        np.testing.assert_array_equal(z.view(np.uint32).astype(np.int64), ((d << 1) ^ (d >> 63)) % 2**32)
+        back = float32_from_bit_codes(z)
+        assert back.dtype == np.float64
+        nan = np.isnan(x)
+        assert (np.isnan(back) == nan).all()  # NaN stays NaN (float64 has no signalling float32 payloads)
+        np.testing.assert_array_equal(back[~nan].astype(np.float32).view(np.int32), x[~nan].view(np.int32))
+    # small non-negative integers for a smooth signal: the three high bytes of most codes zero
+    assert (float32_bit_codes(smooth)[2:].view(np.uint32) < 2**12).mean() > 0.99
+
+
+def test_float32_bit_codes_of_a_block_are_its_columns_codes():
+    """A (n, k) block's codes (either memory order, a strided view) are each column's own, in Fortran order."""
+    from vicdmp.fileio import float32_bit_codes
+
+    rng = np.random.default_rng(4)
+    block = np.cumsum(rng.standard_normal((300, 5)), axis=0).astype(np.float32)
+    block[3, 1] = np.nan
+    for b in (block, np.asfortranarray(block), block[::2]):
+        z = float32_bit_codes(b)
+        assert z.dtype == np.int32 and z.shape == b.shape and z.flags.f_contiguous
+        for j in range(b.shape[1]):
+            np.testing.assert_array_equal(z[:, j], float32_bit_codes(b[:, j]))
+
+
+def test_compact_table_is_the_documented_encoding(tmp_path):
+    """write_table(..., compact=True): the narrowed columns as int32 codes listed in the schema metadata,
+    byte-stream-split with zstd, no statistics, fields without nulls non-nullable; the kept float64 column
+    float64; and it reads back as the float32 values."""
+    import pyarrow.parquet as pq
+
+    from vicdmp.fileio import BITCODE_KEY, float32_bit_codes
+
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.standard_normal(2000)) * 1e-3
+    df = pd.DataFrame({"t": np.arange(2000) * 1e-3, "x": x, "flag": np.arange(2000) % 3 == 0})
+    write_table(df, tmp_path / "c.parquet", {"a": 1}, compact=True, keep_float64=("t",))
+    f = pq.ParquetFile(tmp_path / "c.parquet")
+    schema = f.schema_arrow
+    assert [str(schema.field(c).type) for c in ("t", "x", "flag")] == ["double", "int32", "bool"]
+    assert not any(schema.field(c).nullable for c in ("t", "x", "flag"))
+    assert json.loads(schema.metadata[BITCODE_KEY]) == ["x"]
+    raw = pq.read_table(tmp_path / "c.parquet")
+    np.testing.assert_array_equal(raw["x"].to_numpy(), float32_bit_codes(x.astype(np.float32)))
+    for i, name in enumerate(["t", "x", "flag"]):
+        col = f.metadata.row_group(0).column(i)
+        assert col.compression == "ZSTD" and not col.is_stats_set
+        assert ("BYTE_STREAM_SPLIT" in col.encodings) == (name != "flag")
+    back, meta = read_table(tmp_path / "c.parquet")
+    assert meta == {"a": 1}
+    np.testing.assert_array_equal(back["x"].to_numpy(), x.astype(np.float32).astype(np.float64))
+
+
+def test_read_table_reads_the_earlier_bit_delta_logs(tmp_path):
+    """A compact log of the earlier encoding (first differences of the bit patterns, listed under
+    vicdmp_float32_bitdelta, delta-packed) reads back as the same float32 values as today's."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vicdmp.fileio import BITDELTA_KEY, FLOAT32_KEY, METADATA_KEY, float32_bit_deltas
+
+    rng = np.random.default_rng(6)
+    x = np.cumsum(rng.standard_normal(500)) * 1e-3
+    x[[3, 9]] = [np.nan, -0.0]
+    listed = json.dumps(["x"]).encode()
+    table = pa.table({"t": np.arange(500) * 1e-3, "x": float32_bit_deltas(x)}).replace_schema_metadata(
+        {METADATA_KEY: b'{"a": 1}', FLOAT32_KEY: listed, BITDELTA_KEY: listed})
+    pq.write_table(table, tmp_path / "old.parquet", compression="zstd", use_dictionary=False,
+                   column_encoding={"t": "BYTE_STREAM_SPLIT", "x": "DELTA_BINARY_PACKED"})
+    df = pd.DataFrame({"t": np.arange(500) * 1e-3, "x": x})
+    write_table(df, tmp_path / "new.parquet", {"a": 1}, compact=True, keep_float64=("t",))
+    old, new = read_table(tmp_path / "old.parquet"), read_table(tmp_path / "new.parquet")
+    assert old[1] == new[1] == {"a": 1}
+    for c in ("t", "x"):  # bit for bit, the NaN and the zero's sign included
+        assert old[0][c].to_numpy().tobytes() == new[0][c].to_numpy().tobytes()
+    assert np.signbit(new[0]["x"].to_numpy()[9])
+
+
 def test_compact_table_reads_back_the_float32_values(tmp_path):
     df = pd.DataFrame({"t": np.arange(300) * 1e-3, "x": np.cos(np.arange(300) * 0.01), "flag": np.arange(300) % 7 == 0})
     df.loc[5, "x"] = np.nan

@@ -209,7 +209,7 @@ def test_compact_log_is_float32_on_disk_and_float64_back(skill_path, tmp_path):
         run(skill_path, cfg, "e2_left", 0, tmp_path / f"{dtype}.parquet", tmp_path / f"{dtype}.json")
         sizes[dtype] = (tmp_path / f"{dtype}.parquet").stat().st_size
     schema = pq.read_schema(tmp_path / "float32.parquet")
-    # float32 values stored as the differences of their bit patterns (vicdmp.fileio.float32_bit_deltas)
+    # float32 values stored as int32 codes of their bit patterns (vicdmp.fileio.float32_bit_codes)
     assert str(schema.field("t").type) == "double" and str(schema.field("p_x").type) == "int32"
     small, _ = read_table(tmp_path / "float32.parquet")
     full, _ = read_table(tmp_path / "float64.parquet")

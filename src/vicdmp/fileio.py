@@ -59,8 +59,15 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 #: Key of the list of float64 columns that :func:`write_table` stored as float32 (``compact``).
 FLOAT32_KEY = b"vicdmp_float32"
-#: Key of the list of float32 columns stored as the first differences of their bit patterns (``compact``).
+#: Key of the list of float32 columns stored as the first differences of their bit patterns (files of
+#: earlier versions; :func:`read_table` still reads them).
 BITDELTA_KEY = b"vicdmp_float32_bitdelta"
+#: Key of the list of float32 columns stored as the zigzag codes of the second differences of their bit
+#: patterns (:func:`float32_bit_codes`; what ``write_table(..., compact=True)`` writes).
+BITCODE_KEY = b"vicdmp_float32_bitdelta2_zigzag"
+#: zstd's level of a compact table: level 1 over the byte streams of the codes (pyarrow's encoding of a
+#: rollout log ≈ 4.3 ms and 486 kB; level −1 3.9 ms and 513 kB, level 3 5.3 ms and 480 kB)
+COMPACT_ZSTD_LEVEL = 1
 
 
 def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
@@ -71,7 +78,7 @@ def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
 
     Lossless (:func:`float32_from_bit_deltas` gives the same bits back, NaN and -0.0 included). A smooth
     signal's consecutive float32 values share sign and exponent, so their patterns differ by small
-    integers, which Parquet's DELTA_BINARY_PACKED encoding and zstd store in a few bits each.
+    integers.
     """
     a = np.asarray(a, dtype=np.float32)
     bits = (a if a.ndim == 2 and (a.flags.c_contiguous or a.flags.f_contiguous) else np.ascontiguousarray(a)).view(np.int32)
@@ -87,6 +94,47 @@ def float32_from_bit_deltas(d: np.ndarray) -> np.ndarray:
     return np.cumsum(np.asarray(d, dtype=np.int32), dtype=np.int32).view(np.float32).astype(np.float64)
 
 
+def float32_bit_codes(a: np.ndarray) -> np.ndarray:
+    """The zigzag codes (int32 holding the uint32 code) of the second differences of float32 values' bit
+    patterns: ``d`` the differences of :func:`float32_bit_deltas` (its row 0 kept), code ``(d << 1) ^ (d >> 31)``.
+
+    ``a`` of shape (n,) or (n, k): along the rows, each column on its own (a new array; a (n, k) one in
+    Fortran order). Lossless (:func:`float32_from_bit_codes`; int32 arithmetic wraps: exact modulo 2**32).
+    A smooth signal's bit patterns change at a slowly changing rate, so the second differences are small
+    integers of either sign and their zigzag codes small non-negative ones: the three high bytes of most
+    codes are zero, which Parquet's BYTE_STREAM_SPLIT encoding puts into streams of their own for zstd.
+    """
+    a = np.asarray(a, dtype=np.float32)
+    bits = np.array(a, order="F" if a.ndim == 2 else "C").view(np.int32)
+    _bit_codes_in_place(bits)
+    return bits
+
+
+def _bit_codes_in_place(bits: np.ndarray) -> None:
+    """:func:`float32_bit_codes` of the int32 bit patterns ``bits`` ((n,) or Fortran-ordered (n, k)), written
+    over them: column by column, with one column's scratch (no temporary of the block's size: where the
+    heap has no free chunk that large, each is fresh memory whose pages fault in, ≈ 3 µs a page here)."""
+    columns = bits.T if bits.ndim == 2 else bits[None]
+    if not bits.size:
+        return
+    sign = np.empty(columns.shape[1], dtype=np.int32)
+    for c in columns:  # contiguous
+        np.subtract(c[1:], c[:-1], out=c[1:])  # (numpy copies the overlapping operand first)
+        np.subtract(c[1:], c[:-1], out=c[1:])
+        np.right_shift(c, 31, out=sign)
+        np.left_shift(c, 1, out=c)
+        np.bitwise_xor(c, sign, out=c)
+
+
+def float32_from_bit_codes(z: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`float32_bit_codes`: the float32 values, as float64."""
+    u = np.asarray(z, dtype=np.int32).view(np.uint32)
+    d = ((u >> np.uint32(1)) ^ (np.uint32(0) - (u & np.uint32(1)))).view(np.int32)
+    np.cumsum(d, axis=0, dtype=np.int32, out=d)  # the first differences, then the bit patterns (wrapping)
+    np.cumsum(d, axis=0, dtype=np.int32, out=d)
+    return d.view(np.float32).astype(np.float64)
+
+
 def write_table(
     df: pd.DataFrame,
     path: str | os.PathLike,
@@ -98,12 +146,15 @@ def write_table(
     """Write ``df`` to Parquet atomically, with ``metadata`` as JSON in the schema metadata.
 
     ``compact`` stores the float64 columns (except ``keep_float64``) as float32
-    (7 significant digits), each as the int32 differences of consecutive values'
-    bit patterns (:func:`float32_bit_deltas`, lossless) in Parquet's delta encoding
-    with zstd: a rollout's log in about a fifth of its float32 size (half of
-    float32 with byte-stream-split and zstd). :func:`read_table` returns them as
-    float64 again; other readers see int32 columns (listed in the schema metadata
-    under ``vicdmp_float32_bitdelta``).
+    (7 significant digits), each as the zigzag codes of the second differences of
+    its values' bit patterns (:func:`float32_bit_codes`, lossless; int32 columns,
+    listed in the schema metadata under ``vicdmp_float32_bitdelta2_zigzag``) in
+    Parquet's BYTE_STREAM_SPLIT encoding with zstd (level
+    :data:`COMPACT_ZSTD_LEVEL`), the kept float64 columns byte-stream-split too; no
+    dictionary, no column statistics, and the fields without nulls declared
+    non-nullable (no definition levels): a rollout's log in about a fifth of its
+    float32 size. :func:`read_table` returns them as float64 again; other readers
+    see the int32 codes.
 
     ``return_stored``: also return :func:`stored_frame` of ``df`` (what :func:`read_table` will give back),
     from the same float32 block the file stores instead of rounding the columns a second time.
@@ -114,26 +165,31 @@ def write_table(
         labels = _narrowed(df, keep_float64)
         narrowed = [str(c) for c in labels]
         block = _float32_block(df, labels)
-        deltas = float32_bit_deltas(block)  # every column's differences at once (Fortran order: columns contiguous)
-        at = {c: j for j, c in enumerate(narrowed)}
-        table = pa.table({str(c): deltas[:, at[str(c)]] if str(c) in at else df[c].to_numpy() for c in df.columns})
         if return_stored:
             stored = _stored_from_block(df, labels, block)
+        codes = block.view(np.int32)  # (n, k), columns contiguous: every column's codes over its values
+        _bit_codes_in_place(codes)
+        at = {c: j for j, c in enumerate(narrowed)}
+        arrays = [pa.array(codes[:, at[str(c)]]) if str(c) in at else pa.array(df[c].to_numpy()) for c in df.columns]
+        # a field without nulls non-nullable: pyarrow then writes no definition levels for it
+        fields = [pa.field(str(c), a.type, nullable=a.null_count > 0) for c, a in zip(df.columns, arrays)]
+        table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
     else:
         table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[METADATA_KEY] = json.dumps(metadata or {}, sort_keys=True, default=_json_default).encode()
     if narrowed:
         meta[FLOAT32_KEY] = json.dumps(narrowed).encode()
-        meta[BITDELTA_KEY] = meta[FLOAT32_KEY]
+        meta[BITCODE_KEY] = meta[FLOAT32_KEY]
     table = table.replace_schema_metadata(meta)
     # encoded into memory and written at once: pyarrow's file sink is unbuffered, two system calls for
     # every page (a rollout log: ≈ 110 writes and as many seeks)
     sink = pa.BufferOutputStream()
     if compact:
         encoding = {f.name: "BYTE_STREAM_SPLIT" for f in table.schema if pa.types.is_floating(f.type)}
-        encoding.update({c: "DELTA_BINARY_PACKED" for c in narrowed})
-        pq.write_table(table, sink, compression="zstd", use_dictionary=False, column_encoding=encoding)
+        encoding.update({c: "BYTE_STREAM_SPLIT" for c in narrowed})
+        pq.write_table(table, sink, compression="zstd", compression_level=COMPACT_ZSTD_LEVEL, use_dictionary=False,
+                       write_statistics=False, column_encoding=encoding)
     else:
         pq.write_table(table, sink)
     with atomic_path(path) as tmp:
@@ -230,13 +286,18 @@ def read_table(path: str | os.PathLike, columns: Any = None, select: Any = None)
         meta = json.loads(raw)
         narrowed = set(json.loads(schema_meta.get(FLOAT32_KEY, b"[]")))
         deltas = set(json.loads(schema_meta.get(BITDELTA_KEY, b"[]")))
+        codes = set(json.loads(schema_meta.get(BITCODE_KEY, b"[]")))
     except ValueError as exc:
         raise InputError(f"{path}: the vicdmp metadata of the Parquet schema is not valid JSON ({exc})") from exc
-    if narrowed or deltas:  # column by column in numpy (pandas' astype costs more)
+    if narrowed or deltas or codes:  # column by column in numpy (pandas' astype costs more)
         columns_out = {}
         for name, column in zip(table.column_names, table.columns):
             a = column.to_numpy()
-            if name in deltas:
+            if name in codes:
+                if a.dtype != np.int32:
+                    raise InputError(f"{path}: column {name!r} is listed as float32 bit codes but is {a.dtype}")
+                a = float32_from_bit_codes(a)
+            elif name in deltas:
                 if a.dtype != np.int32:
                     raise InputError(f"{path}: column {name!r} is listed as float32 bit deltas but is {a.dtype}")
                 a = float32_from_bit_deltas(a)
