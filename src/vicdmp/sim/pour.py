@@ -309,26 +309,34 @@ def pour_volumes(t: np.ndarray, tilt: np.ndarray, pour_angle: float, lever: floa
     head_full = lever * (np.cos(pour_angle) - np.cos(np.asarray(tilt, dtype=float)))
     offset = (fill - fill_nominal) / surface_area
     pouring = np.zeros(t.shape[0], dtype=bool)
-    v_out, vol_out = [], []
+    emitted, v_out, vol_out = [], [], []
     left = float(fill)
     # Only rows whose head could be positive with the bottle still at its fill can pour (the head
     # only falls as liquid leaves); the volume is a recursion over those rows, in time order, in
     # Python floats (the same IEEE arithmetic as numpy's scalars, sqrt correctly rounded in both).
+    # Per row only what changes with it: 2 g and a fixed speed once (2 g h is (2 g) h, evaluated left
+    # to right), the rows that pour marked at the end.
     rows = np.flatnonzero(head_full + offset > 0.0)
+    two_g = 2.0 * gravity
+    fixed = None if speed is None else float(speed)
+    sqrt = math.sqrt
     for i, h_full, dt_i in zip(rows.tolist(), head_full[rows].tolist(), dt[rows].tolist()):
         if left <= 0.0:
             break
         head = h_full + (left - fill_nominal) / surface_area
         if head <= 0.0:
             continue
-        v = math.sqrt(2.0 * gravity * head) if speed is None else float(speed)
-        dv = min(left, mouth_area * v * dt_i)
+        v = sqrt(two_g * head) if fixed is None else fixed
+        dv = mouth_area * v * dt_i
+        if not dv < left:  # min(left, dv): dv only where it is below left
+            dv = left
         if dv <= 0.0:
             continue
-        pouring[i] = True
+        emitted.append(i)
         v_out.append(v)
         vol_out.append(dv)
         left -= dv
+    pouring[emitted] = True
     return pouring, np.asarray(v_out, dtype=float), np.asarray(vol_out, dtype=float)
 
 
@@ -470,8 +478,9 @@ def _log_arrays(log_df: pd.DataFrame, bottle_cfg: Mapping[str, Any]):
     finite = np.all(np.isfinite(mouth), axis=1) & np.all(np.isfinite(axis), axis=1)
     if finite.sum() < 2:
         raise InputError(f"log: expected at least 2 rows with a finite mouth position and orientation, got {int(finite.sum())}")
-    if not finite.all():
-        log.warning("pour outcome: %d of %d log rows are not finite and were skipped", int((~finite).sum()), finite.size)
+    if finite.all():  # the arrays themselves (a mask of every row copies them)
+        return t, mouth, axis
+    log.warning("pour outcome: %d of %d log rows are not finite and were skipped", int((~finite).sum()), finite.size)
     return t[finite], mouth[finite], axis[finite]
 
 
