@@ -186,6 +186,10 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
         print(f"  warm server: its own CPU {warm['server_cpu_s']:.1f} s (the preload {warm['preload_cpu_s']:.1f} s), "
               f"its {warm['served']} forked jobs {warm['children_cpu_s']:.1f} s, {warm['refused']} jobs refused "
               f"(these and the jobs before its preload ended ran in their own processes)")
+        if warm.get("started_epoch_s"):
+            at = {k: (f"{warm[k] - epoch0:.2f} s" if warm.get(k) else "never") for k in ("listening_epoch_s", "ready_epoch_s")}
+            print(f"  warm server: started {warm['started_epoch_s'] - epoch0:.2f} s after the launch, listening from "
+                  f"{at['listening_epoch_s']}, preloaded at {at['ready_epoch_s']}")
     else:
         print("  warm server: none (VICDMP_WARM=0, or a tree without one)")
     spans = job_times(wd)
@@ -198,6 +202,10 @@ def run_workflow(snakefile: Path, wd: Path, cfg: dict, cores: int) -> dict | Non
           f"one's end ({gaps:.1f} of it in stretches < 0.5 s, Snakemake's gaps between a job's end and the next "
           f"start; the rest waits for dependencies), {cores * (wall - last):.1f} after the last job "
           f"({wall - last:.2f} s)")
+    # the head's jobs (those started before the first rollout job), as spans after the launch
+    sim_start = min((a for r, a, _ in spans if r == "simulate"), default=float("inf"))
+    print("  the head's jobs (s after the launch): " + ", ".join(
+        f"{r} {a - epoch0:.2f}-{b - epoch0:.2f}" for r, a, b in spans if a <= sim_start))
     return {"table": table, "wall_s": wall, "rollouts": n_rollouts, "jobs": len(jobs), "head_s": head,
             "tail_s": tail, "snakemake_cpu_s": own["snakemake_cpu_s"], "jobs_cpu_s": own["jobs_cpu_s"],
             "all_cpu_s": all_cpu, "server_cpu_s": warm["server_cpu_s"] if warm else 0.0,

@@ -302,7 +302,7 @@ def test_every_rule_script_sets_up_its_log_first():
     for script in sorted((REPO / "workflow" / "scripts").glob("*.py")):
         code = [ln for ln in script.read_text().splitlines() if ln.strip() and not ln.startswith(("#", '"""', "from", "import"))]
         # first the hand-over to the run's warm server (vicdmp.pipeline.warm; a no-op where none serves the job)
-        assert code[0].startswith("serve_job(snakemake, __file__)"), script.name
+        assert code[0].startswith("serve_job(snakemake, __file__"), script.name
         # with its usage file (the rule's log: usage=): the job's resource usage, as a benchmark: file's row
         assert code[1].startswith("setup_rule_log(snakemake.log[0], usage=snakemake.log.usage)"), script.name
 

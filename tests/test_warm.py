@@ -192,10 +192,12 @@ _PREAMBLE = "import pickle; snakemake = pickle.loads({blob!r}); __real_file__ = 
 _SCRIPT = '''
 from vicdmp.pipeline.warm import serve_job
 
-serve_job(snakemake, __file__)
+serve_job(snakemake, __file__{listen_wait})
 
 import json, os, signal, sys, tempfile, time
 from vicdmp.pipeline import warm, write_job_usage
+
+preloaded = "rerun" in sys.modules  # (the server imports it after its libraries, before the package's modules)
 
 action = snakemake.params["action"]
 out = snakemake.output[0]
@@ -211,11 +213,12 @@ if action == "sleep":
 write_job_usage(out + ".tsv")
 with open(out, "w") as f:
     json.dump({"pid": os.getpid(), "in_child": warm._in_child, "cwd": os.getcwd(), "tmp": tempfile.gettempdir(),
-               "argv": sys.argv, "main": __name__}, f)
+               "argv": sys.argv, "main": __name__, "preloaded": preloaded}, f)
 '''
 
 
-def _job(tmp_path: Path, action: str, threads: int = 1, **env: str) -> tuple[list[str], dict, Path]:
+def _job(tmp_path: Path, action: str, threads: int = 1, listen_wait: float = 0.0,
+         **env: str) -> tuple[list[str], dict, Path]:
     """The command, environment and output of a job of the test rule (a real snakemake object)."""
     from snakemake.iocontainers import InputFiles, Log, OutputFiles, Params, ResourceList, Snakemake, Wildcards
 
@@ -223,10 +226,11 @@ def _job(tmp_path: Path, action: str, threads: int = 1, **env: str) -> tuple[lis
     params = Params(fromdict={"action": action})
     obj = Snakemake(InputFiles(), OutputFiles([str(out)]), params, Wildcards(), threads, ResourceList(), Log(), {},
                     "test_rule", 0, str(tmp_path))
+    code = _SCRIPT.replace("{listen_wait}", f", listen_wait={listen_wait}" if listen_wait else "")
     script = tmp_path / "script.py"
-    script.write_text(_SCRIPT)
+    script.write_text(code)
     job = tmp_path / f"job_{action}.py"
-    job.write_text(_PREAMBLE.format(blob=pickle.dumps(obj, protocol=4), script=str(script)) + _SCRIPT)
+    job.write_text(_PREAMBLE.format(blob=pickle.dumps(obj, protocol=4), script=str(script)) + code)
     # Snakemake's environment when it started the server (pytest's per-test variable aside), as its shell
     # gives it to a job of these threads
     job_env = dict(_STARTER_ENV or os.environ, **{v: str(threads) for v in warm.THREAD_VARS}, **env)
@@ -378,6 +382,43 @@ def test_the_client_side_imports_no_library():
     assert {"vicdmp", "vicdmp.pipeline", "vicdmp.pipeline.warm"} <= new
     heavy = {m for m in new if m.split(".")[0] in {"numpy", "pandas", "numba", "scipy", "mujoco", "snakemake", "subprocess"}}
     assert not heavy, heavy
+
+
+def test_a_job_that_comes_during_the_preload_is_forked_from_what_is_loaded(tmp_path):
+    """The server listens once numba's compiler is loaded (COMPILER) and forks a job that comes during the
+    rest of its preload between two imports: the child has what was loaded by then (not rerun, imported after
+    the libraries) and imports the rest itself. A job started before the server listens waits for it with
+    listen_wait (the compile_kernels jobs at the run's start); the ready mark follows the whole preload."""
+    path = str(tmp_path / "socket")
+    (tmp_path / "slow_import.py").write_text("import time\ntime.sleep(3.0)\n")  # a library's long import
+    code = ("import sys; from vicdmp.pipeline import warm; warm.PRELOAD += ('slow_import',); "
+            "sys.exit(warm.serve(sys.argv[1], sys.argv[2]))")
+    # the environment of Snakemake's server and of its jobs (start() and Snakemake's shell give them these)
+    env = _env(**{warm.SOCKET_VAR: path}, **{v: "1" for v in warm.THREAD_VARS})
+    env["PYTHONPATH"] += os.pathsep + str(tmp_path)
+    server = subprocess.Popen([sys.executable, "-c", code, path, str(tmp_path / "usage.json")], env=env,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        cmd, _, out = _job(tmp_path, "ok", listen_wait=120.0)
+        job = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
+        assert job.returncode == 0, job.stderr
+        got = json.loads(out.read_text())
+        assert got["in_child"] is True and got["preloaded"] is False, got
+        end = time.monotonic() + 120
+        while not os.path.exists(warm.ready_path(path)) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert os.path.exists(path) and os.path.exists(warm.ready_path(path))
+        cmd, _, out = _job(tmp_path, "ok")  # after the preload: every library loaded
+        job = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
+        assert job.returncode == 0, job.stderr
+        assert json.loads(out.read_text())["preloaded"] is True
+    finally:
+        server.stdin.close()
+        assert server.wait(timeout=60) == 0
+    log = server.stdout.read().splitlines()
+    assert log[0].startswith("forked ") and log[1].startswith("preloaded ") and log[2].startswith("forked "), log
+    assert not os.path.exists(path) and not os.path.exists(warm.ready_path(path))
+    assert json.loads((tmp_path / "usage.json").read_text())["served"] == 2
 
 
 def test_a_server_with_a_thread_after_its_preload_serves_nothing(tmp_path):

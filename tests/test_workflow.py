@@ -375,6 +375,17 @@ def test_real_recordings_overlay_runs_every_experiment(tmp_path: Path):
     assert "data/interim/real/skill.npz" in out
 
 
+def test_a_dry_run_touch_or_dag_starts_no_warm_server(tmp_path: Path):
+    """The Snakefile starts the warm server as the DAG's build asks the default target's input (the run's
+    executor is known then), only for a run that executes its jobs: none for a dry run, --touch or --dag."""
+    cfg = tiny_config()
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    log = tmp_path / cfg["paths"]["logs"] / "warm_server.log"
+    for args in (["-n"], ["--dag"], ["--touch"]):
+        snakemake(tmp_path, *args, "--cores", "2", "--quiet", "all")
+        assert not log.exists(), (args, log.read_text())
+
+
 def test_a_failing_rule_writes_its_error_into_its_log(tmp_path: Path):
     """The file Snakemake points to (the rule's log:) holds the error and its traceback, not nothing."""
     cfg = tiny_config()

@@ -1,7 +1,9 @@
 """Rules compile_kernels_part, compile_kernels: fill the shared numba cache once, part by part (vicdmp.pipeline.compile_kernels)."""
 from vicdmp.pipeline.warm import serve_job
 
-serve_job(snakemake, __file__)  # noqa: F821 (served by the run's warm server, this process exits here: vicdmp.pipeline.warm)
+# served by the run's warm server, this process exits here (vicdmp.pipeline.warm); at the run's start the
+# server may still be loading numba, which is all this job needs of it: it waits for that (≤ 2 s)
+serve_job(snakemake, __file__, listen_wait=2.0)  # noqa: F821
 
 import os
 

@@ -52,8 +52,9 @@ import sys
 SOCKET_VAR = "VICDMP_WARM_SOCKET"
 #: Environment variable that turns the server off (``0``).
 SWITCH_VAR = "VICDMP_WARM"
-#: Environment variable: seconds a job waits for a server still preloading (default 0: it runs in its own
-#: process at once; the tests and benchmarks that need every job forked set it).
+#: Environment variable: seconds a job waits for a server still preloading (its :func:`ready_path`; default
+#: 0: it is forked from what the server has loaded so far, or runs in its own process at once where the server
+#: does not listen yet; the tests and benchmarks that need every job forked after the whole preload set it).
 WAIT_VAR = "VICDMP_WARM_WAIT"
 #: What Snakemake's shell sets in a job's environment for the job's threads (snakemake.shell).
 THREAD_VARS = ("OMP_NUM_THREADS", "GOTO_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
@@ -116,12 +117,14 @@ def _skill(snakemake) -> str | None:
     return os.path.abspath(str(skill)) if skill else None
 
 
-def serve_job(snakemake, script: str) -> None:
+def serve_job(snakemake, script: str, listen_wait: float = 0.0) -> None:
     """Run this job in a child of the run's warm server and exit with its status; return where no server
     serves it (the script then runs in this process, as without a server).
 
     ``snakemake`` is the script's injected object, ``script`` its ``__file__`` (Snakemake's preamble sets
-    it to the script's real path). A no-op in the server's child itself.
+    it to the script's real path). ``listen_wait``: seconds to wait for a server that does not listen yet
+    (a job at the run's start that needs only what the server loads first, :data:`COMPILER`: its own import
+    of numba would take about as long as the server's). A no-op in the server's child itself.
     """
     global last_refusal
     if _in_child:
@@ -131,12 +134,13 @@ def serve_job(snakemake, script: str) -> None:
         last_refusal = "no server"
         return
     wait = float(os.environ.get(WAIT_VAR) or 0.0)
-    if wait > 0 and not os.path.exists(path):
-        import time
+    for mark, seconds in ((ready_path(path), wait), (path, listen_wait)):
+        if seconds > 0 and not os.path.exists(mark):
+            import time
 
-        end = time.monotonic() + wait
-        while not os.path.exists(path) and time.monotonic() < end:
-            time.sleep(0.02)
+            end = time.monotonic() + seconds
+            while not os.path.exists(mark) and time.monotonic() < end:
+                time.sleep(0.01)
     sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
     try:
         sock.connect(path)
@@ -218,7 +222,8 @@ PRELOAD = ("numpy", "numpy.linalg", "scipy", "scipy.linalg", "scipy.interpolate"
            "PIL.BmpImagePlugin", "PIL.GifImagePlugin", "PIL.JpegImagePlugin", "PIL.PpmImagePlugin",
            "PIL.PngImagePlugin")
 #: Libraries whose import starts threads that a forked child never needs (the module docstring): rerun's
-#: Tokio runtime, for its telemetry. Imported first, so that the threads they start are told apart.
+#: Tokio runtime, for its telemetry. Imported after :data:`PRELOAD` (which starts none: checked), so that the
+#: threads they start are told apart, and before the package's modules (its recording module imports rerun).
 THREADED = ("rerun", "rerun.blueprint", "rerun.chunk")
 #: The names (``/proc/self/task/*/comm``) of the threads :data:`THREADED` may start.
 RUNTIME_THREAD_NAMES = frozenset({"tokio-rt-worker"})
@@ -257,13 +262,22 @@ def runtime_threads() -> dict[str, tuple[str, str, int]]:
     return out
 
 
-def preload() -> dict:
+#: What the preload imports first, before it serves any job: numba's compiler with its typing and target
+#: contexts and the kernels' modules (a ``compile_kernels`` job needs nothing else).
+COMPILER = ("numba", "numba.extending", "llvmlite", "vicdmp._kernels", "vicdmp.pipeline.compile_kernels")
+
+
+def preload(between=None) -> dict:
     """Import what the rules' jobs import and set what their processes set first (this process then forks
     them): :func:`vicdmp.pipeline.simulation_environment` of one thread, pyarrow's allocator without its
-    background thread, :data:`PRELOAD`, :data:`THREADED`, every module of the package, numba's typing and
-    target contexts. Returns what it did (``runtime``: the threads :data:`THREADED` started, as
-    :func:`runtime_threads` gives them); raises ``RuntimeError`` where the process has any other thread
-    afterwards, or one of those that is not parked (it must not fork then)."""
+    background thread, :data:`COMPILER` and numba's typing and target contexts, :data:`PRELOAD`,
+    :data:`THREADED`, every module of the package. Returns what it did (``runtime``: the threads
+    :data:`THREADED` started, as :func:`runtime_threads` gives them); raises ``RuntimeError`` where the
+    process has any other thread afterwards, or one of those that is not parked (it must not fork then).
+
+    ``between()``: called after :data:`COMPILER` and after each module of :data:`PRELOAD` (none of which
+    starts a thread: the process has its main thread alone there), where the server forks the jobs that
+    came meanwhile (they import what is not loaded yet themselves, as their own processes would)."""
     import importlib
     import pkgutil
     import time
@@ -279,11 +293,23 @@ def preload() -> dict:
     if before:
         raise RuntimeError(f"the warm server has {len(before) + 1} threads before its preload "
                            f"({sorted(n for n, _, _ in before.values())}): it cannot fork jobs")
+    from numba.core.registry import cpu_target
+
+    for name in COMPILER:
+        importlib.import_module(name)
+    cpu_target.typing_context.refresh()
+    cpu_target.target_context.refresh()
+    for name in (None, *PRELOAD):
+        if name is not None:
+            importlib.import_module(name)
+        if between is not None:
+            between()
+    why = _not_forkable({})
+    if why:
+        raise RuntimeError(f"the warm server {why} after its preload: it cannot fork jobs")
     for name in THREADED:
         importlib.import_module(name)
     started = set(runtime_threads())
-    for name in PRELOAD:
-        importlib.import_module(name)
     import vicdmp
 
     skipped = []
@@ -292,8 +318,6 @@ def preload() -> dict:
             importlib.import_module(info.name)
         except ImportError:
             skipped.append(info.name)
-    from numba.core.registry import cpu_target
-
     cpu_target.typing_context.refresh()
     cpu_target.target_context.refresh()
     runtime = {tid: state for tid, state in runtime_threads().items() if tid in started}
@@ -349,19 +373,72 @@ def _load_kernels(kernels, what: str) -> None:
 
 
 class _Server:
-    def __init__(self, path: str, env: dict[str, str]):
-        self.path, self.env = path, env
+    def __init__(self, path: str, env: dict[str, str], parent: int = 0):
+        import selectors
+
+        self.path, self.env, self.parent = path, env, parent
         try:  # a child's end is watched through its pidfd (Linux 5.3)
             os.close(os.pidfd_open(os.getpid()))
         except (AttributeError, OSError) as exc:
             raise RuntimeError(f"the warm server needs os.pidfd_open ({exc!r}): it cannot watch its children") from exc
-        self.info = preload()
-        self.sources = _sources()
-        self.vicdmp = os.path.realpath(sys.modules["vicdmp"].__file__)
         self.children: dict[int, dict] = {}  # pid -> conn, pidfd, kill deadline
         self.served = self.refused = 0
         self.kernels: str | None = None  # the compile_kernels stamp whose kernels this process loaded
         self.skill_kernels = False  # whether it loaded the skill's (load_skill_kernels)
+        self.listener: socket.socket | None = None
+        self.sel = selectors.DefaultSelector()
+        self.sel.register(parent, selectors.EVENT_READ, ("parent", None))
+        self.info: dict = {"runtime": {}}  # while it preloads: no thread but the main one
+        self.sources: dict = {}
+        self.vicdmp: str | None = None
+        self.listening: float | None = None  # (epoch s: when it began to listen)
+
+    def preload(self) -> None:
+        """:func:`preload`, listening from the end of its compiler part on (the jobs that come meanwhile are
+        forked between its imports); then ready (:func:`ready_path` exists). Where it raises, this process
+        listens no more and only waits for the children it forked."""
+        try:
+            info = preload(between=self._between)
+        except BaseException:
+            self.unlisten()
+            raise
+        self.info = info
+        self.sources = _sources()
+        if self.listener is None:
+            self._between()
+        with open(ready_path(self.path), "w", encoding="utf-8"):
+            pass
+
+    def _between(self) -> None:
+        """During the preload: listen (the first call), then serve the jobs that came since, without waiting."""
+        import selectors
+        import time
+
+        self.sources = _sources()
+        if self.listener is None:
+            self.vicdmp = os.path.realpath(sys.modules["vicdmp"].__file__)
+            listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            tmp = f"{self.path}.{os.getpid()}"
+            listener.bind(tmp)
+            listener.listen(64)
+            os.rename(tmp, self.path)
+            self.listener, self.listening = listener, time.time()
+            self.sel.register(listener, selectors.EVENT_READ, ("accept", None))
+        if not self.handle(0.0):
+            raise SystemExit(0)  # Snakemake exited during the preload
+
+    def unlisten(self) -> None:
+        """Stop listening: the socket closed and removed (and the ready mark), so that every later job runs in
+        its own process."""
+        for name in (ready_path(self.path),) + ((self.path,) if self.listener is not None else ()):
+            try:
+                os.unlink(name)
+            except OSError:
+                pass
+        if self.listener is not None:
+            self.sel.unregister(self.listener)
+            self.listener.close()
+            self.listener = None
 
     def load_kernels(self, stamp: str | None) -> bool:
         """Load the rollout kernels from numba's cache in this process, once, for the first job whose
@@ -411,36 +488,41 @@ class _Server:
             return f"the server {why}"
         return None
 
-    def run(self, listener: socket.socket, parent: int) -> None:
-        import selectors
+    def run(self) -> None:
+        """Serve until Snakemake exits (the end of :attr:`parent`)."""
         import time
 
-        sel = selectors.DefaultSelector()
-        sel.register(listener, selectors.EVENT_READ, ("accept", None))
-        sel.register(parent, selectors.EVENT_READ, ("parent", None))
-        self.sel, self.listener, self.parent = sel, listener, parent
         while True:
             deadlines = [c["kill_at"] for c in self.children.values() if c["kill_at"] is not None]
             timeout = max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
-            for key, _ in sel.select(timeout):
-                kind, pid = key.data
-                if kind == "parent":
-                    if not os.read(parent, 4096):
-                        return  # Snakemake exited (or stop() closed the pipe)
-                elif kind == "accept":
-                    conn, _ = listener.accept()
-                    self.take(conn)
-                elif kind == "exit":
-                    self.reap(pid)
-                elif kind == "client":
-                    child = self.children.get(pid)
-                    if child is not None and not self._recv_or_gone(child["conn"]):
-                        self.stop_child(pid)  # the job's process is gone (killed): stop its work
-            now = time.monotonic()
-            for pid, child in list(self.children.items()):
-                if child["kill_at"] is not None and now >= child["kill_at"]:
-                    self._kill(pid, signal.SIGKILL)
-                    child["kill_at"] = None
+            if not self.handle(timeout):
+                return
+
+    def handle(self, timeout: float | None) -> bool:
+        """One round: a job's request, a child's end, a job's process gone, the kill deadlines; False where
+        Snakemake exited (or stop() closed the pipe)."""
+        import time
+
+        for key, _ in self.sel.select(timeout):
+            kind, pid = key.data
+            if kind == "parent":
+                if not os.read(self.parent, 4096):
+                    return False
+            elif kind == "accept":
+                conn, _ = self.listener.accept()
+                self.take(conn)
+            elif kind == "exit":
+                self.reap(pid)
+            elif kind == "client":
+                child = self.children.get(pid)
+                if child is not None and not self._recv_or_gone(child["conn"]):
+                    self.stop_child(pid)  # the job's process is gone (killed): stop its work
+        now = time.monotonic()
+        for pid, child in list(self.children.items()):
+            if child["kill_at"] is not None and now >= child["kill_at"]:
+                self._kill(pid, signal.SIGKILL)
+                child["kill_at"] = None
+        return True
 
     @staticmethod
     def _recv_or_gone(conn: socket.socket) -> bool:
@@ -553,7 +635,8 @@ class _Server:
             signal.signal(sig, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.default_int_handler)
         self.sel.close()
-        self.listener.close()
+        if self.listener is not None:
+            self.listener.close()
         os.close(self.parent)
         for other in self.children.values():
             other["conn"].close()
@@ -624,10 +707,18 @@ def run_script(script: str, snakemake, extra_globals: dict | None = None) -> int
     return status
 
 
+def ready_path(path: str) -> str:
+    """The file a server at socket ``path`` creates once its preload is done (:func:`start` ``wait``, and the
+    jobs that wait for the preload, ``VICDMP_WARM_WAIT``)."""
+    return f"{path}.ready"
+
+
 def serve(path: str, usage: str | None = None) -> int:
-    """The server's main: preload, listen at ``path`` (bound once the preload is done, so that a job never
-    waits for it), fork jobs until stdin ends (Snakemake exited or :func:`stop`), then stop the children
-    still running and write this process's CPU (its own and its children's) to ``usage`` (JSON)."""
+    """The server's main: preload, listen at ``path`` (bound once numba's compiler is loaded, so that a
+    ``compile_kernels`` job at the start of the run is forked instead of importing numba on its own; a job
+    that comes during the rest of the preload is forked between its imports), fork jobs until stdin ends
+    (Snakemake exited or :func:`stop`), then stop the children still running and write this process's CPU
+    (its own and its children's) to ``usage`` (JSON)."""
     import json
     import resource
     import time
@@ -644,8 +735,8 @@ def serve(path: str, usage: str | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _term)
     t0 = time.monotonic()
+    started, ready = time.time(), None  # (epoch s: benchmarks/workflow_time.py places them in the run)
     server = None
-    listener = None
     try:
         try:
             server = _Server(path, env)
@@ -655,24 +746,23 @@ def serve(path: str, usage: str | None = None) -> int:
             while os.read(0, 4096):
                 pass
             return 0
+        try:
+            server.preload()
+        except RuntimeError as exc:
+            print(exc, flush=True)
+            # serve nothing more: every later job runs in its own process; those forked meanwhile end here
+            server.run()
+            return 0
+        ready = time.time()
         print(f"preloaded {server.info['modules']} modules in {server.info['cpu_s']:.2f} s CPU "
               f"(left out: {', '.join(server.info['skipped']) or 'none'})", flush=True)
-        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        tmp = f"{path}.{os.getpid()}"
-        listener.bind(tmp)
-        listener.listen(64)
-        os.rename(tmp, path)
-        server.run(listener, 0)
+        server.run()
     except SystemExit:
         pass
     finally:
         stop["stopping"] = True
-        if listener is not None:
-            listener.close()
-            try:
-                os.unlink(path)
-            except OSError:
-                pass
+        if server is not None:
+            server.unlisten()
         if os.path.basename(os.path.dirname(path)).startswith(_FOLDER_PREFIX):  # start()'s folder, its alone
             try:
                 os.rmdir(os.path.dirname(path))
@@ -684,9 +774,10 @@ def serve(path: str, usage: str | None = None) -> int:
             own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
             row = {"server_cpu_s": own.ru_utime + own.ru_stime,
                    "children_cpu_s": children.ru_utime + children.ru_stime,
-                   "preload_cpu_s": server.info["cpu_s"] if server else None,
+                   "preload_cpu_s": server.info.get("cpu_s") if server else None,
                    "served": server.served if server else 0, "refused": server.refused if server else 0,
-                   "wall_s": time.monotonic() - t0}
+                   "wall_s": time.monotonic() - t0, "started_epoch_s": started,
+                   "listening_epoch_s": server.listening if server else None, "ready_epoch_s": ready}
             os.makedirs(os.path.dirname(os.path.abspath(usage)), exist_ok=True)
             with open(usage, "w", encoding="utf-8") as f:
                 json.dump(row, f)
@@ -769,7 +860,7 @@ def start(log: str | None = None, usage: str | None = None, wait: bool = False):
         out.close()
     _server = (proc, folder)
     if wait:
-        while not os.path.exists(path) and proc.poll() is None:
+        while not os.path.exists(ready_path(path)) and proc.poll() is None:
             time.sleep(0.02)
     return proc
 
@@ -785,7 +876,7 @@ def stop(timeout: float = 30.0) -> int | None:
         return None
     proc, folder = _server
     _server = None
-    preloading = not os.path.exists(os.environ.pop(SOCKET_VAR, ""))
+    preloading = not os.path.exists(ready_path(os.environ.pop(SOCKET_VAR, "")))
     try:
         proc.stdin.close()
     except OSError:
