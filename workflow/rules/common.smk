@@ -5,12 +5,14 @@ import hashlib
 import json
 import os
 import sys
+import threading
 
 sys.path.insert(0, os.path.join(workflow.basedir, "src"))  # this checkout's vicdmp, whatever is installed
 
 from vicdmp.config import check as check_config, scenario as config_scenario, scenario_view as config_scenario_view
 from vicdmp.config import selected_scenarios
 from vicdmp.fileio import atomic_path, config_sha256
+from vicdmp.pipeline import warm as _warm
 from vicdmp.pipeline.dmp import UPSTREAM_KEYS as DMP_UPSTREAM_KEYS
 
 # The one config boundary (vicdmp.config): schema, defaults, cross-field checks, before any job is planned.
@@ -302,3 +304,25 @@ def all_targets():
         f"{REPORTS}/tables/damping.html",
         *sim_vs_real_targets(),
     ]
+
+
+def start_warm_server():
+    """Start the run's warm server (vicdmp.pipeline.warm) where this is a local run that executes its jobs
+    (not a dry run, --touch, --no-hooks, a cluster executor or a job's own Snakemake); a no-op once it
+    runs. The executor is known from the start of the DAG's build on (workflow.executor_plugin: None while
+    the Snakefile is read and for --dag, --summary, --report ...). Only from Snakemake's main thread: the
+    server ends with the thread that started it (PR_SET_PDEATHSIG)."""
+    if not _warm.enabled() or workflow.executor_plugin is None or workflow.execution_settings.no_hooks:
+        return
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if workflow.local_exec and not workflow.dryrun and not workflow.touch and workflow.is_main_process:
+        _warm.start(log=f"{LOGS}/warm_server.log", usage=f"{LOGS}/warm_server.json")
+
+
+def all_inputs(wildcards):
+    """all_targets(), with the warm server started first: the default target's input is the first thing the
+    DAG's build asks, so the server preloads while Snakemake builds the DAG and checks what to run (≈ 0.8 s
+    of the default run's start-up, on the core Snakemake leaves idle; onstart starts it for other targets)."""
+    start_warm_server()
+    return all_targets()
