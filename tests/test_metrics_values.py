@@ -263,6 +263,51 @@ def test_sensitivity_table_columns_order_and_confidence():
         sensitivity_table(m, [0.05], [1.0])["successes"].tolist()
 
 
+def test_summary_and_sensitivity_group_the_rows_a_scenario_mask_and_a_groupby_select():
+    """The intervals of each scenario from its rows (positions found once per table) and the sensitivity's
+    counts from groups found once for every threshold pair: bit for bit the mask of each scenario and a
+    groupby per pair, for interleaved scenarios of two experiments, NaN values and a shuffled index."""
+    from vicdmp.report.metrics import INTERVAL_METRICS, _bootstrap_seed
+    from vicdmp.report.criterion import pour_success
+
+    rng = np.random.default_rng(7)
+    rows = []
+    for i in range(60):
+        sc = ["a", "b", "c", "d"][i % 4]
+        rows.append({"scenario": sc, "experiment": "E2" if sc in "bd" else "E1", "trial": i // 4,
+                     "status": "ok" if i % 7 else "diverged", "success": bool(i % 3),
+                     **{m: (float("nan") if i % 11 == 0 else float(rng.normal())) for m in INTERVAL_METRICS},
+                     "spilled_ml": float(rng.uniform(0, 5)), "poured_ml": float(rng.uniform(50, 150)),
+                     "peak_contact_force": float(rng.uniform(0, 3))})
+    m = _metrics(rows)
+    m.index = rng.permutation(len(m)) + 100
+    s = summary_table(m, seed=5)
+    for m_name in [c for c in INTERVAL_METRICS if c in m]:
+        ref = [bootstrap_ci(m.loc[m["scenario"] == sc, m_name].to_numpy(), _bootstrap_seed(5, sc, m_name), 0.95)
+               for sc in s["scenario"]]
+        assert np.array_equal(s[f"{m_name}_lo"].to_numpy(), np.array([lo for lo, _ in ref]), equal_nan=True)
+        assert np.array_equal(s[f"{m_name}_hi"].to_numpy(), np.array([hi for _, hi in ref]), equal_nan=True)
+    tols, forces = [0.0, 0.02, 0.1], [0.0, 1.0, 2.5]
+    got = sensitivity_table(m, tols, forces, confidence=0.9)
+    ok = (m["status"] == "ok").to_numpy()
+    ref = []
+    for tol in tols:
+        for f_max in forces:
+            judged = m[["experiment", "scenario"]].copy()
+            judged["success"] = ok & pour_success(m["poured_ml"].to_numpy(float), m["spilled_ml"].to_numpy(float),
+                                                  m["peak_contact_force"].to_numpy(float), tol, f_max)
+            for (exp, sc), grp in judged.groupby(["experiment", "scenario"], sort=True):
+                k, n = int(grp["success"].sum()), len(grp)
+                lo, hi = wilson_interval(k, n, 0.9)
+                ref.append({"experiment": exp, "scenario": sc, "spill_tolerance": tol, "contact_force_max": f_max,
+                            "trials": n, "successes": k, "success_rate": k / n, "success_rate_lo": lo,
+                            "success_rate_hi": hi})
+    expected = pd.DataFrame(ref).sort_values(["experiment", "scenario", "spill_tolerance", "contact_force_max"],
+                                             ignore_index=True)
+    pd.testing.assert_frame_equal(got, expected, check_exact=True)
+    assert 0 < got["successes"].sum() < got["trials"].sum()
+
+
 def test_metrics_table_index_is_reset():
     rows = [{"experiment": "E2", "scenario": "a", "trial": 1}, {"experiment": "E1", "scenario": "b", "trial": 0}]
     t = metrics_table(rows)

@@ -280,9 +280,11 @@ def summary_table(metrics: pd.DataFrame, seed: int = 0, confidence: float = 0.95
     bounds = [wilson_interval(k, n, confidence) for k, n in zip(out["successes"], out["trials"])]
     out["success_rate_lo"] = [lo for lo, _ in bounds]
     out["success_rate_hi"] = [hi for _, hi in bounds]
+    # each scenario's rows (their positions in the table's order: the rows a mask of the scenario selects)
+    rows_of = metrics.groupby("scenario", sort=False).indices
     for m in present:
-        cis = [bootstrap_ci(metrics.loc[metrics["scenario"] == sc, m].to_numpy(), _bootstrap_seed(seed, sc, m),
-                            confidence) for sc in out["scenario"]]
+        column = metrics[m].to_numpy()
+        cis = [bootstrap_ci(column[rows_of[sc]], _bootstrap_seed(seed, sc, m), confidence) for sc in out["scenario"]]
         out[f"{m}_lo"] = [lo for lo, _ in cis]
         out[f"{m}_hi"] = [hi for _, hi in cis]
     out["paper"] = [paper_outcome(*r) for r in zip(out["scenario"], out["experiment"], out["cup"], out["bottle"],
@@ -313,13 +315,15 @@ def sensitivity_table(metrics: pd.DataFrame, spill_tolerances: Sequence[float], 
     poured = metrics["poured_ml"].to_numpy(dtype=float)
     spilled = metrics["spilled_ml"].to_numpy(dtype=float)
     force = metrics["peak_contact_force"].to_numpy(dtype=float)
+    # the (experiment, scenario) groups in groupby's order, each as its rows' positions: the same for every pair
+    keys = metrics[["experiment", "scenario"]].reset_index(drop=True)
+    groups = [(key, grp.index.to_numpy()) for key, grp in keys.groupby(["experiment", "scenario"], sort=True)]
     rows = []
     for tol in spill_tolerances:
         for f_max in force_maxima:
-            judged = metrics[["experiment", "scenario"]].copy()
-            judged["success"] = ok & pour_success(poured, spilled, force, float(tol), float(f_max))
-            for (exp, sc), grp in judged.groupby(["experiment", "scenario"], sort=True):
-                k, n = int(grp["success"].sum()), len(grp)
+            success = ok & pour_success(poured, spilled, force, float(tol), float(f_max))
+            for (exp, sc), at in groups:
+                k, n = int(success[at].sum()), len(at)
                 lo, hi = wilson_interval(k, n, confidence)
                 rows.append({"experiment": exp, "scenario": sc, "spill_tolerance": float(tol),
                              "contact_force_max": float(f_max), "trials": n, "successes": k,
