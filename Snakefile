@@ -21,18 +21,15 @@ include: "workflow/rules/sim_vs_real.smk"
 
 rule all:
     input:
-        all_targets(),
+        all_inputs,
     default_target: True
 
 
 # A local run forks its rules' jobs from one warm interpreter that imported the libraries once
-# (vicdmp.pipeline.warm; VICDMP_WARM=0 turns it off). Never on a cluster: its jobs run on other hosts.
-from vicdmp.pipeline import warm as _warm
-
-
+# (vicdmp.pipeline.warm; VICDMP_WARM=0 turns it off; common.smk's start_warm_server). Never on a
+# cluster: its jobs run on other hosts.
 onstart:
-    if _warm.enabled() and workflow.local_exec and not workflow.touch and not (workflow.remote_exec or workflow.subprocess_exec):
-        _warm.start(log=f"{LOGS}/warm_server.log", usage=f"{LOGS}/warm_server.json")
+    start_warm_server()
 
 
 # The scheduler's pending re-evaluation timers cancelled at the end, so that the exit does not wait for
