@@ -390,7 +390,7 @@ def test_a_job_that_comes_during_the_preload_is_forked_from_what_is_loaded(tmp_p
     the libraries) and imports the rest itself. A job started before the server listens waits for it with
     listen_wait (the compile_kernels jobs at the run's start); the ready mark follows the whole preload."""
     path = str(tmp_path / "socket")
-    (tmp_path / "slow_import.py").write_text("import time\ntime.sleep(3.0)\n")  # a library's long import
+    (tmp_path / "slow_import.py").write_text("import time\ntime.sleep(5.0)\n")  # a library's long import
     code = ("import sys; from vicdmp.pipeline import warm; warm.PRELOAD += ('slow_import',); "
             "sys.exit(warm.serve(sys.argv[1], sys.argv[2]))")
     # the environment of Snakemake's server and of its jobs (start() and Snakemake's shell give them these)
