@@ -521,9 +521,11 @@ def test_untimed_drops_the_timing_fields_at_every_depth_and_keeps_the_rest():
     assert set(summary) - set(untimed(summary)) == set(timed) <= TIMING_FIELDS
 
 
+@pytest.mark.parametrize("order", ["C", "F"])
 @pytest.mark.parametrize("n", [0, 1, 255, 256, 1000])
-def test_float32_block_is_the_columns_cast_bit_for_bit(n):
-    """fileio._float32_block (runs of consecutive columns cast in chunks of rows) gives numpy's float32 cast
+def test_float32_block_is_the_columns_cast_bit_for_bit(n, order):
+    """fileio._float32_block (runs of consecutive columns cast in chunks of rows, or at once where the frame's
+    block has contiguous columns: a Fortran-ordered array's, as the rollout log's) gives numpy's float32 cast
     of the selected columns, Fortran-ordered, for a frame of several blocks whose selection has gaps."""
     from vicdmp.fileio import _CHUNK_ROWS, _float32_block
 
@@ -532,6 +534,7 @@ def test_float32_block_is_the_columns_cast_bit_for_bit(n):
     wide = rng.standard_normal((n, 6)) * 10.0 ** rng.integers(-50, 30, (n, 6))  # float32 subnormals and zeros among them
     if n:
         wide[0, :4] = [np.nan, -0.0, np.inf, 1.0 + 2.0**-24 + 2.0**-40]  # NaN, signed zero, a value rounding up
+    wide = np.asarray(wide, order=order)
     df = pd.concat([pd.DataFrame(wide, columns=list("abcdef"), copy=False),
                     pd.DataFrame({"flag": np.arange(n) % 2 == 0, "g": rng.standard_normal(n),
                                   "h": rng.standard_normal(n)}, copy=False)], axis=1)

@@ -214,7 +214,8 @@ def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
     """The columns ``labels`` of ``df`` rounded to float32 at once, as one (n, k) block whose columns are
     contiguous (Fortran order). Each run of consecutive float64 columns (a rollout log's are two: its
     float block, then the energy and perturbation columns) is taken as one (n, m) array (a view of the
-    frame's block where the run lies in one) and cast in chunks of rows into the block's rows."""
+    frame's block where the run lies in one) and cast into the block's rows: at once where its columns are
+    contiguous (a frame's block of a Fortran-ordered array, as the rollout's log), else in chunks of rows."""
     if not df.columns.is_unique:
         return df[labels].to_numpy().astype(np.float32, order="F")
     at = {c: i for i, c in enumerate(df.columns)}  # (Index.get_indexer converts the labels to arrow strings first)
@@ -227,8 +228,11 @@ def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
         while j + m < len(labels) and where[j + m] == where[j] + m:
             m += 1
         run = df.iloc[:, where[j] : where[j] + m].to_numpy()
-        for i in range(0, n, _CHUNK_ROWS):
-            out[j : j + m, i : i + _CHUNK_ROWS] = run[i : i + _CHUNK_ROWS].T
+        if run.flags.f_contiguous:  # columns contiguous (a rollout log's float block): a plain cast, at once
+            out[j : j + m] = run.T
+        else:
+            for i in range(0, n, _CHUNK_ROWS):
+                out[j : j + m, i : i + _CHUNK_ROWS] = run[i : i + _CHUNK_ROWS].T
         j += m
     return out.T
 
