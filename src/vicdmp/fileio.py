@@ -112,18 +112,17 @@ def float32_bit_codes(a: np.ndarray) -> np.ndarray:
 
 def _bit_codes_in_place(bits: np.ndarray) -> None:
     """:func:`float32_bit_codes` of the int32 bit patterns ``bits`` ((n,) or Fortran-ordered (n, k)), written
-    over them: column by column, with one column's scratch (no temporary of the block's size: where the
-    heap has no free chunk that large, each is fresh memory whose pages fault in, ≈ 3 µs a page here)."""
-    columns = bits.T if bits.ndim == 2 else bits[None]
-    if not bits.size:
+    over them, with one scratch array of their shape (whole-array operations: 0.87 -> 0.54 ms for a rollout
+    log's (12 001, 50) block against a loop over its columns, median of 60 interleaved)."""
+    if bits.shape[0] < 1:
         return
-    sign = np.empty(columns.shape[1], dtype=np.int32)
-    for c in columns:  # contiguous
-        np.subtract(c[1:], c[:-1], out=c[1:])  # (numpy copies the overlapping operand first)
-        np.subtract(c[1:], c[:-1], out=c[1:])
-        np.right_shift(c, 31, out=sign)
-        np.left_shift(c, 1, out=c)
-        np.bitwise_xor(c, sign, out=c)
+    d = np.empty_like(bits)
+    np.subtract(bits[1:], bits[:-1], out=d[1:])  # the first differences of rows 1.. (row 0 keeps its pattern)
+    np.subtract(d[1:2], bits[:1], out=bits[1:2])  # row 1 (array arithmetic: it wraps, as a scalar's would not)
+    np.subtract(d[2:], d[1:-1], out=bits[2:])  # the second differences
+    np.right_shift(bits, 31, out=d)  # the zigzag code (d << 1) ^ (d >> 31)
+    np.left_shift(bits, 1, out=bits)
+    np.bitwise_xor(bits, d, out=bits)
 
 
 def float32_from_bit_codes(z: np.ndarray) -> np.ndarray:
