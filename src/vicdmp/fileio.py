@@ -65,9 +65,10 @@ BITDELTA_KEY = b"vicdmp_float32_bitdelta"
 #: Key of the list of float32 columns stored as the zigzag codes of the second differences of their bit
 #: patterns (:func:`float32_bit_codes`; what ``write_table(..., compact=True)`` writes).
 BITCODE_KEY = b"vicdmp_float32_bitdelta2_zigzag"
-#: zstd's level of a compact table: level 1 over the byte streams of the codes (pyarrow's encoding of a
-#: rollout log ≈ 4.3 ms and 486 kB; level −1 3.9 ms and 513 kB, level 3 5.3 ms and 480 kB)
-COMPACT_ZSTD_LEVEL = 1
+#: zstd's level of a compact table: −1 over the byte streams of the codes (pyarrow's encoding of six rollout
+#: logs 4.02 ms and 505 kB each; level 1 4.58 ms and 477 kB, 3 5.60 ms and 471 kB, −5 4.4 ms and 540 kB:
+#: benchmarks/log_encoding.py)
+COMPACT_ZSTD_LEVEL = -1
 
 
 def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
