@@ -65,9 +65,10 @@ BITDELTA_KEY = b"vicdmp_float32_bitdelta"
 #: Key of the list of float32 columns stored as the zigzag codes of the second differences of their bit
 #: patterns (:func:`float32_bit_codes`; what ``write_table(..., compact=True)`` writes).
 BITCODE_KEY = b"vicdmp_float32_bitdelta2_zigzag"
-#: zstd's level of a compact table: level 1 over the byte streams of the codes (pyarrow's encoding of a
-#: rollout log ≈ 4.3 ms and 486 kB; level −1 3.9 ms and 513 kB, level 3 5.3 ms and 480 kB)
-COMPACT_ZSTD_LEVEL = 1
+#: zstd's level of a compact table: −1 over the byte streams of the codes (pyarrow's encoding of six rollout
+#: logs 4.02 ms and 505 kB each; level 1 4.58 ms and 477 kB, 3 5.60 ms and 471 kB, −5 4.4 ms and 540 kB:
+#: benchmarks/log_encoding.py)
+COMPACT_ZSTD_LEVEL = -1
 
 
 def float32_bit_deltas(a: np.ndarray) -> np.ndarray:
@@ -112,18 +113,17 @@ def float32_bit_codes(a: np.ndarray) -> np.ndarray:
 
 def _bit_codes_in_place(bits: np.ndarray) -> None:
     """:func:`float32_bit_codes` of the int32 bit patterns ``bits`` ((n,) or Fortran-ordered (n, k)), written
-    over them: column by column, with one column's scratch (no temporary of the block's size: where the
-    heap has no free chunk that large, each is fresh memory whose pages fault in, ≈ 3 µs a page here)."""
-    columns = bits.T if bits.ndim == 2 else bits[None]
-    if not bits.size:
+    over them, with one scratch array of their shape (whole-array operations: 0.87 -> 0.54 ms for a rollout
+    log's (12 001, 50) block against a loop over its columns, median of 60 interleaved)."""
+    if bits.shape[0] < 1:
         return
-    sign = np.empty(columns.shape[1], dtype=np.int32)
-    for c in columns:  # contiguous
-        np.subtract(c[1:], c[:-1], out=c[1:])  # (numpy copies the overlapping operand first)
-        np.subtract(c[1:], c[:-1], out=c[1:])
-        np.right_shift(c, 31, out=sign)
-        np.left_shift(c, 1, out=c)
-        np.bitwise_xor(c, sign, out=c)
+    d = np.empty_like(bits)
+    np.subtract(bits[1:], bits[:-1], out=d[1:])  # the first differences of rows 1.. (row 0 keeps its pattern)
+    np.subtract(d[1:2], bits[:1], out=bits[1:2])  # row 1 (array arithmetic: it wraps, as a scalar's would not)
+    np.subtract(d[2:], d[1:-1], out=bits[2:])  # the second differences
+    np.right_shift(bits, 31, out=d)  # the zigzag code (d << 1) ^ (d >> 31)
+    np.left_shift(bits, 1, out=bits)
+    np.bitwise_xor(bits, d, out=bits)
 
 
 def float32_from_bit_codes(z: np.ndarray) -> np.ndarray:
@@ -214,7 +214,8 @@ def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
     """The columns ``labels`` of ``df`` rounded to float32 at once, as one (n, k) block whose columns are
     contiguous (Fortran order). Each run of consecutive float64 columns (a rollout log's are two: its
     float block, then the energy and perturbation columns) is taken as one (n, m) array (a view of the
-    frame's block where the run lies in one) and cast in chunks of rows into the block's rows."""
+    frame's block where the run lies in one) and cast into the block's rows: at once where its columns are
+    contiguous (a frame's block of a Fortran-ordered array, as the rollout's log), else in chunks of rows."""
     if not df.columns.is_unique:
         return df[labels].to_numpy().astype(np.float32, order="F")
     at = {c: i for i, c in enumerate(df.columns)}  # (Index.get_indexer converts the labels to arrow strings first)
@@ -227,8 +228,11 @@ def _float32_block(df: pd.DataFrame, labels: list) -> np.ndarray:
         while j + m < len(labels) and where[j + m] == where[j] + m:
             m += 1
         run = df.iloc[:, where[j] : where[j] + m].to_numpy()
-        for i in range(0, n, _CHUNK_ROWS):
-            out[j : j + m, i : i + _CHUNK_ROWS] = run[i : i + _CHUNK_ROWS].T
+        if run.flags.f_contiguous:  # columns contiguous (a rollout log's float block): a plain cast, at once
+            out[j : j + m] = run.T
+        else:
+            for i in range(0, n, _CHUNK_ROWS):
+                out[j : j + m, i : i + _CHUNK_ROWS] = run[i : i + _CHUNK_ROWS].T
         j += m
     return out.T
 
