@@ -1,7 +1,7 @@
 """Rollouts with and without the contact gate side by side: the same logs, and the loop's CPU.
 
     python benchmarks/contact_gate.py [--skill data/interim/skill.npz] [--config config.yaml]
-                                      [--trials 3] [--scenarios e1_trans550 e2_left push_pour_learned ...]
+                                      [--trials 3] [--scenarios e1_trans550 e2_left push_pour_learned ...] [--twin]
 
 For each scenario and trial the workflow's ``simulate`` code (:func:`vicdmp.pipeline.simulate.run_scenario`)
 runs the rollout twice, interleaved so that the machine's load changes both alike: with the gate
@@ -14,6 +14,10 @@ bindings (a callback), the plain gate asked after every step as the compiled loo
 window (the rows a perturbation moves its obstacle in are never gated; the loop's window passes a
 subset of the plain gate's rows), and every passed step checked to have had no contact. Measures;
 asserts nothing.
+
+``--twin``: the two rollouts are the gate's with and without the cup-free twin's steps instead
+(``vicdmp.sim.rollout.TWIN_STEPS``: the gated rows stepped on the scene without its sleeping cups, or on
+the scene's contact-free copy); the gate's share is not measured.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", type=Path, default=REPO / "config.yaml")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--scenarios", nargs="+", default=SCENARIOS)
+    ap.add_argument("--twin", action="store_true", help="with and without the cup-free twin's steps")
     args = ap.parse_args(argv)
     if not args.skill.exists():
         print(f"--skill: no skill at {args.skill} (run `snakemake --cores 2 data/interim/skill.npz` first)")
@@ -54,7 +59,9 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = load(args.config)
     gate = rollout.contact_gate
-    print(f"{'scenario':<22} {'gate s':>8} {'no gate s':>10} {'ratio':>6}  same logs / outcomes")
+    twin = rollout.TWIN_STEPS
+    on_off = ("twin s", "no twin s") if args.twin else ("gate s", "no gate s")
+    print(f"{'scenario':<22} {on_off[0]:>8} {on_off[1]:>10} {'ratio':>6}  same logs / outcomes")
     tot = {True: 0.0, False: 0.0}
     all_same = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,13 +71,16 @@ def main(argv: list[str] | None = None) -> int:
             for trial in range(args.trials):
                 out, logs = {}, {}
                 for on in (True, False):
-                    rollout.contact_gate = gate if on else (lambda model, dofs: None)
+                    if args.twin:
+                        rollout.TWIN_STEPS = on
+                    else:
+                        rollout.contact_gate = gate if on else (lambda model, dofs: None)
                     try:
                         log = f"{tmp}/log_{on}.parquet"
                         out[on] = run_scenario(args.skill, copy.deepcopy(cfg), scenario, [log], [f"{tmp}/out_{on}.json"],
                                                trials=[trial])[0]
                     finally:
-                        rollout.contact_gate = gate
+                        rollout.contact_gate, rollout.TWIN_STEPS = gate, twin
                     logs[on] = pd.read_parquet(log)
                     cpu[on] += out[on]["cpu_time_s"] / args.trials
                 ok = logs[True].equals(logs[False]) and _same(out[True], out[False])
@@ -82,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"{same} of {args.trials}", flush=True)
     print(f"{'all':<22} {tot[True]:8.3f} {tot[False]:10.3f} {tot[True] / tot[False]:6.2f}  "
           f"{'all the same' if all_same else 'DIFFERENT'}")
+    if args.twin:
+        return 0
     print(f"\n{'scenario':<22} {'steps gated':>12} {'passed with a contact':>22}")
     with tempfile.TemporaryDirectory() as tmp:
         for scenario in args.scenarios:

@@ -431,6 +431,15 @@ def build_model(
     -------
     mujoco.MjModel
     """
+    model = _build_model(robot_cfg, scene_cfg, bottle_cfg, cup_names, obstacle)
+    if model.ntree > 1 and (cup_names is None or list(cup_names)):
+        # trees besides the arm (free cups): the arguments of the scene without them (cup_free_twin)
+        _BUILT[model] = copy.deepcopy((dict(robot_cfg), dict(scene_cfg), None if bottle_cfg is None else dict(bottle_cfg)))
+    return model
+
+
+def _build_model(robot_cfg, scene_cfg, bottle_cfg, cup_names, obstacle, geoms: bool = True) -> mujoco.MjModel:
+    """:func:`build_model`; ``geoms=False``: without any geom (the bodies' inertias are explicit, not the geoms')."""
     if not isinstance(robot_cfg, Mapping) or not isinstance(scene_cfg, Mapping):
         raise ValueError("build_model: robot_cfg and scene_cfg must be mappings (config sections)")
     spec = mujoco.MjSpec.from_string(_urdf_text())
@@ -473,6 +482,9 @@ def build_model(
         add_obstacle(spec, obstacle)
     spec.worldbody.add_light(name="top", pos=[0.5, 0.0, 2.0], dir=[0.0, 0.0, -1.0])
 
+    if not geoms:
+        for g in list(spec.geoms):
+            spec.delete(g)
     model = spec.compile()
     _check_cups_clear_of_base(model, scene_cfg, list(scene_cfg["cups"]) if cup_names is None else list(cup_names))
     # Torque limits = URDF effort limits (MuJoCo parsed them into jnt_actfrcrange).
@@ -490,9 +502,6 @@ def build_model(
         # constraint solve. Same constraints, same solve: results identical bit for bit
         # (tests/test_scene.py), about 4 % less mj_step time on the default scene.
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_ISLAND
-    elif cup_names is None or list(cup_names):
-        # trees besides the arm (free cups): the arguments of the scene without them (cup_free_twin)
-        _BUILT[model] = copy.deepcopy((dict(robot_cfg), dict(scene_cfg), None if bottle_cfg is None else dict(bottle_cfg)))
     log.debug("build_model: nbody=%d ngeom=%d nq=%d nu=%d", model.nbody, model.ngeom, model.nq, model.nu)
     return model
 
@@ -586,8 +595,8 @@ def cup_free_twin(model: mujoco.MjModel) -> tuple[mujoco.MjModel, mujoco.MjData]
     ``model`` is no :func:`build_model` scene with free cups, or the twin is not its arm value for value.
 
     While the cups sleep and no contact is possible, MuJoCo's step of the scene moves the arm as this
-    twin's step does, bit for bit (one tree, 7 dofs instead of 25, no island bookkeeping, 19 geoms instead
-    of 70; tests/test_contact_gate.py): :func:`vicdmp._kernels.run` makes those steps on it. Built once per
+    twin's step does, bit for bit (one tree, 7 dofs instead of 25, no island bookkeeping, no geoms instead
+    of 70: without contacts they only have their poses computed; tests/test_contact_gate.py): :func:`vicdmp._kernels.run` makes those steps on it. Built once per
     scene (kept while the scene lives) from :func:`build_model`'s arguments without the cups, then given the
     scene's current body masses, centres of mass and inertias (a trial's :func:`set_bottle_mass` in place),
     its constants (``mj_setConst``, ``stat.meaninertia`` as the compiler sets it) and checked against the
@@ -598,7 +607,7 @@ def cup_free_twin(model: mujoco.MjModel) -> tuple[mujoco.MjModel, mujoco.MjData]
         return None
     pair = _TWINS.get(model)
     if pair is None:
-        twin = build_model(args[0], args[1], args[2], cup_names=[])
+        twin = _build_model(args[0], args[1], args[2], [], None, geoms=False)
         twin.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         pair = _TWINS[model] = (twin, mujoco.MjData(twin))
     twin, data = pair
