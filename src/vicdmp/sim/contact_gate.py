@@ -33,6 +33,8 @@ with and without the gate are the same bit for bit.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 __all__ = ["contact_gate", "build_contact_gate", "contact_free_model", "twin_stepper", "GATE_SLACK"]
@@ -322,6 +324,27 @@ def twin_stepper(model, data, twin, twin_data, gate) -> tuple[np.ndarray, np.nda
     before each twin step ctrl and qfrc_applied; after it the joints' qpos, qvel, qacc, qacc_warmstart,
     the bodies' xpos, xquat, xmat, xipos, ximat, the sites' site_xpos, site_xmat and the time back.
     """
+    import mujoco
+
+    from vicdmp import _kernels as K
+    from vicdmp.sim.scene import twin_map
+
+    # a job's trials step one scene's data on one twin: their spans once (the addresses are the arrays')
+    key = (model._address, twin._address, twin_data._address, model.nbody, model.njnt, model.nsite, model.nu,
+           gate[1].tobytes())
+    kept = _STEPPERS.get(data)
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    out = _twin_stepper(model, data, twin, twin_data, gate)
+    _STEPPERS[data] = (key, out)
+    return out
+
+
+_STEPPERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _twin_stepper(model, data, twin, twin_data, gate):
+    """:func:`twin_stepper` computed."""
     import mujoco
 
     from vicdmp import _kernels as K
