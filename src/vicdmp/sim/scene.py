@@ -331,16 +331,20 @@ def set_bottle_mass(model: mujoco.MjModel, bottle_cfg: Mapping, data: mujoco.MjD
     model.body_ipos[b] = _vec(bottle_cfg["com"], 3, "bottle.com")
     model.body_inertia[b] = _bottle_inertia(m, float(bottle_cfg["length"]),
                                             float(bottle_cfg["radius"]))
-    if data is None:
-        data = mujoco.MjData(model)
-    else:
-        mujoco.mj_resetData(model, data)
+    _mass_constants(model, mujoco.MjData(model) if data is None else data)
+    model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
+
+
+def _mass_constants(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """After a body's mass, centre of mass or inertia changed in place: ``mj_setConst`` and the solver's
+    ``stat.meaninertia`` (trace of M at qpos0 over nv, as the compiler sets it), computed in ``data``,
+    which is reset first (``mj_resetData``: its previous state is lost)."""
+    mujoco.mj_resetData(model, data)
     mujoco.mj_setConst(model, data)
     mujoco.mj_forward(model, data)
     M = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, M)
     model.stat.meaninertia = np.trace(M) / model.nv
-    model.stat.meanmass = float(np.mean(model.body_mass[1:]))  # viewer scale only, as the compiler's to rounding
 
 
 def place_cups(model: mujoco.MjModel, scene_cfg: Mapping, set_const: bool = True) -> None:
@@ -622,12 +626,7 @@ def cup_free_twin(model: mujoco.MjModel) -> tuple[mujoco.MjModel, mujoco.MjData]
     if any(getattr(twin, f)[k].tobytes() != getattr(model, f)[j].tobytes() for f in fields):
         for f in fields:
             getattr(twin, f)[k] = getattr(model, f)[j]
-        mujoco.mj_resetData(twin, data)
-        mujoco.mj_setConst(twin, data)
-        mujoco.mj_forward(twin, data)
-        M = np.zeros((twin.nv, twin.nv))
-        mujoco.mj_fullM(twin, data, M)
-        twin.stat.meaninertia = np.trace(M) / twin.nv
+        _mass_constants(twin, data)
     why = _twin_differs(model, twin)
     if why is not None:
         log.debug("cup_free_twin: not the scene's arm (%s)", why)
