@@ -324,11 +324,6 @@ def twin_stepper(model, data, twin, twin_data, gate) -> tuple[np.ndarray, np.nda
     before each twin step ctrl and qfrc_applied; after it the joints' qpos, qvel, qacc, qacc_warmstart,
     the bodies' xpos, xquat, xmat, xipos, ximat, the sites' site_xpos, site_xmat and the time back.
     """
-    import mujoco
-
-    from vicdmp import _kernels as K
-    from vicdmp.sim.scene import twin_map
-
     # a job's trials step one scene's data on one twin: their spans once (the addresses are the arrays')
     key = (model._address, twin._address, twin_data._address, model.nbody, model.njnt, model.nsite, model.nu,
            gate[1].tobytes())
